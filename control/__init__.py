@@ -1,0 +1,1 @@
+"""Pure maths of the papers' estimation and control laws: numpy, scipy, casadi and osqp only; no I/O, no asyncio, no Zenoh."""

@@ -1,0 +1,1 @@
+"""Pixels and IMU readings to measurements (bearings, ranges, relative rotations, tracked IDs). OpenCV and filterpy; no I/O. May import control."""

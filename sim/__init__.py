@@ -1,0 +1,1 @@
+"""The MuJoCo world: MJCF built from a scenario, physics, low-level vehicle controllers, synthetic sensing, and the world process. The only package that imports mujoco; may import transport and control."""
