@@ -10,6 +10,7 @@ from control.graphs import Edge, connected_components
 
 RANK_TOLERANCE = 1e-9
 FLEX_AGENT_FRACTION = 0.1
+MAX_CLUSTER_SEARCH_AGENTS = 16
 
 
 @dataclass(frozen=True)
@@ -113,16 +114,67 @@ def _report(matrix: np.ndarray, positions: np.ndarray, edges: list[Edge], kind: 
     if len(components) > 1:
         groups = ", ".join("{" + ", ".join(map(str, c)) + "}" for c in components)
         return RigidityReport(False, rank, expected, f"{head}: the graph is disconnected into {groups}")
-    null_space = vh[rank:].T
-    trivial, _ = np.linalg.qr(_trivial_motions(positions, kind))
-    flexes = null_space - trivial @ (trivial.T @ null_space)
-    u, s, _ = np.linalg.svd(flexes, full_matrices=False)
-    motion = np.linalg.norm(u[:, 0].reshape(count, d), axis=1) if s.size else np.zeros(count)
-    moving = [int(a) for a in np.flatnonzero(motion > FLEX_AGENT_FRACTION * np.max(motion, initial=0.0))]
-    agents = "{" + ", ".join(map(str, moving)) + "}"
-    return RigidityReport(
-        False, rank, expected, f"{head}: agents {agents} can move relative to the rest without changing {invariant}"
-    )
+    rigid_cluster = _largest_rigid_cluster(positions, edges, kind)
+    if rigid_cluster is None:
+        null_space = vh[rank:].T
+        trivial, _ = np.linalg.qr(_trivial_motions(positions, kind))
+        flexes = null_space - trivial @ (trivial.T @ null_space)
+        u, s, _ = np.linalg.svd(flexes, full_matrices=False)
+        motion = np.linalg.norm(u[:, 0].reshape(count, d), axis=1) if s.size else np.zeros(count)
+        moving = [int(a) for a in np.flatnonzero(motion > FLEX_AGENT_FRACTION * np.max(motion, initial=0.0))]
+        tail = f"agents {_set_text(moving)} can move relative to the rest"
+    else:
+        moving = [a for a in range(count) if a not in rigid_cluster]
+        tail = f"agents {_set_text(moving)} can move relative to agents {_set_text(sorted(rigid_cluster))}"
+    return RigidityReport(False, rank, expected, f"{head}: {tail} without changing {invariant}")
+
+
+def _set_text(agents: list[int]) -> str:
+    return "{" + ", ".join(map(str, agents)) + "}"
+
+
+def _is_rigid_subset(positions: np.ndarray, edges: list[Edge], subset: set[int], kind: str) -> bool:
+    order = sorted(subset)
+    local = {agent: k for k, agent in enumerate(order)}
+    sub_edges = [(local[i], local[j]) for i, j in edges if i in subset and j in subset]
+    sub_positions = positions[order]
+    d = positions.shape[1]
+    build = bearing_rigidity_matrix if kind == "bearing" else distance_rigidity_matrix
+    matrix = build(sub_positions, sub_edges, d)
+    n = len(order)
+    if kind == "bearing":
+        expected = d * n - d - 1
+    else:
+        expected = n * (n - 1) // 2 if n <= d else d * n - d * (d + 1) // 2
+    if matrix.size == 0:
+        return expected <= 0
+    singular = np.linalg.svd(matrix, compute_uv=False)
+    return int(np.sum(singular > RANK_TOLERANCE * max(singular[0], 1.0))) >= expected
+
+
+def _largest_rigid_cluster(positions: np.ndarray, edges: list[Edge], kind: str) -> set[int] | None:
+    """Largest rigid sub-framework grown greedily (one agent, then two at a time) from each edge; None if too big."""
+    count = positions.shape[0]
+    if count > MAX_CLUSTER_SEARCH_AGENTS or not edges:
+        return None
+    best: set[int] = set()
+    for i, j in edges:
+        if i in best and j in best:
+            continue
+        cluster = {i, j}
+        grown = True
+        while grown:
+            grown = False
+            outside = [a for a in range(count) if a not in cluster]
+            candidates = [(a,) for a in outside] + [(a, b) for k, a in enumerate(outside) for b in outside[k + 1 :]]
+            for extra in candidates:
+                if _is_rigid_subset(positions, edges, cluster | set(extra), kind):
+                    cluster |= set(extra)
+                    grown = True
+                    break
+        if len(cluster) > len(best):
+            best = cluster
+    return best
 
 
 def bearing_rigidity(positions_m: np.ndarray, edges: list[Edge], dimension: int) -> RigidityReport:
