@@ -1,0 +1,324 @@
+"""One robot: sense -> estimate -> control -> actuate on a clock, with its failsafes as explicit states."""
+
+from __future__ import annotations
+
+import asyncio
+import enum
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from agent.clock import SimClock, Tick, WallClock
+from agent.config import AgentConfig
+from agent.neighbours import NeighbourTable
+from agent.vehicle import SenseReading, Sensing, Vehicle, VehicleReading
+from control.bearing_formation import (BearingDistanceParams, BearingFormationParams,
+                                       bearing_distance_velocity, bearing_formation_velocity)
+from control.leader import leader_velocity
+from control.saturation import saturate_speed
+from transport.faults import FaultLayer
+from transport.keys import Keys
+from transport.messages import (ClockTick, Counters, DecodeError, OpsMsg, RejectedMessage,
+                                SharedBearing, ShareMsg, StatusMsg, decode, encode)
+from transport.session import Transport
+
+
+class Mode(enum.Enum):
+    """The agent's failsafe states: one at a time, each with a reason."""
+
+    STARTING = "starting"   # waiting for the vehicle's first state
+    READY = "ready"         # vehicle reports, clock not started
+    RUNNING = "running"     # the law drives the vehicle
+    HOLDING = "holding"     # a failsafe holds position (stale neighbours, no measurements, lost link)
+    STOPPED = "stopped"
+
+
+@dataclass
+class Command:
+    """What the control stage decided for this tick."""
+
+    velocity_world_mps: np.ndarray
+    hold: bool
+    reason: str = ""
+
+
+class Agent:
+    """Runs one robot's loop. Give it a transport (possibly shared with other agents) and its vehicle."""
+
+    def __init__(self, config: AgentConfig, transport: Transport, vehicle: Vehicle, sensing: Sensing,
+                 *, wakeup: asyncio.Event, counters: Counters) -> None:
+        self.config = config
+        self.keys = Keys(config.swarm)
+        self.transport = transport
+        self.vehicle = vehicle
+        self.sensing = sensing
+        self.counters = counters
+        self._wakeup = wakeup
+        self.mode = Mode.STARTING
+        self.hold_reason = ""
+        self.table = NeighbourTable(tuple(sorted(config.neighbours)))
+        self.faults = FaultLayer(config.agent_id, config.impairment, dict(config.link_impairments), config.seed)
+        self.clock: SimClock | WallClock = SimClock() if config.lockstep else WallClock(config.rate_hz)
+        self._stop = asyncio.Event()
+        self._seq = 0
+        self._loop_ms: list[float] = []
+        self._started = False
+        self._leader_velocity = (np.array(config.leader_velocity_mps, dtype=float)
+                                 if config.leader_velocity_mps is not None else None)
+        desired = np.asarray(config.desired_positions_m, dtype=float)
+        me = desired[config.agent_id]
+        self._desired_bearing = {}
+        self._desired_distance = {}
+        for j in config.neighbours:
+            delta = desired[j] - me
+            dist = float(np.linalg.norm(delta))
+            if dist < 1e-9:
+                raise ValueError(f"agents {config.agent_id} and {j} share a desired position")
+            self._desired_bearing[j] = delta / dist
+            self._desired_distance[j] = dist
+        self._range_neighbours = frozenset(config.range_neighbours)
+        self._subscribe()
+
+    # ---------------------------------------------------------------- wiring
+    def _subscribe(self) -> None:
+        t, k, w = self.transport, self.keys, self._wakeup
+        self._clock_in = t.subscribe(k.world_clock(), inbox=t.inbox(16, w))
+        self._share_in = t.inbox(64 * max(1, len(self.config.neighbours)), w)
+        for j in self.config.neighbours:
+            t.subscribe(k.agent_share(j), inbox=self._share_in)
+        self._alive_in = t.watch_liveliness(f"{k.prefix}/agent/*", inbox=t.inbox(256, w))
+        self._ops_in = t.subscribe(k.ops("**"), inbox=t.inbox(32, w))
+        self._share_out = t.publisher(k.agent_share(self.config.agent_id))
+        self._status_out = t.publisher(k.agent_status(self.config.agent_id))
+        t.liveliness_token(k.agent_alive(self.config.agent_id))
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._wakeup.set()
+
+    # ---------------------------------------------------------------- inputs
+    def _pump(self) -> None:
+        """Take in everything that arrived: clock ticks, vehicle and sensing, shares, liveliness, ops."""
+        self.vehicle.poll()
+        self.sensing.poll()
+        for item in self._clock_in.drain():
+            try:
+                tick = decode(item.payload, ClockTick)
+            except DecodeError:
+                self.counters.decode_errors += 1
+                continue
+            except RejectedMessage:
+                self.counters.rejected += 1
+                continue
+            self.counters.received += 1
+            if isinstance(self.clock, SimClock):
+                self.clock.feed(tick.step, tick.time_s)
+                self._dt_s = tick.dt_s
+        for item in self._share_in.drain():
+            self._take_share(item.key, item.payload)
+        for item in self._alive_in.drain():
+            j = self.keys.index_in(item.key, "agent")
+            if j is not None and j != self.config.agent_id:
+                self.table.set_alive(j, item.kind == "put")
+        for item in self._ops_in.drain():
+            self._take_ops(item.key, item.payload)
+        overflow = (self._share_in.dropped_overflow + self._clock_in.dropped_overflow
+                    + self._ops_in.dropped_overflow)
+        self.counters.dropped_overflow = overflow
+        self.counters.dropped_injected = self.faults.counters.dropped_injected
+
+    def _take_share(self, key: str, payload: bytes) -> None:
+        src = self.keys.index_in(key, "agent")
+        try:
+            share = decode(payload, ShareMsg, agent_count=self.config.count)
+            if share.agent != src:
+                raise RejectedMessage(f"ShareMsg.agent: {share.agent} published on agent {src}'s key")
+            for b in share.bearings:
+                if abs(float(np.linalg.norm(b.bearing_world)) - 1.0) > 1e-3:
+                    raise RejectedMessage("ShareMsg.bearings.bearing_world: not a unit vector")
+        except DecodeError:
+            self.counters.decode_errors += 1
+            return
+        except RejectedMessage:
+            self.counters.rejected += 1
+            return
+        self.counters.received += 1
+        self.table.seen(share.agent, share.step)
+        if self.config.lockstep:
+            offer_s = share.time_s + getattr(self, "_dt_s", self.config.period_s)  # used one step later
+        else:
+            offer_s = self.clock.now_s()
+        self.faults.offer(share.agent, share, offer_s)
+
+    def _take_ops(self, key: str, payload: bytes) -> None:
+        try:
+            ops = decode(payload, OpsMsg)
+        except DecodeError:
+            self.counters.decode_errors += 1
+            return
+        except RejectedMessage:
+            self.counters.rejected += 1
+            return
+        self.counters.received += 1
+        if ops.agents and self.config.agent_id not in ops.agents:
+            return
+        if ops.verb == "stop":
+            self.stop()
+        elif ops.verb == "start":
+            self._started = True
+        elif ops.verb == "leader":
+            self._leader_velocity = np.array(ops.velocity_world_mps, dtype=float)
+
+    async def _wait_until(self, predicate, timeout_s: float | None) -> bool:
+        """Pump inputs until predicate() holds, the agent stops, or timeout_s (wall) passes."""
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while True:
+            self._wakeup.clear()
+            self._pump()
+            if predicate():
+                return True
+            if self._stop.is_set():
+                return False
+            remaining = None if deadline is None else deadline - time.monotonic()
+            if remaining is not None and remaining <= 0:
+                return False
+            try:
+                await asyncio.wait_for(self._wakeup.wait(), remaining)
+            except TimeoutError:
+                pass
+
+    # ---------------------------------------------------------------- the loop
+    async def run(self) -> None:
+        """Until `stop()`: wait for a tick, sense, estimate, control, actuate, share, report."""
+        status_period_s = 1.0 / self.config.status_hz
+        next_status = 0.0
+        try:
+            while not self._stop.is_set():
+                tick = await self._next_tick()
+                if tick is None:
+                    break
+                started = time.perf_counter()
+                self._step(tick)
+                self._loop_ms.append((time.perf_counter() - started) * 1e3)
+                if len(self._loop_ms) > 2000:
+                    del self._loop_ms[:1000]
+                if time.monotonic() >= next_status:
+                    next_status = time.monotonic() + status_period_s
+                    self._publish_status(tick)
+        finally:
+            self.mode = Mode.STOPPED
+            self._pump()
+            self._publish_status(Tick(-1, self.clock.now_s()), final=True)
+
+    async def _next_tick(self) -> Tick | None:
+        if isinstance(self.clock, SimClock):
+            # before the clock starts, keep reporting readiness
+            while not self._stop.is_set():
+                if await self._wait_until(self.clock.ready, 1.0 / self.config.status_hz):
+                    break
+                self._publish_status(Tick(-1, 0.0))
+            if self._stop.is_set():
+                return None
+            tick = self.clock.take()
+            ready = await self._wait_until(lambda: self._inputs_ready(tick.step), self.config.lockstep_wait_s)
+            if tick.late or not ready:
+                self.counters.deadline_misses += 1
+            return tick
+        await self._wait_until(lambda: False, self.clock.delay_to_next_s())
+        if self._stop.is_set():
+            return None
+        tick = self.clock.take()
+        if tick.late:
+            self.counters.deadline_misses += 1
+        return tick
+
+    def _inputs_ready(self, step: int) -> bool:
+        """Lockstep: this step's vehicle state and measurements, and every live neighbour's previous share."""
+        state, sense = self.vehicle.latest_state(), self.sensing.latest()
+        if state is None or state.step < step or sense is None or sense.step < step:
+            return False
+        return all(self.table.entries[j].seen_step >= step - 1 for j in self.table.live())
+
+    def _step(self, tick: Tick) -> None:
+        self.counters.ticks += 1
+        if self.counters.ticks == 1:
+            for entry in self.table.entries.values():  # a neighbour is not stale before we start
+                entry.received_s = tick.time_s
+        for share in self.faults.release(tick.time_s):
+            self.table.update(share, tick.time_s)
+        state, sense = self.vehicle.latest_state(), self.sensing.latest()
+        command = self._control(tick, state, sense)
+        self._actuate(tick, command)
+        if sense is not None and state is not None:
+            self._share(tick, state, sense)
+
+    def _control(self, tick: Tick, state: VehicleReading | None, sense: SenseReading | None) -> Command:
+        """Estimate (bearings to world frame) and control (Tron eq. 7/20/23), then failsafes."""
+        cfg = self.config
+        if state is None or not self.vehicle.link_ok(time.monotonic()):
+            return Command(np.zeros(3), True, "no vehicle state")
+        if self._leader_velocity is not None:
+            return Command(saturate_speed(leader_velocity(self._leader_velocity, cfg.dimension),
+                                          cfg.max_speed_mps), False)
+        if sense is None or tick.time_s - sense.time_s > cfg.staleness_s:
+            return Command(np.zeros(3), True, "no fresh measurements")
+        stale = self.table.stale(tick.time_s, cfg.staleness_s)
+        if stale:
+            return Command(np.zeros(3), True, f"stale neighbours {stale}")
+        live = set(self.table.live())
+        rows = [m for m in sense.measurements if m.neighbour in live and m.neighbour in self._desired_bearing]
+        if not rows:
+            return Command(np.zeros(3), True, "no live neighbour measured")
+        rot = state.rotation_world_body
+        bearings = np.array([rot @ m.bearing_body for m in rows])
+        desired = np.array([self._desired_bearing[m.neighbour] for m in rows])
+        mutual = np.full((len(rows), 3), np.nan)
+        for k, m in enumerate(rows):
+            b = self.table.mutual_bearing_world(m.neighbour, cfg.agent_id, tick.time_s, cfg.staleness_s)
+            if b is not None:
+                mutual[k] = b
+        if cfg.law == "bearing_distance":
+            ranges = np.array([m.range_m if m.neighbour in self._range_neighbours else np.nan for m in rows])
+            dist = np.array([self._desired_distance[m.neighbour] for m in rows])
+            v = bearing_distance_velocity(bearings, desired, mutual, ranges, dist,
+                                          BearingDistanceParams(cfg.gain, cfg.distance_gain, cfg.dimension))
+        else:
+            v = bearing_formation_velocity(bearings, desired, mutual, BearingFormationParams(cfg.gain, cfg.dimension))
+        return Command(saturate_speed(v, cfg.max_speed_mps), False)
+
+    def _actuate(self, tick: Tick, command: Command) -> None:
+        if command.hold:
+            self.mode, self.hold_reason = Mode.HOLDING, command.reason
+            self.vehicle.hold(step=tick.step, time_s=tick.time_s)
+        else:
+            self.mode, self.hold_reason = Mode.RUNNING, ""
+            self.vehicle.send_velocity(command.velocity_world_mps, 0.0, step=tick.step, time_s=tick.time_s)
+
+    def _share(self, tick: Tick, state: VehicleReading, sense: SenseReading) -> None:
+        rot = state.rotation_world_body
+        bearings = []
+        for m in sense.measurements:
+            b = rot @ m.bearing_body
+            b = b / np.linalg.norm(b)
+            bearings.append(SharedBearing(neighbour=m.neighbour, bearing_world=(float(b[0]), float(b[1]), float(b[2])),
+                                          range_m=float(m.range_m)))
+        self._seq += 1
+        msg = ShareMsg(agent=self.config.agent_id, step=tick.step, seq=self._seq, time_s=tick.time_s,
+                       bearings=bearings)
+        self._share_out.put(encode(msg))
+        self.counters.sent += 1
+
+    # ---------------------------------------------------------------- reporting
+    def _publish_status(self, tick: Tick, final: bool = False) -> None:
+        if self.mode is Mode.STARTING and self.vehicle.latest_state() is not None:
+            self.mode = Mode.READY
+        ms = np.array(self._loop_ms) if self._loop_ms else np.zeros(1)
+        msg = StatusMsg(agent=self.config.agent_id, step=max(tick.step, 0), time_s=float(tick.time_s),
+                        state=self.mode.value, counters=self.counters, live_neighbours=self.table.live(),
+                        loop_ms_p50=float(np.median(ms)), loop_ms_max=float(ms.max()), final=final)
+        try:
+            self._status_out.put(encode(msg))
+            self.counters.sent += 1
+        except Exception:  # noqa: BLE001 - a closing session must not turn shutdown into a crash
+            pass

@@ -1,0 +1,69 @@
+"""An agent process: one Zenoh session shared by one or more agents (asyncio tasks), clean shutdown on signals."""
+
+from __future__ import annotations
+
+import asyncio
+import signal
+from collections.abc import Callable, Sequence
+
+from agent.agent import Agent
+from agent.config import AgentConfig
+from agent.vehicle import Sensing, Vehicle
+from transport.keys import Keys
+from transport.messages import Counters
+from transport.session import SessionConfig, Transport
+
+# (transport, keys, agent id, counters, wakeup) -> (vehicle, sensing)
+BackendFactory = Callable[[Transport, Keys, int, Counters, asyncio.Event], tuple[Vehicle, Sensing]]
+
+
+def sim_backend(count: int) -> BackendFactory:
+    """Vehicles and sensing served by the MuJoCo world process."""
+    from sim.sim_vehicle import GeometricSensing, SimVehicle
+
+    def make(transport: Transport, keys: Keys, i: int, counters: Counters, wakeup: asyncio.Event):
+        return (SimVehicle(transport, keys, i, counters, wakeup, count),
+                GeometricSensing(transport, keys, i, counters, wakeup, count))
+
+    return make
+
+
+async def run_agents(configs: Sequence[AgentConfig], session: SessionConfig,
+                     backend: BackendFactory | None = None, stop: asyncio.Event | None = None) -> list[Agent]:
+    """Run agents sharing one session until each stops (ops/stop, SIGTERM/SIGINT, or `stop`)."""
+    if not configs:
+        raise ValueError("run_agents needs at least one agent config")
+    backend = backend or sim_backend(configs[0].count)
+    loop = asyncio.get_running_loop()
+    transport = Transport(session, loop)
+    agents: list[Agent] = []
+    try:
+        for cfg in configs:
+            counters, wakeup = Counters(), asyncio.Event()
+            vehicle, sensing = backend(transport, Keys(cfg.swarm), cfg.agent_id, counters, wakeup)
+            agents.append(Agent(cfg, transport, vehicle, sensing, wakeup=wakeup, counters=counters))
+
+        def stop_all(*_: object) -> None:
+            for a in agents:
+                a.stop()
+
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            try:
+                loop.add_signal_handler(sig, stop_all)
+            except (NotImplementedError, RuntimeError):  # not the main thread
+                pass
+        watcher = None
+        if stop is not None:
+            async def watch() -> None:
+                await stop.wait()
+                stop_all()
+            watcher = asyncio.create_task(watch())
+        await asyncio.gather(*(a.run() for a in agents))
+        if watcher is not None:
+            watcher.cancel()
+        await asyncio.sleep(0.05)  # let the final status messages leave
+    finally:
+        for a in agents:
+            a.vehicle.close()
+        transport.close()
+    return agents

@@ -1,0 +1,59 @@
+"""The Vehicle and Sensing protocols every backend implements (sim/ now, the MAVLink adapter later)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class VehicleReading:
+    """Own state as an autopilot reports it, ENU world frame; `step` is the sim step (-1 on hardware)."""
+
+    step: int
+    time_s: float
+    position_m: np.ndarray
+    velocity_world_mps: np.ndarray
+    rotation_world_body: np.ndarray
+    armed: bool
+    landed: bool
+    holding: bool
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """One neighbour seen from this robot: unit bearing in the body frame, range in metres or NaN."""
+
+    neighbour: int
+    bearing_body: np.ndarray
+    range_m: float
+
+
+@dataclass(frozen=True)
+class SenseReading:
+    step: int
+    time_s: float
+    measurements: tuple[Measurement, ...]
+
+
+class Vehicle(Protocol):
+    """What an agent may ask of its vehicle. Every call is non-blocking; `poll` takes in what arrived."""
+
+    def poll(self) -> None: ...
+    def latest_state(self) -> VehicleReading | None: ...
+    def link_ok(self, now_monotonic_s: float) -> bool: ...
+    def send_velocity(self, velocity_world_mps: np.ndarray, yaw_rate_rps: float, *, step: int, time_s: float) -> None: ...
+    def hold(self, *, step: int, time_s: float) -> None: ...
+    def arm(self) -> None: ...
+    def takeoff(self, altitude_m: float) -> None: ...
+    def land(self) -> None: ...
+    def close(self) -> None: ...
+
+
+class Sensing(Protocol):
+    """Relative measurements of neighbours (synthetic from the world, or from perception)."""
+
+    def poll(self) -> None: ...
+    def latest(self) -> SenseReading | None: ...

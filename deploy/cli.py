@@ -1,0 +1,207 @@
+"""The `zenflock` command: each verb a thin function over library calls; errors for people are one line, exit 2."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from deploy.scenario import ScenarioError, load_scenario
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  help="zenflock: robot teams as asyncio processes over Zenoh, a MuJoCo world, MAVLink autopilots.")
+
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+
+
+class UsageError(ValueError):
+    """Bad command-line input: one line, exit code 2."""
+
+
+def _overrides(agents: Optional[int], seed: Optional[int], sets: list[str] | None) -> dict:
+    out: dict = {}
+    for item in sets or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise UsageError(f"--set expects KEY=JSON: got {item!r}")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    if agents is not None:
+        out["agents.count"] = agents
+    if seed is not None:
+        out["seed"] = seed
+    return out
+
+
+def _session(router: Optional[str]):
+    from transport.session import DEFAULT_ROUTER_ENDPOINT, SessionConfig
+    try:
+        return SessionConfig(connect=(router or DEFAULT_ROUTER_ENDPOINT,))
+    except ValueError as exc:
+        raise UsageError(f"--router: {exc}") from None
+
+
+def _plan(scenario_path: Path, overrides: dict, router: Optional[str]):
+    from deploy.plan import make_plan
+    scenario = load_scenario(scenario_path, overrides)
+    return make_plan(scenario, _session(router))
+
+
+def _run(scenario_path: Path, out: Optional[Path], overrides: dict, router: Optional[str], quiet: bool) -> dict:
+    from deploy.supervisor import RunOptions, run_scenario
+    plan = _plan(scenario_path, overrides, router)
+    out = out or Path("runs") / plan.scenario.name
+    summary = run_scenario(plan, RunOptions(scenario_path=scenario_path, out_dir=out, router=router,
+                                            overrides=overrides, progress=not quiet))
+    _print_summary(summary, out)
+    return summary
+
+
+def _print_summary(summary: dict, out: Path) -> None:
+    from rich.console import Console
+    from rich.table import Table
+    table = Table(title=f"{summary['scenario']} -> {out}")
+    table.add_column("metric")
+    table.add_column("value")
+    for key in ("agents", "alive_at_end", "converged", "time_to_converge_s", "final_bearing_error_deg",
+                "final_distance_error_m", "min_pairwise_distance_m", "realtime_factor", "loop_deadline_miss_ratio",
+                "messages"):
+        table.add_row(key, json.dumps(summary[key]))
+    Console().print(table)
+
+
+@app.command()
+def run(scenario: Path = typer.Argument(..., help="scenario TOML"),
+        out: Optional[Path] = typer.Option(None, "--out", help="run folder (default runs/<name>)"),
+        agents: Optional[int] = typer.Option(None, "--agents", help="override agents.count"),
+        seed: Optional[int] = typer.Option(None, "--seed", help="override seed"),
+        router: Optional[str] = typer.Option(None, "--router", help="attach to this router instead of starting one"),
+        set_: Optional[list[str]] = typer.Option(None, "--set", help="override KEY=JSON, e.g. network.loss=0.3"),
+        quiet: bool = typer.Option(False, "--quiet", help="no progress bar")) -> None:
+    """Run a scenario: router, world and agents; writes summary.json, log.mcap and plots/."""
+    _run(scenario, out, _overrides(agents, seed, set_), router, quiet)
+
+
+@app.command()
+def demo(out: Optional[Path] = typer.Option(None, "--out"), quiet: bool = typer.Option(False, "--quiet")) -> None:
+    """7 quadrotors in 3-D from a random start into a bearing formation with one range edge (realtime)."""
+    summary = _run(SCENARIO_DIR / "demo.toml", out, {}, None, quiet)
+    if not summary["converged"]:
+        raise typer.Exit(1)
+
+
+@app.command()
+def agent(scenario: Path = typer.Option(..., "--scenario", help="scenario TOML"),
+          id_: Optional[int] = typer.Option(None, "--id", help="agent id"),
+          ids: Optional[str] = typer.Option(None, "--ids", help="several agents in this process: 0,1,2"),
+          router: Optional[str] = typer.Option(None, "--router", help="router endpoint (default tcp/127.0.0.1:7447)"),
+          set_: Optional[list[str]] = typer.Option(None, "--set", help="override KEY=JSON")) -> None:
+    """Run one agent (or several sharing a session) of a scenario."""
+    from agent.process import run_agents
+    plan = _plan(scenario, _overrides(None, None, set_), router)
+    if (id_ is None) == (ids is None):
+        raise UsageError("give exactly one of --id N or --ids 0,1,2")
+    try:
+        wanted = [id_] if id_ is not None else [int(x) for x in ids.split(",") if x.strip()]
+    except ValueError:
+        raise UsageError(f"--ids expects comma-separated integers: got {ids!r}") from None
+    for i in wanted:
+        if not 0 <= i < len(plan.agents):
+            raise UsageError(f"agent id {i} outside 0..{len(plan.agents) - 1} of {scenario}")
+    asyncio.run(run_agents([plan.agents[i] for i in wanted], plan.agents[0].session))
+
+
+@app.command()
+def world(scenario: Path = typer.Option(..., "--scenario"),
+          router: Optional[str] = typer.Option(None, "--router"),
+          set_: Optional[list[str]] = typer.Option(None, "--set", help="override KEY=JSON")) -> None:
+    """Run the MuJoCo world process of a scenario."""
+    from sim.world_process import run_world
+    plan = _plan(scenario, _overrides(None, None, set_), router)
+    asyncio.run(run_world(plan.world))
+
+
+@app.command()
+def router(listen: list[str] = typer.Option(..., "--listen", help="endpoint to listen on, e.g. tcp/127.0.0.1:7447"),
+           connect: Optional[list[str]] = typer.Option(None, "--connect", help="another host's router")) -> None:
+    """Run a Zenoh router (one per host; routers connect to each other)."""
+    from transport.router import serve_router
+    try:
+        serve_router(list(listen), list(connect or []))
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+@app.command()
+def check(scenario: Path = typer.Argument(...)) -> None:
+    """Validate a scenario and report bearing and distance rigidity of its formation and graph."""
+    from deploy.check import check_scenario
+    ok = check_scenario(load_scenario(scenario))
+    if not ok:
+        raise typer.Exit(1)
+
+
+@app.command()
+def bench(name: str = typer.Argument(..., help="scale | transport | qp | formation"),
+          agents: int = typer.Option(100, "--agents"),
+          per_process: int = typer.Option(1, "--per-process"),
+          duration: float = typer.Option(20.0, "--duration", help="seconds of realtime running"),
+          json_path: Optional[Path] = typer.Option(None, "--json", help="also write the figures here")) -> None:
+    """Benchmarks that print figures (and write them with --json)."""
+    from deploy.benches import run_bench
+    figures = run_bench(name, agents=agents, per_process=per_process, duration_s=duration)
+    from rich.console import Console
+    from rich.table import Table
+    table = Table(title=f"bench {name}")
+    table.add_column("figure")
+    table.add_column("value")
+    for key, value in figures.items():
+        table.add_row(key, f"{value:.4g}" if isinstance(value, float) else str(value))
+    Console().print(table)
+    if json_path is not None:
+        json_path.write_text(json.dumps(figures, indent=2) + "\n")
+
+
+@app.command()
+def reproduce(name: Optional[str] = typer.Argument(None),
+              out: Optional[Path] = typer.Option(None, "--out"),
+              seeds: Optional[int] = typer.Option(None, "--seeds"),
+              list_: bool = typer.Option(False, "--list", help="list the reproductions")) -> None:
+    """Reproduce a paper result in the batch simulator: result.json, plots, and a table beside the paper's."""
+    from rich.console import Console
+    from deploy.reproduce import format_table, list_reproductions, run_reproduction
+    names = dict(list_reproductions())
+    if list_ or name is None:
+        for n, text in names.items():
+            print(f"{n:20s} {text}")
+        return
+    if name not in names:
+        raise UsageError(f"unknown reproduction {name!r}; try: {', '.join(names)}")
+    result = run_reproduction(name, out or Path("runs") / "reproduce" / name, seeds)
+    Console().print(format_table(result))
+
+
+def main() -> None:
+    try:
+        app()
+    except (ScenarioError, UsageError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        sys.exit(130)
+    except Exception as exc:  # noqa: BLE001 - people get one line; the run folder's logs have the rest
+        from deploy.processes import RunError
+        if isinstance(exc, RunError):
+            print(f"error: {exc}", file=sys.stderr)
+            sys.exit(1)
+        raise
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,119 @@
+"""A scenario turned into what each process runs: the world's config and every agent's config."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from agent.config import AgentConfig
+from control.formation_shapes import formation_points
+from control.graphs import edges_from_spec, neighbour_lists
+from deploy.scenario import Scenario, ScenarioError
+from sim.world_config import WorldConfig
+from transport.faults import Impairment
+from transport.session import SessionConfig
+
+MIN_START_SEPARATION_M = 0.6
+
+
+@dataclass(frozen=True)
+class RunPlan:
+    scenario: Scenario
+    swarm: str
+    desired_m: np.ndarray                  # (N,3)
+    initial_m: np.ndarray                  # (N,3)
+    edges: list[tuple[int, int]]
+    range_pairs: frozenset[tuple[int, int]]
+    world: WorldConfig
+    agents: tuple[AgentConfig, ...]
+
+
+def random_start(count: int, dimension: int, spread_m: float, rng: np.random.Generator) -> np.ndarray:
+    """Uniform in a cube (square in 2-D) of side spread_m, at least MIN_START_SEPARATION_M apart when it fits."""
+    positions = np.zeros((count, 3))
+    separation = min(MIN_START_SEPARATION_M, 0.5 * spread_m / max(1.0, count ** (1.0 / dimension)))
+    for i in range(count):
+        for _ in range(1000):
+            p = np.zeros(3)
+            p[:dimension] = rng.uniform(-spread_m / 2, spread_m / 2, dimension)
+            if i == 0 or np.min(np.linalg.norm(positions[:i] - p, axis=1)) >= separation:
+                break
+        positions[i] = p
+    return positions
+
+
+def _impairment(section) -> Impairment:
+    return Impairment(loss=section.loss, burst_loss=section.burst_loss, burst_length=section.burst_length,
+                      latency_s=section.latency_ms / 1e3, jitter_s=section.jitter_ms / 1e3,
+                      duplicate=section.duplicate)
+
+
+def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None = None) -> RunPlan:
+    """Everything derived from a scenario; raises ScenarioError naming the key on inconsistencies."""
+    s = scenario
+    n, d = s.agents.count, s.dimension
+    rng = np.random.default_rng([s.seed, 0x1A17])
+    try:
+        desired = formation_points(s.formation.shape, n, d, s.formation.scale_m,
+                                   s.formation.points if s.formation.shape == "points" else None)
+    except ValueError as exc:
+        raise ScenarioError(f"formation: {exc}") from None
+    try:
+        edges = edges_from_spec(s.graph.edges, desired)
+    except ValueError as exc:
+        raise ScenarioError(f"graph.edges: {exc}") from None
+    edge_set = set(edges)
+    if s.sensing.range_edges == "all":
+        range_pairs = frozenset(edges)
+    else:
+        pairs = []
+        for e in s.sensing.range_edges:
+            pair = (min(e), max(e))
+            if pair not in edge_set:
+                raise ScenarioError(f"sensing.range_edges: {list(e)} is not an edge of the graph")
+            pairs.append(pair)
+        range_pairs = frozenset(pairs)
+    if s.control.law == "bearing_distance" and not range_pairs:
+        raise ScenarioError("control.law: bearing_distance needs sensing.range_edges")
+    if isinstance(s.agents.initial, list):
+        initial = np.zeros((n, 3))
+        for i, p in enumerate(s.agents.initial):
+            initial[i, :len(p)] = p
+    else:
+        initial = random_start(n, d, s.agents.initial_spread_m, rng)
+    if s.agents.vehicle == "quadrotor":
+        initial[:, 2] += s.agents.altitude_m
+        if np.any(initial[:, 2] < 0.3):
+            raise ScenarioError("agents.altitude_m: quadrotors would start below 0.3 m; raise it")
+    if d == 2 and s.agents.vehicle == "point" and isinstance(s.agents.initial, list):
+        initial[:, 2] = 0.0
+    neighbours = neighbour_lists(edges, n)
+    swarm = swarm or "".join(c if c.isalnum() or c in "-_" else "-" for c in s.name)
+    lockstep = s.mode == "lockstep"
+    default_imp = _impairment(s.network)
+    links = {(link.src, link.dst): _impairment(link) for link in s.network.links}
+    world = WorldConfig(
+        swarm=swarm, vehicle=s.agents.vehicle, initial_positions_m=tuple(map(tuple, initial.tolist())),
+        neighbours=tuple(tuple(nb) for nb in neighbours), range_pairs=range_pairs,
+        control_period_s=1.0 / s.control.rate_hz, physics_hz=s.world.physics_hz, duration_s=s.duration_s,
+        lockstep=lockstep, bearing_noise_rad=math.radians(s.sensing.bearing_noise_deg),
+        range_noise_rel=s.sensing.range_noise_rel, seed=s.seed,
+        lockstep_deadline_s=s.world.lockstep_deadline_s, session=session)
+    desired_t = tuple(map(tuple, desired.tolist()))
+    agents = []
+    for i in range(n):
+        leader_v = None
+        if s.leader is not None and s.leader.agent == i:
+            v = list(s.leader.velocity_mps) + [0.0] * (3 - len(s.leader.velocity_mps))
+            leader_v = tuple(float(x) for x in v)
+        agents.append(AgentConfig(
+            agent_id=i, swarm=swarm, count=n, neighbours=tuple(neighbours[i]), desired_positions_m=desired_t,
+            range_neighbours=tuple(j for j in neighbours[i] if (min(i, j), max(i, j)) in range_pairs),
+            law=s.control.law, gain=s.control.gain, distance_gain=s.control.distance_gain,
+            rate_hz=s.control.rate_hz, max_speed_mps=s.control.max_speed_mps, dimension=d, lockstep=lockstep,
+            staleness_s=s.control.staleness_s, leader_velocity_mps=leader_v, impairment=default_imp,
+            link_impairments=links, seed=s.seed, lockstep_wait_s=max(2.0, 2 * s.world.lockstep_deadline_s),
+            session=session))
+    return RunPlan(s, swarm, desired, initial, edges, range_pairs, world, tuple(agents))

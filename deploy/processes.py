@@ -1,0 +1,99 @@
+"""Child processes of a run: spawned (never forked) with their logs in the run folder, always reaped."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+
+class RunError(RuntimeError):
+    """A run that could not be carried out (a process died at start, readiness timed out); one line."""
+
+
+def free_tcp_port() -> int:
+    """A currently free TCP port on 127.0.0.1."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def child_env() -> dict[str, str]:
+    env = dict(os.environ)
+    env.setdefault("MUJOCO_GL", "egl")
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    # one BLAS thread per process: a hundred agents on two cores must not each spin a thread pool
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        env[var] = "1"
+    return env
+
+
+@dataclass
+class Child:
+    name: str
+    popen: subprocess.Popen
+    log_path: Path
+
+    @property
+    def alive(self) -> bool:
+        return self.popen.poll() is None
+
+
+@dataclass
+class ProcessGroup:
+    """Every process a run started; `close()` terminates what is left, SIGKILL after a grace period."""
+
+    log_dir: Path
+    children: dict[str, Child] = field(default_factory=dict)
+
+    def spawn(self, name: str, args: list[str]) -> Child:
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        log_path = self.log_dir / f"{name}.log"
+        log = open(log_path, "ab")
+        popen = subprocess.Popen([sys.executable, "-m", "deploy.cli", *args], stdout=log, stderr=subprocess.STDOUT,
+                                 stdin=subprocess.DEVNULL, env=child_env())
+        log.close()
+        child = self.children[name] = Child(name, popen, log_path)
+        return child
+
+    def kill(self, name: str) -> None:
+        child = self.children.get(name)
+        if child is not None and child.alive:
+            child.popen.send_signal(signal.SIGKILL)
+            child.popen.wait(timeout=5)
+
+    def wait_all(self, names: list[str], timeout_s: float) -> list[str]:
+        """Wait for the named children to exit; returns those still running at the deadline."""
+        deadline = time.monotonic() + timeout_s
+        for name in names:
+            child = self.children.get(name)
+            if child is None:
+                continue
+            try:
+                child.popen.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+        return [n for n in names if n in self.children and self.children[n].alive]
+
+    def terminate(self, names: list[str], grace_s: float = 3.0) -> None:
+        for name in names:
+            child = self.children.get(name)
+            if child is not None and child.alive:
+                child.popen.send_signal(signal.SIGTERM)
+        for name in self.wait_all(names, grace_s):
+            self.children[name].popen.kill()
+            self.children[name].popen.wait(timeout=5)
+
+    def close(self) -> None:
+        self.terminate(list(self.children))
+
+    def tail(self, name: str, lines: int = 5) -> str:
+        child = self.children.get(name)
+        if child is None or not child.log_path.exists():
+            return ""
+        return "\n".join(child.log_path.read_text(errors="replace").splitlines()[-lines:])

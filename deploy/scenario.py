@@ -1,0 +1,188 @@
+"""Scenario files: the TOML schema (pydantic), loading with one-line errors that name the key path."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be used; the message is one line naming the key path."""
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class AgentsSection(_Section):
+    count: int = Field(7, ge=1, le=10_000)
+    vehicle: Literal["point", "quadrotor"] = "point"
+    initial: Union[Literal["random"], list[list[float]]] = "random"
+    initial_spread_m: float = Field(4.0, gt=0)
+    altitude_m: float = Field(2.0, description="quadrotor spawn height of the formation centre (ENU z)")
+    per_process: int = Field(1, ge=1, le=1000, description="agents sharing one process and session")
+
+    @field_validator("initial")
+    @classmethod
+    def _points(cls, v):
+        if isinstance(v, list):
+            for k, p in enumerate(v):
+                if len(p) not in (2, 3):
+                    raise ValueError(f"point {k} has {len(p)} coordinates, expected 2 or 3")
+        return v
+
+
+class GraphSection(_Section):
+    edges: Union[str, list[list[int]]] = "knn:3"
+
+    @field_validator("edges")
+    @classmethod
+    def _edges(cls, v):
+        if isinstance(v, str):
+            if v not in ("complete", "ring") and not (v.startswith("knn:") and v[4:].isdigit() and int(v[4:]) > 0):
+                raise ValueError(f"expected complete, ring, knn:K or [[i, j], ...]: got {v!r}")
+        else:
+            for e in v:
+                if len(e) != 2:
+                    raise ValueError(f"edge {e} must be a pair [i, j]")
+        return v
+
+
+class FormationSection(_Section):
+    shape: Literal["polygon", "line", "points"] = "polygon"
+    scale_m: float = Field(2.0, gt=0)
+    points: list[list[float]] = []
+
+
+class SensingSection(_Section):
+    mode: Literal["geometric"] = "geometric"
+    bearing_noise_deg: float = Field(0.0, ge=0, le=90)
+    range_noise_rel: float = Field(0.0, ge=0, le=1)
+    range_edges: Union[Literal["all"], list[list[int]]] = []
+
+
+class ControlSection(_Section):
+    law: Literal["bearing", "bearing_distance"] = "bearing"
+    gain: float = Field(1.0, gt=0)
+    distance_gain: float = Field(1.0, gt=0)
+    rate_hz: float = Field(20.0, gt=0, le=1000)
+    max_speed_mps: float = Field(1.0, gt=0)
+    converge_bearing_deg: float = Field(1.0, gt=0)
+    staleness_s: float = Field(1.0, gt=0)
+
+
+class LinkSection(_Section):
+    src: int = Field(ge=0)
+    dst: int = Field(ge=0)
+    loss: float = Field(0.0, ge=0, le=1)
+    burst_loss: float = Field(0.0, ge=0, lt=1)
+    burst_length: float = Field(1.0, ge=1)
+    latency_ms: float = Field(0.0, ge=0)
+    jitter_ms: float = Field(0.0, ge=0)
+    duplicate: float = Field(0.0, ge=0, le=1)
+
+
+class NetworkSection(_Section):
+    loss: float = Field(0.0, ge=0, le=1)
+    burst_loss: float = Field(0.0, ge=0, lt=1)
+    burst_length: float = Field(1.0, ge=1)
+    latency_ms: float = Field(0.0, ge=0)
+    jitter_ms: float = Field(0.0, ge=0)
+    duplicate: float = Field(0.0, ge=0, le=1)
+    links: list[LinkSection] = []
+
+
+class LeaderSection(_Section):
+    agent: int = Field(0, ge=0)
+    velocity_mps: list[float] = [0.0, 0.0, 0.0]
+
+    @field_validator("velocity_mps")
+    @classmethod
+    def _v(cls, v):
+        if len(v) not in (2, 3):
+            raise ValueError(f"expected [vx, vy] or [vx, vy, vz]: got {len(v)} values")
+        return v
+
+
+class FaultEntry(_Section):
+    at_s: float = Field(ge=0)
+    kind: Literal["kill"]
+    agent: int = Field(ge=0)
+
+
+class WorldSection(_Section):
+    physics_hz: float = Field(500.0, ge=200, le=10_000)
+    lockstep_deadline_s: float = Field(1.0, gt=0)
+    record: bool = True
+
+
+class Scenario(_Section):
+    name: str = "scenario"
+    seed: int = 0
+    duration_s: float = Field(30.0, gt=0)
+    dimension: Literal[2, 3] = 2
+    mode: Literal["lockstep", "realtime"] = "lockstep"
+    agents: AgentsSection = AgentsSection()
+    graph: GraphSection = GraphSection()
+    formation: FormationSection = FormationSection()
+    sensing: SensingSection = SensingSection()
+    control: ControlSection = ControlSection()
+    network: NetworkSection = NetworkSection()
+    leader: LeaderSection | None = None
+    faults: list[FaultEntry] = []
+    world: WorldSection = WorldSection()
+
+    @model_validator(mode="after")
+    def _cross_checks(self):
+        n = self.agents.count
+        if isinstance(self.agents.initial, list) and len(self.agents.initial) != n:
+            raise ValueError(f"agents.initial has {len(self.agents.initial)} points for agents.count = {n}")
+        if self.formation.shape == "points" and len(self.formation.points) != n:
+            raise ValueError(f"formation.points has {len(self.formation.points)} points for agents.count = {n}")
+        if self.leader is not None and self.leader.agent >= n:
+            raise ValueError(f"leader.agent = {self.leader.agent} but agents.count = {n}")
+        for k, f in enumerate(self.faults):
+            if f.agent >= n:
+                raise ValueError(f"faults[{k}].agent = {f.agent} but agents.count = {n}")
+        for k, link in enumerate(self.network.links):
+            if link.src >= n or link.dst >= n:
+                raise ValueError(f"network.links[{k}]: agent id out of range for agents.count = {n}")
+        return self
+
+
+def _format(exc: ValidationError) -> str:
+    err = exc.errors()[0]
+    path = ".".join(str(p) for p in err["loc"]) or "(top level)"
+    msg = err["msg"].removeprefix("Value error, ")
+    if err["type"] == "extra_forbidden":
+        msg = "unknown key"
+    extra = f" (and {len(exc.errors()) - 1} more)" if len(exc.errors()) > 1 else ""
+    return f"{path}: {msg}{extra}"
+
+
+def parse_scenario(data: dict, source: str = "scenario") -> Scenario:
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        raise ScenarioError(f"{source}: {_format(exc)}") from None
+
+
+def load_scenario(path: str | Path, overrides: dict | None = None) -> Scenario:
+    """Read and validate a scenario TOML; `overrides` maps dotted keys to values (e.g. {'agents.count': 9})."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    for dotted, value in (overrides or {}).items():
+        node = data
+        *parents, leaf = dotted.split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return parse_scenario(data, str(path))

@@ -1,0 +1,142 @@
+"""What a run leaves behind: the truth timeline, the metrics of summary.json, and the files it writes."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from control.formation_metrics import bearing_errors_deg, distance_errors_m, min_pairwise_distance_m
+from transport.messages import StatusMsg, TruthMsg, WorldStatusMsg
+
+CONVERGE_HOLD_S = 2.0  # converged = max bearing error below the threshold for this long, to the end
+
+
+@dataclass
+class RunRecord:
+    """Filled by the supervisor while the run goes; turned into summary.json at the end."""
+
+    plan: object
+    times_s: list[float] = field(default_factory=list)
+    positions_m: list[np.ndarray] = field(default_factory=list)
+    last_time_s: float = 0.0
+    last_max_error_deg: float = math.nan
+    deaths: list[tuple[int, float]] = field(default_factory=list)
+    faults_applied: list[dict] = field(default_factory=list)
+    statuses: dict[int, StatusMsg] = field(default_factory=dict)
+    world_status: WorldStatusMsg | None = None
+    killed: set[int] = field(default_factory=set)
+    alive_at_end: list[int] = field(default_factory=list)
+    wall_s: float = 0.0
+    startup_s: float = 0.0
+    supervisor_decode_errors: int = 0
+
+    def add_truth(self, truth: TruthMsg) -> None:
+        if self.times_s and truth.time_s <= self.times_s[-1]:
+            return  # the world repeats its initial state until the clock starts
+        positions = np.asarray(truth.positions_m, dtype=float)
+        self.times_s.append(truth.time_s)
+        self.positions_m.append(positions)
+        self.last_time_s = truth.time_s
+        edges = _live_edges(self.plan.edges, set(range(len(positions))) - self.killed)
+        if edges:
+            self.last_max_error_deg = float(bearing_errors_deg(positions, self.plan.desired_m, edges).max())
+
+
+def _live_edges(edges, alive: set[int]) -> list[tuple[int, int]]:
+    return [(i, j) for i, j in edges if i in alive and j in alive]
+
+
+def time_to_converge(times_s: np.ndarray, max_error_deg: np.ndarray, threshold_deg: float) -> float | None:
+    """Earliest time after which the max error stays below threshold to the end, if that lasts >= 2 s."""
+    if len(times_s) == 0:
+        return None
+    below = max_error_deg < threshold_deg
+    if not below[-1]:
+        return None
+    k = len(below) - 1
+    while k > 0 and below[k - 1]:
+        k -= 1
+    if times_s[-1] - times_s[k] < CONVERGE_HOLD_S - 1e-9:
+        return None
+    return float(times_s[k])
+
+
+def compute_summary(record: RunRecord) -> tuple[dict, dict]:
+    """(summary.json dict, arrays for plots)."""
+    plan = record.plan
+    s = plan.scenario
+    alive = set(record.alive_at_end)
+    edges = _live_edges(plan.edges, alive)
+    times = np.asarray(record.times_s)
+    traj = np.asarray(record.positions_m) if record.positions_m else np.zeros((0, s.agents.count, 3))
+    per_edge = (np.array([bearing_errors_deg(p, plan.desired_m, edges) for p in traj])
+                if len(traj) and edges else np.zeros((len(traj), 0)))
+    max_err = per_edge.max(axis=1) if per_edge.size else np.full(len(traj), np.nan)
+    allow_scale = s.control.law == "bearing"
+    dist_edge = (np.array([distance_errors_m(p, plan.desired_m, edges, allow_scale) for p in traj])
+                 if len(traj) and edges else np.zeros((len(traj), 0)))
+    ttc = time_to_converge(times, max_err, s.control.converge_bearing_deg) if per_edge.size else None
+    alive_idx = sorted(alive)
+    min_dist = (min(min_pairwise_distance_m(p[alive_idx]) for p in traj) if len(traj) and len(alive_idx) > 1
+                else math.inf)
+    counters = [st.counters for st in record.statuses.values()]
+    ticks = sum(c.ticks for c in counters)
+    ws = record.world_status
+    sim_s = float(times[-1]) if len(times) else 0.0
+    wall = ws.wall_s if ws is not None and ws.wall_s > 0 else record.wall_s
+
+    def stats(values: np.ndarray) -> dict:
+        if values.size == 0:
+            return {"max": None, "mean": None}
+        return {"max": float(values.max()), "mean": float(values.mean())}
+
+    summary = {
+        "scenario": s.name,
+        "seed": s.seed,
+        "agents": s.agents.count,
+        "alive_at_end": len(alive),
+        "duration_sim_s": sim_s,
+        "wall_s": round(record.wall_s, 3),
+        "realtime_factor": round(sim_s / wall, 4) if wall > 0 else None,
+        "converged": ttc is not None,
+        "time_to_converge_s": ttc,
+        "final_bearing_error_deg": stats(per_edge[-1] if len(per_edge) else np.zeros(0)),
+        "final_distance_error_m": stats(dist_edge[-1] if len(dist_edge) else np.zeros(0)),
+        "min_pairwise_distance_m": None if not math.isfinite(min_dist) else float(min_dist),
+        "messages": {
+            "sent": sum(c.sent for c in counters) + (ws.published if ws else 0),
+            "received": sum(c.received for c in counters) + (ws.commands if ws else 0),
+            "dropped_injected": sum(c.dropped_injected for c in counters),
+            "dropped_overflow": sum(c.dropped_overflow for c in counters),
+            "decode_errors": sum(c.decode_errors for c in counters) + (ws.decode_errors if ws else 0),
+            "rejected": sum(c.rejected for c in counters) + (ws.rejected if ws else 0),
+            "late_commands": ws.late_commands if ws else 0,
+        },
+        "loop_deadline_miss_ratio": (sum(c.deadline_misses for c in counters) / ticks) if ticks else 0.0,
+        "mode": s.mode,
+        "vehicle": s.agents.vehicle,
+        "dimension": s.dimension,
+        "law": s.control.law,
+        "edges": [list(e) for e in plan.edges],
+        "faults_applied": record.faults_applied,
+        "deaths_seen": [{"agent": i, "at_s": t} for i, t in record.deaths],
+        "watchdog_holds": ws.watchdog_holds if ws else 0,
+        "startup_s": round(record.startup_s, 3),
+    }
+    arrays = {"times_s": times, "trajectory_m": traj, "bearing_error_deg": per_edge, "distance_error_m": dist_edge,
+              "edges": edges}
+    return summary, arrays
+
+
+def write_outputs(record: RunRecord, out_dir: Path) -> dict:
+    """summary.json and plots/ into out_dir; returns the summary."""
+    summary, arrays = compute_summary(record)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    from deploy.plots import write_run_plots
+    write_run_plots(out_dir / "plots", record.plan, arrays)
+    return summary

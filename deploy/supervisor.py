@@ -1,0 +1,272 @@
+"""`zenflock run`: start router, world and agents, wait for readiness, start the clock, apply faults, stop, summarise."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from deploy.plan import RunPlan
+from deploy.processes import ProcessGroup, RunError, free_tcp_port
+from deploy.recorder import Recorder
+from deploy.summary import RunRecord, write_outputs
+from transport.keys import Keys
+from transport.messages import (DecodeError, OpsMsg, RejectedMessage, StatusMsg, TruthMsg, WorldStatusMsg,
+                                decode, encode)
+from transport.session import SessionConfig, Transport
+
+
+@dataclass
+class RunOptions:
+    scenario_path: Path
+    out_dir: Path
+    router: str | None = None            # attach to this router instead of starting one
+    overrides: dict = field(default_factory=dict)
+    progress: bool = True
+    ready_timeout_s: float | None = None
+    extra_agent_routers: dict[int, str] = field(default_factory=dict)  # agent id -> router endpoint (multi-host tests)
+    world_router: str | None = None
+
+
+def _child_args(opts: RunOptions, router: str) -> list[str]:
+    args = ["--scenario", str(opts.scenario_path), "--router", router]
+    for key, value in opts.overrides.items():
+        args += ["--set", f"{key}={json.dumps(value)}"]
+    return args
+
+
+def _agent_groups(plan: RunPlan) -> list[list[int]]:
+    per = plan.scenario.agents.per_process
+    ids = list(range(plan.scenario.agents.count))
+    return [ids[k:k + per] for k in range(0, len(ids), per)]
+
+
+class Supervisor:
+    """Runs one scenario to completion; always reaps every process it started."""
+
+    def __init__(self, plan: RunPlan, opts: RunOptions) -> None:
+        self.plan = plan
+        self.opts = opts
+        self.keys = Keys(plan.swarm)
+        self.procs = ProcessGroup(opts.out_dir / "logs")
+        self.record = RunRecord(plan)
+        self.recorder: Recorder | None = None
+        self.statuses: dict[int, StatusMsg] = {}
+        self.world_status: WorldStatusMsg | None = None
+        self.alive: set[int] = set()
+        self.killed: set[int] = set()
+        self._wakeup = asyncio.Event()
+
+    # ------------------------------------------------------------------ helpers
+    def _pump(self) -> None:
+        now_ns = time.time_ns()
+        for item in self._all_in.drain():
+            if self.recorder is not None:
+                self.recorder.record(item.key, item.payload, now_ns)
+            parts = item.key.split("/")
+            try:
+                if item.key == self.keys.world_truth():
+                    self.record.add_truth(decode(item.payload, TruthMsg))
+                elif item.key == self.keys.world_status():
+                    self.world_status = decode(item.payload, WorldStatusMsg)
+                elif len(parts) == 5 and parts[2] == "agent" and parts[4] == "status":
+                    status = decode(item.payload, StatusMsg, agent_count=self.plan.scenario.agents.count)
+                    self.statuses[status.agent] = status
+            except (DecodeError, RejectedMessage):
+                self.record.supervisor_decode_errors += 1
+        for item in self._alive_in.drain():
+            i = self.keys.index_in(item.key, "agent")
+            if i is not None:
+                if item.kind == "put":
+                    self.alive.add(i)
+                else:
+                    self.alive.discard(i)
+                    self.record.deaths.append((i, self.record.last_time_s))
+
+    async def _wait(self, predicate, timeout_s: float, on_tick=None) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self._wakeup.clear()
+            self._pump()
+            if on_tick is not None:
+                on_tick()
+            if predicate():
+                return True
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return False
+            try:
+                await asyncio.wait_for(self._wakeup.wait(), min(remaining, 0.2))
+            except TimeoutError:
+                pass
+
+    def _check_children(self) -> None:
+        for name, child in self.procs.children.items():
+            if not child.alive and name not in {f"agents-{i}" for i in self.killed}:
+                if name.startswith("agents-") and self._started:
+                    continue  # an agent process may end on its own once stopped
+                raise RunError(f"{name} exited with code {child.popen.returncode} before the run started:\n"
+                               f"{self.procs.tail(name)}")
+
+    # ------------------------------------------------------------------ the run
+    async def run(self) -> dict:
+        opts, plan = self.opts, self.plan
+        opts.out_dir.mkdir(parents=True, exist_ok=True)
+        self._started = False
+        wall0 = time.monotonic()
+        try:
+            router = opts.router
+            if router is None:
+                router = f"tcp/127.0.0.1:{free_tcp_port()}"
+                self.procs.spawn("router", ["router", "--listen", router])
+            session = SessionConfig(connect=(router,))
+            loop = asyncio.get_running_loop()
+            self.transport = Transport(session, loop)
+            t = self.transport
+            self._all_in = t.subscribe(self.keys.everything(), inbox=t.inbox(100_000, self._wakeup))
+            self._alive_in = t.watch_liveliness(f"{self.keys.prefix}/agent/*", inbox=t.inbox(10_000, self._wakeup))
+            self._ops_start = t.publisher(self.keys.ops("start"))
+            self._ops_stop = t.publisher(self.keys.ops("stop"))
+            if plan.scenario.world.record:
+                self.recorder = Recorder(opts.out_dir / "log.mcap")
+            world_router = opts.world_router or router
+            self.procs.spawn("world", ["world", *_child_args(opts, world_router)])
+            for group in _agent_groups(plan):
+                ids = ",".join(map(str, group))
+                agent_router = opts.extra_agent_routers.get(group[0], router)
+                self.procs.spawn(f"agents-{group[0]}", ["agent", "--ids", ids, *_child_args(opts, agent_router)])
+            n = plan.scenario.agents.count
+            ready_timeout = opts.ready_timeout_s or (30.0 + 0.5 * n)
+
+            def all_ready() -> bool:
+                self._check_children()
+                return (len(self.alive) == n and self.world_status is not None
+                        and all(self.statuses.get(i) is not None and self.statuses[i].state != "starting"
+                                for i in range(n)))
+
+            if not await self._wait(all_ready, ready_timeout):
+                missing = [i for i in range(n) if i not in self.alive or i not in self.statuses]
+                raise RunError(f"not every process was ready within {ready_timeout:.0f} s "
+                               f"(agents missing: {missing[:20]}, world seen: {self.world_status is not None})")
+            self.record.startup_s = time.monotonic() - wall0
+            self._started = True
+            return await self._supervise()
+        finally:
+            await self._shutdown()
+
+    async def _supervise(self) -> dict:
+        plan, s = self.plan, self.plan.scenario
+        faults = sorted(s.faults, key=lambda f: f.at_s)
+        progress = _Progress(s.duration_s, enabled=self.opts.progress)
+
+        def started() -> bool:
+            return self.world_status is not None and self.world_status.step > 0
+
+        start = encode(OpsMsg(verb="start"))
+        wall_start = time.monotonic()
+        while not started():
+            self._ops_start.put(start)
+            if not await self._wait(started, 0.3):
+                if time.monotonic() - wall_start > 20:
+                    raise RunError("the world did not start stepping within 20 s of ops/start")
+
+        def on_tick() -> None:
+            while faults and self.record.last_time_s >= faults[0].at_s:
+                fault = faults.pop(0)
+                self._apply_fault(fault)
+            progress.update(self.record.last_time_s, self.record.last_max_error_deg)
+
+        def finished() -> bool:
+            ws = self.world_status
+            return (ws is not None and ws.final) or not self.procs.children["world"].alive
+
+        budget = s.duration_s * (1.5 if s.mode == "realtime" else 30.0) + 60.0
+        with progress:
+            done = await self._wait(finished, budget, on_tick)
+        if not done:
+            raise RunError(f"the world did not finish within {budget:.0f} s")
+        self.record.wall_s = time.monotonic() - wall_start
+        # stop the agents and collect their final counters
+        self._ops_stop.put(encode(OpsMsg(verb="stop")))
+        live = set(range(s.agents.count)) - self.killed
+
+        def finals() -> bool:
+            return all(self.statuses.get(i) is not None and self.statuses[i].final for i in live)
+
+        await self._wait(finals, 5.0)
+        self.record.statuses = dict(self.statuses)
+        self.record.world_status = self.world_status
+        self.record.killed = set(self.killed)
+        self.record.alive_at_end = sorted(live)
+        return write_outputs(self.record, self.opts.out_dir)
+
+    def _apply_fault(self, fault) -> None:
+        if fault.kind == "kill":
+            name = f"agents-{fault.agent}"
+            if name not in self.procs.children:
+                raise RunError(f"faults: agent {fault.agent} does not run in its own process (agents.per_process > 1)")
+            self.procs.kill(name)
+            self.killed.add(fault.agent)
+            self.record.killed.add(fault.agent)
+            self.record.faults_applied.append({"at_s": self.record.last_time_s, "kind": "kill", "agent": fault.agent})
+
+    async def _shutdown(self) -> None:
+        transport = getattr(self, "transport", None)
+        try:
+            if transport is not None:
+                try:
+                    self._ops_stop.put(encode(OpsMsg(verb="stop")))
+                except Exception:  # noqa: BLE001
+                    pass
+            names = [n for n in self.procs.children if n != "router"]
+            await asyncio.to_thread(self.procs.wait_all, names, 5.0)
+            self.procs.terminate(names)
+        finally:
+            if self.recorder is not None:
+                if transport is not None:
+                    self._pump()
+                self.recorder.close()
+            if transport is not None:
+                transport.close()
+            self.procs.close()
+
+
+class _Progress:
+    """A rich progress bar of sim time with the current max bearing error (silent when disabled)."""
+
+    def __init__(self, duration_s: float, enabled: bool) -> None:
+        self.enabled = enabled
+        self.duration_s = duration_s
+        self._last = 0.0
+        if enabled:
+            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+            self._progress = Progress(TextColumn("sim {task.fields[t]:6.1f} s"), BarColumn(),
+                                      TextColumn("max bearing error {task.fields[err]}"), TimeElapsedColumn())
+            self._task = self._progress.add_task("run", total=duration_s, t=0.0, err="-")
+
+    def __enter__(self):
+        if self.enabled:
+            self._progress.start()
+        return self
+
+    def __exit__(self, *exc):
+        if self.enabled:
+            self._progress.stop()
+
+    def update(self, t: float, err: float) -> None:
+        if self.enabled and time.monotonic() - self._last > 0.1:
+            self._last = time.monotonic()
+            text = "-" if not np.isfinite(err) else f"{err:8.3f}°"
+            self._progress.update(self._task, completed=min(t, self.duration_s), t=t, err=text)
+
+
+def run_scenario(plan: RunPlan, opts: RunOptions) -> dict:
+    """Blocking entry point: run the scenario, return the summary dict."""
+    return asyncio.run(Supervisor(plan, opts).run())
+
+
+__all__ = ["RunError", "RunOptions", "Supervisor", "run_scenario"]

@@ -1,0 +1,127 @@
+"""agent's Vehicle and Sensing for a vehicle simulated by the world process, over vehicle/<i>/* keys."""
+
+from __future__ import annotations
+
+import asyncio
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from agent.vehicle import Measurement, SenseReading, VehicleReading
+from transport.keys import Keys
+from transport.messages import (CommandMsg, Counters, DecodeError, RejectedMessage, SenseMsg,
+                                VehicleStateMsg, decode, encode)
+from transport.session import Transport
+
+LINK_TIMEOUT_S = 2.0  # no state for this long (wall time) = link lost
+
+
+def rotation_from_wxyz(q: tuple[float, float, float, float]) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) -> 3x3 rotation matrix body -> world."""
+    w, x, y, z = q
+    norm = (w * w + x * x + y * y + z * z) ** 0.5
+    if not 0.5 < norm < 1.5:
+        raise RejectedMessage(f"quaternion_wxyz: norm {norm:.3g} is not ~1")
+    return Rotation.from_quat([x, y, z, w]).as_matrix()
+
+
+class SimVehicle:
+    """Vehicle i of the MuJoCo world: state from `vehicle/i/state`, setpoints to `vehicle/i/cmd`."""
+
+    def __init__(self, transport: Transport, keys: Keys, index: int, counters: Counters,
+                 wakeup: asyncio.Event | None = None, count: int | None = None) -> None:
+        self.index = index
+        self._counters = counters
+        self._count = count
+        self._inbox = transport.subscribe(keys.vehicle_state(index), maxlen=8,
+                                          inbox=transport.inbox(8, wakeup))
+        self._cmd = transport.publisher(keys.vehicle_cmd(index))
+        self._state: VehicleReading | None = None
+        self._last_rx = -np.inf
+
+    def poll(self) -> None:
+        for item in self._inbox.drain():
+            try:
+                msg = decode(item.payload, VehicleStateMsg, agent_count=self._count)
+                if msg.agent != self.index:
+                    raise RejectedMessage(f"VehicleStateMsg.agent: {msg.agent} on vehicle {self.index}'s key")
+                rot = rotation_from_wxyz(msg.quaternion_wxyz)
+            except DecodeError:
+                self._counters.decode_errors += 1
+                continue
+            except RejectedMessage:
+                self._counters.rejected += 1
+                continue
+            self._counters.received += 1
+            self._last_rx = item.received_monotonic_s
+            self._state = VehicleReading(msg.step, msg.time_s, np.array(msg.position_m),
+                                         np.array(msg.velocity_world_mps), rot, msg.armed, msg.landed,
+                                         msg.holding)
+
+    def latest_state(self) -> VehicleReading | None:
+        return self._state
+
+    def link_ok(self, now_monotonic_s: float) -> bool:
+        return now_monotonic_s - self._last_rx < LINK_TIMEOUT_S
+
+    def _send(self, msg: CommandMsg) -> None:
+        self._cmd.put(encode(msg))
+        self._counters.sent += 1
+
+    def send_velocity(self, velocity_world_mps: np.ndarray, yaw_rate_rps: float, *, step: int, time_s: float) -> None:
+        v = tuple(float(c) for c in velocity_world_mps)
+        self._send(CommandMsg(agent=self.index, step=step, time_s=time_s, mode="velocity",
+                              velocity_world_mps=v, yaw_rate_rps=float(yaw_rate_rps)))
+
+    def hold(self, *, step: int, time_s: float) -> None:
+        self._send(CommandMsg(agent=self.index, step=step, time_s=time_s, mode="hold"))
+
+    def arm(self) -> None:
+        self._send(CommandMsg(agent=self.index, step=0, time_s=0.0, mode="arm"))
+
+    def takeoff(self, altitude_m: float) -> None:
+        self._send(CommandMsg(agent=self.index, step=0, time_s=0.0, mode="takeoff", altitude_m=altitude_m))
+
+    def land(self) -> None:
+        self._send(CommandMsg(agent=self.index, step=0, time_s=0.0, mode="land"))
+
+    def close(self) -> None:
+        pass
+
+
+class GeometricSensing:
+    """Synthetic bearings/ranges for agent i from `vehicle/i/sense` (the world computes them from truth)."""
+
+    def __init__(self, transport: Transport, keys: Keys, index: int, counters: Counters,
+                 wakeup: asyncio.Event | None = None, count: int | None = None) -> None:
+        self.index = index
+        self._counters = counters
+        self._count = count
+        self._inbox = transport.subscribe(keys.vehicle_sense(index), maxlen=8,
+                                          inbox=transport.inbox(8, wakeup))
+        self._latest: SenseReading | None = None
+
+    def poll(self) -> None:
+        for item in self._inbox.drain():
+            try:
+                msg = decode(item.payload, SenseMsg, agent_count=self._count)
+                if msg.agent != self.index:
+                    raise RejectedMessage(f"SenseMsg.agent: {msg.agent} on agent {self.index}'s key")
+                measurements = []
+                for m in msg.measurements:
+                    b = np.array(m.bearing_body)
+                    n = float(np.linalg.norm(b))
+                    if not 0.5 < n < 1.5:
+                        raise RejectedMessage(f"SenseMsg.measurements.bearing_body: norm {n:.3g} is not ~1")
+                    measurements.append(Measurement(m.neighbour, b / n, float(m.range_m)))
+            except DecodeError:
+                self._counters.decode_errors += 1
+                continue
+            except RejectedMessage:
+                self._counters.rejected += 1
+                continue
+            self._counters.received += 1
+            self._latest = SenseReading(msg.step, msg.time_s, tuple(measurements))
+
+    def latest(self) -> SenseReading | None:
+        return self._latest

@@ -1,0 +1,246 @@
+"""The world process: steps MuJoCo in lockstep or realtime, publishes state, sensing, truth and clock, applies setpoints."""
+
+from __future__ import annotations
+
+import asyncio
+import signal
+import time
+
+import numpy as np
+
+from sim.physics import PhysicsWorld, VehicleSpec, WorldSpec
+from sim.sensing import relative_measurements
+from sim.world_config import WorldConfig, marker_colour
+from transport.keys import Keys
+from transport.messages import (ClockTick, CommandMsg, DecodeError, OpsMsg, RejectedMessage,
+                                RelativeMeasurement, SenseMsg, TruthMsg, VehicleStateMsg,
+                                WorldStatusMsg, decode, encode)
+from transport.session import Transport
+
+def build_physics(config: WorldConfig) -> PhysicsWorld:
+    vehicles = tuple(
+        VehicleSpec(index=i, kind=config.vehicle, initial_position_m=tuple(map(float, p)),
+                    marker_rgba=marker_colour(i, config.count), marker_radius_m=config.marker_radius_m)
+        for i, p in enumerate(config.initial_positions_m))
+    return PhysicsWorld(WorldSpec(vehicles=vehicles, physics_hz=config.physics_hz))
+
+
+def _vec(a: np.ndarray) -> tuple[float, float, float]:
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+class World:
+    """The running world: one PhysicsWorld, one Transport. `run()` returns when the duration is reached or on stop."""
+
+    def __init__(self, config: WorldConfig, transport: Transport) -> None:
+        self.config = config
+        self.keys = Keys(config.swarm)
+        self.transport = transport
+        self.physics = build_physics(config)
+        self.rng = np.random.default_rng([config.seed, 0xB0D1])
+        self.edges = [(i, j) for i, nbrs in enumerate(config.neighbours) for j in nbrs]
+        self.step_index = 0
+        self.status = WorldStatusMsg(step=0, time_s=0.0, wall_s=0.0, realtime_factor=0.0)
+        self._wakeup = asyncio.Event()
+        t, k = transport, self.keys
+        self._cmd_in = t.subscribe(f"{k.prefix}/vehicle/*/cmd", inbox=t.inbox(max(256, 8 * config.count), self._wakeup))
+        self._alive_in = t.watch_liveliness(f"{k.prefix}/agent/*", inbox=t.inbox(1024, self._wakeup))
+        self._ops_in = t.subscribe(k.ops("**"), inbox=t.inbox(64, self._wakeup))
+        self._state_out = [t.publisher(k.vehicle_state(i)) for i in range(config.count)]
+        self._sense_out = [t.publisher(k.vehicle_sense(i)) for i in range(config.count)]
+        self._truth_out = t.publisher(k.world_truth())
+        self._clock_out = t.publisher(k.world_clock())
+        self._status_out = t.publisher(k.world_status())
+        self.alive: set[int] = set()
+        self._commanded_step = np.full(config.count, -1)
+        self._last_cmd_s = np.zeros(config.count)
+        self._holding = np.zeros(config.count, dtype=bool)
+        self._started = False
+        self._stop = False
+        self._wall0 = time.monotonic()
+
+    # ------------------------------------------------------------------ inputs
+    def _pump(self) -> None:
+        for item in self._alive_in.drain():
+            i = self.keys.index_in(item.key, "agent")
+            if i is not None and 0 <= i < self.config.count:
+                (self.alive.add if item.kind == "put" else self.alive.discard)(i)
+        for item in self._ops_in.drain():
+            try:
+                ops = decode(item.payload, OpsMsg)
+            except (DecodeError, RejectedMessage):
+                self.status.decode_errors += 1
+                continue
+            if ops.verb == "start":
+                self._started = True
+            elif ops.verb == "stop":
+                self._stop = True
+        for item in self._cmd_in.drain():
+            self._take_command(item.key, item.payload)
+
+    def _take_command(self, key: str, payload: bytes) -> None:
+        i = self.keys.index_in(key, "vehicle")
+        try:
+            cmd = decode(payload, CommandMsg, agent_count=self.config.count)
+            if cmd.agent != i:
+                raise RejectedMessage(f"CommandMsg.agent: {cmd.agent} on vehicle {i}'s key")
+        except DecodeError:
+            self.status.decode_errors += 1
+            return
+        except RejectedMessage:
+            self.status.rejected += 1
+            return
+        self.status.commands += 1
+        if self.config.lockstep and self._started and cmd.mode in ("velocity", "hold") and cmd.step < self.step_index:
+            self.status.late_commands += 1  # a late command is a lost one
+            return
+        self._apply(i, cmd)
+
+    def _apply(self, i: int, cmd: CommandMsg) -> None:
+        p = self.physics
+        if cmd.mode == "velocity":
+            p.set_velocity_command(i, np.array(cmd.velocity_world_mps), cmd.yaw_rate_rps)
+            self._holding[i] = False
+        elif cmd.mode == "hold":
+            if not self._holding[i]:
+                p.hold(i)
+            self._holding[i] = True
+        elif cmd.mode == "takeoff":
+            p.takeoff(i, cmd.altitude_m)
+        elif cmd.mode == "land":
+            p.land(i)
+        elif cmd.mode == "arm":
+            p.arm(i)
+        elif cmd.mode == "disarm":
+            p.disarm(i)
+        else:
+            self.status.rejected += 1
+            return
+        self._commanded_step[i] = max(self._commanded_step[i], cmd.step)
+        self._last_cmd_s[i] = p.time_s
+
+    def _watchdog(self) -> None:
+        """Hold every vehicle whose command stream has been silent for watchdog_s of sim time."""
+        now = self.physics.time_s
+        for i in np.nonzero((now - self._last_cmd_s > self.config.watchdog_s) & ~self._holding)[0]:
+            self.physics.hold(int(i))
+            self._holding[i] = True
+            self.status.watchdog_holds += 1
+
+    # ------------------------------------------------------------------ outputs
+    def _publish(self) -> None:
+        cfg, p, k, t = self.config, self.physics, self.step_index, self.physics.time_s
+        positions = p.positions_m()
+        rotations = p.rotations_world_body()
+        measured = relative_measurements(positions, rotations, self.edges, set(cfg.range_pairs),
+                                         cfg.bearing_noise_rad, cfg.range_noise_rel, self.rng)
+        quats, vels = [], []
+        for i in range(cfg.count):
+            s = p.vehicle_state(i)
+            q = tuple(float(c) for c in s.quaternion_wxyz)
+            quats.append(q)
+            vels.append(_vec(s.velocity_world_mps))
+            self._state_out[i].put(encode(VehicleStateMsg(
+                agent=i, step=k, time_s=t, position_m=_vec(s.position_m), velocity_world_mps=vels[-1],
+                quaternion_wxyz=q, angular_velocity_body_rps=_vec(s.angular_velocity_body_rps),
+                specific_force_body_mps2=_vec(s.specific_force_body_mps2), armed=bool(s.armed),
+                landed=bool(s.landed), holding=bool(self._holding[i]))))
+            rows = [RelativeMeasurement(neighbour=j, bearing_body=_vec(b), range_m=float(r))
+                    for j, b, r in measured.get(i, [])]
+            self._sense_out[i].put(encode(SenseMsg(agent=i, step=k, time_s=t, measurements=rows)))
+        self._truth_out.put(encode(TruthMsg(step=k, time_s=t, positions_m=[_vec(x) for x in positions],
+                                            velocities_world_mps=vels, quaternions_wxyz=quats,
+                                            holding=[bool(h) for h in self._holding])))
+        self._clock_out.put(encode(ClockTick(step=k, time_s=t, dt_s=cfg.control_period_s, lockstep=cfg.lockstep)))
+        self.status.published += 2 * cfg.count + 2
+
+    def _publish_status(self, final: bool = False) -> None:
+        wall = time.monotonic() - self._wall0
+        self.status.step, self.status.time_s, self.status.wall_s = self.step_index, self.physics.time_s, wall
+        self.status.realtime_factor = self.physics.time_s / wall if wall > 0 else 0.0
+        self.status.final = final
+        self._status_out.put(encode(self.status))
+
+    # ------------------------------------------------------------------ loops
+    async def _wait(self, predicate, timeout_s: float | None) -> bool:
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while True:
+            self._wakeup.clear()
+            self._pump()
+            if predicate() or self._stop:
+                return predicate()
+            remaining = None if deadline is None else deadline - time.monotonic()
+            if remaining is not None and remaining <= 0:
+                return False
+            try:
+                await asyncio.wait_for(self._wakeup.wait(), remaining)
+            except TimeoutError:
+                pass
+
+    def request_stop(self) -> None:
+        self._stop = True
+        self._wakeup.set()
+
+    async def run(self) -> WorldStatusMsg:
+        """Announce the initial state until ops/start, then step until duration_s."""
+        cfg = self.config
+        steps_total = int(round(cfg.duration_s / cfg.control_period_s))
+        while not self._started and not self._stop:
+            self._publish()
+            self._publish_status()
+            await self._wait(lambda: self._started, 0.1)
+        self._wall0 = time.monotonic()
+        self._last_cmd_s[:] = self.physics.time_s
+        next_status = 0.0
+        while not self._stop and self.step_index < steps_total:
+            if cfg.lockstep:
+                self._publish()
+                k = self.step_index
+                await self._wait(lambda: all(self._commanded_step[i] >= k for i in self.alive),
+                                 cfg.lockstep_deadline_s)
+                self._watchdog()
+                self.physics.step(cfg.control_period_s)
+                self.step_index += 1
+            else:
+                self._pump()
+                self._watchdog()
+                self.physics.step(cfg.control_period_s)
+                self.step_index += 1
+                self._publish()
+                target = self._wall0 + self.step_index * cfg.control_period_s
+                delay = target - time.monotonic()
+                if delay < -cfg.control_period_s:
+                    self.status.step_overruns += 1
+                await self._wait(lambda: False, max(0.0, delay))
+            if time.monotonic() >= next_status:
+                next_status = time.monotonic() + 0.5
+                self._publish_status()
+        self._pump()
+        if not cfg.lockstep or self.step_index >= steps_total:
+            self._publish()  # the final state, so the last truth sample is at duration_s
+        self._publish_status(final=True)
+        return self.status
+
+    def close(self) -> None:
+        self.physics.close()
+
+
+async def run_world(config: WorldConfig) -> WorldStatusMsg:
+    """The world process body: own session, stop on SIGTERM/SIGINT, always close."""
+    loop = asyncio.get_running_loop()
+    transport = Transport(config.session, loop)
+    world = None
+    try:
+        world = World(config, transport)
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            try:
+                loop.add_signal_handler(sig, world.request_stop)
+            except (NotImplementedError, RuntimeError):
+                pass
+        status = await world.run()
+        await asyncio.sleep(0.1)  # let the final messages leave
+        return status
+    finally:
+        if world is not None:
+            world.close()
+        transport.close()

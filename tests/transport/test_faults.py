@@ -1,0 +1,82 @@
+"""Receive-side impairments: loss rates, Gilbert-Elliott bursts, latency order, duplication, partitions, seeding."""
+
+import numpy as np
+import pytest
+
+from transport.faults import FaultLayer, Impairment
+
+
+def deliver(layer, n, src=1, dt=0.05):
+    got = []
+    for k in range(n):
+        layer.offer(src, k, k * dt)
+        got += layer.release(k * dt)
+    got += layer.release(1e9)
+    return got
+
+
+def test_clean_link_delivers_everything_in_order():
+    assert deliver(FaultLayer(0), 500) == list(range(500))
+
+
+def test_bernoulli_loss_rate_matches_and_is_counted():
+    layer = FaultLayer(0, Impairment(loss=0.3), seed=4)
+    got = deliver(layer, 20_000)
+    assert abs(1 - len(got) / 20_000 - 0.3) < 0.015
+    assert layer.counters.dropped_injected == 20_000 - len(got)
+
+
+def test_gilbert_elliott_mean_loss_and_burst_length():
+    layer = FaultLayer(0, Impairment(burst_loss=0.5, burst_length=8.0), seed=2)
+    got = set(deliver(layer, 40_000))
+    lost = np.array([k not in got for k in range(40_000)])
+    assert abs(lost.mean() - 0.5) < 0.05
+    starts = np.flatnonzero(np.diff(lost.astype(int)) == 1)
+    assert 6.0 < lost.sum() / max(len(starts), 1) < 10.0  # mean burst length
+
+
+def test_latency_delays_and_keeps_order_without_reorder():
+    layer = FaultLayer(0, Impairment(latency_s=0.1, jitter_s=0.03), seed=1)
+    for k in range(10):
+        layer.offer(1, k, k * 0.01)
+    assert layer.release(0.05) == []
+    got = layer.release(1.0)
+    assert got == list(range(10))
+
+
+def test_duplication_delivers_second_copies():
+    layer = FaultLayer(0, Impairment(duplicate=0.5), seed=3)
+    got = deliver(layer, 2000)
+    assert abs((len(got) - 2000) / 2000 - 0.5) < 0.05
+
+
+def test_partition_blocks_a_source_until_lifted():
+    layer = FaultLayer(0)
+    layer.set_blocked({1})
+    layer.offer(1, "a", 0.0)
+    layer.offer(2, "b", 0.0)
+    layer.set_blocked(set())
+    layer.offer(1, "c", 0.0)
+    assert layer.release(0.0) == ["b", "c"]
+    assert layer.counters.partitioned == 1
+
+
+def test_same_seed_same_drops_per_link_and_links_independent():
+    a = FaultLayer(0, Impairment(loss=0.5), seed=9)
+    b = FaultLayer(0, Impairment(loss=0.5), seed=9)
+    assert deliver(a, 300, src=1) == deliver(b, 300, src=1)
+    c = FaultLayer(0, Impairment(loss=0.5), seed=9)
+    assert deliver(c, 300, src=2) != deliver(FaultLayer(0, Impairment(loss=0.5), seed=9), 300, src=1)
+
+
+def test_per_link_override_applies_only_to_that_link():
+    layer = FaultLayer(0, Impairment(), {(1, 0): Impairment(loss=1.0)})
+    layer.offer(1, "x", 0.0)
+    layer.offer(2, "y", 0.0)
+    assert layer.release(0.0) == ["y"]
+
+
+@pytest.mark.parametrize("kw", [dict(loss=1.5), dict(burst_loss=1.0), dict(burst_length=0.5), dict(latency_s=-1)])
+def test_bad_impairments_raise(kw):
+    with pytest.raises(ValueError):
+        Impairment(**kw)

@@ -1,0 +1,121 @@
+"""Sessions through a real router on loopback: pub/sub into inboxes, drop-oldest overflow, liveliness, clean close."""
+
+import asyncio
+import time
+
+import pytest
+
+from deploy.processes import free_tcp_port
+from transport.bridge import Inbox, Received
+from transport.session import SessionConfig, Transport, open_raw_session
+from transport.router import router_config
+
+
+@pytest.fixture
+def router():
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    session = open_raw_session(router_config([endpoint]))
+    yield endpoint
+    session.close()
+
+
+async def wait_for(predicate, timeout_s=5.0):
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        await asyncio.sleep(0.01)
+    return True
+
+
+def test_inbox_drops_oldest_and_counts():
+    async def main():
+        box = Inbox(asyncio.get_running_loop(), maxlen=3)
+        for k in range(5):
+            box.push(Received("k", bytes([k]), 0.0))
+        items = await box.wait(1.0)
+        return [i.payload[0] for i in items], box.dropped_overflow
+    assert asyncio.run(main()) == ([2, 3, 4], 2)
+
+
+def test_inbox_wait_times_out_empty():
+    async def main():
+        box = Inbox(asyncio.get_running_loop())
+        t0 = time.monotonic()
+        items = await box.wait(0.05)
+        return items, time.monotonic() - t0
+    items, waited = asyncio.run(main())
+    assert items == [] and 0.04 <= waited < 1.0
+
+
+def test_publish_subscribe_and_liveliness_through_router(router):
+    async def main():
+        cfg = SessionConfig(connect=(router,))
+        a, b = Transport(cfg), Transport(cfg)
+        try:
+            inbox = b.subscribe("zf/t/**")
+            alive = b.watch_liveliness("zf/t/agent/*")
+            a.liveliness_token("zf/t/agent/4")
+            assert await wait_for(lambda: len(alive) > 0)
+            assert [x.kind for x in alive.drain()] == ["put"]
+            pub = a.publisher("zf/t/agent/4/share")
+            await asyncio.sleep(0.2)
+            for k in range(50):
+                pub.put(bytes([k]))
+            got = []
+            deadline = time.monotonic() + 5
+            while len(got) < 50 and time.monotonic() < deadline:
+                got += await inbox.wait(0.5)
+            assert [g.payload[0] for g in got] == list(range(50))
+            a.close()  # undeclares the token: b hears it leave
+            assert await wait_for(lambda: len(alive) > 0)
+            assert [x.kind for x in alive.drain()] == ["delete"]
+        finally:
+            a.close()
+            b.close()
+    asyncio.run(asyncio.wait_for(main(), 20))
+
+
+def test_a_full_inbox_never_blocks_the_publisher_own_key(router):
+    """Publishing on a key we subscribe to, with a stalled loop, must neither block nor grow memory."""
+    async def main():
+        t = Transport(SessionConfig(connect=(router,)))
+        try:
+            inbox = t.subscribe("zf/t/self", maxlen=10)
+            pub = t.publisher("zf/t/self")
+            t0 = time.monotonic()
+            for _ in range(5000):  # the loop does not run during this: the inbox overflows
+                pub.put(b"x" * 100)
+            elapsed = time.monotonic() - t0
+            await asyncio.sleep(0.5)
+            items = inbox.drain()
+            return elapsed, len(items), inbox.dropped_overflow
+        finally:
+            t.close()
+    elapsed, kept, dropped = asyncio.run(asyncio.wait_for(main(), 20))
+    assert elapsed < 5.0
+    assert kept <= 10 and dropped > 0
+
+
+def test_close_does_not_hang_when_the_router_died_first():
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    r = open_raw_session(router_config([endpoint]))
+
+    async def main():
+        t = Transport(SessionConfig(connect=(endpoint,)))
+        t.subscribe("zf/x/**")
+        t.liveliness_token("zf/x/agent/0")
+        r.close()
+        await asyncio.sleep(0.2)
+        t0 = time.monotonic()
+        t.close()
+        t.close()  # twice is fine
+        return time.monotonic() - t0
+    assert asyncio.run(asyncio.wait_for(main(), 20)) < 5.0
+
+
+def test_bad_session_config_is_a_clear_error():
+    with pytest.raises(ValueError, match="mode"):
+        SessionConfig(mode="mesh")
+    with pytest.raises(ValueError, match="endpoint"):
+        SessionConfig(connect=("127.0.0.1:7447",))

@@ -1,0 +1,88 @@
+"""The asyncio bridge: Zenoh callbacks hand samples to the event loop through bounded drop-oldest inboxes."""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import threading
+import time
+from typing import NamedTuple
+
+
+class Received(NamedTuple):
+    """One sample as the loop sees it: key, payload bytes, monotonic receive time, and kind ('put' | 'delete')."""
+
+    key: str
+    payload: bytes
+    received_monotonic_s: float
+    kind: str = "put"
+
+
+class Inbox:
+    """Bounded, drop-oldest, thread-safe hand-off from Zenoh's threads to one asyncio loop.
+
+    `push` runs on a Zenoh thread and never blocks: it appends under a short lock (evicting the
+    oldest item when full, counted in `dropped_overflow`) and wakes the loop at most once per batch
+    with `call_soon_threadsafe`, so a stalled loop costs bounded memory, not a blocked Zenoh thread.
+    """
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, maxlen: int = 256,
+                 wakeup: asyncio.Event | None = None) -> None:
+        if maxlen < 1:
+            raise ValueError(f"inbox maxlen must be >= 1: got {maxlen}")
+        self._loop = loop
+        self._items: collections.deque[Received] = collections.deque(maxlen=maxlen)
+        self._lock = threading.Lock()
+        self._wake_pending = False
+        self._event = asyncio.Event()
+        self._wakeup = wakeup  # optional event shared by several inboxes: "something arrived somewhere"
+        self.dropped_overflow = 0
+        self.pushed = 0
+
+    def push(self, item: Received) -> None:
+        """Called from any thread."""
+        with self._lock:
+            if len(self._items) == self._items.maxlen:
+                self.dropped_overflow += 1
+            self._items.append(item)
+            self.pushed += 1
+            if self._wake_pending:
+                return
+            self._wake_pending = True
+        try:
+            self._loop.call_soon_threadsafe(self._wake)
+        except RuntimeError:  # the loop is closed: the process is shutting down
+            pass
+
+    def _wake(self) -> None:
+        with self._lock:
+            self._wake_pending = False
+        self._event.set()
+        if self._wakeup is not None:
+            self._wakeup.set()
+
+    def drain(self) -> list[Received]:
+        """Everything queued now, oldest first (loop thread, never blocks)."""
+        with self._lock:
+            items = list(self._items)
+            self._items.clear()
+        self._event.clear()
+        return items
+
+    async def wait(self, timeout_s: float | None = None) -> list[Received]:
+        """Wait until something is queued (or timeout), then drain."""
+        if not self._items:
+            self._event.clear()
+            if not self._items:
+                try:
+                    await asyncio.wait_for(self._event.wait(), timeout_s)
+                except TimeoutError:
+                    return []
+        return self.drain()
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+
+def now_monotonic_s() -> float:
+    return time.monotonic()

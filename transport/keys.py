@@ -1,0 +1,67 @@
+"""Key expressions of a swarm: the one place that spells `zf/<swarm>/...`."""
+
+from __future__ import annotations
+
+import re
+
+_SWARM_RE = re.compile(r"^[A-Za-z0-9_\-]+$")
+
+
+class Keys:
+    """Key expressions under `zf/<swarm>/` (DESIGN.md, "Processes and data flow")."""
+
+    def __init__(self, swarm: str) -> None:
+        if not _SWARM_RE.match(swarm):
+            raise ValueError(f"swarm name must match [A-Za-z0-9_-]+: got {swarm!r}")
+        self.swarm = swarm
+        self.prefix = f"zf/{swarm}"
+
+    # world
+    def world_clock(self) -> str:
+        return f"{self.prefix}/world/clock"
+
+    def world_truth(self) -> str:
+        return f"{self.prefix}/world/truth"
+
+    def world_status(self) -> str:
+        return f"{self.prefix}/world/status"
+
+    # vehicles
+    def vehicle_state(self, i: int | str) -> str:
+        return f"{self.prefix}/vehicle/{i}/state"
+
+    def vehicle_camera(self, i: int | str) -> str:
+        return f"{self.prefix}/vehicle/{i}/camera"
+
+    def vehicle_sense(self, i: int | str) -> str:
+        return f"{self.prefix}/vehicle/{i}/sense"
+
+    def vehicle_cmd(self, i: int | str) -> str:
+        return f"{self.prefix}/vehicle/{i}/cmd"
+
+    # agents
+    def agent_share(self, i: int | str) -> str:
+        return f"{self.prefix}/agent/{i}/share"
+
+    def agent_status(self, i: int | str) -> str:
+        return f"{self.prefix}/agent/{i}/status"
+
+    def agent_alive(self, i: int | str) -> str:
+        """Liveliness token key of agent i."""
+        return f"{self.prefix}/agent/{i}"
+
+    # operator
+    def ops(self, name: str) -> str:
+        return f"{self.prefix}/ops/{name}"
+
+    def everything(self) -> str:
+        return f"{self.prefix}/**"
+
+    def index_in(self, key: str, kind: str) -> int | None:
+        """The integer after `kind/` in `key` (e.g. kind='agent' in 'zf/s/agent/3/share' -> 3), or None."""
+        parts = key.split("/")
+        try:
+            pos = parts.index(kind, 2)
+            return int(parts[pos + 1])
+        except (ValueError, IndexError):
+            return None
