@@ -1,0 +1,380 @@
+"""The MuJoCo world for a scenario: specs, the vehicles' low-level controllers at physics rate, and truth."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from sim.mjcf_builder import (
+    STANDARD_GRAVITY_MPS2,
+    FloorParams,
+    MjcfModel,
+    ModelOptions,
+    SurroundingsParams,
+)
+from sim.quadrotor_autopilot import (
+    FlightMode,
+    Guidance,
+    GuidanceParams,
+    QuadrotorAutopilot,
+    QuadrotorGains,
+)
+from sim.vehicles import PointParams, PointVehicleBuilder, QuadrotorBuilder, QuadrotorParams
+
+VEHICLE_KINDS = ("point", "quadrotor")
+MIN_PHYSICS_HZ = 200.0
+# A vehicle spawned this close above its standing height starts on the ground, disarmed.
+GROUND_SPAWN_TOLERANCE_M = 0.05
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    index: int
+    kind: str  # "point" | "quadrotor"
+    initial_position_m: tuple[float, float, float]
+    marker_rgba: tuple[float, float, float, float]
+    marker_radius_m: float = 0.1
+
+    def __post_init__(self) -> None:
+        if self.kind not in VEHICLE_KINDS:
+            raise ValueError(f"vehicle {self.index}: kind must be one of {VEHICLE_KINDS}: got {self.kind!r}")
+        if len(self.initial_position_m) != 3 or not all(math.isfinite(v) for v in self.initial_position_m):
+            raise ValueError(
+                f"vehicle {self.index}: initial_position_m must be 3 finite numbers: got {self.initial_position_m}"
+            )
+        if len(self.marker_rgba) != 4 or not all(0.0 <= v <= 1.0 for v in self.marker_rgba):
+            raise ValueError(f"vehicle {self.index}: marker_rgba must be 4 numbers in [0, 1]: got {self.marker_rgba}")
+        if not self.marker_radius_m > 0.0:
+            raise ValueError(f"vehicle {self.index}: marker_radius_m must be > 0: got {self.marker_radius_m}")
+
+
+@dataclass(frozen=True)
+class WorldSpec:
+    vehicles: tuple[VehicleSpec, ...]
+    physics_hz: float = 500.0  # must be >= 200
+    camera_fov_deg: float = 90.0
+    camera_width: int = 320
+    camera_height: int = 240
+
+    def __post_init__(self) -> None:
+        if not self.physics_hz >= MIN_PHYSICS_HZ:
+            raise ValueError(f"physics_hz must be >= {MIN_PHYSICS_HZ}: got {self.physics_hz}")
+        if not 0.0 < self.camera_fov_deg < 180.0:
+            raise ValueError(f"camera_fov_deg must be in (0, 180): got {self.camera_fov_deg}")
+        if self.camera_width < 1 or self.camera_height < 1:
+            raise ValueError(f"camera size must be >= 1 px: got {self.camera_width}x{self.camera_height}")
+        indices = sorted(vehicle.index for vehicle in self.vehicles)
+        if indices != list(range(len(self.vehicles))):
+            raise ValueError(f"vehicle indices must be 0..{len(self.vehicles) - 1}, each once: got {indices}")
+
+
+@dataclass
+class VehicleState:
+    """What an autopilot would report, in ENU world and FLU body frames."""
+
+    position_m: np.ndarray  # (3,) world
+    velocity_world_mps: np.ndarray  # (3,)
+    rotation_world_body: np.ndarray  # (3, 3) body -> world
+    quaternion_wxyz: np.ndarray  # (4,) body -> world
+    angular_velocity_body_rps: np.ndarray  # (3,)
+    specific_force_body_mps2: np.ndarray  # (3,) what an accelerometer reads: +g up at rest
+    armed: bool
+    landed: bool
+
+
+class PointAutopilot:
+    """Velocity actuator setpoints for N point vehicles: guidance straight to slide and yaw-hinge velocities."""
+
+    def __init__(self, count: int, rest_height_m: float, guidance_params: GuidanceParams = GuidanceParams()) -> None:
+        self.guidance = Guidance(count, guidance_params)
+        self.rest_height_m = rest_height_m
+        self.armed = np.ones(count, dtype=bool)
+        self.landed = np.zeros(count, dtype=bool)
+
+    def velocity_controls(self, position_m: np.ndarray, yaw_rad: np.ndarray) -> np.ndarray:
+        """(N, 4) actuator setpoints [vx, vy, vz world m/s, yaw rate rad/s]; ends finished landings."""
+        velocity_mps, yaw_rate_rps = self.guidance.setpoints(position_m, yaw_rad)
+        landing = self.guidance.mode == FlightMode.LAND
+        if landing.any():
+            down = landing & (position_m[:, 2] <= self.rest_height_m)
+            self.guidance.mode[down] = FlightMode.IDLE
+            self.landed[down] = True
+            self.armed[down] = False
+        return np.concatenate((velocity_mps, yaw_rate_rps[:, None]), axis=1)
+
+
+class PhysicsWorld:
+    """MuJoCo model and data for a WorldSpec; step() runs every vehicle's low-level controller at physics rate."""
+
+    def __init__(
+        self,
+        spec: WorldSpec,
+        *,
+        point_params: PointParams = PointParams(),
+        quadrotor_params: QuadrotorParams = QuadrotorParams(),
+        quadrotor_gains: QuadrotorGains = QuadrotorGains(),
+        guidance_params: GuidanceParams = GuidanceParams(),
+        floor_params: FloorParams = FloorParams(),
+        surroundings_params: SurroundingsParams = SurroundingsParams(),
+    ) -> None:
+        self.spec = spec
+        self.count = len(spec.vehicles)
+        self.timestep_s = 1.0 / spec.physics_hz
+        self._step_count = 0
+        vehicles = sorted(spec.vehicles, key=lambda vehicle: vehicle.index)
+        self._point_indices = np.array([v.index for v in vehicles if v.kind == "point"], dtype=np.int64)
+        self._quad_indices = np.array([v.index for v in vehicles if v.kind == "quadrotor"], dtype=np.int64)
+        self._row_of = {
+            int(index): row for rows in (self._point_indices, self._quad_indices) for row, index in enumerate(rows)
+        }
+        self._is_quadrotor = [vehicle.kind == "quadrotor" for vehicle in vehicles]
+
+        mjcf = MjcfModel(
+            "zenflock_world",
+            ModelOptions(
+                timestep_s=self.timestep_s,
+                offscreen_width_px=max(spec.camera_width, 640),
+                offscreen_height_px=max(spec.camera_height, 480),
+            ),
+        )
+        mjcf.add_floor(floor_params)
+        positions_m = np.array([v.initial_position_m for v in vehicles]).reshape(-1, 3)
+        centre_xy_m = positions_m[:, :2].mean(axis=0) if self.count else np.zeros(2)
+        spread_m = float(np.linalg.norm(positions_m[:, :2] - centre_xy_m, axis=1).max()) if self.count else 0.0
+        mjcf.add_surroundings((float(centre_xy_m[0]), float(centre_xy_m[1])), spread_m, surroundings_params)
+        builders: dict[int, PointVehicleBuilder | QuadrotorBuilder] = {}
+        for vehicle in vehicles:
+            builder_class = PointVehicleBuilder if vehicle.kind == "point" else QuadrotorBuilder
+            params = point_params if vehicle.kind == "point" else quadrotor_params
+            builders[vehicle.index] = builder_class(
+                f"vehicle{vehicle.index}",
+                vehicle.initial_position_m,
+                vehicle.marker_rgba,
+                vehicle.marker_radius_m,
+                spec.camera_fov_deg,
+                params,
+            )
+            builders[vehicle.index].add_to(mjcf)
+        self.mjcf_xml = mjcf.to_xml_string()
+        self.model = mujoco.MjModel.from_xml_string(self.mjcf_xml)
+        self.data = mujoco.MjData(self.model)
+
+        model = self.model
+        body_id = lambda name: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)  # noqa: E731
+        joint_id = lambda name: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)  # noqa: E731
+        actuator_id = lambda name: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name)  # noqa: E731
+        ordered = [builders[index] for index in range(self.count)]
+        self.body_ids = np.array([body_id(b.body_name) for b in ordered], dtype=np.int64)
+        self.camera_names = tuple(b.camera_name for b in ordered)
+        self.marker_geom_names = tuple(b.marker_name for b in ordered)
+        self.marker_offsets_body_m = np.array([b.marker_offset_body_m for b in ordered]).reshape(-1, 3)
+
+        points = [builders[int(index)] for index in self._point_indices]
+        self._point_qpos = np.array(
+            [[model.jnt_qposadr[joint_id(name)] for name in b.joint_names] for b in points], dtype=np.int64
+        ).reshape(-1, 4)
+        self._point_dofs = np.array(
+            [[model.jnt_dofadr[joint_id(name)] for name in b.joint_names] for b in points], dtype=np.int64
+        ).reshape(-1, 4)
+        self._point_actuators = np.array(
+            [[actuator_id(name) for name in b.actuator_names] for b in points], dtype=np.int64
+        ).reshape(-1, 4)
+        self._point_origin_m = np.array([b.initial_position_m for b in points]).reshape(-1, 3)
+        quads = [builders[int(index)] for index in self._quad_indices]
+        quad_dof = np.array([model.jnt_dofadr[joint_id(b.joint_name)] for b in quads], dtype=np.int64)
+        self._quad_linear_dofs = (quad_dof[:, None] + np.arange(3)).reshape(-1, 3)
+        self._quad_angular_dofs = (quad_dof[:, None] + np.arange(3, 6)).reshape(-1, 3)
+        self._quad_body_ids = self.body_ids[self._quad_indices]
+        self._quad_motors = np.array(
+            [[actuator_id(name) for name in b.motor_names] for b in quads], dtype=np.int64
+        ).reshape(-1, 4)
+        self._linear_dofs = np.zeros((self.count, 3), dtype=np.int64)
+        self._linear_dofs[self._point_indices] = self._point_dofs[:, :3]
+        self._linear_dofs[self._quad_indices] = self._quad_linear_dofs
+
+        self.gravity_mps2 = STANDARD_GRAVITY_MPS2
+        self.point_autopilot = PointAutopilot(len(points), point_params.rest_height_m, guidance_params)
+        self.quadrotor_autopilot = QuadrotorAutopilot(
+            len(quads), quadrotor_params, self.timestep_s, quadrotor_gains, guidance_params, self.gravity_mps2
+        )
+        mujoco.mj_forward(self.model, self.data)
+        self._velocity_before_last_step_mps = self.velocities_mps()
+        self._spawn(point_params.rest_height_m, quadrotor_params.rest_height_m)
+
+    def _spawn(self, point_rest_height_m: float, quadrotor_rest_height_m: float) -> None:
+        """Airborne vehicles spawn armed and holding; vehicles at ground level spawn landed (quadrotors disarmed)."""
+        positions_m = self.positions_m()
+        for row, index in enumerate(self._point_indices):
+            on_ground = positions_m[index, 2] <= point_rest_height_m + GROUND_SPAWN_TOLERANCE_M
+            self.point_autopilot.landed[row] = on_ground
+            self.point_autopilot.guidance.hold(row, positions_m[index], 0.0)
+        for row, index in enumerate(self._quad_indices):
+            if positions_m[index, 2] <= quadrotor_rest_height_m + GROUND_SPAWN_TOLERANCE_M:
+                self.quadrotor_autopilot.landed[row] = True
+            else:
+                self.quadrotor_autopilot.arm(row, positions_m[index], 0.0)
+
+    # ---- properties -------------------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        return float(self.data.time)
+
+    @property
+    def step_count(self) -> int:
+        return self._step_count
+
+    # ---- commands ---------------------------------------------------------------------------
+    def _lookup(self, index: int) -> tuple[bool, int]:
+        """(is_quadrotor, row in its group) for a vehicle index, or a ValueError."""
+        row = self._row_of.get(int(index)) if 0 <= int(index) < self.count else None
+        if row is None:
+            raise ValueError(f"vehicle index must be in 0..{self.count - 1}: got {index}")
+        return self._is_quadrotor[int(index)], row
+
+    def _pose(self, index: int) -> tuple[np.ndarray, float]:
+        rotation = self.data.xmat[self.body_ids[index]].reshape(3, 3)
+        return self.data.xpos[self.body_ids[index]].copy(), math.atan2(rotation[1, 0], rotation[0, 0])
+
+    def set_velocity_command(self, index: int, velocity_world_mps: np.ndarray, yaw_rate_rps: float = 0.0) -> None:
+        """Track a world velocity and yaw rate (a disarmed quadrotor ignores it, as an autopilot would)."""
+        velocity = np.asarray(velocity_world_mps, dtype=float)
+        if velocity.shape != (3,) or not np.all(np.isfinite(velocity)) or not math.isfinite(yaw_rate_rps):
+            raise ValueError(
+                f"velocity_world_mps must be 3 finite numbers and yaw_rate_rps finite: got {velocity_world_mps}, {yaw_rate_rps}"
+            )
+        is_quad, row = self._lookup(index)
+        if is_quad:
+            self.quadrotor_autopilot.command_velocity(row, velocity, float(yaw_rate_rps))
+        else:
+            self.point_autopilot.guidance.command_velocity(row, velocity, float(yaw_rate_rps))
+            self.point_autopilot.landed[row] = False
+
+    def hold(self, index: int) -> None:
+        """Hold the current position and yaw (ignored by a quadrotor that is disarmed or on the ground)."""
+        is_quad, row = self._lookup(index)
+        position_m, yaw_rad = self._pose(index)
+        if is_quad:
+            self.quadrotor_autopilot.hold(row, position_m, yaw_rad)
+        else:
+            self.point_autopilot.guidance.hold(row, position_m, yaw_rad)
+
+    def arm(self, index: int) -> None:
+        is_quad, row = self._lookup(index)
+        if is_quad:
+            self.quadrotor_autopilot.arm(row, *self._pose(index))
+        else:
+            self.point_autopilot.armed[row] = True
+
+    def disarm(self, index: int) -> None:
+        """Quadrotor: motors off, even in flight. Point vehicle: only the flag changes."""
+        is_quad, row = self._lookup(index)
+        if is_quad:
+            self.quadrotor_autopilot.disarm(row)
+        else:
+            self.point_autopilot.armed[row] = False
+
+    def takeoff(self, index: int, altitude_m: float) -> None:
+        """Arm if needed, climb to `altitude_m` (world z) over the current position, then hold there."""
+        if not (math.isfinite(altitude_m) and altitude_m > 0.0):
+            raise ValueError(f"altitude_m must be a finite height above the floor (> 0): got {altitude_m}")
+        is_quad, row = self._lookup(index)
+        position_m, yaw_rad = self._pose(index)
+        if is_quad:
+            self.quadrotor_autopilot.takeoff(row, position_m, yaw_rad, altitude_m)
+        else:
+            self.point_autopilot.guidance.takeoff(row, position_m, yaw_rad, altitude_m)
+            self.point_autopilot.armed[row] = True
+            self.point_autopilot.landed[row] = False
+
+    def land(self, index: int) -> None:
+        """Descend over the current position; on the ground the vehicle reports landed and disarms."""
+        is_quad, row = self._lookup(index)
+        position_m, yaw_rad = self._pose(index)
+        if is_quad:
+            self.quadrotor_autopilot.land(row, position_m, yaw_rad)
+        elif not self.point_autopilot.landed[row]:
+            # Descend at the landing speed (no target below the floor to slow down for) until standing height.
+            self.point_autopilot.guidance.land(row, position_m, yaw_rad, -math.inf)
+
+    # ---- stepping ---------------------------------------------------------------------------
+    def _apply_controls(self) -> None:
+        """Run the low-level controllers on the current state (after mj_step1) and write data.ctrl."""
+        data = self.data
+        if len(self._point_indices):
+            joint_positions = data.qpos[self._point_qpos]
+            data.ctrl[self._point_actuators] = self.point_autopilot.velocity_controls(
+                self._point_origin_m + joint_positions[:, :3], joint_positions[:, 3]
+            )
+        if len(self._quad_indices):
+            data.ctrl[self._quad_motors] = self.quadrotor_autopilot.motor_thrusts_n(
+                data.xpos[self._quad_body_ids],
+                data.qvel[self._quad_linear_dofs],
+                data.xmat[self._quad_body_ids].reshape(-1, 3, 3),
+                data.qvel[self._quad_angular_dofs],
+            )
+
+    def step(self, duration_s: float) -> None:
+        """Advance round(duration_s * physics_hz) physics steps, controllers at every step."""
+        if not (math.isfinite(duration_s) and duration_s >= 0.0):
+            raise ValueError(f"duration_s must be finite and >= 0: got {duration_s}")
+        steps = round(duration_s * self.spec.physics_hz)
+        model, data = self.model, self.data
+        for step in range(steps):
+            mujoco.mj_step1(model, data)
+            self._apply_controls()
+            if step == steps - 1:
+                self._velocity_before_last_step_mps = data.qvel[self._linear_dofs]
+            mujoco.mj_step2(model, data)
+        self._step_count += steps
+        if steps:
+            # Bring positions, rotations and cameras up to the integrated state for truth and rendering.
+            mujoco.mj_kinematics(model, data)
+            mujoco.mj_camlight(model, data)
+
+    # ---- truth ------------------------------------------------------------------------------
+    def positions_m(self) -> np.ndarray:
+        """(N, 3) body origins in world frame."""
+        return self.data.xpos[self.body_ids]
+
+    def velocities_mps(self) -> np.ndarray:
+        """(N, 3) body-origin velocities in world frame."""
+        return self.data.qvel[self._linear_dofs]
+
+    def rotations_world_body(self) -> np.ndarray:
+        """(N, 3, 3) body-to-world rotations."""
+        return self.data.xmat[self.body_ids].reshape(-1, 3, 3)
+
+    def vehicle_state(self, index: int) -> VehicleState:
+        is_quad, row = self._lookup(index)
+        data = self.data
+        body = self.body_ids[index]
+        rotation_world_body = data.xmat[body].reshape(3, 3).copy()
+        velocity_world_mps = data.qvel[self._linear_dofs[index]]
+        if is_quad:
+            angular_velocity_body_rps = data.qvel[self._quad_angular_dofs[row]]
+            armed = bool(self.quadrotor_autopilot.armed[row])
+            landed = bool(self.quadrotor_autopilot.landed[row])
+        else:
+            angular_velocity_body_rps = np.array([0.0, 0.0, data.qvel[self._point_dofs[row, 3]]])
+            armed = bool(self.point_autopilot.armed[row])
+            landed = bool(self.point_autopilot.landed[row])
+        acceleration_world_mps2 = (velocity_world_mps - self._velocity_before_last_step_mps[index]) / self.timestep_s
+        acceleration_world_mps2[2] += self.gravity_mps2
+        return VehicleState(
+            position_m=data.xpos[body].copy(),
+            velocity_world_mps=velocity_world_mps,
+            rotation_world_body=rotation_world_body,
+            quaternion_wxyz=data.xquat[body].copy(),
+            angular_velocity_body_rps=angular_velocity_body_rps,
+            specific_force_body_mps2=rotation_world_body.T @ acceleration_world_mps2,
+            armed=armed,
+            landed=landed,
+        )
+
+    def close(self) -> None:
+        """Release the MuJoCo model and data; the world cannot step afterwards."""
+        self.model = None
+        self.data = None

@@ -1,0 +1,308 @@
+"""Vehicle builders that add a point vehicle or an X quadrotor (marker, camera, actuators) to an MJCF model."""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim.mjcf_builder import MjcfModel, format_values
+
+# Camera frame in the body frame: the image right is body -y, image up is body +z, so the camera
+# (which looks along its own -z) looks along body +x.
+CAMERA_XYAXES_IN_BODY = (0.0, -1.0, 0.0, 0.0, 0.0, 1.0)
+# Vehicles collide with the world (contype 1, conaffinity 1) but never with each other.
+VEHICLE_CONTYPE = 2
+VEHICLE_CONAFFINITY = 1
+
+
+@dataclass(frozen=True)
+class PointParams:
+    """A velocity-driven body: three world-aligned slides and a yaw hinge, gravity compensated."""
+
+    mass_kg: float = 1.0
+    yaw_inertia_kgm2: float = 0.01
+    velocity_time_constant_s: float = 0.001
+    body_half_size_m: tuple[float, float, float] = (0.08, 0.08, 0.02)
+    body_rgba: tuple[float, float, float, float] = (0.2, 0.2, 0.2, 1.0)
+    camera_forward_m: float = 0.09
+
+    def __post_init__(self) -> None:
+        for name in ("mass_kg", "yaw_inertia_kgm2", "velocity_time_constant_s"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be > 0: got {getattr(self, name)}")
+
+    @property
+    def linear_damping_nspm(self) -> float:
+        """Velocity actuator gain kv for the slides (N per m/s)."""
+        return self.mass_kg / self.velocity_time_constant_s
+
+    @property
+    def yaw_damping_nmspr(self) -> float:
+        """Velocity actuator gain kv for the yaw hinge (N m per rad/s)."""
+        return self.yaw_inertia_kgm2 / self.velocity_time_constant_s
+
+    @property
+    def rest_height_m(self) -> float:
+        """Height of the body origin when the body rests on the floor."""
+        return self.body_half_size_m[2]
+
+
+@dataclass(frozen=True)
+class QuadrotorParams:
+    """An X-layout quadrotor airframe: mass, inertia, arms, motor limits and landing feet."""
+
+    mass_kg: float = 1.3
+    inertia_kgm2: tuple[float, float, float] = (0.0123, 0.0123, 0.0224)
+    arm_length_m: float = 0.17
+    max_thrust_per_motor_n: float = 8.0
+    yaw_torque_per_thrust_m: float = 0.016
+    hub_half_size_m: tuple[float, float, float] = (0.08, 0.08, 0.03)
+    leg_length_m: float = 0.07
+    foot_radius_m: float = 0.015
+    rotor_radius_m: float = 0.11
+    rotor_half_thickness_m: float = 0.004
+    body_rgba: tuple[float, float, float, float] = (0.15, 0.15, 0.18, 1.0)
+    rotor_rgba: tuple[float, float, float, float] = (0.7, 0.7, 0.7, 0.5)
+    camera_forward_m: float = 0.095
+
+    def __post_init__(self) -> None:
+        for name in ("mass_kg", "arm_length_m", "max_thrust_per_motor_n", "yaw_torque_per_thrust_m"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be > 0: got {getattr(self, name)}")
+        if min(self.inertia_kgm2) <= 0.0:
+            raise ValueError(f"inertia_kgm2 must be > 0 on every axis: got {self.inertia_kgm2}")
+        if 4.0 * self.max_thrust_per_motor_n <= self.mass_kg * 9.81:
+            raise ValueError(
+                f"max thrust {4.0 * self.max_thrust_per_motor_n} N cannot lift {self.mass_kg} kg"
+            )
+
+    def motor_positions_body_m(self) -> np.ndarray:
+        """(4, 3) motor sites in body frame (x forward, y left, z up): front-right, rear-left, front-left, rear-right."""
+        offset_m = self.arm_length_m / math.sqrt(2.0)
+        return np.array(
+            [
+                [offset_m, -offset_m, 0.0],
+                [-offset_m, offset_m, 0.0],
+                [offset_m, offset_m, 0.0],
+                [-offset_m, -offset_m, 0.0],
+            ]
+        )
+
+    def motor_reaction_signs(self) -> np.ndarray:
+        """(4,) sign of each motor's yaw reaction torque about body +z (CCW props push the body CW)."""
+        return np.array([-1.0, -1.0, 1.0, 1.0])
+
+    @property
+    def feet_depth_m(self) -> float:
+        """Depth of the foot centres below the body origin."""
+        return self.hub_half_size_m[2] + self.leg_length_m
+
+    @property
+    def rest_height_m(self) -> float:
+        """Height of the body origin when the feet stand on the floor."""
+        return self.feet_depth_m + self.foot_radius_m
+
+
+def _add_marker_and_camera(
+    body: ET.Element,
+    name: str,
+    marker_height_m: float,
+    marker_radius_m: float,
+    marker_rgba: tuple[float, float, float, float],
+    camera_forward_m: float,
+    camera_fovy_deg: float,
+) -> tuple[str, str]:
+    """A coloured sphere on top of the body and a forward camera; returns (marker geom, camera) names."""
+    marker_name = f"{name}_marker"
+    camera_name = f"{name}_cam"
+    ET.SubElement(
+        body,
+        "geom",
+        name=marker_name,
+        type="sphere",
+        size=repr(float(marker_radius_m)),
+        pos=format_values((0.0, 0.0, marker_height_m)),
+        rgba=format_values(marker_rgba),
+        contype="0",
+        conaffinity="0",
+    )
+    ET.SubElement(
+        body,
+        "camera",
+        name=camera_name,
+        pos=format_values((camera_forward_m, 0.0, 0.0)),
+        xyaxes=format_values(CAMERA_XYAXES_IN_BODY),
+        fovy=repr(float(camera_fovy_deg)),
+    )
+    return marker_name, camera_name
+
+
+class PointVehicleBuilder:
+    """Adds one point vehicle: a body on x/y/z slides and a yaw hinge, each with a velocity actuator."""
+
+    def __init__(
+        self,
+        name: str,
+        initial_position_m: tuple[float, float, float],
+        marker_rgba: tuple[float, float, float, float],
+        marker_radius_m: float,
+        camera_fovy_deg: float,
+        params: PointParams = PointParams(),
+    ) -> None:
+        if not marker_radius_m > 0.0:
+            raise ValueError(f"marker_radius_m must be > 0: got {marker_radius_m}")
+        self.name = name
+        self.initial_position_m = tuple(float(value) for value in initial_position_m)
+        self.marker_rgba = marker_rgba
+        self.marker_radius_m = float(marker_radius_m)
+        self.camera_fovy_deg = camera_fovy_deg
+        self.params = params
+        self.body_name = name
+        self.joint_names = tuple(f"{name}_{axis}" for axis in ("x", "y", "z", "yaw"))
+        self.actuator_names = tuple(f"{joint}_velocity" for joint in self.joint_names)
+        self.marker_offset_body_m = (0.0, 0.0, params.body_half_size_m[2] + self.marker_radius_m)
+        self.marker_name = ""
+        self.camera_name = ""
+
+    def add_to(self, model: MjcfModel) -> None:
+        """Add the body, joints, marker, camera and velocity actuators to `model`."""
+        params = self.params
+        body = ET.SubElement(
+            model.worldbody,
+            "body",
+            name=self.body_name,
+            pos=format_values(self.initial_position_m),
+            gravcomp="1",
+        )
+        for joint_name, axis in zip(self.joint_names[:3], ((1, 0, 0), (0, 1, 0), (0, 0, 1))):
+            ET.SubElement(body, "joint", name=joint_name, type="slide", axis=format_values(axis))
+        ET.SubElement(body, "joint", name=self.joint_names[3], type="hinge", axis="0 0 1")
+        ET.SubElement(
+            body,
+            "inertial",
+            pos="0 0 0",
+            mass=repr(params.mass_kg),
+            diaginertia=format_values((params.yaw_inertia_kgm2,) * 3),
+        )
+        ET.SubElement(
+            body,
+            "geom",
+            name=f"{self.name}_body",
+            type="box",
+            size=format_values(params.body_half_size_m),
+            rgba=format_values(params.body_rgba),
+            contype="0",
+            conaffinity="0",
+        )
+        self.marker_name, self.camera_name = _add_marker_and_camera(
+            body,
+            self.name,
+            self.marker_offset_body_m[2],
+            self.marker_radius_m,
+            self.marker_rgba,
+            params.camera_forward_m,
+            self.camera_fovy_deg,
+        )
+        for joint_name, actuator_name in zip(self.joint_names, self.actuator_names):
+            gain = params.yaw_damping_nmspr if joint_name.endswith("yaw") else params.linear_damping_nspm
+            ET.SubElement(
+                model.actuator, "velocity", name=actuator_name, joint=joint_name, kv=repr(gain)
+            )
+
+
+class QuadrotorBuilder:
+    """Adds one free-flying X quadrotor: hub, arms, rotors, feet, four thrust motors and an IMU site."""
+
+    def __init__(
+        self,
+        name: str,
+        initial_position_m: tuple[float, float, float],
+        marker_rgba: tuple[float, float, float, float],
+        marker_radius_m: float,
+        camera_fovy_deg: float,
+        params: QuadrotorParams = QuadrotorParams(),
+    ) -> None:
+        if not marker_radius_m > 0.0:
+            raise ValueError(f"marker_radius_m must be > 0: got {marker_radius_m}")
+        self.name = name
+        x_m, y_m, z_m = (float(value) for value in initial_position_m)
+        # A spawn below the standing height would start inside the floor: stand on it instead.
+        self.initial_position_m = (x_m, y_m, max(z_m, params.rest_height_m))
+        self.marker_rgba = marker_rgba
+        self.marker_radius_m = float(marker_radius_m)
+        self.camera_fovy_deg = camera_fovy_deg
+        self.params = params
+        self.body_name = name
+        self.joint_name = f"{name}_free"
+        self.motor_names = tuple(f"{name}_motor{index}" for index in range(4))
+        self.imu_site_name = f"{name}_imu"
+        self.marker_offset_body_m = (0.0, 0.0, params.hub_half_size_m[2] + self.marker_radius_m)
+        self.marker_name = ""
+        self.camera_name = ""
+
+    def add_to(self, model: MjcfModel) -> None:
+        """Add the free body, its geoms, sites, marker, camera and motor actuators to `model`."""
+        params = self.params
+        body = ET.SubElement(
+            model.worldbody, "body", name=self.body_name, pos=format_values(self.initial_position_m)
+        )
+        ET.SubElement(body, "freejoint", name=self.joint_name)
+        ET.SubElement(
+            body,
+            "inertial",
+            pos="0 0 0",
+            mass=repr(params.mass_kg),
+            diaginertia=format_values(params.inertia_kgm2),
+        )
+        collide = {"contype": str(VEHICLE_CONTYPE), "conaffinity": str(VEHICLE_CONAFFINITY)}
+        no_collide = {"contype": "0", "conaffinity": "0"}
+        rgba = format_values(params.body_rgba)
+        ET.SubElement(
+            body, "geom", name=f"{self.name}_hub", type="box",
+            size=format_values(params.hub_half_size_m), rgba=rgba, **collide,
+        )
+        hub_x_m, hub_y_m, hub_z_m = params.hub_half_size_m
+        for foot_index, (sign_x, sign_y) in enumerate(((1, 1), (1, -1), (-1, 1), (-1, -1))):
+            foot_m = (sign_x * hub_x_m, sign_y * hub_y_m, -params.feet_depth_m)
+            ET.SubElement(
+                body, "geom", name=f"{self.name}_leg{foot_index}", type="capsule",
+                fromto=format_values((foot_m[0], foot_m[1], -hub_z_m) + foot_m),
+                size=repr(params.foot_radius_m / 2.0), rgba=rgba, **no_collide,
+            )
+            ET.SubElement(
+                body, "geom", name=f"{self.name}_foot{foot_index}", type="sphere",
+                pos=format_values(foot_m), size=repr(params.foot_radius_m), rgba=rgba, **collide,
+            )
+        for motor_name, motor_m in zip(self.motor_names, params.motor_positions_body_m()):
+            ET.SubElement(
+                body, "geom", name=f"{motor_name}_arm", type="capsule",
+                fromto=format_values((0.0, 0.0, 0.0) + tuple(motor_m)),
+                size=repr(params.rotor_half_thickness_m), rgba=rgba, **no_collide,
+            )
+            ET.SubElement(
+                body, "geom", name=f"{motor_name}_rotor", type="cylinder",
+                pos=format_values(motor_m + np.array([0.0, 0.0, hub_z_m])),
+                size=format_values((params.rotor_radius_m, params.rotor_half_thickness_m)),
+                rgba=format_values(params.rotor_rgba), **no_collide,
+            )
+            ET.SubElement(body, "site", name=motor_name, pos=format_values(motor_m))
+        ET.SubElement(body, "site", name=self.imu_site_name, pos="0 0 0")
+        self.marker_name, self.camera_name = _add_marker_and_camera(
+            body,
+            self.name,
+            self.marker_offset_body_m[2],
+            self.marker_radius_m,
+            self.marker_rgba,
+            params.camera_forward_m,
+            self.camera_fovy_deg,
+        )
+        for motor_name, reaction_sign in zip(self.motor_names, params.motor_reaction_signs()):
+            gear = (0.0, 0.0, 1.0, 0.0, 0.0, reaction_sign * params.yaw_torque_per_thrust_m)
+            ET.SubElement(
+                model.actuator, "motor", name=motor_name, site=motor_name,
+                gear=format_values(gear),
+                ctrlrange=format_values((0.0, params.max_thrust_per_motor_n)),
+            )
