@@ -31,7 +31,8 @@ class Reshaping:
         if self.kind == "quadratic":
             return x * x
         if self.kind == "tron":
-            return 1.0 - (1.0 + p * x) * np.exp(-p * x)
+            # -expm1 keeps precision for small x, where 1 - (1 + bx) e^{-bx} ~ (bx)^2 / 2.
+            return -np.expm1(-p * x) - p * x * np.exp(-p * x)
         if self.kind == "huber":
             return np.where(np.abs(x) <= p, x * x, 2.0 * p * np.abs(x) - p * p)
         return p * p * np.log1p((x / p) ** 2)

@@ -18,7 +18,7 @@ def test_derivative_matches_finite_differences_and_is_monotone(reshaping):
 def test_tron_reshaping_is_eq_15_and_bounded():
     f = Reshaping("tron", 2.0)
     assert f.value(0.5) == pytest.approx(1 - 2 * np.exp(-1))
-    assert f.value(100.0) < 1.0
+    assert f.value(100.0) <= 1.0 and f.value(3.0) < 1.0
     np.testing.assert_allclose(f.value(1e-4), 0.5 * 4 * 1e-8, rtol=1e-3)  # quadratic near 0: b^2 x^2 / 2
 
 
