@@ -55,8 +55,8 @@ class SurroundingsParams:
     ring_margin_m: float = 4.0
     minimum_ring_radius_m: float = 6.0
     box_half_size_m: tuple[float, float, float] = (0.6, 0.6, 1.2)
-    texture_px: int = 256
-    random_mark_fraction: float = 0.08
+    texture_px: int = 48
+    random_mark_fraction: float = 0.15
 
 
 # Colours of the box textures, cycled over the boxes (each box also gets random marks).

@@ -13,6 +13,9 @@ from sim.mjcf_builder import MjcfModel, format_values
 # Camera frame in the body frame: the image right is body -y, image up is body +z, so the camera
 # (which looks along its own -z) looks along body +x.
 CAMERA_XYAXES_IN_BODY = (0.0, -1.0, 0.0, 0.0, 0.0, 1.0)
+# Geom group for airframe details (arms, rotors): MuJoCo renders groups 0-2 by default, so onboard
+# cameras do not see their own propellers unless a renderer enables this group.
+AIRFRAME_DETAIL_GROUP = 3
 # Vehicles collide with the world (contype 1, conaffinity 1) but never with each other.
 VEHICLE_CONTYPE = 2
 VEHICLE_CONAFFINITY = 1
@@ -259,6 +262,7 @@ class QuadrotorBuilder:
         )
         collide = {"contype": str(VEHICLE_CONTYPE), "conaffinity": str(VEHICLE_CONAFFINITY)}
         no_collide = {"contype": "0", "conaffinity": "0"}
+        detail = {**no_collide, "group": str(AIRFRAME_DETAIL_GROUP)}
         rgba = format_values(params.body_rgba)
         ET.SubElement(
             body, "geom", name=f"{self.name}_hub", type="box",
@@ -280,13 +284,13 @@ class QuadrotorBuilder:
             ET.SubElement(
                 body, "geom", name=f"{motor_name}_arm", type="capsule",
                 fromto=format_values((0.0, 0.0, 0.0) + tuple(motor_m)),
-                size=repr(params.rotor_half_thickness_m), rgba=rgba, **no_collide,
+                size=repr(params.rotor_half_thickness_m), rgba=rgba, **detail,
             )
             ET.SubElement(
                 body, "geom", name=f"{motor_name}_rotor", type="cylinder",
                 pos=format_values(motor_m + np.array([0.0, 0.0, hub_z_m])),
                 size=format_values((params.rotor_radius_m, params.rotor_half_thickness_m)),
-                rgba=format_values(params.rotor_rgba), **no_collide,
+                rgba=format_values(params.rotor_rgba), **detail,
             )
             ET.SubElement(body, "site", name=motor_name, pos=format_values(motor_m))
         ET.SubElement(body, "site", name=self.imu_site_name, pos="0 0 0")
