@@ -25,9 +25,13 @@ from sim.quadrotor_autopilot import (
 from sim.vehicles import PointParams, PointVehicleBuilder, QuadrotorBuilder, QuadrotorParams
 
 VEHICLE_KINDS = ("point", "quadrotor")
+_IDLE, _LAND = int(FlightMode.IDLE), int(FlightMode.LAND)
 MIN_PHYSICS_HZ = 200.0
 # A vehicle spawned this close above its standing height starts on the ground, disarmed.
 GROUND_SPAWN_TOLERANCE_M = 0.05
+# Offscreen buffer at least this large, so later renderers can also make overview images.
+MIN_OFFSCREEN_WIDTH_PX = 640
+MIN_OFFSCREEN_HEIGHT_PX = 480
 
 
 @dataclass(frozen=True)
@@ -97,13 +101,50 @@ class PointAutopilot:
     def velocity_controls(self, position_m: np.ndarray, yaw_rad: np.ndarray) -> np.ndarray:
         """(N, 4) actuator setpoints [vx, vy, vz world m/s, yaw rate rad/s]; ends finished landings."""
         velocity_mps, yaw_rate_rps = self.guidance.setpoints(position_m, yaw_rad)
-        landing = self.guidance.mode == FlightMode.LAND
+        landing = self.guidance.mode == _LAND
         if landing.any():
             down = landing & (position_m[:, 2] <= self.rest_height_m)
-            self.guidance.mode[down] = FlightMode.IDLE
+            self.guidance.mode[down] = _IDLE
             self.landed[down] = True
             self.armed[down] = False
         return np.concatenate((velocity_mps, yaw_rate_rps[:, None]), axis=1)
+
+
+def assemble_mjcf(
+    spec: WorldSpec,
+    point_params: PointParams,
+    quadrotor_params: QuadrotorParams,
+    floor_params: FloorParams,
+    surroundings_params: SurroundingsParams,
+) -> tuple[str, dict[int, PointVehicleBuilder | QuadrotorBuilder]]:
+    """MJCF text for a WorldSpec (floor, boxes around the vehicles, vehicles points first) and each vehicle's builder."""
+    mjcf = MjcfModel(
+        "zenflock_world",
+        ModelOptions(
+            timestep_s=1.0 / spec.physics_hz,
+            offscreen_width_px=max(spec.camera_width, MIN_OFFSCREEN_WIDTH_PX),
+            offscreen_height_px=max(spec.camera_height, MIN_OFFSCREEN_HEIGHT_PX),
+        ),
+    )
+    mjcf.add_floor(floor_params)
+    positions_m = np.array([v.initial_position_m for v in spec.vehicles]).reshape(-1, 3)
+    centre_xy_m = positions_m[:, :2].mean(axis=0) if len(positions_m) else np.zeros(2)
+    spread_m = float(np.linalg.norm(positions_m[:, :2] - centre_xy_m, axis=1).max()) if len(positions_m) else 0.0
+    mjcf.add_surroundings((float(centre_xy_m[0]), float(centre_xy_m[1])), spread_m, surroundings_params)
+    builders: dict[int, PointVehicleBuilder | QuadrotorBuilder] = {}
+    # Points first, then quadrotors, each in index order, so each kind's joints and actuators are contiguous.
+    for vehicle in sorted(spec.vehicles, key=lambda v: (v.kind != "point", v.index)):
+        builder_class = PointVehicleBuilder if vehicle.kind == "point" else QuadrotorBuilder
+        builders[vehicle.index] = builder_class(
+            f"vehicle{vehicle.index}",
+            vehicle.initial_position_m,
+            vehicle.marker_rgba,
+            vehicle.marker_radius_m,
+            spec.camera_fov_deg,
+            point_params if vehicle.kind == "point" else quadrotor_params,
+        )
+        builders[vehicle.index].add_to(mjcf)
+    return mjcf.to_xml_string(), builders
 
 
 class PhysicsWorld:
@@ -132,33 +173,9 @@ class PhysicsWorld:
         }
         self._is_quadrotor = [vehicle.kind == "quadrotor" for vehicle in vehicles]
 
-        mjcf = MjcfModel(
-            "zenflock_world",
-            ModelOptions(
-                timestep_s=self.timestep_s,
-                offscreen_width_px=max(spec.camera_width, 640),
-                offscreen_height_px=max(spec.camera_height, 480),
-            ),
+        self.mjcf_xml, builders = assemble_mjcf(
+            spec, point_params, quadrotor_params, floor_params, surroundings_params
         )
-        mjcf.add_floor(floor_params)
-        positions_m = np.array([v.initial_position_m for v in vehicles]).reshape(-1, 3)
-        centre_xy_m = positions_m[:, :2].mean(axis=0) if self.count else np.zeros(2)
-        spread_m = float(np.linalg.norm(positions_m[:, :2] - centre_xy_m, axis=1).max()) if self.count else 0.0
-        mjcf.add_surroundings((float(centre_xy_m[0]), float(centre_xy_m[1])), spread_m, surroundings_params)
-        builders: dict[int, PointVehicleBuilder | QuadrotorBuilder] = {}
-        for vehicle in vehicles:
-            builder_class = PointVehicleBuilder if vehicle.kind == "point" else QuadrotorBuilder
-            params = point_params if vehicle.kind == "point" else quadrotor_params
-            builders[vehicle.index] = builder_class(
-                f"vehicle{vehicle.index}",
-                vehicle.initial_position_m,
-                vehicle.marker_rgba,
-                vehicle.marker_radius_m,
-                spec.camera_fov_deg,
-                params,
-            )
-            builders[vehicle.index].add_to(mjcf)
-        self.mjcf_xml = mjcf.to_xml_string()
         self.model = mujoco.MjModel.from_xml_string(self.mjcf_xml)
         self.data = mujoco.MjData(self.model)
 

@@ -185,3 +185,28 @@ def test_throughput_is_printed(kind, count, capsys):
     elapsed_s = time.perf_counter() - start_s
     with capsys.disabled():
         print(f"\n{count} {kind} vehicles at 500 Hz: {500 / elapsed_s:.0f} physics steps/s ({1.0 / elapsed_s:.1f}x real time)")
+
+
+@pytest.mark.parametrize("physics_hz", [200.0, 1000.0])
+def test_quadrotor_respects_the_tilt_and_speed_limits_at_any_physics_rate(physics_hz):
+    world = _world(("quadrotor", (0.0, 0.0, 2.0)), physics_hz=physics_hz)
+    world.set_velocity_command(0, np.array([8.0, 3.0, 0.0]), yaw_rate_rps=1.0)
+    tilts_deg, heights_m = [], []
+    for _ in range(30):
+        world.step(0.1)
+        tilts_deg.append(math.degrees(math.acos(world.rotations_world_body()[0][2, 2])))
+        heights_m.append(world.positions_m()[0][2])
+    assert 20.0 < max(tilts_deg) <= 30.5
+    assert max(abs(h - 2.0) for h in heights_m) < 0.05
+    assert np.linalg.norm(world.velocities_mps()[0][:2]) == pytest.approx(5.0, abs=0.05)
+
+
+def test_quadrotor_disarmed_in_flight_falls_and_reports_landed():
+    world = _world(("quadrotor", (0.0, 0.0, 1.0)))
+    world.disarm(0)
+    world.step(2.0)
+    state = world.vehicle_state(0)
+    assert state.landed and not state.armed and state.position_m[2] < 0.2
+    world.takeoff(0, 1.0)
+    world.step(4.0)
+    assert world.positions_m()[0][2] == pytest.approx(1.0, abs=0.05)
