@@ -2,7 +2,6 @@
 
 import math
 
-import mujoco
 import numpy as np
 import pytest
 
@@ -69,7 +68,8 @@ def test_guidance_limits_and_takeoff_transition():
 
 
 def test_wrap_angle():
-    np.testing.assert_allclose(wrap_angle_rad(np.array([3 * math.pi / 2, -3 * math.pi / 2, 0.1])), [-math.pi / 2, math.pi / 2, 0.1])
+    angles_rad = np.array([3 * math.pi / 2, -3 * math.pi / 2, 0.1])
+    np.testing.assert_allclose(wrap_angle_rad(angles_rad), [-math.pi / 2, math.pi / 2, 0.1])
 
 
 def test_point_vehicles_do_not_collide_or_feel_gravity():
