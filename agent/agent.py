@@ -64,6 +64,7 @@ class Agent:
         self._seq = 0
         self._loop_ms: list[float] = []
         self._started = False
+        self._last_state_step = self._last_sense_step = None
         self._leader_velocity = (np.array(config.leader_velocity_mps, dtype=float)
                                  if config.leader_velocity_mps is not None else None)
         desired = np.asarray(config.desired_positions_m, dtype=float)
@@ -111,7 +112,6 @@ class Agent:
             except RejectedMessage:
                 self.counters.rejected += 1
                 continue
-            self.counters.received += 1
             if isinstance(self.clock, SimClock):
                 self.clock.feed(tick.step, tick.time_s)
                 self._dt_s = tick.dt_s
@@ -160,7 +160,6 @@ class Agent:
         except RejectedMessage:
             self.counters.rejected += 1
             return
-        self.counters.received += 1
         if ops.agents and self.config.agent_id not in ops.agents:
             return
         if ops.verb == "stop":
@@ -242,12 +241,21 @@ class Agent:
 
     def _step(self, tick: Tick) -> None:
         self.counters.ticks += 1
+        self.counters.received += int(self.config.lockstep)  # the clock tick taken
         if self.counters.ticks == 1:
             for entry in self.table.entries.values():  # a neighbour is not stale before we start
                 entry.received_s = tick.time_s
         for share in self.faults.release(tick.time_s):
             self.table.update(share, tick.time_s)
         state, sense = self.vehicle.latest_state(), self.sensing.latest()
+        # `received` counts what the loop takes in (one new state, one new sense, each share offered):
+        # counted here rather than on arrival so a seeded lockstep run reports the same numbers every time
+        if state is not None and state.step != self._last_state_step:
+            self._last_state_step = state.step
+            self.counters.received += 1
+        if sense is not None and sense.step != self._last_sense_step:
+            self._last_sense_step = sense.step
+            self.counters.received += 1
         command = self._control(tick, state, sense)
         self._actuate(tick, command)
         if sense is not None and state is not None:
@@ -318,7 +326,6 @@ class Agent:
                         state=self.mode.value, counters=self.counters, live_neighbours=self.table.live(),
                         loop_ms_p50=float(np.median(ms)), loop_ms_max=float(ms.max()), final=final)
         try:
-            self._status_out.put(encode(msg))
-            self.counters.sent += 1
+            self._status_out.put(encode(msg))  # telemetry: not counted in `sent`
         except Exception:  # noqa: BLE001 - a closing session must not turn shutdown into a crash
             pass

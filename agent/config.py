@@ -31,7 +31,7 @@ class AgentConfig:
     link_impairments: dict[tuple[int, int], Impairment] = field(default_factory=dict)
     seed: int = 0
     status_hz: float = 2.0
-    lockstep_wait_s: float = 2.0         # wall-time bound on waiting for a step's inputs
+    lockstep_wait_s: float = 0.5         # wall-time bound on waiting for a step's inputs (< the world's deadline)
     session: SessionConfig = field(default_factory=SessionConfig)
 
     def __post_init__(self) -> None:

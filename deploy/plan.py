@@ -114,6 +114,6 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
             law=s.control.law, gain=s.control.gain, distance_gain=s.control.distance_gain,
             rate_hz=s.control.rate_hz, max_speed_mps=s.control.max_speed_mps, dimension=d, lockstep=lockstep,
             staleness_s=s.control.staleness_s, leader_velocity_mps=leader_v, impairment=default_imp,
-            link_impairments=links, seed=s.seed, lockstep_wait_s=max(2.0, 2 * s.world.lockstep_deadline_s),
+            link_impairments=links, seed=s.seed, lockstep_wait_s=0.5 * s.world.lockstep_deadline_s,
             session=session))
     return RunPlan(s, swarm, desired, initial, edges, range_pairs, world, tuple(agents))

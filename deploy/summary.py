@@ -125,7 +125,6 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
         "faults_applied": record.faults_applied,
         "deaths_seen": [{"agent": i, "at_s": t} for i, t in record.deaths],
         "watchdog_holds": ws.watchdog_holds if ws else 0,
-        "startup_s": round(record.startup_s, 3),
     }
     arrays = {"times_s": times, "trajectory_m": traj, "bearing_error_deg": per_edge, "distance_error_m": dist_edge,
               "edges": edges}

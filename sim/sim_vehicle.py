@@ -52,7 +52,6 @@ class SimVehicle:
             except RejectedMessage:
                 self._counters.rejected += 1
                 continue
-            self._counters.received += 1
             self._last_rx = item.received_monotonic_s
             self._state = VehicleReading(msg.step, msg.time_s, np.array(msg.position_m),
                                          np.array(msg.velocity_world_mps), rot, msg.armed, msg.landed,
@@ -120,7 +119,6 @@ class GeometricSensing:
             except RejectedMessage:
                 self._counters.rejected += 1
                 continue
-            self._counters.received += 1
             self._latest = SenseReading(msg.step, msg.time_s, tuple(measurements))
 
     def latest(self) -> SenseReading | None:

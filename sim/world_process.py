@@ -90,7 +90,7 @@ class World:
         except RejectedMessage:
             self.status.rejected += 1
             return
-        self.status.commands += 1
+        self.status.commands += int(self._started)
         if self.config.lockstep and self._started and cmd.mode in ("velocity", "hold") and cmd.step < self.step_index:
             self.status.late_commands += 1  # a late command is a lost one
             return
@@ -128,7 +128,7 @@ class World:
             self.status.watchdog_holds += 1
 
     # ------------------------------------------------------------------ outputs
-    def _publish(self) -> None:
+    def _publish(self, clock: bool = True) -> None:
         cfg, p, k, t = self.config, self.physics, self.step_index, self.physics.time_s
         positions = p.positions_m()
         rotations = p.rotations_world_body()
@@ -151,8 +151,10 @@ class World:
         self._truth_out.put(encode(TruthMsg(step=k, time_s=t, positions_m=[_vec(x) for x in positions],
                                             velocities_world_mps=vels, quaternions_wxyz=quats,
                                             holding=[bool(h) for h in self._holding])))
-        self._clock_out.put(encode(ClockTick(step=k, time_s=t, dt_s=cfg.control_period_s, lockstep=cfg.lockstep)))
-        self.status.published += 2 * cfg.count + 2
+        if clock:
+            self._clock_out.put(encode(ClockTick(step=k, time_s=t, dt_s=cfg.control_period_s, lockstep=cfg.lockstep)))
+        if self._started:  # announcements before the start are not part of the run's traffic
+            self.status.published += 2 * cfg.count + 1 + clock
 
     def _publish_status(self, final: bool = False) -> None:
         wall = time.monotonic() - self._wall0
@@ -186,7 +188,7 @@ class World:
         cfg = self.config
         steps_total = int(round(cfg.duration_s / cfg.control_period_s))
         while not self._started and not self._stop:
-            self._publish()
+            self._publish(clock=False)  # state for readiness; no clock: nobody acts before the start
             self._publish_status()
             await self._wait(lambda: self._started, 0.1)
         self._wall0 = time.monotonic()
@@ -217,7 +219,7 @@ class World:
                 self._publish_status()
         self._pump()
         if not cfg.lockstep or self.step_index >= steps_total:
-            self._publish()  # the final state, so the last truth sample is at duration_s
+            self._publish(clock=False)  # the final state, so the last truth sample is at duration_s
         self._publish_status(final=True)
         return self.status
 

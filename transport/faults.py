@@ -148,7 +148,7 @@ class FaultLayer:
     def release(self, now_s: float) -> list[Any]:
         """Items whose delivery time has come, in delivery order."""
         out = []
-        while self._pending and self._pending[0][0] <= now_s + 1e-12:
+        while self._pending and self._pending[0][0] <= now_s + 1e-9:  # float sums of dt
             out.append(heapq.heappop(self._pending)[2])
         return out
 

@@ -101,7 +101,7 @@ class Transport:
 
     def subscribe(self, key_expr: str, *, maxlen: int = 256, inbox: Inbox | None = None) -> Inbox:
         """Samples on `key_expr` go into an Inbox (a new one, or `inbox` to share one across keys)."""
-        box = inbox or Inbox(self._loop, maxlen)
+        box = inbox if inbox is not None else Inbox(self._loop, maxlen)
 
         def on_sample(sample: zenoh.Sample) -> None:
             box.push(Received(str(sample.key_expr), sample.payload.to_bytes(), time.monotonic()))
@@ -115,7 +115,7 @@ class Transport:
 
     def watch_liveliness(self, key_expr: str, *, maxlen: int = 1024, inbox: Inbox | None = None) -> Inbox:
         """Token appearances (kind 'put') and disappearances ('delete') on `key_expr`, current ones included."""
-        box = inbox or Inbox(self._loop, maxlen)
+        box = inbox if inbox is not None else Inbox(self._loop, maxlen)
 
         def on_sample(sample: zenoh.Sample) -> None:
             kind = "delete" if sample.kind == zenoh.SampleKind.DELETE else "put"
