@@ -79,9 +79,10 @@ def formation_velocities(
         mutual[valid], desired[valid]
     )
     if law == "bearing_distance" and len(range_edges):
-        ranged_set = {(min(i, j), max(i, j)) for i, j in range_edges}
-        ranged = np.array([(min(a, b), max(a, b)) in ranged_set for a, b in zip(source, destination)])
-        ranged &= valid
+        count = len(positions)
+        pairs = np.sort(np.asarray(range_edges, dtype=int).reshape(-1, 2), axis=1)
+        keys = np.minimum(source, destination) * count + np.maximum(source, destination)
+        ranged = np.isin(keys, pairs[:, 0] * count + pairs[:, 1]) & valid
         offsets = positions[destination[ranged]] - positions[source[ranged]]
         planar = offsets.copy()
         if dimension == 2:
@@ -151,7 +152,8 @@ def simulate_bearing_formation(
         raise ValueError(f"initial_m and desired_m must both be (N, 3): got {positions.shape} and {desired.shape}")
     edges = [(int(i), int(j)) for i, j in edges]
     range_edges = [(min(int(i), int(j)), max(int(i), int(j))) for i, j in range_edges]
-    missing = [e for e in range_edges if e not in set(edges)]
+    edge_set = set(edges)
+    missing = [e for e in range_edges if e not in edge_set]
     if missing:
         raise ValueError(f"range edges {missing} are not edges of the graph")
     leaders = dict(leaders or {})
@@ -175,10 +177,11 @@ def simulate_bearing_formation(
 
 def _trajectory_metrics(trajectory, velocity_log, desired, edges, range_edges, dt_s) -> dict:
     steps = trajectory.shape[0] - 1
-    bearing_error = np.array([bearing_errors_deg(p, desired, edges) for p in trajectory])
-    distance_error = np.array([distance_errors_m(p, desired, edges, allow_scale=False) for p in trajectory])
-    shape_error = np.array([distance_errors_m(p, desired, edges, allow_scale=True) for p in trajectory])
-    range_index = [edges.index(e) for e in range_edges]
+    bearing_error = bearing_errors_deg(trajectory, desired, edges)
+    distance_error = distance_errors_m(trajectory, desired, edges, allow_scale=False)
+    shape_error = distance_errors_m(trajectory, desired, edges, allow_scale=True)
+    position = {edge: k for k, edge in enumerate(edges)}
+    range_index = [position[e] for e in range_edges]
     return {
         "time_s": dt_s * np.arange(steps + 1),
         "positions": trajectory,
@@ -187,7 +190,7 @@ def _trajectory_metrics(trajectory, velocity_log, desired, edges, range_edges, d
         "distance_error_m": distance_error,
         "shape_distance_error_m": shape_error,
         "range_edge_error_m": distance_error[:, range_index],
-        "scale_m": np.array([formation_scale_m(p) for p in trajectory]),
+        "scale_m": formation_scale_m(trajectory),
         "edges": edges,
         "range_edges": range_edges,
     }

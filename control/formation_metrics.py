@@ -8,37 +8,42 @@ from control.graphs import Edge
 
 
 def _edge_vectors(positions_m: np.ndarray, edges: list[Edge]) -> np.ndarray:
+    """(..., N, 3) positions -> (..., E, 3) edge vectors p_j - p_i; leading axes (e.g. time) pass through."""
     positions = np.asarray(positions_m, dtype=float)
-    if positions.ndim != 2 or positions.shape[1] != 3:
-        raise ValueError(f"positions must be (N, 3): got shape {positions.shape}")
-    if len(edges) == 0:
-        return np.zeros((0, 3))
-    index = np.asarray(edges, dtype=int)
-    if index.min() < 0 or index.max() >= positions.shape[0]:
-        raise ValueError(f"edge index outside 0..{positions.shape[0] - 1}")
-    return positions[index[:, 1]] - positions[index[:, 0]]
+    if positions.ndim < 2 or positions.shape[-1] != 3:
+        raise ValueError(f"positions must be (N, 3) (with optional leading axes): got shape {positions.shape}")
+    index = np.asarray(edges, dtype=int).reshape(-1, 2)
+    if len(index) == 0:
+        return np.zeros(positions.shape[:-2] + (0, 3))
+    if index.min() < 0 or index.max() >= positions.shape[-2]:
+        raise ValueError(f"edge index outside 0..{positions.shape[-2] - 1}")
+    return positions[..., index[:, 1], :] - positions[..., index[:, 0], :]
 
 
 def bearing_errors_deg(positions_m: np.ndarray, desired_m: np.ndarray, edges: list[Edge]) -> np.ndarray:
-    """R^{N x 3} x R^{N x 3} x E -> R^{|E|}: angle (deg) between true direction p_j - p_i and desired d_j - d_i."""
+    """R^{N x 3} x R^{N x 3} x E -> R^{|E|}: angle (deg) between true direction p_j - p_i and desired d_j - d_i (leading axes pass)."""
     actual = _edge_vectors(positions_m, edges)
     desired = _edge_vectors(desired_m, edges)
     # atan2(|a x b|, a . b) is accurate for small angles, unlike arccos of the dot product.
-    cross = np.linalg.norm(np.cross(actual, desired), axis=1)
-    dot = np.sum(actual * desired, axis=1)
+    cross = np.linalg.norm(np.cross(actual, desired), axis=-1)
+    dot = np.sum(actual * desired, axis=-1)
     return np.degrees(np.arctan2(cross, dot))
 
 
-def alignment_scale(positions_m: np.ndarray, desired_m: np.ndarray) -> float:
-    """R^{N x 3} x R^{N x 3} -> R: s minimising sum ||(p_k - p_bar) - s (d_k - d_bar)||^2 (translation + scale, no rotation)."""
+def alignment_scale(positions_m: np.ndarray, desired_m: np.ndarray) -> float | np.ndarray:
+    """R^{N x 3} x R^{N x 3} -> R: s minimising sum ||(p_k - p_bar) - s (d_k - d_bar)||^2 (translation + scale, no rotation).
+
+    Leading axes of positions_m give one scale each.
+    """
     actual = np.asarray(positions_m, dtype=float)
     desired = np.asarray(desired_m, dtype=float)
-    actual_c = actual - actual.mean(axis=0)
-    desired_c = desired - desired.mean(axis=0)
+    actual_c = actual - actual.mean(axis=-2, keepdims=True)
+    desired_c = desired - desired.mean(axis=-2, keepdims=True)
     spread = float(np.sum(desired_c * desired_c))
     if spread <= 0.0:
-        return 1.0
-    return max(float(np.sum(actual_c * desired_c)) / spread, 0.0)
+        return 1.0 if actual.ndim == 2 else np.ones(actual.shape[:-2])
+    scale = np.maximum(np.sum(actual_c * desired_c, axis=(-2, -1)) / spread, 0.0)
+    return float(scale) if actual.ndim == 2 else scale
 
 
 def distance_errors_m(
@@ -50,10 +55,10 @@ def distance_errors_m(
     s is the least-squares translation + scale alignment of desired onto actual (no rotation: bearings
     are in the world frame, so a rotated formation is an error).
     """
-    scale = alignment_scale(positions_m, desired_m) if allow_scale else 1.0
-    actual = np.linalg.norm(_edge_vectors(positions_m, edges), axis=1)
-    desired = np.linalg.norm(_edge_vectors(desired_m, edges), axis=1)
-    return np.abs(actual - scale * desired)
+    scale = np.asarray(alignment_scale(positions_m, desired_m) if allow_scale else 1.0)
+    actual = np.linalg.norm(_edge_vectors(positions_m, edges), axis=-1)
+    desired = np.linalg.norm(_edge_vectors(desired_m, edges), axis=-1)
+    return np.abs(actual - scale[..., None] * desired)
 
 
 def min_pairwise_distance_m(positions_m: np.ndarray) -> float:
@@ -66,8 +71,9 @@ def min_pairwise_distance_m(positions_m: np.ndarray) -> float:
     return float(np.min(gap_m))
 
 
-def formation_scale_m(positions_m: np.ndarray) -> float:
+def formation_scale_m(positions_m: np.ndarray) -> float | np.ndarray:
     """R^{N x 3} -> R: RMS distance of the agents to their centroid (the scale alpha of the shape decomposition)."""
     positions = np.asarray(positions_m, dtype=float)
-    centred = positions - positions.mean(axis=0)
-    return float(np.sqrt(np.mean(np.sum(centred * centred, axis=1))))
+    centred = positions - positions.mean(axis=-2, keepdims=True)
+    scale = np.sqrt(np.mean(np.sum(centred * centred, axis=-1), axis=-1))
+    return float(scale) if positions.ndim == 2 else scale

@@ -36,7 +36,7 @@ def _run(start_m: np.ndarray, static_m: np.ndarray, desired_m: np.ndarray, steps
 def _experiment(out_dir: Path, seeds: int | None, static_m: np.ndarray, desired_m: np.ndarray, label: str) -> dict:
     runs = seeds or 10
     rng = np.random.default_rng(25)
-    steps = 1500
+    steps = 4000
     final_errors, noisy_errors, settle = [], [], []
     for run in range(runs):
         # Start 1-4 m from the static agents' centroid: the law's gain falls as s^3 ~ d^-6, so a far start crawls.
@@ -51,7 +51,7 @@ def _experiment(out_dir: Path, seeds: int | None, static_m: np.ndarray, desired_
         inside = np.flatnonzero(error >= 0.05)
         settle.append(float(DT_S * (inside[-1] + 1)) if len(inside) else 0.0)
         _, noisy = _run(start, static_m, desired_m, steps, rng, 0.05)
-        noisy_errors.append(float(np.abs(noisy[-250:] - desired_m).max(axis=1).mean()))
+        noisy_errors.append(float(np.abs(noisy[-500:] - desired_m).max(axis=1).mean()))
         if run == 0:
             time_s = DT_S * np.arange(steps + 1)
             plotting.lines(out_dir / "distance.png", time_s, {f"distance to static agent {k}": distances[:, k]
@@ -62,6 +62,7 @@ def _experiment(out_dir: Path, seeds: int | None, static_m: np.ndarray, desired_
                 np.concatenate([positions[-1:], static_m]), [], title=f"{label}: mobile agent path")
     metrics = {
         "runs": runs,
+        "converged_runs_5cm": int(sum(e < 0.05 for e in final_errors)),
         "desired_distance_m": float(desired_m[0]),
         "final_max_distance_error_m": max(final_errors),
         "max_time_to_5cm_s": max(settle),
@@ -78,7 +79,8 @@ def ibvr_triangle(out_dir: Path, seeds: int | None) -> dict:
     metrics = _experiment(out_dir, seeds, static, np.array([2.0, 2.0]), "triangle")
     paper = {"final_max_distance_error_m": "did not converge on hardware (detector failed to generalise, Fig. 26)"}
     notes = ("starts 1-4 m from the static agents' centroid; static agents 2 m apart, desired 2 m to each (an equilateral triangle), sphere r = 0.15 m, f = 600 px, "
-             "kappa 1.5e-7, 25 Hz, 0.3 m/s cap; the world uses the exact cap area, the law the far-field eq. 4")
+             "kappa 1.5e-7, 25 Hz, 0.3 m/s cap, 160 s; the world uses the exact cap area, the law the far-field eq. 4. A start "
+             "near the line through the static agents sits by a saddle and creeps (eq. 13 weights edges by s^2 ~ d^-4)")
     return {"metrics": metrics, "paper": paper, "notes": notes}
 
 

@@ -25,7 +25,7 @@ from deploy.reproductions import plotting
 CONVERGED_BEARING_DEG = 0.01
 CONVERGED_RANGE_M = 1e-3
 CHUNK_STEPS = 500
-LOCALIZATION_DT = 0.03  # below 2 / lambda_max of the eq. 16 Hessian (~40 for knn:4 graphs of 10 nodes)
+LOCALIZATION_DT = 0.03  # below 2 / lambda_max of the eq. 16 Hessian (~40-60 for knn graphs of 10 nodes)
 
 
 def _stack(desired: np.ndarray, edges, runs: int, rng: np.random.Generator, dimension: int, spread_m: float):
@@ -194,14 +194,14 @@ def tron_localization(out_dir: Path, seeds: int | None) -> dict:
     for _ in range(runs):
         truth = rng.uniform(-5.0, 5.0, (10, 3))
         rotations = random_rotations(10, rng)
-        directed = directed_edges(edges_from_spec("knn:4", truth))
+        directed = directed_edges(edges_from_spec("knn:6", truth))
         exact = measure_bearings(truth, rotations, directed)
         clean, _, _ = distributed_bearing_localization(directed, rotations, exact, rng.standard_normal((10, 3)),
                                                        dt=LOCALIZATION_DT, iterations=4000)
         noiseless.append(localization_rmse_m(clean, truth))
         noisy = perturb_bearings(exact, np.radians(2.0), 3, rng)
         estimate, _, history = distributed_bearing_localization(directed, rotations, noisy, rng.standard_normal((10, 3)),
-                                                                dt=LOCALIZATION_DT, iterations=6000)
+                                                                dt=LOCALIZATION_DT, iterations=4000)
         world = np.einsum("eji,ej->ei", rotations[directed[:, 0]], noisy)
         central, _ = centralized_bearing_localization(directed, world, 10)
         distributed_errors.append(localization_rmse_m(estimate, truth))
@@ -218,8 +218,10 @@ def tron_localization(out_dir: Path, seeds: int | None) -> dict:
         "noiseless_max_rmse_m": float(np.max(noiseless)),
     }
     paper = {"error_ratio_to_centralized": "distributed close to centralized (Fig. 10, qualitative)"}
-    notes = ("10 nodes uniform in a 10 m cube, knn:4, known rotations, 2 deg bearing noise; errors after similarity "
-             "(Procrustes) alignment; centralized = bounded least squares of the same cost (scipy lsq_linear)")
+    notes = ("10 nodes uniform in a 10 m cube, knn:6, known rotations, 2 deg bearing noise; errors after similarity "
+             "(Procrustes) alignment; centralized = bounded least squares of the same cost (scipy lsq_linear). With noise "
+             "the distributed iterate reaches the best shape quickly but then only shrinks slowly toward the lambda >= 1 "
+             "face (a near-flat scale direction), so it is a scale-free estimate and can beat the constrained optimum")
     return {"metrics": metrics, "paper": paper, "notes": notes}
 
 
