@@ -34,3 +34,15 @@ def test_small_angle_accuracy_and_min_distance_and_scale():
     assert min_pairwise_distance_m(DESIRED) == 1.0
     assert min_pairwise_distance_m(DESIRED[:1]) == float("inf")
     np.testing.assert_allclose(formation_scale_m(np.array([[1.0, 0, 0], [-1.0, 0, 0]])), 1.0)
+
+
+def test_leading_time_axis_matches_per_frame_calls():
+    rng = np.random.default_rng(0)
+    trajectory = rng.standard_normal((5, 3, 3))
+    np.testing.assert_allclose(bearing_errors_deg(trajectory, DESIRED, EDGES), [bearing_errors_deg(p, DESIRED, EDGES) for p in trajectory])
+    for allow_scale in (False, True):
+        np.testing.assert_allclose(
+            distance_errors_m(trajectory, DESIRED, EDGES, allow_scale),
+            [distance_errors_m(p, DESIRED, EDGES, allow_scale) for p in trajectory],
+        )
+    np.testing.assert_allclose(formation_scale_m(trajectory), [formation_scale_m(p) for p in trajectory])

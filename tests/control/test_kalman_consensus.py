@@ -101,7 +101,6 @@ def test_kcf_at_200_iterations_is_within_10_percent_of_centralized():
     assert np.all(errors <= 1.10 * best_error)
     assert np.all(alone_errors > 1.15 * best_error)  # without sharing and consensus the gap is real
 
-
 def test_params_and_model_are_validated():
     with pytest.raises(ValueError, match="consensus_gain must be >= 0"):
         KcfParams(-0.1)
