@@ -15,7 +15,9 @@ class PairwiseCost(Protocol):
 
     manifold: str
 
-    def terms(self, x_i: np.ndarray, x_j: np.ndarray, y_ij: np.ndarray | None) -> PairwiseTerms: ...
+    def terms(self, x_i: np.ndarray, x_j: np.ndarray, y_ij: np.ndarray | None) -> PairwiseTerms:
+        """(x_i, x_j, y_ij) per directed edge -> PairwiseTerms (phi_ij and its gradients)."""
+        ...
 
 
 def directed_edges(edges: list[tuple[int, int]]) -> np.ndarray:

@@ -27,6 +27,7 @@ class SphereCamera:
 
     @property
     def true_area_m2(self) -> float:
+        """() -> R: s_r = pi r^2, the sphere's cross-section (m^2)."""
         return float(np.pi * self.radius_m**2)
 
 

@@ -34,10 +34,11 @@ class LinearModel:
 
     @property
     def sensors(self) -> int:
+        """() -> N: number of sensors (observation matrices)."""
         return len(self.observation)
 
     def process_noise(self) -> np.ndarray:
-        """B Q B^T, the process covariance in state coordinates."""
+        """() -> R^{n x n}: B Q B^T, the process covariance in state coordinates."""
         return self.noise_input @ self.process_covariance @ self.noise_input.T
 
 

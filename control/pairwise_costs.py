@@ -67,11 +67,11 @@ class BearingLocalizationCost:
     manifold: str = "euclidean"
 
     def world_bearings(self) -> np.ndarray:
-        """R_i^T t~_ij: the measured bearings rotated to the world frame."""
+        """() -> R^{E x 3}: R_i^T t~_ij, the measured bearings rotated to the world frame."""
         return np.einsum("eji,ej->ei", self.rotations, self.measured_bearings)
 
     def ranged(self) -> np.ndarray:
-        """Mask of edges with a distance measurement (eq. 22 applies, eq. 17 does not)."""
+        """() -> bool^E: edges with a distance measurement (eq. 22 applies, eq. 17 does not)."""
         if self.measured_distances is None:
             return np.zeros(len(self.measured_bearings), dtype=bool)
         return np.isfinite(self.measured_distances)

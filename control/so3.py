@@ -76,7 +76,7 @@ def project_to_so3(matrix: np.ndarray) -> np.ndarray:
 
 
 def rotation_z(yaw_rad: np.ndarray | float) -> np.ndarray:
-    """SO(2) embedded in SO(3): rotation by yaw about the world z axis (ENU up); works on arrays of yaw."""
+    """R -> SO(3): SO(2) embedded as the rotation by yaw about the world z axis (ENU up); works on arrays of yaw."""
     yaw = np.asarray(yaw_rad, dtype=float)
     c, s = np.cos(yaw), np.sin(yaw)
     matrix = np.zeros(yaw.shape + (3, 3))
