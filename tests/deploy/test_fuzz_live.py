@@ -1,0 +1,46 @@
+"""Random bytes on every key a live agent subscribes to: counted in decode_errors, the run carries on and converges."""
+
+import asyncio
+import subprocess
+import sys
+import time
+
+import numpy as np
+import zenoh  # noqa: F401  (tests may use zenoh directly to play a hostile peer)
+
+from tests.deploy.conftest import ROOT, SCENARIOS, summary
+from transport.session import SessionConfig, open_raw_session
+
+
+def test_random_bytes_on_every_subscribed_key_are_counted_and_harmless(tmp_path, router_process):
+    endpoint = router_process()
+    out = tmp_path / "fuzzed"
+    run = subprocess.Popen([sys.executable, "-m", "deploy.cli", "run", str(SCENARIOS / "bearing7.toml"), "--out",
+                            str(out), "--quiet", "--router", endpoint, "--set", "duration_s=12",
+                            "--set", "world.lockstep_deadline_s=2.0"], cwd=ROOT,
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    session = open_raw_session(SessionConfig(connect=(endpoint,)))
+    rng = np.random.default_rng(0)
+    keys = ["world/clock", "ops/leader", "ops/start"]
+    for i in range(7):
+        keys += [f"vehicle/{i}/state", f"vehicle/{i}/sense", f"agent/{i}/share"]
+    sent = 0
+    try:
+        deadline = time.monotonic() + 120
+        while run.poll() is None and time.monotonic() < deadline:
+            for key in keys:
+                session.put(f"zf/bearing7/{key}", rng.bytes(int(rng.integers(0, 200))))
+                sent += 1
+            time.sleep(0.02)
+        stdout, stderr = run.communicate(timeout=60)
+    finally:
+        session.close()
+        if run.poll() is None:
+            run.kill()
+            run.wait(timeout=10)
+    assert run.returncode == 0, stderr[-2000:]
+    s = summary(out)
+    assert sent > 1000
+    assert s["messages"]["decode_errors"] > 500
+    assert s["alive_at_end"] == 7
+    assert s["converged"] is True

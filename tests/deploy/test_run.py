@@ -1,0 +1,68 @@
+"""Whole runs as real processes: convergence, reproducibility, quadrotors in realtime, what a run writes."""
+
+import json
+
+from mcap.reader import make_reader
+
+from tests.deploy.conftest import SCENARIOS, summary, zenflock
+
+TIMING_KEYS = {"wall_s", "realtime_factor"}
+
+
+def test_lockstep_bearing_run_converges_and_is_reproducible(tmp_path):
+    runs = []
+    for k in range(2):
+        out = tmp_path / f"run{k}"
+        result = zenflock("run", str(SCENARIOS / "bearing7.toml"), "--out", str(out), "--quiet")
+        assert result.returncode == 0, result.stderr[-2000:]
+        runs.append(summary(out))
+    first, second = runs
+    assert first["converged"] is True
+    assert first["final_bearing_error_deg"]["max"] < 0.05
+    assert first["alive_at_end"] == 7 and first["agents"] == 7
+    assert first["messages"]["decode_errors"] == 0 and first["messages"]["received"] > 0
+    assert first["loop_deadline_miss_ratio"] == 0.0
+    assert {k: v for k, v in first.items() if k not in TIMING_KEYS} == \
+           {k: v for k, v in second.items() if k not in TIMING_KEYS}
+    # what a run writes: plots and an MCAP log of the traffic with JSON-schema channels
+    out = tmp_path / "run0"
+    for name in ("trajectories_xy.png", "bearing_error.png", "distance_error.png"):
+        assert (out / "plots" / name).stat().st_size > 1000
+    with open(out / "log.mcap", "rb") as f:
+        reader = make_reader(f)
+        topics = {ch.topic for ch in reader.get_summary().channels.values()}
+        first_share = next(m for _, ch, m in reader.iter_messages() if ch.topic.endswith("agent/0/share"))
+    assert "zf/bearing7/world/truth" in topics and "zf/bearing7/vehicle/3/cmd" in topics
+    assert json.loads(first_share.data)["agent"] == 0
+
+
+def test_quadrotors_converge_in_3d_realtime(tmp_path):
+    out = tmp_path / "quad3"
+    result = zenflock("run", str(SCENARIOS / "quad3.toml"), "--out", str(out), "--quiet")
+    assert result.returncode == 0, result.stderr[-2000:]
+    s = summary(out)
+    assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 1.0
+    assert 0.9 < s["realtime_factor"] < 1.1
+
+
+def test_several_agents_per_process_share_a_session(tmp_path):
+    out = tmp_path / "packed"
+    result = zenflock("run", str(SCENARIOS / "bearing7.toml"), "--out", str(out), "--quiet",
+                      "--set", "agents.per_process=4", "--set", "duration_s=15")
+    assert result.returncode == 0, result.stderr[-2000:]
+    s = summary(out)
+    assert len(list((out / "logs").glob("agents-*.log"))) == 2
+    assert s["converged"] is True and s["alive_at_end"] == 7
+
+
+def test_kill_fault_removes_the_agent_and_the_rest_converge(tmp_path):
+    out = tmp_path / "kill"
+    result = zenflock("run", str(SCENARIOS / "bearing7.toml"), "--out", str(out), "--quiet",
+                      "--set", 'faults=[{"at_s": 3.0, "kind": "kill", "agent": 3}]', "--set", "graph.edges=\"knn:4\"")
+    assert result.returncode == 0, result.stderr[-2000:]
+    s = summary(out)
+    assert s["alive_at_end"] == 6
+    assert [f["agent"] for f in s["faults_applied"]] == [3]
+    assert any(d["agent"] == 3 for d in s["deaths_seen"])
+    assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 1.0
+    assert s["watchdog_holds"] >= 1  # the dead agent's vehicle held position
