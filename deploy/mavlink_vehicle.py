@@ -1,0 +1,503 @@
+"""agent's Vehicle for a real (or simulated) autopilot over MAVLink 2: ArduPilot GUIDED or PX4 OFFBOARD.
+
+The only module in deploy/ that imports pymavlink. ENU world / FLU body outside, NED / FRD on the
+wire. URL convention: the autopilot pushes to us and we listen, `udpin:127.0.0.1:14550` (the sim's
+MavlinkEndpoint sends `udpout:` to that port; MAVProxy can sit between with
+`--master=udpin:... --out=udpout:...`); any other pymavlink URL (tcp:, serial) works too.
+Every Vehicle call is non-blocking: commands queue a plan that `poll()` advances (sending,
+waiting for COMMAND_ACK, retrying); the async helpers poll until their plan and flight finish.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ["MAVLINK20"] = "1"  # before pymavlink is imported: MAVLink 2 framing
+
+import asyncio  # noqa: E402
+import logging  # noqa: E402
+import math  # noqa: E402
+import time  # noqa: E402
+from collections import Counter, deque  # noqa: E402
+from dataclasses import dataclass, field  # noqa: E402
+from typing import Callable  # noqa: E402
+
+import numpy as np  # noqa: E402
+from pymavlink import mavutil  # noqa: E402
+from scipy.spatial.transform import Rotation  # noqa: E402
+
+from agent.vehicle import VehicleReading  # noqa: E402
+from transport.messages import Counters  # noqa: E402
+
+mavlink = mavutil.mavlink
+log = logging.getLogger(__name__)
+
+SOURCE_SYSTEM, SOURCE_COMPONENT = 245, mavlink.MAV_COMP_ID_MISSIONPLANNER  # a GCS id, as MAVSDK uses
+LINK_TIMEOUT_S = 2.0  # no autopilot HEARTBEAT for this long = link lost
+HEARTBEAT_PERIOD_S = 1.0
+STREAM_PERIOD_S = 0.05  # the last setpoint is re-sent at 20 Hz
+ACK_TIMEOUT_S = 1.0
+MAX_ATTEMPTS = 3
+DENIED_RETRY_PERIOD_S = 0.5
+DENIED_RETRY_WINDOW_S = 6.0  # PX4 OFFBOARD: keep streaming and asking this long
+ENGAGE_RETRY_PERIOD_S = 2.0
+OFFBOARD_PRESTREAM_S = 1.2  # PX4 wants >= 1 s of setpoints before OFFBOARD
+TAKEOFF_TOLERANCE_M = 0.1
+SETTLED_SPEED_MPS = 0.2
+HELPER_POLL_S = 0.01
+MAX_PACKETS_PER_POLL = 256
+FORCE_DISARM_MAGIC = 21196.0
+
+VELOCITY_ONLY_MASK = 0x0DC7  # ignore position, acceleration, yaw, yaw rate
+VELOCITY_YAW_RATE_MASK = 0x05C7  # the same, but use yaw rate
+POSITION_ONLY_MASK = 0x0DF8
+
+ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # its own inverse
+FLU_TO_FRD = np.diag([1.0, -1.0, -1.0])  # its own inverse
+
+
+def px4_custom_mode(main_mode: int, sub_mode: int = 0) -> int:
+    return (main_mode << 16) | (sub_mode << 24)
+
+
+@dataclass(frozen=True)
+class AutopilotProfile:
+    name: str
+    guided_mode: int  # the custom_mode we fly in
+    set_mode_params: tuple[float, float]  # DO_SET_MODE param2, param3 for it
+    hold_modes: tuple[int, ...]  # custom modes that hold position
+    prestream: bool  # setpoints must stream before the mode switch
+
+
+PROFILES = {
+    "ardupilot": AutopilotProfile("ardupilot", 4, (4.0, 0.0), (5, 17), False),  # GUIDED; LOITER, BRAKE
+    "px4": AutopilotProfile("px4", px4_custom_mode(6), (6.0, 0.0),
+                            (px4_custom_mode(4, 3), px4_custom_mode(3)), True),  # OFFBOARD; LOITER, POSCTL
+}
+COMMAND_NAMES = {mavlink.MAV_CMD_COMPONENT_ARM_DISARM: "MAV_CMD_COMPONENT_ARM_DISARM",
+                 mavlink.MAV_CMD_NAV_TAKEOFF: "MAV_CMD_NAV_TAKEOFF", mavlink.MAV_CMD_NAV_LAND: "MAV_CMD_NAV_LAND",
+                 mavlink.MAV_CMD_DO_SET_MODE: "MAV_CMD_DO_SET_MODE"}
+RESULT_NAMES = {value: entry.name.removeprefix("MAV_RESULT_")
+                for value, entry in mavlink.enums["MAV_RESULT"].items()}
+
+
+class MavlinkCommandError(RuntimeError):
+    """A command the autopilot refused or never acknowledged, e.g. "MAV_CMD_NAV_TAKEOFF refused: DENIED"."""
+
+
+def rotation_enu_flu(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
+    """Body (FLU) -> world (ENU) rotation from ATTITUDE's NED/FRD ZYX Euler angles."""
+    r_ned_frd = Rotation.from_euler("ZYX", [yaw_rad, pitch_rad, roll_rad]).as_matrix()
+    return ENU_TO_NED @ r_ned_frd @ FLU_TO_FRD
+
+
+@dataclass
+class _Command:
+    """One COMMAND_LONG of a plan, with its attempts and retry rules."""
+
+    command: int
+    params: tuple[float, ...]
+    retry_denied: bool = False
+    attempts: int = 0
+    next_send_s: float = -math.inf
+    ack_deadline_s: float = math.inf
+    denied_deadline_s: float | None = None
+    done: bool = False
+
+    @property
+    def name(self) -> str:
+        return COMMAND_NAMES.get(self.command, f"MAV_CMD {self.command}")
+
+
+@dataclass
+class _Prestream:
+    seconds: float
+
+
+@dataclass
+class _Call:
+    fn: Callable[[], None] = field(repr=False)
+
+
+class MavlinkVehicle:
+    """Vehicle over MAVLink: state from LOCAL_POSITION_NED/ATTITUDE, setpoints by SET_POSITION_TARGET_LOCAL_NED."""
+
+    def __init__(self, url: str, autopilot: str, counters: Counters, *, system_id: int | None = None,
+                 clock: Callable[[], float] = time.monotonic,
+                 offboard_prestream_s: float = OFFBOARD_PRESTREAM_S) -> None:
+        if autopilot not in PROFILES:
+            raise ValueError(f"autopilot must be one of {tuple(PROFILES)}: got {autopilot!r}")
+        if system_id is not None and not 1 <= system_id <= 255:
+            raise ValueError(f"system_id must be in 1..255: got {system_id}")
+        if not offboard_prestream_s >= 0.0:
+            raise ValueError(f"offboard_prestream_s must be >= 0: got {offboard_prestream_s}")
+        self.url = url
+        self.profile = PROFILES[autopilot]
+        self.system_id = system_id  # the autopilot's; None = the first autopilot heard
+        self.component_id = mavlink.MAV_COMP_ID_AUTOPILOT1
+        self.counters = counters
+        self.stats: Counter[str] = Counter()  # per-kind detail behind counters
+        self.errors: list[MavlinkCommandError] = []
+        self.mode: int | None = None  # the autopilot's custom_mode from its HEARTBEAT
+        self.armed = False
+        self._clock = clock
+        self._prestream_s = offboard_prestream_s
+        self._conn = mavutil.mavlink_connection(url, source_system=SOURCE_SYSTEM, source_component=SOURCE_COMPONENT)
+        self._mav = self._conn.mav
+        self._mav.robust_parsing = True
+        self._last_heartbeat_rx = -math.inf
+        self._next_heartbeat_tx = -math.inf
+        self._position_ned: np.ndarray | None = None
+        self._velocity_ned = np.zeros(3)
+        self._rotation: np.ndarray | None = None
+        self._boot_s = 0.0
+        self._landed_state: int | None = None
+        self._reading: VehicleReading | None = None
+        self._stream: tuple[str, np.ndarray, float] | None = None  # (kind, NED vector, NED yaw rate)
+        self._stream_since: float | None = None
+        self._last_stream_tx = -math.inf
+        self._plan: deque = deque()
+        self._plan_name = ""
+        self._engage = False  # we want the autopilot in the profile's guided mode
+        self._next_engage_s = -math.inf
+        self._closed = False
+
+    # ------------------------------------------------------------------ Vehicle
+    def poll(self) -> None:
+        """Take in every pending packet, advance the command plan, send heartbeat and setpoint when due."""
+        if self._closed:
+            return
+        now = self._clock()
+        for _ in range(MAX_PACKETS_PER_POLL):
+            try:
+                data = self._conn.recv()
+            except OSError:
+                self.stats["socket_errors"] += 1
+                break
+            if not data:
+                break
+            for msg in self._mav.parse_buffer(data) or ():
+                self._handle(msg, now)
+        if now >= self._next_heartbeat_tx:
+            self._next_heartbeat_tx = now + HEARTBEAT_PERIOD_S
+            self._mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                     mavlink.MAV_STATE_ACTIVE)
+            self.counters.sent += 1
+        if self.system_id is None:
+            return
+        self._auto_engage(now)
+        self._advance_plan(now)
+        if self._stream is not None and now - self._last_stream_tx >= STREAM_PERIOD_S:
+            self._send_setpoint(now)
+
+    def latest_state(self) -> VehicleReading | None:
+        return self._reading
+
+    def link_ok(self, now_monotonic_s: float) -> bool:
+        """A HEARTBEAT from the autopilot within 2 s (`now` from the same clock, time.monotonic by default)."""
+        return now_monotonic_s - self._last_heartbeat_rx < LINK_TIMEOUT_S
+
+    def send_velocity(self, velocity_world_mps: np.ndarray, yaw_rate_rps: float, *, step: int, time_s: float) -> None:
+        """Stream an ENU velocity (m/s) and yaw rate (rad/s, about up); engages GUIDED/OFFBOARD if needed."""
+        velocity = np.asarray(velocity_world_mps, dtype=float)
+        if velocity.shape != (3,) or not np.all(np.isfinite(velocity)) or not math.isfinite(yaw_rate_rps):
+            raise ValueError(f"velocity_world_mps must be 3 finite numbers and yaw_rate_rps finite: "
+                             f"got {velocity_world_mps}, {yaw_rate_rps}")
+        if self._plan_name not in ("takeoff", "land"):
+            self._engage = True
+        self._set_stream("velocity", ENU_TO_NED @ velocity, -float(yaw_rate_rps))
+
+    def hold(self, *, step: int, time_s: float) -> None:
+        """Hold where the vehicle is now: a position target, kept while hold() is called again."""
+        if self._stream is not None and self._stream[0] == "hold":
+            return
+        if self._reading is None:
+            self._set_stream("velocity", np.zeros(3), 0.0)
+        else:
+            self._set_stream("hold", ENU_TO_NED @ self._reading.position_m, 0.0)
+
+    def arm(self) -> None:
+        self._engage = True
+        self._start_plan("arm", [*self._engage_steps(), self._arm_command(True)])
+
+    def takeoff(self, altitude_m: float) -> None:
+        """Arm if needed and climb to `altitude_m` above home (the local origin) over the current position."""
+        if not (math.isfinite(altitude_m) and altitude_m > 0.0):
+            raise ValueError(f"altitude_m must be a finite height above home (> 0): got {altitude_m}")
+        self._engage = True
+        reading = self._reading
+        if reading is not None and reading.armed and not reading.landed:  # airborne: fly to the altitude
+            self._hold_at(np.array([reading.position_m[0], reading.position_m[1], altitude_m]))
+            return
+        if self.profile.prestream:  # PX4: stream, OFFBOARD, arm, then a position target climbs
+            steps = [*self._engage_steps(), self._arm_command(True), _Call(lambda: self._climb_to(altitude_m))]
+        else:  # ArduPilot: GUIDED, arm, no setpoints (they would cancel it), NAV_TAKEOFF
+            self._clear_stream()
+            steps = [*self._engage_steps(), self._arm_command(True), _Call(self._clear_stream),
+                     _Command(mavlink.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, math.nan, 0, 0, float(altitude_m)))]
+        self._start_plan("takeoff", steps)
+
+    def land(self) -> None:
+        """Land where the vehicle is (MAV_CMD_NAV_LAND); stops the setpoint stream and any pending plan."""
+        self._engage = False
+        self._clear_stream()
+        self._start_plan("land", [_Command(mavlink.MAV_CMD_NAV_LAND, (0, 0, 0, math.nan, math.nan, math.nan, 0))],
+                         replace=True)
+
+    def disarm(self, *, force: bool = False) -> None:
+        self._engage = False
+        self._clear_stream()
+        self._start_plan("disarm", [self._arm_command(False, force)], replace=True)
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self._conn.close()
+
+    # ------------------------------------------------------------------ async helpers
+    @property
+    def busy(self) -> bool:
+        """A command plan is still running."""
+        return bool(self._plan)
+
+    async def connect(self, timeout_s: float = 10.0) -> VehicleReading:
+        """Poll until the autopilot's HEARTBEAT and a full state have arrived; TimeoutError otherwise."""
+        deadline = self._clock() + timeout_s
+        while not (self.link_ok(self._clock()) and self._reading is not None):
+            if self._clock() > deadline:
+                raise TimeoutError(f"no MAVLink heartbeat and state on {self.url} within {timeout_s} s")
+            self.poll()
+            await asyncio.sleep(HELPER_POLL_S)
+        return self._reading
+
+    async def arm_and_takeoff(self, altitude_m: float, timeout_s: float = 30.0) -> VehicleReading:
+        """Take off to `altitude_m` and hold there; MavlinkCommandError if refused, TimeoutError if not reached."""
+        errors = len(self.errors)
+        self.takeoff(altitude_m)
+
+        def reached() -> bool:
+            r = self._reading
+            return (r is not None and r.armed and not r.landed and abs(r.position_m[2] - altitude_m) < TAKEOFF_TOLERANCE_M
+                    and abs(r.velocity_world_mps[2]) < SETTLED_SPEED_MPS)
+
+        await self._until(lambda: not self._plan and reached(), errors, timeout_s, f"take-off to {altitude_m} m")
+        position = self._reading.position_m
+        self._hold_at(np.array([position[0], position[1], altitude_m]))
+        return self._reading
+
+    async def land_and_disarm(self, timeout_s: float = 60.0) -> VehicleReading:
+        """Land, wait for touchdown and disarm (commanded if the autopilot does not within 2 s)."""
+        errors = len(self.errors)
+        self.land()
+        await self._until(lambda: not self._plan and self._reading is not None and self._reading.landed,
+                          errors, timeout_s, "landing")
+        touchdown = self._clock()
+        await self._until(lambda: not self.armed or self._clock() - touchdown > 2.0, errors, timeout_s,
+                          "disarm after landing")
+        if self.armed:
+            self.disarm()
+            await self._until(lambda: not self._plan and not self.armed, errors, timeout_s, "disarm")
+        return self._reading
+
+    async def _until(self, done: Callable[[], bool], errors_before: int, timeout_s: float, what: str) -> None:
+        deadline = self._clock() + timeout_s
+        while True:
+            self.poll()
+            if len(self.errors) > errors_before:
+                raise self.errors[-1]
+            if done():
+                return
+            if self._clock() > deadline:
+                raise TimeoutError(f"{what} did not finish within {timeout_s} s on {self.url}")
+            await asyncio.sleep(HELPER_POLL_S)
+
+    # ------------------------------------------------------------------ input
+    def _handle(self, msg, now: float) -> None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            self.counters.decode_errors += 1
+            self.stats["bad_data"] += 1
+            return
+        if kind.startswith("UNKNOWN_"):
+            self.counters.rejected += 1
+            self.stats["unknown"] += 1
+            return
+        source = msg.get_srcSystem()
+        if self.system_id is None and kind == "HEARTBEAT" and self._is_autopilot(msg):
+            self.system_id, self.component_id = source, msg.get_srcComponent()
+        if source != self.system_id:
+            self.counters.rejected += 1
+            self.stats["other_system"] += 1
+            return
+        if kind == "HEARTBEAT":
+            self._on_heartbeat(msg, now)
+        elif kind == "LOCAL_POSITION_NED":
+            self._position_ned = np.array([msg.x, msg.y, msg.z])
+            self._velocity_ned = np.array([msg.vx, msg.vy, msg.vz])
+            self._boot_s = msg.time_boot_ms / 1000.0
+        elif kind == "ATTITUDE":
+            self._rotation = rotation_enu_flu(msg.roll, msg.pitch, msg.yaw)
+        elif kind == "EXTENDED_SYS_STATE":
+            self._landed_state = int(msg.landed_state)
+        elif kind == "COMMAND_ACK":
+            if getattr(msg, "target_system", 0) in (0, SOURCE_SYSTEM):
+                self._on_ack(msg, now)
+        elif kind == "STATUSTEXT":
+            log.info("%s: %s", self.url, msg.text)
+        else:
+            self.stats["ignored"] += 1
+            return
+        self.stats[kind] += 1
+        self._update_reading()
+
+    @staticmethod
+    def _is_autopilot(msg) -> bool:
+        return msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID and msg.type != mavlink.MAV_TYPE_GCS
+
+    def _on_heartbeat(self, msg, now: float) -> None:
+        if not self._is_autopilot(msg):
+            return
+        was_linked = self.link_ok(now)
+        if not was_linked and self._last_heartbeat_rx > -math.inf:
+            self.stats["link_restored"] += 1
+            log.warning("%s: heartbeat back after a link loss", self.url)
+        guided, mode = self.profile.guided_mode, int(msg.custom_mode)
+        if self._engage and was_linked and self.mode == guided and mode != guided and not self._plan:
+            self._engage = False  # someone else (a pilot, a failsafe) took the vehicle: do not fight it
+            self.stats["mode_overridden"] += 1
+            log.warning("%s: the autopilot left the %s guided mode (custom_mode %d); not re-engaging",
+                        self.url, self.profile.name, mode)
+        self._last_heartbeat_rx = now
+        self.mode = mode
+        self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    def _update_reading(self) -> None:
+        if self._position_ned is None or self._rotation is None:
+            return
+        if self._landed_state is not None:
+            landed = self._landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
+        else:
+            landed = not self.armed
+        holding = self.mode in self.profile.hold_modes or (self._stream is not None and self._stream[0] == "hold")
+        self._reading = VehicleReading(-1, self._boot_s, ENU_TO_NED @ self._position_ned,
+                                       ENU_TO_NED @ self._velocity_ned, self._rotation, self.armed, landed, holding)
+
+    # ------------------------------------------------------------------ setpoints
+    def _set_stream(self, kind: str, vector_ned: np.ndarray, yaw_rate_ned: float) -> None:
+        if self._stream is None:
+            self._stream_since = self._clock()
+        self._stream = (kind, vector_ned, yaw_rate_ned)
+        if self.system_id is not None:
+            self._send_setpoint(self._clock())
+
+    def _clear_stream(self) -> None:
+        self._stream, self._stream_since = None, None
+
+    def _hold_at(self, position_enu: np.ndarray) -> None:
+        self._set_stream("hold", ENU_TO_NED @ position_enu, 0.0)
+
+    def _climb_to(self, altitude_m: float) -> None:
+        r = self._reading
+        xy = r.position_m[:2] if r is not None else np.zeros(2)
+        self._hold_at(np.array([xy[0], xy[1], altitude_m]))
+
+    def _send_setpoint(self, now: float) -> None:
+        kind, vector, yaw_rate = self._stream
+        zero3 = (0.0, 0.0, 0.0)
+        if kind == "velocity":
+            mask = VELOCITY_ONLY_MASK if yaw_rate == 0.0 else VELOCITY_YAW_RATE_MASK
+            position, velocity = zero3, tuple(vector)
+        else:
+            mask, position, velocity = POSITION_ONLY_MASK, tuple(vector), zero3
+        self._mav.set_position_target_local_ned_send(
+            int(now * 1000.0) & 0xFFFFFFFF, self.system_id, self.component_id, mavlink.MAV_FRAME_LOCAL_NED,
+            mask, *position, *velocity, 0.0, 0.0, 0.0, 0.0, yaw_rate)
+        self._last_stream_tx = now
+        self.counters.sent += 1
+
+    # ------------------------------------------------------------------ command plans
+    def _engage_steps(self) -> list:
+        p2, p3 = self.profile.set_mode_params
+        set_mode = _Command(mavlink.MAV_CMD_DO_SET_MODE,
+                            (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), p2, p3, 0, 0, 0, 0),
+                            retry_denied=self.profile.prestream)
+        return [_Prestream(self._prestream_s), set_mode] if self.profile.prestream else [set_mode]
+
+    @staticmethod
+    def _arm_command(arm: bool, force: bool = False) -> _Command:
+        return _Command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                        (1.0 if arm else 0.0, FORCE_DISARM_MAGIC if force else 0.0, 0, 0, 0, 0, 0))
+
+    def _start_plan(self, name: str, steps: list, replace: bool = False) -> None:
+        if self._plan and self._plan_name == name:
+            return  # already under way
+        if self._plan and not replace:
+            self.stats["plans_replaced"] += 1
+        self._plan, self._plan_name = deque(steps), name
+
+    def _auto_engage(self, now: float) -> None:
+        """Back into the guided mode when we want it and it is not (first setpoints, after a link loss)."""
+        if (self._engage and not self._plan and self.mode is not None and self.mode != self.profile.guided_mode
+                and self.link_ok(now) and now >= self._next_engage_s):
+            self._next_engage_s = now + ENGAGE_RETRY_PERIOD_S
+            self.stats["engage_requests"] += 1
+            self._start_plan("engage", self._engage_steps())
+
+    def _advance_plan(self, now: float) -> None:
+        while self._plan:
+            step = self._plan[0]
+            if isinstance(step, _Call):
+                step.fn()
+            elif isinstance(step, _Prestream):
+                if self._stream is None:
+                    self._set_stream("velocity", np.zeros(3), 0.0)
+                if now - self._stream_since < step.seconds:
+                    return
+            elif not step.done:
+                if step.denied_deadline_s is None and step.retry_denied:
+                    step.denied_deadline_s = now + DENIED_RETRY_WINDOW_S
+                if now >= step.next_send_s:
+                    self._send_command(step, now)
+                elif now > step.ack_deadline_s:
+                    if step.attempts >= MAX_ATTEMPTS:
+                        self._fail(f"{step.name}: no COMMAND_ACK after {step.attempts} attempts")
+                    else:
+                        self._send_command(step, now)
+                return
+            self._plan.popleft()
+        self._plan_name = ""
+
+    def _send_command(self, step: _Command, now: float) -> None:
+        self._mav.command_long_send(self.system_id, self.component_id, step.command, min(step.attempts, 255),
+                                    *step.params)
+        step.attempts += 1
+        step.next_send_s, step.ack_deadline_s = math.inf, now + ACK_TIMEOUT_S
+        self.counters.sent += 1
+
+    def _on_ack(self, msg, now: float) -> None:
+        step = self._plan[0] if self._plan else None
+        if not isinstance(step, _Command) or step.done or msg.command != step.command or step.attempts == 0:
+            self.stats["stray_acks"] += 1
+            return
+        result = int(msg.result)
+        if result == mavlink.MAV_RESULT_ACCEPTED:
+            step.done = True
+            if step.command == mavlink.MAV_CMD_DO_SET_MODE:
+                self.mode = self.profile.guided_mode  # the next HEARTBEAT confirms it
+        elif result == mavlink.MAV_RESULT_IN_PROGRESS:
+            step.ack_deadline_s = now + ACK_TIMEOUT_S
+        elif (step.retry_denied and result in (mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
+              and now < step.denied_deadline_s):
+            self.stats["denied_retries"] += 1  # PX4 wants more streamed setpoints: keep streaming, ask again
+            step.attempts, step.next_send_s, step.ack_deadline_s = 0, now + DENIED_RETRY_PERIOD_S, math.inf
+        else:
+            self._fail(f"{step.name} refused: {RESULT_NAMES.get(result, result)}")
+
+    def _fail(self, message: str) -> None:
+        error = MavlinkCommandError(message)
+        self.errors.append(error)
+        log.warning("%s: %s", self.url, message)
+        if self._plan_name in ("arm", "takeoff"):
+            self._engage = False  # a refused arm or take-off is not retried behind the caller's back
+        self._plan.clear()
+        self._plan_name = ""

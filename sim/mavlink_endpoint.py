@@ -1,0 +1,403 @@
+"""One simulated vehicle's autopilot (ArduPilot GUIDED or PX4 OFFBOARD behaviour) on a MAVLink 2 UDP endpoint.
+
+URL convention: like a real autopilot the endpoint pushes its telemetry to the ground side,
+`udpout:127.0.0.1:PORT`; the adapter (or MAVProxy's --master) listens on `udpin:127.0.0.1:PORT` and
+answers to the address the packets came from. Frames: the physics is ENU world / FLU body; MAVLink
+is NED / FRD; the local NED origin is the world origin (ground level), so a take-off altitude
+"above home" is the world z to climb to.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ["MAVLINK20"] = "1"  # before pymavlink is imported: MAVLink 2 framing
+
+import math  # noqa: E402
+from collections import Counter  # noqa: E402
+
+import numpy as np  # noqa: E402
+from pymavlink import mavutil  # noqa: E402
+
+from sim.physics import PhysicsWorld  # noqa: E402
+
+mavlink = mavutil.mavlink
+
+AUTOPILOTS = ("ardupilot", "px4")
+# ArduCopter custom modes the endpoint simulates.
+ARDU_STABILIZE, ARDU_GUIDED, ARDU_LOITER, ARDU_LAND, ARDU_BRAKE = 0, 4, 5, 9, 17
+ARDU_MODES = (ARDU_STABILIZE, ARDU_GUIDED, ARDU_LOITER, ARDU_LAND, ARDU_BRAKE)
+
+
+def px4_custom_mode(main_mode: int, sub_mode: int = 0) -> int:
+    """PX4 packs its modes into custom_mode as main << 16 | sub << 24."""
+    return (main_mode << 16) | (sub_mode << 24)
+
+
+PX4_POSCTL = px4_custom_mode(3)
+PX4_AUTO_LOITER = px4_custom_mode(4, 3)
+PX4_AUTO_LAND = px4_custom_mode(4, 6)
+PX4_OFFBOARD = px4_custom_mode(6)
+PX4_MODES = (PX4_POSCTL, PX4_AUTO_LOITER, PX4_AUTO_LAND, PX4_OFFBOARD)
+
+HEARTBEAT_PERIOD_S = 1.0
+TELEMETRY_PERIOD_S = 0.04  # LOCAL_POSITION_NED and ATTITUDE at 25 Hz
+EXTENDED_STATE_PERIOD_S = 0.2
+ARDUPILOT_SETPOINT_TIMEOUT_S = 3.0  # GUIDED velocity targets: stop after this long without one
+PX4_OFFBOARD_TIMEOUT_S = 0.5  # OFFBOARD: no setpoint for this long -> leave to AUTO_LOITER
+PX4_OFFBOARD_PRESTREAM_S = 1.0  # OFFBOARD is refused until setpoints have streamed this long
+GROUND_DISARM_DELAY_S = 10.0  # armed on the ground without a take-off: disarm (both autopilots)
+FORCE_DISARM_MAGIC = 21196.0  # MAV_CMD_COMPONENT_ARM_DISARM param2 that disarms in flight
+POSITION_GAIN_PER_S = 1.5  # position targets: v = gain * error, then speed limits
+MAX_HORIZONTAL_SPEED_MPS = 2.0
+MAX_VERTICAL_SPEED_MPS = 1.0
+CLIMB_THRESHOLD_MPS = 0.1  # a landed PX4 leaves the ground only for a setpoint that climbs
+MAX_PACKETS_PER_POLL = 256
+
+# SET_POSITION_TARGET_LOCAL_NED type_mask bits (1 = ignore).
+_IGNORE_POSITION = 0x7
+_IGNORE_VELOCITY = 0x38
+_IGNORE_YAW_RATE = 0x800
+
+# ENU <-> NED swaps x and y and flips z; FLU <-> FRD flips y and z. Both are their own inverses.
+ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+FLU_TO_FRD = np.diag([1.0, -1.0, -1.0])
+
+
+def euler_ned_frd_rad(rotation_world_body_enu_flu: np.ndarray) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) of the FRD body in NED (ZYX Euler) from an ENU/FLU body -> world rotation."""
+    r = ENU_TO_NED @ rotation_world_body_enu_flu @ FLU_TO_FRD
+    roll = math.atan2(r[2, 1], r[2, 2])
+    pitch = math.asin(max(-1.0, min(1.0, -r[2, 0])))
+    yaw = math.atan2(r[1, 0], r[0, 0])
+    return roll, pitch, yaw
+
+
+class MavlinkEndpoint:
+    """Vehicle `index` of a PhysicsWorld behind a MAVLink autopilot; call `poll(now_s)` every control step."""
+
+    def __init__(self, physics: PhysicsWorld, index: int, url: str, autopilot: str,
+                 system_id: int | None = None) -> None:
+        if autopilot not in AUTOPILOTS:
+            raise ValueError(f"autopilot must be one of {AUTOPILOTS}: got {autopilot!r}")
+        if not 0 <= index < physics.count:
+            raise ValueError(f"index must be in 0..{physics.count - 1}: got {index}")
+        self.physics = physics
+        self.index = index
+        self.url = url
+        self.autopilot = autopilot
+        self.system_id = index + 1 if system_id is None else int(system_id)
+        if not 1 <= self.system_id <= 255:
+            raise ValueError(f"system_id must be in 1..255: got {self.system_id}")
+        self.component_id = mavlink.MAV_COMP_ID_AUTOPILOT1
+        self.counters: Counter[str] = Counter()
+        self._px4 = autopilot == "px4"
+        self._conn = mavutil.mavlink_connection(url, source_system=self.system_id,
+                                                source_component=self.component_id)
+        self._mav = self._conn.mav
+        self._mav.robust_parsing = True
+        state = physics.vehicle_state(index)
+        airborne = state.armed and not state.landed
+        if self._px4:
+            self.mode = PX4_AUTO_LOITER
+        else:
+            self.mode = ARDU_LOITER if airborne else ARDU_STABILIZE
+        self._now_s = physics.time_s
+        self._next_heartbeat_s = -math.inf
+        self._next_telemetry_s = -math.inf
+        self._next_extended_s = -math.inf
+        self._target: str | None = None  # None | "velocity" | "position"
+        self._target_velocity_enu = np.zeros(3)
+        self._target_yaw_rate_enu = 0.0
+        self._target_position_enu = np.zeros(3)
+        self._last_setpoint_s = -math.inf
+        self._stream_start_s = math.inf
+        self._armed_on_ground_s: float | None = None
+        self._closed = False
+        self.link_up = True  # False simulates a dead radio: the autopilot flies on, nothing in or out
+
+    # ------------------------------------------------------------------ loop
+    def poll(self, now_s: float) -> None:
+        """Take in every pending packet, apply timeouts and targets, send what is due. Never blocks."""
+        if self._closed:
+            return
+        self._now_s = now_s
+        for _ in range(MAX_PACKETS_PER_POLL):
+            try:
+                data = self._conn.recv()
+            except OSError:
+                self.counters["socket_errors"] += 1
+                break
+            if not data:
+                break
+            if not self.link_up:
+                self.counters["dropped_link_down"] += 1
+                continue
+            for msg in self._mav.parse_buffer(data) or ():
+                self._handle(msg)
+        self._apply_timeouts()
+        self._track_position_target()
+        if self.link_up:
+            self._send_due()
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self._conn.close()
+
+    @property
+    def local_address(self) -> tuple[str, int] | None:
+        """The (host, port) the endpoint's socket is bound to, once it has sent something."""
+        try:
+            return self._conn.port.getsockname()
+        except (AttributeError, OSError):
+            return None
+
+    # ------------------------------------------------------------------ state helpers
+    def _state(self):
+        return self.physics.vehicle_state(self.index)
+
+    def _airborne(self) -> bool:
+        state = self._state()
+        return bool(state.armed and not state.landed)
+
+    def _guided_mode(self) -> int:
+        return PX4_OFFBOARD if self._px4 else ARDU_GUIDED
+
+    def _hold_mode(self) -> int:
+        return PX4_AUTO_LOITER if self._px4 else ARDU_LOITER
+
+    def _set_mode(self, mode: int) -> None:
+        """Enter `mode` and start what it does to the vehicle."""
+        self.mode = mode
+        self._target = None
+        if mode in (ARDU_LAND, PX4_AUTO_LAND):
+            self.physics.land(self.index)
+        else:
+            self.physics.hold(self.index)  # GUIDED/OFFBOARD start by holding until a setpoint arrives
+
+    # ------------------------------------------------------------------ input
+    def _handle(self, msg) -> None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            self.counters["bad_data"] += 1
+            return
+        if kind.startswith("UNKNOWN_"):
+            self.counters["unknown"] += 1
+            return
+        self.counters["received"] += 1
+        target = getattr(msg, "target_system", 0)
+        if target not in (0, self.system_id):
+            self.counters["other_system"] += 1
+            return
+        handler = self._handlers.get(kind)
+        if handler is None:
+            self.counters["ignored"] += 1
+            return
+        handler(self, msg)
+
+    def _on_heartbeat(self, msg) -> None:
+        self.counters["heartbeats"] += 1
+
+    def _on_set_mode(self, msg) -> None:
+        result = self._request_mode(int(msg.custom_mode))
+        self._ack(msg, mavlink.MAVLINK_MSG_ID_SET_MODE, result)
+
+    def _on_command_long(self, msg) -> None:
+        self.counters["commands"] += 1
+        command = int(msg.command)
+        if command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            result = self._arm_disarm(msg.param1, msg.param2)
+        elif command == mavlink.MAV_CMD_NAV_TAKEOFF:
+            result = self._takeoff(msg.param7)
+        elif command == mavlink.MAV_CMD_NAV_LAND:
+            result = self._land()
+        elif command == mavlink.MAV_CMD_DO_SET_MODE:
+            if not int(msg.param1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                result = mavlink.MAV_RESULT_UNSUPPORTED
+            elif self._px4:
+                result = self._request_mode(px4_custom_mode(int(msg.param2), int(msg.param3)))
+            else:
+                result = self._request_mode(int(msg.param2))
+        else:
+            result = mavlink.MAV_RESULT_UNSUPPORTED
+        self._ack(msg, command, result)
+
+    def _on_position_target(self, msg) -> None:
+        self.counters["setpoints"] += 1
+        if msg.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
+            self.counters["rejected"] += 1
+            return
+        mask = int(msg.type_mask)
+        use_velocity = not mask & _IGNORE_VELOCITY
+        use_position = not mask & _IGNORE_POSITION
+        values = (msg.x, msg.y, msg.z) if use_position else (msg.vx, msg.vy, msg.vz)
+        if use_velocity == use_position or not all(math.isfinite(v) for v in values + (msg.yaw_rate,)):
+            self.counters["rejected"] += 1  # only velocity-only or position-only targets, finite
+            return
+        # The PX4 pre-stream clock runs on any setpoint, in any mode.
+        if self._now_s - self._last_setpoint_s > PX4_OFFBOARD_TIMEOUT_S:
+            self._stream_start_s = self._now_s
+        self._last_setpoint_s = self._now_s
+        if self.mode != self._guided_mode() or not self._state().armed:
+            return
+        enu = ENU_TO_NED @ np.array(values, dtype=float)
+        yaw_rate_enu = 0.0 if mask & _IGNORE_YAW_RATE else -float(msg.yaw_rate)
+        state = self._state()
+        if state.landed:
+            # ArduPilot needs NAV_TAKEOFF; PX4 leaves the ground for a setpoint that climbs.
+            climbs = enu[2] > CLIMB_THRESHOLD_MPS if use_velocity else enu[2] > state.position_m[2] + 0.2
+            if not (self._px4 and climbs):
+                return
+        if use_velocity:
+            self._target = "velocity"
+            self._target_velocity_enu, self._target_yaw_rate_enu = enu, yaw_rate_enu
+            self.physics.set_velocity_command(self.index, enu, yaw_rate_enu)
+        else:
+            self._target = "position"
+            self._target_position_enu, self._target_yaw_rate_enu = enu, yaw_rate_enu
+
+    _handlers = {
+        "HEARTBEAT": _on_heartbeat,
+        "SET_MODE": _on_set_mode,
+        "COMMAND_LONG": _on_command_long,
+        "SET_POSITION_TARGET_LOCAL_NED": _on_position_target,
+    }
+
+    # ------------------------------------------------------------------ commands
+    def _request_mode(self, mode: int) -> int:
+        if mode not in (PX4_MODES if self._px4 else ARDU_MODES):
+            return mavlink.MAV_RESULT_UNSUPPORTED
+        if mode == self.mode:
+            return mavlink.MAV_RESULT_ACCEPTED
+        if self._px4 and mode == PX4_OFFBOARD:
+            streaming = self._now_s - self._last_setpoint_s <= PX4_OFFBOARD_TIMEOUT_S
+            if not streaming or self._now_s - self._stream_start_s < PX4_OFFBOARD_PRESTREAM_S:
+                self.counters["offboard_refused"] += 1
+                return mavlink.MAV_RESULT_DENIED
+        if not self._px4 and mode == ARDU_STABILIZE and self._airborne():
+            return mavlink.MAV_RESULT_DENIED  # no pilot sticks in the sim
+        self._set_mode(mode)
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _arm_disarm(self, arm: float, force: float) -> int:
+        state = self._state()
+        if arm == 1.0:
+            if self.mode in (ARDU_LAND, PX4_AUTO_LAND):
+                return mavlink.MAV_RESULT_DENIED
+            if not state.armed:
+                self.physics.arm(self.index)
+                self._armed_on_ground_s = self._now_s if state.landed else None
+            return mavlink.MAV_RESULT_ACCEPTED
+        if arm == 0.0:
+            if state.armed and not state.landed and force != FORCE_DISARM_MAGIC:
+                return mavlink.MAV_RESULT_DENIED
+            self.physics.disarm(self.index)
+            self._target = None
+            return mavlink.MAV_RESULT_ACCEPTED
+        return mavlink.MAV_RESULT_DENIED
+
+    def _takeoff(self, altitude_m: float) -> int:
+        state = self._state()
+        if not state.armed or not state.landed or not (math.isfinite(altitude_m) and altitude_m > 0.0):
+            return mavlink.MAV_RESULT_DENIED
+        if self.mode != self._guided_mode() and not self._px4:
+            return mavlink.MAV_RESULT_DENIED  # ArduPilot takes off in GUIDED only
+        self._target = None
+        self._armed_on_ground_s = None
+        self.physics.takeoff(self.index, float(altitude_m))
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _land(self) -> int:
+        state = self._state()
+        if not state.armed:
+            return mavlink.MAV_RESULT_DENIED
+        self._set_mode(PX4_AUTO_LAND if self._px4 else ARDU_LAND)
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _ack(self, msg, command: int, result: int) -> None:
+        if result == mavlink.MAV_RESULT_UNSUPPORTED:
+            self.counters["unsupported"] += 1
+        elif result != mavlink.MAV_RESULT_ACCEPTED:
+            self.counters["denied"] += 1
+        self._mav.command_ack_send(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        self.counters["sent"] += 1
+
+    # ------------------------------------------------------------------ behaviour
+    def _apply_timeouts(self) -> None:
+        now, state = self._now_s, self._state()
+        silent_s = now - self._last_setpoint_s
+        if self._px4 and self.mode == PX4_OFFBOARD and silent_s > PX4_OFFBOARD_TIMEOUT_S:
+            self.counters["setpoint_timeouts"] += 1
+            self._set_mode(PX4_AUTO_LOITER)
+        elif not self._px4 and self._target == "velocity" and silent_s > ARDUPILOT_SETPOINT_TIMEOUT_S:
+            self.counters["setpoint_timeouts"] += 1
+            self._target = None
+            self.physics.hold(self.index)
+        if state.armed and state.landed:
+            if self._armed_on_ground_s is None:
+                self._armed_on_ground_s = now
+            elif now - self._armed_on_ground_s > GROUND_DISARM_DELAY_S:
+                self.physics.disarm(self.index)
+                self._armed_on_ground_s = None
+        else:
+            self._armed_on_ground_s = None
+
+    def _track_position_target(self) -> None:
+        """Fly to a position target with a saturated P law on top of the vehicle's velocity loop."""
+        if self._target != "position" or self.mode != self._guided_mode():
+            return
+        state = self._state()
+        if not state.armed:
+            self._target = None
+            return
+        velocity = POSITION_GAIN_PER_S * (self._target_position_enu - state.position_m)
+        horizontal = math.hypot(velocity[0], velocity[1])
+        if horizontal > MAX_HORIZONTAL_SPEED_MPS:
+            velocity[:2] *= MAX_HORIZONTAL_SPEED_MPS / horizontal
+        velocity[2] = max(-MAX_VERTICAL_SPEED_MPS, min(MAX_VERTICAL_SPEED_MPS, velocity[2]))
+        self.physics.set_velocity_command(self.index, velocity, self._target_yaw_rate_enu)
+
+    # ------------------------------------------------------------------ output
+    def _send_due(self) -> None:
+        now = self._now_s
+        if now >= self._next_heartbeat_s:
+            self._next_heartbeat_s = now + HEARTBEAT_PERIOD_S
+            self._send_heartbeat()
+        if now >= self._next_telemetry_s:
+            self._next_telemetry_s = now + TELEMETRY_PERIOD_S
+            self._send_telemetry()
+        if now >= self._next_extended_s:
+            self._next_extended_s = now + EXTENDED_STATE_PERIOD_S
+            state = self._state()
+            if state.landed or not state.armed:
+                landed = mavlink.MAV_LANDED_STATE_ON_GROUND
+            elif self.mode in (ARDU_LAND, PX4_AUTO_LAND):
+                landed = mavlink.MAV_LANDED_STATE_LANDING
+            else:
+                landed = mavlink.MAV_LANDED_STATE_IN_AIR
+            self._mav.extended_sys_state_send(mavlink.MAV_VTOL_STATE_UNDEFINED, landed)
+            self.counters["sent"] += 1
+
+    def _send_heartbeat(self) -> None:
+        armed = self._state().armed
+        base_mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+        if self.mode in (ARDU_GUIDED, PX4_OFFBOARD):
+            base_mode |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+        if armed:
+            base_mode |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        autopilot = mavlink.MAV_AUTOPILOT_PX4 if self._px4 else mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+        status = mavlink.MAV_STATE_ACTIVE if armed else mavlink.MAV_STATE_STANDBY
+        self._mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, autopilot, base_mode, self.mode, status)
+        self.counters["sent"] += 1
+
+    def _send_telemetry(self) -> None:
+        state = self._state()
+        boot_ms = int(self._now_s * 1000.0) & 0xFFFFFFFF
+        x, y, z = ENU_TO_NED @ state.position_m
+        vx, vy, vz = ENU_TO_NED @ state.velocity_world_mps
+        self._mav.local_position_ned_send(boot_ms, x, y, z, vx, vy, vz)
+        roll, pitch, yaw = euler_ned_frd_rad(state.rotation_world_body)
+        p, q, r = FLU_TO_FRD @ state.angular_velocity_body_rps
+        self._mav.attitude_send(boot_ms, roll, pitch, yaw, p, q, r)
+        self.counters["sent"] += 2
