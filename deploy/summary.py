@@ -33,6 +33,7 @@ class RunRecord:
     wall_s: float = 0.0
     startup_s: float = 0.0
     supervisor_decode_errors: int = 0
+    rss_mb: dict[str, list[float]] = field(default_factory=dict)   # process name -> samples
 
     def add_truth(self, truth: TruthMsg) -> None:
         if self.times_s and truth.time_s <= self.times_s[-1]:
@@ -125,10 +126,22 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
         "faults_applied": record.faults_applied,
         "deaths_seen": [{"agent": i, "at_s": t} for i, t in record.deaths],
         "watchdog_holds": ws.watchdog_holds if ws else 0,
+        "rss_mb": _rss_summary(record.rss_mb, s.agents.per_process),
     }
     arrays = {"times_s": times, "trajectory_m": traj, "bearing_error_deg": per_edge, "distance_error_m": dist_edge,
               "edges": edges}
     return summary, arrays
+
+
+def _rss_summary(samples: dict[str, list[float]], per_process: int) -> dict:
+    """Last RSS sample per process: the world's, and per agent (agent processes divided by agents in them)."""
+    agents = [v[-1] for k, v in samples.items() if k.startswith("agents-") and v]
+    world = samples.get("world", [])
+    return {
+        "world": round(world[-1], 1) if world else None,
+        "per_agent_mean": round(sum(agents) / len(agents) / per_process, 1) if agents else None,
+        "per_agent_max": round(max(agents) / per_process, 1) if agents else None,
+    }
 
 
 def write_outputs(record: RunRecord, out_dir: Path) -> dict:

@@ -174,7 +174,12 @@ class Supervisor:
                 if time.monotonic() - wall_start > 20:
                     raise RunError("the world did not start stepping within 20 s of ops/start")
 
+        next_rss = [time.monotonic() + 2.0]
+
         def on_tick() -> None:
+            if time.monotonic() >= next_rss[0]:
+                next_rss[0] = time.monotonic() + 2.0
+                self._sample_rss()
             while faults and self.record.last_time_s >= faults[0].at_s:
                 fault = faults.pop(0)
                 self._apply_fault(fault)
@@ -203,6 +208,17 @@ class Supervisor:
         self.record.killed = set(self.killed)
         self.record.alive_at_end = sorted(live)
         return write_outputs(self.record, self.opts.out_dir)
+
+    def _sample_rss(self) -> None:
+        """Resident memory of every live child, in MB (kept per process for the summary and the soak bench)."""
+        import psutil
+        for name, child in self.procs.children.items():
+            if child.alive:
+                try:
+                    rss = psutil.Process(child.popen.pid).memory_info().rss / 1e6
+                except psutil.Error:
+                    continue
+                self.record.rss_mb.setdefault(name, []).append(rss)
 
     def _apply_fault(self, fault) -> None:
         if fault.kind == "kill":

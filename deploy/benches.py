@@ -1,0 +1,83 @@
+"""`zenflock bench NAME`: each benchmark returns flat figures with SI units in the keys."""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+BENCHES = ("scale", "transport", "qp", "formation")
+
+
+def scale_scenario_text(agents: int, per_process: int, duration_s: float) -> str:
+    """The scale benchmark's scenario: point robots, realtime, geometric sensing, 20 Hz, knn:4."""
+    return f"""name = "bench-scale"
+seed = 1
+duration_s = {duration_s}
+dimension = 2
+mode = "realtime"
+[agents]
+count = {agents}
+vehicle = "point"
+initial = "random"
+initial_spread_m = {max(4.0, 1.2 * agents ** 0.5):.1f}
+per_process = {per_process}
+[graph]
+edges = "knn:4"
+[formation]
+shape = "polygon"
+scale_m = {max(2.0, 0.3 * agents):.1f}
+[control]
+law = "bearing"
+rate_hz = 20.0
+[world]
+physics_hz = 200.0
+record = false
+"""
+
+
+def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path | None = None) -> dict:
+    """Run N agents in realtime and report realtime factor, deadline misses and memory per agent."""
+    from deploy.plan import make_plan
+    from deploy.scenario import load_scenario
+    from deploy.supervisor import RunOptions, run_scenario
+    from transport.session import SessionConfig
+
+    out_dir = out_dir or Path(tempfile.mkdtemp(prefix="zenflock-bench-scale-"))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "scenario.toml"
+    path.write_text(scale_scenario_text(agents, per_process, duration_s))
+    plan = make_plan(load_scenario(path), SessionConfig())
+    summary = run_scenario(plan, RunOptions(scenario_path=path, out_dir=out_dir, progress=False,
+                                            ready_timeout_s=60.0 + 1.0 * agents))
+    rss = summary["rss_mb"]
+    return {
+        "agents": agents,
+        "agents_per_process": per_process,
+        "processes": -(-agents // per_process) + 2,
+        "duration_sim_s": summary["duration_sim_s"],
+        "realtime_factor": summary["realtime_factor"],
+        "loop_deadline_miss_ratio": summary["loop_deadline_miss_ratio"],
+        "late_commands": summary["messages"]["late_commands"],
+        "messages_sent": summary["messages"]["sent"],
+        "rss_mb_per_agent": rss["per_agent_mean"],
+        "rss_mb_per_agent_max": rss["per_agent_max"],
+        "rss_mb_world": rss["world"],
+        "final_max_bearing_error_deg": summary["final_bearing_error_deg"]["max"],
+        "run_dir": str(out_dir),
+    }
+
+
+def run_bench(name: str, *, agents: int = 100, per_process: int = 1, duration_s: float = 20.0) -> dict:
+    if name == "scale":
+        return bench_scale(agents, per_process, duration_s)
+    if name == "transport":
+        from deploy.bench_transport import bench_transport
+        return bench_transport()
+    if name == "qp":
+        from deploy.reproductions.benches import bench_qp
+        return bench_qp()
+    if name == "formation":
+        from deploy.reproductions.benches import bench_formation_scaling
+        return bench_formation_scaling()
+    from deploy.cli import UsageError
+    raise UsageError(f"unknown bench {name!r}; try: {', '.join(BENCHES)}")
