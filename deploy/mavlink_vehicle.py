@@ -35,7 +35,7 @@ log = logging.getLogger(__name__)
 SOURCE_SYSTEM, SOURCE_COMPONENT = 245, mavlink.MAV_COMP_ID_MISSIONPLANNER  # a GCS id, as MAVSDK uses
 LINK_TIMEOUT_S = 2.0  # no autopilot HEARTBEAT for this long = link lost
 HEARTBEAT_PERIOD_S = 1.0
-STREAM_PERIOD_S = 0.05  # the last setpoint is re-sent at 20 Hz
+STREAM_PERIOD_S = 0.04  # the last setpoint is re-sent at 25 Hz (at most the poll rate)
 ACK_TIMEOUT_S = 1.0
 MAX_ATTEMPTS = 3
 DENIED_RETRY_PERIOD_S = 0.5
@@ -187,7 +187,7 @@ class MavlinkVehicle:
             return
         self._auto_engage(now)
         self._advance_plan(now)
-        if self._stream is not None and now - self._last_stream_tx >= STREAM_PERIOD_S:
+        if self._stream is not None and now - self._last_stream_tx >= STREAM_PERIOD_S - 1e-6:
             self._send_setpoint(now)
 
     def latest_state(self) -> VehicleReading | None:
