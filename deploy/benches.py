@@ -49,7 +49,7 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
     plan = make_plan(load_scenario(path), SessionConfig())
     summary = run_scenario(plan, RunOptions(scenario_path=path, out_dir=out_dir, progress=False,
                                             ready_timeout_s=60.0 + 1.0 * agents))
-    rss = summary["rss_mb"]
+    rss = summary["resources"]["rss_mb"]
     return {
         "agents": agents,
         "agents_per_process": per_process,

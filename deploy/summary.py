@@ -126,7 +126,6 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
         "faults_applied": record.faults_applied,
         "deaths_seen": [{"agent": i, "at_s": t} for i, t in record.deaths],
         "watchdog_holds": ws.watchdog_holds if ws else 0,
-        "rss_mb": _rss_summary(record.rss_mb, s.agents.per_process),
     }
     arrays = {"times_s": times, "trajectory_m": traj, "bearing_error_deg": per_edge, "distance_error_m": dist_edge,
               "edges": edges}
@@ -144,11 +143,20 @@ def _rss_summary(samples: dict[str, list[float]], per_process: int) -> dict:
     }
 
 
+def plan_per_process(record: RunRecord) -> int:
+    return record.plan.scenario.agents.per_process
+
+
 def write_outputs(record: RunRecord, out_dir: Path) -> dict:
     """summary.json and plots/ into out_dir; returns the summary."""
     summary, arrays = compute_summary(record)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    # machine-dependent figures live apart, so summary.json of a seeded lockstep run is reproducible
+    resources = {"rss_mb": _rss_summary(record.rss_mb, plan_per_process(record)), "startup_s": round(record.startup_s, 3),
+                 "wall_s": round(record.wall_s, 3)}
+    (out_dir / "resources.json").write_text(json.dumps(resources, indent=2) + "\n")
+    summary = {**summary, "resources": resources}
     from deploy.plots import write_run_plots
     write_run_plots(out_dir / "plots", record.plan, arrays)
     return summary

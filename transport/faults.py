@@ -54,6 +54,7 @@ class LinkImpairment:
         self._rng = rng
         self._bad = False
         self._last_release_s = -np.inf
+        self.clean = impairment.is_clean
         imp = impairment
         if imp.burst_loss > 0:
             self._p_bad_to_good = 1.0 / imp.burst_length
@@ -113,6 +114,7 @@ class FaultLayer:
     def __post_init__(self) -> None:
         self._links: dict[int, LinkImpairment] = {}
         self._pending: list[tuple[float, int, Any]] = []
+        self._ready: list[Any] = []  # clean links skip the heap: delivered at the next release
         self._order = itertools.count()
         self._blocked: frozenset[int] = frozenset()
 
@@ -134,8 +136,8 @@ class FaultLayer:
             self.counters.partitioned += 1
             return
         link = self._link(src)
-        if link.impairment.is_clean:
-            heapq.heappush(self._pending, (now_s, next(self._order), item))
+        if link.clean:
+            self._ready.append(item)
             return
         if link.lost():
             self.counters.dropped_injected += 1
@@ -147,10 +149,10 @@ class FaultLayer:
 
     def release(self, now_s: float) -> list[Any]:
         """Items whose delivery time has come, in delivery order."""
-        out = []
+        out, self._ready = self._ready, []
         while self._pending and self._pending[0][0] <= now_s + 1e-9:  # float sums of dt
             out.append(heapq.heappop(self._pending)[2])
         return out
 
     def __len__(self) -> int:
-        return len(self._pending)
+        return len(self._pending) + len(self._ready)

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import math
-from typing import Any
+import re
+from typing import Annotated, Any
 
 import msgspec
 
@@ -11,7 +12,12 @@ SCHEMA_VERSION = 1
 MAX_ABS_VALUE = 1.0e6  # |x| above this in any float field is rejected (metres, m/s, rad/s...)
 MAX_AGENT_ID = 100_000
 
-Vec3 = tuple[float, float, float]
+# Bounds live in the schema, so msgspec checks them while decoding (NaN fails `>=`, inf fails `<=`).
+Real = Annotated[float, msgspec.Meta(ge=-MAX_ABS_VALUE, le=MAX_ABS_VALUE)]
+Vec3 = tuple[Real, Real, Real]
+Quat = tuple[Real, Real, Real, Real]
+AgentId = Annotated[int, msgspec.Meta(ge=0, lt=MAX_AGENT_ID)]
+Step = Annotated[int, msgspec.Meta(ge=0)]
 
 
 class Message(msgspec.Struct, kw_only=True, omit_defaults=False):
@@ -23,21 +29,21 @@ class Message(msgspec.Struct, kw_only=True, omit_defaults=False):
 class ClockTick(Message, kw_only=True):
     """`world/clock`: sim step k starts at time_s; agents act on it (lockstep) or follow it."""
 
-    step: int
-    time_s: float
-    dt_s: float
+    step: Step
+    time_s: Real
+    dt_s: Annotated[float, msgspec.Meta(gt=0, le=MAX_ABS_VALUE)]
     lockstep: bool = True
 
 
 class VehicleStateMsg(Message, kw_only=True):
     """`vehicle/<i>/state`: own odometry, attitude and IMU, as an autopilot reports it."""
 
-    agent: int
-    step: int
-    time_s: float
+    agent: AgentId
+    step: Step
+    time_s: Real
     position_m: Vec3
     velocity_world_mps: Vec3
-    quaternion_wxyz: tuple[float, float, float, float]
+    quaternion_wxyz: Quat
     angular_velocity_body_rps: Vec3
     specific_force_body_mps2: Vec3
     armed: bool = True
@@ -48,7 +54,7 @@ class VehicleStateMsg(Message, kw_only=True):
 class RelativeMeasurement(msgspec.Struct, kw_only=True, array_like=True):
     """One neighbour as seen by the observer: unit bearing in the observer's body frame, range or NaN."""
 
-    neighbour: int
+    neighbour: AgentId
     bearing_body: Vec3
     range_m: float = math.nan
 
@@ -56,28 +62,28 @@ class RelativeMeasurement(msgspec.Struct, kw_only=True, array_like=True):
 class SenseMsg(Message, kw_only=True):
     """`vehicle/<i>/sense`: synthetic relative measurements for agent i (geometric sensing)."""
 
-    agent: int
-    step: int
-    time_s: float
+    agent: AgentId
+    step: Step
+    time_s: Real
     measurements: list[RelativeMeasurement]
 
 
 class CommandMsg(Message, kw_only=True):
     """`vehicle/<i>/cmd`: a setpoint. mode: velocity | hold | takeoff | land | arm | disarm."""
 
-    agent: int
-    step: int
-    time_s: float
+    agent: AgentId
+    step: Step
+    time_s: Real
     mode: str = "velocity"
     velocity_world_mps: Vec3 = (0.0, 0.0, 0.0)
-    yaw_rate_rps: float = 0.0
-    altitude_m: float = 0.0
+    yaw_rate_rps: Real = 0.0
+    altitude_m: Real = 0.0
 
 
 class SharedBearing(msgspec.Struct, kw_only=True, array_like=True):
     """Agent i's own measured bearing to neighbour j, in the world frame (t~_ij, Tron eq. 20)."""
 
-    neighbour: int
+    neighbour: AgentId
     bearing_world: Vec3
     range_m: float = math.nan
 
@@ -85,10 +91,10 @@ class SharedBearing(msgspec.Struct, kw_only=True, array_like=True):
 class ShareMsg(Message, kw_only=True):
     """`agent/<i>/share`: what neighbours need from agent i at step `step` (seq increases by one per publish)."""
 
-    agent: int
-    step: int
-    seq: int
-    time_s: float
+    agent: AgentId
+    step: Step
+    seq: Step
+    time_s: Real
     bearings: list[SharedBearing]
     velocity_world_mps: Vec3 = (0.0, 0.0, 0.0)
 
@@ -96,8 +102,8 @@ class ShareMsg(Message, kw_only=True):
 class Counters(msgspec.Struct, kw_only=True):
     """Message and loop counters an agent reports."""
 
-    sent: int = 0
-    received: int = 0
+    sent: Step = 0
+    received: Step = 0
     dropped_injected: int = 0
     dropped_overflow: int = 0
     decode_errors: int = 0
@@ -109,25 +115,25 @@ class Counters(msgspec.Struct, kw_only=True):
 class StatusMsg(Message, kw_only=True):
     """`agent/<i>/status`: health for the supervisor. state: starting | ready | running | holding | stopped."""
 
-    agent: int
-    step: int
-    time_s: float
+    agent: AgentId
+    step: Step
+    time_s: Real
     state: str
     counters: Counters
-    live_neighbours: list[int]
-    loop_ms_p50: float = 0.0
-    loop_ms_max: float = 0.0
+    live_neighbours: list[AgentId]
+    loop_ms_p50: Real = 0.0
+    loop_ms_max: Real = 0.0
     final: bool = False
 
 
 class TruthMsg(Message, kw_only=True):
     """`world/truth`: every vehicle's pose and velocity at a step (index = vehicle id)."""
 
-    step: int
-    time_s: float
+    step: Step
+    time_s: Real
     positions_m: list[Vec3]
     velocities_world_mps: list[Vec3]
-    quaternions_wxyz: list[tuple[float, float, float, float]]
+    quaternions_wxyz: list[Quat]
     holding: list[bool]
 
 
@@ -135,9 +141,9 @@ class OpsMsg(Message, kw_only=True):
     """`ops/<verb>`: operator commands (start, stop, leader velocity...)."""
 
     verb: str
-    time_s: float = 0.0
+    time_s: Real = 0.0
     velocity_world_mps: Vec3 = (0.0, 0.0, 0.0)
-    agents: list[int] = []
+    agents: list[AgentId] = []
 
 
 class DecodeError(ValueError):
@@ -157,58 +163,62 @@ def encode(message: Message) -> bytes:
     return _ENCODER.encode(message)
 
 
+_BOUND_FAILURE = re.compile(r"^Expected `(?:float|int)` (?:<=|>=|<|>) ")
+
+
+def _field_path(kind: type, error: str) -> str:
+    """msgspec's '... - at `$.a[0].b`' -> 'Kind.a[0].b: ...'."""
+    text, _, where = error.rpartition(" - at `")
+    path = where.rstrip("`").removeprefix("$").lstrip(".") if where else ""
+    return f"{kind.__name__}{'.' if path and not path.startswith('[') else ''}{path}: {text or error}"
+
+
 def decode(payload: bytes, kind: type[Message], *, agent_count: int | None = None) -> Any:
-    """Bytes -> message of `kind`, validated. Raises DecodeError (bytes) or RejectedMessage (content)."""
+    """Bytes -> message of `kind`, validated. Raises DecodeError (bytes) or RejectedMessage (content).
+
+    Types and value bounds (finite, |x| <= MAX_ABS_VALUE, ids >= 0) are checked by msgspec while
+    decoding; a bound failure is `rejected`, anything else `decode_errors`.
+    """
     decoder = _DECODERS.get(kind)
     if decoder is None:
         decoder = _DECODERS[kind] = msgspec.msgpack.Decoder(kind)
     try:
         message = decoder.decode(payload)
-    except (msgspec.DecodeError, msgspec.ValidationError, ValueError, TypeError) as exc:
+    except msgspec.ValidationError as exc:
+        text = str(exc)
+        if _BOUND_FAILURE.match(text):
+            raise RejectedMessage(_field_path(kind, text)) from None
+        raise DecodeError(_field_path(kind, text)) from None
+    except (msgspec.DecodeError, ValueError, TypeError) as exc:
         raise DecodeError(f"{kind.__name__}: {exc}") from None
     validate(message, agent_count=agent_count)
     return message
 
 
 def validate(message: Message, *, agent_count: int | None = None) -> None:
-    """Raise RejectedMessage naming the field when a value is unusable."""
+    """What the schema cannot say: schema version, ids below the swarm size, ranges finite or NaN."""
+    name = type(message).__name__
     if message.v != SCHEMA_VERSION:
-        raise RejectedMessage(f"{type(message).__name__}.v: schema version {message.v}, expected {SCHEMA_VERSION}")
-    limit = agent_count if agent_count is not None else MAX_AGENT_ID
-    for name in message.__struct_fields__:
-        _check_value(type(message).__name__ + "." + name, getattr(message, name), limit)
-
-
-def _check_value(path: str, value: Any, id_limit: int) -> None:
-    if isinstance(value, bool):
-        return
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            if path.endswith("range_m") and math.isnan(value):
-                return  # NaN range means "not measured"
-            raise RejectedMessage(f"{path}: non-finite value {value}")
-        if abs(value) > MAX_ABS_VALUE:
-            raise RejectedMessage(f"{path}: |{value}| exceeds {MAX_ABS_VALUE}")
-    elif isinstance(value, int):
-        if path.endswith((".agent", ".neighbour")) and not 0 <= value < id_limit:
-            raise RejectedMessage(f"{path}: id {value} outside [0, {id_limit})")
-        if path.endswith((".step", ".seq")) and value < 0:
-            raise RejectedMessage(f"{path}: negative {value}")
-    elif isinstance(value, (tuple, list)):
-        for k, item in enumerate(value):
-            _check_value(f"{path}[{k}]", item, id_limit)
-    elif isinstance(value, msgspec.Struct):
-        for name in value.__struct_fields__:
-            _check_value(f"{path}.{name}", getattr(value, name), id_limit)
+        raise RejectedMessage(f"{name}.v: schema version {message.v}, expected {SCHEMA_VERSION}")
+    agent = getattr(message, "agent", None)
+    if agent_count is not None and isinstance(agent, int) and agent >= agent_count:
+        raise RejectedMessage(f"{name}.agent: id {agent} outside [0, {agent_count})")
+    rows = getattr(message, "measurements", None) or getattr(message, "bearings", None) or ()
+    for k, row in enumerate(rows):
+        if agent_count is not None and row.neighbour >= agent_count:
+            raise RejectedMessage(f"{name}[{k}].neighbour: id {row.neighbour} outside [0, {agent_count})")
+        r = row.range_m
+        if r == r and not (0.0 <= r <= MAX_ABS_VALUE):  # NaN means "not measured"
+            raise RejectedMessage(f"{name}[{k}].range_m: {r} is not a range in [0, {MAX_ABS_VALUE}]")
 
 
 class WorldStatusMsg(Message, kw_only=True):
     """`world/status`: the world's own counters; `final` once the run's duration is reached."""
 
-    step: int
-    time_s: float
-    wall_s: float
-    realtime_factor: float
+    step: Step
+    time_s: Real
+    wall_s: Real
+    realtime_factor: Real
     published: int = 0
     commands: int = 0
     late_commands: int = 0

@@ -102,9 +102,14 @@ class Transport:
     def subscribe(self, key_expr: str, *, maxlen: int = 256, inbox: Inbox | None = None) -> Inbox:
         """Samples on `key_expr` go into an Inbox (a new one, or `inbox` to share one across keys)."""
         box = inbox if inbox is not None else Inbox(self._loop, maxlen)
+        push, monotonic = box.push, time.monotonic
 
-        def on_sample(sample: zenoh.Sample) -> None:
-            box.push(Received(str(sample.key_expr), sample.payload.to_bytes(), time.monotonic()))
+        if "*" in key_expr:
+            def on_sample(sample: zenoh.Sample) -> None:
+                push(Received(str(sample.key_expr), sample.payload.to_bytes(), monotonic()))
+        else:  # an exact key: every sample carries it, no need to format it per sample
+            def on_sample(sample: zenoh.Sample) -> None:
+                push(Received(key_expr, sample.payload.to_bytes(), monotonic()))
 
         self._owned.handles.append(self._session.declare_subscriber(key_expr, on_sample))
         return box

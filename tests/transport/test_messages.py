@@ -30,7 +30,7 @@ def test_nan_range_means_not_measured_and_is_accepted():
     (dict(time_s=math.inf), "ShareMsg.time_s"),
     (dict(time_s=1e9), "ShareMsg.time_s"),
     (dict(agent=-1), "ShareMsg.agent"),
-    (dict(bearings=[SharedBearing(neighbour=2, bearing_world=(math.nan, 0.0, 0.0))]), "ShareMsg.bearings[0].bearing_world[0]"),
+    (dict(bearings=[SharedBearing(neighbour=2, bearing_world=(math.nan, 0.0, 0.0))]), "ShareMsg.bearings[0]"),
 ])
 def test_unusable_values_are_rejected_naming_the_field(bad, field):
     with pytest.raises(RejectedMessage, match=field.replace("[", r"\[").replace("]", r"\]")):
