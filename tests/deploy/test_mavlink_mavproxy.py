@@ -16,7 +16,8 @@ from tests.deploy.test_mavlink_vehicle import AUTOPILOTS, Flight, free_udp_port,
 
 pytest.importorskip("MAVProxy", reason="MAVProxy is not installed: pip install --no-deps mavproxy pyserial")
 
-PACE_S = 0.005  # wall seconds per 20 ms physics step: about 4x real time, so MAVProxy's own loop keeps up
+PACE_S = 0.008  # wall seconds per 20 ms physics step: at most ~2.5x real time, so MAVProxy's own loop keeps up
+CONNECT_TIMEOUT_S = 80.0  # sim seconds (~30 s wall): MAVProxy's start-up on a loaded machine
 
 
 def start_mavproxy(master_port: int, out_port: int, workdir) -> subprocess.Popen:
@@ -48,7 +49,7 @@ def test_through_mavproxy_take_off_to_2m_hover_within_10cm_and_land(tmp_path, au
     mavproxy = start_mavproxy(master_port, out_port, tmp_path)
     flight = Flight(autopilot, endpoint_port=master_port, vehicle_port=out_port)
     try:
-        measured = asyncio.run(takeoff_hover_land(flight, pace_s=PACE_S))
+        measured = asyncio.run(takeoff_hover_land(flight, pace_s=PACE_S, connect_timeout_s=CONNECT_TIMEOUT_S))
         assert mavproxy.poll() is None, (tmp_path / "mavproxy.log").read_text()
     finally:
         flight.close()

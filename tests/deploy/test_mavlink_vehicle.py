@@ -99,10 +99,10 @@ def flights():
 
 
 async def takeoff_hover_land(flight: Flight, altitude_m: float = 2.0, hover_s: float = 3.0,
-                             pace_s: float = 0.0) -> dict:
-    """Connect, take off, hover, land and disarm; what was measured."""
+                             pace_s: float = 0.0, connect_timeout_s: float = 10.0) -> dict:
+    """Connect, take off, hover, land and disarm; what was measured (timeouts in sim seconds)."""
     vehicle = flight.vehicle
-    await flight.fly(vehicle.connect(timeout_s=10.0), pace_s)
+    await flight.fly(vehicle.connect(timeout_s=connect_timeout_s), pace_s)
     start_xy = flight.truth().position_m[:2].copy()
     reading = await flight.fly(vehicle.arm_and_takeoff(altitude_m, timeout_s=30.0), pace_s)
     assert reading.armed and not reading.landed
