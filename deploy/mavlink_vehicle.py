@@ -241,13 +241,12 @@ class MavlinkVehicle:
         """Land where the vehicle is (MAV_CMD_NAV_LAND); stops the setpoint stream and any pending plan."""
         self._engage = False
         self._clear_stream()
-        self._start_plan("land", [_Command(mavlink.MAV_CMD_NAV_LAND, (0, 0, 0, math.nan, math.nan, math.nan, 0))],
-                         replace=True)
+        self._start_plan("land", [_Command(mavlink.MAV_CMD_NAV_LAND, (0, 0, 0, math.nan, math.nan, math.nan, 0))])
 
     def disarm(self, *, force: bool = False) -> None:
         self._engage = False
         self._clear_stream()
-        self._start_plan("disarm", [self._arm_command(False, force)], replace=True)
+        self._start_plan("disarm", [self._arm_command(False, force)])
 
     def close(self) -> None:
         if not self._closed:
@@ -428,11 +427,12 @@ class MavlinkVehicle:
         return _Command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
                         (1.0 if arm else 0.0, FORCE_DISARM_MAGIC if force else 0.0, 0, 0, 0, 0, 0))
 
-    def _start_plan(self, name: str, steps: list, replace: bool = False) -> None:
+    def _start_plan(self, name: str, steps: list) -> None:
+        """Run `steps` from the next poll, cancelling a different plan still under way."""
         if self._plan and self._plan_name == name:
             return  # already under way
-        if self._plan and not replace:
-            self.stats["plans_replaced"] += 1
+        if self._plan:
+            self.stats["plans_cancelled"] += 1
         self._plan, self._plan_name = deque(steps), name
 
     def _auto_engage(self, now: float) -> None:
