@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 
 from perception.camera_model import MUJOCO_TO_CV, Intrinsics
+from perception.vision_pipeline import CameraMount
 from sim.physics import PhysicsWorld
 
 
@@ -85,7 +86,16 @@ class CameraRig:
         )
 
     def render_all(self, vehicles: list[int] | None = None) -> dict[int, CameraFrame]:
-        return {i: self.render(i) for i in (range(world_count(self.world)) if vehicles is None else vehicles)}
+        return {i: self.render(i) for i in (range(self.world.count) if vehicles is None else vehicles)}
+
+    def camera_mount(self, vehicle: int) -> CameraMount:
+        """The camera's optical centre and axes in the vehicle body frame (constant: the camera is fixed to the body)."""
+        data = self.world.data
+        body = self.world.body_ids[vehicle]
+        rotation_world_body = data.xmat[body].reshape(3, 3)
+        position, rotation = self.camera_pose_world(vehicle)
+        offset = rotation_world_body.T @ (position - data.xpos[body])
+        return CameraMount(tuple(float(v) for v in offset), rotation_world_body.T @ rotation)
 
     def close(self) -> None:
         if self._renderer is not None:
@@ -97,10 +107,6 @@ class CameraRig:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def world_count(world: PhysicsWorld) -> int:
-    return world.count
 
 
 def marker_centres_world_m(world: PhysicsWorld) -> np.ndarray:
