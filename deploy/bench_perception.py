@@ -1,0 +1,212 @@
+"""`zenflock bench perception`: marker bearing/range accuracy per distance band and per-frame time on rendered frames."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+DISTANCE_BANDS_M = ((1.0, 2.0), (2.0, 3.0), (3.0, 4.0), (4.0, 5.0), (5.0, 6.0))
+
+
+@dataclass(frozen=True)
+class SceneParams:
+    """Random scenes: an observer and `neighbours` point vehicles whose markers sit 1-6 m away anywhere in view."""
+
+    neighbours: int = 3
+    min_distance_m: float = 1.0
+    max_distance_m: float = 6.0
+    marker_radius_m: float = 0.15
+    fov_deg: float = 90.0
+    width_px: int = 320
+    height_px: int = 240
+    min_separation_rad: float = 0.03  # extra angular gap between markers so they do not overlap
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class SceneFrame:
+    """One rendered observer frame with the truth for every neighbour (camera frame, OpenCV axes)."""
+
+    image: np.ndarray
+    intrinsics: object
+    truth_bearing_in_camera: dict[int, np.ndarray]
+    truth_range_m: dict[int, float]
+    colours: dict[int, tuple[float, float, float]]
+
+
+def generate_scene_frames(frames: int, params: SceneParams = SceneParams()):
+    """Yield `frames` SceneFrames: observer 0 at a random yaw, neighbours placed uniformly in pixels and distance.
+
+    Each neighbour's marker lies fully inside the image; marker truth is body + R marker_offsets_body_m[i].
+    """
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from sim.cameras import CameraRig, marker_centres_world_m, set_point_vehicle_pose
+    from sim.physics import PhysicsWorld, VehicleSpec, WorldSpec
+    from sim.world_config import marker_colour
+
+    count = params.neighbours + 1
+    rng = np.random.default_rng(params.seed)
+    specs = tuple(
+        VehicleSpec(i, "point", (3.0 * i, 0.0, 1.0), marker_colour(i, count), marker_radius_m=params.marker_radius_m)
+        for i in range(count)
+    )
+    world = PhysicsWorld(WorldSpec(vehicles=specs, camera_fov_deg=params.fov_deg, camera_width=params.width_px,
+                                   camera_height=params.height_px))
+    colours = {i: tuple(marker_colour(i, count)[:3]) for i in range(1, count)}
+    radius = params.marker_radius_m
+    with CameraRig(world) as rig:
+        intrinsics = rig.intrinsics(0)
+        for _ in range(frames):
+            set_point_vehicle_pose(world, 0, np.array([0.0, 0.0, 1.0]), rng.uniform(-math.pi, math.pi))
+            camera_position, camera_rotation = rig.camera_pose_world(0)
+            placed: list[tuple[np.ndarray, float]] = []
+            for j in range(1, count):
+                for _attempt in range(200):
+                    distance = rng.uniform(params.min_distance_m, params.max_distance_m)
+                    alpha = math.asin(radius / distance)
+                    margin = intrinsics.fx_px * math.tan(alpha) * 1.5 + 2.0
+                    u = rng.uniform(margin, intrinsics.width_px - 1 - margin)
+                    v = rng.uniform(margin, intrinsics.height_px - 1 - margin)
+                    ray_camera = intrinsics.rays_in_camera([[u, v]])[0]
+                    # Off-axis the ellipse grows: keep the far tip inside too.
+                    centre = camera_position + distance * (camera_rotation @ ray_camera)
+                    if centre[2] - world.marker_offsets_body_m[j][2] < 0.05:
+                        continue
+                    ray_world = camera_rotation @ ray_camera
+                    if all(math.acos(float(np.clip(ray_world @ other, -1, 1))) > alpha + other_alpha + params.min_separation_rad + 0.1
+                           for other, other_alpha in placed):
+                        break
+                placed.append((ray_world, alpha))
+                set_point_vehicle_pose(world, j, centre - world.marker_offsets_body_m[j], rng.uniform(-math.pi, math.pi))
+            frame = rig.render(0)
+            truth = marker_centres_world_m(world)
+            bearings, ranges = {}, {}
+            for j in range(1, count):
+                vector = frame.rotation_world_camera.T @ (truth[j] - frame.position_world_camera_m)
+                ranges[j] = float(np.linalg.norm(vector))
+                bearings[j] = vector / ranges[j]
+            yield SceneFrame(frame.image, frame.intrinsics, bearings, ranges, colours)
+    world.close()
+
+
+def _stats(values: np.ndarray) -> tuple[float, float]:
+    values = values[np.isfinite(values)]
+    if len(values) == 0:
+        return math.nan, math.nan
+    return float(np.median(values)), float(np.percentile(values, 95))
+
+
+def bench_perception(frames: int = 60, params: SceneParams = SceneParams(), detection_params=None) -> dict:
+    """Render `frames` random scenes, detect markers, compare with truth; returns the JSON-able result dict.
+
+    Keys: bearing_error_deg_median/_p95, range_error_rel_median/_p95 (default range method), the same for
+    range_area_* and range_angular_radius_*, ms_per_frame_median (detection only, all neighbours of one frame),
+    ms_per_frame_render_median, detected_fraction, bands (per distance band, both range methods), params.
+    """
+    from perception.marker_detection import DetectionParams, MarkerDetector, MarkerIdentity
+
+    detection_params = detection_params or DetectionParams()
+    detector = None
+    rows = []  # distance, bearing error deg, rel error angular radius, rel error area, rel error chosen
+    detect_ms, render_ms = [], []
+    missed = 0
+    scenes = generate_scene_frames(frames, params)
+    while True:
+        start = time.perf_counter()
+        scene = next(scenes, None)
+        if scene is None:
+            break
+        render_ms.append(1000.0 * (time.perf_counter() - start))
+        if detector is None:
+            identities = tuple(MarkerIdentity(i, c, params.marker_radius_m) for i, c in scene.colours.items())
+            detector = MarkerDetector(identities, detection_params)
+        start = time.perf_counter()
+        detections = {d.identity: d for d in detector.detect(scene.image, scene.intrinsics)}
+        detect_ms.append(1000.0 * (time.perf_counter() - start))
+        for j, bearing in scene.truth_bearing_in_camera.items():
+            distance = scene.truth_range_m[j]
+            detection = detections.get(j)
+            if detection is None:
+                missed += 1
+                rows.append((distance, math.nan, math.nan, math.nan, math.nan))
+                continue
+            error_deg = math.degrees(math.acos(float(np.clip(detection.bearing_in_camera @ bearing, -1.0, 1.0))))
+            rows.append((distance, error_deg, abs(detection.range_from_angular_radius_m / distance - 1.0),
+                         abs(detection.range_from_area_m / distance - 1.0), abs(detection.range_m / distance - 1.0)))
+    table = np.array(rows, dtype=float).reshape(-1, 5)
+    result = {
+        "frames": frames,
+        "markers": len(table),
+        "detected_fraction": float(1.0 - missed / max(len(table), 1)),
+        "range_method": detection_params.range_method,
+    }
+    result["bearing_error_deg_median"], result["bearing_error_deg_p95"] = _stats(table[:, 1])
+    result["range_error_rel_median"], result["range_error_rel_p95"] = _stats(table[:, 4])
+    result["range_angular_radius_error_rel_median"], result["range_angular_radius_error_rel_p95"] = _stats(table[:, 2])
+    result["range_area_error_rel_median"], result["range_area_error_rel_p95"] = _stats(table[:, 3])
+    result["ms_per_frame_median"] = float(np.median(detect_ms)) if detect_ms else math.nan
+    result["ms_per_frame_render_median"] = float(np.median(render_ms[1:] or render_ms)) if render_ms else math.nan
+    bands = []
+    for low, high in DISTANCE_BANDS_M:
+        rows_in = table[(table[:, 0] >= low) & (table[:, 0] < high + (1e-9 if high == DISTANCE_BANDS_M[-1][1] else 0.0))]
+        band = {"band_m": [low, high], "markers": int(len(rows_in)), "detected": int(np.isfinite(rows_in[:, 1]).sum())}
+        band["bearing_error_deg_median"], band["bearing_error_deg_p95"] = _stats(rows_in[:, 1])
+        band["angular_radius_error_rel_median"], band["angular_radius_error_rel_p95"] = _stats(rows_in[:, 2])
+        band["area_error_rel_median"], band["area_error_rel_p95"] = _stats(rows_in[:, 3])
+        bands.append(band)
+    result["bands"] = bands
+    result["params"] = {k: getattr(params, k) for k in params.__dataclass_fields__}
+    return result
+
+
+def format_report(result: dict) -> str:
+    """A per-band table for both range methods, then the totals."""
+    lines = [
+        f"perception bench: {result['frames']} frames, {result['markers']} markers, detected {100 * result['detected_fraction']:.1f}%"
+        f"  ({result['params']['width_px']}x{result['params']['height_px']}, fov {result['params']['fov_deg']} deg, marker r {result['params']['marker_radius_m']} m)",
+        f"{'band m':>8} {'n':>4} {'bearing med/p95 deg':>20} {'angular-radius med/p95 %':>26} {'area med/p95 %':>18}",
+    ]
+    for band in result["bands"]:
+        low, high = band["band_m"]
+        lines.append(
+            f"{low:>3.0f}-{high:<4.0f} {band['markers']:>4} {band['bearing_error_deg_median']:>9.3f}/{band['bearing_error_deg_p95']:<10.3f}"
+            f" {100 * band['angular_radius_error_rel_median']:>12.2f}/{100 * band['angular_radius_error_rel_p95']:<13.2f}"
+            f" {100 * band['area_error_rel_median']:>8.2f}/{100 * band['area_error_rel_p95']:<9.2f}"
+        )
+    lines.append(
+        f"total: bearing {result['bearing_error_deg_median']:.3f}/{result['bearing_error_deg_p95']:.3f} deg, range ({result['range_method']}) "
+        f"{100 * result['range_error_rel_median']:.2f}/{100 * result['range_error_rel_p95']:.2f} %, "
+        f"detect {result['ms_per_frame_median']:.2f} ms/frame, render {result['ms_per_frame_render_median']:.2f} ms/frame"
+    )
+    return "\n".join(lines)
+
+
+def main(frames: int = 60, json_path: str | None = None, **scene: object) -> dict:
+    result = bench_perception(frames, SceneParams(**scene))
+    print(format_report(result))
+    if json_path:
+        Path(json_path).write_text(json.dumps(result, indent=2))
+    return result
+
+
+if __name__ == "__main__":
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--frames", type=int, default=60)
+    parser.add_argument("--json", default=None)
+    parser.add_argument("--marker-radius-m", type=float, default=SceneParams.marker_radius_m)
+    parser.add_argument("--width", type=int, default=SceneParams.width_px)
+    parser.add_argument("--height", type=int, default=SceneParams.height_px)
+    parser.add_argument("--fov-deg", type=float, default=SceneParams.fov_deg)
+    parser.add_argument("--neighbours", type=int, default=SceneParams.neighbours)
+    parser.add_argument("--seed", type=int, default=SceneParams.seed)
+    arguments = parser.parse_args()
+    main(arguments.frames, arguments.json, marker_radius_m=arguments.marker_radius_m, width_px=arguments.width,
+         height_px=arguments.height, fov_deg=arguments.fov_deg, neighbours=arguments.neighbours, seed=arguments.seed)
