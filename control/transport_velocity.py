@@ -1,0 +1,218 @@
+"""Arm velocity controller (thesis eq. 4.19-4.21), input watchdog (§4.4.1) and the cascaded transport controller.
+
+The cascade is the thesis' centralized formation brain (Fig. 4.1.1 and 4.2.1): formation pose estimator (eq. 4.1-4.2),
+fixed geometry (4.4-4.7), bases velocity MPC (4.8-4.10), navigation MPC (4.11-4.13), displacement MPC (4.15-4.18)
+and the velocity controller (4.19-4.21), with the start procedure of §4.3. Pure maths: time is passed in.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from control.transport_geometry import (arm_velocities_base, arm_velocities_world, base_pose_targets,
+                                        formation_pose, gma, rotation_z)
+from control.transport_mpc import (BasesMPCParams, BasesVelocityMPC, DisplacementMPC, DisplacementMPCParams,
+                                   NavigationMPC, NavigationMPCParams)
+
+
+def arm_position_step(x_desired_m: np.ndarray, v_arm_mps: np.ndarray, dt_s: float) -> np.ndarray:
+    """(x_i^d(k), v_arm-i^d(k), dt) -> x_i*(k) = x_i^d(k) + v_arm-i^d(k) dt, thesis eq. 4.19 (integrates the desired)."""
+    return np.asarray(x_desired_m, dtype=float) + np.asarray(v_arm_mps, dtype=float) * dt_s
+
+
+def joint_reference(q: np.ndarray, x_actual_m: np.ndarray, x_star_m: np.ndarray, jacobian: np.ndarray) -> np.ndarray:
+    """(q, x_i, x_i*, J_A) -> q_i^d = q_i + J_A^+ (x_i* - x_i), thesis eq. 4.21.
+
+    x_i* already contains v dt (eq. 4.19), so the thesis' trailing dt is folded in. For the simulated arm of three
+    prismatic joints along the base axes J_A = I and q^d = q + (x* - x).
+    """
+    return np.asarray(q, float) + np.linalg.pinv(np.asarray(jacobian, float)) @ (np.asarray(x_star_m, float)
+                                                                                  - np.asarray(x_actual_m, float))
+
+
+@dataclass(frozen=True)
+class InputWatchdog:
+    """§4.4.1: an input older than timeout_s (0.5 s in the thesis) stops the controller that uses it."""
+
+    timeout_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not self.timeout_s > 0:
+            raise ValueError(f"timeout_s must be > 0: got {self.timeout_s}")
+
+    def fresh(self, now_s: float, stamps_s) -> bool:
+        """True when every stamp is at most timeout_s old at now_s."""
+        return bool(np.all(now_s - np.asarray(stamps_s, dtype=float) <= self.timeout_s))
+
+
+class Phase(enum.Enum):
+    """Start procedure of §4.3 then transport; STOPPED is the watchdog state."""
+
+    APPROACH = "approach"
+    GRASP = "grasp"
+    LIFT = "lift"
+    TRANSPORT = "transport"
+
+
+@dataclass(frozen=True)
+class TransportParams:
+    """Formation geometry and the cascade's rates and tolerances (SI units).
+
+    side_m is the triangle side L (d = L / sqrt(3), eq. 4.4); grasp_points_m are G^i in the object frame;
+    arm_home_m the arms' predefined configuration (EE in base frame); object_height_m the z^d of §4.2.2.
+    """
+
+    side_m: float = 0.9
+    grasp_points_m: tuple = ()
+    arm_home_m: tuple[float, float, float] = (0.3, 0.0, 0.4)
+    object_height_m: float = 0.45
+    lift_tolerance_m: float = 0.005
+    approach_tolerance_m: float = 0.01
+    approach_tolerance_rad: float = 0.03
+    grasp_settle_s: float = 0.5
+    outer_period_s: float = 0.1
+    inner_period_s: float = 0.01
+    bases: BasesMPCParams = field(default_factory=BasesMPCParams)
+    navigation: NavigationMPCParams = field(default_factory=NavigationMPCParams)
+    displacement: DisplacementMPCParams = field(default_factory=DisplacementMPCParams)
+    watchdog: InputWatchdog = field(default_factory=InputWatchdog)
+
+    def __post_init__(self) -> None:
+        for name in ("side_m", "object_height_m", "lift_tolerance_m", "approach_tolerance_m",
+                     "approach_tolerance_rad", "outer_period_s", "inner_period_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0: got {getattr(self, name)}")
+        if self.grasp_settle_s < 0:
+            raise ValueError(f"grasp_settle_s must be >= 0: got {self.grasp_settle_s}")
+        if len(self.grasp_points_m) != 3 or any(len(g) != 3 for g in self.grasp_points_m):
+            raise ValueError(f"grasp_points_m must be three (x, y, z) points: got {self.grasp_points_m}")
+        ratio = self.outer_period_s / self.inner_period_s
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError(f"outer_period_s must be a multiple of inner_period_s: got {self.outer_period_s}, "
+                             f"{self.inner_period_s}")
+
+    @property
+    def distance_m(self) -> float:
+        return self.side_m / math.sqrt(3.0)
+
+
+@dataclass(frozen=True)
+class TransportMeasurement:
+    """What the motion-capture system and the arms report (world frame, ENU): poses and their time stamps."""
+
+    base_poses: np.ndarray          # (3, 3) x [m], y [m], theta [rad]
+    object_position_m: np.ndarray   # (3,)
+    object_rpy_rad: np.ndarray      # (3,) roll, pitch, yaw
+    arm_ee_in_base_m: np.ndarray    # (3, 3) each EE in its base frame
+    stamps_s: np.ndarray            # (4,) time of the last sample per source: base 0, 1, 2, object
+    operator_contact: bool = False  # the operator holds the box (§5.9): arms comply, object controller paused
+
+
+@dataclass(frozen=True)
+class TransportCommand:
+    """One tick's outputs: body-frame base velocities (3, 3), arm EE targets in base frames (3, 3), gripper, phase."""
+
+    base_velocity_body: np.ndarray
+    arm_targets_in_base_m: np.ndarray
+    close_grippers: bool
+    phase: Phase
+    stopped: bool
+    displacement_target: np.ndarray  # (3,) delta^d in use, world frame
+    formation_pose: np.ndarray       # (3,) estimate used this tick
+
+
+class TransportCascade:
+    """The centralized formation brain: step(measurement, now_s, reference) -> TransportCommand, every inner period.
+
+    reference(t_s) -> (3,) formation pose [x, y, theta] at transport time t_s (None: the operator steers, delta^d = 0,
+    as in §5.9). The outer loop (bases and navigation MPCs) runs every outer_period_s; the displacement MPC and the
+    velocity controller every inner_period_s. Any input older than the watchdog timeout stops every robot (§4.4.1:
+    the cascade halts when its top stops); fresh data resumes from the held set-points.
+    """
+
+    def __init__(self, params: TransportParams) -> None:
+        self.params = params
+        self.bases = [BasesVelocityMPC(params.bases) for _ in range(3)]
+        self.navigation = NavigationMPC(params.navigation)
+        self.displacement = DisplacementMPC(params.displacement)
+        self.grasp = np.asarray(params.grasp_points_m, dtype=float)
+        self.phase = Phase.APPROACH
+        self.transport_start_s: float | None = None
+        self._phase_since_s: float | None = None
+        self._tick = 0
+        self._outer_every = int(round(params.outer_period_s / params.inner_period_s))
+        self._base_cmd = np.zeros((3, 3))
+        self._delta_d = np.zeros(3)
+        self._arm_desired = np.tile(np.asarray(params.arm_home_m, float), (3, 1))
+        self.obstacles: list[tuple[float, float, float]] = []
+
+    def _outer(self, meas: TransportMeasurement, pose_f: np.ndarray, now_s: float, reference) -> None:
+        p = self.params
+        theta_obj = float(meas.object_rpy_rad[2])
+        targets = base_pose_targets(meas.object_position_m[:2], theta_obj, meas.base_poses[:, 2], p.distance_m)
+        for i in range(3):
+            sol = self.bases[i].solve(meas.base_poses[i], targets[i], meas.object_position_m[:2], p.distance_m)
+            self._base_cmd[i] = sol.first_input
+        if self.phase is Phase.TRANSPORT and reference is not None and not meas.operator_contact:
+            t = now_s - self.transport_start_s
+            nav = p.navigation
+            preview = np.array([reference(t + (k + 1) * nav.dt_s) for k in range(nav.horizon)], dtype=float)
+            preview[:, 2] = pose_f[2] + gma(preview[:, 2] - pose_f[2])
+            self._delta_d = self.navigation.solve(pose_f, preview, self.obstacles).first_input
+        else:
+            self._delta_d = np.zeros(3)
+        self._approach_done = bool(
+            np.all(np.linalg.norm(meas.base_poses[:, :2] - targets[:, :2], axis=1) < p.approach_tolerance_m)
+            and np.all(np.abs(gma(meas.base_poses[:, 2] - targets[:, 2])) < p.approach_tolerance_rad))
+
+    def _advance_phase(self, meas: TransportMeasurement, now_s: float) -> None:
+        p = self.params
+        if self._phase_since_s is None:
+            self._phase_since_s = now_s
+        if self.phase is Phase.APPROACH and getattr(self, "_approach_done", False):
+            self.phase, self._phase_since_s = Phase.GRASP, now_s
+        elif self.phase is Phase.GRASP and now_s - self._phase_since_s >= p.grasp_settle_s:
+            self.phase, self._phase_since_s = Phase.LIFT, now_s
+        elif self.phase is Phase.LIFT and abs(meas.object_position_m[2] - p.object_height_m) < p.lift_tolerance_m:
+            self.phase, self._phase_since_s = Phase.TRANSPORT, now_s
+            self.transport_start_s = now_s
+
+    def step(self, meas: TransportMeasurement, now_s: float,
+             reference: Callable[[float], np.ndarray] | None = None) -> TransportCommand:
+        p = self.params
+        centre, theta_f = formation_pose(meas.base_poses[:, :2])
+        pose_f = np.array([centre[0], centre[1], theta_f])
+        if not p.watchdog.fresh(now_s, meas.stamps_s):
+            self._tick = 0  # run the outer loop as soon as data is back
+            for mpc in (*self.bases, self.navigation, self.displacement):
+                mpc.reset()
+            return TransportCommand(np.zeros((3, 3)), self._arm_desired.copy(), self.phase is not Phase.APPROACH,
+                                    self.phase, True, np.zeros(3), pose_f)
+        if self._tick % self._outer_every == 0:
+            self._outer(meas, pose_f, now_s, reference)
+            self._advance_phase(meas, now_s)
+        self._tick += 1
+        dt = p.inner_period_s
+        if self.phase in (Phase.LIFT, Phase.TRANSPORT):
+            if meas.operator_contact:
+                # the operator holds the box: the arms comply in xy and keep the height (gravity-compensated hold)
+                self._arm_desired[:, :2] = meas.arm_ee_in_base_m[:, :2]
+            else:
+                theta_obj = float(meas.object_rpy_rad[2])
+                x = np.array([meas.object_position_m[0] - centre[0], meas.object_position_m[1] - centre[1],
+                              meas.object_position_m[2], meas.object_rpy_rad[0], meas.object_rpy_rad[1],
+                              gma(theta_obj - theta_f)])
+                x_d = np.array([self._delta_d[0], self._delta_d[1], p.object_height_m, 0.0, 0.0, self._delta_d[2]])
+                grasp_world = self.grasp @ rotation_z(theta_obj).T
+                twist = self.displacement.solve(x, x_d, grasp_world, meas.base_poses[:, 2]).first_input
+                v_world = arm_velocities_world(twist[:3], twist[3:], grasp_world)
+                v_base = arm_velocities_base(v_world, meas.base_poses[:, 2])
+                self._arm_desired = arm_position_step(self._arm_desired, v_base, dt)
+        base_cmd = self._base_cmd if self.phase in (Phase.APPROACH, Phase.TRANSPORT) else np.zeros((3, 3))
+        return TransportCommand(base_cmd.copy(), self._arm_desired.copy(), self.phase is not Phase.APPROACH,
+                                self.phase, False, self._delta_d.copy(), pose_f)

@@ -1,0 +1,391 @@
+"""Collaborative-transport reproductions (thesis §5.6-5.9) in one process: MuJoCo world + cascaded MPC brain."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+import tomllib
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from control.transport_geometry import gma
+from control.transport_mpc import DisplacementMPCParams, NavigationMPCParams
+from control.transport_velocity import Phase, TransportCascade, TransportMeasurement, TransportParams
+from sim.transport_world import TransportWorld, TransportWorldParams
+
+SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
+TRANSPORT_REPRODUCTIONS = ("transport-circle", "transport-obstacle", "transport-push")
+DROP_TOLERANCE_M = 0.02
+SETTLE_THRESHOLD_M = 0.01
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class CircleReference(_Strict):
+    kind: Literal["circle"] = "circle"
+    radius_m: float = Field(0.5, gt=0)
+    period_s: float = Field(180.0, gt=0)
+    theta0_rad: float = math.pi / 2
+    orientations: list[Literal["fixed", "rotating"]] = ["fixed", "rotating"]
+
+
+class GoalReference(_Strict):
+    kind: Literal["goal"] = "goal"
+    goal_xy_m: tuple[float, float]
+    theta_rad: float = math.pi / 2
+
+
+class OperatorReference(_Strict):
+    kind: Literal["operator"] = "operator"
+
+
+class Obstacle(_Strict):
+    xy_m: tuple[float, float]
+    radius_m: float = Field(0.15, gt=0)
+    clearance_m: float = Field(..., gt=0, description="d of eq. 4.13: minimum formation-centre distance")
+
+
+class Push(_Strict):
+    at_s: float = Field(..., ge=0, description="transport time of the push")
+    dx_m: float = 0.05
+    dy_m: float = 0.0
+    hold_s: float = Field(10.0, gt=0)
+
+
+class DataCut(_Strict):
+    base: int = Field(..., ge=0, le=2)
+    at_s: float = Field(..., ge=0)
+    duration_s: float = Field(1.0, gt=0)
+
+
+class TransportScenario(_Strict):
+    """One transport-*.toml file."""
+
+    name: str
+    description: str = ""
+    duration_s: float = Field(..., gt=0, description="transport phase length, after the start procedure")
+    setup_timeout_s: float = Field(60.0, gt=0)
+    object_xy_m: tuple[float, float] = (0.0, 0.0)
+    side_m: float = Field(0.9, gt=0)
+    reference: CircleReference | GoalReference | OperatorReference = Field(..., discriminator="kind")
+    obstacle: Obstacle | None = None
+    push: Push | None = None
+    data_cut: DataCut | None = None
+    mocap_noise_m: float = Field(0.0, ge=0)
+    displacement_r: tuple[float, float, float, float, float, float] = Field(
+        (0.5, 0.5, 0.5, 0.1, 0.1, 0.1), description="R of eq. 4.16; the thesis' 4 on rotation turns the box too slowly")
+    obstacle_influence_m: float | None = Field(0.4, gt=0)
+    seed: int = 1
+
+
+def load_transport_scenario(name_or_path: str | Path) -> TransportScenario:
+    """A scenario by name (scenarios/NAME.toml) or path; a wrong key or value raises ValueError naming it."""
+    path = Path(name_or_path)
+    if not path.suffix:
+        path = SCENARIO_DIR / f"{name_or_path}.toml"
+    try:
+        return TransportScenario(**tomllib.loads(path.read_text()))
+    except FileNotFoundError:
+        raise ValueError(f"no transport scenario {str(name_or_path)!r}: expected {path}") from None
+    except ValidationError as error:
+        first = error.errors()[0]
+        raise ValueError(f"{path.name}: {'.'.join(str(p) for p in first['loc'])}: {first['msg']}") from None
+
+
+def _reference_fn(scenario: TransportScenario, orientation: str | None):
+    ref = scenario.reference
+    if isinstance(ref, CircleReference):
+        w = 2 * math.pi / ref.period_s
+        spin = w if orientation == "rotating" else 0.0
+        return lambda t: np.array([ref.radius_m * math.cos(w * t), ref.radius_m * math.sin(w * t),
+                                   ref.theta0_rad + spin * t])
+    if isinstance(ref, GoalReference):
+        goal = np.array([*ref.goal_xy_m, ref.theta_rad])
+        return lambda t: goal
+    return None
+
+
+def run_leg(scenario: TransportScenario, orientation: str | None = None, duration_s: float | None = None) -> dict:
+    """Simulate one leg: start procedure then transport; returns logged arrays (10 Hz) and timing figures."""
+    global LAST
+    s = scenario
+    rng = np.random.default_rng(s.seed)
+    object_xy = s.object_xy_m
+    if isinstance(s.reference, CircleReference):
+        object_xy = (s.reference.radius_m, 0.0)
+    theta0 = s.reference.theta0_rad if isinstance(s.reference, CircleReference) else math.pi / 2
+    world_params = TransportWorldParams(
+        side_m=s.side_m, object_xy_m=object_xy, object_yaw_rad=theta0,
+        obstacle_xy_m=s.obstacle.xy_m if s.obstacle else None,
+        obstacle_radius_m=s.obstacle.radius_m if s.obstacle else 0.15)
+    world = TransportWorld(world_params)
+    params = TransportParams(side_m=s.side_m, grasp_points_m=tuple(map(tuple, world_params.grasp_points_in_object())),
+                             arm_home_m=tuple(world_params.arm_home_in_base()), object_height_m=0.45,
+                             displacement=DisplacementMPCParams(r=tuple(s.displacement_r)),
+                             navigation=NavigationMPCParams(influence_clearance_m=s.obstacle_influence_m))
+    cascade = TransportCascade(params)
+    if s.obstacle:
+        cascade.obstacles = [(*s.obstacle.xy_m, s.obstacle.clearance_m)]
+    reference = _reference_fn(s, orientation)
+    n_phys = int(round(params.inner_period_s / world_params.timestep_s))
+    duration = s.duration_s if duration_s is None else duration_s
+    log: dict[str, list] = {k: [] for k in ("t", "phase", "pose_f", "ref", "obj", "rpy", "delta", "delta_d",
+                                            "bases", "stopped", "speed", "grip", "fine_t", "fine_stopped",
+                                            "fine_speed")}
+    stamps = np.zeros(4)
+    held_pose = None
+    pushed = False
+    tick = 0
+    wall0 = time.perf_counter()
+    truth = world.truth()
+    while True:
+        now = truth.time_s
+        t_tr = None if cascade.transport_start_s is None else now - cascade.transport_start_s
+        if t_tr is None and now > s.setup_timeout_s:
+            LAST = {k: np.asarray(v) for k, v in log.items()}
+            raise RuntimeError(f"start procedure did not finish within {s.setup_timeout_s} s (phase "
+                               f"{cascade.phase.value})")
+        if t_tr is not None and t_tr >= duration:
+            break
+        poses = truth.base_poses.copy()
+        if s.mocap_noise_m:
+            poses[:, :2] += rng.normal(0.0, s.mocap_noise_m, (3, 2))
+        stamps[:] = now
+        cut = s.data_cut
+        if cut and t_tr is not None and cut.at_s <= t_tr < cut.at_s + cut.duration_s:
+            if held_pose is None:
+                held_pose = (poses[cut.base].copy(), now)
+            poses[cut.base], stamps[cut.base] = held_pose
+        else:
+            held_pose = None
+        if s.push and t_tr is not None and not pushed and t_tr >= s.push.at_s:
+            world.push(s.push.dx_m, s.push.dy_m, s.push.hold_s)
+            pushed = True
+        meas = TransportMeasurement(poses, truth.object_position_m, truth.object_rpy_rad, truth.arm_ee_in_base_m,
+                                    stamps.copy(), truth.operator_contact)
+        cmd = cascade.step(meas, now, reference)
+        world.set_base_velocity(cmd.base_velocity_body)
+        world.set_arm_targets(cmd.arm_targets_in_base_m)
+        if cmd.close_grippers != truth.grippers_closed and not truth.dropped:
+            world.close_grippers(cmd.close_grippers)
+        if s.data_cut and cascade.transport_start_s is not None:
+            log["fine_t"].append(now - cascade.transport_start_s)
+            log["fine_stopped"].append(cmd.stopped)
+            log["fine_speed"].append(float(np.max(np.linalg.norm(truth.base_velocity_world[:, :2], axis=1))))
+        if tick % 10 == 0:
+            t_tr = None if cascade.transport_start_s is None else now - cascade.transport_start_s
+            log["t"].append(now if t_tr is None else t_tr)
+            log["phase"].append(cmd.phase.value)
+            log["pose_f"].append(cmd.formation_pose)
+            log["ref"].append(reference(t_tr) if (reference is not None and t_tr is not None)
+                              else np.full(3, np.nan))
+            log["obj"].append(truth.object_position_m)
+            log["rpy"].append(truth.object_rpy_rad)
+            log["delta"].append(np.r_[truth.object_position_m[:2] - cmd.formation_pose[:2],
+                                      gma(truth.object_rpy_rad[2] - cmd.formation_pose[2])])
+            log["delta_d"].append(cmd.displacement_target)
+            log["bases"].append(truth.base_poses)
+            log["stopped"].append(cmd.stopped)
+            log["speed"].append(float(np.max(np.linalg.norm(truth.base_velocity_world[:, :2], axis=1))))
+            log["grip"].append(truth.dropped)
+        world.step(n_phys)
+        truth = world.truth()
+        tick += 1
+    arrays = {k: np.asarray(v) for k, v in log.items()}
+    LAST = arrays
+    arrays["wall_s"] = time.perf_counter() - wall0
+    arrays["sim_s"] = truth.time_s
+    arrays["setup_s"] = cascade.transport_start_s
+    arrays["dropped"] = truth.dropped
+    arrays["object_height_m"] = params.object_height_m
+    return arrays
+
+
+def _transport_mask(a: dict) -> np.ndarray:
+    return a["phase"] == Phase.TRANSPORT.value
+
+
+def _leg_metrics(s: TransportScenario, a: dict) -> dict:
+    tr = _transport_mask(a)
+    err = np.linalg.norm(a["pose_f"][tr, :2] - a["ref"][tr, :2], axis=1)
+    z_err = np.abs(a["obj"][tr, 2] - a["object_height_m"])
+    metrics = {
+        "rms_tracking_error_m": float(np.sqrt(np.mean(err ** 2))) if np.all(np.isfinite(err)) and len(err) else None,
+        "max_tracking_error_m": float(np.max(err)) if np.all(np.isfinite(err)) and len(err) else None,
+        "rms_heading_error_rad": (float(np.sqrt(np.mean(gma(a["pose_f"][tr, 2] - a["ref"][tr, 2]) ** 2)))
+                                  if np.all(np.isfinite(a["ref"][tr])) and tr.any() else None),
+        "box_dropped": bool(a["dropped"] or (len(z_err) and z_err.max() > DROP_TOLERANCE_M)),
+        "max_box_height_error_m": float(z_err.max()) if len(z_err) else None,
+        "setup_time_s": a["setup_s"],
+        "realtime_factor": a["sim_s"] / a["wall_s"],
+    }
+    return metrics
+
+
+def _obstacle_metrics(s: TransportScenario, a: dict) -> dict:
+    tr = _transport_mask(a)
+    dist = np.linalg.norm(a["pose_f"][tr, :2] - np.asarray(s.obstacle.xy_m), axis=1)
+    goal = np.asarray(s.reference.goal_xy_m)
+    final_err = float(np.linalg.norm(a["pose_f"][-1, :2] - goal))
+    last = a["t"][tr] >= a["t"][tr][-1] - 10.0
+    rms_last = float(np.sqrt(np.mean(np.linalg.norm(a["pose_f"][tr][last, :2] - goal, axis=1) ** 2)))
+    return {"min_obstacle_clearance_m": float(dist.min()), "obstacle_d_m": s.obstacle.clearance_m,
+            "final_goal_error_m": final_err, "rms_tracking_error_m": rms_last}
+
+
+def _push_metrics(s: TransportScenario, a: dict) -> dict:
+    tr = _transport_mask(a)
+    t, delta, pose = a["t"][tr], a["delta"][tr], a["pose_f"][tr]
+    after = t >= s.push.at_s
+    push_dir = np.array([s.push.dx_m, s.push.dy_m]) / max(math.hypot(s.push.dx_m, s.push.dy_m), 1e-12)
+    mag = np.linalg.norm(delta[:, :2], axis=1)
+    above = np.flatnonzero(after & (mag >= SETTLE_THRESHOLD_M))
+    peak = float(mag[after].max()) if after.any() else 0.0
+    settle = float(t[above[-1] + 1] - s.push.at_s) if len(above) and above[-1] + 1 < len(t) else None
+    moved = float((pose[-1, :2] - pose[after][0, :2]) @ push_dir) if after.any() else 0.0
+    return {"push_settle_s": settle, "peak_displacement_m": peak, "formation_moved_along_push_m": moved,
+            "final_displacement_m": float(mag[-1])}
+
+
+def _cut_metrics(s: TransportScenario, a: dict) -> dict:
+    t, stopped, speed = a["fine_t"], a["fine_stopped"], a["fine_speed"]
+    cut = s.data_cut
+    start = cut.at_s
+    trip = np.flatnonzero((t >= start) & stopped)
+    trip_s = float(t[trip[0]] - start) if len(trip) else None
+    still = np.flatnonzero((t >= start) & stopped & (speed < 0.005))
+    stop_s = float(t[still[0]] - start) if len(still) else None
+    resumed = bool(np.any((t > start + cut.duration_s + 0.2) & ~stopped))
+    return {"watchdog_trip_after_cut_s": trip_s, "robots_stopped_after_cut_s": stop_s, "resumed_after_cut": resumed}
+
+
+def _json_safe(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {str(k): _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if hasattr(value, "item"):
+        return _json_safe(value.item())
+    return value
+
+
+def run_transport(name: str, out_dir: Path, duration_s: float | None = None) -> dict:
+    """Run transport-circle | transport-obstacle | transport-push (or a scenario path); write out_dir/result.json.
+
+    result.json: name, description, metrics (rms_tracking_error_m, box_dropped, min_obstacle_clearance_m,
+    push_settle_s and more), paper, notes, plots. duration_s overrides each leg's transport time (short test runs).
+    """
+    scenario = load_transport_scenario(name)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    metrics: dict = {"rms_tracking_error_m": None, "box_dropped": False, "min_obstacle_clearance_m": None,
+                     "push_settle_s": None}
+    legs = scenario.reference.orientations if isinstance(scenario.reference, CircleReference) else [None]
+    for orientation in legs:
+        arrays = run_leg(scenario, orientation, duration_s)
+        leg = _leg_metrics(scenario, arrays)
+        if scenario.obstacle:
+            leg.update(_obstacle_metrics(scenario, arrays))
+        if scenario.push:
+            leg.update(_push_metrics(scenario, arrays))
+        if scenario.data_cut:
+            leg.update(_cut_metrics(scenario, arrays))
+        suffix = "" if orientation in (None, "fixed") else f"_{orientation}"
+        if orientation == "rotating":
+            metrics.update({f"{k}{suffix}": v for k, v in leg.items()})
+            metrics["box_dropped"] = bool(metrics["box_dropped"] or leg["box_dropped"])
+        else:
+            metrics.update(leg)
+        np.savez_compressed(out_dir / f"log{suffix}.npz", **{k: v for k, v in arrays.items()})
+        write_transport_plots(out_dir, scenario, arrays, suffix)
+    result = _json_safe({
+        "name": scenario.name, "description": scenario.description, "metrics": metrics,
+        "paper": {"acceptance": "circle fixed RMS < 0.05 m, rotating < 0.08 m; box never dropped (height within "
+                                "0.02 m); obstacle clearance > d; push displacement < 0.01 m within 30 s"},
+        "notes": "one process: MuJoCo world + cascaded MPC brain at 100 Hz inner / 10 Hz outer",
+        "plots": sorted(p.name for p in out_dir.glob("*.png")),
+    })
+    (out_dir / "result.json").write_text(json.dumps(result, indent=2) + "\n")
+    return result
+
+
+def write_transport_plots(out_dir: Path, s: TransportScenario, a: dict, suffix: str = "") -> None:
+    """The thesis' figures: reference vs actual per axis (5.6.1-2), displacement (5.6.3-4 / 5.9.2-3), xy path."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tr = _transport_mask(a)
+    t, pose, ref, delta, delta_d = a["t"][tr], a["pose_f"][tr], a["ref"][tr], a["delta"][tr], a["delta_d"][tr]
+    fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    for k, label in enumerate(("x [m]", "y [m]", "theta [rad]")):
+        if s.push:
+            axes[k].plot(t, 10 * delta[:, k], "g-", lw=0.8, label="displacement x10")
+        else:
+            axes[k].plot(t, ref[:, k], "C1--", label="reference")
+        axes[k].plot(t, pose[:, k], "C0-", label="formation")
+        axes[k].set_ylabel(label)
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel("transport time [s]")
+    fig.suptitle(f"{s.name}{suffix}: formation pose")
+    fig.tight_layout()
+    fig.savefig(out_dir / f"pose_per_axis{suffix}.png", dpi=100)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
+    for k, label in enumerate(("delta x [m]", "delta y [m]", "delta theta [rad]")):
+        axes[k].plot(t, delta_d[:, k], "C1--", label="target delta^d")
+        axes[k].plot(t, delta[:, k], "C0-", label="measured delta (eq. 4.14)")
+        axes[k].set_ylabel(label)
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel("transport time [s]")
+    fig.tight_layout()
+    fig.savefig(out_dir / f"displacement{suffix}.png", dpi=100)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6, 6))
+    if np.all(np.isfinite(ref[:, :2])):
+        ax.plot(ref[:, 0], ref[:, 1], "C1--", label="reference")
+    ax.plot(pose[:, 0], pose[:, 1], "C0-", label="formation centre")
+    bases = a["bases"][tr]
+    for i in range(3):
+        ax.plot(bases[:, i, 0], bases[:, i, 1], color="0.7", lw=0.6)
+    if s.obstacle:
+        for radius, style in ((s.obstacle.radius_m, "r-"), (s.obstacle.clearance_m, "r:")):
+            phi = np.linspace(0, 2 * math.pi, 100)
+            ax.plot(s.obstacle.xy_m[0] + radius * np.cos(phi), s.obstacle.xy_m[1] + radius * np.sin(phi), style)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out_dir / f"path_xy{suffix}.png", dpi=100)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(7, 2.5))
+    ax.plot(a["t"], a["obj"][:, 2], "C0-")
+    ax.axhline(a["object_height_m"], color="C1", ls="--")
+    ax.set_xlabel("time [s] (setup, then transport)")
+    ax.set_ylabel("box height [m]")
+    fig.tight_layout()
+    fig.savefig(out_dir / f"box_height{suffix}.png", dpi=100)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("name", choices=TRANSPORT_REPRODUCTIONS)
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--duration", type=float, default=None)
+    args = parser.parse_args()
+    print(json.dumps(run_transport(args.name, args.out, args.duration)["metrics"], indent=2))
