@@ -20,7 +20,7 @@ class RelativePoseParams:
     ransac_probability: float = 0.999
     ransac_threshold_px: float = 1.0
     min_inliers: int = 15
-    features: str = "orb"  # "orb" (binary, fast) or "sift" (sub-pixel keypoints, more accurate)
+    features: str = "sift"  # "sift" (sub-pixel keypoints: < 1 deg on rendered views) or "orb" (binary, faster, ~2 deg)
     refine: bool = True  # Gauss-Newton on the inliers' Sampson error of eq. 26 after RANSAC
     method: str = "ransac"  # "ransac" (classic 5-point RANSAC) or "magsac" (OpenCV USAC MAGSAC++)
 

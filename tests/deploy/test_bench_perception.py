@@ -1,0 +1,23 @@
+"""Perception bench: the JSON keys, per-band tables for both range methods, and the printed report."""
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import json
+
+from deploy.bench_perception import SceneParams, format_report, main
+
+
+def test_bench_keys_bands_and_json(tmp_path, capsys):
+    result = main(frames=6, json_path=str(tmp_path / "bench.json"), seed=2)
+    saved = json.loads((tmp_path / "bench.json").read_text())
+    for key in ("bearing_error_deg_median", "bearing_error_deg_p95", "range_error_rel_median", "range_error_rel_p95",
+                "ms_per_frame_median", "range_area_error_rel_median", "range_angular_radius_error_rel_p95"):
+        assert key in saved
+    assert [band["band_m"] for band in saved["bands"]] == [[1.0, 2.0], [2.0, 3.0], [3.0, 4.0], [4.0, 5.0], [5.0, 6.0]]
+    assert {"angular_radius_error_rel_median", "area_error_rel_median"} <= set(saved["bands"][0])
+    assert result["ms_per_frame_median"] > 0.0
+    assert "angular-radius" in capsys.readouterr().out
+    assert format_report(result).count("\n") == 7
+    assert SceneParams().marker_radius_m == 0.15
