@@ -79,16 +79,18 @@ def rk4_step(f: Callable, x, u, dt_s: float):
 
 
 def rk4_linear(a: np.ndarray, b: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """(A, B, dt) -> (A_d, B_d) with x(k+1) = A_d x(k) + B_d u(k), thesis eq. 2.17 (k2..k4 by (I + dt/2 A) recursion)."""
+    """(A, B, dt) -> (A_d, B_d) with x(k+1) = A_d x(k) + B_d u(k): RK4 of x' = Ax + Bu, thesis eq. 2.17.
+
+    The stages are k2 = k1 + dt/2 A k1, k3 = k1 + dt/2 A k2, k4 = k1 + dt A k3 (the thesis' shorthand
+    k3 = (I + dt/2 A) k2 drops the k1 term; both agree for the A = 0 integrators used by all three MPCs).
+    """
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
     n = a.shape[0]
-    half = np.eye(n) + 0.5 * dt_s * a
-    full = np.eye(n) + dt_s * a
     k1 = np.hstack([a, b])
-    k2 = half @ k1
-    k3 = half @ k2
-    k4 = full @ k3
+    k2 = k1 + 0.5 * dt_s * a @ k1
+    k3 = k1 + 0.5 * dt_s * a @ k2
+    k4 = k1 + dt_s * a @ k3
     step = (k1 + 2.0 * k2 + 2.0 * k3 + k4) * (dt_s / 6.0)
     return np.eye(n) + step[:, :n], step[:, n:]
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from control.transport_geometry import (arm_velocities_base, arm_velocities_world, base_pose_targets,
+from control.transport_geometry import (base_pose_targets,
                                         formation_pose, gma, rotation_z)
 from control.transport_mpc import (BasesMPCParams, BasesVelocityMPC, DisplacementMPC, DisplacementMPCParams,
                                    NavigationMPC, NavigationMPCParams)
@@ -33,6 +33,20 @@ def joint_reference(q: np.ndarray, x_actual_m: np.ndarray, x_star_m: np.ndarray,
     """
     return np.asarray(q, float) + np.linalg.pinv(np.asarray(jacobian, float)) @ (np.asarray(x_star_m, float)
                                                                                   - np.asarray(x_actual_m, float))
+
+
+def limit_arm_targets(targets_m: np.ndarray, measured_m: np.ndarray, max_offset_m: float) -> np.ndarray:
+    """(n,3) EE set-points, (n,3) measured EEs -> set-points within max_offset_m (2-norm) of the measured ones.
+
+    A safety filter applied last: it bounds the servo force an arm can put on the grasp (kp * max_offset) when the
+    data behind a set-point is stale or jumps, so the grippers are not torn off the object.
+    """
+    targets = np.asarray(targets_m, dtype=float)
+    measured = np.asarray(measured_m, dtype=float)
+    offset = targets - measured
+    norm = np.linalg.norm(offset, axis=1, keepdims=True)
+    scale = np.minimum(1.0, max_offset_m / np.maximum(norm, 1e-12))
+    return measured + offset * scale
 
 
 @dataclass(frozen=True)
@@ -75,6 +89,9 @@ class TransportParams:
     approach_tolerance_m: float = 0.01
     approach_tolerance_rad: float = 0.03
     grasp_settle_s: float = 0.5
+    windup_m: float = 0.02
+    windup_rad: float = 0.05
+    arm_offset_max_m: float = 0.015
     outer_period_s: float = 0.1
     inner_period_s: float = 0.01
     bases: BasesMPCParams = field(default_factory=BasesMPCParams)
@@ -83,7 +100,7 @@ class TransportParams:
     watchdog: InputWatchdog = field(default_factory=InputWatchdog)
 
     def __post_init__(self) -> None:
-        for name in ("side_m", "object_height_m", "lift_tolerance_m", "approach_tolerance_m",
+        for name in ("side_m", "object_height_m", "windup_m", "windup_rad", "arm_offset_max_m", "lift_tolerance_m", "approach_tolerance_m",
                      "approach_tolerance_rad", "outer_period_s", "inner_period_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0: got {getattr(self, name)}")
@@ -150,6 +167,7 @@ class TransportCascade:
         self._delta_d = np.zeros(3)
         self._arm_desired = np.tile(np.asarray(params.arm_home_m, float), (3, 1))
         self.obstacles: list[tuple[float, float, float]] = []
+        self._rho: np.ndarray | None = None
 
     def _outer(self, meas: TransportMeasurement, pose_f: np.ndarray, now_s: float, reference) -> None:
         p = self.params
@@ -182,6 +200,61 @@ class TransportCascade:
             self.phase, self._phase_since_s = Phase.TRANSPORT, now_s
             self.transport_start_s = now_s
 
+    @staticmethod
+    def _object_rotation(rpy: np.ndarray) -> np.ndarray:
+        roll, pitch, yaw = (float(v) for v in rpy)
+        cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+        rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+        ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+        return rotation_z(yaw) @ ry @ rx
+
+    def _ee_world(self, meas: TransportMeasurement) -> np.ndarray:
+        return np.stack([np.r_[meas.base_poses[i, :2], 0.0] + rotation_z(meas.base_poses[i, 2])
+                         @ meas.arm_ee_in_base_m[i] for i in range(3)])
+
+    def _relative_pose(self, meas: TransportMeasurement, pose_f: np.ndarray) -> np.ndarray:
+        """Object pose in the formation frame: [x, y] (formation axes), z, roll, pitch, yaw - theta_f."""
+        rel = rotation_z(pose_f[2])[:2, :2].T @ (meas.object_position_m[:2] - pose_f[:2])
+        return np.array([rel[0], rel[1], meas.object_position_m[2], meas.object_rpy_rad[0], meas.object_rpy_rad[1],
+                         gma(meas.object_rpy_rad[2] - pose_f[2])])
+
+    def _inner(self, meas: TransportMeasurement, pose_f: np.ndarray) -> None:
+        """Displacement MPC (eq. 4.15) then the velocity controller (eq. 4.17-4.19, rigid form) -> arm targets.
+
+        Eq. 4.19 integrates each arm's set-point in its own (turning) base frame, which bends the grasp triangle
+        while the bases rotate; here the object's desired pose relative to the formation integrates the MPC twist
+        (bounded to windup of the measured pose) and each arm's set-point is that pose through the grasp matrix
+        G (measured once at grasp, as in §4.2.2): to first order the same as eq. 4.17 + 4.19, with no internal force.
+        """
+        p = self.params
+        actual = self._relative_pose(meas, pose_f)
+        if self._rho is None:
+            rot = self._object_rotation(meas.object_rpy_rad)
+            self.grasp = (self._ee_world(meas) - meas.object_position_m) @ rot  # G^i in the object frame
+            self._rho = actual.copy()
+        if meas.operator_contact:
+            # the operator holds the box: the arms comply in the plane and keep height and tilt (§5.9)
+            self._rho[[0, 1, 5]] = actual[[0, 1, 5]]
+        else:
+            x = np.array([meas.object_position_m[0] - pose_f[0], meas.object_position_m[1] - pose_f[1],
+                          meas.object_position_m[2], meas.object_rpy_rad[0], meas.object_rpy_rad[1], actual[5]])
+            x_d = np.array([self._delta_d[0], self._delta_d[1], p.object_height_m, 0.0, 0.0, self._delta_d[2]])
+            grasp_world = self.grasp @ self._object_rotation(meas.object_rpy_rad).T
+            twist = self.displacement.solve(x, x_d, grasp_world, meas.base_poses[:, 2]).first_input
+            dt = p.inner_period_s
+            self._rho[:2] += rotation_z(pose_f[2])[:2, :2].T @ twist[:2] * dt
+            self._rho[2:5] += twist[2:5] * dt
+            self._rho[5] += twist[5] * dt
+            lim = np.array([p.windup_m] * 3 + [p.windup_rad] * 3)
+            self._rho = actual + np.clip(self._rho - actual, -lim, lim)
+        rot_f = rotation_z(pose_f[2])
+        p_d = np.r_[pose_f[:2] + rot_f[:2, :2] @ self._rho[:2], self._rho[2]]
+        r_d = self._object_rotation([self._rho[3], self._rho[4], pose_f[2] + self._rho[5]])
+        ee_world = p_d + self.grasp @ r_d.T
+        targets = np.stack([rotation_z(meas.base_poses[i, 2]).T @ (ee_world[i] - np.r_[meas.base_poses[i, :2], 0.0])
+                            for i in range(3)])
+        self._arm_desired = limit_arm_targets(targets, meas.arm_ee_in_base_m, p.arm_offset_max_m)
+
     def step(self, meas: TransportMeasurement, now_s: float,
              reference: Callable[[float], np.ndarray] | None = None) -> TransportCommand:
         p = self.params
@@ -197,22 +270,8 @@ class TransportCascade:
             self._outer(meas, pose_f, now_s, reference)
             self._advance_phase(meas, now_s)
         self._tick += 1
-        dt = p.inner_period_s
         if self.phase in (Phase.LIFT, Phase.TRANSPORT):
-            if meas.operator_contact:
-                # the operator holds the box: the arms comply in xy and keep the height (gravity-compensated hold)
-                self._arm_desired[:, :2] = meas.arm_ee_in_base_m[:, :2]
-            else:
-                theta_obj = float(meas.object_rpy_rad[2])
-                x = np.array([meas.object_position_m[0] - centre[0], meas.object_position_m[1] - centre[1],
-                              meas.object_position_m[2], meas.object_rpy_rad[0], meas.object_rpy_rad[1],
-                              gma(theta_obj - theta_f)])
-                x_d = np.array([self._delta_d[0], self._delta_d[1], p.object_height_m, 0.0, 0.0, self._delta_d[2]])
-                grasp_world = self.grasp @ rotation_z(theta_obj).T
-                twist = self.displacement.solve(x, x_d, grasp_world, meas.base_poses[:, 2]).first_input
-                v_world = arm_velocities_world(twist[:3], twist[3:], grasp_world)
-                v_base = arm_velocities_base(v_world, meas.base_poses[:, 2])
-                self._arm_desired = arm_position_step(self._arm_desired, v_base, dt)
+            self._inner(meas, pose_f)
         base_cmd = self._base_cmd if self.phase in (Phase.APPROACH, Phase.TRANSPORT) else np.zeros((3, 3))
         return TransportCommand(base_cmd.copy(), self._arm_desired.copy(), self.phase is not Phase.APPROACH,
                                 self.phase, False, self._delta_d.copy(), pose_f)

@@ -113,7 +113,6 @@ def _reference_fn(scenario: TransportScenario, orientation: str | None):
 
 def run_leg(scenario: TransportScenario, orientation: str | None = None, duration_s: float | None = None) -> dict:
     """Simulate one leg: start procedure then transport; returns logged arrays (10 Hz) and timing figures."""
-    global LAST
     s = scenario
     rng = np.random.default_rng(s.seed)
     object_xy = s.object_xy_m
@@ -148,7 +147,6 @@ def run_leg(scenario: TransportScenario, orientation: str | None = None, duratio
         now = truth.time_s
         t_tr = None if cascade.transport_start_s is None else now - cascade.transport_start_s
         if t_tr is None and now > s.setup_timeout_s:
-            LAST = {k: np.asarray(v) for k, v in log.items()}
             raise RuntimeError(f"start procedure did not finish within {s.setup_timeout_s} s (phase "
                                f"{cascade.phase.value})")
         if t_tr is not None and t_tr >= duration:
@@ -198,7 +196,6 @@ def run_leg(scenario: TransportScenario, orientation: str | None = None, duratio
         truth = world.truth()
         tick += 1
     arrays = {k: np.asarray(v) for k, v in log.items()}
-    LAST = arrays
     arrays["wall_s"] = time.perf_counter() - wall0
     arrays["sim_s"] = truth.time_s
     arrays["setup_s"] = cascade.transport_start_s

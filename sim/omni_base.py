@@ -23,8 +23,8 @@ class OmniBaseParams:
     base_mass_kg: float = 20.0
     wheel_distance_m: float = 0.18          # L of thesis eq. 3.1-3.2
     wheel_speed_max_mps: float = 0.6
-    drive_gain_ns_per_m: float = 2000.0      # velocity actuator kv on the planar joints
-    drive_yaw_gain_nms_per_rad: float = 400.0
+    drive_gain_ns_per_m: float = 20000.0     # velocity actuator kv on the planar joints
+    drive_yaw_gain_nms_per_rad: float = 4000.0
     arm_link_mass_kg: float = 0.4
     arm_kp_n_per_m: float = 3000.0
     arm_kv_ns_per_m: float = 150.0
