@@ -147,13 +147,15 @@ class TransportCascade:
     """The centralized formation brain: step(measurement, now_s, reference) -> TransportCommand, every inner period.
 
     reference(t_s) -> (3,) formation pose [x, y, theta] at transport time t_s (None: the operator steers, delta^d = 0,
-    as in §5.9). The outer loop (bases and navigation MPCs) runs every outer_period_s; the displacement MPC and the
+    as in §5.9); with reference_preview the navigation MPC sees it at every step of its horizon, else the current
+    value held. The outer loop (bases and navigation MPCs) runs every outer_period_s; the displacement MPC and the
     velocity controller every inner_period_s. Any input older than the watchdog timeout stops every robot (§4.4.1:
     the cascade halts when its top stops); fresh data resumes from the held set-points.
     """
 
-    def __init__(self, params: TransportParams) -> None:
+    def __init__(self, params: TransportParams, reference_preview: bool = True) -> None:
         self.params = params
+        self.reference_preview = reference_preview
         self.bases = [BasesVelocityMPC(params.bases) for _ in range(3)]
         self.navigation = NavigationMPC(params.navigation)
         self.displacement = DisplacementMPC(params.displacement)
@@ -179,7 +181,10 @@ class TransportCascade:
         if self.phase is Phase.TRANSPORT and reference is not None and not meas.operator_contact:
             t = now_s - self.transport_start_s
             nav = p.navigation
-            preview = np.array([reference(t + (k + 1) * nav.dt_s) for k in range(nav.horizon)], dtype=float)
+            if self.reference_preview:
+                preview = np.array([reference(t + (k + 1) * nav.dt_s) for k in range(nav.horizon)], dtype=float)
+            else:
+                preview = np.tile(np.asarray(reference(t), dtype=float), (nav.horizon, 1))
             preview[:, 2] = pose_f[2] + gma(preview[:, 2] - pose_f[2])
             self._delta_d = self.navigation.solve(pose_f, preview, self.obstacles).first_input
         else:

@@ -78,6 +78,8 @@ class TransportScenario(_Strict):
     push: Push | None = None
     data_cut: DataCut | None = None
     mocap_noise_m: float = Field(0.0, ge=0)
+    reference_preview: bool = Field(True, description="give the navigation MPC the reference over its horizon "
+                                                      "(false: the current reference held, as in eq. 4.11)")
     displacement_r: tuple[float, float, float, float, float, float] = Field(
         (0.5, 0.5, 0.5, 0.1, 0.1, 0.1), description="R of eq. 4.16; the thesis' 4 on rotation turns the box too slowly")
     obstacle_influence_m: float | None = Field(0.4, gt=0)
@@ -128,7 +130,7 @@ def run_leg(scenario: TransportScenario, orientation: str | None = None, duratio
                              arm_home_m=tuple(world_params.arm_home_in_base()), object_height_m=0.45,
                              displacement=DisplacementMPCParams(r=tuple(s.displacement_r)),
                              navigation=NavigationMPCParams(influence_clearance_m=s.obstacle_influence_m))
-    cascade = TransportCascade(params)
+    cascade = TransportCascade(params, reference_preview=s.reference_preview)
     if s.obstacle:
         cascade.obstacles = [(*s.obstacle.xy_m, s.obstacle.clearance_m)]
     reference = _reference_fn(s, orientation)
@@ -323,6 +325,10 @@ def write_transport_plots(out_dir: Path, s: TransportScenario, a: dict, suffix: 
     tr = _transport_mask(a)
     t, pose, ref, delta, delta_d = a["t"][tr], a["pose_f"][tr], a["ref"][tr], a["delta"][tr], a["delta_d"][tr]
     fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    pose, ref = pose.copy(), ref.copy()
+    pose[:, 2] = np.unwrap(pose[:, 2])
+    if np.all(np.isfinite(ref[:, 2])):
+        ref[:, 2] = np.unwrap(ref[:, 2])
     for k, label in enumerate(("x [m]", "y [m]", "theta [rad]")):
         if s.push:
             axes[k].plot(t, 10 * delta[:, k], "g-", lw=0.8, label="displacement x10")
@@ -355,6 +361,8 @@ def write_transport_plots(out_dir: Path, s: TransportScenario, a: dict, suffix: 
     bases = a["bases"][tr]
     for i in range(3):
         ax.plot(bases[:, i, 0], bases[:, i, 1], color="0.7", lw=0.6)
+    if isinstance(s.reference, GoalReference):
+        ax.plot(*s.reference.goal_xy_m, "C1*", ms=12, label="goal")
     if s.obstacle:
         for radius, style in ((s.obstacle.radius_m, "r-"), (s.obstacle.clearance_m, "r:")):
             phi = np.linspace(0, 2 * math.pi, 100)
@@ -381,7 +389,7 @@ if __name__ == "__main__":
     import argparse
 
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("name", choices=TRANSPORT_REPRODUCTIONS)
+    parser.add_argument("name", help=f"one of {', '.join(TRANSPORT_REPRODUCTIONS)} or a scenario .toml path")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--duration", type=float, default=None)
     args = parser.parse_args()
