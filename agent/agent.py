@@ -17,6 +17,7 @@ from control.bearing_formation import (BearingDistanceParams, BearingFormationPa
                                        bearing_distance_velocity, bearing_formation_velocity)
 from control.leader import leader_velocity
 from control.saturation import saturate_speed
+from transport.bridge import wait_event
 from transport.faults import FaultLayer
 from transport.keys import Keys
 from transport.messages import (ClockTick, Counters, DecodeError, OpsMsg, RejectedMessage,
@@ -84,12 +85,15 @@ class Agent:
     # ---------------------------------------------------------------- wiring
     def _subscribe(self) -> None:
         t, k, w = self.transport, self.keys, self._wakeup
-        self._clock_in = t.subscribe(k.world_clock(), inbox=t.inbox(16, w))
-        self._share_in = t.inbox(64 * max(1, len(self.config.neighbours)), w)
+        # a wall-clock agent drains its inboxes at each tick: arrivals need not wake its loop
+        notify = self.config.lockstep
+        # only lockstep agents follow the world's clock
+        self._clock_in = t.subscribe(k.world_clock(), inbox=t.inbox(16, w)) if self.config.lockstep else t.inbox(1)
+        self._share_in = t.inbox(64 * max(1, len(self.config.neighbours)), w, notify)
         for j in self.config.neighbours:
             t.subscribe(k.agent_share(j), inbox=self._share_in)
-        self._alive_in = t.watch_liveliness(f"{k.prefix}/agent/*", inbox=t.inbox(256, w))
-        self._ops_in = t.subscribe(k.ops("**"), inbox=t.inbox(32, w))
+        self._alive_in = t.watch_liveliness(f"{k.prefix}/agent/*", inbox=t.inbox(256, w, notify))
+        self._ops_in = t.subscribe(k.ops("**"), inbox=t.inbox(32, w, notify))
         self._share_out = t.publisher(k.agent_share(self.config.agent_id))
         self._status_out = t.publisher(k.agent_status(self.config.agent_id))
         t.liveliness_token(k.agent_alive(self.config.agent_id))
@@ -135,7 +139,8 @@ class Agent:
             if share.agent != src:
                 raise RejectedMessage(f"ShareMsg.agent: {share.agent} published on agent {src}'s key")
             for b in share.bearings:
-                if abs(float(np.linalg.norm(b.bearing_world)) - 1.0) > 1e-3:
+                x, y, z = b.bearing_world
+                if abs(x * x + y * y + z * z - 1.0) > 2e-3:
                     raise RejectedMessage("ShareMsg.bearings.bearing_world: not a unit vector")
         except DecodeError:
             self.counters.decode_errors += 1
@@ -182,10 +187,7 @@ class Agent:
             remaining = None if deadline is None else deadline - time.monotonic()
             if remaining is not None and remaining <= 0:
                 return False
-            try:
-                await asyncio.wait_for(self._wakeup.wait(), remaining)
-            except TimeoutError:
-                pass
+            await wait_event(self._wakeup, remaining)
 
     # ---------------------------------------------------------------- the loop
     async def run(self) -> None:
@@ -224,9 +226,11 @@ class Agent:
             if tick.late or not ready:
                 self.counters.deadline_misses += 1
             return tick
-        await self._wait_until(lambda: False, self.clock.delay_to_next_s())
+        # wall clock: nothing to react to between ticks, so sleep to the tick and take in everything then
+        await wait_event(self._stop, self.clock.delay_to_next_s())
         if self._stop.is_set():
             return None
+        self._pump()
         tick = self.clock.take()
         if tick.late:
             self.counters.deadline_misses += 1
@@ -278,8 +282,7 @@ class Agent:
         rows = [m for m in sense.measurements if m.neighbour in live and m.neighbour in self._desired_bearing]
         if not rows:
             return Command(np.zeros(3), True, "no live neighbour measured")
-        rot = state.rotation_world_body
-        bearings = np.array([rot @ m.bearing_body for m in rows])
+        bearings = np.array([m.bearing_body for m in rows]) @ state.rotation_world_body.T
         desired = np.array([self._desired_bearing[m.neighbour] for m in rows])
         mutual = np.full((len(rows), 3), np.nan)
         for k, m in enumerate(rows):
@@ -304,13 +307,12 @@ class Agent:
             self.vehicle.send_velocity(command.velocity_world_mps, 0.0, step=tick.step, time_s=tick.time_s)
 
     def _share(self, tick: Tick, state: VehicleReading, sense: SenseReading) -> None:
-        rot = state.rotation_world_body
         bearings = []
-        for m in sense.measurements:
-            b = rot @ m.bearing_body
-            b = b / np.linalg.norm(b)
-            bearings.append(SharedBearing(neighbour=m.neighbour, bearing_world=(float(b[0]), float(b[1]), float(b[2])),
-                                          range_m=float(m.range_m)))
+        if sense.measurements:
+            world = np.array([m.bearing_body for m in sense.measurements]) @ state.rotation_world_body.T
+            for m, b in zip(sense.measurements, world.tolist()):
+                bearings.append(SharedBearing(neighbour=m.neighbour, bearing_world=(b[0], b[1], b[2]),
+                                              range_m=float(m.range_m)))
         self._seq += 1
         msg = ShareMsg(agent=self.config.agent_id, step=tick.step, seq=self._seq, time_s=tick.time_s,
                        bearings=bearings)

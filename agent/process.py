@@ -14,14 +14,14 @@ from transport.messages import Counters
 from transport.session import SessionConfig, Transport
 
 # (transport, keys, agent id, counters, wakeup) -> (vehicle, sensing)
-BackendFactory = Callable[[Transport, Keys, int, Counters, asyncio.Event], tuple[Vehicle, Sensing]]
+BackendFactory = Callable[[Transport, Keys, int, Counters, asyncio.Event | None], tuple[Vehicle, Sensing]]
 
 
 def sim_backend(count: int) -> BackendFactory:
     """Vehicles and sensing served by the MuJoCo world process."""
     from sim.sim_vehicle import GeometricSensing, SimVehicle
 
-    def make(transport: Transport, keys: Keys, i: int, counters: Counters, wakeup: asyncio.Event):
+    def make(transport: Transport, keys: Keys, i: int, counters: Counters, wakeup: asyncio.Event | None):
         return (SimVehicle(transport, keys, i, counters, wakeup, count),
                 GeometricSensing(transport, keys, i, counters, wakeup, count))
 
@@ -40,7 +40,8 @@ async def run_agents(configs: Sequence[AgentConfig], session: SessionConfig,
     try:
         for cfg in configs:
             counters, wakeup = Counters(), asyncio.Event()
-            vehicle, sensing = backend(transport, Keys(cfg.swarm), cfg.agent_id, counters, wakeup)
+            vehicle, sensing = backend(transport, Keys(cfg.swarm), cfg.agent_id, counters,
+                                       wakeup if cfg.lockstep else None)
             agents.append(Agent(cfg, transport, vehicle, sensing, wakeup=wakeup, counters=counters))
 
         def stop_all(*_: object) -> None:

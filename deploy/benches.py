@@ -62,6 +62,9 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
         "rss_mb_per_agent": rss["per_agent_mean"],
         "rss_mb_per_agent_max": rss["per_agent_max"],
         "rss_mb_world": rss["world"],
+        "cpu_core_fraction_per_agent": summary["resources"]["cpu_core_fraction"]["per_agent_mean"],
+        "cpu_core_fraction_world": summary["resources"]["cpu_core_fraction"]["world"],
+        "cpu_cores_all_agents": summary["resources"]["cpu_core_fraction"]["all_agents"],
         "final_max_bearing_error_deg": summary["final_bearing_error_deg"]["max"],
         "run_dir": str(out_dir),
     }

@@ -76,6 +76,25 @@ def _print_summary(summary: dict, out: Path) -> None:
     Console().print(table)
 
 
+def _profiled(body, name: str) -> None:
+    """Run a child process body (ends with its supervisor); with ZENFLOCK_PROFILE=DIR, under cProfile into DIR/<name>.prof."""
+    import os
+    from deploy.processes import exit_with_parent
+    exit_with_parent()
+    folder = os.environ.get("ZENFLOCK_PROFILE")
+    if not folder:
+        body()
+        return
+    import cProfile
+    Path(folder).mkdir(parents=True, exist_ok=True)
+    import time
+    profile = cProfile.Profile(time.thread_time)  # CPU of the main thread, not wall time
+    try:
+        profile.runcall(body)
+    finally:
+        profile.dump_stats(str(Path(folder) / f"{name}.prof"))
+
+
 @app.command()
 def run(scenario: Path = typer.Argument(..., help="scenario TOML"),
         out: Optional[Path] = typer.Option(None, "--out", help="run folder (default runs/<name>)"),
@@ -114,7 +133,8 @@ def agent(scenario: Path = typer.Option(..., "--scenario", help="scenario TOML")
     for i in wanted:
         if not 0 <= i < len(plan.agents):
             raise UsageError(f"agent id {i} outside 0..{len(plan.agents) - 1} of {scenario}")
-    asyncio.run(run_agents([plan.agents[i] for i in wanted], plan.agents[0].session))
+    _profiled(lambda: asyncio.run(run_agents([plan.agents[i] for i in wanted], plan.agents[0].session)),
+              f"agents-{wanted[0]}")
 
 
 @app.command()
@@ -124,7 +144,7 @@ def world(scenario: Path = typer.Option(..., "--scenario"),
     """Run the MuJoCo world process of a scenario."""
     from sim.world_process import run_world
     plan = _plan(scenario, _overrides(None, None, set_), router)
-    asyncio.run(run_world(plan.world))
+    _profiled(lambda: asyncio.run(run_world(plan.world)), "world")
 
 
 @app.command()
@@ -133,6 +153,8 @@ def router(listen: list[str] = typer.Option(..., "--listen", help="endpoint to l
     """Run a Zenoh router (one per host; routers connect to each other)."""
     from transport.router import serve_router
     try:
+        from deploy.processes import exit_with_parent
+        exit_with_parent()
         serve_router(list(listen), list(connect or []))
     except ValueError as exc:
         raise UsageError(str(exc)) from None

@@ -23,8 +23,32 @@ def free_tcp_port() -> int:
         return s.getsockname()[1]
 
 
+PARENT_PID_ENV = "ZENFLOCK_PARENT_PID"
+
+
+def exit_with_parent() -> None:
+    """In a child of a run: SIGTERM ourselves (a clean shutdown) if the supervisor that spawned us dies.
+
+    A SIGKILLed supervisor cannot reap its children; this keeps them from running on as orphans.
+    """
+    import threading
+    parent = os.environ.get(PARENT_PID_ENV)
+    if not parent or not parent.isdigit():
+        return
+
+    def watch() -> None:
+        while os.getppid() == int(parent):
+            time.sleep(0.5)
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(10)
+        os.kill(os.getpid(), signal.SIGKILL)  # shutdown hung: do not linger
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
 def child_env() -> dict[str, str]:
     env = dict(os.environ)
+    env[PARENT_PID_ENV] = str(os.getpid())
     env.setdefault("MUJOCO_GL", "egl")
     env.setdefault("PYTHONUNBUFFERED", "1")
     # one BLAS thread per process: a hundred agents on two cores must not each spin a thread pool

@@ -34,6 +34,7 @@ class RunRecord:
     startup_s: float = 0.0
     supervisor_decode_errors: int = 0
     rss_mb: dict[str, list[float]] = field(default_factory=dict)   # process name -> samples
+    cpu_s: dict[str, list[tuple[float, float]]] = field(default_factory=dict)  # name -> (monotonic, cpu s)
 
     def add_truth(self, truth: TruthMsg) -> None:
         if self.times_s and truth.time_s <= self.times_s[-1]:
@@ -143,6 +144,19 @@ def _rss_summary(samples: dict[str, list[float]], per_process: int) -> dict:
     }
 
 
+def _cpu_summary(samples: dict[str, list[tuple[float, float]]], per_process: int) -> dict:
+    """CPU used while running (first to last sample, start-up excluded), as a fraction of one core."""
+    def share(v: list[tuple[float, float]]) -> float | None:
+        return (v[-1][1] - v[0][1]) / (v[-1][0] - v[0][0]) if len(v) >= 2 and v[-1][0] > v[0][0] else None
+    agents = [x for k, v in samples.items() if k.startswith("agents-") and (x := share(v)) is not None]
+    world = share(samples.get("world", []))
+    return {
+        "world": round(world, 4) if world is not None else None,
+        "per_agent_mean": round(sum(agents) / len(agents) / per_process, 4) if agents else None,
+        "all_agents": round(sum(agents), 3) if agents else None,
+    }
+
+
 def plan_per_process(record: RunRecord) -> int:
     return record.plan.scenario.agents.per_process
 
@@ -153,8 +167,9 @@ def write_outputs(record: RunRecord, out_dir: Path) -> dict:
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     # machine-dependent figures live apart, so summary.json of a seeded lockstep run is reproducible
-    resources = {"rss_mb": _rss_summary(record.rss_mb, plan_per_process(record)), "startup_s": round(record.startup_s, 3),
-                 "wall_s": round(record.wall_s, 3)}
+    resources = {"rss_mb": _rss_summary(record.rss_mb, plan_per_process(record)),
+                 "cpu_core_fraction": _cpu_summary(record.cpu_s, plan_per_process(record)),
+                 "startup_s": round(record.startup_s, 3), "wall_s": round(record.wall_s, 3)}
     (out_dir / "resources.json").write_text(json.dumps(resources, indent=2) + "\n")
     summary = {**summary, "resources": resources}
     from deploy.plots import write_run_plots

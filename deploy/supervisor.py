@@ -14,6 +14,7 @@ from deploy.plan import RunPlan
 from deploy.processes import ProcessGroup, RunError, free_tcp_port
 from deploy.recorder import Recorder
 from deploy.summary import RunRecord, write_outputs
+from transport.bridge import wait_event
 from transport.keys import Keys
 from transport.messages import (DecodeError, OpsMsg, RejectedMessage, StatusMsg, TruthMsg, WorldStatusMsg,
                                 decode, encode)
@@ -99,10 +100,7 @@ class Supervisor:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 return False
-            try:
-                await asyncio.wait_for(self._wakeup.wait(), min(remaining, 0.2))
-            except TimeoutError:
-                pass
+            await wait_event(self._wakeup, min(remaining, 0.2))
 
     def _check_children(self) -> None:
         for name, child in self.procs.children.items():
@@ -215,10 +213,13 @@ class Supervisor:
         for name, child in self.procs.children.items():
             if child.alive:
                 try:
-                    rss = psutil.Process(child.popen.pid).memory_info().rss / 1e6
+                    proc = psutil.Process(child.popen.pid)
+                    rss = proc.memory_info().rss / 1e6
+                    cpu = proc.cpu_times()
                 except psutil.Error:
                     continue
                 self.record.rss_mb.setdefault(name, []).append(rss)
+                self.record.cpu_s.setdefault(name, []).append((time.monotonic(), cpu.user + cpu.system))
 
     def _apply_fault(self, fault) -> None:
         if fault.kind == "kill":
@@ -281,8 +282,20 @@ class _Progress:
 
 
 def run_scenario(plan: RunPlan, opts: RunOptions) -> dict:
-    """Blocking entry point: run the scenario, return the summary dict."""
-    return asyncio.run(Supervisor(plan, opts).run())
+    """Blocking entry point: run the scenario, return the summary dict. SIGTERM/SIGINT reap the children."""
+    import signal
+
+    async def main() -> dict:
+        task = asyncio.current_task()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            loop.add_signal_handler(sig, task.cancel)
+        try:
+            return await Supervisor(plan, opts).run()
+        except asyncio.CancelledError:
+            raise RunError("interrupted: every process of the run was stopped") from None
+
+    return asyncio.run(main())
 
 
 __all__ = ["RunError", "RunOptions", "Supervisor", "run_scenario"]

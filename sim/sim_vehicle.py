@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import math
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -26,7 +27,10 @@ def rotation_from_wxyz(q: tuple[float, float, float, float]) -> np.ndarray:
 
 
 class SimVehicle:
-    """Vehicle i of the MuJoCo world: state from `vehicle/i/state`, setpoints to `vehicle/i/cmd`."""
+    """Vehicle i of the MuJoCo world: state from `vehicle/i/state`, setpoints to `vehicle/i/cmd`.
+
+    `wakeup` is set on each arrival (lockstep agents wait on it); None means the owner polls on its own clock.
+    """
 
     def __init__(self, transport: Transport, keys: Keys, index: int, counters: Counters,
                  wakeup: asyncio.Event | None = None, count: int | None = None) -> None:
@@ -34,28 +38,32 @@ class SimVehicle:
         self._counters = counters
         self._count = count
         self._inbox = transport.subscribe(keys.vehicle_state(index), maxlen=8,
-                                          inbox=transport.inbox(8, wakeup))
+                                          inbox=transport.inbox(8, wakeup, notify=wakeup is not None))
         self._cmd = transport.publisher(keys.vehicle_cmd(index))
         self._state: VehicleReading | None = None
         self._last_rx = -np.inf
 
     def poll(self) -> None:
-        for item in self._inbox.drain():
+        newest = None
+        for item in self._inbox.drain():  # every payload is checked (and counted); only the newest is used
             try:
                 msg = decode(item.payload, VehicleStateMsg, agent_count=self._count)
                 if msg.agent != self.index:
                     raise RejectedMessage(f"VehicleStateMsg.agent: {msg.agent} on vehicle {self.index}'s key")
-                rot = rotation_from_wxyz(msg.quaternion_wxyz)
+                if not 0.5 < math.sqrt(sum(c * c for c in msg.quaternion_wxyz)) < 1.5:
+                    raise RejectedMessage("VehicleStateMsg.quaternion_wxyz: norm is not ~1")
             except DecodeError:
                 self._counters.decode_errors += 1
                 continue
             except RejectedMessage:
                 self._counters.rejected += 1
                 continue
-            self._last_rx = item.received_monotonic_s
+            newest = (item.received_monotonic_s, msg)
+        if newest is not None:
+            self._last_rx, msg = newest
             self._state = VehicleReading(msg.step, msg.time_s, np.array(msg.position_m),
-                                         np.array(msg.velocity_world_mps), rot, msg.armed, msg.landed,
-                                         msg.holding)
+                                         np.array(msg.velocity_world_mps), rotation_from_wxyz(msg.quaternion_wxyz),
+                                         msg.armed, msg.landed, msg.holding)
 
     def latest_state(self) -> VehicleReading | None:
         return self._state
@@ -97,7 +105,7 @@ class GeometricSensing:
         self._counters = counters
         self._count = count
         self._inbox = transport.subscribe(keys.vehicle_sense(index), maxlen=8,
-                                          inbox=transport.inbox(8, wakeup))
+                                          inbox=transport.inbox(8, wakeup, notify=wakeup is not None))
         self._latest: SenseReading | None = None
 
     def poll(self) -> None:
@@ -108,11 +116,11 @@ class GeometricSensing:
                     raise RejectedMessage(f"SenseMsg.agent: {msg.agent} on agent {self.index}'s key")
                 measurements = []
                 for m in msg.measurements:
-                    b = np.array(m.bearing_body)
-                    n = float(np.linalg.norm(b))
+                    x, y, z = m.bearing_body
+                    n = math.sqrt(x * x + y * y + z * z)
                     if not 0.5 < n < 1.5:
                         raise RejectedMessage(f"SenseMsg.measurements.bearing_body: norm {n:.3g} is not ~1")
-                    measurements.append(Measurement(m.neighbour, b / n, float(m.range_m)))
+                    measurements.append(Measurement(m.neighbour, np.array((x / n, y / n, z / n)), m.range_m))
             except DecodeError:
                 self._counters.decode_errors += 1
                 continue

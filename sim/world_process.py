@@ -11,6 +11,7 @@ import numpy as np
 from sim.physics import PhysicsWorld, VehicleSpec, WorldSpec
 from sim.sensing import relative_measurements
 from sim.world_config import WorldConfig, marker_colour
+from transport.bridge import wait_event
 from transport.keys import Keys
 from transport.messages import (ClockTick, CommandMsg, DecodeError, OpsMsg, RejectedMessage,
                                 RelativeMeasurement, SenseMsg, TruthMsg, VehicleStateMsg,
@@ -42,6 +43,7 @@ class World:
         self.step_index = 0
         self.status = WorldStatusMsg(step=0, time_s=0.0, wall_s=0.0, realtime_factor=0.0)
         self._wakeup = asyncio.Event()
+        self._stop_event = asyncio.Event()
         t, k = transport, self.keys
         self._cmd_in = t.subscribe(f"{k.prefix}/vehicle/*/cmd", inbox=t.inbox(max(256, 8 * config.count), self._wakeup))
         self._alive_in = t.watch_liveliness(f"{k.prefix}/agent/*", inbox=t.inbox(1024, self._wakeup))
@@ -174,14 +176,12 @@ class World:
             remaining = None if deadline is None else deadline - time.monotonic()
             if remaining is not None and remaining <= 0:
                 return False
-            try:
-                await asyncio.wait_for(self._wakeup.wait(), remaining)
-            except TimeoutError:
-                pass
+            await wait_event(self._wakeup, remaining)
 
     def request_stop(self) -> None:
         self._stop = True
         self._wakeup.set()
+        self._stop_event.set()
 
     async def run(self) -> WorldStatusMsg:
         """Announce the initial state until ops/start, then step until duration_s."""
@@ -213,7 +213,8 @@ class World:
                 delay = target - time.monotonic()
                 if delay < -cfg.control_period_s:
                     self.status.step_overruns += 1
-                await self._wait(lambda: False, max(0.0, delay))
+                # commands are taken in once per step (the latest per vehicle wins), not on each arrival
+                await wait_event(self._stop_event, delay)
             if time.monotonic() >= next_status:
                 next_status = time.monotonic() + 0.5
                 self._publish_status()

@@ -21,13 +21,16 @@ class Received(NamedTuple):
 class Inbox:
     """Bounded, drop-oldest, thread-safe hand-off from Zenoh's threads to one asyncio loop.
 
+    With notify=False the loop is never woken (the reader drains on its own clock, e.g. a wall-clock
+    agent at 20 Hz), which saves a loop wake-up per sample.
+
     `push` runs on a Zenoh thread and never blocks: it appends under a short lock (evicting the
     oldest item when full, counted in `dropped_overflow`) and wakes the loop at most once per batch
     with `call_soon_threadsafe`, so a stalled loop costs bounded memory, not a blocked Zenoh thread.
     """
 
     def __init__(self, loop: asyncio.AbstractEventLoop, maxlen: int = 256,
-                 wakeup: asyncio.Event | None = None) -> None:
+                 wakeup: asyncio.Event | None = None, notify: bool = True) -> None:
         if maxlen < 1:
             raise ValueError(f"inbox maxlen must be >= 1: got {maxlen}")
         self._loop = loop
@@ -36,6 +39,7 @@ class Inbox:
         self._wake_pending = False
         self._event = asyncio.Event()
         self._wakeup = wakeup  # optional event shared by several inboxes: "something arrived somewhere"
+        self._notify = notify  # False: a reader that polls on its own clock, so never wake the loop
         self.dropped_overflow = 0
         self.pushed = 0
 
@@ -46,7 +50,7 @@ class Inbox:
                 self.dropped_overflow += 1
             self._items.append(item)
             self.pushed += 1
-            if self._wake_pending:
+            if self._wake_pending or not self._notify:
                 return
             self._wake_pending = True
         try:
@@ -74,9 +78,7 @@ class Inbox:
         if not self._items:
             self._event.clear()
             if not self._items:
-                try:
-                    await asyncio.wait_for(self._event.wait(), timeout_s)
-                except TimeoutError:
+                if not await wait_event(self._event, timeout_s):
                     return []
         return self.drain()
 
@@ -86,3 +88,17 @@ class Inbox:
 
 def now_monotonic_s() -> float:
     return time.monotonic()
+
+
+async def wait_event(event: asyncio.Event, timeout_s: float | None) -> bool:
+    """Wait until `event` is set or timeout_s passes; True if set. Cheaper than wait_for (no new task)."""
+    if event.is_set():
+        return True
+    if timeout_s is not None and timeout_s <= 0:
+        return False
+    try:
+        async with asyncio.timeout(timeout_s):
+            await event.wait()
+        return True
+    except TimeoutError:
+        return False

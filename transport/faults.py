@@ -114,7 +114,6 @@ class FaultLayer:
     def __post_init__(self) -> None:
         self._links: dict[int, LinkImpairment] = {}
         self._pending: list[tuple[float, int, Any]] = []
-        self._ready: list[Any] = []  # clean links skip the heap: delivered at the next release
         self._order = itertools.count()
         self._blocked: frozenset[int] = frozenset()
 
@@ -136,8 +135,8 @@ class FaultLayer:
             self.counters.partitioned += 1
             return
         link = self._link(src)
-        if link.clean:
-            self._ready.append(item)
+        if link.clean:  # no draws: delivery at the offered time (lockstep offers "next step")
+            heapq.heappush(self._pending, (now_s, next(self._order), item))
             return
         if link.lost():
             self.counters.dropped_injected += 1
@@ -149,10 +148,10 @@ class FaultLayer:
 
     def release(self, now_s: float) -> list[Any]:
         """Items whose delivery time has come, in delivery order."""
-        out, self._ready = self._ready, []
+        out = []
         while self._pending and self._pending[0][0] <= now_s + 1e-9:  # float sums of dt
             out.append(heapq.heappop(self._pending)[2])
         return out
 
     def __len__(self) -> int:
-        return len(self._pending) + len(self._ready)
+        return len(self._pending)

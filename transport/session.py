@@ -95,9 +95,9 @@ class Transport:
     def put(self, key: str, payload: bytes) -> None:
         self._session.put(key, payload)
 
-    def inbox(self, maxlen: int = 256, wakeup: asyncio.Event | None = None) -> Inbox:
+    def inbox(self, maxlen: int = 256, wakeup: asyncio.Event | None = None, notify: bool = True) -> Inbox:
         """A new Inbox bound to this transport's loop (to pass to several `subscribe` calls)."""
-        return Inbox(self._loop, maxlen, wakeup)
+        return Inbox(self._loop, maxlen, wakeup, notify)
 
     def subscribe(self, key_expr: str, *, maxlen: int = 256, inbox: Inbox | None = None) -> Inbox:
         """Samples on `key_expr` go into an Inbox (a new one, or `inbox` to share one across keys)."""

@@ -80,3 +80,11 @@ def test_per_link_override_applies_only_to_that_link():
 def test_bad_impairments_raise(kw):
     with pytest.raises(ValueError):
         Impairment(**kw)
+
+
+def test_a_clean_link_still_delivers_at_the_offered_time():
+    """Lockstep offers a share for the next step: it must not come out earlier on a clean link."""
+    layer = FaultLayer(0)
+    layer.offer(1, "next-step", 0.10)
+    assert layer.release(0.05) == []
+    assert layer.release(0.10) == ["next-step"]
