@@ -1,4 +1,7 @@
-"""The thesis' three MPCs in CasADi: bases velocity (eq. 4.8-4.10), navigation (4.11-4.13), displacement (4.15-4.18).
+"""CasADi least-squares MPC engine and two of the thesis' MPCs: bases velocity (eq. 4.8-4.10), navigation (4.11-4.13).
+
+The displacement MPC (eq. 4.15-4.18) uses the same engine and lives with the velocity controller it feeds, in
+``control/transport_velocity.py``.
 
 Each MPC is a least-squares problem over the stacked inputs U (single shooting, RK4 rollout of eq. 2.16-2.17):
     min_U  sum_k ||r_k(U, p)||^2   s.t.  lbu <= U <= ubu,  lbg <= A(p) U <= ubg
@@ -28,12 +31,24 @@ def _check_positive(name: str, value: float) -> None:
         raise ValueError(f"{name} must be > 0: got {value!r}")
 
 
-def _check_weights(name: str, values: tuple, size: int, allow_zero: bool = False) -> None:
+def _check_weights(name: str, values: tuple, size: int) -> None:
     if len(values) != size:
         raise ValueError(f"{name} must have {size} diagonal entries: got {len(values)}")
-    for value in values:
-        if not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
-            raise ValueError(f"{name} entries must be {'>= 0' if allow_zero else '> 0'}: got {values}")
+    if not all(math.isfinite(v) and v > 0 for v in values):
+        raise ValueError(f"{name} entries must be > 0: got {values}")
+
+
+def check_mpc_params(params, n: int, positive: tuple[str, ...], nonnegative: tuple[str, ...] = ()) -> None:
+    """Shared checks: horizon >= 1, Q and R with n positive entries, named fields > 0 or >= 0."""
+    if params.horizon < 1:
+        raise ValueError(f"horizon must be >= 1: got {params.horizon}")
+    _check_weights("q", params.q, n)
+    _check_weights("r", params.r, n)
+    for name in positive:
+        _check_positive(name, getattr(params, name))
+    for name in nonnegative:
+        if not getattr(params, name) >= 0:
+            raise ValueError(f"{name} must be >= 0: got {getattr(params, name)}")
 
 
 @dataclass(frozen=True)
@@ -178,7 +193,7 @@ class LeastSquaresMPC:
                            cost=float(self._cost(z, p)), iterations=iterations, success=success)
 
 
-def _integrator_rollout(n: int, dt_s: float):
+def integrator_rollout(n: int, dt_s: float):
     """x' = u (A = 0, B = I) discretised with RK4 (eq. 2.17 gives x(k+1) = x(k) + dt u(k)); x0 = p[:n]."""
     def rollout(u, p):
         x = [p[:n].T]
@@ -204,15 +219,7 @@ class BasesMPCParams:
     solver: SolverOptions = field(default_factory=lambda: SolverOptions(route="qp", qp_iterations=2))
 
     def __post_init__(self) -> None:
-        if self.horizon < 1:
-            raise ValueError(f"horizon must be >= 1: got {self.horizon}")
-        _check_positive("dt_s", self.dt_s)
-        _check_weights("q", self.q, 3)
-        _check_weights("r", self.r, 3)
-        _check_positive("v_max_mps", self.v_max_mps)
-        _check_positive("w_max_radps", self.w_max_radps)
-        if not self.q_distance >= 0:
-            raise ValueError(f"q_distance must be >= 0: got {self.q_distance}")
+        check_mpc_params(self, 3, ("dt_s", "v_max_mps", "w_max_radps"), ("q_distance",))
 
 
 class BasesVelocityMPC:
@@ -291,21 +298,11 @@ class NavigationMPCParams:
     solver: SolverOptions = field(default_factory=lambda: SolverOptions(route="qp", qp_iterations=2))
 
     def __post_init__(self) -> None:
-        if self.horizon < 1:
-            raise ValueError(f"horizon must be >= 1: got {self.horizon}")
-        _check_positive("dt_s", self.dt_s)
-        _check_weights("q", self.q, 3)
-        _check_weights("r", self.r, 3)
+        check_mpc_params(self, 3, ("dt_s", "delta_xy_max_m", "delta_theta_max_rad", "clearance_floor_m"),
+                   ("q_obstacle", "max_obstacles"))
         if self.influence_clearance_m is not None and not self.influence_clearance_m > self.clearance_floor_m:
             raise ValueError(f"influence_clearance_m must be > clearance_floor_m ({self.clearance_floor_m}): "
                              f"got {self.influence_clearance_m}")
-        _check_positive("delta_xy_max_m", self.delta_xy_max_m)
-        _check_positive("delta_theta_max_rad", self.delta_theta_max_rad)
-        if not self.q_obstacle >= 0:
-            raise ValueError(f"q_obstacle must be >= 0: got {self.q_obstacle}")
-        if self.max_obstacles < 0:
-            raise ValueError(f"max_obstacles must be >= 0: got {self.max_obstacles}")
-        _check_positive("clearance_floor_m", self.clearance_floor_m)
 
 
 class NavigationMPC:
@@ -344,11 +341,10 @@ class NavigationMPC:
             return ca.vertcat(*out)
 
         self._mpc = LeastSquaresMPC(
-            horizon=n, n_state=3, n_input=3, n_param=self._n_param, rollout=_integrator_rollout(3, params.dt_s),
+            horizon=n, n_state=3, n_input=3, n_param=self._n_param, rollout=integrator_rollout(3, params.dt_s),
             residuals=residuals, linear=None,
             input_bound=np.array([params.delta_xy_max_m, params.delta_xy_max_m, params.delta_theta_max_rad]),
             linear_bound=None, options=params.solver, affine=(m == 0))
-        self._affine_without_obstacles = None
 
     def reset(self) -> None:
         self._mpc.reset()
@@ -372,84 +368,4 @@ class NavigationMPC:
         for j, (ox, oy, od) in enumerate(obstacles):
             slots[j] = (ox, oy, od, 1.0)
         p = np.concatenate([np.asarray(x_formation, float)[:3], ref.ravel(), slots.ravel()])
-        return self._mpc.solve_parameters(p, warm_start)
-
-
-# ---- displacement MPC with grasp matrix, eq. 4.15-4.18 -----------------------------------------------------------
-
-@dataclass(frozen=True)
-class DisplacementMPCParams:
-    """Thesis eq. 4.15-4.16: N = 4, dt = 0.01 s, Q, R (6 entries), object v_max [m/s], w_max [rad/s], arm v_max."""
-
-    horizon: int = 4
-    dt_s: float = 0.01
-    q: tuple[float, ...] = (8.0, 8.0, 8.0, 2.0, 2.0, 2.0)
-    r: tuple[float, ...] = (0.5, 0.5, 0.5, 4.0, 4.0, 4.0)
-    v_max_mps: float = 0.3
-    w_max_radps: float = 0.1
-    arm_v_max_mps: float = 0.3
-    solver: SolverOptions = field(default_factory=lambda: SolverOptions(route="qp"))
-
-    def __post_init__(self) -> None:
-        if self.horizon < 1:
-            raise ValueError(f"horizon must be >= 1: got {self.horizon}")
-        _check_positive("dt_s", self.dt_s)
-        _check_weights("q", self.q, 6)
-        _check_weights("r", self.r, 6)
-        _check_positive("v_max_mps", self.v_max_mps)
-        _check_positive("w_max_radps", self.w_max_radps)
-        _check_positive("arm_v_max_mps", self.arm_v_max_mps)
-
-
-class DisplacementMPC:
-    """(x = [delta_x, delta_y, z, phi, psi, delta_theta], x^d, G, base headings) -> object twist [v, omega], eq. 4.15.
-
-    Model x' = u (A = 0, B = I_6, eq. 4.16) with RK4 over dt; bounds |v|_inf <= v_max, |omega|_inf <= w_max and, for
-    every arm i and step, |R_{Bi-W}(v + omega x G^i)|_inf <= arm v_max (eq. 4.17-4.18), with G^i the grasp points in
-    world axes. Every constraint is linear in u, so the problem is a QP.
-    """
-
-    def __init__(self, params: DisplacementMPCParams = DisplacementMPCParams(), n_arms: int = 3) -> None:
-        self.params = params
-        self.n_arms = n_arms
-        n = params.horizon
-        sq, sr = np.sqrt(params.q), np.sqrt(params.r)
-
-        def residuals(u, x, p):
-            ref = p[6:12].T
-            out = []
-            for k in range(1, n + 1):
-                out.append(((x[k, :] - ref) * sq.reshape(1, 6)).T)
-                out.append((u[k - 1, :] * sr.reshape(1, 6)).T)
-            return ca.vertcat(*out)
-
-        def linear(u, p):
-            rows = []
-            for k in range(n):
-                v, w = u[k, :3].T, u[k, 3:].T
-                for i in range(n_arms):
-                    g_i = p[12 + 3 * i: 15 + 3 * i]
-                    theta = p[12 + 3 * n_arms + i]
-                    vw = v + ca.cross(w, g_i)
-                    c, s = ca.cos(theta), ca.sin(theta)
-                    rows.append(ca.vertcat(c * vw[0] + s * vw[1], -s * vw[0] + c * vw[1], vw[2]))
-            return ca.vertcat(*rows)
-
-        bound = np.array([params.v_max_mps] * 3 + [params.w_max_radps] * 3)
-        self._mpc = LeastSquaresMPC(
-            horizon=n, n_state=6, n_input=6, n_param=12 + 4 * n_arms, rollout=_integrator_rollout(6, params.dt_s),
-            residuals=residuals, linear=linear, input_bound=bound,
-            linear_bound=np.full(3, params.arm_v_max_mps), options=params.solver, affine=True)
-
-    def reset(self) -> None:
-        self._mpc.reset()
-
-    def solve(self, x: np.ndarray, x_target: np.ndarray, grasp_world_m: np.ndarray, theta_bases_rad: np.ndarray,
-              warm_start: bool = True) -> MPCSolution:
-        """Solve one step; solution.first_input is the object's desired world twist [v (3) m/s, omega (3) rad/s]."""
-        g = np.asarray(grasp_world_m, dtype=float)
-        if g.shape != (self.n_arms, 3):
-            raise ValueError(f"grasp_world_m must be ({self.n_arms}, 3): got shape {g.shape}")
-        p = np.concatenate([np.asarray(x, float)[:6], np.asarray(x_target, float)[:6], g.ravel(),
-                            np.asarray(theta_bases_rad, float)[:self.n_arms]])
         return self._mpc.solve_parameters(p, warm_start)

@@ -1,4 +1,5 @@
-"""Arm velocity controller (thesis eq. 4.19-4.21), input watchdog (§4.4.1) and the cascaded transport controller.
+"""Object controller's lower half: displacement MPC (thesis eq. 4.15-4.18), velocity controller (4.19-4.21), watchdog
+(§4.4.1), and the cascaded transport controller.
 
 The cascade is the thesis' centralized formation brain (Fig. 4.1.1 and 4.2.1): formation pose estimator (eq. 4.1-4.2),
 fixed geometry (4.4-4.7), bases velocity MPC (4.8-4.10), navigation MPC (4.11-4.13), displacement MPC (4.15-4.18)
@@ -12,16 +13,90 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import casadi as ca
 import numpy as np
 
 from control.transport_geometry import (base_pose_targets,
                                         formation_pose, gma, rotation_z)
-from control.transport_mpc import (BasesMPCParams, BasesVelocityMPC, DisplacementMPC, DisplacementMPCParams,
-                                   NavigationMPC, NavigationMPCParams)
+from control.transport_mpc import (BasesMPCParams, BasesVelocityMPC, LeastSquaresMPC, MPCSolution, NavigationMPC,
+                                   NavigationMPCParams, SolverOptions, check_mpc_params, integrator_rollout)
+
+
+# ---- displacement MPC with grasp matrix, eq. 4.15-4.18 -----------------------------------------------------------
+
+@dataclass(frozen=True)
+class DisplacementMPCParams:
+    """Thesis eq. 4.15-4.16: N = 4, dt = 0.01 s, Q, R (6 entries), object v_max [m/s], w_max [rad/s], arm v_max."""
+
+    horizon: int = 4
+    dt_s: float = 0.01
+    q: tuple[float, ...] = (8.0, 8.0, 8.0, 2.0, 2.0, 2.0)
+    r: tuple[float, ...] = (0.5, 0.5, 0.5, 4.0, 4.0, 4.0)
+    v_max_mps: float = 0.3
+    w_max_radps: float = 0.1
+    arm_v_max_mps: float = 0.3
+    solver: SolverOptions = field(default_factory=lambda: SolverOptions(route="qp"))
+
+    def __post_init__(self) -> None:
+        check_mpc_params(self, 6, ("dt_s", "v_max_mps", "w_max_radps", "arm_v_max_mps"))
+
+
+class DisplacementMPC:
+    """(x = [delta_x, delta_y, z, phi, psi, delta_theta], x^d, G, base headings) -> object twist [v, omega], eq. 4.15.
+
+    Model x' = u (A = 0, B = I_6, eq. 4.16) with RK4 over dt; bounds |v|_inf <= v_max, |omega|_inf <= w_max and, for
+    every arm i and step, |R_{Bi-W}(v + omega x G^i)|_inf <= arm v_max (eq. 4.17-4.18), with G^i the grasp points in
+    world axes. Every constraint is linear in u, so the problem is a QP.
+    """
+
+    def __init__(self, params: DisplacementMPCParams = DisplacementMPCParams(), n_arms: int = 3) -> None:
+        self.params = params
+        self.n_arms = n_arms
+        n = params.horizon
+        sq, sr = np.sqrt(params.q), np.sqrt(params.r)
+
+        def residuals(u, x, p):
+            ref = p[6:12].T
+            out = []
+            for k in range(1, n + 1):
+                out.append(((x[k, :] - ref) * sq.reshape(1, 6)).T)
+                out.append((u[k - 1, :] * sr.reshape(1, 6)).T)
+            return ca.vertcat(*out)
+
+        def linear(u, p):
+            rows = []
+            for k in range(n):
+                v, w = u[k, :3].T, u[k, 3:].T
+                for i in range(n_arms):
+                    g_i = p[12 + 3 * i: 15 + 3 * i]
+                    theta = p[12 + 3 * n_arms + i]
+                    vw = v + ca.cross(w, g_i)
+                    c, s = ca.cos(theta), ca.sin(theta)
+                    rows.append(ca.vertcat(c * vw[0] + s * vw[1], -s * vw[0] + c * vw[1], vw[2]))
+            return ca.vertcat(*rows)
+
+        bound = np.array([params.v_max_mps] * 3 + [params.w_max_radps] * 3)
+        self._mpc = LeastSquaresMPC(
+            horizon=n, n_state=6, n_input=6, n_param=12 + 4 * n_arms, rollout=integrator_rollout(6, params.dt_s),
+            residuals=residuals, linear=linear, input_bound=bound,
+            linear_bound=np.full(3, params.arm_v_max_mps), options=params.solver, affine=True)
+
+    def reset(self) -> None:
+        self._mpc.reset()
+
+    def solve(self, x: np.ndarray, x_target: np.ndarray, grasp_world_m: np.ndarray, theta_bases_rad: np.ndarray,
+              warm_start: bool = True) -> MPCSolution:
+        """Solve one step; solution.first_input is the object's desired world twist [v (3) m/s, omega (3) rad/s]."""
+        g = np.asarray(grasp_world_m, dtype=float)
+        if g.shape != (self.n_arms, 3):
+            raise ValueError(f"grasp_world_m must be ({self.n_arms}, 3): got shape {g.shape}")
+        p = np.concatenate([np.asarray(x, float)[:6], np.asarray(x_target, float)[:6], g.ravel(),
+                            np.asarray(theta_bases_rad, float)[:self.n_arms]])
+        return self._mpc.solve_parameters(p, warm_start)
 
 
 def arm_position_step(x_desired_m: np.ndarray, v_arm_mps: np.ndarray, dt_s: float) -> np.ndarray:
-    """(x_i^d(k), v_arm-i^d(k), dt) -> x_i*(k) = x_i^d(k) + v_arm-i^d(k) dt, thesis eq. 4.19 (integrates the desired)."""
+    """(x_i^d(k), v_arm-i^d(k), dt) -> x_i*(k) = x_i^d(k) + v_arm-i^d(k) dt, thesis eq. 4.19 (on the desired)."""
     return np.asarray(x_desired_m, dtype=float) + np.asarray(v_arm_mps, dtype=float) * dt_s
 
 
@@ -100,7 +175,8 @@ class TransportParams:
     watchdog: InputWatchdog = field(default_factory=InputWatchdog)
 
     def __post_init__(self) -> None:
-        for name in ("side_m", "object_height_m", "windup_m", "windup_rad", "arm_offset_max_m", "lift_tolerance_m", "approach_tolerance_m",
+        for name in ("side_m", "object_height_m", "windup_m", "windup_rad", "arm_offset_max_m", "lift_tolerance_m",
+                     "approach_tolerance_m",
                      "approach_tolerance_rad", "outer_period_s", "inner_period_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0: got {getattr(self, name)}")

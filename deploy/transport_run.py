@@ -13,8 +13,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from control.transport_geometry import gma
-from control.transport_mpc import DisplacementMPCParams, NavigationMPCParams
-from control.transport_velocity import Phase, TransportCascade, TransportMeasurement, TransportParams
+from control.transport_mpc import NavigationMPCParams
+from control.transport_velocity import (DisplacementMPCParams, Phase, TransportCascade, TransportMeasurement,
+                                        TransportParams)
 from sim.transport_world import TransportWorld, TransportWorldParams
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"

@@ -68,14 +68,17 @@ def omni_base_mjcf(index: int, xy_m: np.ndarray, yaw_rad: float, ee_home_in_base
             contype="0" conaffinity="0"/>
       {''.join(wheels)}
       <body name="arm{index}_x" pos="0 0 0" gravcomp="1">
-        <joint name="arm{index}_x" type="slide" axis="1 0 0" ref="{hx}" range="{hx - p.arm_travel_m} {hx + p.arm_travel_m}"/>
+        <joint name="arm{index}_x" type="slide" axis="1 0 0" ref="{hx}" 
+               range="{hx - p.arm_travel_m} {hx + p.arm_travel_m}"/>
         <geom type="box" size="{hx / 2} 0.02 0.02" pos="{hx / 2} 0 {hz}" rgba="0.8 0.5 0.1 1"
               mass="{p.arm_link_mass_kg}" contype="0" conaffinity="0"/>
         <body name="arm{index}_y" pos="0 0 0" gravcomp="1">
-          <joint name="arm{index}_y" type="slide" axis="0 1 0" ref="{hy}" range="{hy - p.arm_travel_m} {hy + p.arm_travel_m}"/>
+          <joint name="arm{index}_y" type="slide" axis="0 1 0" ref="{hy}" 
+                 range="{hy - p.arm_travel_m} {hy + p.arm_travel_m}"/>
           <inertial pos="{hx} {hy} {hz}" mass="{p.arm_link_mass_kg}" diaginertia="0.001 0.001 0.001"/>
           <body name="arm{index}_z" pos="0 0 0" gravcomp="1">
-            <joint name="arm{index}_z" type="slide" axis="0 0 1" ref="{hz}" range="{hz - p.arm_travel_m} {hz + p.arm_travel_m}"/>
+            <joint name="arm{index}_z" type="slide" axis="0 0 1" ref="{hz}" 
+                   range="{hz - p.arm_travel_m} {hz + p.arm_travel_m}"/>
             <inertial pos="{hx} {hy} {hz}" mass="{p.arm_link_mass_kg}" diaginertia="0.001 0.001 0.001"/>
             <body name="ee{index}" pos="{hx} {hy} {hz}" gravcomp="1">
               <geom type="box" size="0.02 0.04 0.01" pos="0 0 0.03" rgba="0.2 0.2 0.2 1" mass="0.1"
@@ -94,9 +97,12 @@ def omni_base_mjcf(index: int, xy_m: np.ndarray, yaw_rad: float, ee_home_in_base
     <velocity name="base{index}_vx" joint="base{index}_x" kv="{p.drive_gain_ns_per_m}"/>
     <velocity name="base{index}_vy" joint="base{index}_y" kv="{p.drive_gain_ns_per_m}"/>
     <velocity name="base{index}_wz" joint="base{index}_yaw" kv="{p.drive_yaw_gain_nms_per_rad}"/>
-    <position name="arm{index}_x" joint="arm{index}_x" {servo} ctrlrange="{hx - p.arm_travel_m} {hx + p.arm_travel_m}" ctrllimited="true"/>
-    <position name="arm{index}_y" joint="arm{index}_y" {servo} ctrlrange="{hy - p.arm_travel_m} {hy + p.arm_travel_m}" ctrllimited="true"/>
-    <position name="arm{index}_z" joint="arm{index}_z" {servo} ctrlrange="{hz - p.arm_travel_m} {hz + p.arm_travel_m}" ctrllimited="true"/>"""
+    <position name="arm{index}_x" joint="arm{index}_x" {servo}
+              ctrlrange="{hx - p.arm_travel_m} {hx + p.arm_travel_m}" ctrllimited="true"/>
+    <position name="arm{index}_y" joint="arm{index}_y" {servo}
+              ctrlrange="{hy - p.arm_travel_m} {hy + p.arm_travel_m}" ctrllimited="true"/>
+    <position name="arm{index}_z" joint="arm{index}_z" {servo}
+              ctrlrange="{hz - p.arm_travel_m} {hz + p.arm_travel_m}" ctrllimited="true"/>"""
     return body, actuators
 
 

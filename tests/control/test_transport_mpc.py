@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from control.transport_geometry import rotation_z
-from control.transport_mpc import (BasesMPCParams, BasesVelocityMPC, DisplacementMPC, DisplacementMPCParams,
-                                   NavigationMPC, NavigationMPCParams, SolverOptions)
+from control.transport_mpc import BasesMPCParams, BasesVelocityMPC, NavigationMPC, NavigationMPCParams, SolverOptions
+from control.transport_velocity import DisplacementMPC, DisplacementMPCParams
 
 IPOPT = SolverOptions(route="ipopt")
 QP = SolverOptions(route="qp")
