@@ -90,8 +90,9 @@ class Agent:
         # only lockstep agents follow the world's clock
         self._clock_in = t.subscribe(k.world_clock(), inbox=t.inbox(16, w)) if self.config.lockstep else t.inbox(1)
         self._share_in = t.inbox(64 * max(1, len(self.config.neighbours)), w, notify)
+        via = f"{k.prefix}/agent/*/share" if self.config.shared_subscriptions else None
         for j in self.config.neighbours:
-            t.subscribe(k.agent_share(j), inbox=self._share_in)
+            t.subscribe(k.agent_share(j), inbox=self._share_in, via=via)
         self._alive_in = t.watch_liveliness(f"{k.prefix}/agent/*", inbox=t.inbox(256, w, notify))
         self._ops_in = t.subscribe(k.ops("**"), inbox=t.inbox(32, w, notify))
         self._share_out = t.publisher(k.agent_share(self.config.agent_id))

@@ -33,6 +33,7 @@ class AgentConfig:
     status_hz: float = 2.0
     lockstep_wait_s: float = 0.5         # wall-time bound on waiting for a step's inputs (< the world's deadline)
     session: SessionConfig = field(default_factory=SessionConfig)
+    shared_subscriptions: bool = False   # many agents per process: one wildcard subscriber per kind of key
 
     def __post_init__(self) -> None:
         if not 0 <= self.agent_id < self.count:

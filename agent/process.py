@@ -17,13 +17,13 @@ from transport.session import SessionConfig, Transport
 BackendFactory = Callable[[Transport, Keys, int, Counters, asyncio.Event | None], tuple[Vehicle, Sensing]]
 
 
-def sim_backend(count: int) -> BackendFactory:
+def sim_backend(count: int, shared_subscriptions: bool = False) -> BackendFactory:
     """Vehicles and sensing served by the MuJoCo world process."""
     from sim.sim_vehicle import GeometricSensing, SimVehicle
 
     def make(transport: Transport, keys: Keys, i: int, counters: Counters, wakeup: asyncio.Event | None):
-        return (SimVehicle(transport, keys, i, counters, wakeup, count),
-                GeometricSensing(transport, keys, i, counters, wakeup, count))
+        return (SimVehicle(transport, keys, i, counters, wakeup, count, shared_subscriptions),
+                GeometricSensing(transport, keys, i, counters, wakeup, count, shared_subscriptions))
 
     return make
 
@@ -33,7 +33,7 @@ async def run_agents(configs: Sequence[AgentConfig], session: SessionConfig,
     """Run agents sharing one session until each stops (ops/stop, SIGTERM/SIGINT, or `stop`)."""
     if not configs:
         raise ValueError("run_agents needs at least one agent config")
-    backend = backend or sim_backend(configs[0].count)
+    backend = backend or sim_backend(configs[0].count, configs[0].shared_subscriptions)
     loop = asyncio.get_running_loop()
     transport = Transport(session, loop)
     agents: list[Agent] = []

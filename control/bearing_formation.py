@@ -47,15 +47,19 @@ class BearingDistanceParams:
 
 def _unit_rows(vectors: np.ndarray, dimension: int, name: str, count: int | None = None) -> np.ndarray:
     """Rows as unit vectors in R^3 (projected to the xy plane in 2-D); unusable rows become NaN."""
-    rows = np.array(vectors, dtype=float, copy=True).reshape(-1, 3) if np.size(vectors) else np.zeros((0, 3))
+    rows = np.array(vectors, dtype=float).reshape(-1, 3) if np.size(vectors) else np.zeros((0, 3))
     if count is not None and rows.shape[0] != count:
         raise ValueError(f"{name} must have {count} rows of 3: got shape {np.shape(vectors)}")
     if dimension == 2:
         rows[:, 2] = 0.0
-    norms = np.linalg.norm(rows, axis=1)
-    unusable = ~np.isfinite(norms) | (norms < PLANAR_BEARING_MIN_NORM)
-    rows[unusable] = np.nan
-    rows[~unusable] /= norms[~unusable, None]
+    with np.errstate(invalid="ignore", over="ignore"):
+        norms = np.sqrt(np.einsum("ij,ij->i", rows, rows))  # per-tick hot path: cheaper than linalg.norm
+        usable = np.isfinite(norms) & (norms >= PLANAR_BEARING_MIN_NORM)
+    if usable.all():
+        rows /= norms[:, None]
+        return rows
+    rows[~usable] = np.nan
+    rows[usable] /= norms[usable, None]
     return rows
 
 

@@ -115,5 +115,5 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
             rate_hz=s.control.rate_hz, max_speed_mps=s.control.max_speed_mps, dimension=d, lockstep=lockstep,
             staleness_s=s.control.staleness_s, leader_velocity_mps=leader_v, impairment=default_imp,
             link_impairments=links, seed=s.seed, lockstep_wait_s=0.5 * s.world.lockstep_deadline_s,
-            session=session))
+            session=session, shared_subscriptions=s.agents.per_process > 1))
     return RunPlan(s, swarm, desired, initial, edges, range_pairs, world, tuple(agents))

@@ -125,7 +125,12 @@ class Supervisor:
             loop = asyncio.get_running_loop()
             self.transport = Transport(session, loop)
             t = self.transport
-            self._all_in = t.subscribe(self.keys.everything(), inbox=t.inbox(100_000, self._wakeup))
+            self._all_in = t.inbox(100_000, self._wakeup)
+            if plan.scenario.world.record:  # the log wants every message
+                t.subscribe(self.keys.everything(), inbox=self._all_in)
+            else:  # only what the summary needs: a large swarm's traffic would cost this process a core
+                for key in (self.keys.world_truth(), self.keys.world_status(), f"{self.keys.prefix}/agent/*/status"):
+                    t.subscribe(key, inbox=self._all_in)
             self._alive_in = t.watch_liveliness(f"{self.keys.prefix}/agent/*", inbox=t.inbox(10_000, self._wakeup))
             self._ops_start = t.publisher(self.keys.ops("start"))
             self._ops_stop = t.publisher(self.keys.ops("stop"))

@@ -14,8 +14,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from control.transport_geometry import gma
 from control.transport_mpc import NavigationMPCParams
-from control.transport_velocity import (DisplacementMPCParams, Phase, TransportCascade, TransportMeasurement,
-                                        TransportParams)
+from control.transport_velocity import (DisplacementMPCParams, InputWatchdog, Phase, TransportCascade,
+                                        TransportMeasurement, TransportParams)
 from sim.transport_world import TransportWorld, TransportWorldParams
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
@@ -386,12 +386,242 @@ def write_transport_plots(out_dir: Path, s: TransportScenario, a: dict, suffix: 
     plt.close(fig)
 
 
+
+# ---- the same reproduction as real processes over Zenoh (router, world, brain, three manipulator agents) ----------
+
+def _world_params(s: TransportScenario) -> TransportWorldParams:
+    object_xy = (s.reference.radius_m, 0.0) if isinstance(s.reference, CircleReference) else s.object_xy_m
+    theta0 = s.reference.theta0_rad if isinstance(s.reference, CircleReference) else math.pi / 2
+    return TransportWorldParams(side_m=s.side_m, object_xy_m=object_xy, object_yaw_rad=theta0,
+                                obstacle_xy_m=s.obstacle.xy_m if s.obstacle else None,
+                                obstacle_radius_m=s.obstacle.radius_m if s.obstacle else 0.15)
+
+
+def _cascade(s: TransportScenario, wp: TransportWorldParams) -> TransportCascade:
+    params = TransportParams(side_m=s.side_m, grasp_points_m=tuple(map(tuple, wp.grasp_points_in_object())),
+                             arm_home_m=tuple(wp.arm_home_in_base()), object_height_m=0.45,
+                             displacement=DisplacementMPCParams(r=tuple(s.displacement_r)),
+                             navigation=NavigationMPCParams(influence_clearance_m=s.obstacle_influence_m))
+    cascade = TransportCascade(params, reference_preview=s.reference_preview)
+    if s.obstacle:
+        cascade.obstacles = [(*s.obstacle.xy_m, s.obstacle.clearance_m)]
+    return cascade
+
+
+async def _role(role: str, s: TransportScenario, endpoint: str, prefix: str, out: Path, orientation: str | None,
+                duration_s: float) -> None:
+    """One process of a multi-process leg: 'world', 'brain' or 'agent<i>'."""
+    import asyncio
+
+    import msgspec
+
+    from sim.transport_world import ManipulatorCmdMsg, TransportStateMsg, serve_transport_world
+    from transport.session import SessionConfig, Transport
+
+    enc, dec = msgspec.msgpack.encode, msgspec.msgpack.decode
+    with Transport(SessionConfig(connect=(endpoint,))) as t:
+        t.liveliness_token(f"{prefix}/agent/{role}")
+        if role == "world":
+            await asyncio.sleep(1.0)  # let the brain and agents subscribe before step 0
+            log = await serve_transport_world(t, prefix, TransportWorld(_world_params(s)))
+            np.savez_compressed(out / f"world_{orientation}.npz", **log)
+            return
+        state_in = t.subscribe(f"{prefix}/world/transport_state", maxlen=4)
+        if role == "brain":
+            cascade, reference = _cascade(s, _world_params(s)), _reference_fn(s, orientation)
+            cmd_out = [t.publisher(f"{prefix}/agent/{i}/transport_cmd") for i in range(3)]
+            log: dict[str, list] = {k: [] for k in ("step", "t", "phase", "pose_f", "ref", "delta", "delta_d",
+                                                    "stopped")}
+            while True:
+                items = await state_in.wait(5.0)
+                if not items:
+                    raise RuntimeError("brain: no world state for 5 s")
+                st = dec(items[-1].payload, type=TransportStateMsg)
+                meas = TransportMeasurement(np.array(st.base_poses), np.array(st.object_position_m),
+                                            np.array(st.object_rpy_rad), np.array(st.arm_ee_in_base_m),
+                                            np.array([*st.base_stamps_s, st.object_stamp_s]), st.operator_contact)
+                cmd = cascade.step(meas, st.time_s, reference)
+                t_tr = None if cascade.transport_start_s is None else st.time_s - cascade.transport_start_s
+                for i in range(3):
+                    cmd_out[i].put(enc(ManipulatorCmdMsg(
+                        agent=i, step=st.step, time_s=st.time_s, base_velocity_body=cmd.base_velocity_body[i].tolist(),
+                        arm_target_in_base_m=cmd.arm_targets_in_base_m[i].tolist(),
+                        close_gripper=cmd.close_grippers, stopped=cmd.stopped, transport_time_s=t_tr)))
+                obj, rpy = meas.object_position_m, meas.object_rpy_rad
+                for name, value in (("step", st.step), ("t", st.time_s if t_tr is None else t_tr),
+                                    ("phase", cmd.phase.value), ("pose_f", cmd.formation_pose),
+                                    ("ref", reference(t_tr) if reference is not None and t_tr is not None
+                                     else np.full(3, np.nan)),
+                                    ("delta", np.r_[obj[:2] - cmd.formation_pose[:2],
+                                                    gma(rpy[2] - cmd.formation_pose[2])]),
+                                    ("delta_d", cmd.displacement_target), ("stopped", cmd.stopped)):
+                    log[name].append(value)
+                if t_tr is not None and t_tr >= duration_s:
+                    t.put(f"{prefix}/ops/stop", b"")
+                    np.savez_compressed(out / f"brain_{orientation}.npz", **{k: np.asarray(v) for k, v in log.items()})
+                    return
+        index = int(role.removeprefix("agent"))
+        brain_in = t.subscribe(f"{prefix}/agent/{index}/transport_cmd", maxlen=16)
+        stop_in = t.subscribe(f"{prefix}/ops/stop", maxlen=1)
+        out_pub = t.publisher(f"{prefix}/vehicle/{index}/transport_cmd")
+        watchdog, last = InputWatchdog(), None
+        while not stop_in.drain():
+            items = await state_in.wait(1.0)
+            if not items:
+                continue
+            st = dec(items[-1].payload, type=TransportStateMsg)
+            deadline = asyncio.get_running_loop().time() + 0.1
+            while True:  # lockstep: wait briefly for the brain's command for this step
+                for item in brain_in.drain():
+                    last = dec(item.payload, type=ManipulatorCmdMsg)
+                if (last is not None and last.step >= st.step) or asyncio.get_running_loop().time() > deadline:
+                    break
+                await brain_in.wait(max(0.0, deadline - asyncio.get_running_loop().time()))
+            if last is None:
+                continue
+            fresh = watchdog.fresh(st.time_s, [last.time_s])  # §4.4.1: a stale brain command stops this robot
+            out_pub.put(enc(ManipulatorCmdMsg(
+                agent=index, step=st.step, time_s=st.time_s,
+                base_velocity_body=last.base_velocity_body if fresh else [0.0, 0.0, 0.0],
+                arm_target_in_base_m=last.arm_target_in_base_m, close_gripper=last.close_gripper,
+                stopped=last.stopped or not fresh, transport_time_s=last.transport_time_s)))
+
+
+def _merge_logs(world: dict, brain: dict, object_height_m: float) -> dict:
+    """Per-step world truth and brain log -> the arrays run_leg returns (10 Hz rows plus per-step fine_*)."""
+    steps = np.intersect1d(world["step"], brain["step"])
+    w = {k: v[np.searchsorted(world["step"], steps)] for k, v in world.items()}
+    b = {k: v[np.searchsorted(brain["step"], steps)] for k, v in brain.items()}
+    tr = b["phase"] == Phase.TRANSPORT.value
+    arrays = {k: b[k][::10] for k in ("t", "phase", "pose_f", "ref", "delta", "delta_d", "stopped")}
+    arrays.update({k: w[k][::10] for k in ("obj", "rpy", "bases", "speed")})
+    arrays["grip"] = w["dropped"][::10]
+    arrays.update(fine_t=b["t"][tr], fine_stopped=b["stopped"][tr], fine_speed=w["speed"][tr])
+    arrays.update(dropped=bool(w["dropped"].any()), object_height_m=object_height_m, sim_s=0.0, wall_s=1.0,
+                  setup_s=float(steps[np.argmax(tr)] * 0.01) if tr.any() else None)
+    return arrays
+
+
+def run_transport_processes(name: str, out_dir: Path, duration_s: float | None = None, timeout_s: float = 900.0,
+                            swarm: str = "transport") -> dict:
+    """As run_transport, but every robot, the world and the brain are processes talking over a Zenoh router.
+
+    The supervisor (this process) hosts the router, spawns world, brain and agent0..2 per leg, injects the
+    scenario's push (ops/push) and data cut (ops/cut) at their transport times, then merges the logs.
+    """
+    import asyncio
+    import os
+    import subprocess
+    import sys
+    import threading
+
+    import msgspec
+
+    from deploy.processes import child_env, free_tcp_port
+    from sim.transport_world import CutMsg, PushMsg, TransportStateMsg
+    from transport.router import serve_router
+    from transport.session import SessionConfig, Transport
+
+    scenario = load_transport_scenario(name)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    ready, stop = threading.Event(), threading.Event()
+    router = threading.Thread(target=serve_router, args=([endpoint],), kwargs={"ready": ready, "stop": stop},
+                              daemon=True)
+    router.start()
+    ready.wait(10.0)
+    prefix = f"zf/{swarm}"
+    duration = scenario.duration_s if duration_s is None else duration_s
+    legs = scenario.reference.orientations if isinstance(scenario.reference, CircleReference) else [None]
+    metrics: dict = {"rms_tracking_error_m": None, "box_dropped": False, "min_obstacle_clearance_m": None,
+                     "push_settle_s": None}
+    source = name if Path(name).suffix else str(SCENARIO_DIR / f"{name}.toml")
+
+    async def supervise(children: list) -> None:
+        with Transport(SessionConfig(connect=(endpoint,))) as t:
+            state_in = t.subscribe(f"{prefix}/world/transport_state", maxlen=4)
+            pushed = cut = False
+            while any(c.poll() is None for c in children):
+                for item in await state_in.wait(0.5):
+                    tt = msgspec.msgpack.decode(item.payload, type=TransportStateMsg).transport_time_s
+                    if tt is None:
+                        continue
+                    if scenario.push and not pushed and tt >= scenario.push.at_s:
+                        p = scenario.push
+                        t.put(f"{prefix}/ops/push", msgspec.msgpack.encode(PushMsg(dx_m=p.dx_m, dy_m=p.dy_m,
+                                                                                   hold_s=p.hold_s)))
+                        pushed = True
+                    if scenario.data_cut and not cut and tt >= scenario.data_cut.at_s:
+                        c = scenario.data_cut
+                        t.put(f"{prefix}/ops/cut", msgspec.msgpack.encode(CutMsg(base=c.base, duration_s=c.duration_s)))
+                        cut = True
+
+    try:
+        for orientation in legs:
+            wall0 = time.perf_counter()
+            children = []
+            for role in ("brain", "agent0", "agent1", "agent2", "world"):
+                log = open(out_dir / f"{role}_{orientation}.log", "wb")
+                children.append(subprocess.Popen(
+                    [sys.executable, "-m", "deploy.transport_run", source, "--out", str(out_dir), "--role", role,
+                     "--endpoint", endpoint, "--prefix", prefix, "--orientation", str(orientation),
+                     "--duration", str(duration)], stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                    env=child_env(), cwd=os.getcwd()))
+                log.close()
+            try:
+                asyncio.run(asyncio.wait_for(supervise(children), timeout_s))
+            finally:
+                for c in children:
+                    if c.poll() is None:
+                        c.terminate()
+                        c.wait(10)
+            failed = [c.args[6] for c in children if c.returncode not in (0, None)]
+            if failed:
+                raise RuntimeError(f"transport processes failed: {failed} (logs in {out_dir})")
+            arrays = _merge_logs(dict(np.load(out_dir / f"world_{orientation}.npz")),
+                                 dict(np.load(out_dir / f"brain_{orientation}.npz")), 0.45)
+            arrays["wall_s"] = time.perf_counter() - wall0
+            arrays["sim_s"] = float(arrays["t"][-1]) + (arrays["setup_s"] or 0.0)
+            leg = _leg_metrics(scenario, arrays)
+            for extra, fn in ((scenario.obstacle, _obstacle_metrics), (scenario.push, _push_metrics),
+                              (scenario.data_cut, _cut_metrics)):
+                if extra:
+                    leg.update(fn(scenario, arrays))
+            suffix = "" if orientation in (None, "fixed") else f"_{orientation}"
+            metrics.update({f"{k}{suffix}": v for k, v in leg.items()} if suffix else leg)
+            metrics["box_dropped"] = bool(metrics["box_dropped"] or leg["box_dropped"])
+            write_transport_plots(out_dir, scenario, arrays, suffix)
+    finally:
+        stop.set()
+    result = _json_safe({"name": scenario.name, "description": scenario.description, "metrics": metrics,
+                         "notes": "processes: Zenoh router, world (MuJoCo, lockstep), brain, agent0..2",
+                         "plots": sorted(p.name for p in out_dir.glob("*.png"))})
+    (out_dir / "result.json").write_text(json.dumps(result, indent=2) + "\n")
+    return result
+
+
 if __name__ == "__main__":
     import argparse
+    import asyncio
 
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("name", help=f"one of {', '.join(TRANSPORT_REPRODUCTIONS)} or a scenario .toml path")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--duration", type=float, default=None)
+    parser.add_argument("--processes", action="store_true", help="run as router + world + brain + 3 agents")
+    parser.add_argument("--role", default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--endpoint", default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--prefix", default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--orientation", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
-    print(json.dumps(run_transport(args.name, args.out, args.duration)["metrics"], indent=2))
+    if args.role:
+        from deploy.processes import exit_with_parent
+
+        exit_with_parent()
+        scen = load_transport_scenario(args.name)
+        asyncio.run(_role(args.role, scen, args.endpoint, args.prefix, args.out,
+                          None if args.orientation == "None" else args.orientation, args.duration))
+    else:
+        run = run_transport_processes if args.processes else run_transport
+        print(json.dumps(run(args.name, args.out, args.duration)["metrics"], indent=2))

@@ -33,15 +33,18 @@ class SimVehicle:
     """
 
     def __init__(self, transport: Transport, keys: Keys, index: int, counters: Counters,
-                 wakeup: asyncio.Event | None = None, count: int | None = None) -> None:
+                 wakeup: asyncio.Event | None = None, count: int | None = None, shared: bool = False) -> None:
         self.index = index
         self._counters = counters
         self._count = count
         self._inbox = transport.subscribe(keys.vehicle_state(index), maxlen=8,
-                                          inbox=transport.inbox(8, wakeup, notify=wakeup is not None))
+                                          inbox=transport.inbox(8, wakeup, notify=wakeup is not None),
+                                          via=f"{keys.prefix}/vehicle/*/state" if shared else None)
         self._cmd = transport.publisher(keys.vehicle_cmd(index))
         self._state: VehicleReading | None = None
         self._last_rx = -np.inf
+        self._last_quaternion: tuple | None = None
+        self._rotation = np.eye(3)
 
     def poll(self) -> None:
         newest = None
@@ -61,8 +64,11 @@ class SimVehicle:
             newest = (item.received_monotonic_s, msg)
         if newest is not None:
             self._last_rx, msg = newest
+            if msg.quaternion_wxyz != self._last_quaternion:  # a point robot never turns: convert once
+                self._last_quaternion = msg.quaternion_wxyz
+                self._rotation = rotation_from_wxyz(msg.quaternion_wxyz)
             self._state = VehicleReading(msg.step, msg.time_s, np.array(msg.position_m),
-                                         np.array(msg.velocity_world_mps), rotation_from_wxyz(msg.quaternion_wxyz),
+                                         np.array(msg.velocity_world_mps), self._rotation,
                                          msg.armed, msg.landed, msg.holding)
 
     def latest_state(self) -> VehicleReading | None:
@@ -100,12 +106,13 @@ class GeometricSensing:
     """Synthetic bearings/ranges for agent i from `vehicle/i/sense` (the world computes them from truth)."""
 
     def __init__(self, transport: Transport, keys: Keys, index: int, counters: Counters,
-                 wakeup: asyncio.Event | None = None, count: int | None = None) -> None:
+                 wakeup: asyncio.Event | None = None, count: int | None = None, shared: bool = False) -> None:
         self.index = index
         self._counters = counters
         self._count = count
         self._inbox = transport.subscribe(keys.vehicle_sense(index), maxlen=8,
-                                          inbox=transport.inbox(8, wakeup, notify=wakeup is not None))
+                                          inbox=transport.inbox(8, wakeup, notify=wakeup is not None),
+                                          via=f"{keys.prefix}/vehicle/*/sense" if shared else None)
         self._latest: SenseReading | None = None
 
     def poll(self) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -85,6 +86,10 @@ class Transport:
         self._session = zenoh.open(config.to_zenoh())
         self._owned = _Owned()
         self._closed = False
+        self._fanouts: dict[str, list[Inbox]] = {}
+        self._routes: dict[str, dict[str, list[Inbox]]] = {}
+        self._liveliness: dict[str, tuple[list[Inbox], set[str]]] = {}
+        self._liveliness_lock = threading.Lock()
 
     def publisher(self, key: str, *, reliable_block: bool = False) -> Publisher:
         congestion = zenoh.CongestionControl.BLOCK if reliable_block else zenoh.CongestionControl.DROP
@@ -99,36 +104,76 @@ class Transport:
         """A new Inbox bound to this transport's loop (to pass to several `subscribe` calls)."""
         return Inbox(self._loop, maxlen, wakeup, notify)
 
-    def subscribe(self, key_expr: str, *, maxlen: int = 256, inbox: Inbox | None = None) -> Inbox:
-        """Samples on `key_expr` go into an Inbox (a new one, or `inbox` to share one across keys)."""
+    def subscribe(self, key_expr: str, *, maxlen: int = 256, inbox: Inbox | None = None,
+                  via: str | None = None) -> Inbox:
+        """Samples on `key_expr` go into an Inbox (a new one, or `inbox` to share one across keys).
+
+        Inboxes of one process that subscribe the same key expression share one Zenoh subscriber (each
+        Zenoh subscriber with a Python callback costs a thread). With `via`, a wildcard that covers
+        `key_expr` (e.g. 'zf/s/agent/*/share'), one subscriber on `via` serves every exact key routed
+        through it: many agents in one process then cost one thread per kind of key, not per neighbour.
+        """
         box = inbox if inbox is not None else Inbox(self._loop, maxlen)
-        push, monotonic = box.push, time.monotonic
+        if via is None:
+            fan = self._fanouts.get(key_expr)
+            if fan is None:
+                fan = self._fanouts[key_expr] = []
+                self._declare(key_expr, lambda key, payload, t: [b.push(Received(key, payload, t)) for b in fan],
+                              exact=key_expr)
+            fan.append(box)
+            return box
+        routes = self._routes.get(via)
+        if routes is None:
+            routes = self._routes[via] = {}
 
-        if "*" in key_expr:
-            def on_sample(sample: zenoh.Sample) -> None:
-                push(Received(str(sample.key_expr), sample.payload.to_bytes(), monotonic()))
-        else:  # an exact key: every sample carries it, no need to format it per sample
-            def on_sample(sample: zenoh.Sample) -> None:
-                push(Received(key_expr, sample.payload.to_bytes(), monotonic()))
-
-        self._owned.handles.append(self._session.declare_subscriber(key_expr, on_sample))
+            def deliver(key: str, payload: bytes, t: float) -> None:
+                for b in routes.get(key, ()):
+                    b.push(Received(key, payload, t))
+            self._declare(via, deliver, exact=None)
+        routes.setdefault(key_expr, []).append(box)
         return box
+
+    def _declare(self, key_expr: str, deliver, exact: str | None) -> None:
+        monotonic = time.monotonic
+        if exact is not None and "*" not in exact:  # every sample carries this key: no need to format it
+            def on_sample(sample: zenoh.Sample) -> None:
+                deliver(exact, sample.payload.to_bytes(), monotonic())
+        else:
+            def on_sample(sample: zenoh.Sample) -> None:
+                deliver(str(sample.key_expr), sample.payload.to_bytes(), monotonic())
+        self._owned.handles.append(self._session.declare_subscriber(key_expr, on_sample))
 
     def liveliness_token(self, key: str) -> None:
         """Hold a liveliness token on `key` until close() (or the process dies)."""
         self._owned.handles.append(self._session.liveliness().declare_token(key))
 
     def watch_liveliness(self, key_expr: str, *, maxlen: int = 1024, inbox: Inbox | None = None) -> Inbox:
-        """Token appearances (kind 'put') and disappearances ('delete') on `key_expr`, current ones included."""
+        """Token appearances (kind 'put') and disappearances ('delete') on `key_expr`, current ones included.
+
+        Watchers of the same key expression share one subscriber; a late watcher is told the tokens
+        alive now, as Zenoh's history would.
+        """
         box = inbox if inbox is not None else Inbox(self._loop, maxlen)
+        watch = self._liveliness.get(key_expr)
+        if watch is None:
+            watch = self._liveliness[key_expr] = ([], set())
+            boxes, alive = watch
 
-        def on_sample(sample: zenoh.Sample) -> None:
-            kind = "delete" if sample.kind == zenoh.SampleKind.DELETE else "put"
-            box.push(Received(str(sample.key_expr), b"", time.monotonic(), kind))
+            def on_sample(sample: zenoh.Sample) -> None:
+                key = str(sample.key_expr)
+                kind = "delete" if sample.kind == zenoh.SampleKind.DELETE else "put"
+                with self._liveliness_lock:
+                    (alive.discard if kind == "delete" else alive.add)(key)
+                    for b in boxes:
+                        b.push(Received(key, b"", time.monotonic(), kind))
 
-        self._owned.handles.append(
-            self._session.liveliness().declare_subscriber(key_expr, on_sample, history=True)
-        )
+            self._owned.handles.append(
+                self._session.liveliness().declare_subscriber(key_expr, on_sample, history=True))
+        boxes, alive = watch
+        with self._liveliness_lock:
+            for key in sorted(alive):
+                box.push(Received(key, b"", time.monotonic(), "put"))
+            boxes.append(box)
         return box
 
     def close(self) -> None:
