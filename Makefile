@@ -18,6 +18,8 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[test]'
+	@# MAVProxy, a real MAVLink router for the adapter's tests; --no-deps keeps a 1 GB vtk pull out
+	$(PY) -m pip install -q --no-deps 'mavproxy>=1.8' 'pyserial>=3.5'
 	@touch $(STAMP)
 
 demo: $(STAMP)

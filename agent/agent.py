@@ -255,8 +255,8 @@ class Agent:
         state, sense = self.vehicle.latest_state(), self.sensing.latest()
         # `received` counts what the loop takes in (one new state, one new sense, each share offered):
         # counted here rather than on arrival so a seeded lockstep run reports the same numbers every time
-        if state is not None and state.step != self._last_state_step:
-            self._last_state_step = state.step
+        if state is not None and (state.step, state.time_s) != self._last_state_step:
+            self._last_state_step = (state.step, state.time_s)  # hardware reports step -1: use its time too
             self.counters.received += 1
         if sense is not None and sense.step != self._last_sense_step:
             self._last_sense_step = sense.step
@@ -274,7 +274,7 @@ class Agent:
         if self._leader_velocity is not None:
             return Command(saturate_speed(leader_velocity(self._leader_velocity, cfg.dimension),
                                           cfg.max_speed_mps), False)
-        if sense is None or tick.time_s - sense.time_s > cfg.staleness_s:
+        if sense is None or self._sense_age_s(tick, sense) > cfg.staleness_s:
             return Command(np.zeros(3), True, "no fresh measurements")
         stale = self.table.stale(tick.time_s, cfg.staleness_s)
         if stale:
@@ -298,6 +298,12 @@ class Agent:
         else:
             v = bearing_formation_velocity(bearings, desired, mutual, BearingFormationParams(cfg.gain, cfg.dimension))
         return Command(saturate_speed(v, cfg.max_speed_mps), False)
+
+    def _sense_age_s(self, tick: Tick, sense: SenseReading) -> float:
+        """Sim-time age in lockstep; arrival age on the wall clock otherwise (the source's clock is not ours)."""
+        if self.config.lockstep:
+            return tick.time_s - sense.time_s
+        return time.monotonic() - sense.received_monotonic_s
 
     def _actuate(self, tick: Tick, command: Command) -> None:
         if command.hold:
@@ -327,7 +333,8 @@ class Agent:
         ms = np.array(self._loop_ms) if self._loop_ms else np.zeros(1)
         msg = StatusMsg(agent=self.config.agent_id, step=max(tick.step, 0), time_s=float(tick.time_s),
                         state=self.mode.value, counters=self.counters, live_neighbours=self.table.live(),
-                        loop_ms_p50=float(np.median(ms)), loop_ms_max=float(ms.max()), final=final)
+                        loop_ms_p50=float(np.median(ms)), loop_ms_max=float(ms.max()), final=final,
+                        reason=self.hold_reason)
         try:
             self._status_out.put(encode(msg))  # telemetry: not counted in `sent`
         except Exception:  # noqa: BLE001 - a closing session must not turn shutdown into a crash

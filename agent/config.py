@@ -34,6 +34,9 @@ class AgentConfig:
     lockstep_wait_s: float = 0.5         # wall-time bound on waiting for a step's inputs (< the world's deadline)
     session: SessionConfig = field(default_factory=SessionConfig)
     shared_subscriptions: bool = False   # many agents per process: one wildcard subscriber per kind of key
+    vehicle_link: str = "zenoh"          # zenoh (the sim's vehicle keys) | mavlink (an autopilot)
+    mavlink_url: str = ""                # e.g. udpin:127.0.0.1:14550 (we listen, the autopilot sends)
+    autopilot: str = "ardupilot"         # ardupilot | px4
 
     def __post_init__(self) -> None:
         if not 0 <= self.agent_id < self.count:

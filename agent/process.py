@@ -44,6 +44,11 @@ async def run_agents(configs: Sequence[AgentConfig], session: SessionConfig,
                                        wakeup if cfg.lockstep else None)
             agents.append(Agent(cfg, transport, vehicle, sensing, wakeup=wakeup, counters=counters))
 
+        for a in agents:  # a real autopilot link must be up before the loop starts
+            connect = getattr(a.vehicle, "connect", None)
+            if connect is not None:
+                await connect(30.0)
+
         def stop_all(*_: object) -> None:
             for a in agents:
                 a.stop()

@@ -33,9 +33,12 @@ class Measurement:
 
 @dataclass(frozen=True)
 class SenseReading:
+    """Measurements of one instant: sim step and time of the source, and when they arrived (monotonic)."""
+
     step: int
     time_s: float
     measurements: tuple[Measurement, ...]
+    received_monotonic_s: float = 0.0
 
 
 class Vehicle(Protocol):

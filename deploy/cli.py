@@ -120,8 +120,11 @@ def agent(scenario: Path = typer.Option(..., "--scenario", help="scenario TOML")
           id_: Optional[int] = typer.Option(None, "--id", help="agent id"),
           ids: Optional[str] = typer.Option(None, "--ids", help="several agents in this process: 0,1,2"),
           router: Optional[str] = typer.Option(None, "--router", help="router endpoint (default tcp/127.0.0.1:7447)"),
-          set_: Optional[list[str]] = typer.Option(None, "--set", help="override KEY=JSON")) -> None:
-    """Run one agent (or several sharing a session) of a scenario."""
+          set_: Optional[list[str]] = typer.Option(None, "--set", help="override KEY=JSON"),
+          vehicle: Optional[str] = typer.Option(None, "--vehicle", help="sim | mavlink (default: the scenario's agents.link)"),
+          mavlink: Optional[str] = typer.Option(None, "--mavlink", help="autopilot URL, e.g. udpin:0.0.0.0:14550"),
+          autopilot: Optional[str] = typer.Option(None, "--autopilot", help="ardupilot | px4")) -> None:
+    """Run one agent (or several sharing a session) of a scenario, on a simulated or a MAVLink vehicle."""
     from agent.process import run_agents
     plan = _plan(scenario, _overrides(None, None, set_), router)
     if (id_ is None) == (ids is None):
@@ -133,8 +136,23 @@ def agent(scenario: Path = typer.Option(..., "--scenario", help="scenario TOML")
     for i in wanted:
         if not 0 <= i < len(plan.agents):
             raise UsageError(f"agent id {i} outside 0..{len(plan.agents) - 1} of {scenario}")
-    _profiled(lambda: asyncio.run(run_agents([plan.agents[i] for i in wanted], plan.agents[0].session)),
-              f"agents-{wanted[0]}")
+    configs = [plan.agents[i] for i in wanted]
+    link = {"sim": "zenoh", "mavlink": "mavlink", None: configs[0].vehicle_link}.get(vehicle)
+    if link is None:
+        raise UsageError(f"--vehicle must be sim or mavlink: got {vehicle!r}")
+    backend = None
+    if link == "mavlink":
+        if len(configs) != 1:
+            raise UsageError("a MAVLink vehicle is one robot: give --id, not several --ids")
+        url = mavlink or configs[0].mavlink_url
+        pilot = autopilot or configs[0].autopilot
+        if not url:
+            raise UsageError("--vehicle mavlink needs --mavlink URL (e.g. udpin:0.0.0.0:14550)")
+        if pilot not in ("ardupilot", "px4"):
+            raise UsageError(f"--autopilot must be ardupilot or px4: got {pilot!r}")
+        from deploy.mavlink_vehicle import mavlink_backend
+        backend = mavlink_backend(url, pilot, configs[0].count)
+    _profiled(lambda: asyncio.run(run_agents(configs, configs[0].session, backend)), f"agents-{wanted[0]}")
 
 
 @app.command()

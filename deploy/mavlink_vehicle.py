@@ -501,3 +501,14 @@ class MavlinkVehicle:
             self._engage = False  # a refused arm or take-off is not retried behind the caller's back
         self._plan.clear()
         self._plan_name = ""
+
+
+def mavlink_backend(url: str, autopilot: str, count: int, shared_subscriptions: bool = False):
+    """agent.process backend: this robot's autopilot over MAVLink, neighbours' measurements from the swarm."""
+    from sim.sim_vehicle import GeometricSensing
+
+    def make(transport, keys, i, counters, wakeup):
+        return (MavlinkVehicle(url, autopilot, counters),
+                GeometricSensing(transport, keys, i, counters, wakeup, count, shared_subscriptions))
+
+    return make

@@ -94,13 +94,18 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
     lockstep = s.mode == "lockstep"
     default_imp = _impairment(s.network)
     links = {(link.src, link.dst): _impairment(link) for link in s.network.links}
+    mav = s.agents
+    agent_urls = tuple(f"udpin:127.0.0.1:{mav.mavlink_port_base + i}" for i in range(n)) if mav.link == "mavlink" else ()
+    world_urls = tuple(f"udpout:127.0.0.1:{mav.mavlink_port_base + (100 if i in mav.mavproxy else 0) + i}"
+                       for i in range(n)) if mav.link == "mavlink" else ()
     world = WorldConfig(
         swarm=swarm, vehicle=s.agents.vehicle, initial_positions_m=tuple(map(tuple, initial.tolist())),
         neighbours=tuple(tuple(nb) for nb in neighbours), range_pairs=range_pairs,
         control_period_s=1.0 / s.control.rate_hz, physics_hz=s.world.physics_hz, duration_s=s.duration_s,
         lockstep=lockstep, bearing_noise_rad=math.radians(s.sensing.bearing_noise_deg),
         range_noise_rel=s.sensing.range_noise_rel, seed=s.seed,
-        lockstep_deadline_s=s.world.lockstep_deadline_s, session=session)
+        lockstep_deadline_s=s.world.lockstep_deadline_s, session=session, mavlink_endpoints=world_urls,
+        autopilot=mav.autopilot)
     desired_t = tuple(map(tuple, desired.tolist()))
     agents = []
     for i in range(n):
@@ -115,5 +120,6 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
             rate_hz=s.control.rate_hz, max_speed_mps=s.control.max_speed_mps, dimension=d, lockstep=lockstep,
             staleness_s=s.control.staleness_s, leader_velocity_mps=leader_v, impairment=default_imp,
             link_impairments=links, seed=s.seed, lockstep_wait_s=0.5 * s.world.lockstep_deadline_s,
-            session=session, shared_subscriptions=s.agents.per_process > 1))
+            session=session, shared_subscriptions=s.agents.per_process > 1, vehicle_link=mav.link,
+            mavlink_url=agent_urls[i] if agent_urls else "", autopilot=mav.autopilot))
     return RunPlan(s, swarm, desired, initial, edges, range_pairs, world, tuple(agents))

@@ -24,6 +24,10 @@ class AgentsSection(_Section):
     initial_spread_m: float = Field(4.0, gt=0)
     altitude_m: float = Field(2.0, description="quadrotor spawn height of the formation centre (ENU z)")
     per_process: int = Field(1, ge=1, le=1000, description="agents sharing one process and session")
+    link: Literal["zenoh", "mavlink"] = "zenoh"
+    autopilot: Literal["ardupilot", "px4"] = "ardupilot"
+    mavlink_port_base: int = Field(14550, ge=1024, le=65000)
+    mavproxy: list[int] = Field([], description="agents whose MAVLink link goes through a MAVProxy router")
 
     @field_validator("initial")
     @classmethod
@@ -147,6 +151,16 @@ class Scenario(_Section):
         for k, f in enumerate(self.faults):
             if f.agent >= n:
                 raise ValueError(f"faults[{k}].agent = {f.agent} but agents.count = {n}")
+        if self.agents.link == "mavlink":
+            if self.agents.vehicle != "quadrotor":
+                raise ValueError("agents.link = mavlink needs agents.vehicle = quadrotor")
+            if self.mode != "realtime":
+                raise ValueError("agents.link = mavlink needs mode = realtime (autopilots keep wall time)")
+            if self.agents.per_process != 1:
+                raise ValueError("agents.link = mavlink needs agents.per_process = 1 (one autopilot link each)")
+        for i in self.agents.mavproxy:
+            if not 0 <= i < n:
+                raise ValueError(f"agents.mavproxy: agent {i} but agents.count = {n}")
         for k, link in enumerate(self.network.links):
             if link.src >= n or link.dst >= n:
                 raise ValueError(f"network.links[{k}]: agent id out of range for agents.count = {n}")

@@ -34,7 +34,7 @@ class RunOptions:
 
 
 def _child_args(opts: RunOptions, router: str) -> list[str]:
-    args = ["--scenario", str(opts.scenario_path), "--router", router]
+    args = ["--scenario", str(Path(opts.scenario_path).resolve()), "--router", router]
     for key, value in opts.overrides.items():
         args += ["--set", f"{key}={json.dumps(value)}"]
     return args
@@ -136,6 +136,7 @@ class Supervisor:
             self._ops_stop = t.publisher(self.keys.ops("stop"))
             if plan.scenario.world.record:
                 self.recorder = Recorder(opts.out_dir / "log.mcap")
+            self._spawn_mavproxies()
             world_router = opts.world_router or router
             self.procs.spawn("world", ["world", *_child_args(opts, world_router)])
             for group in _agent_groups(plan):
@@ -211,6 +212,17 @@ class Supervisor:
         self.record.killed = set(self.killed)
         self.record.alive_at_end = sorted(live)
         return write_outputs(self.record, self.opts.out_dir)
+
+    def _spawn_mavproxies(self) -> None:
+        """A real MAVProxy router between the simulated autopilot and the agent, for agents.mavproxy."""
+        mav = self.plan.scenario.agents
+        if mav.link != "mavlink":
+            return
+        for i in mav.mavproxy:
+            self.procs.spawn(f"mavproxy-{i}", [
+                f"--master=udpin:127.0.0.1:{mav.mavlink_port_base + 100 + i}",
+                f"--out=udpout:127.0.0.1:{mav.mavlink_port_base + i}", "--daemon", "--non-interactive",
+                "--no-state", "--default-modules=", "--streamrate=-1"], module="MAVProxy.mavproxy", in_log_dir=True)
 
     def _sample_rss(self) -> None:
         """Resident memory of every live child, in MB (kept per process for the summary and the soak bench)."""

@@ -134,7 +134,7 @@ class GeometricSensing:
             except RejectedMessage:
                 self._counters.rejected += 1
                 continue
-            self._latest = SenseReading(msg.step, msg.time_s, tuple(measurements))
+            self._latest = SenseReading(msg.step, msg.time_s, tuple(measurements), item.received_monotonic_s)
 
     def latest(self) -> SenseReading | None:
         return self._latest

@@ -30,6 +30,8 @@ class WorldConfig:
     watchdog_s: float = WATCHDOG_S
     marker_radius_m: float = 0.1
     session: SessionConfig = field(default_factory=SessionConfig)
+    mavlink_endpoints: tuple[str, ...] = ()        # per vehicle: the URL its simulated autopilot sends to
+    autopilot: str = "ardupilot"
 
     @property
     def count(self) -> int:

@@ -60,6 +60,13 @@ class World:
         self._started = False
         self._stop = False
         self._wall0 = time.monotonic()
+        self._prestart_s = 0.0
+        self.endpoints = []  # simulated autopilots: these vehicles take setpoints over MAVLink, not Zenoh
+        if config.mavlink_endpoints:
+            from sim.mavlink_endpoint import MavlinkEndpoint
+            self.endpoints = [MavlinkEndpoint(self.physics, i, url, config.autopilot)
+                              for i, url in enumerate(config.mavlink_endpoints)]
+            self._holding[:] = True  # the autopilot's own timeouts replace the world's watchdog
 
     # ------------------------------------------------------------------ inputs
     def _pump(self) -> None:
@@ -123,6 +130,8 @@ class World:
 
     def _watchdog(self) -> None:
         """Hold every vehicle whose command stream has been silent for watchdog_s of sim time."""
+        if self.endpoints:
+            return
         now = self.physics.time_s
         for i in np.nonzero((now - self._last_cmd_s > self.config.watchdog_s) & ~self._holding)[0]:
             self.physics.hold(int(i))
@@ -178,6 +187,17 @@ class World:
                 return False
             await wait_event(self._wakeup, remaining)
 
+    def _step_physics(self, duration_s: float) -> None:
+        """Advance physics; MAVLink autopilots are served every 20 ms of sim time (telemetry at 25 Hz)."""
+        if not self.endpoints:
+            self.physics.step(duration_s)
+            return
+        slices = max(1, int(round(duration_s / 0.02)))
+        for _ in range(slices):
+            self.physics.step(duration_s / slices)
+            for endpoint in self.endpoints:
+                endpoint.poll(self.physics.time_s + self._prestart_s)
+
     def request_stop(self) -> None:
         self._stop = True
         self._wakeup.set()
@@ -189,6 +209,10 @@ class World:
         steps_total = int(round(cfg.duration_s / cfg.control_period_s))
         while not self._started and not self._stop:
             self._publish(clock=False)  # state for readiness; no clock: nobody acts before the start
+            # autopilots keep their heartbeat before the start; their clock = sim time + time waited
+            self._prestart_s = time.monotonic() - self._wall0
+            for endpoint in self.endpoints:
+                endpoint.poll(self.physics.time_s + self._prestart_s)
             self._publish_status()
             await self._wait(lambda: self._started, 0.1)
         self._wall0 = time.monotonic()
@@ -206,7 +230,7 @@ class World:
             else:
                 self._pump()
                 self._watchdog()
-                self.physics.step(cfg.control_period_s)
+                self._step_physics(cfg.control_period_s)
                 self.step_index += 1
                 self._publish()
                 target = self._wall0 + self.step_index * cfg.control_period_s
@@ -225,6 +249,8 @@ class World:
         return self.status
 
     def close(self) -> None:
+        for endpoint in self.endpoints:
+            endpoint.close()
         self.physics.close()
 
 

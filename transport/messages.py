@@ -124,6 +124,7 @@ class StatusMsg(Message, kw_only=True):
     loop_ms_p50: Real = 0.0
     loop_ms_max: Real = 0.0
     final: bool = False
+    reason: str = ""  # why the agent holds, when it does
 
 
 class TruthMsg(Message, kw_only=True):

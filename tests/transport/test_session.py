@@ -119,3 +119,45 @@ def test_bad_session_config_is_a_clear_error():
         SessionConfig(mode="mesh")
     with pytest.raises(ValueError, match="endpoint"):
         SessionConfig(connect=("127.0.0.1:7447",))
+
+
+def test_shared_and_routed_subscriptions_deliver_to_every_inbox(router):
+    """Many agents in one process: one Zenoh subscriber per key expression, fanned out to each inbox."""
+    async def main():
+        cfg = SessionConfig(connect=(router,))
+        pub_side, sub_side = Transport(cfg), Transport(cfg)
+        try:
+            a = sub_side.subscribe("zf/t/clock")
+            b = sub_side.subscribe("zf/t/clock")          # same key: shares the subscriber
+            r1 = sub_side.subscribe("zf/t/agent/1/share", via="zf/t/agent/*/share")
+            r2 = sub_side.subscribe("zf/t/agent/2/share", via="zf/t/agent/*/share")
+            assert len(sub_side._owned.handles) == 2  # one per distinct key expression
+            await asyncio.sleep(0.3)
+            pub_side.put("zf/t/clock", b"c")
+            pub_side.put("zf/t/agent/1/share", b"one")
+            pub_side.put("zf/t/agent/2/share", b"two")
+            pub_side.put("zf/t/agent/3/share", b"nobody")
+            assert await wait_for(lambda: len(a) and len(b) and len(r1) and len(r2))
+            await asyncio.sleep(0.1)
+            return ([x.payload for x in a.drain()], [x.payload for x in b.drain()],
+                    [x.payload for x in r1.drain()], [x.payload for x in r2.drain()])
+        finally:
+            pub_side.close()
+            sub_side.close()
+    assert asyncio.run(asyncio.wait_for(main(), 20)) == ([b"c"], [b"c"], [b"one"], [b"two"])
+
+
+def test_a_late_liveliness_watcher_is_told_who_is_alive(router):
+    async def main():
+        cfg = SessionConfig(connect=(router,))
+        holder, watcher = Transport(cfg), Transport(cfg)
+        try:
+            holder.liveliness_token("zf/t/agent/7")
+            first = watcher.watch_liveliness("zf/t/agent/*")
+            assert await wait_for(lambda: len(first) > 0)
+            late = watcher.watch_liveliness("zf/t/agent/*")  # shares the subscriber, replays the alive set
+            return [(x.key, x.kind) for x in late.drain()]
+        finally:
+            holder.close()
+            watcher.close()
+    assert asyncio.run(asyncio.wait_for(main(), 20)) == [("zf/t/agent/7", "put")]
