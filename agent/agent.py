@@ -125,13 +125,14 @@ class Agent:
         for item in self._alive_in.drain():
             j = self.keys.index_in(item.key, "agent")
             if j is not None and j != self.config.agent_id:
-                self.table.set_alive(j, item.kind == "put")
+                self.table.set_alive(j, item.kind == "put", self.clock.now_s())
         for item in self._ops_in.drain():
             self._take_ops(item.key, item.payload)
         overflow = (self._share_in.dropped_overflow + self._clock_in.dropped_overflow
                     + self._ops_in.dropped_overflow)
         self.counters.dropped_overflow = overflow
         self.counters.dropped_injected = self.faults.counters.dropped_injected
+        self.counters.dropped_partition = self.faults.counters.partitioned
 
     def _take_share(self, key: str, payload: bytes) -> None:
         src = self.keys.index_in(key, "agent")
@@ -174,6 +175,10 @@ class Agent:
             self._started = True
         elif ops.verb == "leader":
             self._leader_velocity = np.array(ops.velocity_world_mps, dtype=float)
+        elif ops.verb == "partition":  # cut off everyone outside my group (no groups: healed)
+            mine = next((set(g) for g in ops.groups if self.config.agent_id in g), None)
+            blocked = set() if mine is None else set(self.config.neighbours) - mine
+            self.faults.set_blocked(blocked)
 
     async def _wait_until(self, predicate, timeout_s: float | None) -> bool:
         """Pump inputs until predicate() holds, the agent stops, or timeout_s (wall) passes."""

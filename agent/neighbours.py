@@ -45,12 +45,19 @@ class NeighbourTable:
         entry.share, entry.received_s, entry.last_seq = share, now_s, share.seq
         return True
 
-    def set_alive(self, j: int, alive: bool) -> None:
+    def set_alive(self, j: int, alive: bool, now_s: float | None = None) -> None:
+        """Liveliness of j; a neighbour that comes back (restarted) starts with a fresh entry."""
         entry = self.entries.get(j)
-        if entry is not None:
-            entry.alive = alive
-            if not alive:
-                entry.share = None
+        if entry is None:
+            return
+        if alive and not entry.alive:
+            fresh = self.entries[j] = NeighbourEntry()
+            if now_s is not None:
+                fresh.received_s = now_s  # not stale the moment it rejoins
+            return
+        entry.alive = alive
+        if not alive:
+            entry.share = None
 
     def live(self) -> list[int]:
         return [j for j in self.ids if self.entries[j].alive]

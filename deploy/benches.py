@@ -5,7 +5,7 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-BENCHES = ("scale", "transport", "qp", "formation")
+BENCHES = ("scale", "transport", "qp", "formation", "perception", "soak")
 
 
 def scale_scenario_text(agents: int, per_process: int, duration_s: float) -> str:
@@ -70,9 +70,26 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
     }
 
 
+def bench_soak(agents: int = 20, duration_s: float = 1800.0, out_dir: Path | None = None) -> dict:
+    """Issue 5's soak: N agents in realtime for a long time; RSS growth per process after the first 10 s."""
+    figures = bench_scale(agents, 1, duration_s, out_dir)
+    import json
+    resources = json.loads((Path(figures["run_dir"]) / "resources.json").read_text())
+    growth = resources["rss_growth_percent"]
+    agent_growth = [v for k, v in growth.items() if k.startswith("agents-")]
+    figures.update({
+        "rss_growth_percent_agent_max": max(agent_growth) if agent_growth else None,
+        "rss_growth_percent_agent_mean": sum(agent_growth) / len(agent_growth) if agent_growth else None,
+        "rss_growth_percent_world": growth.get("world"),
+    })
+    return figures
+
+
 def run_bench(name: str, *, agents: int = 100, per_process: int = 1, duration_s: float = 20.0) -> dict:
     if name == "scale":
         return bench_scale(agents, per_process, duration_s)
+    if name == "soak":
+        return bench_soak(agents, duration_s)
     if name == "transport":
         from deploy.bench_transport import bench_transport
         return bench_transport()
@@ -82,5 +99,10 @@ def run_bench(name: str, *, agents: int = 100, per_process: int = 1, duration_s:
     if name == "formation":
         from deploy.reproductions.benches import bench_formation_scaling
         return bench_formation_scaling()
+    if name == "perception":
+        from deploy.bench_perception import bench_perception, format_report
+        result = bench_perception(frames=60)
+        print(format_report(result))  # the per-distance-band tables for both range methods
+        return {k: v for k, v in result.items() if isinstance(v, (int, float, str))}
     from deploy.cli import UsageError
     raise UsageError(f"unknown bench {name!r}; try: {', '.join(BENCHES)}")

@@ -188,7 +188,7 @@ def check(scenario: Path = typer.Argument(...)) -> None:
 
 
 @app.command()
-def bench(name: str = typer.Argument(..., help="scale | transport | qp | formation"),
+def bench(name: str = typer.Argument(..., help="scale | transport | qp | formation | perception"),
           agents: int = typer.Option(100, "--agents"),
           per_process: int = typer.Option(1, "--per-process"),
           duration: float = typer.Option(20.0, "--duration", help="seconds of realtime running"),
@@ -206,6 +206,17 @@ def bench(name: str = typer.Argument(..., help="scale | transport | qp | formati
     Console().print(table)
     if json_path is not None:
         json_path.write_text(json.dumps(figures, indent=2) + "\n")
+
+
+@app.command()
+def dataset(scenario: Path = typer.Argument(..., help="scenario TOML (its agents, sensing camera keys)"),
+            frames: int = typer.Option(200, "--frames", min=1),
+            out: Path = typer.Option(..., "--out", help="dataset folder")) -> None:
+    """Rendered frames with exact YOLO and KITTI labels and calibration, from ground truth."""
+    from deploy.dataset import write_dataset
+    load_scenario(scenario)  # a bad file is a one-line error before any rendering
+    info = write_dataset(scenario, frames, out)
+    print(json.dumps({k: v for k, v in info.items() if isinstance(v, (int, float, str))}, indent=2))
 
 
 @app.command()

@@ -112,9 +112,20 @@ class LeaderSection(_Section):
 
 
 class FaultEntry(_Section):
+    """kill (SIGKILL) | freeze (SIGSTOP for for_s, then SIGCONT) | restart (a killed agent comes back
+    with fresh state) | partition (groups cut from each other for for_s)."""
+
     at_s: float = Field(ge=0)
-    kind: Literal["kill"]
-    agent: int = Field(ge=0)
+    kind: Literal["kill", "freeze", "restart", "partition"]
+    agent: int = Field(0, ge=0)
+    for_s: float = Field(5.0, gt=0)
+    groups: list[list[int]] = []
+
+    @model_validator(mode="after")
+    def _groups(self):
+        if self.kind == "partition" and len(self.groups) < 2:
+            raise ValueError("a partition needs groups = [[...], [...]] (two or more)")
+        return self
 
 
 class WorldSection(_Section):
@@ -151,6 +162,10 @@ class Scenario(_Section):
         for k, f in enumerate(self.faults):
             if f.agent >= n:
                 raise ValueError(f"faults[{k}].agent = {f.agent} but agents.count = {n}")
+            if any(not 0 <= i < n for g in f.groups for i in g):
+                raise ValueError(f"faults[{k}].groups: agent id out of range for agents.count = {n}")
+            if f.kind in ("kill", "freeze", "restart") and self.agents.per_process != 1:
+                raise ValueError(f"faults[{k}]: {f.kind} acts on a process: needs agents.per_process = 1")
         if self.agents.link == "mavlink":
             if self.agents.vehicle != "quadrotor":
                 raise ValueError("agents.link = mavlink needs agents.vehicle = quadrotor")

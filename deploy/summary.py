@@ -25,6 +25,7 @@ class RunRecord:
     last_time_s: float = 0.0
     last_max_error_deg: float = math.nan
     deaths: list[tuple[int, float]] = field(default_factory=list)
+    rejoins: list[tuple[int, float]] = field(default_factory=list)
     faults_applied: list[dict] = field(default_factory=list)
     statuses: dict[int, StatusMsg] = field(default_factory=dict)
     world_status: WorldStatusMsg | None = None
@@ -113,6 +114,7 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
             "sent": sum(c.sent for c in counters) + (ws.published if ws else 0),
             "received": sum(c.received for c in counters) + (ws.commands if ws else 0),
             "dropped_injected": sum(c.dropped_injected for c in counters),
+            "dropped_partition": sum(c.dropped_partition for c in counters),
             "dropped_overflow": sum(c.dropped_overflow for c in counters),
             "decode_errors": sum(c.decode_errors for c in counters) + (ws.decode_errors if ws else 0),
             "rejected": sum(c.rejected for c in counters) + (ws.rejected if ws else 0),
@@ -126,11 +128,22 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
         "edges": [list(e) for e in plan.edges],
         "faults_applied": record.faults_applied,
         "deaths_seen": [{"agent": i, "at_s": t} for i, t in record.deaths],
+        "rejoins_seen": [{"agent": i, "at_s": t} for i, t in record.rejoins],
         "watchdog_holds": ws.watchdog_holds if ws else 0,
     }
     arrays = {"times_s": times, "trajectory_m": traj, "bearing_error_deg": per_edge, "distance_error_m": dist_edge,
               "edges": edges}
     return summary, arrays
+
+
+def rss_growth(samples: dict[str, list[float]], settle_samples: int = 5) -> dict:
+    """Per process: RSS growth from a settled early sample to the last one, in percent (the soak figure)."""
+    out = {}
+    for name, values in samples.items():
+        if len(values) > settle_samples + 1:
+            base = values[settle_samples]
+            out[name] = 100.0 * (values[-1] - base) / base
+    return out
 
 
 def _rss_summary(samples: dict[str, list[float]], per_process: int) -> dict:
@@ -169,6 +182,7 @@ def write_outputs(record: RunRecord, out_dir: Path) -> dict:
     # machine-dependent figures live apart, so summary.json of a seeded lockstep run is reproducible
     resources = {"rss_mb": _rss_summary(record.rss_mb, plan_per_process(record)),
                  "cpu_core_fraction": _cpu_summary(record.cpu_s, plan_per_process(record)),
+                 "rss_growth_percent": {k: round(v, 2) for k, v in rss_growth(record.rss_mb).items()},
                  "startup_s": round(record.startup_s, 3), "wall_s": round(record.wall_s, 3)}
     (out_dir / "resources.json").write_text(json.dumps(resources, indent=2) + "\n")
     summary = {**summary, "resources": resources}

@@ -60,6 +60,7 @@ class Supervisor:
         self.world_status: WorldStatusMsg | None = None
         self.alive: set[int] = set()
         self.killed: set[int] = set()
+        self._ever_alive: set[int] = set()
         self._wakeup = asyncio.Event()
 
     # ------------------------------------------------------------------ helpers
@@ -83,7 +84,10 @@ class Supervisor:
             i = self.keys.index_in(item.key, "agent")
             if i is not None:
                 if item.kind == "put":
+                    if i in self._ever_alive and i not in self.alive:
+                        self.record.rejoins.append((i, self.record.last_time_s))
                     self.alive.add(i)
+                    self._ever_alive.add(i)
                 else:
                     self.alive.discard(i)
                     self.record.deaths.append((i, self.record.last_time_s))
@@ -134,6 +138,9 @@ class Supervisor:
             self._alive_in = t.watch_liveliness(f"{self.keys.prefix}/agent/*", inbox=t.inbox(10_000, self._wakeup))
             self._ops_start = t.publisher(self.keys.ops("start"))
             self._ops_stop = t.publisher(self.keys.ops("stop"))
+            self._ops_partition = t.publisher(self.keys.ops("partition"))
+            self._pending_faults: list = []
+            self._router = router
             if plan.scenario.world.record:
                 self.recorder = Recorder(opts.out_dir / "log.mcap")
             self._spawn_mavproxies()
@@ -187,6 +194,7 @@ class Supervisor:
             while faults and self.record.last_time_s >= faults[0].at_s:
                 fault = faults.pop(0)
                 self._apply_fault(fault)
+            self._end_timed_faults()
             progress.update(self.record.last_time_s, self.record.last_max_error_deg)
 
         def finished() -> bool:
@@ -201,7 +209,7 @@ class Supervisor:
         self.record.wall_s = time.monotonic() - wall_start
         # stop the agents and collect their final counters
         self._ops_stop.put(encode(OpsMsg(verb="stop")))
-        live = set(range(s.agents.count)) - self.killed
+        live = (set(range(s.agents.count)) - self.killed) & self.alive  # alive = holds its liveliness token now
 
         def finals() -> bool:
             return all(self.statuses.get(i) is not None and self.statuses[i].final for i in live)
@@ -239,14 +247,43 @@ class Supervisor:
                 self.record.cpu_s.setdefault(name, []).append((time.monotonic(), cpu.user + cpu.system))
 
     def _apply_fault(self, fault) -> None:
+        """Process faults by signal, partitions by `ops/partition`; each one noted in the summary."""
+        import signal
+        name = f"agents-{fault.agent}"
+        now = self.record.last_time_s
+        if fault.kind in ("kill", "freeze", "restart") and name not in self.procs.children:
+            raise RunError(f"faults: agent {fault.agent} does not run in its own process (agents.per_process > 1)")
         if fault.kind == "kill":
-            name = f"agents-{fault.agent}"
-            if name not in self.procs.children:
-                raise RunError(f"faults: agent {fault.agent} does not run in its own process (agents.per_process > 1)")
             self.procs.kill(name)
             self.killed.add(fault.agent)
             self.record.killed.add(fault.agent)
-            self.record.faults_applied.append({"at_s": self.record.last_time_s, "kind": "kill", "agent": fault.agent})
+        elif fault.kind == "freeze":
+            self.procs.children[name].popen.send_signal(signal.SIGSTOP)
+            self._pending_faults.append((now + fault.for_s, "thaw", fault))
+        elif fault.kind == "restart":
+            self.procs.kill(name)  # no-op when it is already dead
+            self.procs.spawn(name, ["agent", "--ids", str(fault.agent), *_child_args(self.opts, self._router)])
+            self.killed.discard(fault.agent)
+            self.record.killed.discard(fault.agent)
+        elif fault.kind == "partition":
+            self._ops_partition.put(encode(OpsMsg(verb="partition", groups=fault.groups)))
+            self._pending_faults.append((now + fault.for_s, "heal", fault))
+        self.record.faults_applied.append({"at_s": now, "kind": fault.kind, "agent": fault.agent,
+                                           "for_s": fault.for_s, "groups": fault.groups})
+
+    def _end_timed_faults(self) -> None:
+        import signal
+        due = [f for f in self._pending_faults if self.record.last_time_s >= f[0]]
+        for item in due:
+            self._pending_faults.remove(item)
+            _, action, fault = item
+            if action == "thaw":
+                child = self.procs.children.get(f"agents-{fault.agent}")
+                if child is not None and child.alive:
+                    child.popen.send_signal(signal.SIGCONT)
+            else:
+                self._ops_partition.put(encode(OpsMsg(verb="partition", groups=[])))
+            self.record.faults_applied.append({"at_s": self.record.last_time_s, "kind": action, "agent": fault.agent})
 
     async def _shutdown(self) -> None:
         transport = getattr(self, "transport", None)
@@ -256,6 +293,10 @@ class Supervisor:
                     self._ops_stop.put(encode(OpsMsg(verb="stop")))
                 except Exception:  # noqa: BLE001
                     pass
+            import signal
+            for child in self.procs.children.values():  # a frozen process cannot shut down
+                if child.alive:
+                    child.popen.send_signal(signal.SIGCONT)
             names = [n for n in self.procs.children if n != "router"]
             await asyncio.to_thread(self.procs.wait_all, names, 5.0)
             self.procs.terminate(names)

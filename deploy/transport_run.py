@@ -423,6 +423,7 @@ async def _role(role: str, s: TransportScenario, endpoint: str, prefix: str, out
         t.liveliness_token(f"{prefix}/agent/{role}")
         if role == "world":
             await asyncio.sleep(1.0)  # let the brain and agents subscribe before step 0
+            print("world start", flush=True)
             log = await serve_transport_world(t, prefix, TransportWorld(_world_params(s)))
             np.savez_compressed(out / f"world_{orientation}.npz", **log)
             return
@@ -437,6 +438,7 @@ async def _role(role: str, s: TransportScenario, endpoint: str, prefix: str, out
                 if not items:
                     raise RuntimeError("brain: no world state for 5 s")
                 st = dec(items[-1].payload, type=TransportStateMsg)
+                if st.step % 100 == 0: print("brain", st.step, flush=True)
                 meas = TransportMeasurement(np.array(st.base_poses), np.array(st.object_position_m),
                                             np.array(st.object_rpy_rad), np.array(st.arm_ee_in_base_m),
                                             np.array([*st.base_stamps_s, st.object_stamp_s]), st.operator_contact)

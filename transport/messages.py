@@ -105,6 +105,7 @@ class Counters(msgspec.Struct, kw_only=True):
     sent: Step = 0
     received: Step = 0
     dropped_injected: int = 0
+    dropped_partition: int = 0
     dropped_overflow: int = 0
     decode_errors: int = 0
     rejected: int = 0
@@ -145,6 +146,7 @@ class OpsMsg(Message, kw_only=True):
     time_s: Real = 0.0
     velocity_world_mps: Vec3 = (0.0, 0.0, 0.0)
     agents: list[AgentId] = []
+    groups: list[list[AgentId]] = []  # ops/partition: agents in different groups hear nothing from each other
 
 
 class DecodeError(ValueError):

@@ -1,0 +1,47 @@
+"""The fault scenarios of scenarios/faults/: lossy, bursty and late links; kill and restart; freeze; partition."""
+
+import pytest
+
+from tests.deploy.conftest import SCENARIOS, summary, zenflock
+
+
+def run(tmp_path, name):
+    out = tmp_path / name
+    result = zenflock("run", str(SCENARIOS / "faults" / f"{name}.toml"), "--out", str(out), "--quiet")
+    assert result.returncode == 0, result.stderr[-2000:]
+    return summary(out)
+
+
+@pytest.mark.parametrize("name", ["loss30", "burst50", "latency100"])
+def test_bearing_formation_converges_over_impaired_links(tmp_path, name):
+    s = run(tmp_path, name)
+    assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 1.0
+    if name != "latency100":
+        assert s["messages"]["dropped_injected"] > 1000  # the loss really happened
+
+
+def test_kill_then_restart(tmp_path):
+    s = run(tmp_path, "kill_restart")
+    death = next(d for d in s["deaths_seen"] if d["agent"] == 3)
+    assert death["at_s"] - 10.0 < 1.0  # noticed within 1 s of the kill
+    assert any(r["agent"] == 3 and r["at_s"] >= 20.0 for r in s["rejoins_seen"])
+    assert s["alive_at_end"] == 7
+    assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 1.0
+    assert s["watchdog_holds"] >= 1  # the dead agent's vehicle held
+
+
+def test_freeze_holds_the_vehicle_and_the_agent_recovers(tmp_path):
+    s = run(tmp_path, "freeze")
+    assert s["watchdog_holds"] >= 1
+    assert any(d["agent"] == 2 for d in s["deaths_seen"])    # its lease ran out while frozen
+    assert any(r["agent"] == 2 for r in s["rejoins_seen"])   # and it came back after SIGCONT
+    assert s["alive_at_end"] == 7 and s["converged"] is True
+
+
+def test_partition_then_heal(tmp_path):
+    s = run(tmp_path, "partition")
+    kinds = [f["kind"] for f in s["faults_applied"]]
+    assert kinds == ["partition", "heal"]
+    # 10 s of cut links at 20 Hz: shares across the cut were dropped, none after the heal
+    assert s["messages"]["dropped_partition"] > 500
+    assert s["alive_at_end"] == 7 and s["converged"] is True
