@@ -142,3 +142,14 @@ def centralized_step(kf: KalmanFilter, measurements: list[np.ndarray]) -> np.nda
 def inclusive(neighbours: list[list[int]]) -> list[list[int]]:
     """N_i -> J_i = N_i + {i}: the sensors whose measurements node i aggregates when neighbours share them."""
     return [sorted(set(group) | {i}) for i, group in enumerate(neighbours)]
+
+
+def lossy_links(neighbours: list[list[int]], loss: float, rng: np.random.Generator) -> list[list[int]]:
+    """N_i -> N_i' where each directed link j -> i is dropped with probability `loss` for this step.
+
+    With packet loss a node fuses, for this iteration, only the messages (z_j, x_bar_j) that arrived:
+    pass the result as `neighbours` to kcf_step and `inclusive(result)` to local_aggregation.
+    """
+    if not 0.0 <= loss <= 1.0:
+        raise ValueError(f"loss must be in [0, 1]: got {loss}")
+    return [[j for j in group if rng.random() >= loss] for group in neighbours]
