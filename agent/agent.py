@@ -20,8 +20,8 @@ from control.saturation import saturate_speed
 from transport.bridge import wait_event
 from transport.faults import FaultLayer
 from transport.keys import Keys
-from transport.messages import (ClockTick, Counters, DecodeError, OpsMsg, RejectedMessage,
-                                SharedBearing, ShareMsg, StatusMsg, decode, encode)
+from transport.messages import (ClockTick, Counters, OpsMsg, RejectedMessage, SharedBearing, ShareMsg, StatusMsg,
+                                decode_counted, encode)
 from transport.session import Transport
 
 
@@ -109,15 +109,8 @@ class Agent:
         self.vehicle.poll()
         self.sensing.poll()
         for item in self._clock_in.drain():
-            try:
-                tick = decode(item.payload, ClockTick)
-            except DecodeError:
-                self.counters.decode_errors += 1
-                continue
-            except RejectedMessage:
-                self.counters.rejected += 1
-                continue
-            if isinstance(self.clock, SimClock):
+            tick = decode_counted(item.payload, ClockTick, self.counters)
+            if tick is not None and isinstance(self.clock, SimClock):
                 self.clock.feed(tick.step, tick.time_s)
                 self._dt_s = tick.dt_s
         for item in self._share_in.drain():
@@ -136,19 +129,17 @@ class Agent:
 
     def _take_share(self, key: str, payload: bytes) -> None:
         src = self.keys.index_in(key, "agent")
-        try:
-            share = decode(payload, ShareMsg, agent_count=self.config.count)
+
+        def check(share: ShareMsg) -> None:
             if share.agent != src:
                 raise RejectedMessage(f"ShareMsg.agent: {share.agent} published on agent {src}'s key")
             for b in share.bearings:
                 x, y, z = b.bearing_world
                 if abs(x * x + y * y + z * z - 1.0) > 2e-3:
                     raise RejectedMessage("ShareMsg.bearings.bearing_world: not a unit vector")
-        except DecodeError:
-            self.counters.decode_errors += 1
-            return
-        except RejectedMessage:
-            self.counters.rejected += 1
+
+        share = decode_counted(payload, ShareMsg, self.counters, agent_count=self.config.count, check=check)
+        if share is None:
             return
         self.counters.received += 1
         self.table.seen(share.agent, share.step)
@@ -159,13 +150,8 @@ class Agent:
         self.faults.offer(share.agent, share, offer_s)
 
     def _take_ops(self, key: str, payload: bytes) -> None:
-        try:
-            ops = decode(payload, OpsMsg)
-        except DecodeError:
-            self.counters.decode_errors += 1
-            return
-        except RejectedMessage:
-            self.counters.rejected += 1
+        ops = decode_counted(payload, OpsMsg, self.counters)
+        if ops is None:
             return
         if ops.agents and self.config.agent_id not in ops.agents:
             return

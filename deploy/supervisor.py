@@ -170,7 +170,7 @@ class Supervisor:
             await self._shutdown()
 
     async def _supervise(self) -> dict:
-        plan, s = self.plan, self.plan.scenario
+        s = self.plan.scenario
         faults = sorted(s.faults, key=lambda f: f.at_s)
         progress = _Progress(s.duration_s, enabled=self.opts.progress)
 

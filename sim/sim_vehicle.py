@@ -10,8 +10,8 @@ from scipy.spatial.transform import Rotation
 
 from agent.vehicle import Measurement, SenseReading, VehicleReading
 from transport.keys import Keys
-from transport.messages import (CommandMsg, Counters, DecodeError, RejectedMessage, SenseMsg,
-                                VehicleStateMsg, decode, encode)
+from transport.messages import (CommandMsg, Counters, RejectedMessage, SenseMsg, VehicleStateMsg, decode_counted,
+                                encode)
 from transport.session import Transport
 
 LINK_TIMEOUT_S = 2.0  # no state for this long (wall time) = link lost
@@ -49,19 +49,10 @@ class SimVehicle:
     def poll(self) -> None:
         newest = None
         for item in self._inbox.drain():  # every payload is checked (and counted); only the newest is used
-            try:
-                msg = decode(item.payload, VehicleStateMsg, agent_count=self._count)
-                if msg.agent != self.index:
-                    raise RejectedMessage(f"VehicleStateMsg.agent: {msg.agent} on vehicle {self.index}'s key")
-                if not 0.5 < math.sqrt(sum(c * c for c in msg.quaternion_wxyz)) < 1.5:
-                    raise RejectedMessage("VehicleStateMsg.quaternion_wxyz: norm is not ~1")
-            except DecodeError:
-                self._counters.decode_errors += 1
-                continue
-            except RejectedMessage:
-                self._counters.rejected += 1
-                continue
-            newest = (item.received_monotonic_s, msg)
+            msg = decode_counted(item.payload, VehicleStateMsg, self._counters, agent_count=self._count,
+                                 check=self._check)
+            if msg is not None:
+                newest = (item.received_monotonic_s, msg)
         if newest is not None:
             self._last_rx, msg = newest
             if msg.quaternion_wxyz != self._last_quaternion:  # a point robot never turns: convert once
@@ -70,6 +61,12 @@ class SimVehicle:
             self._state = VehicleReading(msg.step, msg.time_s, np.array(msg.position_m),
                                          np.array(msg.velocity_world_mps), self._rotation,
                                          msg.armed, msg.landed, msg.holding)
+
+    def _check(self, msg: VehicleStateMsg) -> None:
+        if msg.agent != self.index:
+            raise RejectedMessage(f"VehicleStateMsg.agent: {msg.agent} on vehicle {self.index}'s key")
+        if not 0.5 < math.sqrt(sum(c * c for c in msg.quaternion_wxyz)) < 1.5:
+            raise RejectedMessage("VehicleStateMsg.quaternion_wxyz: norm is not ~1")
 
     def latest_state(self) -> VehicleReading | None:
         return self._state
@@ -117,24 +114,24 @@ class GeometricSensing:
 
     def poll(self) -> None:
         for item in self._inbox.drain():
-            try:
-                msg = decode(item.payload, SenseMsg, agent_count=self._count)
-                if msg.agent != self.index:
-                    raise RejectedMessage(f"SenseMsg.agent: {msg.agent} on agent {self.index}'s key")
-                measurements = []
-                for m in msg.measurements:
-                    x, y, z = m.bearing_body
-                    n = math.sqrt(x * x + y * y + z * z)
-                    if not 0.5 < n < 1.5:
-                        raise RejectedMessage(f"SenseMsg.measurements.bearing_body: norm {n:.3g} is not ~1")
-                    measurements.append(Measurement(m.neighbour, np.array((x / n, y / n, z / n)), m.range_m))
-            except DecodeError:
-                self._counters.decode_errors += 1
+            msg = decode_counted(item.payload, SenseMsg, self._counters, agent_count=self._count, check=self._check)
+            if msg is None:
                 continue
-            except RejectedMessage:
-                self._counters.rejected += 1
-                continue
+            measurements = []
+            for m in msg.measurements:
+                x, y, z = m.bearing_body
+                n = math.sqrt(x * x + y * y + z * z)
+                measurements.append(Measurement(m.neighbour, np.array((x / n, y / n, z / n)), m.range_m))
             self._latest = SenseReading(msg.step, msg.time_s, tuple(measurements), item.received_monotonic_s)
+
+    def _check(self, msg: SenseMsg) -> None:
+        if msg.agent != self.index:
+            raise RejectedMessage(f"SenseMsg.agent: {msg.agent} on agent {self.index}'s key")
+        for m in msg.measurements:
+            x, y, z = m.bearing_body
+            n = math.sqrt(x * x + y * y + z * z)
+            if not 0.5 < n < 1.5:
+                raise RejectedMessage(f"SenseMsg.measurements.bearing_body: norm {n:.3g} is not ~1")
 
     def latest(self) -> SenseReading | None:
         return self._latest

@@ -13,9 +13,9 @@ from sim.sensing import relative_measurements
 from sim.world_config import WorldConfig, marker_colour
 from transport.bridge import wait_event
 from transport.keys import Keys
-from transport.messages import (ClockTick, CommandMsg, DecodeError, OpsMsg, RejectedMessage,
+from transport.messages import (ClockTick, CommandMsg, OpsMsg, RejectedMessage,
                                 RelativeMeasurement, SenseMsg, TruthMsg, VehicleStateMsg,
-                                WorldStatusMsg, decode, encode)
+                                WorldStatusMsg, decode_counted, encode)
 from transport.session import Transport
 
 def build_physics(config: WorldConfig) -> PhysicsWorld:
@@ -75,10 +75,8 @@ class World:
             if i is not None and 0 <= i < self.config.count:
                 (self.alive.add if item.kind == "put" else self.alive.discard)(i)
         for item in self._ops_in.drain():
-            try:
-                ops = decode(item.payload, OpsMsg)
-            except (DecodeError, RejectedMessage):
-                self.status.decode_errors += 1
+            ops = decode_counted(item.payload, OpsMsg, self.status)
+            if ops is None:
                 continue
             if ops.verb == "start":
                 self._started = True
@@ -89,15 +87,13 @@ class World:
 
     def _take_command(self, key: str, payload: bytes) -> None:
         i = self.keys.index_in(key, "vehicle")
-        try:
-            cmd = decode(payload, CommandMsg, agent_count=self.config.count)
+
+        def check(cmd: CommandMsg) -> None:
             if cmd.agent != i:
                 raise RejectedMessage(f"CommandMsg.agent: {cmd.agent} on vehicle {i}'s key")
-        except DecodeError:
-            self.status.decode_errors += 1
-            return
-        except RejectedMessage:
-            self.status.rejected += 1
+
+        cmd = decode_counted(payload, CommandMsg, self.status, agent_count=self.config.count, check=check)
+        if cmd is None:
             return
         self.status.commands += int(self._started)
         if self.config.lockstep and self._started and cmd.mode in ("velocity", "hold") and cmd.step < self.step_index:

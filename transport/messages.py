@@ -198,6 +198,22 @@ def decode(payload: bytes, kind: type[Message], *, agent_count: int | None = Non
     return message
 
 
+def decode_counted(payload: bytes, kind: type[Message], counters: Any, *, agent_count: int | None = None,
+                   check=None) -> Any:
+    """decode() for a receive path: the message, or None after counting it in counters.decode_errors or
+    counters.rejected. `check(message)` may raise RejectedMessage for what only the receiver knows."""
+    try:
+        message = decode(payload, kind, agent_count=agent_count)
+        if check is not None:
+            check(message)
+        return message
+    except DecodeError:
+        counters.decode_errors += 1
+    except RejectedMessage:
+        counters.rejected += 1
+    return None
+
+
 def validate(message: Message, *, agent_count: int | None = None) -> None:
     """What the schema cannot say: schema version, ids below the swarm size, ranges finite or NaN."""
     name = type(message).__name__
