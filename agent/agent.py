@@ -32,6 +32,7 @@ class Mode(enum.Enum):
     READY = "ready"         # vehicle reports, clock not started
     RUNNING = "running"     # the law drives the vehicle
     HOLDING = "holding"     # a failsafe holds position (stale neighbours, no measurements, lost link)
+    LANDING = "landing"     # the vehicle link stayed lost for land_after_link_loss_s: land, and stay landed
     STOPPED = "stopped"
 
 
@@ -66,6 +67,7 @@ class Agent:
         self._loop_ms: list[float] = []
         self._started = False
         self._last_state_step = self._last_sense_step = None
+        self._link_lost_since: float | None = None
         self._leader_velocity = (np.array(config.leader_velocity_mps, dtype=float)
                                  if config.leader_velocity_mps is not None else None)
         desired = np.asarray(config.desired_positions_m, dtype=float)
@@ -260,8 +262,10 @@ class Agent:
     def _control(self, tick: Tick, state: VehicleReading | None, sense: SenseReading | None) -> Command:
         """Estimate (bearings to world frame) and control (Tron eq. 7/20/23), then failsafes."""
         cfg = self.config
-        if state is None or not self.vehicle.link_ok(time.monotonic()):
+        if state is None:
             return Command(np.zeros(3), True, "no vehicle state")
+        if not self.vehicle.link_ok(time.monotonic()):
+            return Command(np.zeros(3), True, "vehicle link lost")
         if self._leader_velocity is not None:
             return Command(saturate_speed(leader_velocity(self._leader_velocity, cfg.dimension),
                                           cfg.max_speed_mps), False)
@@ -297,6 +301,16 @@ class Agent:
         return time.monotonic() - sense.received_monotonic_s
 
     def _actuate(self, tick: Tick, command: Command) -> None:
+        if self.mode is Mode.LANDING:
+            return  # terminal: the land command is queued with the vehicle, nothing may override it
+        if command.reason == "vehicle link lost":
+            lost_since = self._link_lost_since = self._link_lost_since or time.monotonic()
+            if time.monotonic() - lost_since > self.config.land_after_link_loss_s:
+                self.mode, self.hold_reason = Mode.LANDING, "vehicle link lost too long"
+                self.vehicle.land()
+                return
+        else:
+            self._link_lost_since = None
         if command.hold:
             self.mode, self.hold_reason = Mode.HOLDING, command.reason
             self.vehicle.hold(step=tick.step, time_s=tick.time_s)

@@ -26,6 +26,7 @@ class AgentConfig:
     dimension: int = 2
     lockstep: bool = True
     staleness_s: float = 1.0
+    land_after_link_loss_s: float = 10.0  # link-loss failsafe: hold, then land after this long
     leader_velocity_mps: tuple[float, float, float] | None = None
     impairment: Impairment = field(default_factory=Impairment)
     link_impairments: dict[tuple[int, int], Impairment] = field(default_factory=dict)
