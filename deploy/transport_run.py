@@ -423,7 +423,6 @@ async def _role(role: str, s: TransportScenario, endpoint: str, prefix: str, out
         t.liveliness_token(f"{prefix}/agent/{role}")
         if role == "world":
             await asyncio.sleep(1.0)  # let the brain and agents subscribe before step 0
-            print("world start", flush=True)
             log = await serve_transport_world(t, prefix, TransportWorld(_world_params(s)))
             np.savez_compressed(out / f"world_{orientation}.npz", **log)
             return
@@ -433,12 +432,13 @@ async def _role(role: str, s: TransportScenario, endpoint: str, prefix: str, out
             cmd_out = [t.publisher(f"{prefix}/agent/{i}/transport_cmd") for i in range(3)]
             log: dict[str, list] = {k: [] for k in ("step", "t", "phase", "pose_f", "ref", "delta", "delta_d",
                                                     "stopped")}
+            first = True
             while True:
-                items = await state_in.wait(5.0)
+                items = await state_in.wait(60.0 if first else 30.0)
                 if not items:
-                    raise RuntimeError("brain: no world state for 5 s")
+                    raise RuntimeError(f"brain: no world state for {60 if first else 30} s")
+                first = False
                 st = dec(items[-1].payload, type=TransportStateMsg)
-                if st.step % 100 == 0: print("brain", st.step, flush=True)
                 meas = TransportMeasurement(np.array(st.base_poses), np.array(st.object_position_m),
                                             np.array(st.object_rpy_rad), np.array(st.arm_ee_in_base_m),
                                             np.array([*st.base_stamps_s, st.object_stamp_s]), st.operator_contact)
@@ -472,13 +472,15 @@ async def _role(role: str, s: TransportScenario, endpoint: str, prefix: str, out
             if not items:
                 continue
             st = dec(items[-1].payload, type=TransportStateMsg)
-            deadline = asyncio.get_running_loop().time() + 0.1
+            deadline = asyncio.get_running_loop().time() + 0.2
+            received = brain_in.drain()
             while True:  # lockstep: wait briefly for the brain's command for this step
-                for item in brain_in.drain():
+                for item in received:
                     last = dec(item.payload, type=ManipulatorCmdMsg)
-                if (last is not None and last.step >= st.step) or asyncio.get_running_loop().time() > deadline:
+                remaining = deadline - asyncio.get_running_loop().time()
+                if (last is not None and last.step >= st.step) or remaining <= 0:
                     break
-                await brain_in.wait(max(0.0, deadline - asyncio.get_running_loop().time()))
+                received = await brain_in.wait(remaining)
             if last is None:
                 continue
             fresh = watchdog.fresh(st.time_s, [last.time_s])  # §4.4.1: a stale brain command stops this robot
@@ -544,7 +546,7 @@ def run_transport_processes(name: str, out_dir: Path, duration_s: float | None =
         with Transport(SessionConfig(connect=(endpoint,))) as t:
             state_in = t.subscribe(f"{prefix}/world/transport_state", maxlen=4)
             pushed = cut = False
-            while any(c.poll() is None for c in children):
+            while any(c.poll() is None for c in children) and not any(c.returncode for c in children):
                 for item in await state_in.wait(0.5):
                     tt = msgspec.msgpack.decode(item.payload, type=TransportStateMsg).transport_time_s
                     if tt is None:
@@ -577,8 +579,12 @@ def run_transport_processes(name: str, out_dir: Path, duration_s: float | None =
                 for c in children:
                     if c.poll() is None:
                         c.terminate()
-                        c.wait(10)
-            failed = [c.args[6] for c in children if c.returncode not in (0, None)]
+                        try:
+                            c.wait(10)
+                        except subprocess.TimeoutExpired:
+                            c.kill()
+                            c.wait()
+            failed = [c.args[c.args.index("--role") + 1] for c in children if c.returncode not in (0, None)]
             if failed:
                 raise RuntimeError(f"transport processes failed: {failed} (logs in {out_dir})")
             arrays = _merge_logs(dict(np.load(out_dir / f"world_{orientation}.npz")),
@@ -596,6 +602,7 @@ def run_transport_processes(name: str, out_dir: Path, duration_s: float | None =
             write_transport_plots(out_dir, scenario, arrays, suffix)
     finally:
         stop.set()
+        router.join(10.0)  # the router closes its session before the interpreter exits
     result = _json_safe({"name": scenario.name, "description": scenario.description, "metrics": metrics,
                          "notes": "processes: Zenoh router, world (MuJoCo, lockstep), brain, agent0..2",
                          "plots": sorted(p.name for p in out_dir.glob("*.png"))})

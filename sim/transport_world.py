@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import msgspec
 import mujoco
 import numpy as np
 
@@ -274,3 +275,134 @@ class TransportWorld:
         t = self.truth()
         return np.stack([np.r_[t.base_poses[i, :2], 0.0] + rotation_z(t.base_poses[i, 2]) @ t.arm_ee_in_base_m[i]
                          for i in range(3)])
+
+
+# ---- the world as a process (lockstep over Zenoh) ------------------------------------------------------------------
+# Wire structs of the transport reproduction; they belong in transport/messages.py once integrated.
+
+class TransportStateMsg(msgspec.Struct, kw_only=True):
+    """world -> brain and agents, every step: motion capture (with per-source stamps) and the arms' joint state."""
+
+    v: int = 1
+    step: int
+    time_s: float
+    base_poses: list[list[float]]
+    base_stamps_s: list[float]
+    object_position_m: list[float]
+    object_rpy_rad: list[float]
+    object_stamp_s: float
+    arm_ee_in_base_m: list[list[float]]
+    grippers_closed: bool
+    operator_contact: bool
+    transport_time_s: float | None = None
+
+
+class ManipulatorCmdMsg(msgspec.Struct, kw_only=True):
+    """brain -> agent i (agent/<i>/transport_cmd) and agent i -> world (vehicle/<i>/transport_cmd)."""
+
+    v: int = 1
+    agent: int
+    step: int
+    time_s: float
+    base_velocity_body: list[float]
+    arm_target_in_base_m: list[float]
+    close_gripper: bool
+    stopped: bool = False
+    transport_time_s: float | None = None
+
+
+class PushMsg(msgspec.Struct, kw_only=True):
+    """ops/push: the operator's hand moves the object by (dx, dy) [m] and holds it for hold_s [s]."""
+
+    v: int = 1
+    dx_m: float
+    dy_m: float = 0.0
+    hold_s: float = 10.0
+
+
+class CutMsg(msgspec.Struct, kw_only=True):
+    """ops/cut: motion capture stops updating one base for duration_s (fault injection)."""
+
+    v: int = 1
+    base: int
+    duration_s: float
+
+
+async def serve_transport_world(transport, prefix: str, world: TransportWorld, *, inner_period_s: float = 0.01,
+                                command_deadline_s: float = 2.0) -> dict:
+    """Lockstep: publish state k, wait for the three robots' commands for step k (deadline -> hold), step, repeat.
+
+    Returns when an ops/stop arrives; the result holds the per-step truth log (numpy arrays keyed by name).
+    """
+    import asyncio
+
+    n_phys = int(round(inner_period_s / world.params.timestep_s))
+    wake = asyncio.Event()
+    cmd_in = transport.subscribe(f"{prefix}/vehicle/*/transport_cmd", inbox=transport.inbox(64, wake))
+    ops_in = transport.subscribe(f"{prefix}/ops/*", inbox=transport.inbox(64, wake))
+    state_out = transport.publisher(f"{prefix}/world/transport_state")
+    stamps, held, cut_until = np.zeros(4), np.zeros((3, 3)), -1.0
+    cut_base = -1
+    log = {k: [] for k in ("step", "obj", "rpy", "bases", "speed", "dropped")}
+    step, transport_time = 0, None
+    while True:
+        truth = world.truth()
+        stamps[:] = truth.time_s
+        poses = truth.base_poses.copy()
+        if truth.time_s < cut_until:
+            poses[cut_base], stamps[cut_base] = held[cut_base], cut_stamp
+        state = TransportStateMsg(
+            step=step, time_s=truth.time_s, base_poses=poses.tolist(), base_stamps_s=stamps[:3].tolist(),
+            object_position_m=truth.object_position_m.tolist(), object_rpy_rad=truth.object_rpy_rad.tolist(),
+            object_stamp_s=float(stamps[3]), arm_ee_in_base_m=truth.arm_ee_in_base_m.tolist(),
+            grippers_closed=truth.grippers_closed, operator_contact=truth.operator_contact,
+            transport_time_s=transport_time)
+        state_out.put(msgspec.msgpack.encode(state))
+        for name, value in (("step", step), ("obj", truth.object_position_m), ("rpy", truth.object_rpy_rad),
+                            ("bases", truth.base_poses), ("dropped", truth.dropped),
+                            ("speed", float(np.max(np.linalg.norm(truth.base_velocity_world[:, :2], axis=1))))):
+            log[name].append(value)
+        commands: dict[int, ManipulatorCmdMsg] = {}
+        deadline = asyncio.get_running_loop().time() + command_deadline_s
+        stop = False
+        while len(commands) < 3 and not stop:
+            wake.clear()  # before draining, so a sample landing after the drain still wakes us
+            for item in ops_in.drain():
+                kind = item.key.rsplit("/", 1)[-1]
+                if kind == "stop":
+                    stop = True
+                elif kind == "push":
+                    push = msgspec.msgpack.decode(item.payload, type=PushMsg)
+                    world.push(push.dx_m, push.dy_m, push.hold_s)
+                elif kind == "cut":
+                    cut = msgspec.msgpack.decode(item.payload, type=CutMsg)
+                    cut_base, cut_until, cut_stamp = cut.base, truth.time_s + cut.duration_s, truth.time_s
+                    held = truth.base_poses.copy()
+            for item in cmd_in.drain():
+                cmd = msgspec.msgpack.decode(item.payload, type=ManipulatorCmdMsg)
+                if cmd.step == step:
+                    commands[cmd.agent] = cmd
+            remaining = deadline - asyncio.get_running_loop().time()
+            if len(commands) < 3 and not stop:
+                if remaining <= 0:
+                    break  # a robot that missed the deadline keeps its previous set-points
+                try:
+                    await asyncio.wait_for(wake.wait(), remaining)
+                except TimeoutError:
+                    pass
+        if stop:
+            return {k: np.asarray(v) for k, v in log.items()}
+        velocity = world._base_cmd_body.copy()
+        targets = world.data.ctrl[world._arm_act].copy()
+        close = truth.grippers_closed
+        for i, cmd in commands.items():
+            velocity[i] = cmd.base_velocity_body
+            targets[i] = cmd.arm_target_in_base_m
+            close = cmd.close_gripper
+            transport_time = cmd.transport_time_s
+        world.set_base_velocity(velocity)
+        world.set_arm_targets(targets)
+        if close != truth.grippers_closed and not truth.dropped:
+            world.close_grippers(close)
+        world.step(n_phys)
+        step += 1
