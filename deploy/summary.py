@@ -130,6 +130,7 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
         "deaths_seen": [{"agent": i, "at_s": t} for i, t in record.deaths],
         "rejoins_seen": [{"agent": i, "at_s": t} for i, t in record.rejoins],
         "watchdog_holds": ws.watchdog_holds if ws else 0,
+        "live_graph": _live_graph(plan, alive_idx, edges),
     }
     arrays = {"times_s": times, "trajectory_m": traj, "bearing_error_deg": per_edge, "distance_error_m": dist_edge,
               "edges": edges}
@@ -144,6 +145,17 @@ def rss_growth(samples: dict[str, list[float]], settle_samples: int = 5) -> dict
             base = values[settle_samples]
             out[name] = 100.0 * (values[-1] - base) / base
     return out
+
+
+def _live_graph(plan, alive: list[int], edges: list[tuple[int, int]]) -> dict:
+    """The graph among the agents alive at the end, and whether its formation is still bearing-rigid."""
+    from control.rigidity import bearing_rigidity
+    index = {a: k for k, a in enumerate(alive)}
+    report = bearing_rigidity(plan.desired_m[alive], [(index[i], index[j]) for i, j in edges],
+                              plan.scenario.dimension) if len(alive) >= 2 else None
+    return {"agents": alive, "edges": [list(e) for e in edges],
+            "bearing_rigid": bool(report.rigid) if report else False,
+            "reason": report.reason if report else "fewer than two agents alive"}
 
 
 def _rss_summary(samples: dict[str, list[float]], per_process: int) -> dict:

@@ -28,6 +28,7 @@ def test_kill_then_restart(tmp_path):
     assert s["alive_at_end"] == 7
     assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 1.0
     assert s["watchdog_holds"] >= 1  # the dead agent's vehicle held
+    assert s["live_graph"]["bearing_rigid"] is True and len(s["live_graph"]["agents"]) == 7
 
 
 def test_freeze_holds_the_vehicle_and_the_agent_recovers(tmp_path):

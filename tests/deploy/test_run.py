@@ -66,3 +66,4 @@ def test_kill_fault_removes_the_agent_and_the_rest_converge(tmp_path):
     assert any(d["agent"] == 3 for d in s["deaths_seen"])
     assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 1.0
     assert s["watchdog_holds"] >= 1  # the dead agent's vehicle held position
+    assert 3 not in s["live_graph"]["agents"] and s["live_graph"]["bearing_rigid"] is True

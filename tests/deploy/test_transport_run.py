@@ -54,3 +54,13 @@ def test_data_cut_stops_every_robot_and_resumes(tmp_path):
     assert m["robots_stopped_after_cut_s"] <= 0.6
     assert m["resumed_after_cut"] is True
     assert m["box_dropped"] is False
+
+
+def test_processes_push_run_matches_one_process(tmp_path):
+    from deploy.transport_run import run_transport_processes
+
+    m = run_transport_processes("transport-push", tmp_path, duration_s=10.0, timeout_s=120.0)["metrics"]
+    assert m["box_dropped"] is False
+    assert m["push_settle_s"] is not None and m["push_settle_s"] < 30.0
+    assert m["formation_moved_along_push_m"] > 0.02
+    assert (tmp_path / "result.json").exists()
