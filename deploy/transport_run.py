@@ -432,12 +432,10 @@ async def _role(role: str, s: TransportScenario, endpoint: str, prefix: str, out
             cmd_out = [t.publisher(f"{prefix}/agent/{i}/transport_cmd") for i in range(3)]
             log: dict[str, list] = {k: [] for k in ("step", "t", "phase", "pose_f", "ref", "delta", "delta_d",
                                                     "stopped")}
-            first = True
             while True:
-                items = await state_in.wait(60.0 if first else 30.0)
+                items = await state_in.wait(120.0)
                 if not items:
-                    raise RuntimeError(f"brain: no world state for {60 if first else 30} s")
-                first = False
+                    raise RuntimeError("brain: no world state for 120 s")
                 st = dec(items[-1].payload, type=TransportStateMsg)
                 meas = TransportMeasurement(np.array(st.base_poses), np.array(st.object_position_m),
                                             np.array(st.object_rpy_rad), np.array(st.arm_ee_in_base_m),
@@ -608,6 +606,28 @@ def run_transport_processes(name: str, out_dir: Path, duration_s: float | None =
                          "plots": sorted(p.name for p in out_dir.glob("*.png"))})
     (out_dir / "result.json").write_text(json.dumps(result, indent=2) + "\n")
     return result
+
+
+def publish_push(dx_m: float, dy_m: float = 0.0, hold_s: float = 10.0, *, endpoint: str = "tcp/127.0.0.1:7447",
+                 swarm: str = "transport") -> None:
+    """`zenflock push --dx 0.05 --dy 0`: one PushMsg on zf/<swarm>/ops/push through the router at endpoint."""
+    import asyncio
+
+    import msgspec
+
+    from sim.transport_world import PushMsg
+    from transport.session import SessionConfig, Transport
+
+    if not (math.isfinite(dx_m) and math.isfinite(dy_m) and hold_s > 0):
+        raise ValueError(f"push needs finite dx, dy and hold_s > 0: got {dx_m}, {dy_m}, {hold_s}")
+
+    async def send() -> None:
+        with Transport(SessionConfig(connect=(endpoint,))) as t:
+            await asyncio.sleep(0.3)  # let the session reach the router
+            t.put(f"zf/{swarm}/ops/push", msgspec.msgpack.encode(PushMsg(dx_m=dx_m, dy_m=dy_m, hold_s=hold_s)))
+            await asyncio.sleep(0.2)
+
+    asyncio.run(send())
 
 
 if __name__ == "__main__":
