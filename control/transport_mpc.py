@@ -207,7 +207,10 @@ def integrator_rollout(n: int, dt_s: float):
 
 @dataclass(frozen=True)
 class BasesMPCParams:
-    """Thesis eq. 4.8-4.10: N = 4, dt = 0.1 s, Q, R, v_max [m/s] per body axis, w_max [rad/s], J* weight Q_d."""
+    """Thesis eq. 4.8-4.10: N = 4, dt = 0.1 s, Q, R, v_max [m/s] per body axis, w_max [rad/s], J* weight Q_d.
+
+    The thesis gives no value for Q_d; 2000 (the position weight) is ours.
+    """
 
     horizon: int = 4
     dt_s: float = 0.1

@@ -152,7 +152,8 @@ class Phase(enum.Enum):
 class TransportParams:
     """Formation geometry and the cascade's rates and tolerances (SI units).
 
-    side_m is the triangle side L (d = L / sqrt(3), eq. 4.4); grasp_points_m are G^i in the object frame;
+    side_m is the triangle side L (d = L / sqrt(3), eq. 4.4); grasp_points_m are the nominal G^i in the object frame
+    (the cascade replaces them with the measured grasp points when the grippers have closed, §4.2.2);
     arm_home_m the arms' predefined configuration (EE in base frame); object_height_m the z^d of §4.2.2.
     """
 
@@ -246,6 +247,7 @@ class TransportCascade:
         self._arm_desired = np.tile(np.asarray(params.arm_home_m, float), (3, 1))
         self.obstacles: list[tuple[float, float, float]] = []
         self._rho: np.ndarray | None = None
+        self._approach_done = False
 
     def _outer(self, meas: TransportMeasurement, pose_f: np.ndarray, now_s: float, reference) -> None:
         p = self.params
@@ -273,7 +275,7 @@ class TransportCascade:
         p = self.params
         if self._phase_since_s is None:
             self._phase_since_s = now_s
-        if self.phase is Phase.APPROACH and getattr(self, "_approach_done", False):
+        if self.phase is Phase.APPROACH and self._approach_done:
             self.phase, self._phase_since_s = Phase.GRASP, now_s
         elif self.phase is Phase.GRASP and now_s - self._phase_since_s >= p.grasp_settle_s:
             self.phase, self._phase_since_s = Phase.LIFT, now_s
