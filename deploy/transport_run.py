@@ -432,10 +432,14 @@ async def _role(role: str, s: TransportScenario, endpoint: str, prefix: str, out
             cmd_out = [t.publisher(f"{prefix}/agent/{i}/transport_cmd") for i in range(3)]
             log: dict[str, list] = {k: [] for k in ("step", "t", "phase", "pose_f", "ref", "delta", "delta_d",
                                                     "stopped")}
+            last_rx = time.monotonic()
             while True:
-                items = await state_in.wait(120.0)
+                items = await state_in.wait(1.0)  # may return [] on a spurious wake-up: not a timeout
                 if not items:
-                    raise RuntimeError("brain: no world state for 120 s")
+                    if time.monotonic() - last_rx > 120.0:
+                        raise RuntimeError("brain: no world state for 120 s")
+                    continue
+                last_rx = time.monotonic()
                 st = dec(items[-1].payload, type=TransportStateMsg)
                 meas = TransportMeasurement(np.array(st.base_poses), np.array(st.object_position_m),
                                             np.array(st.object_rpy_rad), np.array(st.arm_ee_in_base_m),
