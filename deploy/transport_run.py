@@ -509,11 +509,12 @@ def _merge_logs(world: dict, brain: dict, object_height_m: float) -> dict:
 
 
 def run_transport_processes(name: str, out_dir: Path, duration_s: float | None = None, timeout_s: float = 900.0,
-                            swarm: str = "transport") -> dict:
+                            swarm: str = "transport", endpoint: str | None = None) -> dict:
     """As run_transport, but every robot, the world and the brain are processes talking over a Zenoh router.
 
-    The supervisor (this process) hosts the router, spawns world, brain and agent0..2 per leg, injects the
-    scenario's push (ops/push) and data cut (ops/cut) at their transport times, then merges the logs.
+    The supervisor (this process) hosts the router (on endpoint, default a free loopback port), spawns world, brain
+    and agent0..2 per leg, injects the scenario's push (ops/push) and data cut (ops/cut) at their transport times,
+    then merges the logs. Raises RuntimeError naming the processes that failed (their logs are in out_dir).
     """
     import asyncio
     import os
@@ -531,7 +532,7 @@ def run_transport_processes(name: str, out_dir: Path, duration_s: float | None =
     scenario = load_transport_scenario(name)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    endpoint = endpoint or f"tcp/127.0.0.1:{free_tcp_port()}"  # a fixed one lets `zenflock push` reach the run
     ready, stop = threading.Event(), threading.Event()
     router = threading.Thread(target=serve_router, args=([endpoint],), kwargs={"ready": ready, "stop": stop},
                               daemon=True)
