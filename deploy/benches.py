@@ -5,7 +5,7 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-BENCHES = ("scale", "transport", "qp", "formation", "perception", "soak", "faults")
+BENCHES = ("scale", "transport", "qp", "formation", "perception", "soak", "faults", "mpc")
 
 
 def scale_scenario_text(agents: int, per_process: int, duration_s: float) -> str:
@@ -88,6 +88,9 @@ def bench_soak(agents: int = 20, duration_s: float = 1800.0, out_dir: Path | Non
 def run_bench(name: str, *, agents: int = 100, per_process: int = 1, duration_s: float = 20.0) -> dict:
     if name == "scale":
         return bench_scale(agents, per_process, duration_s)
+    if name == "mpc":
+        from deploy.bench_mpc import bench_mpc
+        return bench_mpc()
     if name == "faults":
         from deploy.bench_faults import bench_faults
         return bench_faults(out_dir=Path("runs") / "bench-faults")

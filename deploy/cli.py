@@ -188,7 +188,7 @@ def check(scenario: Path = typer.Argument(...)) -> None:
 
 
 @app.command()
-def bench(name: str = typer.Argument(..., help="scale | transport | qp | formation | perception"),
+def bench(name: str = typer.Argument(..., help="scale | transport | qp | formation | perception | faults | soak | mpc"),
           agents: int = typer.Option(100, "--agents"),
           per_process: int = typer.Option(1, "--per-process"),
           duration: float = typer.Option(20.0, "--duration", help="seconds of realtime running"),
@@ -228,14 +228,41 @@ def reproduce(name: Optional[str] = typer.Argument(None),
     from rich.console import Console
     from deploy.reproduce import format_table, list_reproductions, run_reproduction
     names = dict(list_reproductions())
+    names.update(TRANSPORT_REPRODUCTIONS)
     if list_ or name is None:
         for n, text in names.items():
             print(f"{n:20s} {text}")
         return
     if name not in names:
         raise UsageError(f"unknown reproduction {name!r}; try: {', '.join(names)}")
-    result = run_reproduction(name, out or Path("runs") / "reproduce" / name, seeds)
+    folder = out or Path("runs") / "reproduce" / name
+    if name in TRANSPORT_REPRODUCTIONS:  # real processes and MuJoCo, not the batch simulator
+        from deploy.transport_run import run_transport_processes
+        result = run_transport_processes(name, folder)
+    else:
+        result = run_reproduction(name, folder, seeds)
     Console().print(format_table(result))
+
+
+TRANSPORT_REPRODUCTIONS = {
+    "transport-circle": "Thesis §5.6-5.7: three manipulators carry a box around r = 0.5 m, fixed then rotating heading.",
+    "transport-obstacle": "Thesis §5.8: from (1.0, 1.0) to (-1.0, -1.5) around an obstacle, with a 1 s data cut.",
+    "transport-push": "Thesis §5.9: an operator pushes the box 5 cm in x; the formation follows.",
+}
+
+
+@app.command()
+def push(dx: float = typer.Option(..., "--dx", help="push of the box in x [m]"),
+         dy: float = typer.Option(0.0, "--dy", help="push in y [m]"),
+         hold: float = typer.Option(10.0, "--hold", help="how long the operator holds it [s]"),
+         router: str = typer.Option("tcp/127.0.0.1:7447", "--router", help="the transport run's router"),
+         swarm: str = typer.Option("transport", "--swarm")) -> None:
+    """Push the carried box (ops/push), as the thesis' human operator does."""
+    from deploy.transport_run import publish_push
+    try:
+        publish_push(dx, dy, hold, endpoint=router, swarm=swarm)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def main() -> None:
