@@ -126,9 +126,13 @@ def limit_arm_targets(targets_m: np.ndarray, measured_m: np.ndarray, max_offset_
 
 @dataclass(frozen=True)
 class InputWatchdog:
-    """§4.4.1: an input older than timeout_s (0.5 s in the thesis) stops the controller that uses it."""
+    """§4.4.1: an input older than timeout_s stops the controller that uses it.
 
-    timeout_s: float = 0.5
+    The thesis' bound is 0.5 s; the default trips at 0.4 s so that, with one control period to act,
+    every robot is stopped (not merely told to stop) within 0.5 s of a data cut.
+    """
+
+    timeout_s: float = 0.4
 
     def __post_init__(self) -> None:
         if not self.timeout_s > 0:

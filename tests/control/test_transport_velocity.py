@@ -25,10 +25,10 @@ def test_joint_reference_uses_the_pseudo_inverse():
     np.testing.assert_allclose(jac @ (q_d - q), x_star - x, atol=1e-12)
 
 
-def test_watchdog_half_second():
+def test_watchdog_trips_before_half_a_second():
     dog = InputWatchdog()
-    assert dog.fresh(10.0, [9.6, 9.9, 10.0])
-    assert not dog.fresh(10.0, [9.4, 9.9, 10.0])
+    assert dog.fresh(10.0, [9.65, 9.9, 10.0])
+    assert not dog.fresh(10.0, [9.55, 9.9, 10.0])  # 0.45 s old: tripped, so the robot is still within 0.5 s
     with pytest.raises(ValueError, match="timeout_s"):
         InputWatchdog(0.0)
 

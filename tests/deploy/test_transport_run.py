@@ -50,8 +50,8 @@ def test_data_cut_stops_every_robot_and_resumes(tmp_path):
     path = tmp_path / "cut.toml"
     path.write_text(CUT)
     m = run_transport(str(path), tmp_path / "out")["metrics"]
-    assert m["watchdog_trip_after_cut_s"] <= 0.53
-    assert m["robots_stopped_after_cut_s"] <= 0.6
+    assert m["watchdog_trip_after_cut_s"] <= 0.5
+    assert m["robots_stopped_after_cut_s"] <= 0.5  # issue 7: every robot stops within 0.5 s
     assert m["resumed_after_cut"] is True
     assert m["box_dropped"] is False
 
