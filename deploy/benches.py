@@ -22,7 +22,7 @@ initial = "random"
 initial_spread_m = {max(4.0, 1.2 * agents ** 0.5):.1f}
 per_process = {per_process}
 [graph]
-edges = "knn:4"
+edges = "knn:{min(4, agents - 1)}"
 [formation]
 shape = "polygon"
 scale_m = {max(2.0, 0.3 * agents):.1f}
@@ -110,5 +110,5 @@ def run_bench(name: str, *, agents: int = 100, per_process: int = 1, duration_s:
         result = bench_perception(frames=60)
         print(format_report(result))  # the per-distance-band tables for both range methods
         return {k: v for k, v in result.items() if isinstance(v, (int, float, str))}
-    from deploy.cli import UsageError
+    from deploy.user_errors import UsageError
     raise UsageError(f"unknown bench {name!r}; try: {', '.join(BENCHES)}")

@@ -11,15 +11,12 @@ from typing import Optional
 import typer
 
 from deploy.scenario import ScenarioError, load_scenario
+from deploy.user_errors import RunError, UsageError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="zenflock: robot teams as asyncio processes over Zenoh, a MuJoCo world, MAVLink autopilots.")
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
-
-
-class UsageError(ValueError):
-    """Bad command-line input: one line, exit code 2."""
 
 
 def _overrides(agents: Optional[int], seed: Optional[int], sets: list[str] | None) -> dict:
@@ -271,14 +268,11 @@ def main() -> None:
     except (ScenarioError, UsageError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
+    except RunError as exc:  # people get one line; the run folder's logs have the rest
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(1)
     except KeyboardInterrupt:
         sys.exit(130)
-    except Exception as exc:  # noqa: BLE001 - people get one line; the run folder's logs have the rest
-        from deploy.processes import RunError
-        if isinstance(exc, RunError):
-            print(f"error: {exc}", file=sys.stderr)
-            sys.exit(1)
-        raise
 
 
 if __name__ == "__main__":

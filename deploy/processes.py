@@ -12,9 +12,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 
-class RunError(RuntimeError):
-    """A run that could not be carried out (a process died at start, readiness timed out); one line."""
-
 
 def free_tcp_port() -> int:
     """A currently free TCP port on 127.0.0.1."""

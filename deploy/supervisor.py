@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from deploy.plan import RunPlan
-from deploy.processes import ProcessGroup, RunError, free_tcp_port
+from deploy.processes import ProcessGroup, free_tcp_port
+from deploy.user_errors import RunError
 from deploy.recorder import Recorder
 from deploy.summary import RunRecord, write_outputs
 from transport.bridge import wait_event
