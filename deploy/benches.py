@@ -48,7 +48,8 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
     path.write_text(scale_scenario_text(agents, per_process, duration_s))
     plan = make_plan(load_scenario(path), SessionConfig())
     summary = run_scenario(plan, RunOptions(scenario_path=path, out_dir=out_dir, progress=False,
-                                            ready_timeout_s=60.0 + 1.0 * agents))
+                                            ready_timeout_s=60.0 + 1.0 * agents,
+                                            finish_budget_s=10.0 * duration_s + 120.0))  # report a slow world, not fail
     rss = summary["resources"]["rss_mb"]
     return {
         "agents": agents,

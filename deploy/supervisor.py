@@ -32,6 +32,7 @@ class RunOptions:
     ready_timeout_s: float | None = None
     extra_agent_routers: dict[int, str] = field(default_factory=dict)  # agent id -> router endpoint (multi-host tests)
     world_router: str | None = None
+    finish_budget_s: float | None = None  # wall-time bound on the world finishing (default from the mode)
 
 
 def _child_args(opts: RunOptions, router: str) -> list[str]:
@@ -202,7 +203,7 @@ class Supervisor:
             ws = self.world_status
             return (ws is not None and ws.final) or not self.procs.children["world"].alive
 
-        budget = s.duration_s * (1.5 if s.mode == "realtime" else 30.0) + 60.0
+        budget = self.opts.finish_budget_s or s.duration_s * (1.5 if s.mode == "realtime" else 30.0) + 60.0
         with progress:
             done = await self._wait(finished, budget, on_tick)
         if not done:
