@@ -28,15 +28,16 @@ def list_reproductions() -> list[tuple[str, str]]:
     return [(name, (function.__doc__ or "").strip().splitlines()[0]) for name, function in REPRODUCTIONS.items()]
 
 
-def _json_safe(value):
+def json_safe(value):
+    """A result with NaN/inf as null and numpy scalars as Python numbers, ready for json.dumps."""
     if isinstance(value, float) and not math.isfinite(value):
         return None
     if isinstance(value, dict):
-        return {str(k): _json_safe(v) for k, v in value.items()}
+        return {str(k): json_safe(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
+        return [json_safe(v) for v in value]
     if hasattr(value, "item"):  # numpy scalars
-        return _json_safe(value.item())
+        return json_safe(value.item())
     return value
 
 
@@ -53,7 +54,7 @@ def run_reproduction(name: str, out_dir: Path, seeds: int | None) -> dict:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     outcome = REPRODUCTIONS[name](out_dir, seeds)
-    result = _json_safe({
+    result = json_safe({
         "name": name,
         "description": dict(list_reproductions())[name],
         "metrics": outcome["metrics"],

@@ -78,24 +78,23 @@ class ControlSection(_Section):
     staleness_s: float = Field(1.0, gt=0)
 
 
-class LinkSection(_Section):
+class _Impairment(_Section):
+    """What a link does to shares (transport.faults.Impairment, in scenario units)."""
+
+    loss: float = Field(0.0, ge=0, le=1)
+    burst_loss: float = Field(0.0, ge=0, lt=1)
+    burst_length: float = Field(1.0, ge=1)
+    latency_ms: float = Field(0.0, ge=0)
+    jitter_ms: float = Field(0.0, ge=0)
+    duplicate: float = Field(0.0, ge=0, le=1)
+
+
+class LinkSection(_Impairment):
     src: int = Field(ge=0)
     dst: int = Field(ge=0)
-    loss: float = Field(0.0, ge=0, le=1)
-    burst_loss: float = Field(0.0, ge=0, lt=1)
-    burst_length: float = Field(1.0, ge=1)
-    latency_ms: float = Field(0.0, ge=0)
-    jitter_ms: float = Field(0.0, ge=0)
-    duplicate: float = Field(0.0, ge=0, le=1)
 
 
-class NetworkSection(_Section):
-    loss: float = Field(0.0, ge=0, le=1)
-    burst_loss: float = Field(0.0, ge=0, lt=1)
-    burst_length: float = Field(1.0, ge=1)
-    latency_ms: float = Field(0.0, ge=0)
-    jitter_ms: float = Field(0.0, ge=0)
-    duplicate: float = Field(0.0, ge=0, le=1)
+class NetworkSection(_Impairment):
     links: list[LinkSection] = []
 
 

@@ -14,6 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from control.transport_geometry import gma
 from control.transport_mpc import NavigationMPCParams
+from deploy.reproduce import json_safe
 from control.transport_velocity import (DisplacementMPCParams, InputWatchdog, Phase, TransportCascade,
                                         TransportMeasurement, TransportParams)
 from sim.transport_world import TransportWorld, TransportWorldParams
@@ -265,18 +266,6 @@ def _cut_metrics(s: TransportScenario, a: dict) -> dict:
     return {"watchdog_trip_after_cut_s": trip_s, "robots_stopped_after_cut_s": stop_s, "resumed_after_cut": resumed}
 
 
-def _json_safe(value):
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {str(k): _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    if hasattr(value, "item"):
-        return _json_safe(value.item())
-    return value
-
-
 def run_transport(name: str, out_dir: Path, duration_s: float | None = None) -> dict:
     """Run transport-circle | transport-obstacle | transport-push (or a scenario path); write out_dir/result.json.
 
@@ -306,7 +295,7 @@ def run_transport(name: str, out_dir: Path, duration_s: float | None = None) -> 
             metrics.update(leg)
         np.savez_compressed(out_dir / f"log{suffix}.npz", **{k: v for k, v in arrays.items()})
         write_transport_plots(out_dir, scenario, arrays, suffix)
-    result = _json_safe({
+    result = json_safe({
         "name": scenario.name, "description": scenario.description, "metrics": metrics,
         "paper": {"acceptance": "circle fixed RMS < 0.05 m, rotating < 0.08 m; box never dropped (height within "
                                 "0.02 m); obstacle clearance > d; push displacement < 0.01 m within 30 s"},
@@ -606,7 +595,7 @@ def run_transport_processes(name: str, out_dir: Path, duration_s: float | None =
     finally:
         stop.set()
         router.join(10.0)  # the router closes its session before the interpreter exits
-    result = _json_safe({"name": scenario.name, "description": scenario.description, "metrics": metrics,
+    result = json_safe({"name": scenario.name, "description": scenario.description, "metrics": metrics,
                          "notes": "processes: Zenoh router, world (MuJoCo, lockstep), brain, agent0..2",
                          "plots": sorted(p.name for p in out_dir.glob("*.png"))})
     (out_dir / "result.json").write_text(json.dumps(result, indent=2) + "\n")
