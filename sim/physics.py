@@ -15,17 +15,17 @@ from sim.mjcf_builder import (
     ModelOptions,
     SurroundingsParams,
 )
-from sim.quadrotor_autopilot import (
-    FlightMode,
-    Guidance,
-    GuidanceParams,
-    QuadrotorAutopilot,
-    QuadrotorGains,
+from sim.point_autopilot import PointAutopilot
+from sim.quadrotor_autopilot import GuidanceParams, QuadrotorAutopilot, QuadrotorGains
+from sim.vehicles import (
+    MAX_CAMERAS_PER_VEHICLE,
+    PointParams,
+    PointVehicleBuilder,
+    QuadrotorBuilder,
+    QuadrotorParams,
 )
-from sim.vehicles import PointParams, PointVehicleBuilder, QuadrotorBuilder, QuadrotorParams
 
 VEHICLE_KINDS = ("point", "quadrotor")
-_IDLE, _LAND = int(FlightMode.IDLE), int(FlightMode.LAND)
 MIN_PHYSICS_HZ = 200.0
 # A vehicle spawned this close above its standing height starts on the ground, disarmed.
 GROUND_SPAWN_TOLERANCE_M = 0.05
@@ -41,6 +41,7 @@ class VehicleSpec:
     initial_position_m: tuple[float, float, float]
     marker_rgba: tuple[float, float, float, float]
     marker_radius_m: float = 0.1
+    initial_yaw_rad: float = 0.0  # heading at spawn, about world +z; the vehicle spawns holding it
 
     def __post_init__(self) -> None:
         if self.kind not in VEHICLE_KINDS:
@@ -53,6 +54,8 @@ class VehicleSpec:
             raise ValueError(f"vehicle {self.index}: marker_rgba must be 4 numbers in [0, 1]: got {self.marker_rgba}")
         if not self.marker_radius_m > 0.0:
             raise ValueError(f"vehicle {self.index}: marker_radius_m must be > 0: got {self.marker_radius_m}")
+        if not math.isfinite(self.initial_yaw_rad):
+            raise ValueError(f"vehicle {self.index}: initial_yaw_rad must be finite: got {self.initial_yaw_rad}")
 
 
 @dataclass(frozen=True)
@@ -62,6 +65,7 @@ class WorldSpec:
     camera_fov_deg: float = 90.0
     camera_width: int = 320
     camera_height: int = 240
+    cameras_per_vehicle: int = 1  # camera k looks along body yaw 360 deg * k / n; camera 0 forward
 
     def __post_init__(self) -> None:
         if not self.physics_hz >= MIN_PHYSICS_HZ:
@@ -70,6 +74,10 @@ class WorldSpec:
             raise ValueError(f"camera_fov_deg must be in (0, 180): got {self.camera_fov_deg}")
         if self.camera_width < 1 or self.camera_height < 1:
             raise ValueError(f"camera size must be >= 1 px: got {self.camera_width}x{self.camera_height}")
+        if not 1 <= self.cameras_per_vehicle <= MAX_CAMERAS_PER_VEHICLE:
+            raise ValueError(
+                f"cameras_per_vehicle must be in 1..{MAX_CAMERAS_PER_VEHICLE}: got {self.cameras_per_vehicle}"
+            )
         indices = sorted(vehicle.index for vehicle in self.vehicles)
         if indices != list(range(len(self.vehicles))):
             raise ValueError(f"vehicle indices must be 0..{len(self.vehicles) - 1}, each once: got {indices}")
@@ -87,27 +95,6 @@ class VehicleState:
     specific_force_body_mps2: np.ndarray  # (3,) what an accelerometer reads: +g up at rest
     armed: bool
     landed: bool
-
-
-class PointAutopilot:
-    """Velocity actuator setpoints for N point vehicles: guidance straight to slide and yaw-hinge velocities."""
-
-    def __init__(self, count: int, rest_height_m: float, guidance_params: GuidanceParams = GuidanceParams()) -> None:
-        self.guidance = Guidance(count, guidance_params)
-        self.rest_height_m = rest_height_m
-        self.armed = np.ones(count, dtype=bool)
-        self.landed = np.zeros(count, dtype=bool)
-
-    def velocity_controls(self, position_m: np.ndarray, yaw_rad: np.ndarray) -> np.ndarray:
-        """(N, 4) actuator setpoints [vx, vy, vz world m/s, yaw rate rad/s]; ends finished landings."""
-        velocity_mps, yaw_rate_rps = self.guidance.setpoints(position_m, yaw_rad)
-        landing = self.guidance.mode == _LAND
-        if landing.any():
-            down = landing & (position_m[:, 2] <= self.rest_height_m)
-            self.guidance.mode[down] = _IDLE
-            self.landed[down] = True
-            self.armed[down] = False
-        return np.concatenate((velocity_mps, yaw_rate_rps[:, None]), axis=1)
 
 
 def assemble_mjcf(
@@ -142,6 +129,8 @@ def assemble_mjcf(
             vehicle.marker_radius_m,
             spec.camera_fov_deg,
             point_params if vehicle.kind == "point" else quadrotor_params,
+            camera_count=spec.cameras_per_vehicle,
+            initial_yaw_rad=vehicle.initial_yaw_rad,
         )
         builders[vehicle.index].add_to(mjcf)
     return mjcf.to_xml_string(), builders
@@ -185,7 +174,8 @@ class PhysicsWorld:
         actuator_id = lambda name: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name)  # noqa: E731
         ordered = [builders[index] for index in range(self.count)]
         self.body_ids = np.array([body_id(b.body_name) for b in ordered], dtype=np.int64)
-        self.camera_names = tuple(b.camera_name for b in ordered)
+        self.camera_names_by_vehicle = tuple(b.camera_names for b in ordered)
+        self.camera_names = tuple(names[0] for names in self.camera_names_by_vehicle)
         self.marker_geom_names = tuple(b.marker_name for b in ordered)
         self.marker_offsets_body_m = np.array([b.marker_offset_body_m for b in ordered]).reshape(-1, 3)
 
@@ -200,6 +190,8 @@ class PhysicsWorld:
             [[actuator_id(name) for name in b.actuator_names] for b in points], dtype=np.int64
         ).reshape(-1, 4)
         self._point_origin_m = np.array([b.initial_position_m for b in points]).reshape(-1, 3)
+        # The yaw hinge's starting angle (the quadrotors' starting yaw is their body quaternion in the MJCF).
+        self.data.qpos[self._point_qpos[:, 3]] = [b.initial_yaw_rad for b in points]
         quads = [builders[int(index)] for index in self._quad_indices]
         quad_dof = np.array([model.jnt_dofadr[joint_id(b.joint_name)] for b in quads], dtype=np.int64)
         self._quad_linear_dofs = (quad_dof[:, None] + np.arange(3)).reshape(-1, 3)
@@ -223,16 +215,16 @@ class PhysicsWorld:
 
     def _spawn(self, point_rest_height_m: float, quadrotor_rest_height_m: float) -> None:
         """Airborne vehicles spawn armed and holding; vehicles at ground level spawn landed (quadrotors disarmed)."""
-        positions_m = self.positions_m()
         for row, index in enumerate(self._point_indices):
-            on_ground = positions_m[index, 2] <= point_rest_height_m + GROUND_SPAWN_TOLERANCE_M
-            self.point_autopilot.landed[row] = on_ground
-            self.point_autopilot.guidance.hold(row, positions_m[index], 0.0)
+            position_m, yaw_rad = self._pose(index)
+            self.point_autopilot.landed[row] = position_m[2] <= point_rest_height_m + GROUND_SPAWN_TOLERANCE_M
+            self.point_autopilot.guidance.hold(row, position_m, yaw_rad)
         for row, index in enumerate(self._quad_indices):
-            if positions_m[index, 2] <= quadrotor_rest_height_m + GROUND_SPAWN_TOLERANCE_M:
+            position_m, yaw_rad = self._pose(index)
+            if position_m[2] <= quadrotor_rest_height_m + GROUND_SPAWN_TOLERANCE_M:
                 self.quadrotor_autopilot.landed[row] = True
             else:
-                self.quadrotor_autopilot.arm(row, positions_m[index], 0.0)
+                self.quadrotor_autopilot.arm(row, position_m, yaw_rad)
 
     # ---- properties -------------------------------------------------------------------------
     @property

@@ -109,18 +109,50 @@ class QuadrotorParams:
         return self.feet_depth_m + self.foot_radius_m
 
 
-def _add_marker_and_camera(
+MAX_CAMERAS_PER_VEHICLE = 8
+
+
+def camera_name(vehicle_name: str, camera: int) -> str:
+    """Camera `camera` of a vehicle: `<vehicle>_cam` for camera 0 (the forward one), `<vehicle>_cam<k>` for the others."""
+    return f"{vehicle_name}_cam" if camera == 0 else f"{vehicle_name}_cam{camera}"
+
+
+def camera_yaw_in_body_rad(camera: int, camera_count: int) -> float:
+    """Yaw of camera `camera` about body +z: 2 pi k / n (camera 0 looks along body +x)."""
+    return 2.0 * math.pi * camera / camera_count
+
+
+def camera_position_body_m(
+    yaw_in_body_rad: float, body_half_size_m: tuple[float, float, float], camera_forward_m: float
+) -> tuple[float, float, float]:
+    """A camera's optical centre on the body's rim along its own viewing direction d = (cos yaw, sin yaw, 0).
+
+    Distance from the body origin: the box's support h(d) = hx |cos| + hy |sin| (every point of the box lies at or
+    behind the plane d . p = h(d)) plus the forward camera's clearance camera_forward_m - hx, so each camera, like the
+    forward one (yaw 0, distance camera_forward_m), has its own body behind its image plane.
+    """
+    c, s = math.cos(yaw_in_body_rad), math.sin(yaw_in_body_rad)
+    half_x_m, half_y_m = body_half_size_m[0], body_half_size_m[1]
+    distance_m = half_x_m * abs(c) + half_y_m * abs(s) + (camera_forward_m - half_x_m)
+    return (distance_m * c, distance_m * s, 0.0)
+
+
+def _add_marker_and_cameras(
     body: ET.Element,
     name: str,
     marker_height_m: float,
     marker_radius_m: float,
     marker_rgba: tuple[float, float, float, float],
+    body_half_size_m: tuple[float, float, float],
     camera_forward_m: float,
     camera_fovy_deg: float,
-) -> tuple[str, str]:
-    """A coloured sphere on top of the body and a forward camera; returns (marker geom, camera) names."""
+    camera_count: int,
+) -> tuple[str, tuple[str, ...]]:
+    """A coloured sphere on top of the body and `camera_count` cameras around it; returns (marker geom, camera names).
+
+    Camera k is the forward camera (CAMERA_XYAXES_IN_BODY) turned by yaw 2 pi k / n about body +z, on the body rim.
+    """
     marker_name = f"{name}_marker"
-    camera_name = f"{name}_cam"
     ET.SubElement(
         body,
         "geom",
@@ -132,19 +164,37 @@ def _add_marker_and_camera(
         contype="0",
         conaffinity="0",
     )
-    ET.SubElement(
-        body,
-        "camera",
-        name=camera_name,
-        pos=format_values((camera_forward_m, 0.0, 0.0)),
-        xyaxes=format_values(CAMERA_XYAXES_IN_BODY),
-        fovy=repr(float(camera_fovy_deg)),
-    )
-    return marker_name, camera_name
+    names = []
+    for camera in range(camera_count):
+        yaw_rad = camera_yaw_in_body_rad(camera, camera_count)
+        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+        # Image right (body -y) and image up (body +z) turned by the camera's yaw.
+        xyaxes = (s, -c, 0.0, 0.0, 0.0, 1.0)
+        names.append(camera_name(name, camera))
+        ET.SubElement(
+            body,
+            "camera",
+            name=names[-1],
+            pos=format_values(camera_position_body_m(yaw_rad, body_half_size_m, camera_forward_m)),
+            xyaxes=format_values(xyaxes),
+            fovy=repr(float(camera_fovy_deg)),
+        )
+    return marker_name, tuple(names)
+
+
+def _check_camera_count(camera_count: int) -> int:
+    """camera_count as an int, or a ValueError when it is outside 1..MAX_CAMERAS_PER_VEHICLE."""
+    if not 1 <= int(camera_count) <= MAX_CAMERAS_PER_VEHICLE:
+        raise ValueError(f"camera_count must be in 1..{MAX_CAMERAS_PER_VEHICLE}: got {camera_count}")
+    return int(camera_count)
 
 
 class PointVehicleBuilder:
-    """Adds one point vehicle: a body on x/y/z slides and a yaw hinge, each with a velocity actuator."""
+    """Adds one point vehicle: a body on x/y/z slides and a yaw hinge, each with a velocity actuator.
+
+    MJCF has no initial joint value outside keyframes, so `initial_yaw_rad` is for the world to write into the yaw
+    hinge's qpos after compiling (PhysicsWorld does).
+    """
 
     def __init__(
         self,
@@ -154,10 +204,17 @@ class PointVehicleBuilder:
         marker_radius_m: float,
         camera_fovy_deg: float,
         params: PointParams = PointParams(),
+        *,
+        camera_count: int = 1,
+        initial_yaw_rad: float = 0.0,
     ) -> None:
         if not marker_radius_m > 0.0:
             raise ValueError(f"marker_radius_m must be > 0: got {marker_radius_m}")
+        if not math.isfinite(initial_yaw_rad):
+            raise ValueError(f"initial_yaw_rad must be finite: got {initial_yaw_rad}")
         self.name = name
+        self.camera_count = _check_camera_count(camera_count)
+        self.initial_yaw_rad = float(initial_yaw_rad)
         self.initial_position_m = tuple(float(value) for value in initial_position_m)
         self.marker_rgba = marker_rgba
         self.marker_radius_m = float(marker_radius_m)
@@ -168,7 +225,12 @@ class PointVehicleBuilder:
         self.actuator_names = tuple(f"{joint}_velocity" for joint in self.joint_names)
         self.marker_offset_body_m = (0.0, 0.0, params.body_half_size_m[2] + self.marker_radius_m)
         self.marker_name = ""
-        self.camera_name = ""
+        self.camera_names: tuple[str, ...] = ()
+
+    @property
+    def camera_name(self) -> str:
+        """The forward camera's name (camera 0)."""
+        return self.camera_names[0] if self.camera_names else ""
 
     def add_to(self, model: MjcfModel) -> None:
         """Add the body, joints, marker, camera and velocity actuators to `model`."""
@@ -200,14 +262,16 @@ class PointVehicleBuilder:
             contype="0",
             conaffinity="0",
         )
-        self.marker_name, self.camera_name = _add_marker_and_camera(
+        self.marker_name, self.camera_names = _add_marker_and_cameras(
             body,
             self.name,
             self.marker_offset_body_m[2],
             self.marker_radius_m,
             self.marker_rgba,
+            params.body_half_size_m,
             params.camera_forward_m,
             self.camera_fovy_deg,
+            self.camera_count,
         )
         for joint_name, actuator_name in zip(self.joint_names, self.actuator_names):
             gain = params.yaw_damping_nmspr if joint_name.endswith("yaw") else params.linear_damping_nspm
@@ -227,10 +291,17 @@ class QuadrotorBuilder:
         marker_radius_m: float,
         camera_fovy_deg: float,
         params: QuadrotorParams = QuadrotorParams(),
+        *,
+        camera_count: int = 1,
+        initial_yaw_rad: float = 0.0,
     ) -> None:
         if not marker_radius_m > 0.0:
             raise ValueError(f"marker_radius_m must be > 0: got {marker_radius_m}")
+        if not math.isfinite(initial_yaw_rad):
+            raise ValueError(f"initial_yaw_rad must be finite: got {initial_yaw_rad}")
         self.name = name
+        self.camera_count = _check_camera_count(camera_count)
+        self.initial_yaw_rad = float(initial_yaw_rad)
         x_m, y_m, z_m = (float(value) for value in initial_position_m)
         # A spawn below the standing height would start inside the floor: stand on it instead.
         self.initial_position_m = (x_m, y_m, max(z_m, params.rest_height_m))
@@ -244,13 +315,23 @@ class QuadrotorBuilder:
         self.imu_site_name = f"{name}_imu"
         self.marker_offset_body_m = (0.0, 0.0, params.hub_half_size_m[2] + self.marker_radius_m)
         self.marker_name = ""
-        self.camera_name = ""
+        self.camera_names: tuple[str, ...] = ()
+
+    @property
+    def camera_name(self) -> str:
+        """The forward camera's name (camera 0)."""
+        return self.camera_names[0] if self.camera_names else ""
 
     def add_to(self, model: MjcfModel) -> None:
         """Add the free body, its geoms, sites, marker, camera and motor actuators to `model`."""
         params = self.params
+        half_yaw_rad = 0.5 * self.initial_yaw_rad
         body = ET.SubElement(
-            model.worldbody, "body", name=self.body_name, pos=format_values(self.initial_position_m)
+            model.worldbody,
+            "body",
+            name=self.body_name,
+            pos=format_values(self.initial_position_m),
+            quat=format_values((math.cos(half_yaw_rad), 0.0, 0.0, math.sin(half_yaw_rad))),
         )
         ET.SubElement(body, "freejoint", name=self.joint_name)
         ET.SubElement(
@@ -294,14 +375,16 @@ class QuadrotorBuilder:
             )
             ET.SubElement(body, "site", name=motor_name, pos=format_values(motor_m))
         ET.SubElement(body, "site", name=self.imu_site_name, pos="0 0 0")
-        self.marker_name, self.camera_name = _add_marker_and_camera(
+        self.marker_name, self.camera_names = _add_marker_and_cameras(
             body,
             self.name,
             self.marker_offset_body_m[2],
             self.marker_radius_m,
             self.marker_rgba,
+            params.hub_half_size_m,
             params.camera_forward_m,
             self.camera_fovy_deg,
+            self.camera_count,
         )
         for motor_name, reaction_sign in zip(self.motor_names, params.motor_reaction_signs()):
             gear = (0.0, 0.0, 1.0, 0.0, 0.0, reaction_sign * params.yaw_torque_per_thrust_m)

@@ -36,6 +36,45 @@ def test_bad_vehicle_specs_are_rejected():
         WorldSpec(vehicles=(VehicleSpec(1, "point", (0.0, 0.0, 1.0), RED),))
 
 
+def test_camera_count_and_initial_yaw_are_checked():
+    for count in (0, 9):
+        with pytest.raises(ValueError, match="cameras_per_vehicle must be in 1..8"):
+            WorldSpec(vehicles=(), cameras_per_vehicle=count)
+    with pytest.raises(ValueError, match="initial_yaw_rad"):
+        VehicleSpec(0, "point", (0.0, 0.0, 1.0), RED, initial_yaw_rad=math.nan)
+
+
+def test_camera_names_per_vehicle():
+    specs = tuple(VehicleSpec(i, kind, (2.0 * i, 0.0, 1.0), RED) for i, kind in enumerate(("quadrotor", "point")))
+    world = PhysicsWorld(WorldSpec(vehicles=specs, cameras_per_vehicle=3))
+    assert world.camera_names_by_vehicle == (
+        ("vehicle0_cam", "vehicle0_cam1", "vehicle0_cam2"), ("vehicle1_cam", "vehicle1_cam1", "vehicle1_cam2"))
+    assert world.camera_names == ("vehicle0_cam", "vehicle1_cam")
+    world.close()
+
+
+@pytest.mark.parametrize("height_m", [0.0, 1.5])
+def test_initial_yaw_is_spawned_and_held_by_both_kinds(height_m):
+    yaws_rad = (1.2, -2.5, 2.9, -0.8)
+    kinds = ("point", "quadrotor", "point", "quadrotor")
+    specs = tuple(VehicleSpec(i, kind, (3.0 * i, 0.0, height_m), RED, initial_yaw_rad=yaw)
+                  for i, (kind, yaw) in enumerate(zip(kinds, yaws_rad)))
+    world = PhysicsWorld(WorldSpec(vehicles=specs))
+    for i, yaw in enumerate(yaws_rad):
+        assert _yaw_rad(world, i) == pytest.approx(yaw, abs=1e-9)
+    world.step(2.0)
+    for i, yaw in enumerate(yaws_rad):
+        assert _yaw_rad(world, i) == pytest.approx(yaw, abs=0.01), f"vehicle {i} ({kinds[i]}) lost its yaw"
+    if height_m > 0.0:
+        np.testing.assert_allclose(world.positions_m()[:, 2], height_m, atol=0.05)
+        world.takeoff(1, height_m + 0.5)  # a new mode keeps the yaw too
+    else:
+        world.takeoff(1, 1.0)
+    world.step(2.0)
+    assert _yaw_rad(world, 1) == pytest.approx(yaws_rad[1], abs=0.02)
+    world.close()
+
+
 def test_bad_commands_are_rejected():
     world = _world(("point", (0.0, 0.0, 1.0)))
     with pytest.raises(ValueError, match="vehicle index"):

@@ -13,7 +13,14 @@ from sim.quadrotor_autopilot import (
     mix_motor_thrusts_n,
     wrap_angle_rad,
 )
-from sim.vehicles import PointParams, QuadrotorParams
+from sim.vehicles import (
+    PointParams,
+    PointVehicleBuilder,
+    QuadrotorParams,
+    camera_name,
+    camera_position_body_m,
+    camera_yaw_in_body_rad,
+)
 
 
 def test_quadrotor_model_mass_motors_and_gears():
@@ -79,3 +86,24 @@ def test_point_vehicles_do_not_collide_or_feel_gravity():
     assert world.data.ncon == 0
     np.testing.assert_allclose(world.positions_m()[:, 2], 1.0, atol=1e-9)
     world.close()
+
+
+def test_cameras_sit_on_the_rim_with_their_own_body_behind_them():
+    half_size_m = (0.08, 0.05, 0.02)
+    assert camera_position_body_m(0.0, half_size_m, 0.09) == pytest.approx((0.09, 0.0, 0.0))
+    corners_m = np.array([[sx * 0.08, sy * 0.05] for sx in (-1, 1) for sy in (-1, 1)])
+    for k in range(6):
+        yaw_rad = camera_yaw_in_body_rad(k, 6)
+        assert yaw_rad == pytest.approx(math.radians(60.0 * k))
+        position_m = np.array(camera_position_body_m(yaw_rad, half_size_m, 0.09))
+        direction = np.array([math.cos(yaw_rad), math.sin(yaw_rad)])
+        # Along its own viewing direction: no component across it.
+        assert direction[0] * position_m[1] - direction[1] * position_m[0] == pytest.approx(0.0, abs=1e-12)
+        # Every corner of the box lies 1 cm (the forward camera's clearance) or more behind the image plane.
+        assert np.max((corners_m - position_m[:2]) @ direction) == pytest.approx(-0.01)
+    assert [camera_name("v", k) for k in range(3)] == ["v_cam", "v_cam1", "v_cam2"]
+
+
+def test_builder_rejects_a_bad_camera_count():
+    with pytest.raises(ValueError, match="camera_count"):
+        PointVehicleBuilder("v", (0.0, 0.0, 1.0), (1, 0, 0, 1), 0.1, 90.0, camera_count=9)
