@@ -15,8 +15,10 @@ from agent.neighbours import NeighbourTable
 from agent.vehicle import SenseReading, Sensing, Vehicle, VehicleReading
 from control.bearing_formation import (BearingDistanceParams, BearingFormationParams,
                                        bearing_distance_velocity, bearing_formation_velocity)
+from control.ibvr import IbvrParams, SphereCamera, apparent_area_px2, ibvr_velocity
 from control.leader import leader_velocity
 from control.saturation import saturate_speed
+from perception.steering import SteeringParams, centre_steering_yaw_rate
 from transport.bridge import wait_event
 from transport.faults import FaultLayer
 from transport.keys import Keys
@@ -43,6 +45,7 @@ class Command:
     velocity_world_mps: np.ndarray
     hold: bool
     reason: str = ""
+    yaw_rate_rps: float = 0.0  # vision: centre steering, also while halted (to find a lost neighbour again)
 
 
 class Agent:
@@ -82,6 +85,8 @@ class Agent:
             self._desired_bearing[j] = delta / dist
             self._desired_distance[j] = dist
         self._range_neighbours = frozenset(config.range_neighbours)
+        self._last_seen_world: dict[int, np.ndarray] = {}  # vision: last bearing to each neighbour, world frame
+        self._steering = SteeringParams(max_yaw_rate_rps=config.max_yaw_rate_rps)
         self._subscribe()
 
     # ---------------------------------------------------------------- wiring
@@ -233,7 +238,10 @@ class Agent:
     def _inputs_ready(self, step: int) -> bool:
         """Lockstep: this step's vehicle state and measurements, and every live neighbour's previous share."""
         state, sense = self.vehicle.latest_state(), self.sensing.latest()
-        if state is None or state.step < step or sense is None or sense.step < step:
+        if state is None or state.step < step:
+            return False
+        exposure = self.config.last_exposure_step(step)  # geometric: this step; vision: the newest frame's
+        if exposure >= 0 and (sense is None or sense.step < exposure):
             return False
         return all(self.table.entries[j].seen_step >= step - 1 for j in self.table.live())
 
@@ -279,6 +287,14 @@ class Agent:
         if not rows:
             return Command(np.zeros(3), True, "no live neighbour measured")
         bearings = np.array([m.bearing_body for m in rows]) @ state.rotation_world_body.T
+        yaw_rate = 0.0
+        if cfg.sensing == "vision":
+            missing, yaw_rate = self._visual_contact(rows, bearings, live, state)
+            if missing:
+                return Command(np.zeros(3), True, f"lost visual contact with {missing}", yaw_rate)
+        if cfg.law == "ibvr":
+            v = self._ibvr(rows, bearings, sense)
+            return Command(saturate_speed(v, cfg.max_speed_mps), False, "", yaw_rate)
         desired = np.array([self._desired_bearing[m.neighbour] for m in rows])
         mutual = np.full((len(rows), 3), np.nan)
         for k, m in enumerate(rows):
@@ -292,7 +308,46 @@ class Agent:
                                           BearingDistanceParams(cfg.gain, cfg.distance_gain, cfg.dimension))
         else:
             v = bearing_formation_velocity(bearings, desired, mutual, BearingFormationParams(cfg.gain, cfg.dimension))
-        return Command(saturate_speed(v, cfg.max_speed_mps), False)
+        return Command(saturate_speed(v, cfg.max_speed_mps), False, "", yaw_rate)
+
+    def _visual_contact(self, rows: list, bearings_world: np.ndarray, live: set[int],
+                        state: VehicleReading) -> tuple[list[int], float]:
+        """Vision: (live graph neighbours not seen in the newest frame, centre-steering yaw rate).
+
+        IBVR's fail-safe: a robot that lost sight of a neighbour halts until it sees it again. Steering (IBVR centre
+        steering P law) aims the forward camera at the centre of the neighbours: those seen now, and the last seen
+        direction of the lost ones, so the robot turns back toward what it lost.
+        """
+        for m, b in zip(rows, bearings_world):
+            self._last_seen_world[m.neighbour] = b
+        required = sorted(live & set(self._desired_bearing))
+        seen = {m.neighbour for m in rows}
+        missing = [j for j in required if j not in seen]
+        if not self.config.steer_yaw:
+            return missing, 0.0
+        directions = [self._last_seen_world[j] for j in required if j in self._last_seen_world]
+        if not directions:
+            return missing, 0.0
+        body = np.array(directions) @ state.rotation_world_body  # world -> body: R^T b for each row
+        return missing, centre_steering_yaw_rate(body, self._steering)
+
+    def _ibvr(self, rows: list, bearings_world: np.ndarray, sense: SenseReading) -> np.ndarray:
+        """IBVR eq. 13 on apparent areas (eq. 4: s = pi r^2 f^2 / d^2), one edge at a time.
+
+        control.gain is the linearised gain (1/s) at the desired distance: per edge kappa = gain d*^7 / (2 A^2),
+        A = pi r^2 f^2, since near d* eq. 13 gives |u| ~ 2 kappa A^2 (d - d*) / d*^7.
+        """
+        cfg = self.config
+        camera = SphereCamera(cfg.marker_radius_m, sense.focal_px)
+        strength = (camera.true_area_m2 * camera.focal_px ** 2) ** 2
+        v = np.zeros(3)
+        for m, b in zip(rows, bearings_world):
+            d_star = self._desired_distance[m.neighbour]
+            kappa = cfg.gain * d_star ** 7 / (2.0 * strength)
+            z = (b * m.range_m)[None, :]
+            v += ibvr_velocity(z, np.array([m.apparent_area_px2]), np.atleast_1d(apparent_area_px2(d_star, camera)),
+                               IbvrParams(kappa, camera, cfg.dimension))
+        return v
 
     def _sense_age_s(self, tick: Tick, sense: SenseReading) -> float:
         """Sim-time age in lockstep; arrival age on the wall clock otherwise (the source's clock is not ours)."""
@@ -311,12 +366,19 @@ class Agent:
                 return
         else:
             self._link_lost_since = None
+        before = (self.mode, self.hold_reason)
         if command.hold:
             self.mode, self.hold_reason = Mode.HOLDING, command.reason
-            self.vehicle.hold(step=tick.step, time_s=tick.time_s)
+            if command.yaw_rate_rps:  # halted, but still turning to find what it lost
+                self.vehicle.send_velocity(np.zeros(3), command.yaw_rate_rps, step=tick.step, time_s=tick.time_s)
+            else:
+                self.vehicle.hold(step=tick.step, time_s=tick.time_s)
         else:
             self.mode, self.hold_reason = Mode.RUNNING, ""
-            self.vehicle.send_velocity(command.velocity_world_mps, 0.0, step=tick.step, time_s=tick.time_s)
+            self.vehicle.send_velocity(command.velocity_world_mps, command.yaw_rate_rps, step=tick.step,
+                                       time_s=tick.time_s)
+        if (self.mode, self.hold_reason) != before and self.counters.ticks > 1:
+            self._publish_status(tick)  # a change of state is news: report it at once, not at the next status tick
 
     def _share(self, tick: Tick, state: VehicleReading, sense: SenseReading) -> None:
         bearings = []
@@ -339,7 +401,10 @@ class Agent:
         msg = StatusMsg(agent=self.config.agent_id, step=max(tick.step, 0), time_s=float(tick.time_s),
                         state=self.mode.value, counters=self.counters, live_neighbours=self.table.live(),
                         loop_ms_p50=float(np.median(ms)), loop_ms_max=float(ms.max()), final=final,
-                        reason=self.hold_reason)
+                        reason=self.hold_reason,
+                        perception_ms_per_frame=float(getattr(self.sensing, "perception_ms_per_frame", 0.0)),
+                        frames_skipped=int(getattr(self.sensing, "frames_skipped", 0)),
+                        perception_errors=int(getattr(self.sensing, "perception_errors", 0)))
         try:
             self._status_out.put(encode(msg))  # telemetry: not counted in `sent`
         except Exception:  # noqa: BLE001 - a closing session must not turn shutdown into a crash

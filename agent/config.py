@@ -38,12 +38,27 @@ class AgentConfig:
     vehicle_link: str = "zenoh"          # zenoh (the sim's vehicle keys) | mavlink (an autopilot)
     mavlink_url: str = ""                # e.g. udpin:127.0.0.1:14550 (we listen, the autopilot sends)
     autopilot: str = "ardupilot"         # ardupilot | px4
+    sensing: str = "geometric"           # geometric (the world's vehicle/<i>/sense) | vision (own camera frames)
+    sense_every_steps: int = 1           # vision: the camera exposes every this many control steps ...
+    sense_phase: int = 0                 # ... at steps k with (k + sense_phase) % sense_every_steps == 0
+    steer_yaw: bool = False              # vision with one forward camera: centre-steer the yaw on the neighbours
+    marker_radius_m: float = 0.1         # vision: every robot's marker sphere
+    marker_colours: tuple[tuple[float, float, float], ...] = ()  # vision: RGB in [0, 1] per agent id
+    max_yaw_rate_rps: float = 1.0
 
     def __post_init__(self) -> None:
         if not 0 <= self.agent_id < self.count:
             raise ValueError(f"agent_id must be in [0, {self.count}): got {self.agent_id}")
-        if self.law not in ("bearing", "bearing_distance"):
-            raise ValueError(f"law must be bearing or bearing_distance: got {self.law!r}")
+        if self.law not in ("bearing", "bearing_distance", "ibvr"):
+            raise ValueError(f"law must be bearing, bearing_distance or ibvr: got {self.law!r}")
+        if self.sensing not in ("geometric", "vision"):
+            raise ValueError(f"sensing must be geometric or vision: got {self.sensing!r}")
+        if self.law == "ibvr" and self.sensing != "vision":
+            raise ValueError("law ibvr needs sensing vision (it regulates apparent areas)")
+        if self.sensing == "vision" and len(self.marker_colours) != self.count:
+            raise ValueError(f"marker_colours has {len(self.marker_colours)} rows, expected {self.count}")
+        if self.sense_every_steps < 1:
+            raise ValueError(f"sense_every_steps must be >= 1: got {self.sense_every_steps}")
         for name in ("gain", "rate_hz", "max_speed_mps", "staleness_s", "status_hz", "lockstep_wait_s"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0: got {getattr(self, name)}")
@@ -57,6 +72,11 @@ class AgentConfig:
     @property
     def period_s(self) -> float:
         return 1.0 / self.rate_hz
+
+    def last_exposure_step(self, step: int) -> int:
+        """The newest step <= `step` at which this agent's sensing produces a reading (-1: none yet)."""
+        exposure = step - (step + self.sense_phase) % self.sense_every_steps
+        return exposure if exposure >= 0 else -1
 
     @property
     def is_leader(self) -> bool:

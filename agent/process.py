@@ -17,13 +17,18 @@ from transport.session import SessionConfig, Transport
 BackendFactory = Callable[[Transport, Keys, int, Counters, asyncio.Event | None], tuple[Vehicle, Sensing]]
 
 
-def sim_backend(count: int, shared_subscriptions: bool = False) -> BackendFactory:
-    """Vehicles and sensing served by the MuJoCo world process."""
+def sim_backend(count: int, shared_subscriptions: bool = False, vision: AgentConfig | None = None) -> BackendFactory:
+    """Vehicles served by the MuJoCo world process; sensing from the world's geometry, or from the camera frames
+    it renders (`vision`: the config whose marker colours and radius perception uses)."""
     from sim.sim_vehicle import GeometricSensing, SimVehicle
 
     def make(transport: Transport, keys: Keys, i: int, counters: Counters, wakeup: asyncio.Event | None):
-        return (SimVehicle(transport, keys, i, counters, wakeup, count, shared_subscriptions),
-                GeometricSensing(transport, keys, i, counters, wakeup, count, shared_subscriptions))
+        vehicle = SimVehicle(transport, keys, i, counters, wakeup, count, shared_subscriptions)
+        if vision is not None:
+            from agent.vision_sensing import VisionSensing
+            colours = {j: tuple(c) for j, c in enumerate(vision.marker_colours)}
+            return vehicle, VisionSensing(transport, keys, i, counters, colours, vision.marker_radius_m, wakeup, count)
+        return vehicle, GeometricSensing(transport, keys, i, counters, wakeup, count, shared_subscriptions)
 
     return make
 
@@ -33,7 +38,9 @@ async def run_agents(configs: Sequence[AgentConfig], session: SessionConfig,
     """Run agents sharing one session until each stops (ops/stop, SIGTERM/SIGINT, or `stop`)."""
     if not configs:
         raise ValueError("run_agents needs at least one agent config")
-    backend = backend or sim_backend(configs[0].count, configs[0].shared_subscriptions)
+    first = configs[0]
+    backend = backend or sim_backend(first.count, first.shared_subscriptions,
+                                     first if first.sensing == "vision" else None)
     loop = asyncio.get_running_loop()
     transport = Transport(session, loop)
     agents: list[Agent] = []

@@ -29,6 +29,7 @@ class Measurement:
     neighbour: int
     bearing_body: np.ndarray
     range_m: float
+    apparent_area_px2: float = float("nan")  # vision: the marker's image area (IBVR eq. 4)
 
 
 @dataclass(frozen=True)
@@ -39,6 +40,7 @@ class SenseReading:
     time_s: float
     measurements: tuple[Measurement, ...]
     received_monotonic_s: float = 0.0
+    focal_px: float = float("nan")  # vision: the camera's focal length, for areas
 
 
 class Vehicle(Protocol):

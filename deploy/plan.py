@@ -11,7 +11,7 @@ from agent.config import AgentConfig
 from control.formation_shapes import formation_points
 from control.graphs import edges_from_spec, neighbour_lists
 from deploy.scenario import Scenario, ScenarioError
-from sim.world_config import WorldConfig
+from sim.world_config import WorldConfig, marker_colour
 from transport.faults import Impairment
 from transport.session import SessionConfig
 
@@ -42,6 +42,22 @@ def random_start(count: int, dimension: int, spread_m: float, rng: np.random.Gen
                 break
         positions[i] = p
     return positions
+
+
+def vertical_fov_deg(horizontal_fov_deg: float, width_px: int, height_px: int) -> float:
+    """A pinhole camera's vertical field of view for a horizontal one: tan(v/2) = tan(h/2) H / W."""
+    half = math.atan(math.tan(math.radians(horizontal_fov_deg) / 2.0) * height_px / width_px)
+    return math.degrees(2.0 * half)
+
+
+def facing_yaw(positions_m: np.ndarray, i: int, neighbours: list[int]) -> float:
+    """Yaw (rad) pointing agent i's forward camera at the mean direction to its neighbours (0 with none)."""
+    if not neighbours:
+        return 0.0
+    delta = positions_m[list(neighbours), :2] - positions_m[i, :2]
+    norms = np.linalg.norm(delta, axis=1, keepdims=True)
+    centre = (delta / np.maximum(norms, 1e-9)).mean(axis=0)
+    return float(math.atan2(centre[1], centre[0])) if np.linalg.norm(centre) > 1e-9 else 0.0
 
 
 def _impairment(section) -> Impairment:
@@ -81,6 +97,9 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
         initial = np.zeros((n, 3))
         for i, p in enumerate(s.agents.initial):
             initial[i, :len(p)] = p
+    elif s.agents.initial == "perturbed":
+        initial = desired.copy()
+        initial[:, :d] += rng.uniform(-s.agents.initial_spread_m, s.agents.initial_spread_m, (n, d))
     else:
         initial = random_start(n, d, s.agents.initial_spread_m, rng)
     if s.agents.vehicle == "quadrotor":
@@ -90,6 +109,11 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
     if d == 2 and s.agents.vehicle == "point" and isinstance(s.agents.initial, list):
         initial[:, 2] = 0.0
     neighbours = neighbour_lists(edges, n)
+    vision = s.sensing.mode == "vision"
+    camera_every = max(1, int(round(s.control.rate_hz / s.sensing.camera_hz)))
+    face = s.agents.initial_yaw == "face_neighbours" or (
+        s.agents.initial_yaw == "auto" and vision and s.sensing.cameras == 1)
+    yaws = tuple(facing_yaw(initial, i, neighbours[i]) if face else 0.0 for i in range(n))
     swarm = swarm or "".join(c if c.isalnum() or c in "-_" else "-" for c in s.name)
     lockstep = s.mode == "lockstep"
     default_imp = _impairment(s.network)
@@ -105,7 +129,10 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
         lockstep=lockstep, bearing_noise_rad=math.radians(s.sensing.bearing_noise_deg),
         range_noise_rel=s.sensing.range_noise_rel, seed=s.seed,
         lockstep_deadline_s=s.world.lockstep_deadline_s, session=session, mavlink_endpoints=world_urls,
-        autopilot=mav.autopilot)
+        autopilot=mav.autopilot, marker_radius_m=s.sensing.marker_radius_m, sensing=s.sensing.mode,
+        camera_every_steps=camera_every, cameras=s.sensing.cameras,
+        camera_fovy_deg=vertical_fov_deg(s.sensing.fov_deg, s.sensing.width, s.sensing.height),
+        camera_width_px=s.sensing.width, camera_height_px=s.sensing.height, initial_yaws_rad=yaws)
     desired_t = tuple(map(tuple, desired.tolist()))
     agents = []
     for i in range(n):
@@ -113,6 +140,8 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
         if s.leader is not None and s.leader.agent == i:
             v = list(s.leader.velocity_mps) + [0.0] * (3 - len(s.leader.velocity_mps))
             leader_v = tuple(float(x) for x in v)
+        if i in s.agents.static:
+            leader_v = (0.0, 0.0, 0.0)
         agents.append(AgentConfig(
             agent_id=i, swarm=swarm, count=n, neighbours=tuple(neighbours[i]), desired_positions_m=desired_t,
             range_neighbours=tuple(j for j in neighbours[i] if (min(i, j), max(i, j)) in range_pairs),
@@ -121,5 +150,8 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
             staleness_s=s.control.staleness_s, leader_velocity_mps=leader_v, impairment=default_imp,
             link_impairments=links, seed=s.seed, lockstep_wait_s=0.5 * s.world.lockstep_deadline_s,
             session=session, shared_subscriptions=s.agents.per_process > 1, vehicle_link=mav.link,
-            mavlink_url=agent_urls[i] if agent_urls else "", autopilot=mav.autopilot))
+            mavlink_url=agent_urls[i] if agent_urls else "", autopilot=mav.autopilot, sensing=s.sensing.mode,
+            sense_every_steps=camera_every if vision else 1, sense_phase=i % camera_every if vision else 0,
+            steer_yaw=vision and s.sensing.cameras == 1, marker_radius_m=s.sensing.marker_radius_m,
+            marker_colours=tuple(marker_colour(j, n)[:3] for j in range(n)) if vision else ()))
     return RunPlan(s, swarm, desired, initial, edges, range_pairs, world, tuple(agents))

@@ -7,13 +7,15 @@ from pathlib import Path
 import msgspec
 from mcap.writer import Writer
 
-from transport.messages import (ClockTick, CommandMsg, DecodeError, Message, OpsMsg, RejectedMessage, SenseMsg,
+from transport.messages import (CameraMsg, ClockTick, CommandMsg, DecodeError, Message, OpsMsg, RejectedMessage,
+                                SenseMsg,
                                 ShareMsg, StatusMsg, TruthMsg, VehicleStateMsg, WorldStatusMsg, decode)
 
 # last two key chunks (or last one) -> payload type
 _TYPES: dict[str, type[Message]] = {
     "world/clock": ClockTick, "world/truth": TruthMsg, "world/status": WorldStatusMsg,
     "state": VehicleStateMsg, "sense": SenseMsg, "cmd": CommandMsg, "share": ShareMsg, "status": StatusMsg,
+    "camera": CameraMsg,
 }
 
 

@@ -20,8 +20,13 @@ class _Section(BaseModel):
 class AgentsSection(_Section):
     count: int = Field(7, ge=1, le=10_000)
     vehicle: Literal["point", "quadrotor"] = "point"
-    initial: Union[Literal["random"], list[list[float]]] = "random"
+    initial: Union[Literal["random", "perturbed"], list[list[float]]] = Field(
+        "random", description="random in a box of side initial_spread_m | perturbed: the formation with every "
+                              "coordinate moved by up to +-initial_spread_m | [[x, y, z], ...]")
     initial_spread_m: float = Field(4.0, gt=0)
+    initial_yaw: Literal["auto", "zero", "face_neighbours"] = Field(
+        "auto", description="auto: face the graph neighbours with one forward camera, else 0")
+    static: list[int] = Field([], description="agents that stay where they are (no law), e.g. IBVR's targets")
     altitude_m: float = Field(2.0, description="quadrotor spawn height of the formation centre (ENU z)")
     per_process: int = Field(1, ge=1, le=1000, description="agents sharing one process and session")
     link: Literal["zenoh", "mavlink"] = "zenoh"
@@ -62,19 +67,27 @@ class FormationSection(_Section):
 
 
 class SensingSection(_Section):
-    mode: Literal["geometric"] = "geometric"
+    mode: Literal["geometric", "vision"] = "geometric"
     bearing_noise_deg: float = Field(0.0, ge=0, le=90)
     range_noise_rel: float = Field(0.0, ge=0, le=1)
     range_edges: Union[Literal["all"], list[list[int]]] = []
+    camera_hz: float = Field(10.0, gt=0, le=1000, description="vision: exposures per second per vehicle")
+    fov_deg: float = Field(100.0, gt=0, lt=170, description="vision: horizontal field of view of each camera")
+    width: int = Field(320, ge=16, le=4096)
+    height: int = Field(240, ge=16, le=4096)
+    cameras: int = Field(1, ge=1, le=8, description="1 forward (with centre steering) or several around the body")
+    marker_radius_m: float = Field(0.15, gt=0, le=2)
 
 
 class ControlSection(_Section):
-    law: Literal["bearing", "bearing_distance"] = "bearing"
+    law: Literal["bearing", "bearing_distance", "ibvr"] = "bearing"
     gain: float = Field(1.0, gt=0)
     distance_gain: float = Field(1.0, gt=0)
     rate_hz: float = Field(20.0, gt=0, le=1000)
     max_speed_mps: float = Field(1.0, gt=0)
     converge_bearing_deg: float = Field(1.0, gt=0)
+    converge_distance_rel: float = Field(0.05, gt=0, description="ibvr: converged = every edge's relative "
+                                                                  "distance error below this for 2 s")
     staleness_s: float = Field(1.0, gt=0)
 
 
@@ -112,10 +125,11 @@ class LeaderSection(_Section):
 
 class FaultEntry(_Section):
     """kill (SIGKILL) | freeze (SIGSTOP for for_s, then SIGCONT) | restart (a killed agent comes back
-    with fresh state) | partition (groups cut from each other for for_s)."""
+    with fresh state) | partition (groups cut from each other for for_s) | hide (vision: agent's marker
+    vanishes from every camera for for_s)."""
 
     at_s: float = Field(ge=0)
-    kind: Literal["kill", "freeze", "restart", "partition"]
+    kind: Literal["kill", "freeze", "restart", "partition", "hide"]
     agent: int = Field(0, ge=0)
     for_s: float = Field(5.0, gt=0)
     groups: list[list[int]] = []
@@ -131,6 +145,7 @@ class WorldSection(_Section):
     physics_hz: float = Field(500.0, ge=200, le=10_000)
     lockstep_deadline_s: float = Field(1.0, gt=0)
     record: bool = True
+    record_cameras: bool = Field(False, description="vision: also log every camera frame (large)")
 
 
 class Scenario(_Section):
@@ -172,6 +187,21 @@ class Scenario(_Section):
                 raise ValueError("agents.link = mavlink needs mode = realtime (autopilots keep wall time)")
             if self.agents.per_process != 1:
                 raise ValueError("agents.link = mavlink needs agents.per_process = 1 (one autopilot link each)")
+        for i in self.agents.static:
+            if not 0 <= i < n:
+                raise ValueError(f"agents.static: agent {i} but agents.count = {n}")
+        vision = self.sensing.mode == "vision"
+        if self.control.law == "ibvr" and not vision:
+            raise ValueError("control.law = ibvr needs sensing.mode = vision (it regulates apparent areas)")
+        if vision and self.sensing.camera_hz > self.control.rate_hz:
+            raise ValueError(f"sensing.camera_hz = {self.sensing.camera_hz} exceeds control.rate_hz = "
+                             f"{self.control.rate_hz}")
+        if vision and self.agents.link == "mavlink":
+            raise ValueError("sensing.mode = vision needs agents.link = zenoh (the world renders the cameras)")
+        if vision and self.agents.per_process != 1:
+            raise ValueError("sensing.mode = vision needs agents.per_process = 1 (perception is per process)")
+        if any(f.kind == "hide" for f in self.faults) and not vision:
+            raise ValueError("faults: hide needs sensing.mode = vision")
         for i in self.agents.mavproxy:
             if not 0 <= i < n:
                 raise ValueError(f"agents.mavproxy: agent {i} but agents.count = {n}")

@@ -82,7 +82,13 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
     allow_scale = s.control.law == "bearing"
     dist_edge = (np.array([distance_errors_m(p, plan.desired_m, edges, allow_scale) for p in traj])
                  if len(traj) and edges else np.zeros((len(traj), 0)))
-    ttc = time_to_converge(times, max_err, s.control.converge_bearing_deg) if per_edge.size else None
+    desired_len = np.array([np.linalg.norm(plan.desired_m[j] - plan.desired_m[i]) for i, j in edges])
+    rel_edge = np.abs(dist_edge) / desired_len if dist_edge.size else dist_edge
+    if s.control.law == "ibvr":  # IBVR regulates distances (areas): converged on the relative distance error
+        ttc = (time_to_converge(times, rel_edge.max(axis=1), s.control.converge_distance_rel)
+               if rel_edge.size else None)
+    else:
+        ttc = time_to_converge(times, max_err, s.control.converge_bearing_deg) if per_edge.size else None
     alive_idx = sorted(alive)
     min_dist = (min(min_pairwise_distance_m(p[alive_idx]) for p in traj) if len(traj) and len(alive_idx) > 1
                 else math.inf)
@@ -109,6 +115,7 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
         "time_to_converge_s": ttc,
         "final_bearing_error_deg": stats(per_edge[-1] if len(per_edge) else np.zeros(0)),
         "final_distance_error_m": stats(dist_edge[-1] if len(dist_edge) else np.zeros(0)),
+        "final_distance_error_rel": stats(rel_edge[-1] if len(rel_edge) else np.zeros(0)),
         "min_pairwise_distance_m": None if not math.isfinite(min_dist) else float(min_dist),
         "messages": {
             "sent": sum(c.sent for c in counters) + (ws.published if ws else 0),
@@ -132,6 +139,15 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
         "watchdog_holds": ws.watchdog_holds if ws else 0,
         "live_graph": _live_graph(plan, alive_idx, edges),
     }
+    if s.sensing.mode == "vision":
+        perception = [st.perception_ms_per_frame for st in record.statuses.values() if st.perception_ms_per_frame]
+        summary["vision"] = {
+            "camera_frames": ws.camera_frames if ws else 0,
+            "render_ms_per_frame": round(ws.render_ms_per_frame, 3) if ws else None,
+            "perception_ms_per_frame_mean": round(float(np.mean(perception)), 3) if perception else None,
+            "frames_skipped": sum(st.frames_skipped for st in record.statuses.values()),
+            "perception_errors": sum(st.perception_errors for st in record.statuses.values()),
+        }
     arrays = {"times_s": times, "trajectory_m": traj, "bearing_error_deg": per_edge, "distance_error_m": dist_edge,
               "edges": edges}
     return summary, arrays

@@ -132,8 +132,9 @@ class Supervisor:
             self.transport = Transport(session, loop)
             t = self.transport
             self._all_in = t.inbox(100_000, self._wakeup)
-            if plan.scenario.world.record:  # the log wants every message
-                t.subscribe(self.keys.everything(), inbox=self._all_in)
+            if plan.scenario.world.record:  # the log wants every message (camera frames only when asked)
+                for key in self.keys.recorded(cameras=plan.scenario.world.record_cameras):
+                    t.subscribe(key, inbox=self._all_in)
             else:  # only what the summary needs: a large swarm's traffic would cost this process a core
                 for key in (self.keys.world_truth(), self.keys.world_status(), f"{self.keys.prefix}/agent/*/status"):
                     t.subscribe(key, inbox=self._all_in)
@@ -141,6 +142,7 @@ class Supervisor:
             self._ops_start = t.publisher(self.keys.ops("start"))
             self._ops_stop = t.publisher(self.keys.ops("stop"))
             self._ops_partition = t.publisher(self.keys.ops("partition"))
+            self._ops_hide = {verb: t.publisher(self.keys.ops(verb)) for verb in ("hide", "show")}
             self._pending_faults: list = []
             self._router = router
             if plan.scenario.world.record:
@@ -270,6 +272,9 @@ class Supervisor:
         elif fault.kind == "partition":
             self._ops_partition.put(encode(OpsMsg(verb="partition", groups=fault.groups)))
             self._pending_faults.append((now + fault.for_s, "heal", fault))
+        elif fault.kind == "hide":
+            self._ops_hide["hide"].put(encode(OpsMsg(verb="hide", agents=[fault.agent])))
+            self._pending_faults.append((now + fault.for_s, "show", fault))
         self.record.faults_applied.append({"at_s": now, "kind": fault.kind, "agent": fault.agent,
                                            "for_s": fault.for_s, "groups": fault.groups})
 
@@ -283,6 +288,8 @@ class Supervisor:
                 child = self.procs.children.get(f"agents-{fault.agent}")
                 if child is not None and child.alive:
                     child.popen.send_signal(signal.SIGCONT)
+            elif action == "show":
+                self._ops_hide["show"].put(encode(OpsMsg(verb="show", agents=[fault.agent])))
             else:
                 self._ops_partition.put(encode(OpsMsg(verb="partition", groups=[])))
             self.record.faults_applied.append({"at_s": self.record.last_time_s, "kind": action, "agent": fault.agent})

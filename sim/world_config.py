@@ -32,6 +32,25 @@ class WorldConfig:
     session: SessionConfig = field(default_factory=SessionConfig)
     mavlink_endpoints: tuple[str, ...] = ()        # per vehicle: the URL its simulated autopilot sends to
     autopilot: str = "ardupilot"
+    sensing: str = "geometric"                     # geometric (sense from truth) | vision (camera frames)
+    camera_every_steps: int = 2                    # vision: vehicle i exposes at steps k with (k + i) % this == 0
+    cameras: int = 1                               # vision: cameras per vehicle, evenly spaced in yaw
+    camera_fovy_deg: float = 90.0                  # vision: MuJoCo's vertical field of view
+    camera_width_px: int = 320
+    camera_height_px: int = 240
+    initial_yaws_rad: tuple[float, ...] = ()       # per vehicle; empty = all 0
+
+    def __post_init__(self) -> None:
+        if self.sensing not in ("geometric", "vision"):
+            raise ValueError(f"sensing must be geometric or vision: got {self.sensing!r}")
+        if self.camera_every_steps < 1:
+            raise ValueError(f"camera_every_steps must be >= 1: got {self.camera_every_steps}")
+        if self.initial_yaws_rad and len(self.initial_yaws_rad) != self.count:
+            raise ValueError(f"initial_yaws_rad has {len(self.initial_yaws_rad)} entries for {self.count} vehicles")
+
+    def exposes(self, vehicle: int, step: int) -> bool:
+        """Vision: whether vehicle's cameras expose at `step` (exposures are staggered over vehicles)."""
+        return (step + vehicle) % self.camera_every_steps == 0
 
     @property
     def count(self) -> int:

@@ -19,11 +19,15 @@ from transport.messages import (ClockTick, CommandMsg, OpsMsg, RejectedMessage,
 from transport.session import Transport
 
 def build_physics(config: WorldConfig) -> PhysicsWorld:
+    yaws = config.initial_yaws_rad or (0.0,) * config.count
     vehicles = tuple(
         VehicleSpec(index=i, kind=config.vehicle, initial_position_m=tuple(map(float, p)),
-                    marker_rgba=marker_colour(i, config.count), marker_radius_m=config.marker_radius_m)
+                    marker_rgba=marker_colour(i, config.count), marker_radius_m=config.marker_radius_m,
+                    initial_yaw_rad=float(yaws[i]))
         for i, p in enumerate(config.initial_positions_m))
-    return PhysicsWorld(WorldSpec(vehicles=vehicles, physics_hz=config.physics_hz))
+    return PhysicsWorld(WorldSpec(vehicles=vehicles, physics_hz=config.physics_hz,
+                                  cameras_per_vehicle=config.cameras, camera_fov_deg=config.camera_fovy_deg,
+                                  camera_width=config.camera_width_px, camera_height=config.camera_height_px))
 
 
 def _vec(a: np.ndarray) -> tuple[float, float, float]:
@@ -67,6 +71,10 @@ class World:
             self.endpoints = [MavlinkEndpoint(self.physics, i, url, config.autopilot)
                               for i, url in enumerate(config.mavlink_endpoints)]
             self._holding[:] = True  # the autopilot's own timeouts replace the world's watchdog
+        self.cameras = None
+        if config.sensing == "vision":
+            from sim.camera_publisher import CameraPublisher
+            self.cameras = CameraPublisher(self.physics, config, transport, self.keys)
 
     # ------------------------------------------------------------------ inputs
     def _pump(self) -> None:
@@ -82,6 +90,14 @@ class World:
                 self._started = True
             elif ops.verb == "stop":
                 self._stop = True
+            elif ops.verb in ("hide", "show") and self.cameras is not None:
+                hidden = set(self.status.hidden)
+                for i in ops.agents:
+                    if i < self.config.count:
+                        self.cameras.hide(i, ops.verb == "hide")
+                        (hidden.add if ops.verb == "hide" else hidden.discard)(i)
+                self.status.hidden = sorted(hidden)
+                self._publish_status()  # the log shows the step from which the marker is (not) seen
         for item in self._cmd_in.drain():
             self._take_command(item.key, item.payload)
 
@@ -139,8 +155,14 @@ class World:
         cfg, p, k, t = self.config, self.physics, self.step_index, self.physics.time_s
         positions = p.positions_m()
         rotations = p.rotations_world_body()
-        measured = relative_measurements(positions, rotations, self.edges, set(cfg.range_pairs),
-                                         cfg.bearing_noise_rad, cfg.range_noise_rel, self.rng)
+        measured = {}
+        if self.cameras is None:
+            measured = relative_measurements(positions, rotations, self.edges, set(cfg.range_pairs),
+                                             cfg.bearing_noise_rad, cfg.range_noise_rel, self.rng)
+        elif clock:  # exposures belong to the run: none before the start
+            exposed = self.cameras.publish_due(k, t)
+            if self._started:
+                self.status.published += exposed
         quats, vels = [], []
         for i in range(cfg.count):
             s = p.vehicle_state(i)
@@ -152,22 +174,26 @@ class World:
                 quaternion_wxyz=q, angular_velocity_body_rps=_vec(s.angular_velocity_body_rps),
                 specific_force_body_mps2=_vec(s.specific_force_body_mps2), armed=bool(s.armed),
                 landed=bool(s.landed), holding=bool(self._holding[i]))))
-            rows = [RelativeMeasurement(neighbour=j, bearing_body=_vec(b), range_m=float(r))
-                    for j, b, r in measured.get(i, [])]
-            self._sense_out[i].put(encode(SenseMsg(agent=i, step=k, time_s=t, measurements=rows)))
+            if self.cameras is None:
+                rows = [RelativeMeasurement(neighbour=j, bearing_body=_vec(b), range_m=float(r))
+                        for j, b, r in measured.get(i, [])]
+                self._sense_out[i].put(encode(SenseMsg(agent=i, step=k, time_s=t, measurements=rows)))
         self._truth_out.put(encode(TruthMsg(step=k, time_s=t, positions_m=[_vec(x) for x in positions],
                                             velocities_world_mps=vels, quaternions_wxyz=quats,
                                             holding=[bool(h) for h in self._holding])))
         if clock:
             self._clock_out.put(encode(ClockTick(step=k, time_s=t, dt_s=cfg.control_period_s, lockstep=cfg.lockstep)))
         if self._started:  # announcements before the start are not part of the run's traffic
-            self.status.published += 2 * cfg.count + 1 + clock
+            self.status.published += (2 if self.cameras is None else 1) * cfg.count + 1 + clock
 
     def _publish_status(self, final: bool = False) -> None:
         wall = time.monotonic() - self._wall0
         self.status.step, self.status.time_s, self.status.wall_s = self.step_index, self.physics.time_s, wall
         self.status.realtime_factor = self.physics.time_s / wall if wall > 0 else 0.0
         self.status.final = final
+        if self.cameras is not None:
+            self.status.camera_frames = self.cameras.frames
+            self.status.render_ms_per_frame = self.cameras.render_ms_per_frame
         self._status_out.put(encode(self.status))
 
     # ------------------------------------------------------------------ loops
@@ -245,6 +271,8 @@ class World:
         return self.status
 
     def close(self) -> None:
+        if self.cameras is not None:
+            self.cameras.close()
         for endpoint in self.endpoints:
             endpoint.close()
         self.physics.close()

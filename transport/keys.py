@@ -57,6 +57,14 @@ class Keys:
     def everything(self) -> str:
         return f"{self.prefix}/**"
 
+    def recorded(self, cameras: bool = False) -> list[str]:
+        """Non-overlapping key expressions covering every key, without vehicle/*/camera unless `cameras`."""
+        p = self.prefix
+        vehicle = [f"{p}/vehicle/*/{kind}" for kind in ("state", "sense", "cmd")]
+        if cameras:
+            vehicle = [f"{p}/vehicle/**"]
+        return [f"{p}/world/**", *vehicle, f"{p}/agent/**", f"{p}/ops/**"]
+
     def index_in(self, key: str, kind: str) -> int | None:
         """The integer after `kind/` in `key` (e.g. kind='agent' in 'zf/s/agent/3/share' -> 3), or None."""
         parts = key.split("/")

@@ -68,6 +68,40 @@ class SenseMsg(Message, kw_only=True):
     measurements: list[RelativeMeasurement]
 
 
+MAX_IMAGE_SIDE_PX = 4096
+
+
+class CameraImage(msgspec.Struct, kw_only=True):
+    """One camera's exposure: RGB pixels row-major top to bottom, pinhole K, and where the camera sits on the body.
+
+    intrinsics_px = (fx, fy, cx, cy); mount_rotation_body_camera is the 3x3 camera (OpenCV axes) -> body rotation,
+    row-major.
+    """
+
+    name: str
+    width_px: Annotated[int, msgspec.Meta(ge=1, le=MAX_IMAGE_SIDE_PX)]
+    height_px: Annotated[int, msgspec.Meta(ge=1, le=MAX_IMAGE_SIDE_PX)]
+    intrinsics_px: tuple[Real, Real, Real, Real]
+    mount_position_body_m: Vec3
+    mount_rotation_body_camera: tuple[Real, Real, Real, Real, Real, Real, Real, Real, Real]
+    rgb: bytes
+
+
+class CameraMsg(Message, kw_only=True):
+    """`vehicle/<i>/camera`: every camera of vehicle i exposed at one instant, with the attitude at exposure.
+
+    marker_offset_body_m is where a vehicle's marker sits on its body (the same for every vehicle of the world), so
+    perception can turn a marker bearing into a body-to-body one.
+    """
+
+    agent: AgentId
+    step: Step
+    time_s: Real
+    quaternion_wxyz: Quat
+    marker_offset_body_m: Vec3
+    images: list[CameraImage]
+
+
 class CommandMsg(Message, kw_only=True):
     """`vehicle/<i>/cmd`: a setpoint. mode: velocity | hold | takeoff | land | arm | disarm."""
 
@@ -126,6 +160,9 @@ class StatusMsg(Message, kw_only=True):
     loop_ms_max: Real = 0.0
     final: bool = False
     reason: str = ""  # why the agent holds, when it does
+    perception_ms_per_frame: Real = 0.0  # vision: mean time to turn one exposure into measurements
+    frames_skipped: int = 0  # vision: frames replaced by a newer one before perception got to them
+    perception_errors: int = 0  # vision: frames perception failed on (dropped, counted)
 
 
 class TruthMsg(Message, kw_only=True):
@@ -245,4 +282,7 @@ class WorldStatusMsg(Message, kw_only=True):
     rejected: int = 0
     watchdog_holds: int = 0
     step_overruns: int = 0
+    camera_frames: int = 0             # vision mode: images rendered
+    render_ms_per_frame: Real = 0.0
+    hidden: list[AgentId] = []         # vision: vehicles whose marker is hidden from every camera (fault)
     final: bool = False

@@ -1,0 +1,126 @@
+"""agent's Sensing from onboard cameras: vehicle/<i>/camera frames -> perception -> body-frame measurements."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+
+import numpy as np
+
+from agent.vehicle import Measurement, SenseReading
+from perception.camera_model import Intrinsics
+from perception.vision_pipeline import CameraMount, VisionPipeline
+from sim.sim_vehicle import rotation_from_wxyz
+from transport.keys import Keys
+from transport.messages import CameraMsg, Counters, RejectedMessage, decode_counted
+from transport.session import Transport
+
+ORTHONORMAL_TOLERANCE = 1e-3
+
+
+class VisionSensing:
+    """Neighbour measurements of agent i from its own camera frames (IBVR pipeline: detect, track, smooth range).
+
+    Only the newest frame is processed; older ones still queued are counted in `frames_skipped` (the agent could not
+    keep up). `latest()` carries the neighbours matched in that frame; `tracked` is that set (the halt rule's input).
+    """
+
+    def __init__(self, transport: Transport, keys: Keys, index: int, counters: Counters,
+                 colours_by_id: dict[int, tuple[float, float, float]], marker_radius_m: float,
+                 wakeup: asyncio.Event | None = None, count: int | None = None) -> None:
+        self.index = index
+        self._counters = counters
+        self._count = count
+        self._colours = {j: c for j, c in colours_by_id.items() if j != index}
+        self._marker_radius_m = marker_radius_m
+        self._inbox = transport.subscribe(keys.vehicle_camera(index), maxlen=2,
+                                          inbox=transport.inbox(2, wakeup, notify=wakeup is not None))
+        self._pipeline: VisionPipeline | None = None
+        self._calibration: tuple | None = None
+        self._intrinsics: dict[str, Intrinsics] = {}
+        self._latest: SenseReading | None = None
+        self.tracked: frozenset[int] = frozenset()
+        self.frames = 0
+        self.frames_skipped = 0
+        self.perception_errors = 0
+        self.last_error = ""
+        self.perception_s = 0.0
+        self.focal_px = math.nan
+
+    def poll(self) -> None:
+        items = self._inbox.drain()
+        newest = None
+        for item in items:  # every payload is checked and counted; only the newest is looked at
+            msg = decode_counted(item.payload, CameraMsg, self._counters, agent_count=self._count, check=self._check)
+            if msg is not None:
+                if newest is not None:
+                    self.frames_skipped += 1
+                newest = (item.received_monotonic_s, msg)
+        if newest is not None:
+            self._process(*newest)
+
+    def _check(self, msg: CameraMsg) -> None:
+        if msg.agent != self.index:
+            raise RejectedMessage(f"CameraMsg.agent: {msg.agent} on vehicle {self.index}'s key")
+        if not msg.images:
+            raise RejectedMessage("CameraMsg.images: empty")
+        if not 0.5 < math.sqrt(sum(c * c for c in msg.quaternion_wxyz)) < 1.5:
+            raise RejectedMessage("CameraMsg.quaternion_wxyz: norm is not ~1")
+        for k, image in enumerate(msg.images):
+            if len(image.rgb) != image.width_px * image.height_px * 3:
+                raise RejectedMessage(f"CameraMsg.images[{k}].rgb: {len(image.rgb)} bytes for "
+                                      f"{image.width_px}x{image.height_px} RGB")
+            fx, fy, _, _ = image.intrinsics_px
+            if not (fx > 0 and fy > 0):
+                raise RejectedMessage(f"CameraMsg.images[{k}].intrinsics_px: focal lengths must be > 0")
+            r = np.asarray(image.mount_rotation_body_camera).reshape(3, 3)
+            if not np.allclose(r @ r.T, np.eye(3), atol=ORTHONORMAL_TOLERANCE):
+                raise RejectedMessage(f"CameraMsg.images[{k}].mount_rotation_body_camera: not a rotation")
+
+    def _setup(self, msg: CameraMsg) -> None:
+        """(Re)build the pipeline when the calibration (mounts, intrinsics, marker offset) changes."""
+        calibration = (msg.marker_offset_body_m, tuple((i.name, i.width_px, i.height_px, i.intrinsics_px,
+                                                       i.mount_position_body_m, i.mount_rotation_body_camera)
+                                                      for i in msg.images))
+        if calibration == self._calibration:
+            return
+        self._calibration = calibration
+        mounts = {i.name: CameraMount(i.mount_position_body_m, np.asarray(i.mount_rotation_body_camera).reshape(3, 3))
+                  for i in msg.images}
+        self._intrinsics = {i.name: Intrinsics(*i.intrinsics_px, i.width_px, i.height_px) for i in msg.images}
+        self.focal_px = float(msg.images[0].intrinsics_px[0])
+        self._pipeline = VisionPipeline(self._colours, self._marker_radius_m,
+                                        marker_offset_body_m=msg.marker_offset_body_m, mounts=mounts)
+
+    def _process(self, received_monotonic_s: float, msg: CameraMsg) -> None:
+        started = time.perf_counter()
+        self._setup(msg)
+        frames = {i.name: np.frombuffer(i.rgb, dtype=np.uint8).reshape(i.height_px, i.width_px, 3)
+                  for i in msg.images}
+        try:
+            reading = self._pipeline.step(frames, self._intrinsics, msg.time_s,
+                                          rotation_from_wxyz(msg.quaternion_wxyz))
+        except Exception as exc:  # noqa: BLE001 - e.g. a degenerate ellipse fit: one bad frame must not stop a robot
+            self.perception_errors += 1  # the frame is lost, the robot is not
+            self.last_error = f"{type(exc).__name__}: {exc}"
+            return
+        measurements = []
+        for m in reading.measurements:
+            bearing = np.asarray(m.bearing_body, dtype=float)
+            if not (np.all(np.isfinite(bearing)) and math.isfinite(m.range_m) and m.range_m > 0):
+                continue  # perception never puts NaN into state
+            # the on-axis image area the smoothed range implies (IBVR eq. 4 inverted): foreshortening-free
+            area_px2 = math.pi * self._marker_radius_m ** 2 * self.focal_px ** 2 / m.range_m ** 2
+            measurements.append(Measurement(m.neighbour, bearing, float(m.range_m), area_px2))
+        self.tracked = frozenset(x.neighbour for x in measurements)
+        self._latest = SenseReading(msg.step, msg.time_s, tuple(measurements), received_monotonic_s, self.focal_px)
+        self.frames += 1
+        self.perception_s += time.perf_counter() - started
+
+    def latest(self) -> SenseReading | None:
+        return self._latest
+
+    @property
+    def perception_ms_per_frame(self) -> float:
+        return 1e3 * self.perception_s / self.frames if self.frames else 0.0
