@@ -1,0 +1,142 @@
+"""VisionSensing: rendered camera frames -> body-frame measurements; hostile camera payloads counted, never fatal."""
+
+import asyncio
+import math
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np
+import pytest
+
+from agent.vision_sensing import VisionSensing
+from deploy.processes import free_tcp_port
+from sim.cameras import CameraRig
+from sim.physics import PhysicsWorld, VehicleSpec, WorldSpec
+from sim.world_config import marker_colour
+from transport.bridge import Received
+from transport.keys import Keys
+from transport.messages import SCHEMA_VERSION, CameraImage, CameraMsg, Counters, encode
+from transport.router import router_config
+from transport.session import SessionConfig, Transport, open_raw_session
+
+COUNT = 4
+RADIUS_M = 0.15
+
+
+@pytest.fixture(scope="module")
+def scene():
+    """Observer 1 at the origin looking along +x; neighbours 0, 2, 3 in front of it at 2-5 m."""
+    positions = [(3.0, 1.0, 0.0), (0.0, 0.0, 0.0), (4.0, -1.5, 0.0), (2.0, -0.3, 0.0)]
+    spec = WorldSpec(tuple(VehicleSpec(i, "point", p, marker_colour(i, COUNT), RADIUS_M)
+                           for i, p in enumerate(positions)), camera_fov_deg=75.0)
+    world = PhysicsWorld(spec)
+    with CameraRig(world) as rig:
+        frame = rig.render(1)
+        mount = rig.camera_mount(1)
+    k = frame.intrinsics
+    image = CameraImage(name="front", width_px=k.width_px, height_px=k.height_px,
+                        intrinsics_px=(k.fx_px, k.fy_px, k.cx_px, k.cy_px),
+                        mount_position_body_m=tuple(float(v) for v in mount.position_body_m),
+                        mount_rotation_body_camera=tuple(float(v) for v in np.asarray(mount.rotation_body_camera).ravel()),
+                        rgb=frame.image.tobytes())
+    msg = CameraMsg(agent=1, step=4, time_s=0.2, quaternion_wxyz=(1.0, 0.0, 0.0, 0.0),
+                    marker_offset_body_m=tuple(float(v) for v in world.marker_offsets_body_m[0]), images=[image])
+    truth = world.positions_m()
+    world.close()
+    return msg, truth
+
+
+@pytest.fixture
+def sensing():
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    router = open_raw_session(router_config([endpoint]))
+    loop = asyncio.new_event_loop()
+    transport = Transport(SessionConfig(connect=(endpoint,)), loop)
+    counters = Counters()
+    colours = {j: marker_colour(j, COUNT)[:3] for j in range(COUNT)}
+    yield VisionSensing(transport, Keys("vision"), 1, counters, colours, RADIUS_M, None, COUNT), counters
+    transport.close()
+    loop.close()
+    router.close()
+
+
+def _feed(sensing, payload: bytes) -> None:
+    sensing._inbox.push(Received("zf/vision/vehicle/1/camera", payload, 0.0))
+    sensing.poll()
+
+
+def test_a_rendered_frame_gives_body_bearings_ranges_and_areas(scene, sensing):
+    msg, truth = scene
+    vision, counters = sensing
+    _feed(vision, encode(msg))
+    reading = vision.latest()
+    assert reading is not None and reading.step == 4 and counters.decode_errors + counters.rejected == 0
+    assert {m.neighbour for m in reading.measurements} == {0, 2, 3} == vision.tracked
+    for m in reading.measurements:
+        delta = truth[m.neighbour] - truth[1]
+        expected = delta / np.linalg.norm(delta)
+        error_deg = math.degrees(math.acos(min(1.0, float(np.dot(m.bearing_body, expected)))))
+        assert error_deg < 0.5, (m.neighbour, error_deg)
+        assert abs(m.range_m - np.linalg.norm(delta)) < 0.05 * np.linalg.norm(delta)
+        # the area is IBVR eq. 4 at the measured range: pi r^2 f^2 / d^2
+        assert m.apparent_area_px2 == pytest.approx(math.pi * RADIUS_M ** 2 * reading.focal_px ** 2 / m.range_m ** 2)
+    assert vision.perception_ms_per_frame > 0
+
+
+def test_hostile_camera_payloads_are_counted_and_never_reach_state(scene, sensing):
+    msg, _ = scene
+    vision, counters = sensing
+    rng = np.random.default_rng(5)
+    image = msg.images[0]
+
+    def variant(k: int) -> bytes:
+        choice = k % 8
+        if choice == 0:
+            return rng.bytes(int(rng.integers(0, 400)))
+        bad = CameraMsg(**{f: getattr(msg, f) for f in msg.__struct_fields__})
+        img = CameraImage(**{f: getattr(image, f) for f in image.__struct_fields__})
+        if choice == 1:
+            img.rgb = image.rgb[:-3]  # one pixel short
+        elif choice == 2:
+            img.intrinsics_px = (0.0, 0.0, 1.0, 1.0)
+        elif choice == 3:
+            img.mount_rotation_body_camera = (2.0,) + image.mount_rotation_body_camera[1:]
+        elif choice == 4:
+            bad.agent = 3  # somebody else's frame on my key
+        elif choice == 5:
+            bad.quaternion_wxyz = (0.0, 0.0, 0.0, 0.0)
+        elif choice == 6:
+            bad.images = []
+        else:
+            bad.v = SCHEMA_VERSION + 1
+        bad.images = [img] if choice != 6 else []
+        return encode(bad)
+
+    before = vision.latest()
+    for k in range(400):
+        _feed(vision, variant(k))
+    assert counters.decode_errors + counters.rejected == 400
+    assert vision.latest() is before and vision.frames == 0
+    # NaN or inf never decodes: the bounds are in the schema
+    nan = CameraMsg(**{f: getattr(msg, f) for f in msg.__struct_fields__})
+    nan.time_s = math.nan
+    _feed(vision, encode(nan))
+    assert counters.rejected + counters.decode_errors == 401 and vision.latest() is None
+
+
+def test_a_frame_perception_fails_on_is_counted_and_the_next_one_works(scene, sensing):
+    msg, _ = scene
+    vision, _ = sensing
+    _feed(vision, encode(msg))  # builds the pipeline
+    real = vision._pipeline.step
+
+    def broken(*args, **kwargs):
+        raise ZeroDivisionError("float division by zero")
+
+    vision._pipeline.step = broken
+    _feed(vision, encode(msg))
+    assert vision.perception_errors == 1 and "ZeroDivisionError" in vision.last_error
+    vision._pipeline.step = real
+    _feed(vision, encode(msg))
+    assert vision.frames == 2 and vision.perception_errors == 1
