@@ -114,3 +114,14 @@ def test_ibvr_regulates_apparent_size_to_the_desired_distances(tmp_path, name):
     assert s["converged"] is True  # every edge within converge_distance_rel (5 %) for the last 2 s or more
     assert s["final_distance_error_rel"]["max"] < 0.05
     assert s["vision"]["perception_errors"] == 0
+
+
+def test_cameras_around_the_body_see_a_complete_graph_one_camera_could_not(tmp_path):
+    out = tmp_path / "allround"
+    result = zenflock("run", str(SCENARIOS / "vision7.toml"), "--out", str(out), "--quiet",
+                      "--set", "mode=lockstep", "--set", "agents.count=5", "--set", "graph.edges=complete",
+                      "--set", "sensing.cameras=3", "--set", "sensing.fov_deg=125", "--set", "duration_s=8")
+    assert result.returncode == 0, result.stderr[-2000:]
+    s = summary(out)
+    assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 2.0
+    assert s["vision"]["camera_frames"] == 3 * 5 * 10 * 8  # three cameras per robot, each at 10 Hz
