@@ -12,6 +12,9 @@ from pathlib import Path
 import numpy as np
 
 DISTANCE_BANDS_M = ((1.0, 2.0), (2.0, 3.0), (3.0, 4.0), (4.0, 5.0), (5.0, 6.0))
+STAGES = ("detect", "track", "range_filter")  # timed inside VisionPipeline.step; the rest of the step is "other"
+CAMERA = "front"
+FRAME_PERIOD_S = 1.0 / 30.0  # time between bench frames given to the pipeline (the range filter's dt)
 
 
 @dataclass(frozen=True)
@@ -102,33 +105,77 @@ def _stats(values: np.ndarray) -> tuple[float, float]:
     return float(np.median(values)), float(np.percentile(values, 95))
 
 
-def bench_perception(frames: int = 60, params: SceneParams = SceneParams(), detection_params=None) -> dict:
-    """Render `frames` random scenes, detect markers, compare with truth; returns the JSON-able result dict.
+class _StageClock:
+    """Stands in for one of VisionPipeline's parts: forwards every call to `inner`, adding its wall time to times[stage]."""
 
-    Keys: bearing_error_deg_median/_p95, range_error_rel_median/_p95 (default range method), the same for
-    range_area_* and range_angular_radius_*, ms_per_frame_median (detection only, all neighbours of one frame),
-    ms_per_frame_render_median, detected_fraction, bands (per distance band, both range methods), params.
+    def __init__(self, inner: object, times: dict[str, float], stage: str) -> None:
+        self._inner, self._times, self._stage = inner, times, stage
+
+    def __getattr__(self, name: str):
+        attribute = getattr(self._inner, name)
+        if not callable(attribute):
+            return attribute
+
+        def timed(*args, **kwargs):
+            start = time.perf_counter()
+            try:
+                return attribute(*args, **kwargs)
+            finally:
+                self._times[self._stage] += 1000.0 * (time.perf_counter() - start)
+
+        return timed
+
+
+def _timed_pipeline(colours: dict[int, tuple[float, float, float]], marker_radius_m: float, detection_params):
+    """A VisionPipeline whose detector, tracker and range filters add their time per call to the returned dict (ms)."""
+    from perception.range_filter import RangeKalman
+    from perception.tracking import IouTracker
+    from perception.vision_pipeline import VisionPipeline
+
+    pipeline = VisionPipeline(colours, marker_radius_m, detection_params=detection_params)
+    times = dict.fromkeys(STAGES, 0.0)
+    pipeline.detector = _StageClock(pipeline.detector, times, "detect")
+    pipeline.trackers[CAMERA] = _StageClock(IouTracker(pipeline.tracker_params), times, "track")
+    for identity in colours:  # a filter per neighbour, as once every neighbour has been seen
+        pipeline.filters[identity] = _StageClock(RangeKalman(pipeline.range_filter_params), times, "range_filter")
+    return pipeline, times
+
+
+def bench_perception(frames: int = 60, params: SceneParams = SceneParams(), detection_params=None) -> dict:
+    """Render `frames` random scenes, run one robot's VisionPipeline.step on each, compare detections with truth.
+
+    Returns the JSON-able result dict. Keys: bearing_error_deg_median/_p95, range_error_rel_median/_p95 (default
+    range method), the same for range_area_* and range_angular_radius_*, ms_per_frame_median (the whole
+    VisionPipeline.step: detection + tracking + range filter + measurements, all neighbours of one frame),
+    ms_per_frame_<stage>_median for each of STAGES and "other", ms_per_frame_render_median, detected_fraction,
+    bands (per distance band, both range methods), params. Accuracy uses the raw detections (scenes are independent,
+    so the range filter's smoothing across frames would only blur them).
     """
-    from perception.marker_detection import DetectionParams, MarkerDetector, MarkerIdentity
+    from perception.marker_detection import DetectionParams
 
     detection_params = detection_params or DetectionParams()
-    detector = None
+    pipeline, stage_times = None, {}
     rows = []  # distance, bearing error deg, rel error angular radius, rel error area, rel error chosen
-    detect_ms, render_ms = [], []
+    step_ms, render_ms = [], []
+    stage_ms: dict[str, list[float]] = {stage: [] for stage in STAGES + ("other",)}
     missed = 0
     scenes = generate_scene_frames(frames, params)
-    while True:
+    for index in range(frames):
         start = time.perf_counter()
         scene = next(scenes, None)
         if scene is None:
             break
         render_ms.append(1000.0 * (time.perf_counter() - start))
-        if detector is None:
-            identities = tuple(MarkerIdentity(i, c, params.marker_radius_m) for i, c in scene.colours.items())
-            detector = MarkerDetector(identities, detection_params)
+        if pipeline is None:
+            pipeline, stage_times = _timed_pipeline(scene.colours, params.marker_radius_m, detection_params)
+        stage_times.update(dict.fromkeys(STAGES, 0.0))
         start = time.perf_counter()
-        detections = {d.identity: d for d in detector.detect(scene.image, scene.intrinsics)}
-        detect_ms.append(1000.0 * (time.perf_counter() - start))
+        reading = pipeline.step({CAMERA: scene.image}, {CAMERA: scene.intrinsics}, index * FRAME_PERIOD_S)
+        step_ms.append(1000.0 * (time.perf_counter() - start))
+        for stage in STAGES:
+            stage_ms[stage].append(stage_times[stage])
+        stage_ms["other"].append(step_ms[-1] - sum(stage_times.values()))
+        detections = {measurement.neighbour: measurement.detection for measurement in reading.measurements}
         for j, bearing in scene.truth_bearing_in_camera.items():
             distance = scene.truth_range_m[j]
             detection = detections.get(j)
@@ -139,6 +186,7 @@ def bench_perception(frames: int = 60, params: SceneParams = SceneParams(), dete
             error_deg = math.degrees(math.acos(float(np.clip(detection.bearing_in_camera @ bearing, -1.0, 1.0))))
             rows.append((distance, error_deg, abs(detection.range_from_angular_radius_m / distance - 1.0),
                          abs(detection.range_from_area_m / distance - 1.0), abs(detection.range_m / distance - 1.0)))
+    next(scenes, None)  # let the generator close its world
     table = np.array(rows, dtype=float).reshape(-1, 5)
     result = {
         "frames": frames,
@@ -150,7 +198,10 @@ def bench_perception(frames: int = 60, params: SceneParams = SceneParams(), dete
     result["range_error_rel_median"], result["range_error_rel_p95"] = _stats(table[:, 4])
     result["range_angular_radius_error_rel_median"], result["range_angular_radius_error_rel_p95"] = _stats(table[:, 2])
     result["range_area_error_rel_median"], result["range_area_error_rel_p95"] = _stats(table[:, 3])
-    result["ms_per_frame_median"] = float(np.median(detect_ms)) if detect_ms else math.nan
+    result["ms_per_frame_median"] = float(np.median(step_ms)) if step_ms else math.nan
+    result["ms_per_frame_p95"] = float(np.percentile(step_ms, 95)) if step_ms else math.nan
+    for stage, values in stage_ms.items():
+        result[f"ms_per_frame_{stage}_median"] = float(np.median(values)) if values else math.nan
     result["ms_per_frame_render_median"] = float(np.median(render_ms[1:] or render_ms)) if render_ms else math.nan
     bands = []
     for low, high in DISTANCE_BANDS_M:
@@ -181,8 +232,12 @@ def format_report(result: dict) -> str:
         )
     lines.append(
         f"total: bearing {result['bearing_error_deg_median']:.3f}/{result['bearing_error_deg_p95']:.3f} deg, range ({result['range_method']}) "
-        f"{100 * result['range_error_rel_median']:.2f}/{100 * result['range_error_rel_p95']:.2f} %, "
-        f"detect {result['ms_per_frame_median']:.2f} ms/frame, render {result['ms_per_frame_render_median']:.2f} ms/frame"
+        f"{100 * result['range_error_rel_median']:.2f}/{100 * result['range_error_rel_p95']:.2f} %"
+    )
+    stages = " + ".join(f"{stage.replace('_', ' ')} {result[f'ms_per_frame_{stage}_median']:.2f}" for stage in STAGES + ("other",))
+    lines.append(
+        f"perception step {result['ms_per_frame_median']:.2f} ms/frame median (p95 {result['ms_per_frame_p95']:.2f}); "
+        f"stage medians {stages} ms; render {result['ms_per_frame_render_median']:.2f} ms/frame"
     )
     return "\n".join(lines)
 

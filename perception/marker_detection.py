@@ -2,21 +2,31 @@
 
 Tron, side panels "Projective geometry of circular targets" (eq. 32) and "RANSAC" (eq. 35); IBVR eq. 4 for the
 area range. All directions are in the camera frame of perception/camera_model.py (x right, y down, z forward).
+Colour windows: perception/colour_blobs.py; geometry: perception/ellipse_fit.py, perception/sphere_cone.py (names re-exported).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import cv2
 import numpy as np
 
-from control.ibvr import SphereCamera, distance_from_area_m
 from perception.camera_model import Intrinsics
+from perception.colour_blobs import ColourBlobs
+from perception.ellipse_fit import ELLIPSE_SAMPLE_SIZE, ellipse_to_conic, ransac_ellipse, ransac_iterations, sampson_distances_px
+from perception.sphere_cone import (PixelSolidAngles, cone_rms_px, range_from_angular_radius_m, range_from_solid_angle_m,
+                                    refine_sphere_cone, refine_sphere_cones, sphere_cone_from_conic, sphere_cones_from_conics)
+
+__all__ = [
+    "DetectionParams", "ELLIPSE_SAMPLE_SIZE", "MarkerDetection", "MarkerDetector", "MarkerIdentity", "RANGE_METHODS",
+    "detect_markers", "ellipse_to_conic", "range_from_solid_angle_m", "ransac_iterations", "refine_sphere_cone",
+    "sampson_distances_px", "sphere_cone_from_conic",
+]
 
 RANGE_METHODS = ("angular_radius", "area")
-ELLIPSE_SAMPLE_SIZE = 5  # n of eq. 35: five points fix an ellipse
 
 
 @dataclass(frozen=True)
@@ -50,8 +60,10 @@ class DetectionParams:
     ransac_success_probability: float = 0.99  # p of eq. 35
     ransac_inlier_threshold_px: float = 0.6  # Sampson distance of an edge point to a sampled ellipse
     ransac_max_iterations: int = 60
+    ransac_early_exit_inlier_fraction: float = 0.95  # stop sampling once this share of edge points are inliers
     min_inlier_fraction: float = 0.5
-    refine_iterations: int = 3  # Gauss-Newton steps of the sphere-cone fit on the RANSAC inliers
+    refine_iterations: int = 3  # at most this many Gauss-Newton steps of the sphere-cone fit on the RANSAC inliers
+    refine_tolerance_rad: float = 1e-4  # ... stopping once every step is smaller (convergence is quadratic: ~1e-7 rad left)
     max_cone_asymmetry: float = 1.0  # |lambda_a - lambda_b| / |lambda| of the two negative conic eigenvalues
     max_cone_rms_px: float = 0.6  # RMS of the inliers' distance to the refined sphere cone, in pixels
     range_method: str = "angular_radius"  # the `range_m` reported: "angular_radius" or "area"
@@ -66,6 +78,8 @@ class DetectionParams:
             raise ValueError(f"ransac_inlier_threshold_px must be > 0: got {self.ransac_inlier_threshold_px}")
         if self.ransac_max_iterations < 1:
             raise ValueError(f"ransac_max_iterations must be >= 1: got {self.ransac_max_iterations}")
+        if not 0.0 < self.ransac_early_exit_inlier_fraction <= 1.0:
+            raise ValueError(f"ransac_early_exit_inlier_fraction must be in (0, 1]: got {self.ransac_early_exit_inlier_fraction}")
         if self.range_method not in RANGE_METHODS:
             raise ValueError(f"range_method must be one of {RANGE_METHODS}: got {self.range_method!r}")
 
@@ -94,160 +108,24 @@ class MarkerDetection:
         return self.ellipse_centre_px
 
 
-def ransac_iterations(success_probability: float, outlier_fraction: float, sample_size: int = ELLIPSE_SAMPLE_SIZE) -> float:
-    """N = log(1 - p) / log(1 - (1 - eps)^n), Tron eq. 35 (RANSAC side panel): iterations for success probability p."""
-    inlier_power = (1.0 - min(max(outlier_fraction, 0.0), 1.0)) ** sample_size
-    if inlier_power >= 1.0:
-        return 0.0
-    if inlier_power <= 0.0:
-        return math.inf
-    return math.log(1.0 - success_probability) / math.log(1.0 - inlier_power)
-
-
-def ellipse_to_conic(centre_px: tuple[float, float], axes_px: tuple[float, float], angle_deg: float) -> np.ndarray:
-    """cv2 ellipse (centre, full axes, angle) -> symmetric 3x3 Q with p^T Q p = 0 on the ellipse, < 0 inside (eq. 32)."""
-    cx, cy = centre_px
-    a, b = 0.5 * axes_px[0], 0.5 * axes_px[1]
-    t = math.radians(angle_deg)
-    c, s = math.cos(t), math.sin(t)
-    rotation = np.array([[c, -s], [s, c]])
-    a2 = rotation @ np.diag([1.0 / (a * a), 1.0 / (b * b)]) @ rotation.T
-    centre = np.array([cx, cy])
-    q = np.empty((3, 3))
-    q[:2, :2] = a2
-    q[:2, 2] = q[2, :2] = -a2 @ centre
-    q[2, 2] = centre @ a2 @ centre - 1.0
-    return q
-
-
-def sampson_distances_px(conic: np.ndarray, points_px: np.ndarray) -> np.ndarray:
-    """(M,) first-order geometric distance |p^T Q p| / ||grad|| of each point to the conic Q."""
-    homogeneous = np.column_stack((points_px, np.ones(len(points_px))))
-    qp = homogeneous @ conic
-    value = np.einsum("ij,ij->i", qp, homogeneous)
-    gradient = 2.0 * np.hypot(qp[:, 0], qp[:, 1])
-    return np.abs(value) / np.maximum(gradient, 1e-12)
-
-
-def sphere_cone_from_conic(conic_px: np.ndarray, intrinsics: Intrinsics) -> tuple[np.ndarray, float, float] | None:
-    """Image conic of a sphere -> (centre direction in camera frame, angular radius alpha, asymmetry), or None.
-
-    Tron eq. 32 written in normalised coordinates, Q_n = K^T Q K. The rays x on the visual cone of a sphere with centre
-    direction a and angular radius alpha satisfy x^T (a a^T - cos^2(alpha) I) x = 0, so Q_n's eigenvalues are
-    proportional to (sin^2 alpha, -cos^2 alpha, -cos^2 alpha): a is the eigenvector of the eigenvalue whose sign differs
-    and tan^2 alpha = lambda_+ / -lambda_-. (For a planar circle this is where eq. 33-34 take the normal instead.)
-    The ellipse centre is not the image of the sphere centre off-axis; a is.
-    """
-    k = intrinsics.matrix
-    qn = k.T @ conic_px @ k
-    eigenvalues, eigenvectors = np.linalg.eigh(-qn)  # ascending; a sphere gives one positive, two negative
-    if not (eigenvalues[2] > 0.0 and eigenvalues[1] < 0.0):
-        return None
-    negative = eigenvalues[:2]
-    asymmetry = float(abs(negative[1] - negative[0]) / abs(negative.mean()))
-    axis = eigenvectors[:, 2]
-    if axis[2] < 0.0:
-        axis = -axis
-    alpha = math.atan(math.sqrt(eigenvalues[2] / -negative.mean()))
-    return axis / np.linalg.norm(axis), alpha, asymmetry
-
-
-def _tangent_basis(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors completing unit a to a right-handed orthonormal basis (Duff et al. 2017)."""
-    sign = 1.0 if a[2] >= 0.0 else -1.0
-    k = -1.0 / (sign + a[2])
-    m = a[0] * a[1] * k
-    return np.array([1.0 + sign * a[0] * a[0] * k, sign * m, -sign * a[0]]), np.array([m, sign + a[1] * a[1] * k, -a[1]])
-
-
-def refine_sphere_cone(rays: np.ndarray, axis: np.ndarray, alpha_rad: float, iterations: int) -> tuple[np.ndarray, float]:
-    """Least-squares cone (axis a, half-angle alpha) through unit rays: min sum (angle(u_i, a) - alpha)^2, Gauss-Newton.
-
-    The sphere's silhouette is exactly this cone, so the fit has 3 degrees of freedom where an ellipse has 5.
-    """
-    a = axis / np.linalg.norm(axis)
-    alpha = float(alpha_rad)
-    jacobian = np.empty((len(rays), 3))
-    jacobian[:, 2] = -1.0
-    for _ in range(iterations):
-        e1, e2 = _tangent_basis(a)
-        projections = rays @ np.column_stack((a, e1, e2))
-        angles = np.arccos(np.clip(projections[:, 0], -1.0, 1.0))
-        sines = np.maximum(np.sin(angles), 1e-9)
-        residual = angles - alpha
-        # d angle / d(a + x e1 + y e2) = -(u . e) / sin(angle)
-        jacobian[:, 0] = -projections[:, 1] / sines
-        jacobian[:, 1] = -projections[:, 2] / sines
-        step = np.linalg.solve(jacobian.T @ jacobian, -(jacobian.T @ residual))
-        a = a + step[0] * e1 + step[1] * e2
-        a /= np.linalg.norm(a)
-        alpha += float(step[2])
-        if abs(step).max() < 1e-6:
-            break
-    return a, alpha
-
-
-class _PixelSolidAngles:
-    """Cached (H, W) solid angle of every pixel, cos^3(theta) / (fx fy), for one set of intrinsics."""
-
-    def __init__(self) -> None:
-        self._key: Intrinsics | None = None
-        self._weights = np.empty((0, 0))
-
-    def weights(self, intrinsics: Intrinsics) -> np.ndarray:
-        if self._key != intrinsics:
-            u = (np.arange(intrinsics.width_px) - intrinsics.cx_px) / intrinsics.fx_px
-            v = (np.arange(intrinsics.height_px) - intrinsics.cy_px) / intrinsics.fy_px
-            cos_theta = 1.0 / np.sqrt(1.0 + u[None, :] ** 2 + v[:, None] ** 2)
-            self._weights = cos_theta**3 / (intrinsics.fx_px * intrinsics.fy_px)
-            self._key = intrinsics
-        return self._weights
-
-
-_SOLID_ANGLES = _PixelSolidAngles()
-
-
-def range_from_solid_angle_m(solid_angle_sr: float, radius_m: float, focal_px: float) -> float:
-    """Sphere range from its apparent size: IBVR eq. 4 (exact form, control.ibvr) on the equivalent on-axis area.
-
-    A sphere of angular radius alpha covers Omega = 2 pi (1 - cos alpha) steradians anywhere in the image; on the
-    optical axis it would cover s_k = pi f^2 tan^2(alpha) px^2, and eq. 4 (exact) gives d = sqrt(s_r f^2/s_k + r^2).
-    """
-    cos_alpha = 1.0 - solid_angle_sr / (2.0 * math.pi)
-    if not 0.0 < cos_alpha < 1.0:
-        return math.nan
-    tan2 = (1.0 - cos_alpha * cos_alpha) / (cos_alpha * cos_alpha)
-    area_px2 = math.pi * focal_px * focal_px * tan2
-    return float(distance_from_area_m(area_px2, SphereCamera(radius_m=radius_m, focal_px=focal_px), exact=True))
-
-
-def _hue_lut(identities: tuple[MarkerIdentity, ...], tolerance_deg: float) -> np.ndarray:
-    """(256,) uint8 label (index + 1, 0 = none) per OpenCV 8-bit hue (0..179, 2 degrees per step)."""
-    lut = np.zeros(256, dtype=np.uint8)
-    hues_deg = np.arange(256) * 2.0
-    best = np.full(256, np.inf)
-    for index, identity in enumerate(identities):
-        difference = np.abs((hues_deg - identity.hue_deg + 180.0) % 360.0 - 180.0)
-        take = (difference <= tolerance_deg) & (difference < best)
-        lut[take] = index + 1
-        best[take] = difference[take]
-    lut[180:] = 0
-    return lut
-
-
 @dataclass
 class MarkerDetector:
-    """Detects every identity's marker in a frame; keeps its colour lookup table and RANSAC generator between frames."""
+    """Detects every identity's marker in a frame; keeps its colour lookup table and RANSAC generator between frames.
+
+    Candidate windows come from perception/colour_blobs.py (a coarse threshold, then full resolution in each window);
+    every window's ellipse is fitted alone (RANSAC, eq. 35), then all sphere cones of the frame are refined together.
+    """
 
     identities: tuple[MarkerIdentity, ...]
     params: DetectionParams = field(default_factory=DetectionParams)
 
     def __post_init__(self) -> None:
         self.identities = tuple(self.identities)
-        if len(self.identities) > 254:
-            raise ValueError(f"at most 254 identities: got {len(self.identities)}")
-        self._lut = _hue_lut(self.identities, self.params.hue_tolerance_deg)
-        self._rng = np.random.default_rng(self.params.seed)
+        params = self.params
+        self._colours = ColourBlobs(tuple(identity.hue_deg for identity in self.identities), params.hue_tolerance_deg,
+                                    params.min_saturation, params.min_value)
+        self._rng = np.random.default_rng(params.seed)
+        self._solid_angles = PixelSolidAngles()
 
     def detect(self, frame: np.ndarray, intrinsics: Intrinsics) -> list[MarkerDetection]:
         """(H, W, 3) uint8 RGB frame -> at most one MarkerDetection per identity (the best-fitting blob of its colour)."""
@@ -255,139 +133,117 @@ class MarkerDetector:
             raise ValueError(f"frame must be (H, W, 3) uint8: got {frame.shape} {frame.dtype}")
         if frame.shape[:2] != (intrinsics.height_px, intrinsics.width_px):
             raise ValueError(f"frame is {frame.shape[1]}x{frame.shape[0]} but intrinsics are {intrinsics.width_px}x{intrinsics.height_px}")
-        params = self.params
-        hsv = cv2.cvtColor(frame, cv2.COLOR_RGB2HSV)
-        labels = cv2.LUT(hsv[:, :, 0], self._lut)
-        saturated = cv2.inRange(hsv, (0, int(math.ceil(params.min_saturation * 255)), int(math.ceil(params.min_value * 255))), (255, 255, 255))
-        labels = cv2.bitwise_and(labels, saturated)
-        count, components, stats, _ = cv2.connectedComponentsWithStats((labels > 0).view(np.uint8), connectivity=8)
+        windows = self._colours.windows(frame, self.params.min_area_px)
+        blobs = [self._fit_ellipse(mask, origin, self.identities[index], intrinsics) for mask, origin, index in windows]
         best: dict[int, MarkerDetection] = {}
-        height, width = labels.shape
-        for component in range(1, count):
-            x, y, w, h, area = stats[component]
-            if area < params.min_area_px:
-                continue
-            x0, y0, x1, y1 = max(x - 1, 0), max(y - 1, 0), min(x + w + 1, width), min(y + h + 1, height)
-            roi_labels = labels[y0:y1, x0:x1] * (components[y0:y1, x0:x1] == component)
-            present = np.bincount(roi_labels.ravel(), minlength=len(self.identities) + 1)
-            for label in np.nonzero(present[1:] >= params.min_area_px)[0] + 1:
-                detection = self._fit(roi_labels == label, (x0, y0), self.identities[label - 1], intrinsics)
-                if detection is None:
-                    continue
-                previous = best.get(detection.identity)
-                if previous is None or detection.area_px * detection.inlier_fraction > previous.area_px * previous.inlier_fraction:
-                    best[detection.identity] = detection
+        for detection in self._refine([blob for blob in blobs if blob is not None], intrinsics):
+            previous = best.get(detection.identity)
+            if previous is None or detection.area_px * detection.inlier_fraction > previous.area_px * previous.inlier_fraction:
+                best[detection.identity] = detection
         return [best[key] for key in sorted(best)]
 
-    def _fit(self, mask: np.ndarray, origin: tuple[int, int], identity: MarkerIdentity, intrinsics: Intrinsics) -> MarkerDetection | None:
+    def _fit_ellipse(self, mask_u8: np.ndarray, origin: tuple[int, int], identity: MarkerIdentity,
+                     intrinsics: Intrinsics) -> _Blob | None:
+        """One colour's pixels in a window -> its largest blob with its RANSAC ellipse (eq. 35), or None."""
         params = self.params
-        mask_u8 = mask.astype(np.uint8)
         contours, _ = cv2.findContours(mask_u8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         if not contours:
             return None
-        contour = max(contours, key=cv2.contourArea)
+        contour = max(contours, key=cv2.contourArea) if len(contours) > 1 else contours[0]
         filled = np.zeros_like(mask_u8)
         cv2.drawContours(filled, [contour], -1, 1, thickness=-1)
-        area_px = int(filled.sum())
+        area_px = cv2.countNonZero(filled)
         if area_px < params.min_area_px:
             return None
         ox, oy = origin
         # Sub-pixel edge points: the midpoint between each pair of 4-neighbours one inside, one outside.
-        horizontal = filled[:, 1:] != filled[:, :-1]
-        vertical = filled[1:, :] != filled[:-1, :]
-        hy, hx = np.nonzero(horizontal)
-        vy, vx = np.nonzero(vertical)
-        points = np.concatenate(
-            (np.column_stack((hx + 0.5 + ox, hy + oy)), np.column_stack((vx + ox, vy + 0.5 + oy)))
-        ).astype(np.float64)
+        hy, hx = np.nonzero(filled[:, 1:] != filled[:, :-1])
+        vy, vx = np.nonzero(filled[1:, :] != filled[:-1, :])
+        points = np.empty((len(hx) + len(vx), 2))
+        points[: len(hx), 0], points[: len(hx), 1] = hx + (0.5 + ox), hy + oy
+        points[len(hx) :, 0], points[len(hx) :, 1] = vx + ox, vy + (0.5 + oy)
         if len(points) < 2 * ELLIPSE_SAMPLE_SIZE:
             return None
-        fit = self._ransac_ellipse(points)
+        fit = ransac_ellipse(points, self._rng, success_probability=params.ransac_success_probability,
+                             inlier_threshold_px=params.ransac_inlier_threshold_px, max_iterations=params.ransac_max_iterations,
+                             early_exit_inlier_fraction=params.ransac_early_exit_inlier_fraction)
         if fit is None:
             return None
         ellipse, inliers, iterations = fit
-        inlier_fraction = float(inliers.mean())
+        inlier_fraction = float(np.count_nonzero(inliers)) / len(inliers)
         if inlier_fraction < params.min_inlier_fraction:
             return None
-        conic = ellipse_to_conic(*ellipse)
-        cone = sphere_cone_from_conic(conic, intrinsics)
-        if cone is None:
-            return None
-        axis, alpha, asymmetry = cone
-        if asymmetry > params.max_cone_asymmetry:
-            return None
-        rays = intrinsics.rays_in_camera(points[inliers])
-        axis, alpha = refine_sphere_cone(rays, axis, alpha, params.refine_iterations)
-        if not (0.0 < alpha < 0.5 * math.pi):
-            return None
+        bx, by, bw, bh = cv2.boundingRect(contour)
+        return _Blob(identity, origin, filled, (bx + ox, by + oy, bx + ox + bw, by + oy + bh), area_px, points[inliers],
+                     ellipse, iterations, inlier_fraction)
+
+    def _refine(self, blobs: list[_Blob], intrinsics: Intrinsics) -> list[MarkerDetection]:
+        """Blobs -> detections: all sphere cones from their ellipses and refined at once (eq. 32), tests, ranges (IBVR eq. 4)."""
+        params = self.params
+        if blobs:
+            conics = np.array([ellipse_to_conic(*blob.ellipse) for blob in blobs])
+            axes, alphas, asymmetry, valid = sphere_cones_from_conics(conics, intrinsics)
+            keep = valid & (np.nan_to_num(asymmetry, nan=np.inf) <= params.max_cone_asymmetry)
+            blobs, axes, alphas = [blob for blob, k in zip(blobs, keep) if k], axes[keep], alphas[keep]
+        if not blobs:
+            return []
+        starts = np.cumsum([0] + [len(blob.inlier_points_px) for blob in blobs[:-1]])
+        rays = intrinsics.rays_in_camera(np.concatenate([blob.inlier_points_px for blob in blobs]))
+        axes, alphas = refine_sphere_cones(rays, starts, axes, alphas, params.refine_iterations, params.refine_tolerance_rad)
         focal_px = math.sqrt(intrinsics.fx_px * intrinsics.fy_px)
-        residual_px = (np.arccos(np.clip(rays @ axis, -1.0, 1.0)) - alpha) * focal_px
-        if float(np.sqrt(np.mean(residual_px**2))) > params.max_cone_rms_px:
-            return None
-        range_cone_m = identity.radius_m / math.sin(alpha)
-        y0, x0 = oy, ox
+        rms_px = cone_rms_px(rays, starts, axes, alphas, focal_px)
+        detections = []
+        for blob, axis, alpha, rms in zip(blobs, axes, alphas.tolist(), rms_px.tolist()):
+            if not (0.0 < alpha < 0.5 * math.pi) or rms > params.max_cone_rms_px:
+                continue
+            detections.append(self._detection(blob, axis, alpha, intrinsics, focal_px))
+        return detections
+
+    def _detection(self, blob: _Blob, axis: np.ndarray, alpha: float, intrinsics: Intrinsics, focal_px: float) -> MarkerDetection:
+        """A refined blob -> its detection; ranges r / sin(alpha) from the cone (eq. 32) and IBVR eq. 4 on its solid angle."""
+        params, radius_m = self.params, blob.identity.radius_m
+        range_cone_m = range_from_angular_radius_m(alpha, radius_m)
+        (ox, oy), filled = blob.origin_px, blob.filled
         height, width = filled.shape
         truncated = ox == 0 or oy == 0 or ox + width >= intrinsics.width_px or oy + height >= intrinsics.height_px
-        truncated = bool(truncated and _touches_border(filled, origin, intrinsics))
-        if truncated or inlier_fraction < 0.9:
+        truncated = bool(truncated and _touches_border(filled, blob.origin_px, intrinsics))
+        if truncated or blob.inlier_fraction < 0.9:
             range_area_m = math.nan
         else:
-            weights = _SOLID_ANGLES.weights(intrinsics)[y0 : y0 + height, x0 : x0 + width]
-            solid_angle = float(weights[filled.astype(bool)].sum())
-            range_area_m = range_from_solid_angle_m(solid_angle, identity.radius_m, focal_px)
+            weights = self._solid_angles.weights(intrinsics)[oy : oy + height, ox : ox + width]
+            range_area_m = range_from_solid_angle_m(float(np.sum(weights, where=filled.view(bool))), radius_m, focal_px)
         chosen = range_cone_m if params.range_method == "angular_radius" or not math.isfinite(range_area_m) else range_area_m
-        ys, xs = np.nonzero(filled)
+        (cx, cy), (major, minor), angle = blob.ellipse
         return MarkerDetection(
-            identity=identity.identity,
+            identity=blob.identity.identity,
             bearing_in_camera=axis,
             angular_radius_rad=alpha,
             range_from_angular_radius_m=range_cone_m,
             range_from_area_m=range_area_m,
             range_m=chosen,
-            ellipse_centre_px=(float(ellipse[0][0]), float(ellipse[0][1])),
-            ellipse_axes_px=(float(ellipse[1][0]), float(ellipse[1][1])),
-            ellipse_angle_deg=float(ellipse[2]),
-            bbox_px=(int(xs.min() + ox), int(ys.min() + oy), int(xs.max() + ox + 1), int(ys.max() + oy + 1)),
-            area_px=area_px,
-            inlier_fraction=inlier_fraction,
-            ransac_iterations=iterations,
+            ellipse_centre_px=(float(cx), float(cy)),
+            ellipse_axes_px=(float(major), float(minor)),
+            ellipse_angle_deg=float(angle),
+            bbox_px=blob.bbox_px,
+            area_px=blob.area_px,
+            inlier_fraction=blob.inlier_fraction,
+            ransac_iterations=blob.ransac_iterations,
             truncated=truncated,
         )
 
-    def _ransac_ellipse(self, points: np.ndarray):
-        """Adaptive RANSAC over edge points with cv2.fitEllipse on 5-point samples; N from eq. 35 after each new best."""
-        params = self.params
-        count = len(points)
-        points32 = points.astype(np.float32)
-        best_inliers: np.ndarray | None = None
-        best_count = 0
-        needed = float(params.ransac_max_iterations)
-        iteration = 0
-        # The first hypothesis is the fit to every point: on a clean blob it is already all inliers.
-        while iteration < min(needed, params.ransac_max_iterations):
-            if iteration == 0:
-                sample = points32
-            else:
-                sample = points32[self._rng.choice(count, ELLIPSE_SAMPLE_SIZE, replace=False)]
-            iteration += 1
-            try:
-                ellipse = cv2.fitEllipse(sample)
-            except cv2.error:
-                continue
-            if not (ellipse[1][0] > 0.5 and ellipse[1][1] > 0.5 and np.isfinite(ellipse[0]).all()):
-                continue
-            inliers = sampson_distances_px(ellipse_to_conic(*ellipse), points) < params.ransac_inlier_threshold_px
-            inlier_count = int(inliers.sum())
-            if inlier_count > best_count:
-                best_count, best_inliers = inlier_count, inliers
-                needed = ransac_iterations(params.ransac_success_probability, 1.0 - inlier_count / count)
-        if best_inliers is None or best_count < ELLIPSE_SAMPLE_SIZE:
-            return None
-        ellipse = cv2.fitEllipse(points32[best_inliers])
-        inliers = sampson_distances_px(ellipse_to_conic(*ellipse), points) < params.ransac_inlier_threshold_px
-        if inliers.sum() < ELLIPSE_SAMPLE_SIZE:
-            inliers = best_inliers
-        return ellipse, inliers, iteration
+
+class _Blob(NamedTuple):
+    """One colour blob after the RANSAC ellipse, before its sphere cone: window, pixels, inlier edge points, ellipse."""
+
+    identity: MarkerIdentity
+    origin_px: tuple[int, int]
+    filled: np.ndarray  # (h, w) uint8 0/1 of the blob in its window
+    bbox_px: tuple[int, int, int, int]
+    area_px: int
+    inlier_points_px: np.ndarray  # (M, 2) edge points on the ellipse
+    ellipse: tuple
+    ransac_iterations: int
+    inlier_fraction: float
 
 
 def _touches_border(filled: np.ndarray, origin: tuple[int, int], intrinsics: Intrinsics) -> bool:

@@ -1,4 +1,4 @@
-"""Perception bench: the JSON keys, per-band tables for both range methods, and the printed report."""
+"""Perception bench: the JSON keys, per-band tables for both range methods, per-stage times, and the printed report."""
 
 import os
 
@@ -6,7 +6,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import json
 
-from deploy.bench_perception import SceneParams, format_report, main
+from deploy.bench_perception import STAGES, SceneParams, format_report, main
 
 
 def test_bench_keys_bands_and_json(tmp_path, capsys):
@@ -18,6 +18,10 @@ def test_bench_keys_bands_and_json(tmp_path, capsys):
     assert [band["band_m"] for band in saved["bands"]] == [[1.0, 2.0], [2.0, 3.0], [3.0, 4.0], [4.0, 5.0], [5.0, 6.0]]
     assert {"angular_radius_error_rel_median", "area_error_rel_median"} <= set(saved["bands"][0])
     assert result["ms_per_frame_median"] > 0.0
-    assert "angular-radius" in capsys.readouterr().out
-    assert format_report(result).count("\n") == 7
+    assert all(f"ms_per_frame_{stage}_median" in saved for stage in STAGES + ("other",))
+    assert all(saved[f"ms_per_frame_{stage}_median"] >= 0.0 for stage in STAGES)
+    assert 0.0 < saved["ms_per_frame_detect_median"] <= saved["ms_per_frame_median"] <= saved["ms_per_frame_p95"]
+    out = capsys.readouterr().out
+    assert "angular-radius" in out and "perception step" in out and "range filter" in out
+    assert format_report(result).count("\n") == 8
     assert SceneParams().marker_radius_m == 0.15
