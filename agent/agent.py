@@ -13,12 +13,11 @@ from agent.clock import SimClock, Tick, WallClock
 from agent.config import AgentConfig
 from agent.neighbours import NeighbourTable
 from agent.vehicle import SenseReading, Sensing, Vehicle, VehicleReading
+from agent.vision_control import VisualContact, ibvr_velocity_from_vision
 from control.bearing_formation import (BearingDistanceParams, BearingFormationParams,
                                        bearing_distance_velocity, bearing_formation_velocity)
-from control.ibvr import IbvrParams, SphereCamera, apparent_area_px2, ibvr_velocity
 from control.leader import leader_velocity
 from control.saturation import saturate_speed
-from perception.steering import SteeringParams, centre_steering_yaw_rate
 from transport.bridge import wait_event
 from transport.faults import FaultLayer
 from transport.keys import Keys
@@ -85,8 +84,7 @@ class Agent:
             self._desired_bearing[j] = delta / dist
             self._desired_distance[j] = dist
         self._range_neighbours = frozenset(config.range_neighbours)
-        self._last_seen_world: dict[int, np.ndarray] = {}  # vision: last bearing to each neighbour, world frame
-        self._steering = SteeringParams(max_yaw_rate_rps=config.max_yaw_rate_rps)
+        self._contact = VisualContact(self._desired_bearing, config.steer_yaw, config.max_yaw_rate_rps)
         self._subscribe()
 
     # ---------------------------------------------------------------- wiring
@@ -289,11 +287,12 @@ class Agent:
         bearings = np.array([m.bearing_body for m in rows]) @ state.rotation_world_body.T
         yaw_rate = 0.0
         if cfg.sensing == "vision":
-            missing, yaw_rate = self._visual_contact(rows, bearings, live, state)
+            missing, yaw_rate = self._contact.update(rows, bearings, live, state.rotation_world_body)
             if missing:
                 return Command(np.zeros(3), True, f"lost visual contact with {missing}", yaw_rate)
         if cfg.law == "ibvr":
-            v = self._ibvr(rows, bearings, sense)
+            v = ibvr_velocity_from_vision(rows, bearings, self._desired_distance, sense.focal_px,
+                                          cfg.marker_radius_m, cfg.gain, cfg.dimension)
             return Command(saturate_speed(v, cfg.max_speed_mps), False, "", yaw_rate)
         desired = np.array([self._desired_bearing[m.neighbour] for m in rows])
         mutual = np.full((len(rows), 3), np.nan)
@@ -309,45 +308,6 @@ class Agent:
         else:
             v = bearing_formation_velocity(bearings, desired, mutual, BearingFormationParams(cfg.gain, cfg.dimension))
         return Command(saturate_speed(v, cfg.max_speed_mps), False, "", yaw_rate)
-
-    def _visual_contact(self, rows: list, bearings_world: np.ndarray, live: set[int],
-                        state: VehicleReading) -> tuple[list[int], float]:
-        """Vision: (live graph neighbours not seen in the newest frame, centre-steering yaw rate).
-
-        IBVR's fail-safe: a robot that lost sight of a neighbour halts until it sees it again. Steering (IBVR centre
-        steering P law) aims the forward camera at the centre of the neighbours: those seen now, and the last seen
-        direction of the lost ones, so the robot turns back toward what it lost.
-        """
-        for m, b in zip(rows, bearings_world):
-            self._last_seen_world[m.neighbour] = b
-        required = sorted(live & set(self._desired_bearing))
-        seen = {m.neighbour for m in rows}
-        missing = [j for j in required if j not in seen]
-        if not self.config.steer_yaw:
-            return missing, 0.0
-        directions = [self._last_seen_world[j] for j in required if j in self._last_seen_world]
-        if not directions:
-            return missing, 0.0
-        body = np.array(directions) @ state.rotation_world_body  # world -> body: R^T b for each row
-        return missing, centre_steering_yaw_rate(body, self._steering)
-
-    def _ibvr(self, rows: list, bearings_world: np.ndarray, sense: SenseReading) -> np.ndarray:
-        """IBVR eq. 13 on apparent areas (eq. 4: s = pi r^2 f^2 / d^2), one edge at a time.
-
-        control.gain is the linearised gain (1/s) at the desired distance: per edge kappa = gain d*^7 / (2 A^2),
-        A = pi r^2 f^2, since near d* eq. 13 gives |u| ~ 2 kappa A^2 (d - d*) / d*^7.
-        """
-        cfg = self.config
-        camera = SphereCamera(cfg.marker_radius_m, sense.focal_px)
-        strength = (camera.true_area_m2 * camera.focal_px ** 2) ** 2
-        v = np.zeros(3)
-        for m, b in zip(rows, bearings_world):
-            d_star = self._desired_distance[m.neighbour]
-            kappa = cfg.gain * d_star ** 7 / (2.0 * strength)
-            z = (b * m.range_m)[None, :]
-            v += ibvr_velocity(z, np.array([m.apparent_area_px2]), np.atleast_1d(apparent_area_px2(d_star, camera)),
-                               IbvrParams(kappa, camera, cfg.dimension))
-        return v
 
     def _sense_age_s(self, tick: Tick, sense: SenseReading) -> float:
         """Sim-time age in lockstep; arrival age on the wall clock otherwise (the source's clock is not ours)."""
