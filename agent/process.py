@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import gc
 import signal
 from collections.abc import Callable, Sequence
 
@@ -64,6 +65,10 @@ async def run_agents(configs: Sequence[AgentConfig], session: SessionConfig,
                 await stop.wait()
                 stop_all()
             watcher = asyncio.create_task(watch())
+        # what start-up built (modules, scenario, sessions) lives as long as the process: the cyclic
+        # collector need not walk it again at each full collection, which cost more than the loop itself
+        gc.collect()
+        gc.freeze()
         await asyncio.gather(*(a.run() for a in agents))
         if watcher is not None:
             watcher.cancel()

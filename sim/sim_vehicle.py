@@ -6,7 +6,6 @@ import asyncio
 import math
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from agent.vehicle import Measurement, SenseReading, VehicleReading
 from transport.keys import Keys
@@ -18,12 +17,21 @@ LINK_TIMEOUT_S = 2.0  # no state for this long (wall time) = link lost
 
 
 def rotation_from_wxyz(q: tuple[float, float, float, float]) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) -> 3x3 rotation matrix body -> world."""
+    """Unit quaternion (w, x, y, z) -> 3x3 rotation matrix body -> world (normalised first).
+
+    Written out rather than through scipy's Rotation: importing scipy.spatial costs an agent process
+    ~0.2 s of start-up and ~25 MB of memory for one conversion.
+    """
     w, x, y, z = q
     norm = (w * w + x * x + y * y + z * z) ** 0.5
     if not 0.5 < norm < 1.5:
         raise RejectedMessage(f"quaternion_wxyz: norm {norm:.3g} is not ~1")
-    return Rotation.from_quat([x, y, z, w]).as_matrix()
+    w, x, y, z = w / norm, x / norm, y / norm, z / norm
+    return np.array([
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
+    ])
 
 
 class SimVehicle:

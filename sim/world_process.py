@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import gc
 import signal
 import time
 
@@ -262,6 +263,8 @@ async def run_world(config: WorldConfig) -> WorldStatusMsg:
                 loop.add_signal_handler(sig, world.request_stop)
             except (NotImplementedError, RuntimeError):
                 pass
+        gc.collect()  # start-up's objects live as long as the process: keep the cyclic collector off them
+        gc.freeze()
         status = await world.run()
         await asyncio.sleep(0.1)  # let the final messages leave
         return status

@@ -40,8 +40,19 @@ class Inbox:
         self._event = asyncio.Event()
         self._wakeup = wakeup  # optional event shared by several inboxes: "something arrived somewhere"
         self._notify = notify  # False: a reader that polls on its own clock, so never wake the loop
+        self._sources: list = []  # polled subscriptions (transport.polled), pumped by drain()
         self.dropped_overflow = 0
         self.pushed = 0
+
+    @property
+    def polled(self) -> bool:
+        """True when the reader drains on its own clock: samples then wait in Zenoh until `drain()`."""
+        return not self._notify
+
+    def add_source(self, source) -> None:
+        """A polled subscription whose `pump()` moves what arrived into its inboxes (loop thread)."""
+        if source not in self._sources:
+            self._sources.append(source)
 
     def push(self, item: Received) -> None:
         """Called from any thread."""
@@ -67,6 +78,8 @@ class Inbox:
 
     def drain(self) -> list[Received]:
         """Everything queued now, oldest first (loop thread, never blocks)."""
+        for source in self._sources:
+            source.pump()
         with self._lock:
             items = list(self._items)
             self._items.clear()

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import zenoh
 
 from transport.bridge import Inbox, Received
+from transport.polled import RING_CAPACITY, PolledSubscription
 
 DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
 
@@ -87,6 +88,7 @@ class Transport:
         self._owned = _Owned()
         self._closed = False
         self._fanouts: dict[str, list[Inbox]] = {}
+        self._polled: dict[str, PolledSubscription] = {}
         self._routes: dict[str, dict[str, list[Inbox]]] = {}
         self._liveliness: dict[str, tuple[list[Inbox], set[str]]] = {}
         self._liveliness_lock = threading.Lock()
@@ -112,8 +114,23 @@ class Transport:
         Zenoh subscriber with a Python callback costs a thread). With `via`, a wildcard that covers
         `key_expr` (e.g. 'zf/s/agent/*/share'), one subscriber on `via` serves every exact key routed
         through it: many agents in one process then cost one thread per kind of key, not per neighbour.
+
+        A polled inbox (`notify=False`: the reader drains on its own clock) gets a PolledSubscription
+        instead: a Zenoh ring channel per exact key, no callback thread, emptied when the inbox drains.
+        `via` is then ignored: with no thread per key, exact keys are cheaper than a wildcard whose
+        samples for other processes' agents would cross the router only to be thrown away.
         """
         box = inbox if inbox is not None else Inbox(self._loop, maxlen)
+        if box.polled:
+            source = self._polled.get(key_expr)
+            if source is None:
+                handle = self._session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(RING_CAPACITY))
+                self._owned.handles.append(handle)
+                source = self._polled[key_expr] = PolledSubscription(handle, key_expr)
+            if box not in source.inboxes:
+                source.inboxes.append(box)
+            box.add_source(source)
+            return box
         if via is None:
             fan = self._fanouts.get(key_expr)
             if fan is None:

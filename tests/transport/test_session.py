@@ -161,3 +161,37 @@ def test_a_late_liveliness_watcher_is_told_who_is_alive(router):
             holder.close()
             watcher.close()
     assert asyncio.run(asyncio.wait_for(main(), 20)) == [("zf/t/agent/7", "put")]
+
+
+def test_a_polled_inbox_takes_samples_at_drain_and_counts_a_full_ring(router):
+    """notify=False: no callback thread; samples wait in Zenoh's ring until drain(), shared by inboxes of one key."""
+    from transport.polled import RING_CAPACITY
+
+    async def main():
+        cfg = SessionConfig(connect=(router,))
+        a, b = Transport(cfg), Transport(cfg)
+        try:
+            one, two = b.inbox(8, notify=False), b.inbox(8, notify=False)
+            b.subscribe("zf/t/agent/1/share", inbox=one, via="zf/t/agent/*/share")  # via is ignored
+            b.subscribe("zf/t/agent/1/share", inbox=two)
+            b.subscribe("zf/t/agent/2/share", inbox=two)
+            pub1, pub2 = a.publisher("zf/t/agent/1/share"), a.publisher("zf/t/agent/2/share")
+            await asyncio.sleep(0.3)
+            pub1.put(b"\x01")
+            pub2.put(b"\x02")
+            await asyncio.sleep(0.3)
+            assert len(one) == 0  # nothing moves before a drain
+            got_one = [(i.key, i.payload) for i in one.drain()]
+            got_two = sorted((i.key, i.payload) for i in two.drain())
+            for k in range(RING_CAPACITY + 50):  # the ring overflows between two drains
+                pub1.put(bytes([k % 256]))
+            await asyncio.sleep(0.5)
+            kept = one.drain()
+            return got_one, got_two, len(kept), one.dropped_overflow
+        finally:
+            a.close()
+            b.close()
+    got_one, got_two, kept, dropped = asyncio.run(asyncio.wait_for(main(), 20))
+    assert got_one == [("zf/t/agent/1/share", b"\x01")]
+    assert got_two == [("zf/t/agent/1/share", b"\x01"), ("zf/t/agent/2/share", b"\x02")]
+    assert kept == 8 and dropped >= 1
