@@ -49,7 +49,7 @@ class Agent:
     """Runs one robot's loop. Give it a transport (possibly shared with other agents) and its vehicle."""
 
     def __init__(self, config: AgentConfig, transport: Transport, vehicle: Vehicle, sensing: Sensing,
-                 *, wakeup: asyncio.Event, counters: Counters) -> None:
+                 *, wakeup: asyncio.Event, counters: Counters, epoch_monotonic_s: float | None = None) -> None:
         self.config = config
         self.keys = Keys(config.swarm)
         self.transport = transport
@@ -61,7 +61,8 @@ class Agent:
         self.hold_reason = ""
         self.table = NeighbourTable(tuple(sorted(config.neighbours)))
         self.faults = FaultLayer(config.agent_id, config.impairment, dict(config.link_impairments), config.seed)
-        self.clock: SimClock | WallClock = SimClock() if config.lockstep else WallClock(config.rate_hz)
+        self.clock: SimClock | WallClock = (SimClock() if config.lockstep
+                                              else WallClock(config.rate_hz, epoch_monotonic_s))
         self._stop = asyncio.Event()
         self._seq = 0
         self._loop_ms: list[float] = []

@@ -14,13 +14,17 @@ class Tick:
 
 
 class WallClock:
-    """Ticks at `rate_hz` of monotonic time; a tick that starts over one period late is `late`, and skipped periods are not replayed."""
+    """Ticks at `rate_hz` of monotonic time; a tick that starts over one period late is `late`, and skipped periods are not replayed.
+
+    Clocks of one process given the same `epoch_monotonic_s` (and rate) share their deadlines, so the
+    event loop wakes once per tick for all of them, not once per agent.
+    """
 
     lockstep = False
 
-    def __init__(self, rate_hz: float) -> None:
+    def __init__(self, rate_hz: float, epoch_monotonic_s: float | None = None) -> None:
         self.period_s = 1.0 / rate_hz
-        self._t0 = time.monotonic()
+        self._t0 = time.monotonic() if epoch_monotonic_s is None else epoch_monotonic_s
         self._k = 0
 
     def now_s(self) -> float:
@@ -32,6 +36,8 @@ class WallClock:
     def take(self) -> Tick:
         """The tick that is due now (call when delay_to_next_s() == 0)."""
         now = self.now_s()
+        if self._k == 0:  # the first tick is whichever period we start in (a shared epoch may be past)
+            self._k = max(0, int(now / self.period_s))
         due = self._k * self.period_s
         late = now - due > self.period_s
         if late:  # skip the periods we missed

@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import gc
 import signal
+import time
 from collections.abc import Callable, Sequence
 
 from agent.agent import Agent
@@ -38,12 +39,14 @@ async def run_agents(configs: Sequence[AgentConfig], session: SessionConfig,
     loop = asyncio.get_running_loop()
     transport = Transport(session, loop)
     agents: list[Agent] = []
+    epoch_s = time.monotonic()  # wall-clock agents of one process tick together: one loop wake-up per tick
     try:
         for cfg in configs:
             counters, wakeup = Counters(), asyncio.Event()
             vehicle, sensing = backend(transport, Keys(cfg.swarm), cfg.agent_id, counters,
                                        wakeup if cfg.lockstep else None)
-            agents.append(Agent(cfg, transport, vehicle, sensing, wakeup=wakeup, counters=counters))
+            agents.append(Agent(cfg, transport, vehicle, sensing, wakeup=wakeup, counters=counters,
+                                epoch_monotonic_s=epoch_s))
 
         for a in agents:  # a real autopilot link must be up before the loop starts
             connect = getattr(a.vehicle, "connect", None)

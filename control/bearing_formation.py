@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -105,6 +106,76 @@ def bearing_formation_velocity(
     params: BearingFormationParams,
 ) -> np.ndarray:
     """R^{K x 3} x R^{K x 3} x R^{K x 3} -> R^3: Tron eq. 7 with eq. 18-20, f_C(c) = 1 - c.
+
+    v_i = -k sum_j (grad_{T_i} phi_ij + grad_{T_i} phi_ji). Row k of bearings_world is the measured
+    unit bearing t~_ij (world frame) to the k-th neighbour j, desired_bearings_world[k] the desired
+    t_ij, mutual_bearings_world[k] neighbour j's measured t~_ji (NaN row or None when not shared:
+    the own term is then used twice, equal in the noiseless case). With f_C = 1 - c each term is
+    t_ij - t~_ij. Rows with a NaN bearing are skipped. In 2-D bearings are projected to the xy
+    plane first and the z component of the velocity is 0.
+
+    Row by row in floats (a live agent's per-tick call, a handful of rows); equal to
+    `bearing_formation_velocity_reference` (numpy) to rounding, which tests check.
+    """
+    planar = params.dimension == 2
+    measured = _float_rows(bearings_world, "bearings_world")
+    count = len(measured)
+    desired = _float_rows(desired_bearings_world, "desired_bearings_world", count)
+    mutual = (_float_rows(mutual_bearings_world, "mutual_bearings_world", count)
+              if mutual_bearings_world is not None else [None] * count)
+    vx = vy = vz = 0.0
+    for row_m, row_d, row_u in zip(measured, desired, mutual):
+        m, d = _unit(row_m, planar), _unit(row_d, planar)
+        if m is None or d is None:
+            continue
+        own = _gradient_own(m, d)
+        u = _unit(row_u, planar) if row_u is not None else None
+        if u is None:
+            other = own
+        else:
+            g = _gradient_own(u, (-d[0], -d[1], -d[2]))
+            other = (-g[0], -g[1], -g[2])
+        vx += own[0] + other[0]
+        vy += own[1] + other[1]
+        vz += own[2] + other[2]
+    k = -params.gain
+    return np.array([k * vx, k * vy, 0.0 if planar else k * vz])
+
+
+def _float_rows(vectors, name: str, count: int | None = None) -> list:
+    """Rows of 3 floats as Python lists (any array-like of K x 3)."""
+    rows = np.asarray(vectors, dtype=float).reshape(-1, 3).tolist() if np.size(vectors) else []
+    if count is not None and len(rows) != count:
+        raise ValueError(f"{name} must have {count} rows of 3: got shape {np.shape(vectors)}")
+    return rows
+
+
+def _unit(row, planar: bool) -> tuple[float, float, float] | None:
+    """A row as a unit vector (z dropped in 2-D), or None when it is unusable (NaN, inf or ~0)."""
+    x, y, z = row[0], row[1], 0.0 if planar else row[2]
+    norm = math.sqrt(x * x + y * y + z * z)
+    if not (norm >= PLANAR_BEARING_MIN_NORM and norm < math.inf):
+        return None
+    return (x / norm, y / norm, z / norm)
+
+
+def _gradient_own(m: tuple, d: tuple) -> tuple[float, float, float]:
+    """One row of bearing_gradient_own: -f_C(c) t~ - f_C'(c)(t - c t~), f_C = 1 - c."""
+    c = m[0] * d[0] + m[1] * d[1] + m[2] * d[2]
+    f_c = 1.0 - c
+    return (-f_c * m[0] + (d[0] - c * m[0]), -f_c * m[1] + (d[1] - c * m[1]), -f_c * m[2] + (d[2] - c * m[2]))
+
+
+def bearing_formation_velocity_reference(
+    bearings_world: np.ndarray,
+    desired_bearings_world: np.ndarray,
+    mutual_bearings_world: np.ndarray | None,
+    params: BearingFormationParams,
+) -> np.ndarray:
+    """R^{K x 3} x R^{K x 3} x R^{K x 3} -> R^3: Tron eq. 7 with eq. 18-20, f_C(c) = 1 - c (numpy, any K).
+
+    The plain vectorised statement of the law; `bearing_formation_velocity` computes the same per row
+    in floats, which for the few neighbours of a live agent costs a tenth of the numpy calls.
 
     v_i = -k sum_j (grad_{T_i} phi_ij + grad_{T_i} phi_ji). Row k of bearings_world is the measured
     unit bearing t~_ij (world frame) to the k-th neighbour j, desired_bearings_world[k] the desired

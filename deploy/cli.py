@@ -149,6 +149,8 @@ def agent(scenario: Path = typer.Option(..., "--scenario", help="scenario TOML")
             raise UsageError(f"--autopilot must be ardupilot or px4: got {pilot!r}")
         from deploy.mavlink_vehicle import mavlink_backend
         backend = mavlink_backend(url, pilot, configs[0].count)
+    from transport.session import use_compact_runtime
+    use_compact_runtime()
     _profiled(lambda: asyncio.run(run_agents(configs, configs[0].session, backend)), f"agents-{wanted[0]}")
 
 

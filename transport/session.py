@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
 import threading
 import time
 from dataclasses import dataclass, field
@@ -50,6 +51,21 @@ class SessionConfig:
             # keep retrying the router instead of failing when it is a little late to start
             conf.insert_json5("connect/timeout_ms", json.dumps(10_000))
         return conf
+
+
+# Zenoh's runtimes (rx, tx, net, accept) handed over to one application thread: a 20 Hz client has too
+# little traffic to keep six threads busy, and every hand-off between them is a wake-up and a context switch
+COMPACT_RUNTIME = ("(app: (worker_threads: 1), net: (handover: app), rx: (handover: app), "
+                   "tx: (handover: app), acc: (handover: app))")
+
+
+def use_compact_runtime() -> None:
+    """Run this process's Zenoh on one thread, unless ZENOH_RUNTIME says otherwise.
+
+    For a light client (an agent process). Call before the process opens its first session: Zenoh reads
+    the setting once, when its runtime starts.
+    """
+    os.environ.setdefault("ZENOH_RUNTIME", COMPACT_RUNTIME)
 
 
 def open_raw_session(config: SessionConfig) -> zenoh.Session:

@@ -134,3 +134,23 @@ def test_params_are_validated(kwargs, message):
 def test_shape_mismatch_raises():
     with pytest.raises(ValueError, match="2 rows"):
         bearing_formation_velocity(np.eye(3)[:2], np.eye(3), None, BearingFormationParams())
+
+
+@pytest.mark.parametrize("dimension", [2, 3])
+def test_bearing_formation_velocity_equals_the_numpy_reference(dimension):
+    """The per-row float version a live agent calls agrees with the vectorised statement, NaN rows included."""
+    from control.bearing_formation import bearing_formation_velocity_reference
+    rng = np.random.default_rng(11)
+    params = BearingFormationParams(gain=0.7, dimension=dimension)
+    for trial in range(300):
+        k = int(rng.integers(0, 7))
+        bearings, desired, mutual = (rng.normal(size=(k, 3)) * rng.uniform(0.5, 2.0) for _ in range(3))
+        if k and trial % 3 == 0:
+            bearings[rng.integers(k)] = np.nan
+            mutual[rng.integers(k)] = np.nan
+        if k and trial % 5 == 0:
+            desired[rng.integers(k)] = 0.0
+        for m in (mutual, None):
+            np.testing.assert_allclose(bearing_formation_velocity(bearings, desired, m, params),
+                                       bearing_formation_velocity_reference(bearings, desired, m, params),
+                                       rtol=1e-12, atol=1e-12)
