@@ -45,6 +45,10 @@ class Inbox:
         self.pushed = 0
 
     @property
+    def maxlen(self) -> int:
+        return self._items.maxlen
+
+    @property
     def polled(self) -> bool:
         """True when the reader drains on its own clock: samples then wait in Zenoh until `drain()`."""
         return not self._notify

@@ -140,9 +140,11 @@ class Transport:
         if box.polled:
             source = self._polled.get(key_expr)
             if source is None:
-                handle = self._session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(RING_CAPACITY))
+                # a small inbox (camera frames: 2) gets a small ring, so a stalled reader holds little in Zenoh
+                capacity = min(RING_CAPACITY, max(2 * box.maxlen, 4))
+                handle = self._session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(capacity))
                 self._owned.handles.append(handle)
-                source = self._polled[key_expr] = PolledSubscription(handle, key_expr)
+                source = self._polled[key_expr] = PolledSubscription(handle, key_expr, capacity)
             if box not in source.inboxes:
                 source.inboxes.append(box)
             box.add_source(source)
