@@ -1,9 +1,9 @@
 """agent's Vehicle for a real (or simulated) autopilot over MAVLink 2: ArduPilot GUIDED or PX4 OFFBOARD.
 
-The only module in deploy/ that imports pymavlink. ENU world / FLU body outside, NED / FRD on the
-wire. URL convention: the autopilot pushes to us and we listen, `udpin:127.0.0.1:14550` (the sim's
-MavlinkEndpoint sends `udpout:` to that port; MAVProxy can sit between with
-`--master=udpin:... --out=udpout:...`); any other pymavlink URL (tcp:, serial) works too.
+pymavlink is imported only here and in deploy/mavlink_commands.py (command plans, mode profiles).
+ENU world / FLU body outside, NED / FRD on the wire. URL convention: the autopilot pushes to us and
+we listen, `udpin:127.0.0.1:14550` (the sim's MavlinkEndpoint sends `udpout:` to that port; MAVProxy
+can sit between with `--master=udpin:... --out=udpout:...`); any other pymavlink URL (tcp:, serial) works too.
 Every Vehicle call is non-blocking: commands queue a plan that `poll()` advances (sending,
 waiting for COMMAND_ACK, retrying); the async helpers poll until their plan and flight finish.
 """
@@ -19,7 +19,6 @@ import logging  # noqa: E402
 import math  # noqa: E402
 import time  # noqa: E402
 from collections import Counter, deque  # noqa: E402
-from dataclasses import dataclass, field  # noqa: E402
 from typing import Callable  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -27,7 +26,12 @@ from pymavlink import mavutil  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
 from agent.vehicle import VehicleReading  # noqa: E402
+from deploy.mavlink_commands import (OFFBOARD_PRESTREAM_S, PROFILES, AutopilotProfile, CallStep,  # noqa: E402
+                                     CommandPlans, CommandStep, MavlinkCommandError, px4_custom_mode)
 from transport.messages import Counters  # noqa: E402
+
+__all__ = ["PROFILES", "AutopilotProfile", "MavlinkCommandError", "MavlinkVehicle", "mavlink_backend",
+           "px4_custom_mode", "rotation_enu_flu"]
 
 mavlink = mavutil.mavlink
 log = logging.getLogger(__name__)
@@ -36,17 +40,10 @@ SOURCE_SYSTEM, SOURCE_COMPONENT = 245, mavlink.MAV_COMP_ID_MISSIONPLANNER  # a G
 LINK_TIMEOUT_S = 2.0  # no autopilot HEARTBEAT for this long = link lost
 HEARTBEAT_PERIOD_S = 1.0
 STREAM_PERIOD_S = 0.04  # the last setpoint is re-sent at 25 Hz (at most the poll rate)
-ACK_TIMEOUT_S = 1.0
-MAX_ATTEMPTS = 3
-DENIED_RETRY_PERIOD_S = 0.5
-DENIED_RETRY_WINDOW_S = 6.0  # PX4 OFFBOARD: keep streaming and asking this long
-ENGAGE_RETRY_PERIOD_S = 2.0
-OFFBOARD_PRESTREAM_S = 1.2  # PX4 wants >= 1 s of setpoints before OFFBOARD
 TAKEOFF_TOLERANCE_M = 0.1
 SETTLED_SPEED_MPS = 0.2
 HELPER_POLL_S = 0.01
 MAX_PACKETS_PER_POLL = 256
-FORCE_DISARM_MAGIC = 21196.0
 
 VELOCITY_ONLY_MASK = 0x0DC7  # ignore position, acceleration, yaw, yaw rate
 VELOCITY_YAW_RATE_MASK = 0x05C7  # the same, but use yaw rate
@@ -56,70 +53,13 @@ ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # i
 FLU_TO_FRD = np.diag([1.0, -1.0, -1.0])  # its own inverse
 
 
-def px4_custom_mode(main_mode: int, sub_mode: int = 0) -> int:
-    return (main_mode << 16) | (sub_mode << 24)
-
-
-@dataclass(frozen=True)
-class AutopilotProfile:
-    name: str
-    guided_mode: int  # the custom_mode we fly in
-    set_mode_params: tuple[float, float]  # DO_SET_MODE param2, param3 for it
-    hold_modes: tuple[int, ...]  # custom modes that hold position
-    prestream: bool  # setpoints must stream before the mode switch
-
-
-PROFILES = {
-    "ardupilot": AutopilotProfile("ardupilot", 4, (4.0, 0.0), (5, 17), False),  # GUIDED; LOITER, BRAKE
-    "px4": AutopilotProfile("px4", px4_custom_mode(6), (6.0, 0.0),
-                            (px4_custom_mode(4, 3), px4_custom_mode(3)), True),  # OFFBOARD; LOITER, POSCTL
-}
-COMMAND_NAMES = {mavlink.MAV_CMD_COMPONENT_ARM_DISARM: "MAV_CMD_COMPONENT_ARM_DISARM",
-                 mavlink.MAV_CMD_NAV_TAKEOFF: "MAV_CMD_NAV_TAKEOFF", mavlink.MAV_CMD_NAV_LAND: "MAV_CMD_NAV_LAND",
-                 mavlink.MAV_CMD_DO_SET_MODE: "MAV_CMD_DO_SET_MODE"}
-RESULT_NAMES = {value: entry.name.removeprefix("MAV_RESULT_")
-                for value, entry in mavlink.enums["MAV_RESULT"].items()}
-
-
-class MavlinkCommandError(RuntimeError):
-    """A command the autopilot refused or never acknowledged, e.g. "MAV_CMD_NAV_TAKEOFF refused: DENIED"."""
-
-
 def rotation_enu_flu(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
     """Body (FLU) -> world (ENU) rotation from ATTITUDE's NED/FRD ZYX Euler angles."""
     r_ned_frd = Rotation.from_euler("ZYX", [yaw_rad, pitch_rad, roll_rad]).as_matrix()
     return ENU_TO_NED @ r_ned_frd @ FLU_TO_FRD
 
 
-@dataclass
-class _Command:
-    """One COMMAND_LONG of a plan, with its attempts and retry rules."""
-
-    command: int
-    params: tuple[float, ...]
-    retry_denied: bool = False
-    attempts: int = 0
-    next_send_s: float = -math.inf
-    ack_deadline_s: float = math.inf
-    denied_deadline_s: float | None = None
-    done: bool = False
-
-    @property
-    def name(self) -> str:
-        return COMMAND_NAMES.get(self.command, f"MAV_CMD {self.command}")
-
-
-@dataclass
-class _Prestream:
-    seconds: float
-
-
-@dataclass
-class _Call:
-    fn: Callable[[], None] = field(repr=False)
-
-
-class MavlinkVehicle:
+class MavlinkVehicle(CommandPlans):
     """Vehicle over MAVLink: state from LOCAL_POSITION_NED/ATTITUDE, setpoints by SET_POSITION_TARGET_LOCAL_NED."""
 
     def __init__(self, url: str, autopilot: str, counters: Counters, *, system_id: int | None = None,
@@ -230,18 +170,19 @@ class MavlinkVehicle:
             self._hold_at(np.array([reading.position_m[0], reading.position_m[1], altitude_m]))
             return
         if self.profile.prestream:  # PX4: stream, OFFBOARD, arm, then a position target climbs
-            steps = [*self._engage_steps(), self._arm_command(True), _Call(lambda: self._climb_to(altitude_m))]
+            steps = [*self._engage_steps(), self._arm_command(True), CallStep(lambda: self._climb_to(altitude_m))]
         else:  # ArduPilot: GUIDED, arm, no setpoints (they would cancel it), NAV_TAKEOFF
             self._clear_stream()
-            steps = [*self._engage_steps(), self._arm_command(True), _Call(self._clear_stream),
-                     _Command(mavlink.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, math.nan, 0, 0, float(altitude_m)))]
+            steps = [*self._engage_steps(), self._arm_command(True), CallStep(self._clear_stream),
+                     CommandStep(mavlink.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, math.nan, 0, 0, float(altitude_m)))]
         self._start_plan("takeoff", steps)
 
     def land(self) -> None:
         """Land where the vehicle is (MAV_CMD_NAV_LAND); stops the setpoint stream and any pending plan."""
         self._engage = False
         self._clear_stream()
-        self._start_plan("land", [_Command(mavlink.MAV_CMD_NAV_LAND, (0, 0, 0, math.nan, math.nan, math.nan, 0))])
+        land = CommandStep(mavlink.MAV_CMD_NAV_LAND, (0, 0, 0, math.nan, math.nan, math.nan, 0))
+        self._start_plan("land", [land])
 
     def disarm(self, *, force: bool = False) -> None:
         self._engage = False
@@ -413,94 +354,6 @@ class MavlinkVehicle:
             mask, *position, *velocity, 0.0, 0.0, 0.0, 0.0, yaw_rate)
         self._last_stream_tx = now
         self.counters.sent += 1
-
-    # ------------------------------------------------------------------ command plans
-    def _engage_steps(self) -> list:
-        p2, p3 = self.profile.set_mode_params
-        set_mode = _Command(mavlink.MAV_CMD_DO_SET_MODE,
-                            (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), p2, p3, 0, 0, 0, 0),
-                            retry_denied=self.profile.prestream)
-        return [_Prestream(self._prestream_s), set_mode] if self.profile.prestream else [set_mode]
-
-    @staticmethod
-    def _arm_command(arm: bool, force: bool = False) -> _Command:
-        return _Command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
-                        (1.0 if arm else 0.0, FORCE_DISARM_MAGIC if force else 0.0, 0, 0, 0, 0, 0))
-
-    def _start_plan(self, name: str, steps: list) -> None:
-        """Run `steps` from the next poll, cancelling a different plan still under way."""
-        if self._plan and self._plan_name == name:
-            return  # already under way
-        if self._plan:
-            self.stats["plans_cancelled"] += 1
-        self._plan, self._plan_name = deque(steps), name
-
-    def _auto_engage(self, now: float) -> None:
-        """Back into the guided mode when we want it and it is not (first setpoints, after a link loss)."""
-        if (self._engage and not self._plan and self.mode is not None and self.mode != self.profile.guided_mode
-                and self.link_ok(now) and now >= self._next_engage_s):
-            self._next_engage_s = now + ENGAGE_RETRY_PERIOD_S
-            self.stats["engage_requests"] += 1
-            self._start_plan("engage", self._engage_steps())
-
-    def _advance_plan(self, now: float) -> None:
-        while self._plan:
-            step = self._plan[0]
-            if isinstance(step, _Call):
-                step.fn()
-            elif isinstance(step, _Prestream):
-                if self._stream is None:
-                    self._set_stream("velocity", np.zeros(3), 0.0)
-                if now - self._stream_since < step.seconds:
-                    return
-            elif not step.done:
-                if step.denied_deadline_s is None and step.retry_denied:
-                    step.denied_deadline_s = now + DENIED_RETRY_WINDOW_S
-                if now >= step.next_send_s:
-                    self._send_command(step, now)
-                elif now > step.ack_deadline_s:
-                    if step.attempts >= MAX_ATTEMPTS:
-                        self._fail(f"{step.name}: no COMMAND_ACK after {step.attempts} attempts")
-                    else:
-                        self._send_command(step, now)
-                return
-            self._plan.popleft()
-        self._plan_name = ""
-
-    def _send_command(self, step: _Command, now: float) -> None:
-        self._mav.command_long_send(self.system_id, self.component_id, step.command, min(step.attempts, 255),
-                                    *step.params)
-        step.attempts += 1
-        step.next_send_s, step.ack_deadline_s = math.inf, now + ACK_TIMEOUT_S
-        self.counters.sent += 1
-
-    def _on_ack(self, msg, now: float) -> None:
-        step = self._plan[0] if self._plan else None
-        if not isinstance(step, _Command) or step.done or msg.command != step.command or step.attempts == 0:
-            self.stats["stray_acks"] += 1
-            return
-        result = int(msg.result)
-        if result == mavlink.MAV_RESULT_ACCEPTED:
-            step.done = True
-            if step.command == mavlink.MAV_CMD_DO_SET_MODE:
-                self.mode = self.profile.guided_mode  # the next HEARTBEAT confirms it
-        elif result == mavlink.MAV_RESULT_IN_PROGRESS:
-            step.ack_deadline_s = now + ACK_TIMEOUT_S
-        elif (step.retry_denied and result in (mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
-              and now < step.denied_deadline_s):
-            self.stats["denied_retries"] += 1  # PX4 wants more streamed setpoints: keep streaming, ask again
-            step.attempts, step.next_send_s, step.ack_deadline_s = 0, now + DENIED_RETRY_PERIOD_S, math.inf
-        else:
-            self._fail(f"{step.name} refused: {RESULT_NAMES.get(result, result)}")
-
-    def _fail(self, message: str) -> None:
-        error = MavlinkCommandError(message)
-        self.errors.append(error)
-        log.warning("%s: %s", self.url, message)
-        if self._plan_name in ("arm", "takeoff"):
-            self._engage = False  # a refused arm or take-off is not retried behind the caller's back
-        self._plan.clear()
-        self._plan_name = ""
 
 
 def mavlink_backend(url: str, autopilot: str, count: int, shared_subscriptions: bool = False):

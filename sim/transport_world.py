@@ -12,6 +12,7 @@ import numpy as np
 from control.transport_geometry import base_position_targets, rotation_z
 from sim.mjcf_builder import STANDARD_GRAVITY_MPS2
 from sim.omni_base import OmniBaseParams, omni_base_mjcf, omni_drive
+from transport.carry_messages import CutMsg, ManipulatorCmdMsg, PushMsg, TransportStateMsg
 
 
 @dataclass(frozen=True)
@@ -278,54 +279,7 @@ class TransportWorld:
 
 
 # ---- the world as a process (lockstep over Zenoh) ------------------------------------------------------------------
-# Wire structs of the transport reproduction; they belong in transport/messages.py once integrated.
-
-class TransportStateMsg(msgspec.Struct, kw_only=True):
-    """world -> brain and agents, every step: motion capture (with per-source stamps) and the arms' joint state."""
-
-    v: int = 1
-    step: int
-    time_s: float
-    base_poses: list[list[float]]
-    base_stamps_s: list[float]
-    object_position_m: list[float]
-    object_rpy_rad: list[float]
-    object_stamp_s: float
-    arm_ee_in_base_m: list[list[float]]
-    grippers_closed: bool
-    operator_contact: bool
-    transport_time_s: float | None = None
-
-
-class ManipulatorCmdMsg(msgspec.Struct, kw_only=True):
-    """brain -> agent i (agent/<i>/transport_cmd) and agent i -> world (vehicle/<i>/transport_cmd)."""
-
-    v: int = 1
-    agent: int
-    step: int
-    time_s: float
-    base_velocity_body: list[float]
-    arm_target_in_base_m: list[float]
-    close_gripper: bool
-    stopped: bool = False
-    transport_time_s: float | None = None
-
-
-class PushMsg(msgspec.Struct, kw_only=True):
-    """ops/push: the operator's hand moves the object by (dx, dy) [m] and holds it for hold_s [s]."""
-
-    v: int = 1
-    dx_m: float
-    dy_m: float = 0.0
-    hold_s: float = 10.0
-
-
-class CutMsg(msgspec.Struct, kw_only=True):
-    """ops/cut: motion capture stops updating one base for duration_s (fault injection)."""
-
-    v: int = 1
-    base: int
-    duration_s: float
+# The wire structs live in transport/carry_messages.py.
 
 
 async def serve_transport_world(transport, prefix: str, world: TransportWorld, *, inner_period_s: float = 0.01,

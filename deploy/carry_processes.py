@@ -1,0 +1,172 @@
+"""The carrying run as real processes over Zenoh: each process's role, the supervising run, and `zenflock push`."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import msgspec
+import numpy as np
+
+from agent.carry_agent import run_carry_agent
+from control.transport_velocity import Phase
+from deploy.carry_brain import run_brain
+from deploy.carry_metrics import add_leg, empty_metrics, leg_metrics
+from deploy.carry_plots import write_transport_plots
+from deploy.carry_scenario import (OBJECT_HEIGHT_M, SCENARIO_DIR, TransportScenario, load_transport_scenario,
+                                   scenario_legs, world_params)
+from deploy.processes import child_env, free_tcp_port
+from deploy.reproduce import json_safe
+from sim.transport_world import TransportWorld, serve_transport_world
+from transport.carry_messages import CutMsg, PushMsg, TransportStateMsg
+from transport.router import serve_router
+from transport.session import SessionConfig, Transport
+
+ROLES = ("brain", "agent0", "agent1", "agent2", "world")  # spawn order: the world last, after its listeners
+
+
+async def run_role(role: str, s: TransportScenario, endpoint: str, prefix: str, out: Path, orientation: str | None,
+                   duration_s: float) -> None:
+    """One process of a multi-process leg: 'world', 'brain' or 'agent<i>'."""
+    with Transport(SessionConfig(connect=(endpoint,))) as t:
+        t.liveliness_token(f"{prefix}/agent/{role}")
+        if role == "world":
+            await asyncio.sleep(1.0)  # let the brain and agents subscribe before step 0
+            log = await serve_transport_world(t, prefix, TransportWorld(world_params(s)))
+            np.savez_compressed(out / f"world_{orientation}.npz", **log)
+        elif role == "brain":
+            await run_brain(t, s, prefix, out, orientation, duration_s)
+        else:
+            await run_carry_agent(t, int(role.removeprefix("agent")), prefix)
+
+
+def merge_logs(world: dict, brain: dict, object_height_m: float) -> dict:
+    """Per-step world truth and brain log -> the arrays run_leg returns (10 Hz rows plus per-step fine_*)."""
+    steps = np.intersect1d(world["step"], brain["step"])
+    w = {k: v[np.searchsorted(world["step"], steps)] for k, v in world.items()}
+    b = {k: v[np.searchsorted(brain["step"], steps)] for k, v in brain.items()}
+    tr = b["phase"] == Phase.TRANSPORT.value
+    arrays = {k: b[k][::10] for k in ("t", "phase", "pose_f", "ref", "delta", "delta_d", "stopped")}
+    arrays.update({k: w[k][::10] for k in ("obj", "rpy", "bases", "speed")})
+    arrays["grip"] = w["dropped"][::10]
+    arrays.update(fine_t=b["t"][tr], fine_stopped=b["stopped"][tr], fine_speed=w["speed"][tr])
+    arrays.update(dropped=bool(w["dropped"].any()), object_height_m=object_height_m, sim_s=0.0, wall_s=1.0,
+                  setup_s=float(steps[np.argmax(tr)] * 0.01) if tr.any() else None)
+    return arrays
+
+
+async def _inject_faults(scenario: TransportScenario, endpoint: str, prefix: str, children: list) -> None:
+    """While every child lives: the scenario's push (ops/push) and data cut (ops/cut) at their transport times."""
+    with Transport(SessionConfig(connect=(endpoint,))) as t:
+        state_in = t.subscribe(f"{prefix}/world/transport_state", maxlen=4)
+        pushed = cut = False
+        while any(c.poll() is None for c in children) and not any(c.returncode for c in children):
+            for item in await state_in.wait(0.5):
+                tt = msgspec.msgpack.decode(item.payload, type=TransportStateMsg).transport_time_s
+                if tt is None:
+                    continue
+                if scenario.push and not pushed and tt >= scenario.push.at_s:
+                    p = scenario.push
+                    t.put(f"{prefix}/ops/push", msgspec.msgpack.encode(PushMsg(dx_m=p.dx_m, dy_m=p.dy_m,
+                                                                               hold_s=p.hold_s)))
+                    pushed = True
+                if scenario.data_cut and not cut and tt >= scenario.data_cut.at_s:
+                    c = scenario.data_cut
+                    t.put(f"{prefix}/ops/cut", msgspec.msgpack.encode(CutMsg(base=c.base, duration_s=c.duration_s)))
+                    cut = True
+
+
+def _spawn_leg(source: str, out_dir: Path, endpoint: str, prefix: str, orientation: str | None,
+               duration: float) -> list[subprocess.Popen]:
+    """The leg's processes (`python -m deploy.transport_run ... --role R`), each logging to out_dir/R_<leg>.log."""
+    children = []
+    for role in ROLES:
+        log = open(out_dir / f"{role}_{orientation}.log", "wb")
+        children.append(subprocess.Popen(
+            [sys.executable, "-m", "deploy.transport_run", source, "--out", str(out_dir), "--role", role,
+             "--endpoint", endpoint, "--prefix", prefix, "--orientation", str(orientation),
+             "--duration", str(duration)], stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+            env=child_env(), cwd=os.getcwd()))
+        log.close()
+    return children
+
+
+def _stop(children: list[subprocess.Popen]) -> None:
+    for c in children:
+        if c.poll() is None:
+            c.terminate()
+            try:
+                c.wait(10)
+            except subprocess.TimeoutExpired:
+                c.kill()
+                c.wait()
+
+
+def run_transport_processes(name: str, out_dir: Path, duration_s: float | None = None, timeout_s: float = 900.0,
+                            swarm: str = "transport", endpoint: str | None = None) -> dict:
+    """As run_transport, but every robot, the world and the brain are processes talking over a Zenoh router.
+
+    The supervisor (this process) hosts the router (on endpoint, default a free loopback port), spawns world, brain
+    and agent0..2 per leg, injects the scenario's push (ops/push) and data cut (ops/cut) at their transport times,
+    then merges the logs. Raises RuntimeError naming the processes that failed (their logs are in out_dir).
+    """
+    scenario = load_transport_scenario(name)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    endpoint = endpoint or f"tcp/127.0.0.1:{free_tcp_port()}"  # a fixed one lets `zenflock push` reach the run
+    ready, stop = threading.Event(), threading.Event()
+    router = threading.Thread(target=serve_router, args=([endpoint],), kwargs={"ready": ready, "stop": stop},
+                              daemon=True)
+    router.start()
+    ready.wait(10.0)
+    prefix = f"zf/{swarm}"
+    duration = scenario.duration_s if duration_s is None else duration_s
+    metrics = empty_metrics()
+    source = name if Path(name).suffix else str(SCENARIO_DIR / f"{name}.toml")
+    try:
+        for orientation in scenario_legs(scenario):
+            wall0 = time.perf_counter()
+            children = _spawn_leg(source, out_dir, endpoint, prefix, orientation, duration)
+            try:
+                asyncio.run(asyncio.wait_for(_inject_faults(scenario, endpoint, prefix, children), timeout_s))
+            finally:
+                _stop(children)
+            failed = [c.args[c.args.index("--role") + 1] for c in children if c.returncode not in (0, None)]
+            if failed:
+                raise RuntimeError(f"transport processes failed: {failed} (logs in {out_dir})")
+            arrays = merge_logs(dict(np.load(out_dir / f"world_{orientation}.npz")),
+                                dict(np.load(out_dir / f"brain_{orientation}.npz")), OBJECT_HEIGHT_M)
+            arrays["wall_s"] = time.perf_counter() - wall0
+            arrays["sim_s"] = float(arrays["t"][-1]) + (arrays["setup_s"] or 0.0)
+            suffix = add_leg(metrics, leg_metrics(scenario, arrays), orientation)
+            write_transport_plots(out_dir, scenario, arrays, suffix)
+    finally:
+        stop.set()
+        router.join(10.0)  # the router closes its session before the interpreter exits
+    result = json_safe({"name": scenario.name, "description": scenario.description, "metrics": metrics,
+                        "notes": "processes: Zenoh router, world (MuJoCo, lockstep), brain, agent0..2",
+                        "plots": sorted(p.name for p in out_dir.glob("*.png"))})
+    (out_dir / "result.json").write_text(json.dumps(result, indent=2) + "\n")
+    return result
+
+
+def publish_push(dx_m: float, dy_m: float = 0.0, hold_s: float = 10.0, *, endpoint: str = "tcp/127.0.0.1:7447",
+                 swarm: str = "transport") -> None:
+    """`zenflock push --dx 0.05 --dy 0`: one PushMsg on zf/<swarm>/ops/push through the router at endpoint."""
+    if not (math.isfinite(dx_m) and math.isfinite(dy_m) and hold_s > 0):
+        raise ValueError(f"push needs finite dx, dy and hold_s > 0: got {dx_m}, {dy_m}, {hold_s}")
+
+    async def send() -> None:
+        with Transport(SessionConfig(connect=(endpoint,))) as t:
+            await asyncio.sleep(0.3)  # let the session reach the router
+            t.put(f"zf/{swarm}/ops/push", msgspec.msgpack.encode(PushMsg(dx_m=dx_m, dy_m=dy_m, hold_s=hold_s)))
+            await asyncio.sleep(0.2)
+
+    asyncio.run(send())

@@ -1,0 +1,179 @@
+"""MAVLink command plans for the vehicle adapter: autopilot mode profiles, COMMAND_LONG with ACK, retry and refusals."""
+
+from __future__ import annotations
+
+import os
+
+os.environ["MAVLINK20"] = "1"  # before pymavlink is imported: MAVLink 2 framing
+
+import logging  # noqa: E402
+import math  # noqa: E402
+from collections import deque  # noqa: E402
+from dataclasses import dataclass, field  # noqa: E402
+from typing import Callable  # noqa: E402
+
+import numpy as np  # noqa: E402
+from pymavlink import mavutil  # noqa: E402
+
+mavlink = mavutil.mavlink
+log = logging.getLogger("deploy.mavlink_vehicle")  # one logger for the adapter and its command plans
+
+ACK_TIMEOUT_S = 1.0
+MAX_ATTEMPTS = 3
+DENIED_RETRY_PERIOD_S = 0.5
+DENIED_RETRY_WINDOW_S = 6.0  # PX4 OFFBOARD: keep streaming and asking this long
+ENGAGE_RETRY_PERIOD_S = 2.0
+OFFBOARD_PRESTREAM_S = 1.2  # PX4 wants >= 1 s of setpoints before OFFBOARD
+FORCE_DISARM_MAGIC = 21196.0
+
+
+def px4_custom_mode(main_mode: int, sub_mode: int = 0) -> int:
+    return (main_mode << 16) | (sub_mode << 24)
+
+
+@dataclass(frozen=True)
+class AutopilotProfile:
+    name: str
+    guided_mode: int  # the custom_mode we fly in
+    set_mode_params: tuple[float, float]  # DO_SET_MODE param2, param3 for it
+    hold_modes: tuple[int, ...]  # custom modes that hold position
+    prestream: bool  # setpoints must stream before the mode switch
+
+
+PROFILES = {
+    "ardupilot": AutopilotProfile("ardupilot", 4, (4.0, 0.0), (5, 17), False),  # GUIDED; LOITER, BRAKE
+    "px4": AutopilotProfile("px4", px4_custom_mode(6), (6.0, 0.0),
+                            (px4_custom_mode(4, 3), px4_custom_mode(3)), True),  # OFFBOARD; LOITER, POSCTL
+}
+COMMAND_NAMES = {mavlink.MAV_CMD_COMPONENT_ARM_DISARM: "MAV_CMD_COMPONENT_ARM_DISARM",
+                 mavlink.MAV_CMD_NAV_TAKEOFF: "MAV_CMD_NAV_TAKEOFF", mavlink.MAV_CMD_NAV_LAND: "MAV_CMD_NAV_LAND",
+                 mavlink.MAV_CMD_DO_SET_MODE: "MAV_CMD_DO_SET_MODE"}
+RESULT_NAMES = {value: entry.name.removeprefix("MAV_RESULT_")
+                for value, entry in mavlink.enums["MAV_RESULT"].items()}
+
+
+class MavlinkCommandError(RuntimeError):
+    """A command the autopilot refused or never acknowledged, e.g. "MAV_CMD_NAV_TAKEOFF refused: DENIED"."""
+
+
+@dataclass
+class CommandStep:
+    """One COMMAND_LONG of a plan, with its attempts and retry rules."""
+
+    command: int
+    params: tuple[float, ...]
+    retry_denied: bool = False
+    attempts: int = 0
+    next_send_s: float = -math.inf
+    ack_deadline_s: float = math.inf
+    denied_deadline_s: float | None = None
+    done: bool = False
+
+    @property
+    def name(self) -> str:
+        return COMMAND_NAMES.get(self.command, f"MAV_CMD {self.command}")
+
+
+@dataclass
+class PrestreamStep:
+    seconds: float
+
+
+@dataclass
+class CallStep:
+    fn: Callable[[], None] = field(repr=False)
+
+
+class CommandPlans:
+    """The command-plan half of MavlinkVehicle: a queue of steps that poll() advances (send, await ACK, retry).
+
+    A mixin: it uses the adapter's profile, connection (_mav), system/component ids, counters, stats, errors, mode,
+    _engage flag and setpoint stream (_stream, _stream_since, _set_stream, link_ok), which MavlinkVehicle sets up.
+    """
+
+    def _engage_steps(self) -> list:
+        p2, p3 = self.profile.set_mode_params
+        set_mode = CommandStep(mavlink.MAV_CMD_DO_SET_MODE,
+                               (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), p2, p3, 0, 0, 0, 0),
+                               retry_denied=self.profile.prestream)
+        return [PrestreamStep(self._prestream_s), set_mode] if self.profile.prestream else [set_mode]
+
+    @staticmethod
+    def _arm_command(arm: bool, force: bool = False) -> CommandStep:
+        return CommandStep(mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                           (1.0 if arm else 0.0, FORCE_DISARM_MAGIC if force else 0.0, 0, 0, 0, 0, 0))
+
+    def _start_plan(self, name: str, steps: list) -> None:
+        """Run `steps` from the next poll, cancelling a different plan still under way."""
+        if self._plan and self._plan_name == name:
+            return  # already under way
+        if self._plan:
+            self.stats["plans_cancelled"] += 1
+        self._plan, self._plan_name = deque(steps), name
+
+    def _auto_engage(self, now: float) -> None:
+        """Back into the guided mode when we want it and it is not (first setpoints, after a link loss)."""
+        if (self._engage and not self._plan and self.mode is not None and self.mode != self.profile.guided_mode
+                and self.link_ok(now) and now >= self._next_engage_s):
+            self._next_engage_s = now + ENGAGE_RETRY_PERIOD_S
+            self.stats["engage_requests"] += 1
+            self._start_plan("engage", self._engage_steps())
+
+    def _advance_plan(self, now: float) -> None:
+        while self._plan:
+            step = self._plan[0]
+            if isinstance(step, CallStep):
+                step.fn()
+            elif isinstance(step, PrestreamStep):
+                if self._stream is None:
+                    self._set_stream("velocity", np.zeros(3), 0.0)
+                if now - self._stream_since < step.seconds:
+                    return
+            elif not step.done:
+                if step.denied_deadline_s is None and step.retry_denied:
+                    step.denied_deadline_s = now + DENIED_RETRY_WINDOW_S
+                if now >= step.next_send_s:
+                    self._send_command(step, now)
+                elif now > step.ack_deadline_s:
+                    if step.attempts >= MAX_ATTEMPTS:
+                        self._fail(f"{step.name}: no COMMAND_ACK after {step.attempts} attempts")
+                    else:
+                        self._send_command(step, now)
+                return
+            self._plan.popleft()
+        self._plan_name = ""
+
+    def _send_command(self, step: CommandStep, now: float) -> None:
+        self._mav.command_long_send(self.system_id, self.component_id, step.command, min(step.attempts, 255),
+                                    *step.params)
+        step.attempts += 1
+        step.next_send_s, step.ack_deadline_s = math.inf, now + ACK_TIMEOUT_S
+        self.counters.sent += 1
+
+    def _on_ack(self, msg, now: float) -> None:
+        step = self._plan[0] if self._plan else None
+        if not isinstance(step, CommandStep) or step.done or msg.command != step.command or step.attempts == 0:
+            self.stats["stray_acks"] += 1
+            return
+        result = int(msg.result)
+        if result == mavlink.MAV_RESULT_ACCEPTED:
+            step.done = True
+            if step.command == mavlink.MAV_CMD_DO_SET_MODE:
+                self.mode = self.profile.guided_mode  # the next HEARTBEAT confirms it
+        elif result == mavlink.MAV_RESULT_IN_PROGRESS:
+            step.ack_deadline_s = now + ACK_TIMEOUT_S
+        elif (step.retry_denied and result in (mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
+              and now < step.denied_deadline_s):
+            self.stats["denied_retries"] += 1  # PX4 wants more streamed setpoints: keep streaming, ask again
+            step.attempts, step.next_send_s, step.ack_deadline_s = 0, now + DENIED_RETRY_PERIOD_S, math.inf
+        else:
+            self._fail(f"{step.name} refused: {RESULT_NAMES.get(result, result)}")
+
+    def _fail(self, message: str) -> None:
+        error = MavlinkCommandError(message)
+        self.errors.append(error)
+        log.warning("%s: %s", self.url, message)
+        if self._plan_name in ("arm", "takeoff"):
+            self._engage = False  # a refused arm or take-off is not retried behind the caller's back
+        self._plan.clear()
+        self._plan_name = ""
