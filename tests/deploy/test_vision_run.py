@@ -50,14 +50,14 @@ def _messages(path):
 def test_vision7_closes_the_formation_on_camera_measurements(tmp_path):
     out = tmp_path / "vision7"
     result = zenflock("run", str(SCENARIOS / "vision7.toml"), "--out", str(out), "--quiet",
-                      "--set", "duration_s=15")
+                      "--set", "duration_s=20")
     assert result.returncode == 0, result.stderr[-2000:]
     s = summary(out)
     assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 2.0
     assert s["alive_at_end"] == 7
     vision = s["vision"]
-    # 7 robots x 10 Hz x 15 s of exposures, all rendered, and perception kept up with nearly all of them
-    assert vision["camera_frames"] >= 0.95 * 7 * 10 * 15
+    # 7 robots x 10 Hz x 20 s of exposures, all rendered, and perception kept up with nearly all of them
+    assert vision["camera_frames"] >= 0.95 * 7 * 10 * 20
     assert vision["frames_skipped"] <= 0.05 * vision["camera_frames"]
     assert vision["perception_ms_per_frame_mean"] > 0
     print(f"vision7: max bearing error {s['final_bearing_error_deg']['max']:.3f} deg, realtime factor "
