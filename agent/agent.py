@@ -13,7 +13,6 @@ from agent.clock import SimClock, Tick, WallClock
 from agent.config import AgentConfig
 from agent.neighbours import NeighbourTable
 from agent.vehicle import SenseReading, Sensing, Vehicle, VehicleReading
-from agent.vision_control import VisualContact, ibvr_velocity_from_vision
 from control.bearing_formation import (BearingDistanceParams, BearingFormationParams,
                                        bearing_distance_velocity, bearing_formation_velocity)
 from control.leader import leader_velocity
@@ -85,7 +84,10 @@ class Agent:
             self._desired_bearing[j] = delta / dist
             self._desired_distance[j] = dist
         self._range_neighbours = frozenset(config.range_neighbours)
-        self._contact = VisualContact(self._desired_bearing, config.steer_yaw, config.max_yaw_rate_rps)
+        self._contact = None
+        if config.sensing == "vision":  # perception pulls in OpenCV and scipy: only robots that see pay for them
+            from agent.vision_control import VisualContact
+            self._contact = VisualContact(self._desired_bearing, config.steer_yaw, config.max_yaw_rate_rps)
         self._subscribe()
 
     # ---------------------------------------------------------------- wiring
@@ -292,6 +294,7 @@ class Agent:
             if missing:
                 return Command(np.zeros(3), True, f"lost visual contact with {missing}", yaw_rate)
         if cfg.law == "ibvr":
+            from agent.vision_control import ibvr_velocity_from_vision
             v = ibvr_velocity_from_vision(rows, bearings, self._desired_distance, sense.focal_px,
                                           cfg.marker_radius_m, cfg.gain, cfg.dimension)
             return Command(saturate_speed(v, cfg.max_speed_mps), False, "", yaw_rate)
