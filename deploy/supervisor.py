@@ -155,7 +155,8 @@ class Supervisor:
                 agent_router = opts.extra_agent_routers.get(group[0], router)
                 self.procs.spawn(f"agents-{group[0]}", ["agent", "--ids", ids, *_child_args(opts, agent_router)])
             n = plan.scenario.agents.count
-            ready_timeout = opts.ready_timeout_s or (30.0 + 0.5 * n)
+            # a loaded machine can take tens of seconds to import numpy, MuJoCo and OpenCV in every process
+            ready_timeout = opts.ready_timeout_s or (60.0 + 0.5 * n)
 
             def all_ready() -> bool:
                 self._check_children()
