@@ -189,7 +189,35 @@ def _check_camera_count(camera_count: int) -> int:
     return int(camera_count)
 
 
-class PointVehicleBuilder:
+class _MarkedVehicleBuilder:
+    """What every vehicle builder shares: a name, a marker of its own colour, cameras, and the spawn pose."""
+
+    def __init__(self, name: str, initial_position_m: tuple[float, float, float],
+                 marker_rgba: tuple[float, float, float, float], marker_radius_m: float, camera_fovy_deg: float,
+                 params, camera_count: int, initial_yaw_rad: float) -> None:
+        if not marker_radius_m > 0.0:
+            raise ValueError(f"marker_radius_m must be > 0: got {marker_radius_m}")
+        if not math.isfinite(initial_yaw_rad):
+            raise ValueError(f"initial_yaw_rad must be finite: got {initial_yaw_rad}")
+        self.name = name
+        self.camera_count = _check_camera_count(camera_count)
+        self.initial_yaw_rad = float(initial_yaw_rad)
+        self.initial_position_m = tuple(float(value) for value in initial_position_m)
+        self.marker_rgba = marker_rgba
+        self.marker_radius_m = float(marker_radius_m)
+        self.camera_fovy_deg = camera_fovy_deg
+        self.params = params
+        self.body_name = name
+        self.marker_name = ""
+        self.camera_names: tuple[str, ...] = ()
+
+    @property
+    def camera_name(self) -> str:
+        """The forward camera's name (camera 0)."""
+        return self.camera_names[0] if self.camera_names else ""
+
+
+class PointVehicleBuilder(_MarkedVehicleBuilder):
     """Adds one point vehicle: a body on x/y/z slides and a yaw hinge, each with a velocity actuator.
 
     MJCF has no initial joint value outside keyframes, so `initial_yaw_rad` is for the world to write into the yaw
@@ -208,29 +236,11 @@ class PointVehicleBuilder:
         camera_count: int = 1,
         initial_yaw_rad: float = 0.0,
     ) -> None:
-        if not marker_radius_m > 0.0:
-            raise ValueError(f"marker_radius_m must be > 0: got {marker_radius_m}")
-        if not math.isfinite(initial_yaw_rad):
-            raise ValueError(f"initial_yaw_rad must be finite: got {initial_yaw_rad}")
-        self.name = name
-        self.camera_count = _check_camera_count(camera_count)
-        self.initial_yaw_rad = float(initial_yaw_rad)
-        self.initial_position_m = tuple(float(value) for value in initial_position_m)
-        self.marker_rgba = marker_rgba
-        self.marker_radius_m = float(marker_radius_m)
-        self.camera_fovy_deg = camera_fovy_deg
-        self.params = params
-        self.body_name = name
+        super().__init__(name, initial_position_m, marker_rgba, marker_radius_m, camera_fovy_deg, params,
+                         camera_count, initial_yaw_rad)
         self.joint_names = tuple(f"{name}_{axis}" for axis in ("x", "y", "z", "yaw"))
         self.actuator_names = tuple(f"{joint}_velocity" for joint in self.joint_names)
         self.marker_offset_body_m = (0.0, 0.0, params.body_half_size_m[2] + self.marker_radius_m)
-        self.marker_name = ""
-        self.camera_names: tuple[str, ...] = ()
-
-    @property
-    def camera_name(self) -> str:
-        """The forward camera's name (camera 0)."""
-        return self.camera_names[0] if self.camera_names else ""
 
     def add_to(self, model: MjcfModel) -> None:
         """Add the body, joints, marker, camera and velocity actuators to `model`."""
@@ -280,7 +290,7 @@ class PointVehicleBuilder:
             )
 
 
-class QuadrotorBuilder:
+class QuadrotorBuilder(_MarkedVehicleBuilder):
     """Adds one free-flying X quadrotor: hub, arms, rotors, feet, four thrust motors and an IMU site."""
 
     def __init__(
@@ -295,32 +305,15 @@ class QuadrotorBuilder:
         camera_count: int = 1,
         initial_yaw_rad: float = 0.0,
     ) -> None:
-        if not marker_radius_m > 0.0:
-            raise ValueError(f"marker_radius_m must be > 0: got {marker_radius_m}")
-        if not math.isfinite(initial_yaw_rad):
-            raise ValueError(f"initial_yaw_rad must be finite: got {initial_yaw_rad}")
-        self.name = name
-        self.camera_count = _check_camera_count(camera_count)
-        self.initial_yaw_rad = float(initial_yaw_rad)
-        x_m, y_m, z_m = (float(value) for value in initial_position_m)
+        super().__init__(name, initial_position_m, marker_rgba, marker_radius_m, camera_fovy_deg, params,
+                         camera_count, initial_yaw_rad)
+        x_m, y_m, z_m = self.initial_position_m
         # A spawn below the standing height would start inside the floor: stand on it instead.
         self.initial_position_m = (x_m, y_m, max(z_m, params.rest_height_m))
-        self.marker_rgba = marker_rgba
-        self.marker_radius_m = float(marker_radius_m)
-        self.camera_fovy_deg = camera_fovy_deg
-        self.params = params
-        self.body_name = name
         self.joint_name = f"{name}_free"
         self.motor_names = tuple(f"{name}_motor{index}" for index in range(4))
         self.imu_site_name = f"{name}_imu"
         self.marker_offset_body_m = (0.0, 0.0, params.hub_half_size_m[2] + self.marker_radius_m)
-        self.marker_name = ""
-        self.camera_names: tuple[str, ...] = ()
-
-    @property
-    def camera_name(self) -> str:
-        """The forward camera's name (camera 0)."""
-        return self.camera_names[0] if self.camera_names else ""
 
     def add_to(self, model: MjcfModel) -> None:
         """Add the free body, its geoms, sites, marker, camera and motor actuators to `model`."""
