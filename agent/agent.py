@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import asyncio
+import collections
 import enum
+import math
 import time
 from dataclasses import dataclass
 
@@ -23,6 +25,20 @@ from transport.keys import Keys
 from transport.messages import (ClockTick, Counters, OpsMsg, RejectedMessage, SharedBearing, ShareMsg, StatusMsg,
                                 decode_counted, encode)
 from transport.session import Transport
+
+
+LOOP_TIMES_KEPT = 1000  # status reports the median and max loop time of the last this many ticks
+_NO_BEARING = (math.nan, math.nan, math.nan)  # a neighbour's bearing to me that is not (freshly) shared
+
+
+def _median_of_sorted(values: list[float]) -> float:
+    n = len(values)
+    return values[n // 2] if n % 2 else 0.5 * (values[n // 2 - 1] + values[n // 2])
+
+
+def _resolve(future: asyncio.Future) -> None:
+    if not future.done():
+        future.set_result(None)
 
 
 class Mode(enum.Enum):
@@ -65,8 +81,9 @@ class Agent:
         self.clock: SimClock | WallClock = (SimClock() if config.lockstep
                                               else WallClock(config.rate_hz, epoch_monotonic_s))
         self._stop = asyncio.Event()
+        self._tick_sleep: asyncio.Future | None = None
         self._seq = 0
-        self._loop_ms: list[float] = []
+        self._loop_ms: collections.deque[float] = collections.deque(maxlen=LOOP_TIMES_KEPT)
         self._started = False
         self._last_state_step = self._last_sense_step = None
         self._link_lost_since: float | None = None
@@ -81,8 +98,14 @@ class Agent:
             dist = float(np.linalg.norm(delta))
             if dist < 1e-9:
                 raise ValueError(f"agents {config.agent_id} and {j} share a desired position")
-            self._desired_bearing[j] = delta / dist
+            self._desired_bearing[j] = tuple(float(c) for c in delta / dist)
             self._desired_distance[j] = dist
+        # the law's parameters are checked once, not at every tick
+        self._bearing_params = BearingFormationParams(config.gain, config.dimension)
+        self._distance_params = (BearingDistanceParams(config.gain, config.distance_gain, config.dimension)
+                                 if config.law == "bearing_distance" else None)
+        self._rotation_of_rows = None  # the rotation whose rows `_rotation_rows` holds
+        self._rotation_rows: list[tuple[float, float, float]] = []
         self._range_neighbours = frozenset(config.range_neighbours)
         self._contact = None
         if config.sensing == "vision":  # perception pulls in OpenCV and scipy: only robots that see pay for them
@@ -110,6 +133,25 @@ class Agent:
     def stop(self) -> None:
         self._stop.set()
         self._wakeup.set()
+        if self._tick_sleep is not None and not self._tick_sleep.done():
+            self._tick_sleep.set_result(None)  # a wall-clock agent asleep until its next tick wakes now
+
+    async def _sleep_to_next_tick(self) -> None:
+        """Sleep until the wall clock's next tick: one loop timer and one future, woken early by `stop()`.
+
+        Cheaper per tick than `wait_event(self._stop, delay)` (no timeout context, no Event waiter).
+        """
+        delay_s = self.clock.delay_to_next_s()
+        if delay_s <= 0.0:
+            return
+        loop = asyncio.get_running_loop()
+        sleep = self._tick_sleep = loop.create_future()
+        timer = loop.call_at(loop.time() + delay_s, _resolve, sleep)
+        try:
+            await sleep
+        finally:
+            timer.cancel()
+            self._tick_sleep = None
 
     # ---------------------------------------------------------------- inputs
     def _pump(self) -> None:
@@ -202,8 +244,6 @@ class Agent:
                 started = time.perf_counter()
                 self._step(tick)
                 self._loop_ms.append((time.perf_counter() - started) * 1e3)
-                if len(self._loop_ms) > 2000:
-                    del self._loop_ms[:1000]
                 if time.monotonic() >= next_status:
                     next_status = time.monotonic() + status_period_s
                     self._publish_status(tick)
@@ -227,7 +267,7 @@ class Agent:
                 self.counters.deadline_misses += 1
             return tick
         # wall clock: nothing to react to between ticks, so sleep to the tick and take in everything then
-        await wait_event(self._stop, self.clock.delay_to_next_s())
+        await self._sleep_to_next_tick()
         if self._stop.is_set():
             return None
         self._pump()
@@ -263,12 +303,34 @@ class Agent:
         if sense is not None and sense.step != self._last_sense_step:
             self._last_sense_step = sense.step
             self.counters.received += 1
-        command = self._control(tick, state, sense)
+        world = self._bearings_world(state, sense)
+        command = self._control(tick, state, sense, world)
         self._actuate(tick, command)
-        if sense is not None and state is not None:
-            self._share(tick, state, sense)
+        if world is not None:
+            self._share(tick, sense, world)
 
-    def _control(self, tick: Tick, state: VehicleReading | None, sense: SenseReading | None) -> Command:
+    def _bearings_world(self, state: VehicleReading | None,
+                        sense: SenseReading | None) -> list[tuple[float, float, float]] | None:
+        """Each measured body-frame bearing rotated to the world frame (R_wb b), in floats: one per measurement.
+
+        The rotation's rows are converted once per rotation object (a point robot's never changes).
+        """
+        if state is None or sense is None:
+            return None
+        rotation = state.rotation_world_body
+        if rotation is not self._rotation_of_rows:
+            self._rotation_of_rows = rotation
+            self._rotation_rows = [tuple(row) for row in np.asarray(rotation, dtype=float).tolist()]
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self._rotation_rows
+        world = []
+        for m in sense.measurements:
+            b = m.bearing_body  # 3 floats (geometric sensing) or an array (vision)
+            x, y, z = b if type(b) is tuple else (float(b[0]), float(b[1]), float(b[2]))
+            world.append((r00 * x + r01 * y + r02 * z, r10 * x + r11 * y + r12 * z, r20 * x + r21 * y + r22 * z))
+        return world
+
+    def _control(self, tick: Tick, state: VehicleReading | None, sense: SenseReading | None,
+                 world: list[tuple[float, float, float]] | None) -> Command:
         """Estimate (bearings to world frame) and control (Tron eq. 7/20/23), then failsafes."""
         cfg = self.config
         if state is None:
@@ -284,33 +346,34 @@ class Agent:
         if stale:
             return Command(np.zeros(3), True, f"stale neighbours {stale}")
         live = set(self.table.live())
-        rows = [m for m in sense.measurements if m.neighbour in live and m.neighbour in self._desired_bearing]
-        if not rows:
+        picked = [(m, b) for m, b in zip(sense.measurements, world)
+                  if m.neighbour in live and m.neighbour in self._desired_bearing]
+        if not picked:
             return Command(np.zeros(3), True, "no live neighbour measured")
-        bearings = np.array([m.bearing_body for m in rows]) @ state.rotation_world_body.T
+        rows = [m for m, _ in picked]
+        bearings = [b for _, b in picked]
         yaw_rate = 0.0
         if cfg.sensing == "vision":
-            missing, yaw_rate = self._contact.update(rows, bearings, live, state.rotation_world_body)
+            missing, yaw_rate = self._contact.update(rows, np.array(bearings), live, state.rotation_world_body)
             if missing:
                 return Command(np.zeros(3), True, f"lost visual contact with {missing}", yaw_rate)
         if cfg.law == "ibvr":
             from agent.vision_control import ibvr_velocity_from_vision
-            v = ibvr_velocity_from_vision(rows, bearings, self._desired_distance, sense.focal_px,
+            v = ibvr_velocity_from_vision(rows, np.array(bearings), self._desired_distance, sense.focal_px,
                                           cfg.marker_radius_m, cfg.gain, cfg.dimension)
             return Command(saturate_speed(v, cfg.max_speed_mps), False, "", yaw_rate)
-        desired = np.array([self._desired_bearing[m.neighbour] for m in rows])
-        mutual = np.full((len(rows), 3), np.nan)
-        for k, m in enumerate(rows):
+        desired = [self._desired_bearing[m.neighbour] for m in rows]
+        mutual = []
+        for m in rows:
             b = self.table.mutual_bearing_world(m.neighbour, cfg.agent_id, tick.time_s, cfg.staleness_s)
-            if b is not None:
-                mutual[k] = b
+            mutual.append(_NO_BEARING if b is None else b)
         if cfg.law == "bearing_distance":
-            ranges = np.array([m.range_m if m.neighbour in self._range_neighbours else np.nan for m in rows])
-            dist = np.array([self._desired_distance[m.neighbour] for m in rows])
-            v = bearing_distance_velocity(bearings, desired, mutual, ranges, dist,
-                                          BearingDistanceParams(cfg.gain, cfg.distance_gain, cfg.dimension))
+            ranges = [m.range_m if m.neighbour in self._range_neighbours else math.nan for m in rows]
+            dist = [self._desired_distance[m.neighbour] for m in rows]
+            v = bearing_distance_velocity(np.array(bearings), np.array(desired), np.array(mutual), np.array(ranges),
+                                          np.array(dist), self._distance_params)
         else:
-            v = bearing_formation_velocity(bearings, desired, mutual, BearingFormationParams(cfg.gain, cfg.dimension))
+            v = bearing_formation_velocity(bearings, desired, mutual, self._bearing_params)
         return Command(saturate_speed(v, cfg.max_speed_mps), False, "", yaw_rate)
 
     def _sense_age_s(self, tick: Tick, sense: SenseReading) -> float:
@@ -344,13 +407,9 @@ class Agent:
         if (self.mode, self.hold_reason) != before and self.counters.ticks > 1:
             self._publish_status(tick)  # a change of state is news: report it at once, not at the next status tick
 
-    def _share(self, tick: Tick, state: VehicleReading, sense: SenseReading) -> None:
-        bearings = []
-        if sense.measurements:
-            world = np.array([m.bearing_body for m in sense.measurements]) @ state.rotation_world_body.T
-            for m, b in zip(sense.measurements, world.tolist()):
-                bearings.append(SharedBearing(neighbour=m.neighbour, bearing_world=(b[0], b[1], b[2]),
-                                              range_m=float(m.range_m)))
+    def _share(self, tick: Tick, sense: SenseReading, world: list[tuple[float, float, float]]) -> None:
+        bearings = [SharedBearing(neighbour=m.neighbour, bearing_world=b, range_m=float(m.range_m))
+                    for m, b in zip(sense.measurements, world)]
         self._seq += 1
         msg = ShareMsg(agent=self.config.agent_id, step=tick.step, seq=self._seq, time_s=tick.time_s,
                        bearings=bearings)
@@ -361,10 +420,10 @@ class Agent:
     def _publish_status(self, tick: Tick, final: bool = False) -> None:
         if self.mode is Mode.STARTING and self.vehicle.latest_state() is not None:
             self.mode = Mode.READY
-        ms = np.array(self._loop_ms) if self._loop_ms else np.zeros(1)
+        ms = sorted(self._loop_ms) or [0.0]  # a thousand floats: cheaper in Python than through an array
         msg = StatusMsg(agent=self.config.agent_id, step=max(tick.step, 0), time_s=float(tick.time_s),
                         state=self.mode.value, counters=self.counters, live_neighbours=self.table.live(),
-                        loop_ms_p50=float(np.median(ms)), loop_ms_max=float(ms.max()), final=final,
+                        loop_ms_p50=_median_of_sorted(ms), loop_ms_max=ms[-1], final=final,
                         reason=self.hold_reason,
                         perception_ms_per_frame=float(getattr(self.sensing, "perception_ms_per_frame", 0.0)),
                         frames_skipped=int(getattr(self.sensing, "frames_skipped", 0)),

@@ -69,12 +69,13 @@ class NeighbourTable:
         """Live neighbours whose last delivered share is older than staleness_s."""
         return [j for j in self.live() if now_s - self.entries[j].received_s > staleness_s]
 
-    def mutual_bearing_world(self, j: int, me: int, now_s: float, staleness_s: float) -> np.ndarray | None:
-        """Neighbour j's own measured bearing to me (t~_ji), if its share is fresh."""
+    def mutual_bearing_world(self, j: int, me: int, now_s: float,
+                             staleness_s: float) -> tuple[float, float, float] | None:
+        """Neighbour j's own measured bearing to me (t~_ji, world frame), if its share is fresh."""
         entry = self.entries.get(j)
         if entry is None or entry.share is None or now_s - entry.received_s > staleness_s:
             return None
         for b in entry.share.bearings:
             if b.neighbour == me:
-                return np.asarray(b.bearing_world, dtype=float)
+                return b.bearing_world
         return None

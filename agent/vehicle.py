@@ -24,10 +24,10 @@ class VehicleReading:
 
 @dataclass(frozen=True)
 class Measurement:
-    """One neighbour seen from this robot: unit bearing in the body frame, range in metres or NaN."""
+    """One neighbour seen from this robot: unit bearing in the body frame (3 floats or an array), range in metres or NaN."""
 
     neighbour: int
-    bearing_body: np.ndarray
+    bearing_body: np.ndarray | tuple[float, float, float]
     range_m: float
     apparent_area_px2: float = float("nan")  # vision: the marker's image area (IBVR eq. 4)
 

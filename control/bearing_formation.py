@@ -143,8 +143,11 @@ def bearing_formation_velocity(
 
 
 def _float_rows(vectors, name: str, count: int | None = None) -> list:
-    """Rows of 3 floats as Python lists (any array-like of K x 3)."""
-    rows = np.asarray(vectors, dtype=float).reshape(-1, 3).tolist() if np.size(vectors) else []
+    """Rows of 3 floats as Python lists (any array-like of K x 3; a list of 3-tuples of floats is taken as it is)."""
+    if isinstance(vectors, list) and all(type(row) is tuple and len(row) == 3 for row in vectors):
+        rows = vectors
+    else:
+        rows = np.asarray(vectors, dtype=float).reshape(-1, 3).tolist() if np.size(vectors) else []
     if count is not None and len(rows) != count:
         raise ValueError(f"{name} must have {count} rows of 3: got shape {np.shape(vectors)}")
     return rows

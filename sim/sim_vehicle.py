@@ -129,7 +129,7 @@ class GeometricSensing:
             for m in msg.measurements:
                 x, y, z = m.bearing_body
                 n = math.sqrt(x * x + y * y + z * z)
-                measurements.append(Measurement(m.neighbour, np.array((x / n, y / n, z / n)), m.range_m))
+                measurements.append(Measurement(m.neighbour, (x / n, y / n, z / n), m.range_m))  # floats: no array per row
             self._latest = SenseReading(msg.step, msg.time_s, tuple(measurements), item.received_monotonic_s)
 
     def _check(self, msg: SenseMsg) -> None:
