@@ -27,6 +27,7 @@ from transport.messages import (ClockTick, Counters, OpsMsg, RejectedMessage, Sh
 from transport.session import Transport
 
 
+RARE_KEYS_EVERY = 4  # wall clock: liveliness and ops (stop, leader, partition) taken in at 1/4 of the loop rate
 LOOP_TIMES_KEPT = 1000  # status reports the median and max loop time of the last this many ticks
 _NO_BEARING = (math.nan, math.nan, math.nan)  # a neighbour's bearing to me that is not (freshly) shared
 
@@ -154,17 +155,23 @@ class Agent:
             self._tick_sleep = None
 
     # ---------------------------------------------------------------- inputs
-    def _pump(self) -> None:
-        """Take in everything that arrived: clock ticks, vehicle and sensing, shares, liveliness, ops."""
+    def _pump(self, rare: bool = True) -> None:
+        """Take in everything that arrived: clock ticks, vehicle and sensing, shares, and (when `rare`)
+        liveliness and ops, which change seldom: a wall-clock agent takes those in every RARE_KEYS_EVERY ticks."""
         self.vehicle.poll()
         self.sensing.poll()
-        for item in self._clock_in.drain():
-            tick = decode_counted(item.payload, ClockTick, self.counters)
-            if tick is not None and isinstance(self.clock, SimClock):
-                self.clock.feed(tick.step, tick.time_s)
-                self._dt_s = tick.dt_s
+        if self.config.lockstep:
+            for item in self._clock_in.drain():
+                tick = decode_counted(item.payload, ClockTick, self.counters)
+                if tick is not None and isinstance(self.clock, SimClock):
+                    self.clock.feed(tick.step, tick.time_s)
+                    self._dt_s = tick.dt_s
         for item in self._share_in.drain():
             self._take_share(item.key, item.payload)
+        if rare:
+            self._pump_rare()
+
+    def _pump_rare(self) -> None:
         for item in self._alive_in.drain():
             j = self.keys.index_in(item.key, "agent")
             if j is not None and j != self.config.agent_id:
@@ -270,7 +277,7 @@ class Agent:
         await self._sleep_to_next_tick()
         if self._stop.is_set():
             return None
-        self._pump()
+        self._pump(rare=self.counters.ticks % RARE_KEYS_EVERY == 0)
         tick = self.clock.take()
         if tick.late:
             self.counters.deadline_misses += 1

@@ -5,6 +5,8 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
+# the scale bench's agents run this much nicer than the world (which plays the hardware) and the router
+SCALE_AGENT_NICE = 0
 BENCHES = ("scale", "transport", "qp", "formation", "perception", "soak", "faults", "mpc")
 
 
@@ -35,8 +37,12 @@ record = false
 """
 
 
-def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path | None = None) -> dict:
-    """Run N agents in realtime and report realtime factor, deadline misses and memory per agent."""
+def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path | None = None,
+                agent_nice: int | None = None) -> dict:
+    """Run N agents in realtime and report realtime factor, deadline misses and memory per agent.
+
+    `agent_nice` (default SCALE_AGENT_NICE) lowers the agent processes' priority below the world's and the router's.
+    """
     from deploy.plan import make_plan
     from deploy.scenario import load_scenario
     from deploy.supervisor import RunOptions, run_scenario
@@ -47,13 +53,15 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
     path = out_dir / "scenario.toml"
     path.write_text(scale_scenario_text(agents, per_process, duration_s))
     plan = make_plan(load_scenario(path), SessionConfig())
-    summary = run_scenario(plan, RunOptions(scenario_path=path, out_dir=out_dir, progress=False,
+    nice = SCALE_AGENT_NICE if agent_nice is None else agent_nice
+    summary = run_scenario(plan, RunOptions(scenario_path=path, out_dir=out_dir, progress=False, agent_nice=nice,
                                             ready_timeout_s=60.0 + 1.0 * agents,
                                             finish_budget_s=10.0 * duration_s + 120.0))  # report a slow world, not fail
     rss = summary["resources"]["rss_mb"]
     return {
         "agents": agents,
         "agents_per_process": per_process,
+        "agent_nice": nice,
         "processes": -(-agents // per_process) + 2,
         "duration_sim_s": summary["duration_sim_s"],
         "realtime_factor": summary["realtime_factor"],
@@ -71,9 +79,10 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
     }
 
 
-def bench_soak(agents: int = 20, duration_s: float = 1800.0, out_dir: Path | None = None) -> dict:
+def bench_soak(agents: int = 20, duration_s: float = 1800.0, out_dir: Path | None = None,
+               agent_nice: int | None = None) -> dict:
     """Issue 5's soak: N agents in realtime for a long time; RSS growth per process after the first 10 s."""
-    figures = bench_scale(agents, 1, duration_s, out_dir)
+    figures = bench_scale(agents, 1, duration_s, out_dir, agent_nice)
     import json
     resources = json.loads((Path(figures["run_dir"]) / "resources.json").read_text())
     growth = resources["rss_growth_percent"]
@@ -86,9 +95,10 @@ def bench_soak(agents: int = 20, duration_s: float = 1800.0, out_dir: Path | Non
     return figures
 
 
-def run_bench(name: str, *, agents: int = 100, per_process: int = 1, duration_s: float = 20.0) -> dict:
+def run_bench(name: str, *, agents: int = 100, per_process: int = 1, duration_s: float = 20.0,
+              agent_nice: int | None = None) -> dict:
     if name == "scale":
-        return bench_scale(agents, per_process, duration_s)
+        return bench_scale(agents, per_process, duration_s, agent_nice=agent_nice)
     if name == "mpc":
         from deploy.bench_mpc import bench_mpc
         return bench_mpc()
@@ -96,7 +106,7 @@ def run_bench(name: str, *, agents: int = 100, per_process: int = 1, duration_s:
         from deploy.bench_faults import bench_faults
         return bench_faults(out_dir=Path("runs") / "bench-faults")
     if name == "soak":
-        return bench_soak(agents, duration_s)
+        return bench_soak(agents, duration_s, agent_nice=agent_nice)
     if name == "transport":
         from deploy.bench_transport import bench_transport
         return bench_transport()

@@ -120,7 +120,9 @@ def agent(scenario: Path = typer.Option(..., "--scenario", help="scenario TOML")
           set_: Optional[list[str]] = typer.Option(None, "--set", help="override KEY=JSON"),
           vehicle: Optional[str] = typer.Option(None, "--vehicle", help="sim | mavlink (default: the scenario's agents.link)"),
           mavlink: Optional[str] = typer.Option(None, "--mavlink", help="autopilot URL, e.g. udpin:0.0.0.0:14550"),
-          autopilot: Optional[str] = typer.Option(None, "--autopilot", help="ardupilot | px4")) -> None:
+          autopilot: Optional[str] = typer.Option(None, "--autopilot", help="ardupilot | px4"),
+          nice: int = typer.Option(0, "--nice", min=0, max=19,
+                                   help="lower this process's CPU priority by N (os.nice) before it starts")) -> None:
     """Run one agent (or several sharing a session) of a scenario, on a simulated or a MAVLink vehicle."""
     from agent.process import run_agents
     plan = _plan(scenario, _overrides(None, None, set_), router)
@@ -151,6 +153,9 @@ def agent(scenario: Path = typer.Option(..., "--scenario", help="scenario TOML")
         backend = mavlink_backend(url, pilot, configs[0].count)
     from transport.session import use_compact_runtime
     use_compact_runtime()
+    if nice:
+        import os
+        os.nice(nice)  # before Zenoh starts its thread, which inherits it
     _profiled(lambda: asyncio.run(run_agents(configs, configs[0].session, backend)), f"agents-{wanted[0]}")
 
 
@@ -191,10 +196,12 @@ def bench(name: str = typer.Argument(..., help="scale | transport | qp | formati
           agents: int = typer.Option(100, "--agents"),
           per_process: int = typer.Option(1, "--per-process"),
           duration: float = typer.Option(20.0, "--duration", help="seconds of realtime running"),
+          agent_nice: Optional[int] = typer.Option(None, "--agent-nice", min=0, max=19,
+                                                   help="scale/soak: agent processes' niceness (default: the bench's)"),
           json_path: Optional[Path] = typer.Option(None, "--json", help="also write the figures here")) -> None:
     """Benchmarks that print figures (and write them with --json)."""
     from deploy.benches import run_bench
-    figures = run_bench(name, agents=agents, per_process=per_process, duration_s=duration)
+    figures = run_bench(name, agents=agents, per_process=per_process, duration_s=duration, agent_nice=agent_nice)
     from rich.console import Console
     from rich.table import Table
     table = Table(title=f"bench {name}")

@@ -33,6 +33,9 @@ class RunOptions:
     extra_agent_routers: dict[int, str] = field(default_factory=dict)  # agent id -> router endpoint (multi-host tests)
     world_router: str | None = None
     finish_budget_s: float | None = None  # wall-time bound on the world finishing (default from the mode)
+    # agent processes run this much nicer than the world and router (0: same priority). On an oversubscribed
+    # machine the world plays the hardware and must keep sim time; late agents then show as deadline misses
+    agent_nice: int = 0
 
 
 def _child_args(opts: RunOptions, router: str) -> list[str]:
@@ -40,6 +43,11 @@ def _child_args(opts: RunOptions, router: str) -> list[str]:
     for key, value in opts.overrides.items():
         args += ["--set", f"{key}={json.dumps(value)}"]
     return args
+
+
+def _agent_args(opts: RunOptions, ids: str, router: str) -> list[str]:
+    nice = ["--nice", str(opts.agent_nice)] if opts.agent_nice else []
+    return ["agent", "--ids", ids, *nice, *_child_args(opts, router)]
 
 
 def _agent_groups(plan: RunPlan) -> list[list[int]]:
@@ -153,7 +161,7 @@ class Supervisor:
             for group in _agent_groups(plan):
                 ids = ",".join(map(str, group))
                 agent_router = opts.extra_agent_routers.get(group[0], router)
-                self.procs.spawn(f"agents-{group[0]}", ["agent", "--ids", ids, *_child_args(opts, agent_router)])
+                self.procs.spawn(f"agents-{group[0]}", _agent_args(opts, ids, agent_router))
             n = plan.scenario.agents.count
             ready_timeout = opts.ready_timeout_s or (30.0 + 0.5 * n)
 
@@ -266,7 +274,7 @@ class Supervisor:
             self._pending_faults.append((now + fault.for_s, "thaw", fault))
         elif fault.kind == "restart":
             self.procs.kill(name)  # no-op when it is already dead
-            self.procs.spawn(name, ["agent", "--ids", str(fault.agent), *_child_args(self.opts, self._router)])
+            self.procs.spawn(name, _agent_args(self.opts, str(fault.agent), self._router))
             self.killed.discard(fault.agent)
             self.record.killed.discard(fault.agent)
         elif fault.kind == "partition":
