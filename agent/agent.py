@@ -108,6 +108,7 @@ class Agent:
         self._rotation_of_rows = None  # the rotation whose rows `_rotation_rows` holds
         self._rotation_rows: list[tuple[float, float, float]] = []
         self._range_neighbours = frozenset(config.range_neighbours)
+        self._share_source: dict[str, int | None] = {}  # share key -> the agent id it names
         self._contact = None
         if config.sensing == "vision":  # perception pulls in OpenCV and scipy: only robots that see pay for them
             from agent.vision_control import VisualContact
@@ -185,18 +186,15 @@ class Agent:
         self.counters.dropped_partition = self.faults.counters.partitioned
 
     def _take_share(self, key: str, payload: bytes) -> None:
-        src = self.keys.index_in(key, "agent")
-
-        def check(share: ShareMsg) -> None:
-            if share.agent != src:
-                raise RejectedMessage(f"ShareMsg.agent: {share.agent} published on agent {src}'s key")
-            for b in share.bearings:
-                x, y, z = b.bearing_world
-                if abs(x * x + y * y + z * z - 1.0) > 2e-3:
-                    raise RejectedMessage("ShareMsg.bearings.bearing_world: not a unit vector")
-
-        share = decode_counted(payload, ShareMsg, self.counters, agent_count=self.config.count, check=check)
+        share = decode_counted(payload, ShareMsg, self.counters, agent_count=self.config.count,
+                               check=self._check_share)
         if share is None:
+            return
+        src = self._share_source.get(key)
+        if src is None:
+            src = self._share_source[key] = self.keys.index_in(key, "agent")
+        if share.agent != src:
+            self.counters.rejected += 1  # as decode_counted counts a RejectedMessage
             return
         self.counters.received += 1
         self.table.seen(share.agent, share.step)
@@ -205,6 +203,13 @@ class Agent:
         else:
             offer_s = self.clock.now_s()
         self.faults.offer(share.agent, share, offer_s)
+
+    @staticmethod
+    def _check_share(share: ShareMsg) -> None:
+        for b in share.bearings:
+            x, y, z = b.bearing_world
+            if abs(x * x + y * y + z * z - 1.0) > 2e-3:
+                raise RejectedMessage("ShareMsg.bearings.bearing_world: not a unit vector")
 
     def _take_ops(self, key: str, payload: bytes) -> None:
         ops = decode_counted(payload, OpsMsg, self.counters)

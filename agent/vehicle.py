@@ -10,12 +10,15 @@ import numpy as np
 
 @dataclass(frozen=True)
 class VehicleReading:
-    """Own state as an autopilot reports it, ENU world frame; `step` is the sim step (-1 on hardware)."""
+    """Own state as an autopilot reports it, ENU world frame; `step` is the sim step (-1 on hardware).
+
+    Position and velocity are 3 floats: an array, or the decoded tuple (the simulated vehicle's).
+    """
 
     step: int
     time_s: float
-    position_m: np.ndarray
-    velocity_world_mps: np.ndarray
+    position_m: np.ndarray | tuple[float, float, float]
+    velocity_world_mps: np.ndarray | tuple[float, float, float]
     rotation_world_body: np.ndarray
     armed: bool
     landed: bool

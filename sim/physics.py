@@ -97,6 +97,19 @@ class VehicleState:
     landed: bool
 
 
+@dataclass
+class VehicleStates:
+    """VehicleState of every vehicle: row i of each (N, ...) array is vehicle i's."""
+
+    positions_m: np.ndarray  # (N, 3) world
+    velocities_world_mps: np.ndarray  # (N, 3)
+    quaternions_wxyz: np.ndarray  # (N, 4) body -> world
+    angular_velocities_body_rps: np.ndarray  # (N, 3)
+    specific_forces_body_mps2: np.ndarray  # (N, 3)
+    armed: np.ndarray  # (N,) bool
+    landed: np.ndarray  # (N,) bool
+
+
 def assemble_mjcf(
     spec: WorldSpec,
     point_params: PointParams,
@@ -355,6 +368,34 @@ class PhysicsWorld:
     def rotations_world_body(self) -> np.ndarray:
         """(N, 3, 3) body-to-world rotations."""
         return self.data.xmat[self.body_ids].reshape(-1, 3, 3)
+
+    def vehicle_states(self) -> VehicleStates:
+        """Every vehicle's `vehicle_state` at once, as arrays with one row per vehicle index (for publishing)."""
+        data = self.data
+        rotations = data.xmat[self.body_ids].reshape(-1, 3, 3)
+        velocities = data.qvel[self._linear_dofs]
+        angular = np.zeros((self.count, 3))
+        armed = np.zeros(self.count, dtype=bool)
+        landed = np.zeros(self.count, dtype=bool)
+        if len(self._point_indices):
+            angular[self._point_indices, 2] = data.qvel[self._point_dofs[:, 3]]
+            armed[self._point_indices] = self.point_autopilot.armed
+            landed[self._point_indices] = self.point_autopilot.landed
+        if len(self._quad_indices):
+            angular[self._quad_indices] = data.qvel[self._quad_angular_dofs]
+            armed[self._quad_indices] = self.quadrotor_autopilot.armed
+            landed[self._quad_indices] = self.quadrotor_autopilot.landed
+        acceleration = (velocities - self._velocity_before_last_step_mps) / self.timestep_s
+        acceleration[:, 2] += self.gravity_mps2
+        return VehicleStates(
+            positions_m=data.xpos[self.body_ids],
+            velocities_world_mps=velocities,
+            quaternions_wxyz=data.xquat[self.body_ids],
+            angular_velocities_body_rps=angular,
+            specific_forces_body_mps2=np.einsum("nji,nj->ni", rotations, acceleration),  # R^T a per vehicle
+            armed=armed,
+            landed=landed,
+        )
 
     def vehicle_state(self, index: int) -> VehicleState:
         is_quad, row = self._lookup(index)

@@ -66,9 +66,9 @@ class SimVehicle:
             if msg.quaternion_wxyz != self._last_quaternion:  # a point robot never turns: convert once
                 self._last_quaternion = msg.quaternion_wxyz
                 self._rotation = rotation_from_wxyz(msg.quaternion_wxyz)
-            self._state = VehicleReading(msg.step, msg.time_s, np.array(msg.position_m),
-                                         np.array(msg.velocity_world_mps), self._rotation,
-                                         msg.armed, msg.landed, msg.holding)
+            # position and velocity stay the decoded tuples: the agent's loop needs no array of them
+            self._state = VehicleReading(msg.step, msg.time_s, msg.position_m, msg.velocity_world_mps,
+                                         self._rotation, msg.armed, msg.landed, msg.holding)
 
     def _check(self, msg: VehicleStateMsg) -> None:
         if msg.agent != self.index:
@@ -87,7 +87,8 @@ class SimVehicle:
         self._counters.sent += 1
 
     def send_velocity(self, velocity_world_mps: np.ndarray, yaw_rate_rps: float, *, step: int, time_s: float) -> None:
-        v = tuple(float(c) for c in velocity_world_mps)
+        x, y, z = velocity_world_mps
+        v = (float(x), float(y), float(z))
         self._send(CommandMsg(agent=self.index, step=step, time_s=time_s, mode="velocity",
                               velocity_world_mps=v, yaw_rate_rps=float(yaw_rate_rps)))
 

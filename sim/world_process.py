@@ -31,10 +31,6 @@ def build_physics(config: WorldConfig) -> PhysicsWorld:
                                   camera_width=config.camera_width_px, camera_height=config.camera_height_px))
 
 
-def _vec(a: np.ndarray) -> tuple[float, float, float]:
-    return (float(a[0]), float(a[1]), float(a[2]))
-
-
 class World:
     """The running world: one PhysicsWorld, one Transport. `run()` returns when the duration is reached or on stop."""
 
@@ -164,24 +160,25 @@ class World:
             exposed = self.cameras.publish_due(k, t)
             if self._started:
                 self.status.published += exposed
-        quats, vels = [], []
-        for i in range(cfg.count):
-            s = p.vehicle_state(i)
-            q = tuple(float(c) for c in s.quaternion_wxyz)
-            quats.append(q)
-            vels.append(_vec(s.velocity_world_mps))
+        # one conversion of every vehicle's state to Python floats, then one message per vehicle: a hundred
+        # vehicles at 20 Hz must not cost the world (which keeps sim time for everyone) a numpy call per field
+        states = p.vehicle_states()
+        quats, vels = states.quaternions_wxyz.tolist(), states.velocities_world_mps.tolist()
+        rows = zip(states.positions_m.tolist(), vels, quats, states.angular_velocities_body_rps.tolist(),
+                   states.specific_forces_body_mps2.tolist(), states.armed.tolist(), states.landed.tolist(),
+                   self._holding.tolist())
+        for i, (position, velocity, quat, angular, force, armed, landed, holding) in enumerate(rows):
             self._state_out[i].put(encode(VehicleStateMsg(
-                agent=i, step=k, time_s=t, position_m=_vec(s.position_m), velocity_world_mps=vels[-1],
-                quaternion_wxyz=q, angular_velocity_body_rps=_vec(s.angular_velocity_body_rps),
-                specific_force_body_mps2=_vec(s.specific_force_body_mps2), armed=bool(s.armed),
-                landed=bool(s.landed), holding=bool(self._holding[i]))))
+                agent=i, step=k, time_s=t, position_m=position, velocity_world_mps=velocity, quaternion_wxyz=quat,
+                angular_velocity_body_rps=angular, specific_force_body_mps2=force, armed=armed, landed=landed,
+                holding=holding)))
             if self.cameras is None:
-                rows = [RelativeMeasurement(neighbour=j, bearing_body=_vec(b), range_m=float(r))
-                        for j, b, r in measured.get(i, [])]
-                self._sense_out[i].put(encode(SenseMsg(agent=i, step=k, time_s=t, measurements=rows)))
-        self._truth_out.put(encode(TruthMsg(step=k, time_s=t, positions_m=[_vec(x) for x in positions],
+                sensed = [RelativeMeasurement(neighbour=j, bearing_body=b.tolist(), range_m=r)
+                          for j, b, r in measured.get(i, [])]
+                self._sense_out[i].put(encode(SenseMsg(agent=i, step=k, time_s=t, measurements=sensed)))
+        self._truth_out.put(encode(TruthMsg(step=k, time_s=t, positions_m=positions.tolist(),
                                             velocities_world_mps=vels, quaternions_wxyz=quats,
-                                            holding=[bool(h) for h in self._holding])))
+                                            holding=self._holding.tolist())))
         if clock:
             self._clock_out.put(encode(ClockTick(step=k, time_s=t, dt_s=cfg.control_period_s, lockstep=cfg.lockstep)))
         if self._started:  # announcements before the start are not part of the run's traffic

@@ -249,3 +249,20 @@ def test_quadrotor_disarmed_in_flight_falls_and_reports_landed():
     world.takeoff(0, 1.0)
     world.step(4.0)
     assert world.positions_m()[0][2] == pytest.approx(1.0, abs=0.05)
+
+
+def test_vehicle_states_match_vehicle_state_of_each_vehicle():
+    world = _world(("point", (0.0, 0.0, 0.0)), ("quadrotor", (2.0, 0.0, 0.0)), ("point", (0.0, 3.0, 0.0)))
+    world.arm(1)
+    world.takeoff(1, 1.0)
+    world.set_velocity_command(0, np.array([0.5, -0.2, 0.0]), 0.3)
+    world.step(0.3)
+    states = world.vehicle_states()
+    for i in range(3):
+        one = world.vehicle_state(i)
+        np.testing.assert_allclose(states.positions_m[i], one.position_m, atol=1e-12)
+        np.testing.assert_allclose(states.velocities_world_mps[i], one.velocity_world_mps, atol=1e-12)
+        np.testing.assert_allclose(states.quaternions_wxyz[i], one.quaternion_wxyz, atol=1e-12)
+        np.testing.assert_allclose(states.angular_velocities_body_rps[i], one.angular_velocity_body_rps, atol=1e-12)
+        np.testing.assert_allclose(states.specific_forces_body_mps2[i], one.specific_force_body_mps2, atol=1e-9)
+        assert (states.armed[i], states.landed[i]) == (one.armed, one.landed)
