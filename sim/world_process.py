@@ -46,7 +46,10 @@ class World:
         self._wakeup = asyncio.Event()
         self._stop_event = asyncio.Event()
         t, k = transport, self.keys
-        self._cmd_in = t.subscribe(f"{k.prefix}/vehicle/*/cmd", inbox=t.inbox(max(256, 8 * config.count), self._wakeup))
+        # lockstep waits for each step's commands (woken on arrival); realtime takes them in once per step, so
+        # they wait in a Zenoh ring instead of costing a Python callback (and a GIL hand-off) per command
+        self._cmd_in = t.subscribe(f"{k.prefix}/vehicle/*/cmd",
+                                   inbox=t.inbox(max(256, 8 * config.count), self._wakeup, notify=config.lockstep))
         self._alive_in = t.watch_liveliness(f"{k.prefix}/agent/*", inbox=t.inbox(1024, self._wakeup))
         self._ops_in = t.subscribe(k.ops("**"), inbox=t.inbox(64, self._wakeup))
         self._state_out = [t.publisher(k.vehicle_state(i)) for i in range(config.count)]

@@ -140,8 +140,9 @@ class Transport:
         if box.polled:
             source = self._polled.get(key_expr)
             if source is None:
-                # a small inbox (camera frames: 2) gets a small ring, so a stalled reader holds little in Zenoh
-                capacity = min(RING_CAPACITY, max(2 * box.maxlen, 4))
+                # a small inbox (camera frames: 2) gets a small ring, so a stalled reader holds little in Zenoh;
+                # a large one (the world's commands from every vehicle) a ring as large as itself
+                capacity = min(max(RING_CAPACITY, box.maxlen), max(2 * box.maxlen, 4))
                 handle = self._session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(capacity))
                 self._owned.handles.append(handle)
                 source = self._polled[key_expr] = PolledSubscription(handle, key_expr, capacity)
