@@ -196,7 +196,6 @@ class Agent:
         if share.agent != src:
             self.counters.rejected += 1  # as decode_counted counts a RejectedMessage
             return
-        self.counters.received += 1
         self.table.seen(share.agent, share.step)
         if self.config.lockstep:
             offer_s = share.time_s + getattr(self, "_dt_s", self.config.period_s)  # used one step later
@@ -306,8 +305,9 @@ class Agent:
                 entry.received_s = tick.time_s
         for share in self.faults.release(tick.time_s):
             self.table.update(share, tick.time_s)
+            self.counters.received += 1
         state, sense = self.vehicle.latest_state(), self.sensing.latest()
-        # `received` counts what the loop takes in (one new state, one new sense, each share offered):
+        # `received` counts what the loop takes in (one new state, one new sense, each share the link delivered):
         # counted here rather than on arrival so a seeded lockstep run reports the same numbers every time
         if state is not None and (state.step, state.time_s) != self._last_state_step:
             self._last_state_step = (state.step, state.time_s)  # hardware reports step -1: use its time too
