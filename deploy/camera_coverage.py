@@ -6,11 +6,13 @@ import math
 
 import numpy as np
 
+from control.so3 import wrap_angle
+
 MIN_MARKER_RADIUS_PX = 1.5  # below this a marker is a few pixels: detection and its bearing fall apart
 
 
 def _wrap_deg(angle_deg: float) -> float:
-    return (angle_deg + 180.0) % 360.0 - 180.0
+    return math.degrees(float(wrap_angle(math.radians(angle_deg))))
 
 
 def smallest_covering_arc_deg(angles_deg: list[float]) -> tuple[float, float]:
