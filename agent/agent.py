@@ -14,12 +14,14 @@ import numpy as np
 from agent.clock import SimClock, Tick, WallClock
 from agent.config import AgentConfig
 from agent.neighbours import NeighbourTable
+from agent.share_batch import ShareHub, check_share
 from agent.vehicle import SenseReading, Sensing, Vehicle, VehicleReading
 from control.bearing_formation import (BearingDistanceParams, BearingFormationParams,
                                        bearing_distance_velocity, bearing_formation_velocity)
 from control.leader import leader_velocity
 from control.saturation import saturate_speed
 from transport.bridge import wait_event
+from transport.decode_cache import SharedDecodes
 from transport.faults import FaultLayer
 from transport.keys import Keys
 from transport.messages import (ClockTick, Counters, OpsMsg, RejectedMessage, SharedBearing, ShareMsg, StatusMsg,
@@ -28,7 +30,7 @@ from transport.session import Transport
 
 
 RARE_KEYS_EVERY = 4  # wall clock: liveliness and ops (stop, leader, partition) taken in at 1/4 of the loop rate
-LOOP_TIMES_KEPT = 1000  # status reports the median and max loop time of the last this many ticks
+LOOP_TIMES_KEPT = 200  # status reports the median and max loop time of the last this many ticks (10 s at 20 Hz)
 _NO_BEARING = (math.nan, math.nan, math.nan)  # a neighbour's bearing to me that is not (freshly) shared
 
 
@@ -63,11 +65,17 @@ class Command:
     yaw_rate_rps: float = 0.0  # vision: centre steering, also while halted (to find a lost neighbour again)
 
 
+def share_decoder(agent_count: int) -> SharedDecodes:
+    """The decoder of agent/<j>/share payloads for a swarm of `agent_count` (one per process)."""
+    return SharedDecodes(ShareMsg, agent_count=agent_count, check=check_share)
+
+
 class Agent:
     """Runs one robot's loop. Give it a transport (possibly shared with other agents) and its vehicle."""
 
     def __init__(self, config: AgentConfig, transport: Transport, vehicle: Vehicle, sensing: Sensing,
-                 *, wakeup: asyncio.Event, counters: Counters, epoch_monotonic_s: float | None = None) -> None:
+                 *, wakeup: asyncio.Event, counters: Counters, epoch_monotonic_s: float | None = None,
+                 share_decodes: SharedDecodes | None = None, share_hub: ShareHub | None = None) -> None:
         self.config = config
         self.keys = Keys(config.swarm)
         self.transport = transport
@@ -78,6 +86,9 @@ class Agent:
         self.mode = Mode.STARTING
         self.hold_reason = ""
         self.table = NeighbourTable(tuple(sorted(config.neighbours)))
+        # agents of one process share this, so a share several of them follow is decoded once
+        self._share_decodes = share_decodes or share_decoder(config.count)
+        self._share_hub = share_hub  # processes of many agents: shares travel one batch per process and tick
         self.faults = FaultLayer(config.agent_id, config.impairment, dict(config.link_impairments), config.seed)
         self.clock: SimClock | WallClock = (SimClock() if config.lockstep
                                               else WallClock(config.rate_hz, epoch_monotonic_s))
@@ -122,13 +133,18 @@ class Agent:
         notify = self.config.lockstep
         # only lockstep agents follow the world's clock
         self._clock_in = t.subscribe(k.world_clock(), inbox=t.inbox(16, w)) if self.config.lockstep else t.inbox(1)
-        self._share_in = t.inbox(64 * max(1, len(self.config.neighbours)), w, notify)
-        via = f"{k.prefix}/agent/*/share" if self.config.shared_subscriptions else None
-        for j in self.config.neighbours:
-            t.subscribe(k.agent_share(j), inbox=self._share_in, via=via)
+        self._share_in = self._share_out = None
+        if self._share_hub is not None:
+            self._share_hub.follow(self.config.neighbours, self._take_share_msg, self.counters,
+                                   w if self.config.lockstep else None)
+        else:
+            self._share_in = t.inbox(64 * max(1, len(self.config.neighbours)), w, notify)
+            via = f"{k.prefix}/agent/*/share" if self.config.shared_subscriptions else None
+            for j in self.config.neighbours:
+                t.subscribe(k.agent_share(j), inbox=self._share_in, via=via)
+            self._share_out = t.publisher(k.agent_share(self.config.agent_id))
         self._alive_in = t.watch_liveliness(f"{k.prefix}/agent/*", inbox=t.inbox(256, w, notify))
         self._ops_in = t.subscribe(k.ops("**"), inbox=t.inbox(32, w, notify))
-        self._share_out = t.publisher(k.agent_share(self.config.agent_id))
         self._status_out = t.publisher(k.agent_status(self.config.agent_id))
         t.liveliness_token(k.agent_alive(self.config.agent_id))
 
@@ -167,8 +183,11 @@ class Agent:
                 if tick is not None and isinstance(self.clock, SimClock):
                     self.clock.feed(tick.step, tick.time_s)
                     self._dt_s = tick.dt_s
-        for item in self._share_in.drain():
-            self._take_share(item.key, item.payload)
+        if self._share_hub is not None:
+            self._share_hub.poll()
+        else:
+            for item in self._share_in.drain():
+                self._take_share(item.key, item.payload)
         if rare:
             self._pump_rare()
 
@@ -179,15 +198,14 @@ class Agent:
                 self.table.set_alive(j, item.kind == "put", self.clock.now_s())
         for item in self._ops_in.drain():
             self._take_ops(item.key, item.payload)
-        overflow = (self._share_in.dropped_overflow + self._clock_in.dropped_overflow
-                    + self._ops_in.dropped_overflow)
+        overflow = (self._clock_in.dropped_overflow + self._ops_in.dropped_overflow
+                    + (self._share_in.dropped_overflow if self._share_in is not None else 0))
         self.counters.dropped_overflow = overflow
         self.counters.dropped_injected = self.faults.counters.dropped_injected
         self.counters.dropped_partition = self.faults.counters.partitioned
 
     def _take_share(self, key: str, payload: bytes) -> None:
-        share = decode_counted(payload, ShareMsg, self.counters, agent_count=self.config.count,
-                               check=self._check_share)
+        share = self._share_decodes.decode_counted(payload, self.counters)
         if share is None:
             return
         src = self._share_source.get(key)
@@ -196,19 +214,16 @@ class Agent:
         if share.agent != src:
             self.counters.rejected += 1  # as decode_counted counts a RejectedMessage
             return
+        self._take_share_msg(share)
+
+    def _take_share_msg(self, share: ShareMsg) -> None:
+        """A valid share of a neighbour: seen now, delivered to the loop through the fault layer."""
         self.table.seen(share.agent, share.step)
         if self.config.lockstep:
             offer_s = share.time_s + getattr(self, "_dt_s", self.config.period_s)  # used one step later
         else:
             offer_s = self.clock.now_s()
         self.faults.offer(share.agent, share, offer_s)
-
-    @staticmethod
-    def _check_share(share: ShareMsg) -> None:
-        for b in share.bearings:
-            x, y, z = b.bearing_world
-            if abs(x * x + y * y + z * z - 1.0) > 2e-3:
-                raise RejectedMessage("ShareMsg.bearings.bearing_world: not a unit vector")
 
     def _take_ops(self, key: str, payload: bytes) -> None:
         ops = decode_counted(payload, OpsMsg, self.counters)
@@ -425,14 +440,17 @@ class Agent:
         self._seq += 1
         msg = ShareMsg(agent=self.config.agent_id, step=tick.step, seq=self._seq, time_s=tick.time_s,
                        bearings=bearings)
-        self._share_out.put(encode(msg))
+        if self._share_hub is not None:
+            self._share_hub.publish(msg)
+        else:
+            self._share_out.put(encode(msg))
         self.counters.sent += 1
 
     # ---------------------------------------------------------------- reporting
     def _publish_status(self, tick: Tick, final: bool = False) -> None:
         if self.mode is Mode.STARTING and self.vehicle.latest_state() is not None:
             self.mode = Mode.READY
-        ms = sorted(self._loop_ms) or [0.0]  # a thousand floats: cheaper in Python than through an array
+        ms = sorted(self._loop_ms) or [0.0]  # a few hundred floats: cheaper in Python than through an array
         msg = StatusMsg(agent=self.config.agent_id, step=max(tick.step, 0), time_s=float(tick.time_s),
                         state=self.mode.value, counters=self.counters, live_neighbours=self.table.live(),
                         loop_ms_p50=_median_of_sorted(ms), loop_ms_max=ms[-1], final=final,

@@ -35,6 +35,9 @@ class AgentConfig:
     lockstep_wait_s: float = 0.5         # wall-time bound on waiting for a step's inputs (< the world's deadline)
     session: SessionConfig = field(default_factory=SessionConfig)
     shared_subscriptions: bool = False   # many agents per process: one wildcard subscriber per kind of key
+    # (first, last) of every agent process of the run when processes hold several agents: the world serves
+    # their vehicles, and they publish their shares, over batch/<first>-<last>/* (one message per process)
+    batches: tuple[tuple[int, int], ...] = ()
     vehicle_link: str = "zenoh"          # zenoh (the sim's vehicle keys) | mavlink (an autopilot)
     mavlink_url: str = ""                # e.g. udpin:127.0.0.1:14550 (we listen, the autopilot sends)
     autopilot: str = "ardupilot"         # ardupilot | px4
@@ -62,6 +65,8 @@ class AgentConfig:
         for name in ("gain", "rate_hz", "max_speed_mps", "staleness_s", "status_hz", "lockstep_wait_s"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0: got {getattr(self, name)}")
+        if self.batches and self.batch_of(self.agent_id) is None:
+            raise ValueError(f"batches {self.batches} do not contain agent {self.agent_id}")
         if self.dimension not in (2, 3):
             raise ValueError(f"dimension must be 2 or 3: got {self.dimension}")
         if self.agent_id in self.neighbours:
@@ -77,6 +82,13 @@ class AgentConfig:
         """The newest step <= `step` at which this agent's sensing produces a reading (-1: none yet)."""
         exposure = step - (step + self.sense_phase) % self.sense_every_steps
         return exposure if exposure >= 0 else -1
+
+    def batch_of(self, agent: int) -> tuple[int, int] | None:
+        """The batch (first, last) that holds `agent`, or None (no batching, or not covered)."""
+        for first, last in self.batches:
+            if first <= agent <= last:
+                return first, last
+        return None
 
     @property
     def is_leader(self) -> bool:

@@ -8,8 +8,9 @@ import signal
 import time
 from collections.abc import Callable, Sequence
 
-from agent.agent import Agent
+from agent.agent import Agent, share_decoder
 from agent.config import AgentConfig
+from agent.share_batch import ShareHub
 from agent.vehicle import Sensing, Vehicle
 from transport.keys import Keys
 from transport.messages import Counters
@@ -19,18 +20,28 @@ from transport.session import SessionConfig, Transport
 BackendFactory = Callable[[Transport, Keys, int, Counters, asyncio.Event | None], tuple[Vehicle, Sensing]]
 
 
-def sim_backend(count: int, shared_subscriptions: bool = False, vision: AgentConfig | None = None) -> BackendFactory:
+def sim_backend(count: int, shared_subscriptions: bool = False, vision: AgentConfig | None = None,
+                batches: dict[int, tuple[int, int]] | None = None, lockstep: bool = False) -> BackendFactory:
     """Vehicles served by the MuJoCo world process; sensing from the world's geometry, or from the camera frames
-    it renders (`vision`: the config whose marker colours and radius perception uses)."""
+    it renders (`vision`: the config whose marker colours and radius perception uses). `batches` maps an agent
+    to the vehicle batch (first, last) the world serves it through: one link per batch, shared by its agents."""
     from sim.sim_vehicle import GeometricSensing, SimVehicle
+    links: dict = {}
 
     def make(transport: Transport, keys: Keys, i: int, counters: Counters, wakeup: asyncio.Event | None):
-        vehicle = SimVehicle(transport, keys, i, counters, wakeup, count, shared_subscriptions)
+        batch = None
+        span = (batches or {}).get(i)
+        if span is not None:
+            from sim.vehicle_batch import VehicleBatchLink
+            batch = links.get(span)
+            if batch is None:
+                batch = links[span] = VehicleBatchLink(transport, keys, *span, agent_count=count, lockstep=lockstep)
+        vehicle = SimVehicle(transport, keys, i, counters, wakeup, count, shared_subscriptions, batch)
         if vision is not None:
             from agent.vision_sensing import VisionSensing
             colours = {j: tuple(c) for j, c in enumerate(vision.marker_colours)}
             return vehicle, VisionSensing(transport, keys, i, counters, colours, vision.marker_radius_m, wakeup, count)
-        return vehicle, GeometricSensing(transport, keys, i, counters, wakeup, count, shared_subscriptions)
+        return vehicle, GeometricSensing(transport, keys, i, counters, wakeup, count, shared_subscriptions, batch)
 
     return make
 
@@ -41,11 +52,15 @@ async def run_agents(configs: Sequence[AgentConfig], session: SessionConfig,
     if not configs:
         raise ValueError("run_agents needs at least one agent config")
     first = configs[0]
+    batches = {c.agent_id: c.batch_of(c.agent_id) for c in configs if c.batches}
     backend = backend or sim_backend(first.count, first.shared_subscriptions,
-                                     first if first.sensing == "vision" else None)
+                                     first if first.sensing == "vision" else None, batches, first.lockstep)
     loop = asyncio.get_running_loop()
     transport = Transport(session, loop)
     agents: list[Agent] = []
+    share_decodes = share_decoder(first.count)  # a share several of this process's agents follow: decoded once
+    share_hub = (ShareHub(transport, Keys(first.swarm), first.batches, agent_count=first.count,
+                          lockstep=first.lockstep) if first.batches else None)
     epoch_s = time.monotonic()  # wall-clock agents of one process tick together: one loop wake-up per tick
     try:
         for cfg in configs:
@@ -53,7 +68,7 @@ async def run_agents(configs: Sequence[AgentConfig], session: SessionConfig,
             vehicle, sensing = backend(transport, Keys(cfg.swarm), cfg.agent_id, counters,
                                        wakeup if cfg.lockstep else None)
             agents.append(Agent(cfg, transport, vehicle, sensing, wakeup=wakeup, counters=counters,
-                                epoch_monotonic_s=epoch_s))
+                                epoch_monotonic_s=epoch_s, share_decodes=share_decodes, share_hub=share_hub))
 
         for a in agents:  # a real autopilot link must be up before the loop starts
             connect = getattr(a.vehicle, "connect", None)

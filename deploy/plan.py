@@ -60,6 +60,11 @@ def facing_yaw(positions_m: np.ndarray, i: int, neighbours: list[int]) -> float:
     return float(math.atan2(centre[1], centre[0])) if np.linalg.norm(centre) > 1e-9 else 0.0
 
 
+def agent_spans(count: int, per_process: int) -> list[tuple[int, int]]:
+    """The agents of each agent process as (first, last): consecutive ids, `per_process` to a process."""
+    return [(k, min(k + per_process, count) - 1) for k in range(0, count, per_process)]
+
+
 def _impairment(section) -> Impairment:
     return Impairment(loss=section.loss, burst_loss=section.burst_loss, burst_length=section.burst_length,
                       latency_s=section.latency_ms / 1e3, jitter_s=section.jitter_ms / 1e3,
@@ -122,6 +127,9 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
     agent_urls = tuple(f"udpin:127.0.0.1:{mav.mavlink_port_base + i}" for i in range(n)) if mav.link == "mavlink" else ()
     world_urls = tuple(f"udpout:127.0.0.1:{mav.mavlink_port_base + (100 if i in mav.mavproxy else 0) + i}"
                        for i in range(n)) if mav.link == "mavlink" else ()
+    # a process of several agents takes its vehicles' states and senses in one message per step and sends their
+    # setpoints in one: the world then makes one put per process instead of two per vehicle
+    spans = agent_spans(n, s.agents.per_process) if s.agents.per_process > 1 else []
     world = WorldConfig(
         swarm=swarm, vehicle=s.agents.vehicle, initial_positions_m=tuple(map(tuple, initial.tolist())),
         neighbours=tuple(tuple(nb) for nb in neighbours), range_pairs=range_pairs,
@@ -132,7 +140,8 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
         autopilot=mav.autopilot, marker_radius_m=s.sensing.marker_radius_m, sensing=s.sensing.mode,
         camera_every_steps=camera_every, cameras=s.sensing.cameras,
         camera_fovy_deg=vertical_fov_deg(s.sensing.fov_deg, s.sensing.width, s.sensing.height),
-        camera_width_px=s.sensing.width, camera_height_px=s.sensing.height, initial_yaws_rad=yaws)
+        camera_width_px=s.sensing.width, camera_height_px=s.sensing.height, initial_yaws_rad=yaws,
+        vehicle_batches=tuple(spans))
     desired_t = tuple(map(tuple, desired.tolist()))
     agents = []
     for i in range(n):
@@ -150,6 +159,7 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
             staleness_s=s.control.staleness_s, leader_velocity_mps=leader_v, impairment=default_imp,
             link_impairments=links, seed=s.seed, lockstep_wait_s=0.5 * s.world.lockstep_deadline_s,
             session=session, shared_subscriptions=s.agents.per_process > 1, vehicle_link=mav.link,
+            batches=tuple(spans),
             mavlink_url=agent_urls[i] if agent_urls else "", autopilot=mav.autopilot, sensing=s.sensing.mode,
             sense_every_steps=camera_every if vision else 1, sense_phase=i % camera_every if vision else 0,
             steer_yaw=vision and s.sensing.cameras == 1, marker_radius_m=s.sensing.marker_radius_m,

@@ -19,6 +19,7 @@ def write_run_plots(plot_dir: Path, plan, arrays: dict) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
 
     plot_dir.mkdir(parents=True, exist_ok=True)
     traj, times = arrays["trajectory_m"], arrays["times_s"]
@@ -28,18 +29,19 @@ def write_run_plots(plot_dir: Path, plan, arrays: dict) -> None:
     final = traj[-1]
     desired = _aligned_desired(plan.desired_m, final)
     fig, ax = plt.subplots(figsize=(6, 6))
-    for i in range(traj.shape[1]):
-        ax.plot(traj[:, i, 0], traj[:, i, 1], color="0.7", lw=0.8)
-    for i, j in plan.edges:
-        ax.plot(*desired[[i, j], :2].T, "b--", lw=0.8)
-        ax.plot(*final[[i, j], :2].T, "r-", lw=1.0)
+    # one collection per kind of line, not an artist per vehicle and edge: hundreds of robots plot in a second
+    ax.add_collection(LineCollection(traj[:, :, :2].transpose(1, 0, 2), colors="0.7", linewidths=0.8))
+    pairs = np.asarray(plan.edges, dtype=int).reshape(-1, 2)
+    ax.add_collection(LineCollection(desired[pairs][:, :, :2], colors="b", linestyles="--", linewidths=0.8))
+    ax.add_collection(LineCollection(final[pairs][:, :, :2], colors="r", linewidths=1.0))
     ax.plot(desired[:, 0], desired[:, 1], "bs", mfc="none", label="desired (aligned)")
     ax.plot(traj[0, :, 0], traj[0, :, 1], "rx", label="initial")
     ax.plot(final[:, 0], final[:, 1], "ro", mfc="none", label="final")
+    ax.autoscale_view()
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.legend(loc="best", fontsize=8)
+    ax.legend(loc="upper right", fontsize=8)  # "best" searches every line: minutes for a large swarm
     ax.set_title(f"{plan.scenario.name}: trajectories")
     fig.tight_layout()
     fig.savefig(plot_dir / "trajectories_xy.png", dpi=110)

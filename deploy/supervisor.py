@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from deploy.plan import RunPlan
+from deploy.plan import RunPlan, agent_spans
 from deploy.processes import ProcessGroup, free_tcp_port
 from deploy.user_errors import RunError
 from deploy.recorder import Recorder
@@ -51,9 +51,8 @@ def _agent_args(opts: RunOptions, ids: str, router: str) -> list[str]:
 
 
 def _agent_groups(plan: RunPlan) -> list[list[int]]:
-    per = plan.scenario.agents.per_process
-    ids = list(range(plan.scenario.agents.count))
-    return [ids[k:k + per] for k in range(0, len(ids), per)]
+    return [list(range(first, last + 1))
+            for first, last in agent_spans(plan.scenario.agents.count, plan.scenario.agents.per_process)]
 
 
 class Supervisor:

@@ -1,4 +1,5 @@
-"""agent's Vehicle and Sensing for a vehicle simulated by the world process, over vehicle/<i>/* keys."""
+"""agent's Vehicle and Sensing for a vehicle simulated by the world process, over vehicle/<i>/* keys
+(or the batch/<first>-<last>/* keys a process of many agents shares: sim/vehicle_batch.py)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import math
 import numpy as np
 
 from agent.vehicle import Measurement, SenseReading, VehicleReading
+from sim.vehicle_batch import VehicleBatchLink, check_sense, check_state
 from transport.keys import Keys
 from transport.messages import (CommandMsg, Counters, RejectedMessage, SenseMsg, VehicleStateMsg, decode_counted,
                                 encode)
@@ -41,14 +43,21 @@ class SimVehicle:
     """
 
     def __init__(self, transport: Transport, keys: Keys, index: int, counters: Counters,
-                 wakeup: asyncio.Event | None = None, count: int | None = None, shared: bool = False) -> None:
+                 wakeup: asyncio.Event | None = None, count: int | None = None, shared: bool = False,
+                 batch: VehicleBatchLink | None = None) -> None:
         self.index = index
         self._counters = counters
         self._count = count
-        self._inbox = transport.subscribe(keys.vehicle_state(index), maxlen=8,
-                                          inbox=transport.inbox(8, wakeup, notify=wakeup is not None),
-                                          via=f"{keys.prefix}/vehicle/*/state" if shared else None)
-        self._cmd = transport.publisher(keys.vehicle_cmd(index))
+        self._batch = batch
+        self._inbox = self._cmd = None
+        if batch is None:
+            self._inbox = transport.subscribe(keys.vehicle_state(index), maxlen=8,
+                                              inbox=transport.inbox(8, wakeup, notify=wakeup is not None),
+                                              via=f"{keys.prefix}/vehicle/*/state" if shared else None)
+            self._cmd = transport.publisher(keys.vehicle_cmd(index))
+        else:
+            batch.register(index, counters, wakeup)
+        self._taken: tuple | None = None  # the (received, message) last converted
         self._state: VehicleReading | None = None
         self._last_rx = -np.inf
         self._last_quaternion: tuple | None = None
@@ -56,12 +65,19 @@ class SimVehicle:
 
     def poll(self) -> None:
         newest = None
-        for item in self._inbox.drain():  # every payload is checked (and counted); only the newest is used
-            msg = decode_counted(item.payload, VehicleStateMsg, self._counters, agent_count=self._count,
-                                 check=self._check)
-            if msg is not None:
-                newest = (item.received_monotonic_s, msg)
+        if self._batch is not None:
+            self._batch.poll()
+            newest = self._batch.states.get(self.index)
+            if newest is self._taken:
+                return
+        else:
+            for item in self._inbox.drain():  # every payload is checked (and counted); only the newest is used
+                msg = decode_counted(item.payload, VehicleStateMsg, self._counters, agent_count=self._count,
+                                     check=self._check)
+                if msg is not None:
+                    newest = (item.received_monotonic_s, msg)
         if newest is not None:
+            self._taken = newest
             self._last_rx, msg = newest
             if msg.quaternion_wxyz != self._last_quaternion:  # a point robot never turns: convert once
                 self._last_quaternion = msg.quaternion_wxyz
@@ -73,8 +89,7 @@ class SimVehicle:
     def _check(self, msg: VehicleStateMsg) -> None:
         if msg.agent != self.index:
             raise RejectedMessage(f"VehicleStateMsg.agent: {msg.agent} on vehicle {self.index}'s key")
-        if not 0.5 < math.sqrt(sum(c * c for c in msg.quaternion_wxyz)) < 1.5:
-            raise RejectedMessage("VehicleStateMsg.quaternion_wxyz: norm is not ~1")
+        check_state(msg)
 
     def latest_state(self) -> VehicleReading | None:
         return self._state
@@ -83,7 +98,10 @@ class SimVehicle:
         return now_monotonic_s - self._last_rx < LINK_TIMEOUT_S
 
     def _send(self, msg: CommandMsg) -> None:
-        self._cmd.put(encode(msg))
+        if self._batch is not None:
+            self._batch.send(msg)
+        else:
+            self._cmd.put(encode(msg))
         self._counters.sent += 1
 
     def send_velocity(self, velocity_world_mps: np.ndarray, yaw_rate_rps: float, *, step: int, time_s: float) -> None:
@@ -105,42 +123,53 @@ class SimVehicle:
         self._send(CommandMsg(agent=self.index, step=0, time_s=0.0, mode="land"))
 
     def close(self) -> None:
-        pass
+        if self._batch is not None:
+            self._batch.flush()  # a final hold or land queued in this iteration must still leave
 
 
 class GeometricSensing:
     """Synthetic bearings/ranges for agent i from `vehicle/i/sense` (the world computes them from truth)."""
 
     def __init__(self, transport: Transport, keys: Keys, index: int, counters: Counters,
-                 wakeup: asyncio.Event | None = None, count: int | None = None, shared: bool = False) -> None:
+                 wakeup: asyncio.Event | None = None, count: int | None = None, shared: bool = False,
+                 batch: VehicleBatchLink | None = None) -> None:
         self.index = index
         self._counters = counters
         self._count = count
-        self._inbox = transport.subscribe(keys.vehicle_sense(index), maxlen=8,
-                                          inbox=transport.inbox(8, wakeup, notify=wakeup is not None),
-                                          via=f"{keys.prefix}/vehicle/*/sense" if shared else None)
+        self._batch = batch
+        self._inbox = None
+        if batch is None:
+            self._inbox = transport.subscribe(keys.vehicle_sense(index), maxlen=8,
+                                              inbox=transport.inbox(8, wakeup, notify=wakeup is not None),
+                                              via=f"{keys.prefix}/vehicle/*/sense" if shared else None)
+        self._taken: tuple | None = None
         self._latest: SenseReading | None = None
 
     def poll(self) -> None:
+        if self._batch is not None:
+            self._batch.poll()
+            newest = self._batch.senses.get(self.index)
+            if newest is not None and newest is not self._taken:
+                self._taken = newest
+                self._convert(*newest)
+            return
         for item in self._inbox.drain():
             msg = decode_counted(item.payload, SenseMsg, self._counters, agent_count=self._count, check=self._check)
-            if msg is None:
-                continue
-            measurements = []
-            for m in msg.measurements:
-                x, y, z = m.bearing_body
-                n = math.sqrt(x * x + y * y + z * z)
-                measurements.append(Measurement(m.neighbour, (x / n, y / n, z / n), m.range_m))  # floats: no array per row
-            self._latest = SenseReading(msg.step, msg.time_s, tuple(measurements), item.received_monotonic_s)
+            if msg is not None:
+                self._convert(item.received_monotonic_s, msg)
+
+    def _convert(self, received_s: float, msg: SenseMsg) -> None:
+        measurements = []
+        for m in msg.measurements:
+            x, y, z = m.bearing_body
+            n = math.sqrt(x * x + y * y + z * z)
+            measurements.append(Measurement(m.neighbour, (x / n, y / n, z / n), m.range_m))  # floats: no array per row
+        self._latest = SenseReading(msg.step, msg.time_s, tuple(measurements), received_s)
 
     def _check(self, msg: SenseMsg) -> None:
         if msg.agent != self.index:
             raise RejectedMessage(f"SenseMsg.agent: {msg.agent} on agent {self.index}'s key")
-        for m in msg.measurements:
-            x, y, z = m.bearing_body
-            n = math.sqrt(x * x + y * y + z * z)
-            if not 0.5 < n < 1.5:
-                raise RejectedMessage(f"SenseMsg.measurements.bearing_body: norm {n:.3g} is not ~1")
+        check_sense(msg)
 
     def latest(self) -> SenseReading | None:
         return self._latest

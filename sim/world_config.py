@@ -39,6 +39,7 @@ class WorldConfig:
     camera_width_px: int = 320
     camera_height_px: int = 240
     initial_yaws_rad: tuple[float, ...] = ()       # per vehicle; empty = all 0
+    vehicle_batches: tuple[tuple[int, int], ...] = ()  # (first, last): vehicles served over batch/<first>-<last>/*
 
     def __post_init__(self) -> None:
         if self.sensing not in ("geometric", "vision"):
@@ -47,6 +48,13 @@ class WorldConfig:
             raise ValueError(f"camera_every_steps must be >= 1: got {self.camera_every_steps}")
         if self.initial_yaws_rad and len(self.initial_yaws_rad) != self.count:
             raise ValueError(f"initial_yaws_rad has {len(self.initial_yaws_rad)} entries for {self.count} vehicles")
+        covered: set[int] = set()
+        for first, last in self.vehicle_batches:
+            span = set(range(first, last + 1))
+            if not 0 <= first <= last < self.count or span & covered:
+                raise ValueError(f"vehicle_batches: ({first}, {last}) is empty, outside 0..{self.count - 1} "
+                                 "or overlaps another batch")
+            covered |= span
 
     def exposes(self, vehicle: int, step: int) -> bool:
         """Vision: whether vehicle's cameras expose at `step` (exposures are staggered over vehicles)."""

@@ -14,9 +14,9 @@ from sim.sensing import relative_measurements
 from sim.world_config import WorldConfig, marker_colour
 from transport.bridge import wait_event
 from transport.keys import Keys
-from transport.messages import (ClockTick, CommandMsg, OpsMsg, RejectedMessage,
-                                RelativeMeasurement, SenseMsg, TruthMsg, VehicleStateMsg,
-                                WorldStatusMsg, decode_counted, encode)
+from transport.messages import (ClockTick, CommandBatchMsg, CommandMsg, OpsMsg, RejectedMessage, SenseMsg,
+                                TruthMsg, VehicleBatchMsg, VehicleStateMsg, WorldStatusMsg, decode_counted, encode,
+                                validate)
 from transport.session import Transport
 
 def build_physics(config: WorldConfig) -> PhysicsWorld:
@@ -50,10 +50,16 @@ class World:
         # they wait in a Zenoh ring instead of costing a Python callback (and a GIL hand-off) per command
         self._cmd_in = t.subscribe(f"{k.prefix}/vehicle/*/cmd",
                                    inbox=t.inbox(max(256, 8 * config.count), self._wakeup, notify=config.lockstep))
+        self.batches = tuple(config.vehicle_batches)
+        batched = {i for first, last in self.batches for i in range(first, last + 1)}
+        self._unbatched = [i for i in range(config.count) if i not in batched]
+        if self.batches:  # a process of many agents: one message per step each way instead of two per vehicle
+            t.subscribe(f"{k.prefix}/batch/*/cmd", inbox=self._cmd_in)
+        self._batch_out = [t.publisher(k.batch_state(first, last)) for first, last in self.batches]
         self._alive_in = t.watch_liveliness(f"{k.prefix}/agent/*", inbox=t.inbox(1024, self._wakeup))
         self._ops_in = t.subscribe(k.ops("**"), inbox=t.inbox(64, self._wakeup))
-        self._state_out = [t.publisher(k.vehicle_state(i)) for i in range(config.count)]
-        self._sense_out = [t.publisher(k.vehicle_sense(i)) for i in range(config.count)]
+        self._state_out = {i: t.publisher(k.vehicle_state(i)) for i in self._unbatched}
+        self._sense_out = {i: t.publisher(k.vehicle_sense(i)) for i in self._unbatched}
         self._truth_out = t.publisher(k.world_truth())
         self._clock_out = t.publisher(k.world_clock())
         self._status_out = t.publisher(k.world_status())
@@ -102,6 +108,9 @@ class World:
             self._take_command(item.key, item.payload)
 
     def _take_command(self, key: str, payload: bytes) -> None:
+        if "/batch/" in key:
+            self._take_command_batch(key, payload)
+            return
         i = self.keys.index_in(key, "vehicle")
 
         def check(cmd: CommandMsg) -> None:
@@ -109,8 +118,30 @@ class World:
                 raise RejectedMessage(f"CommandMsg.agent: {cmd.agent} on vehicle {i}'s key")
 
         cmd = decode_counted(payload, CommandMsg, self.status, agent_count=self.config.count, check=check)
-        if cmd is None:
+        if cmd is not None:
+            self._take_one_command(i, cmd)
+
+    def _take_command_batch(self, key: str, payload: bytes) -> None:
+        span = self.keys.batch_span(key)
+
+        def check(batch: CommandBatchMsg) -> None:
+            if span is None or (batch.first, batch.last) != span:
+                raise RejectedMessage(f"CommandBatchMsg.first/last: {batch.first}-{batch.last} on key {key}")
+
+        batch = decode_counted(payload, CommandBatchMsg, self.status, agent_count=self.config.count, check=check)
+        if batch is None:
             return
+        for cmd in batch.commands:  # one bad setpoint is counted and dropped; the others still apply
+            try:
+                validate(cmd, agent_count=self.config.count)
+                if not batch.first <= cmd.agent <= batch.last:
+                    raise RejectedMessage(f"CommandBatchMsg.commands.agent: {cmd.agent} outside the batch")
+            except RejectedMessage:
+                self.status.rejected += 1
+                continue
+            self._take_one_command(cmd.agent, cmd)
+
+    def _take_one_command(self, i: int, cmd: CommandMsg) -> None:
         self.status.commands += int(self._started)
         if self.config.lockstep and self._started and cmd.mode in ("velocity", "hold") and cmd.step < self.step_index:
             self.status.late_commands += 1  # a late command is a lost one
@@ -155,37 +186,45 @@ class World:
         cfg, p, k, t = self.config, self.physics, self.step_index, self.physics.time_s
         positions = p.positions_m()
         rotations = p.rotations_world_body()
-        measured = {}
+        measured = []
         if self.cameras is None:
-            measured = relative_measurements(positions, rotations, self.edges, set(cfg.range_pairs),
-                                             cfg.bearing_noise_rad, cfg.range_noise_rel, self.rng)
+            by_observer = relative_measurements(positions, rotations, self.edges, set(cfg.range_pairs),
+                                                cfg.bearing_noise_rad, cfg.range_noise_rel, self.rng)
+            measured = [[(j, b.tolist(), r) for j, b, r in by_observer[i]] for i in range(cfg.count)]
         elif clock:  # exposures belong to the run: none before the start
             exposed = self.cameras.publish_due(k, t)
             if self._started:
                 self.status.published += exposed
-        # one conversion of every vehicle's state to Python floats, then one message per vehicle: a hundred
-        # vehicles at 20 Hz must not cost the world (which keeps sim time for everyone) a numpy call per field
+        # one conversion of every vehicle's state to Python floats, then one message per vehicle (or per batch): a
+        # hundred vehicles at 20 Hz must not cost the world (which keeps sim time for everyone) a numpy call per field
         states = p.vehicle_states()
         quats, vels = states.quaternions_wxyz.tolist(), states.velocities_world_mps.tolist()
         rows = zip(states.positions_m.tolist(), vels, quats, states.angular_velocities_body_rps.tolist(),
                    states.specific_forces_body_mps2.tolist(), states.armed.tolist(), states.landed.tolist(),
                    self._holding.tolist())
-        for i, (position, velocity, quat, angular, force, armed, landed, holding) in enumerate(rows):
-            self._state_out[i].put(encode(VehicleStateMsg(
-                agent=i, step=k, time_s=t, position_m=position, velocity_world_mps=velocity, quaternion_wxyz=quat,
-                angular_velocity_body_rps=angular, specific_force_body_mps2=force, armed=armed, landed=landed,
-                holding=holding)))
-            if self.cameras is None:
-                sensed = [RelativeMeasurement(neighbour=j, bearing_body=b.tolist(), range_m=r)
-                          for j, b, r in measured.get(i, [])]
-                self._sense_out[i].put(encode(SenseMsg(agent=i, step=k, time_s=t, measurements=sensed)))
+        state_msgs = [VehicleStateMsg(agent=i, step=k, time_s=t, position_m=position, velocity_world_mps=velocity,
+                                      quaternion_wxyz=quat, angular_velocity_body_rps=angular,
+                                      specific_force_body_mps2=force, armed=armed, landed=landed, holding=holding)
+                      for i, (position, velocity, quat, angular, force, armed, landed, holding) in enumerate(rows)]
+        # rows (j, [bx, by, bz], range) are RelativeMeasurement's wire form (an array_like struct): no struct per edge
+        sense_msgs = ([SenseMsg(agent=i, step=k, time_s=t, measurements=measured[i]) for i in range(cfg.count)]
+                      if self.cameras is None else None)
+        for i in self._unbatched:
+            self._state_out[i].put(encode(state_msgs[i]))
+            if sense_msgs is not None:
+                self._sense_out[i].put(encode(sense_msgs[i]))
+        for (first, last), out in zip(self.batches, self._batch_out):
+            out.put(encode(VehicleBatchMsg(first=first, last=last, step=k, time_s=t,
+                                           states=state_msgs[first:last + 1],
+                                           senses=sense_msgs[first:last + 1] if sense_msgs is not None else [])))
         self._truth_out.put(encode(TruthMsg(step=k, time_s=t, positions_m=positions.tolist(),
                                             velocities_world_mps=vels, quaternions_wxyz=quats,
                                             holding=self._holding.tolist())))
         if clock:
             self._clock_out.put(encode(ClockTick(step=k, time_s=t, dt_s=cfg.control_period_s, lockstep=cfg.lockstep)))
         if self._started:  # announcements before the start are not part of the run's traffic
-            self.status.published += (2 if self.cameras is None else 1) * cfg.count + 1 + clock
+            per_vehicle = 2 if self.cameras is None else 1
+            self.status.published += per_vehicle * len(self._unbatched) + len(self.batches) + 1 + clock
 
     def _publish_status(self, final: bool = False) -> None:
         wall = time.monotonic() - self._wall0

@@ -39,6 +39,28 @@ class Keys:
     def vehicle_cmd(self, i: int | str) -> str:
         return f"{self.prefix}/vehicle/{i}/cmd"
 
+    # batches: the vehicles first..last (one agent process's) in one message per step each way
+    def batch_state(self, first: int, last: int) -> str:
+        """World -> agents: every state and sense of vehicles first..last (VehicleBatchMsg)."""
+        return f"{self.prefix}/batch/{first}-{last}/state"
+
+    def batch_cmd(self, first: int, last: int) -> str:
+        """Agents -> world: the setpoints of vehicles first..last since the last batch (CommandBatchMsg)."""
+        return f"{self.prefix}/batch/{first}-{last}/cmd"
+
+    def batch_share(self, first: int, last: int) -> str:
+        """Agents first..last of one process -> their neighbours: every share of one tick (ShareBatchMsg)."""
+        return f"{self.prefix}/batch/{first}-{last}/share"
+
+    def batch_span(self, key: str) -> tuple[int, int] | None:
+        """(first, last) of a batch key ('zf/s/batch/0-49/cmd' -> (0, 49)), or None."""
+        parts = key.split("/")
+        try:
+            first, last = parts[parts.index("batch", 2) + 1].split("-")
+            return int(first), int(last)
+        except (ValueError, IndexError):
+            return None
+
     # agents
     def agent_share(self, i: int | str) -> str:
         return f"{self.prefix}/agent/{i}/share"
@@ -63,7 +85,7 @@ class Keys:
         vehicle = [f"{p}/vehicle/*/{kind}" for kind in ("state", "sense", "cmd")]
         if cameras:
             vehicle = [f"{p}/vehicle/**"]
-        return [f"{p}/world/**", *vehicle, f"{p}/agent/**", f"{p}/ops/**"]
+        return [f"{p}/world/**", *vehicle, f"{p}/batch/**", f"{p}/agent/**", f"{p}/ops/**"]
 
     def index_in(self, key: str, kind: str) -> int | None:
         """The integer after `kind/` in `key` (e.g. kind='agent' in 'zf/s/agent/3/share' -> 3), or None."""

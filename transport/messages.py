@@ -114,6 +114,30 @@ class CommandMsg(Message, kw_only=True):
     altitude_m: Real = 0.0
 
 
+class CommandBatchMsg(Message, kw_only=True):
+    """`batch/<first>-<last>/cmd`: the setpoints agents first..last of one process sent since the last batch,
+    in the order they were sent (each CommandMsg names its vehicle, which must lie in first..last)."""
+
+    first: AgentId
+    last: AgentId
+    commands: list[CommandMsg]
+
+
+class VehicleBatchMsg(Message, kw_only=True):
+    """`batch/<first>-<last>/state`: one step's `vehicle/<i>/state` and `/sense` of vehicles first..last.
+
+    One message per agent process and step instead of two per vehicle: a 50-agent process then takes one
+    sample per step, and the world makes one put per process. senses is empty when the world renders cameras.
+    """
+
+    first: AgentId
+    last: AgentId
+    step: Step
+    time_s: Real
+    states: list[VehicleStateMsg]
+    senses: list[SenseMsg] = []
+
+
 class SharedBearing(msgspec.Struct, kw_only=True, array_like=True):
     """Agent i's own measured bearing to neighbour j, in the world frame (t~_ij, Tron eq. 20)."""
 
@@ -131,6 +155,18 @@ class ShareMsg(Message, kw_only=True):
     time_s: Real
     bearings: list[SharedBearing]
     velocity_world_mps: Vec3 = (0.0, 0.0, 0.0)
+
+
+class ShareBatchMsg(Message, kw_only=True):
+    """`batch/<first>-<last>/share`: the shares agents first..last of one process published in one tick.
+
+    What `agent/<i>/share` carries, one message per process instead of one per agent: each ShareMsg
+    names its agent, which must lie in first..last.
+    """
+
+    first: AgentId
+    last: AgentId
+    shares: list[ShareMsg]
 
 
 class Counters(msgspec.Struct, kw_only=True):
