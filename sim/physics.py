@@ -16,7 +16,7 @@ from sim.mjcf_builder import (
     SurroundingsParams,
 )
 from sim.point_autopilot import PointAutopilot
-from sim.quadrotor_autopilot import GuidanceParams, QuadrotorAutopilot, QuadrotorGains
+from sim.quadrotor_autopilot import FlightMode, GuidanceParams, QuadrotorAutopilot, QuadrotorGains
 from sim.vehicles import (
     MAX_CAMERAS_PER_VEHICLE,
     PointParams,
@@ -25,6 +25,7 @@ from sim.vehicles import (
     QuadrotorParams,
 )
 
+_HOLD = int(FlightMode.HOLD)  # modes from HOLD up track a position target: their setpoints follow the state
 VEHICLE_KINDS = ("point", "quadrotor")
 MIN_PHYSICS_HZ = 200.0
 # A vehicle spawned this close above its standing height starts on the ground, disarmed.
@@ -149,6 +150,16 @@ def assemble_mjcf(
     return mjcf.to_xml_string(), builders
 
 
+def _contiguous_block(addresses: np.ndarray) -> slice | None:
+    """The slice a (P, k) address array covers when it is start, start + 1, ... in row-major order, else None."""
+    if addresses.size == 0:
+        return None
+    start = int(addresses.flat[0])
+    if not np.array_equal(addresses.ravel(), np.arange(start, start + addresses.size)):
+        return None
+    return slice(start, start + addresses.size)
+
+
 class PhysicsWorld:
     """MuJoCo model and data for a WorldSpec; step() runs every vehicle's low-level controller at physics rate."""
 
@@ -174,6 +185,11 @@ class PhysicsWorld:
             int(index): row for rows in (self._point_indices, self._quad_indices) for row, index in enumerate(rows)
         }
         self._is_quadrotor = [vehicle.kind == "quadrotor" for vehicle in vehicles]
+        # Per vehicle index, for the batched commands: its row in its kind's group, and whether it is a quadrotor.
+        self._group_rows = np.zeros(self.count, dtype=np.int64)
+        self._group_rows[self._point_indices] = np.arange(len(self._point_indices))
+        self._group_rows[self._quad_indices] = np.arange(len(self._quad_indices))
+        self._quadrotor_mask = np.array(self._is_quadrotor, dtype=bool).reshape(-1)
 
         self.mjcf_xml, builders = assemble_mjcf(
             spec, point_params, quadrotor_params, floor_params, surroundings_params
@@ -203,6 +219,16 @@ class PhysicsWorld:
             [[actuator_id(name) for name in b.actuator_names] for b in points], dtype=np.int64
         ).reshape(-1, 4)
         self._point_origin_m = np.array([b.initial_position_m for b in points]).reshape(-1, 3)
+        # Points come first in the MJCF, so their joints and actuators are usually one block each: read and
+        # write them through views instead of gathering and scattering every physics step.
+        self._point_qpos_block = _contiguous_block(self._point_qpos)
+        self._point_ctrl_block = _contiguous_block(self._point_actuators)
+        self._point_position_m = np.empty_like(self._point_origin_m)  # reused by _apply_controls
+        # The point rows _apply_controls recomputes at every physics step of a step() call, and their addresses.
+        self._tracking_point_rows = np.zeros(0, dtype=np.int64)
+        self._tracking_point_qpos = self._point_qpos[:0]
+        self._tracking_point_actuators = self._point_actuators[:0]
+        self._tracking_point_origin_m = self._point_origin_m[:0]
         # The yaw hinge's starting angle (the quadrotors' starting yaw is their body quaternion in the MJCF).
         self.data.qpos[self._point_qpos[:, 3]] = [b.initial_yaw_rad for b in points]
         quads = [builders[int(index)] for index in self._quad_indices]
@@ -263,7 +289,11 @@ class PhysicsWorld:
     def set_velocity_command(self, index: int, velocity_world_mps: np.ndarray, yaw_rate_rps: float = 0.0) -> None:
         """Track a world velocity and yaw rate (a disarmed quadrotor ignores it, as an autopilot would)."""
         velocity = np.asarray(velocity_world_mps, dtype=float)
-        if velocity.shape != (3,) or not np.all(np.isfinite(velocity)) or not math.isfinite(yaw_rate_rps):
+        if (
+            velocity.shape != (3,)
+            or not all(map(math.isfinite, velocity.tolist()))
+            or not math.isfinite(yaw_rate_rps)
+        ):
             raise ValueError(
                 f"velocity_world_mps must be 3 finite numbers and yaw_rate_rps finite: got {velocity_world_mps}, {yaw_rate_rps}"
             )
@@ -273,6 +303,57 @@ class PhysicsWorld:
         else:
             self.point_autopilot.guidance.command_velocity(row, velocity, float(yaw_rate_rps))
             self.point_autopilot.landed[row] = False
+
+    def set_velocity_commands(
+        self, indices: np.ndarray, velocities_world_mps: np.ndarray, yaw_rates_rps: np.ndarray
+    ) -> None:
+        """`set_velocity_command` for K vehicles at once: (K,) vehicle indices, (K, 3) world velocities, (K,) yaw rates.
+
+        The same as calling set_velocity_command for each in order (a repeated index: its last command wins).
+        Everything is checked before anything is applied.
+        """
+        indices = np.asarray(indices)
+        velocities = np.asarray(velocities_world_mps, dtype=float)
+        yaw_rates = np.asarray(yaw_rates_rps, dtype=float)
+        if indices.ndim != 1 or not (indices.dtype.kind in "iu" or indices.size == 0):
+            raise ValueError(f"indices must be a 1-D array of integers: got dtype {indices.dtype}, shape {indices.shape}")
+        count = indices.shape[0]
+        if velocities.shape != (count, 3):
+            raise ValueError(f"velocities_world_mps must have shape ({count}, 3) for {count} indices: got {velocities.shape}")
+        if yaw_rates.shape != (count,):
+            raise ValueError(f"yaw_rates_rps must have shape ({count},) for {count} indices: got {yaw_rates.shape}")
+        if count == 0:
+            return
+        indices = indices.astype(np.int64, copy=False)
+        outside = (indices < 0) | (indices >= self.count)
+        if outside.any():
+            raise ValueError(f"vehicle indices must be in 0..{self.count - 1}: got {indices[outside].tolist()}")
+        bad = ~(np.isfinite(velocities).all(axis=1) & np.isfinite(yaw_rates))
+        if bad.any():
+            raise ValueError(
+                f"velocities_world_mps and yaw_rates_rps must be finite: got {velocities[bad].tolist()}, "
+                f"{yaw_rates[bad].tolist()} for vehicles {indices[bad].tolist()}"
+            )
+        # The last command per vehicle, as applying them one by one would leave it.
+        reversed_unique, reversed_first = np.unique(indices[::-1], return_index=True)
+        if len(reversed_unique) < count:
+            keep = count - 1 - reversed_first
+            indices, velocities, yaw_rates = indices[keep], velocities[keep], yaw_rates[keep]
+        quad = self._quadrotor_mask[indices]
+        rows = self._group_rows[indices]
+        if not quad.any():  # all point vehicles: the common case, without the masks
+            self.point_autopilot.guidance.command_velocities(rows, velocities, yaw_rates)
+            self.point_autopilot.landed[rows] = False
+            return
+        point = ~quad
+        if point.any():
+            self.point_autopilot.guidance.command_velocities(rows[point], velocities[point], yaw_rates[point])
+            self.point_autopilot.landed[rows[point]] = False
+        autopilot = self.quadrotor_autopilot
+        armed = quad.copy()
+        armed[quad] = autopilot.armed[rows[quad]]  # a disarmed quadrotor ignores the command
+        autopilot.landed[rows[armed]] = False
+        autopilot.guidance.command_velocities(rows[armed], velocities[armed], yaw_rates[armed])
 
     def hold(self, index: int) -> None:
         """Hold the current position and yaw (ignored by a quadrotor that is disarmed or on the ground)."""
@@ -322,14 +403,40 @@ class PhysicsWorld:
             self.point_autopilot.guidance.land(row, position_m, yaw_rad, -math.inf)
 
     # ---- stepping ---------------------------------------------------------------------------
-    def _apply_controls(self) -> None:
-        """Run the low-level controllers on the current state (after mj_step1) and write data.ctrl."""
+    def _apply_controls(self, all_points: bool = True) -> None:
+        """Run the low-level controllers on the current state (after mj_step1) and write data.ctrl.
+
+        all_points False, for the later physics steps of one step() call: only the point vehicles that were
+        tracking a position target (HOLD, TAKEOFF, LAND) at the call's first physics step are recomputed. The
+        others' setpoints depend on their commands and modes alone, which nothing changes within the call,
+        so their controls from the first physics step still stand in data.ctrl.
+        """
         data = self.data
         if len(self._point_indices):
-            joint_positions = data.qpos[self._point_qpos]
-            data.ctrl[self._point_actuators] = self.point_autopilot.velocity_controls(
-                self._point_origin_m + joint_positions[:, :3], joint_positions[:, 3]
-            )
+            autopilot = self.point_autopilot
+            if all_points:
+                self._tracking_point_rows = rows = np.flatnonzero(autopilot.guidance.mode >= _HOLD)
+                self._tracking_point_qpos = self._point_qpos[rows]
+                self._tracking_point_actuators = self._point_actuators[rows]
+                self._tracking_point_origin_m = self._point_origin_m[rows]
+                qpos_block = self._point_qpos_block
+                joint_positions = (
+                    data.qpos[qpos_block].reshape(-1, 4) if qpos_block is not None else data.qpos[self._point_qpos]
+                )
+                position_m = np.add(self._point_origin_m, joint_positions[:, :3], out=self._point_position_m)
+                if self._point_ctrl_block is not None:
+                    autopilot.velocity_controls(
+                        position_m, joint_positions[:, 3], out=data.ctrl[self._point_ctrl_block].reshape(-1, 4)
+                    )
+                else:
+                    data.ctrl[self._point_actuators] = autopilot.velocity_controls(position_m, joint_positions[:, 3])
+            elif len(self._tracking_point_rows):
+                joint_positions = data.qpos[self._tracking_point_qpos]
+                data.ctrl[self._tracking_point_actuators] = autopilot.velocity_controls(
+                    self._tracking_point_origin_m + joint_positions[:, :3],
+                    joint_positions[:, 3],
+                    rows=self._tracking_point_rows,
+                )
         if len(self._quad_indices):
             data.ctrl[self._quad_motors] = self.quadrotor_autopilot.motor_thrusts_n(
                 data.xpos[self._quad_body_ids],
@@ -346,9 +453,9 @@ class PhysicsWorld:
         model, data = self.model, self.data
         for step in range(steps):
             mujoco.mj_step1(model, data)
-            self._apply_controls()
+            self._apply_controls(all_points=step == 0)
             if step == steps - 1:
-                self._velocity_before_last_step_mps = data.qvel[self._linear_dofs]
+                self._velocity_before_last_step_mps = np.take(data.qvel, self._linear_dofs)
             mujoco.mj_step2(model, data)
         self._step_count += steps
         if steps:
@@ -359,21 +466,21 @@ class PhysicsWorld:
     # ---- truth ------------------------------------------------------------------------------
     def positions_m(self) -> np.ndarray:
         """(N, 3) body origins in world frame."""
-        return self.data.xpos[self.body_ids]
+        return np.take(self.data.xpos, self.body_ids, axis=0)  # = xpos[body_ids], a few times faster
 
     def velocities_mps(self) -> np.ndarray:
         """(N, 3) body-origin velocities in world frame."""
-        return self.data.qvel[self._linear_dofs]
+        return np.take(self.data.qvel, self._linear_dofs)
 
     def rotations_world_body(self) -> np.ndarray:
         """(N, 3, 3) body-to-world rotations."""
-        return self.data.xmat[self.body_ids].reshape(-1, 3, 3)
+        return np.take(self.data.xmat, self.body_ids, axis=0).reshape(-1, 3, 3)
 
     def vehicle_states(self) -> VehicleStates:
         """Every vehicle's `vehicle_state` at once, as arrays with one row per vehicle index (for publishing)."""
         data = self.data
-        rotations = data.xmat[self.body_ids].reshape(-1, 3, 3)
-        velocities = data.qvel[self._linear_dofs]
+        rotations = np.take(data.xmat, self.body_ids, axis=0).reshape(-1, 3, 3)
+        velocities = np.take(data.qvel, self._linear_dofs)
         angular = np.zeros((self.count, 3))
         armed = np.zeros(self.count, dtype=bool)
         landed = np.zeros(self.count, dtype=bool)
@@ -388,9 +495,9 @@ class PhysicsWorld:
         acceleration = (velocities - self._velocity_before_last_step_mps) / self.timestep_s
         acceleration[:, 2] += self.gravity_mps2
         return VehicleStates(
-            positions_m=data.xpos[self.body_ids],
+            positions_m=np.take(data.xpos, self.body_ids, axis=0),
             velocities_world_mps=velocities,
-            quaternions_wxyz=data.xquat[self.body_ids],
+            quaternions_wxyz=np.take(data.xquat, self.body_ids, axis=0),
             angular_velocities_body_rps=angular,
             specific_forces_body_mps2=np.einsum("nji,nj->ni", rotations, acceleration),  # R^T a per vehicle
             armed=armed,

@@ -18,13 +18,31 @@ class PointAutopilot:
         self.armed = np.ones(count, dtype=bool)
         self.landed = np.zeros(count, dtype=bool)
 
-    def velocity_controls(self, position_m: np.ndarray, yaw_rad: np.ndarray) -> np.ndarray:
-        """(N, 4) actuator setpoints [vx, vy, vz world m/s, yaw rate rad/s]; ends finished landings."""
-        velocity_mps, yaw_rate_rps = self.guidance.setpoints(position_m, yaw_rad)
-        landing = self.guidance.mode == _LAND
-        if landing.any():
+    def velocity_controls(
+        self,
+        position_m: np.ndarray,
+        yaw_rad: np.ndarray,
+        out: np.ndarray | None = None,
+        rows: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """(N, 4) actuator setpoints [vx, vy, vz world m/s, yaw rate rad/s]; ends finished landings.
+
+        `out`, an (N, 4) float array (e.g. a view of the actuators' controls), receives them if given. With
+        `rows` (K,), only those vehicles, from their (K, 3) positions and (K,) yaws: (K, 4), equal to those
+        rows of the full call.
+        """
+        guidance = self.guidance
+        velocity_mps, yaw_rate_rps, mode_counts = guidance.setpoints_and_mode_counts(position_m, yaw_rad, rows)
+        if mode_counts[_LAND]:
+            landing = guidance.mode == _LAND if rows is None else guidance.mode[rows] == _LAND
             down = landing & (position_m[:, 2] <= self.rest_height_m)
-            self.guidance.mode[down] = _IDLE
+            if rows is not None:
+                down = rows[down]
+            guidance.mode[down] = _IDLE
             self.landed[down] = True
             self.armed[down] = False
-        return np.concatenate((velocity_mps, yaw_rate_rps[:, None]), axis=1)
+        if out is None:
+            out = np.empty((velocity_mps.shape[0], 4))
+        out[:, :3] = velocity_mps
+        out[:, 3] = yaw_rate_rps
+        return out

@@ -82,9 +82,15 @@ class Guidance:
         self.target_yaw_rad = np.zeros(count)
 
     def command_velocity(self, row: int, velocity_world_mps: np.ndarray, yaw_rate_rps: float) -> None:
-        self.mode[row] = FlightMode.VELOCITY
+        self.mode[row] = _VELOCITY
         self.velocity_command_world_mps[row] = velocity_world_mps
         self.yaw_rate_command_rps[row] = yaw_rate_rps
+
+    def command_velocities(self, rows: np.ndarray, velocities_world_mps: np.ndarray, yaw_rates_rps: np.ndarray) -> None:
+        """command_velocity for each of (K,) distinct rows at once, from (K, 3) velocities and (K,) yaw rates."""
+        self.mode[rows] = _VELOCITY
+        self.velocity_command_world_mps[rows] = velocities_world_mps
+        self.yaw_rate_command_rps[rows] = yaw_rates_rps
 
     def hold(self, row: int, position_m: np.ndarray, yaw_rad: float) -> None:
         self.mode[row] = FlightMode.HOLD
@@ -107,41 +113,88 @@ class Guidance:
 
     def setpoints(self, position_m: np.ndarray, yaw_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, 3) world velocity and (N,) yaw-rate setpoints from (N, 3) positions and (N,) yaws; ends finished take-offs."""
+        velocity_mps, yaw_rate_rps, _ = self.setpoints_and_mode_counts(position_m, yaw_rad)
+        return velocity_mps, yaw_rate_rps
+
+    def setpoints_and_mode_counts(
+        self, position_m: np.ndarray, yaw_rad: np.ndarray, rows: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, list[int]]:
+        """`setpoints`, and how many vehicles were in each FlightMode when it was called.
+
+        With `rows` (K,) given, only those vehicles: position_m (K, 3) and yaw_rad (K,) are theirs, and so are
+        the setpoints and counts (every row's setpoint is its own, so they equal those rows of the full call).
+        Work is skipped for modes nobody is in: when all track velocity commands, the setpoints are the
+        limited commands.
+        """
         params = self.params
-        mode = self.mode
-        velocity_mps = self.velocity_command_world_mps.copy()
-        yaw_rate_rps = self.yaw_rate_command_rps.copy()
-        tracking = mode >= _HOLD
-        if tracking.any():
-            # A target at -inf (landing without knowing the ground) gives -inf here, clipped below.
-            with np.errstate(invalid="ignore"):
-                position_velocity_mps = params.position_gain_per_s * (self.target_position_m - position_m)
-            yaw_velocity_rps = params.yaw_gain_per_s * wrap_angle_rad(self.target_yaw_rad - yaw_rad)
+        if rows is None:
+            mode = self.mode
+            velocity_mps = self.velocity_command_world_mps.copy()
+            yaw_rate_rps = self.yaw_rate_command_rps.copy()
+        else:
+            mode = self.mode[rows]
+            velocity_mps = self.velocity_command_world_mps[rows]
+            yaw_rate_rps = self.yaw_rate_command_rps[rows]
+        counts = np.bincount(mode, minlength=len(FlightMode)).tolist()
+        if counts[_HOLD] or counts[_TAKEOFF] or counts[_LAND]:
+            target_position_m = self.target_position_m if rows is None else self.target_position_m[rows]
+            target_yaw_rad = self.target_yaw_rad if rows is None else self.target_yaw_rad[rows]
+            tracking = mode >= _HOLD
+            if counts[_LAND]:
+                # A target at -inf (landing without knowing the ground) gives -inf here, clipped below.
+                with np.errstate(invalid="ignore"):
+                    position_velocity_mps = params.position_gain_per_s * (target_position_m - position_m)
+            else:
+                position_velocity_mps = params.position_gain_per_s * (target_position_m - position_m)
+            yaw_velocity_rps = params.yaw_gain_per_s * wrap_angle_rad(target_yaw_rad - yaw_rad)
             velocity_mps[tracking] = position_velocity_mps[tracking]
             yaw_rate_rps[tracking] = yaw_velocity_rps[tracking]
-            taking_off = mode == _TAKEOFF
-            if taking_off.any():
-                reached = taking_off & (
-                    np.abs(self.target_position_m[:, 2] - position_m[:, 2]) < params.takeoff_tolerance_m
+            if counts[_TAKEOFF]:
+                reached = (mode == _TAKEOFF) & (
+                    np.abs(target_position_m[:, 2] - position_m[:, 2]) < params.takeoff_tolerance_m
                 )
                 mode[reached] = _HOLD
-        idle = mode == _IDLE
-        velocity_mps[idle] = 0.0
-        yaw_rate_rps[idle] = 0.0
-        return self._limited(velocity_mps, yaw_rate_rps)
+                if rows is not None:
+                    self.mode[rows[reached]] = _HOLD
+        if counts[_IDLE]:
+            idle = mode == _IDLE
+            velocity_mps[idle] = 0.0
+            yaw_rate_rps[idle] = 0.0
+        self._limit(velocity_mps, yaw_rate_rps, mode, any_landing=counts[_LAND] > 0,
+                    any_taking_off=counts[_TAKEOFF] > 0)
+        return velocity_mps, yaw_rate_rps, counts
 
-    def _limited(self, velocity_mps: np.ndarray, yaw_rate_rps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Speed limits: horizontal norm, per-mode climb and descent rates, yaw rate."""
+    def _limit(
+        self, velocity_mps: np.ndarray, yaw_rate_rps: np.ndarray, mode: np.ndarray, *, any_landing: bool,
+        any_taking_off: bool,
+    ) -> None:
+        """Speed limits, in place: horizontal norm, per-mode climb and descent rates, yaw rate.
+
+        `mode` is the rows' modes; any_landing / any_taking_off False say none is in LAND / TAKEOFF, so one
+        limit serves all.
+        """
         params = self.params
         horizontal_mps = np.hypot(velocity_mps[:, 0], velocity_mps[:, 1])
         too_fast = horizontal_mps > params.max_horizontal_speed_mps
         if too_fast.any():
             velocity_mps[too_fast, :2] *= (params.max_horizontal_speed_mps / horizontal_mps[too_fast])[:, None]
-        lowest_mps = np.where(self.mode == _LAND, -params.land_speed_mps, -params.max_descent_speed_mps)
-        highest_mps = np.where(self.mode == _TAKEOFF, params.takeoff_climb_speed_mps, params.max_climb_speed_mps)
-        velocity_mps[:, 2] = np.minimum(np.maximum(velocity_mps[:, 2], lowest_mps), highest_mps)
-        yaw_rate_rps = np.minimum(np.maximum(yaw_rate_rps, -params.max_yaw_rate_rps), params.max_yaw_rate_rps)
-        return velocity_mps, yaw_rate_rps
+        lowest_mps = (
+            np.where(mode == _LAND, -params.land_speed_mps, -params.max_descent_speed_mps)
+            if any_landing
+            else -params.max_descent_speed_mps
+        )
+        highest_mps = (
+            np.where(mode == _TAKEOFF, params.takeoff_climb_speed_mps, params.max_climb_speed_mps)
+            if any_taking_off
+            else params.max_climb_speed_mps
+        )
+        climb_mps = velocity_mps[:, 2]
+        np.minimum(np.maximum(climb_mps, lowest_mps, out=climb_mps), highest_mps, out=climb_mps)
+        np.minimum(
+            np.maximum(yaw_rate_rps, -params.max_yaw_rate_rps, out=yaw_rate_rps),
+            params.max_yaw_rate_rps,
+            out=yaw_rate_rps,
+        )
 
 
 @dataclass(frozen=True)

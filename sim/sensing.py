@@ -137,13 +137,14 @@ def _measure(
     plan = _edge_plan(edges_directed, range_pairs, count)
 
     observers, targets = plan.observers, plan.targets
-    offsets_world_m = positions[targets] - positions[observers]
+    # np.take gathers rows as positions[targets] does, a few times faster.
+    offsets_world_m = np.take(positions, targets, axis=0) - np.take(positions, observers, axis=0)
     distances_m = np.sqrt(_row_sums(offsets_world_m * offsets_world_m))  # np.linalg.norm(axis=1), bit for bit
     with np.errstate(invalid="ignore", divide="ignore"):
         bearings_world = offsets_world_m / distances_m[:, None]
     bearings_world[distances_m < MIN_BEARING_DISTANCE_M] = np.nan
     # b_body = R_world_body^T b_world, row by row.
-    bearings_body = np.einsum("eji,ej->ei", rotations[observers], bearings_world)
+    bearings_body = np.einsum("eji,ej->ei", np.take(rotations, observers, axis=0), bearings_world)
     bearings_body = perturb_bearings(bearings_body, bearing_noise_rad, rng)
 
     range_noise = rng.normal(0.0, range_noise_rel, size=len(observers)) if range_noise_rel > 0.0 else 0.0
