@@ -127,19 +127,20 @@ class Guidance:
         limited commands.
         """
         params = self.params
-        if rows is None:
-            mode = self.mode
-            velocity_mps = self.velocity_command_world_mps.copy()
-            yaw_rate_rps = self.yaw_rate_command_rps.copy()
-        else:
-            mode = self.mode[rows]
-            velocity_mps = self.velocity_command_world_mps[rows]
-            yaw_rate_rps = self.yaw_rate_command_rps[rows]
+        mode = self.mode if rows is None else self.mode[rows]
         counts = np.bincount(mode, minlength=len(FlightMode)).tolist()
-        if counts[_HOLD] or counts[_TAKEOFF] or counts[_LAND]:
+        tracking_count = sum(counts[_HOLD:])  # HOLD, TAKEOFF, LAND: mode >= HOLD
+        all_tracking = 0 < tracking_count == len(mode)  # e.g. the holding few: no commands to merge
+        if not all_tracking:
+            if rows is None:
+                velocity_mps = self.velocity_command_world_mps.copy()
+                yaw_rate_rps = self.yaw_rate_command_rps.copy()
+            else:
+                velocity_mps = self.velocity_command_world_mps[rows]
+                yaw_rate_rps = self.yaw_rate_command_rps[rows]
+        if tracking_count:
             target_position_m = self.target_position_m if rows is None else self.target_position_m[rows]
             target_yaw_rad = self.target_yaw_rad if rows is None else self.target_yaw_rad[rows]
-            tracking = mode >= _HOLD
             if counts[_LAND]:
                 # A target at -inf (landing without knowing the ground) gives -inf here, clipped below.
                 with np.errstate(invalid="ignore"):
@@ -147,8 +148,12 @@ class Guidance:
             else:
                 position_velocity_mps = params.position_gain_per_s * (target_position_m - position_m)
             yaw_velocity_rps = params.yaw_gain_per_s * wrap_angle_rad(target_yaw_rad - yaw_rad)
-            velocity_mps[tracking] = position_velocity_mps[tracking]
-            yaw_rate_rps[tracking] = yaw_velocity_rps[tracking]
+            if all_tracking:
+                velocity_mps, yaw_rate_rps = position_velocity_mps, yaw_velocity_rps
+            else:
+                tracking = mode >= _HOLD
+                velocity_mps[tracking] = position_velocity_mps[tracking]
+                yaw_rate_rps[tracking] = yaw_velocity_rps[tracking]
             if counts[_TAKEOFF]:
                 reached = (mode == _TAKEOFF) & (
                     np.abs(target_position_m[:, 2] - position_m[:, 2]) < params.takeoff_tolerance_m

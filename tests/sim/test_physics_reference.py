@@ -208,28 +208,42 @@ def test_bad_batches_are_rejected_before_anything_is_applied():
         np.testing.assert_array_equal(got, expected)
 
 
-def test_guidance_setpoints_of_some_rows_equal_those_rows_of_all():
-    rng = np.random.default_rng(5)
+@pytest.mark.parametrize("modes_drawn_from", [tuple(FlightMode), (_HOLD, _TAKEOFF, _LAND), (_IDLE, _VELOCITY)])
+def test_guidance_setpoints_equal_the_reference_for_all_rows_and_for_some(modes_drawn_from):
+    rng = np.random.default_rng(len(modes_drawn_from))
     count = 60
-    full, partial = Guidance(count), Guidance(count)
-    modes = rng.integers(0, len(FlightMode), count)
-    full.mode[:] = modes
-    full.velocity_command_world_mps[:] = rng.normal(0.0, 4.0, (count, 3))
-    full.yaw_rate_command_rps[:] = rng.normal(0.0, 3.0, count)
-    full.target_position_m[:] = rng.normal(0.0, 3.0, (count, 3))
-    full.target_yaw_rad[:] = rng.uniform(-4.0, 4.0, count)
-    for field in ("mode", "velocity_command_world_mps", "yaw_rate_command_rps", "target_position_m", "target_yaw_rad"):
-        getattr(partial, field)[:] = getattr(full, field)
-    position_m = full.target_position_m + rng.normal(0.0, 0.04, (count, 3))  # some take-offs finish
+    guidances = [Guidance(count) for _ in range(3)]  # the reference, all rows, some rows
+    modes = rng.choice(np.array(modes_drawn_from, dtype=np.int64), count)
+    fields = {
+        "mode": modes,
+        "velocity_command_world_mps": rng.normal(0.0, 4.0, (count, 3)),
+        "yaw_rate_command_rps": rng.normal(0.0, 3.0, count),
+        "target_position_m": rng.normal(0.0, 3.0, (count, 3)),
+        "target_yaw_rad": rng.uniform(-4.0, 4.0, count),
+    }
+    fields["target_position_m"][modes == _LAND, 2] = -math.inf
+    for guidance in guidances:
+        for field, value in fields.items():
+            getattr(guidance, field)[:] = value
+    position_m = fields["target_position_m"] + rng.normal(0.0, 0.04, (count, 3))  # some take-offs finish
+    position_m[:, 2] = np.where(np.isinf(position_m[:, 2]), 0.3, position_m[:, 2])
     yaw_rad = rng.uniform(-math.pi, math.pi, count)
-    rows = np.flatnonzero(rng.random(count) < 0.5)
-    velocity_mps, yaw_rate_rps = full.setpoints(position_m, yaw_rad)
-    some_velocity_mps, some_yaw_rate_rps, counts = partial.setpoints_and_mode_counts(
-        position_m[rows], yaw_rad[rows], rows
-    )
-    np.testing.assert_array_equal(some_velocity_mps, velocity_mps[rows])
-    np.testing.assert_array_equal(some_yaw_rate_rps, yaw_rate_rps[rows])
-    assert counts == np.bincount(modes[rows], minlength=len(FlightMode)).tolist()
-    np.testing.assert_array_equal(partial.mode[rows], full.mode[rows])
-    np.testing.assert_array_equal(np.delete(partial.mode, rows), np.delete(modes, rows))
-    assert (partial.mode[rows] != modes[rows]).any()  # a take-off finished
+    reference, everyone, some = guidances
+    expected_velocity_mps, expected_yaw_rate_rps = _reference_setpoints(reference, position_m, yaw_rad)
+    velocity_mps, yaw_rate_rps = everyone.setpoints(position_m, yaw_rad)
+    np.testing.assert_array_equal(velocity_mps, expected_velocity_mps)
+    np.testing.assert_array_equal(yaw_rate_rps, expected_yaw_rate_rps)
+    np.testing.assert_array_equal(everyone.mode, reference.mode)
+    for selection in (rng.random(count) < 0.5, modes >= _HOLD, modes < _HOLD):
+        rows = np.flatnonzero(selection)
+        some.mode[:] = modes
+        some_velocity_mps, some_yaw_rate_rps, counts = some.setpoints_and_mode_counts(
+            position_m[rows], yaw_rad[rows], rows
+        )
+        np.testing.assert_array_equal(some_velocity_mps, expected_velocity_mps[rows])
+        np.testing.assert_array_equal(some_yaw_rate_rps, expected_yaw_rate_rps[rows])
+        assert counts == np.bincount(modes[rows], minlength=len(FlightMode)).tolist()
+        np.testing.assert_array_equal(some.mode[rows], reference.mode[rows])
+        np.testing.assert_array_equal(np.delete(some.mode, rows), np.delete(modes, rows))
+    if _TAKEOFF in modes_drawn_from:
+        assert (reference.mode != modes).any()  # a take-off finished
