@@ -316,10 +316,14 @@ class PhysicsWorld:
         velocities = np.asarray(velocities_world_mps, dtype=float)
         yaw_rates = np.asarray(yaw_rates_rps, dtype=float)
         if indices.ndim != 1 or not (indices.dtype.kind in "iu" or indices.size == 0):
-            raise ValueError(f"indices must be a 1-D array of integers: got dtype {indices.dtype}, shape {indices.shape}")
+            raise ValueError(
+                f"indices must be a 1-D array of integers: got dtype {indices.dtype}, shape {indices.shape}"
+            )
         count = indices.shape[0]
         if velocities.shape != (count, 3):
-            raise ValueError(f"velocities_world_mps must have shape ({count}, 3) for {count} indices: got {velocities.shape}")
+            raise ValueError(
+                f"velocities_world_mps must have shape ({count}, 3) for {count} indices: got {velocities.shape}"
+            )
         if yaw_rates.shape != (count,):
             raise ValueError(f"yaw_rates_rps must have shape ({count},) for {count} indices: got {yaw_rates.shape}")
         if count == 0:
