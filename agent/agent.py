@@ -17,7 +17,7 @@ from agent.neighbours import NeighbourTable
 from agent.share_batch import ShareHub, check_share
 from agent.vehicle import SenseReading, Sensing, Vehicle, VehicleReading
 from control.bearing_formation import (BearingDistanceParams, BearingFormationParams,
-                                       bearing_distance_velocity, bearing_formation_velocity)
+                                       bearing_distance_velocity, bearing_velocity_rows, unit_row)
 from control.leader import leader_velocity
 from control.saturation import saturate_speed
 from transport.bridge import wait_event
@@ -97,6 +97,8 @@ class Agent:
         self._seq = 0
         self._loop_ms: collections.deque[float] = collections.deque(maxlen=LOOP_TIMES_KEPT)
         self._started = False
+        # statuses of one process's agents spread over the status period instead of all leaving in one tick
+        self._next_status_s = time.monotonic() + (config.agent_id % 10) / (10.0 * config.status_hz)
         self._last_state_step = self._last_sense_step = None
         self._link_lost_since: float | None = None
         self._leader_velocity = (np.array(config.leader_velocity_mps, dtype=float)
@@ -105,12 +107,14 @@ class Agent:
         me = desired[config.agent_id]
         self._desired_bearing = {}
         self._desired_distance = {}
+        self._desired_unit = {}  # the desired bearing as eq. 20's kernel takes it (unit, z dropped in 2-D)
         for j in config.neighbours:
             delta = desired[j] - me
             dist = float(np.linalg.norm(delta))
             if dist < 1e-9:
                 raise ValueError(f"agents {config.agent_id} and {j} share a desired position")
             self._desired_bearing[j] = tuple(float(c) for c in delta / dist)
+            self._desired_unit[j] = unit_row(self._desired_bearing[j], config.dimension == 2)
             self._desired_distance[j] = dist
         # the law's parameters are checked once, not at every tick
         self._bearing_params = BearingFormationParams(config.gain, config.dimension)
@@ -260,23 +264,45 @@ class Agent:
     # ---------------------------------------------------------------- the loop
     async def run(self) -> None:
         """Until `stop()`: wait for a tick, sense, estimate, control, actuate, share, report."""
-        status_period_s = 1.0 / self.config.status_hz
-        next_status = 0.0
         try:
             while not self._stop.is_set():
                 tick = await self._next_tick()
                 if tick is None:
                     break
-                started = time.perf_counter()
-                self._step(tick)
-                self._loop_ms.append((time.perf_counter() - started) * 1e3)
-                if time.monotonic() >= next_status:
-                    next_status = time.monotonic() + status_period_s
-                    self._publish_status(tick)
+                self._run_tick(tick)
         finally:
-            self.mode = Mode.STOPPED
-            self._pump()
-            self._publish_status(Tick(-1, self.clock.now_s()), final=True)
+            self.finish()
+
+    def wall_tick(self) -> bool:
+        """One wall-clock tick taken now, for a process that ticks its agents together on one timer
+        (agent.process.tick_together); False once the agent has stopped (then call `finish()`)."""
+        if self._stop.is_set():
+            return False
+        self._run_tick(self._take_wall_tick())
+        return True
+
+    def finish(self) -> None:
+        """Stopped: take in what is left and publish the final status (once)."""
+        if self.mode is Mode.STOPPED:
+            return
+        self.mode = Mode.STOPPED
+        self._pump()
+        self._publish_status(Tick(-1, self.clock.now_s()), final=True)
+
+    def _run_tick(self, tick: Tick) -> None:
+        started = time.perf_counter()
+        self._step(tick)
+        self._loop_ms.append((time.perf_counter() - started) * 1e3)
+        if time.monotonic() >= self._next_status_s:
+            self._next_status_s = time.monotonic() + 1.0 / self.config.status_hz
+            self._publish_status(tick)
+
+    def _take_wall_tick(self) -> Tick:
+        self._pump(rare=self.counters.ticks % RARE_KEYS_EVERY == 0)
+        tick = self.clock.take()
+        if tick.late:
+            self.counters.deadline_misses += 1
+        return tick
 
     async def _next_tick(self) -> Tick | None:
         if isinstance(self.clock, SimClock):
@@ -296,11 +322,7 @@ class Agent:
         await self._sleep_to_next_tick()
         if self._stop.is_set():
             return None
-        self._pump(rare=self.counters.ticks % RARE_KEYS_EVERY == 0)
-        tick = self.clock.take()
-        if tick.late:
-            self.counters.deadline_misses += 1
-        return tick
+        return self._take_wall_tick()
 
     def _inputs_ready(self, step: int) -> bool:
         """Lockstep: this step's vehicle state and measurements, and every live neighbour's previous share."""
@@ -389,18 +411,18 @@ class Agent:
             v = ibvr_velocity_from_vision(rows, np.array(bearings), self._desired_distance, sense.focal_px,
                                           cfg.marker_radius_m, cfg.gain, cfg.dimension)
             return Command(saturate_speed(v, cfg.max_speed_mps), False, "", yaw_rate)
-        desired = [self._desired_bearing[m.neighbour] for m in rows]
-        mutual = []
-        for m in rows:
-            b = self.table.mutual_bearing_world(m.neighbour, cfg.agent_id, tick.time_s, cfg.staleness_s)
-            mutual.append(_NO_BEARING if b is None else b)
+        mutual_of = self.table.mutual_bearing_world
+        mutual = [mutual_of(m.neighbour, cfg.agent_id, tick.time_s, cfg.staleness_s) for m in rows]  # None: unshared
         if cfg.law == "bearing_distance":
+            desired = [self._desired_bearing[m.neighbour] for m in rows]
             ranges = [m.range_m if m.neighbour in self._range_neighbours else math.nan for m in rows]
             dist = [self._desired_distance[m.neighbour] for m in rows]
-            v = bearing_distance_velocity(np.array(bearings), np.array(desired), np.array(mutual), np.array(ranges),
-                                          np.array(dist), self._distance_params)
-        else:
-            v = bearing_formation_velocity(bearings, desired, mutual, self._bearing_params)
+            v = bearing_distance_velocity(np.array(bearings), np.array(desired),
+                                          np.array([_NO_BEARING if b is None else b for b in mutual]),
+                                          np.array(ranges), np.array(dist), self._distance_params)
+        else:  # eq. 20 in floats on rows built here (the public function checks its inputs; these need no check)
+            units = [self._desired_unit[m.neighbour] for m in rows]
+            v = bearing_velocity_rows(bearings, units, mutual, cfg.gain, cfg.dimension == 2)
         return Command(saturate_speed(v, cfg.max_speed_mps), False, "", yaw_rate)
 
     def _sense_age_s(self, tick: Tick, sense: SenseReading) -> float:

@@ -46,6 +46,21 @@ def sim_backend(count: int, shared_subscriptions: bool = False, vision: AgentCon
     return make
 
 
+async def tick_together(agents: Sequence[Agent]) -> None:
+    """Wall-clock agents of one process (one epoch, one rate) ticked in turn on one loop timer per tick,
+    instead of a task, a future and a timer per agent. A stopped agent drops out at its next tick."""
+    active = list(agents)
+    try:
+        while active:
+            delay_s = active[0].clock.delay_to_next_s()
+            if delay_s > 0.0:
+                await asyncio.sleep(delay_s)
+            active = [a for a in active if a.wall_tick()]
+    finally:
+        for a in agents:
+            a.finish()
+
+
 async def run_agents(configs: Sequence[AgentConfig], session: SessionConfig,
                      backend: BackendFactory | None = None, stop: asyncio.Event | None = None) -> list[Agent]:
     """Run agents sharing one session until each stops (ops/stop, SIGTERM/SIGINT, or `stop`)."""
@@ -94,7 +109,11 @@ async def run_agents(configs: Sequence[AgentConfig], session: SessionConfig,
         # collector need not walk it again at each full collection, which cost more than the loop itself
         gc.collect()
         gc.freeze()
-        await asyncio.gather(*(a.run() for a in agents))
+        if len(agents) > 1 and all(not a.config.lockstep for a in agents) and \
+                len({a.config.rate_hz for a in agents}) == 1:
+            await tick_together(agents)
+        else:
+            await asyncio.gather(*(a.run() for a in agents))
         if watcher is not None:
             watcher.cancel()
         await asyncio.sleep(0.05)  # let the final status messages leave

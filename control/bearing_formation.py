@@ -123,9 +123,22 @@ def bearing_formation_velocity(
     desired = _float_rows(desired_bearings_world, "desired_bearings_world", count)
     mutual = (_float_rows(mutual_bearings_world, "mutual_bearings_world", count)
               if mutual_bearings_world is not None else [None] * count)
+    units = [_unit(row, planar) for row in desired]
+    return np.array(bearing_velocity_rows(measured, units, mutual, params.gain, planar))
+
+
+def bearing_velocity_rows(measured: list, desired_units: list, mutual: list, gain: float,
+                          planar: bool) -> tuple[float, float, float]:
+    """Tron eq. 7 with eq. 18-20, f_C(c) = 1 - c, on rows already in floats: the kernel of
+    `bearing_formation_velocity`, for a caller (the agent's tick) that builds its rows itself.
+
+    measured[k]: 3 floats, t~_ij (world frame; NaN rows skipped); desired_units[k]: the desired t_ij as a
+    unit vector (z = 0 in 2-D) or None to skip the row; mutual[k]: j's t~_ji as 3 floats or None (the own
+    term is then used twice). Returns v_i = -k sum_j (grad_{T_i} phi_ij + grad_{T_i} phi_ji) as 3 floats.
+    """
     vx = vy = vz = 0.0
-    for row_m, row_d, row_u in zip(measured, desired, mutual):
-        m, d = _unit(row_m, planar), _unit(row_d, planar)
+    for row_m, d, row_u in zip(measured, desired_units, mutual):
+        m = _unit(row_m, planar)
         if m is None or d is None:
             continue
         own = _gradient_own(m, d)
@@ -138,8 +151,8 @@ def bearing_formation_velocity(
         vx += own[0] + other[0]
         vy += own[1] + other[1]
         vz += own[2] + other[2]
-    k = -params.gain
-    return np.array([k * vx, k * vy, 0.0 if planar else k * vz])
+    k = -gain
+    return (k * vx, k * vy, 0.0 if planar else k * vz)
 
 
 def _float_rows(vectors, name: str, count: int | None = None) -> list:
@@ -151,6 +164,11 @@ def _float_rows(vectors, name: str, count: int | None = None) -> list:
     if count is not None and len(rows) != count:
         raise ValueError(f"{name} must have {count} rows of 3: got shape {np.shape(vectors)}")
     return rows
+
+
+def unit_row(row, planar: bool) -> tuple[float, float, float] | None:
+    """A desired bearing as `bearing_velocity_rows` takes it: unit, z dropped in 2-D, None when unusable."""
+    return _unit(row, planar)
 
 
 def _unit(row, planar: bool) -> tuple[float, float, float] | None:

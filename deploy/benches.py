@@ -58,6 +58,7 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
                                             ready_timeout_s=60.0 + 1.0 * agents,
                                             finish_budget_s=10.0 * duration_s + 120.0))  # report a slow world, not fail
     rss = summary["resources"]["rss_mb"]
+    private = summary["resources"]["rss_mb_excluding_shared_memory"]
     return {
         "agents": agents,
         "agents_per_process": per_process,
@@ -71,6 +72,10 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
         "rss_mb_per_agent": rss["per_agent_mean"],
         "rss_mb_per_agent_max": rss["per_agent_max"],
         "rss_mb_world": rss["world"],
+        # Zenoh moves large messages (batches) through shared-memory pools that every process maps: their pages
+        # count in each process's RSS, so these figures (RSS less mapped shared memory) are what a swarm adds
+        "rss_mb_per_agent_excluding_shm": private["per_agent_mean"],
+        "rss_mb_world_excluding_shm": private["world"],
         "cpu_core_fraction_per_agent": summary["resources"]["cpu_core_fraction"]["per_agent_mean"],
         "cpu_core_fraction_world": summary["resources"]["cpu_core_fraction"]["world"],
         "cpu_cores_all_agents": summary["resources"]["cpu_core_fraction"]["all_agents"],

@@ -7,9 +7,9 @@ from pathlib import Path
 import msgspec
 from mcap.writer import Writer
 
-from transport.messages import (CameraMsg, ClockTick, CommandMsg, DecodeError, Message, OpsMsg, RejectedMessage,
-                                SenseMsg,
-                                ShareMsg, StatusMsg, TruthMsg, VehicleStateMsg, WorldStatusMsg, decode)
+from transport.messages import (CameraMsg, ClockTick, CommandBatchMsg, CommandMsg, DecodeError, Message, OpsMsg,
+                                RejectedMessage, SenseMsg, ShareBatchMsg, ShareMsg, StatusMsg, TruthMsg,
+                                VehicleBatchMsg, VehicleStateMsg, WorldStatusMsg, decode)
 
 # last two key chunks (or last one) -> payload type
 _TYPES: dict[str, type[Message]] = {
@@ -17,6 +17,7 @@ _TYPES: dict[str, type[Message]] = {
     "state": VehicleStateMsg, "sense": SenseMsg, "cmd": CommandMsg, "share": ShareMsg, "status": StatusMsg,
     "camera": CameraMsg,
 }
+_BATCH_TYPES: dict[str, type[Message]] = {"state": VehicleBatchMsg, "cmd": CommandBatchMsg, "share": ShareBatchMsg}
 
 
 def message_type(key: str) -> type[Message] | None:
@@ -26,6 +27,8 @@ def message_type(key: str) -> type[Message] | None:
         return _TYPES.get("world/" + parts[3])
     if len(parts) >= 3 and parts[2] == "ops":
         return OpsMsg
+    if len(parts) >= 5 and parts[2] == "batch":
+        return _BATCH_TYPES.get(parts[-1])
     return _TYPES.get(parts[-1])
 
 

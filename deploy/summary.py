@@ -35,6 +35,7 @@ class RunRecord:
     startup_s: float = 0.0
     supervisor_decode_errors: int = 0
     rss_mb: dict[str, list[float]] = field(default_factory=dict)   # process name -> samples
+    shm_mb: dict[str, list[float]] = field(default_factory=dict)   # process name -> shared-memory part of each sample
     cpu_s: dict[str, list[tuple[float, float]]] = field(default_factory=dict)  # name -> (monotonic, cpu s)
 
     def add_truth(self, truth: TruthMsg) -> None:
@@ -208,7 +209,10 @@ def write_outputs(record: RunRecord, out_dir: Path) -> dict:
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     # machine-dependent figures live apart, so summary.json of a seeded lockstep run is reproducible
+    without_shm = {k: [r - m for r, m in zip(v, record.shm_mb.get(k, [0.0] * len(v)))]
+                   for k, v in record.rss_mb.items()}
     resources = {"rss_mb": _rss_summary(record.rss_mb, plan_per_process(record)),
+                 "rss_mb_excluding_shared_memory": _rss_summary(without_shm, plan_per_process(record)),
                  "cpu_core_fraction": _cpu_summary(record.cpu_s, plan_per_process(record)),
                  "rss_growth_percent": {k: round(v, 2) for k, v in rss_growth(record.rss_mb).items()},
                  "startup_s": round(record.startup_s, 3), "wall_s": round(record.wall_s, 3)}

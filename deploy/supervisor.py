@@ -38,6 +38,24 @@ class RunOptions:
     agent_nice: int = 0
 
 
+def _rss_shmem_mb(pid: int) -> float:
+    """The part of a process's RSS that is mapped shared memory (Zenoh's pools for large messages), in MB.
+
+    Every process that maps a peer's pool counts its touched pages in its own RSS, so RSS alone
+    overstates what a swarm costs; 0 where /proc does not say."""
+    try:
+        with open(f"/proc/{pid}/status") as status:
+            for line in status:
+                if line.startswith("RssShmem:"):
+                    return int(line.split()[1]) / 1e3
+    except (OSError, ValueError, IndexError):
+        pass
+    return 0.0
+
+
+POLL_S = 0.05  # realtime: how often the supervisor takes in the run's traffic
+
+
 def _child_args(opts: RunOptions, router: str) -> list[str]:
     args = ["--scenario", str(Path(opts.scenario_path).resolve()), "--router", router]
     for key, value in opts.overrides.items():
@@ -71,6 +89,7 @@ class Supervisor:
         self.killed: set[int] = set()
         self._ever_alive: set[int] = set()
         self._wakeup = asyncio.Event()
+        self._polled = False
 
     # ------------------------------------------------------------------ helpers
     def _pump(self) -> None:
@@ -113,7 +132,7 @@ class Supervisor:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 return False
-            await wait_event(self._wakeup, min(remaining, 0.2))
+            await wait_event(self._wakeup, min(remaining, POLL_S if self._polled else 0.2))
 
     def _check_children(self) -> None:
         for name, child in self.procs.children.items():
@@ -138,7 +157,10 @@ class Supervisor:
             loop = asyncio.get_running_loop()
             self.transport = Transport(session, loop)
             t = self.transport
-            self._all_in = t.inbox(100_000, self._wakeup)
+            # realtime: the traffic waits in Zenoh rings until the loop's next pass (every POLL_S), so no Zenoh
+            # thread runs Python per sample; lockstep runs faster than the wall clock and is woken per sample
+            self._polled = plan.scenario.mode == "realtime"
+            self._all_in = t.inbox(100_000, self._wakeup, notify=not self._polled)
             if plan.scenario.world.record:  # the log wants every message (camera frames only when asked)
                 for key in self.keys.recorded(cameras=plan.scenario.world.record_cameras):
                     t.subscribe(key, inbox=self._all_in)
@@ -256,6 +278,7 @@ class Supervisor:
                 except psutil.Error:
                     continue
                 self.record.rss_mb.setdefault(name, []).append(rss)
+                self.record.shm_mb.setdefault(name, []).append(_rss_shmem_mb(child.popen.pid))
                 self.record.cpu_s.setdefault(name, []).append((time.monotonic(), cpu.user + cpu.system))
 
     def _apply_fault(self, fault) -> None:

@@ -10,7 +10,7 @@ import time
 import numpy as np
 
 from sim.physics import PhysicsWorld, VehicleSpec, WorldSpec
-from sim.sensing import relative_measurements
+from sim.sensing import relative_measurement_rows
 from sim.world_config import WorldConfig, marker_colour
 from transport.bridge import wait_event
 from transport.keys import Keys
@@ -67,6 +67,7 @@ class World:
         self._commanded_step = np.full(config.count, -1)
         self._last_cmd_s = np.zeros(config.count)
         self._holding = np.zeros(config.count, dtype=bool)
+        self._velocities: dict[int, tuple[tuple[float, float, float], float]] = {}  # vehicle -> setpoint not yet applied
         self._started = False
         self._stop = False
         self._wall0 = time.monotonic()
@@ -106,6 +107,7 @@ class World:
                 self._publish_status()  # the log shows the step from which the marker is (not) seen
         for item in self._cmd_in.drain():
             self._take_command(item.key, item.payload)
+        self._apply_velocities()
 
     def _take_command(self, key: str, payload: bytes) -> None:
         if "/batch/" in key:
@@ -150,10 +152,16 @@ class World:
 
     def _apply(self, i: int, cmd: CommandMsg) -> None:
         p = self.physics
-        if cmd.mode == "velocity":
-            p.set_velocity_command(i, np.array(cmd.velocity_world_mps), cmd.yaw_rate_rps)
+        if cmd.mode == "velocity":  # applied with every other velocity setpoint of this drain, in one call
+            self._velocities[i] = (cmd.velocity_world_mps, cmd.yaw_rate_rps)
             self._holding[i] = False
-        elif cmd.mode == "hold":
+            self._commanded_step[i] = max(self._commanded_step[i], cmd.step)
+            self._last_cmd_s[i] = p.time_s
+            return
+        pending = self._velocities.pop(i, None)
+        if pending is not None:  # a velocity before this command still acts first, as it would one by one
+            p.set_velocity_command(i, np.array(pending[0]), pending[1])
+        if cmd.mode == "hold":
             if not self._holding[i]:
                 p.hold(i)
             self._holding[i] = True
@@ -170,6 +178,15 @@ class World:
             return
         self._commanded_step[i] = max(self._commanded_step[i], cmd.step)
         self._last_cmd_s[i] = p.time_s
+
+    def _apply_velocities(self) -> None:
+        """The velocity setpoints taken in since the last call, in one vectorised physics call."""
+        if not self._velocities:
+            return
+        pending, self._velocities = self._velocities, {}
+        self.physics.set_velocity_commands(np.fromiter(pending, dtype=np.int64, count=len(pending)),
+                                           np.array([v for v, _ in pending.values()], dtype=float),
+                                           np.array([w for _, w in pending.values()], dtype=float))
 
     def _watchdog(self) -> None:
         """Hold every vehicle whose command stream has been silent for watchdog_s of sim time."""
@@ -188,9 +205,8 @@ class World:
         rotations = p.rotations_world_body()
         measured = []
         if self.cameras is None:
-            by_observer = relative_measurements(positions, rotations, self.edges, set(cfg.range_pairs),
-                                                cfg.bearing_noise_rad, cfg.range_noise_rel, self.rng)
-            measured = [[(j, b.tolist(), r) for j, b, r in by_observer[i]] for i in range(cfg.count)]
+            measured = relative_measurement_rows(positions, rotations, self.edges, cfg.range_pairs,
+                                                 cfg.bearing_noise_rad, cfg.range_noise_rel, self.rng)
         elif clock:  # exposures belong to the run: none before the start
             exposed = self.cameras.publish_due(k, t)
             if self._started:

@@ -12,8 +12,8 @@ from deploy.processes import free_tcp_port
 from sim.sim_vehicle import GeometricSensing, SimVehicle
 from transport.bridge import Received
 from transport.keys import Keys
-from transport.messages import (SCHEMA_VERSION, ClockTick, CommandMsg, Counters, OpsMsg, RelativeMeasurement,
-                                SenseMsg, SharedBearing, ShareMsg, VehicleStateMsg, encode)
+from transport.messages import (SCHEMA_VERSION, ClockTick, CommandBatchMsg, CommandMsg, Counters, OpsMsg,
+                                RelativeMeasurement, SenseMsg, SharedBearing, ShareMsg, VehicleStateMsg, encode)
 from transport.router import router_config
 from transport.session import SessionConfig, Transport, open_raw_session
 
@@ -198,6 +198,53 @@ def test_world_commands():
         assert world.status.decode_errors + world.status.rejected == n_bad
         world.physics.step(0.05)
         assert np.all(np.isfinite(world.physics.positions_m()))
+    finally:
+        world.close()
+        transport.close()
+        loop.close()
+        router.close()
+
+
+def test_world_command_batches():
+    """A process of several agents sends its setpoints in one batch: a bad batch is counted once, a bad setpoint
+    inside a good batch once, and the good setpoints still apply."""
+    from sim.world_config import WorldConfig
+    from sim.world_process import World
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    router = open_raw_session(router_config([endpoint]))
+    loop = asyncio.new_event_loop()
+    transport = Transport(SessionConfig(connect=(endpoint,)), loop)
+    config = WorldConfig(swarm="fuzz", vehicle="point", initial_positions_m=tuple((float(i), 0.0, 0.0) for i in range(3)),
+                         neighbours=((1,), (0, 2), (1,)), lockstep=False, session=SessionConfig(connect=(endpoint,)),
+                         vehicle_batches=((0, 2),))
+    world = World(config, transport)
+    try:
+        rng = np.random.default_rng(5)
+
+        def cmd(i, vx=0.1):
+            return CommandMsg(agent=i, step=1, time_s=0.0, velocity_world_mps=(vx, 0.0, 0.0))
+
+        n_bad = 0
+        for k in range(20_000):
+            r = k % 5
+            if r == 0:
+                payload = encode(CommandBatchMsg(first=0, last=2, commands=[cmd(0), cmd(1), cmd(2)]))
+            elif r == 1:
+                payload, n_bad = rng.bytes(int(rng.integers(0, 300))), n_bad + 1
+            elif r == 2:  # a batch that names another span than its key's
+                payload, n_bad = encode(CommandBatchMsg(first=0, last=1, commands=[cmd(0)])), n_bad + 1
+            elif r == 3:  # one setpoint for a vehicle outside the swarm: only it is dropped
+                payload, n_bad = encode(CommandBatchMsg(first=0, last=2, commands=[cmd(2), cmd(7)])), n_bad + 1
+            else:  # a non-finite setpoint fails the whole batch's schema
+                payload = encode(CommandBatchMsg(first=0, last=2, commands=[cmd(1, float(rng.choice(BAD_FLOATS)))]))
+                n_bad += 1
+            world._take_command("zf/fuzz/batch/0-2/cmd", payload)
+        assert world.status.decode_errors + world.status.rejected == n_bad
+        world._apply_velocities()
+        world.physics.step(1.0)
+        positions = world.physics.positions_m()
+        assert np.all(np.isfinite(positions))
+        np.testing.assert_allclose(positions[:, 0] - np.arange(3), 0.1, atol=0.02)  # every vehicle took 0.1 m/s
     finally:
         world.close()
         transport.close()

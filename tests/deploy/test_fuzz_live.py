@@ -6,24 +6,30 @@ import sys
 import time
 
 import numpy as np
+import pytest
 import zenoh  # noqa: F401  (tests may use zenoh directly to play a hostile peer)
 
 from tests.deploy.conftest import ROOT, SCENARIOS, summary
 from transport.session import SessionConfig, open_raw_session
 
 
-def test_random_bytes_on_every_subscribed_key_are_counted_and_harmless(tmp_path, router_process):
+@pytest.mark.parametrize("per_process", [1, 4])
+def test_random_bytes_on_every_subscribed_key_are_counted_and_harmless(tmp_path, router_process, per_process):
+    """One agent per process (per-agent keys), and four (the batch keys a process of several agents shares)."""
     endpoint = router_process()
     out = tmp_path / "fuzzed"
     run = subprocess.Popen([sys.executable, "-m", "deploy.cli", "run", str(SCENARIOS / "bearing7.toml"), "--out",
                             str(out), "--quiet", "--router", endpoint, "--set", "duration_s=12",
-                            "--set", "world.lockstep_deadline_s=2.0"], cwd=ROOT,
+                            "--set", "world.lockstep_deadline_s=2.0", "--set", f"agents.per_process={per_process}"],
+                           cwd=ROOT,
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     session = open_raw_session(SessionConfig(connect=(endpoint,)))
     rng = np.random.default_rng(0)
     keys = ["world/clock", "ops/leader", "ops/start"]
     for i in range(7):
         keys += [f"vehicle/{i}/state", f"vehicle/{i}/sense", f"agent/{i}/share"]
+    if per_process > 1:  # what the agents and the world then subscribe to instead
+        keys += [f"batch/{span}/{kind}" for span in ("0-3", "4-6") for kind in ("state", "share", "cmd")]
     sent = 0
     try:
         deadline = time.monotonic() + 120

@@ -55,6 +55,24 @@ def test_several_agents_per_process_share_a_session(tmp_path):
     assert s["converged"] is True and s["alive_at_end"] == 7
 
 
+def test_several_agents_per_process_in_realtime_batch_their_traffic_and_converge(tmp_path):
+    """Realtime, 4 agents to a process: one timer per process ticks them, traffic travels in batch/* messages."""
+    out = tmp_path / "packed-realtime"
+    result = zenflock("run", str(SCENARIOS / "bearing7.toml"), "--out", str(out), "--quiet",
+                      "--set", "agents.per_process=4", "--set", "mode=\"realtime\"", "--set", "duration_s=12")
+    assert result.returncode == 0, result.stderr[-2000:]
+    s = summary(out)
+    assert s["converged"] is True and s["alive_at_end"] == 7
+    assert s["messages"]["decode_errors"] == 0 and s["messages"]["received"] > 7 * 3 * 100
+    keys = set()
+    from mcap.reader import make_reader
+    with open(out / "log.mcap", "rb") as f:
+        for _, channel, _ in make_reader(f).iter_messages():
+            keys.add(channel.topic)
+    assert {"zf/bearing7/batch/0-3/state", "zf/bearing7/batch/4-6/share", "zf/bearing7/batch/0-3/cmd"} <= keys
+    assert not any(k.endswith("/share") and "/agent/" in k for k in keys)  # no per-agent shares any more
+
+
 def test_kill_fault_removes_the_agent_and_the_rest_converge(tmp_path):
     out = tmp_path / "kill"
     result = zenflock("run", str(SCENARIOS / "bearing7.toml"), "--out", str(out), "--quiet",
