@@ -46,17 +46,27 @@ def sim_backend(count: int, shared_subscriptions: bool = False, vision: AgentCon
     return make
 
 
-async def tick_together(agents: Sequence[Agent]) -> None:
+async def tick_together(agents: Sequence[Agent], shared: Sequence = ()) -> None:
     """Wall-clock agents of one process (one epoch, one rate) ticked in turn on one loop timer per tick,
-    instead of a task, a future and a timer per agent. A stopped agent drops out at its next tick."""
+    instead of a task, a future and a timer per agent. A stopped agent drops out at its next tick.
+
+    `shared`: sources several agents poll (vehicle batches, the share hub), with `poll()` and `held`. Each is
+    polled once per tick before the agents and held while they tick, so its inbox is drained once, not per agent.
+    """
     active = list(agents)
     try:
         while active:
             delay_s = active[0].clock.delay_to_next_s()
             if delay_s > 0.0:
                 await asyncio.sleep(delay_s)
+            for source in shared:
+                source.held = False
+                source.poll()
+                source.held = True
             active = [a for a in active if a.wall_tick()]
     finally:
+        for source in shared:
+            source.held = False
         for a in agents:
             a.finish()
 
@@ -111,7 +121,9 @@ async def run_agents(configs: Sequence[AgentConfig], session: SessionConfig,
         gc.freeze()
         if len(agents) > 1 and all(not a.config.lockstep for a in agents) and \
                 len({a.config.rate_hz for a in agents}) == 1:
-            await tick_together(agents)
+            links = [getattr(a.vehicle, "batch_link", None) for a in agents]
+            shared = list({id(x): x for x in (share_hub, *links) if x is not None}.values())
+            await tick_together(agents, shared)
         else:
             await asyncio.gather(*(a.run() for a in agents))
         if watcher is not None:

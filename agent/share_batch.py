@@ -51,6 +51,7 @@ class ShareHub:
         self._out: dict[tuple[int, int], object] = {}
         self._pending: dict[tuple[int, int], list[ShareMsg]] = {}
         self._flush_handle: asyncio.Handle | None = None
+        self.held = False
 
     def _span_of(self, agent: int) -> tuple[int, int]:
         for first, last in self._batches:
@@ -79,7 +80,12 @@ class ShareHub:
                 self._inboxes[span] = self._transport.subscribe(self._keys.batch_share(*span), inbox=inbox)
 
     def poll(self) -> None:
-        """Take in every batch that arrived (cheap when none did: each agent calls it every tick)."""
+        """Take in every batch that arrived (cheap when none did: each agent calls it every tick).
+
+        While `held` (a process ticking its agents together polled once for all of them), it does nothing.
+        """
+        if self.held:
+            return
         for span, inbox in self._inboxes.items():
             for item in inbox.drain():
                 self._take(span, item.payload)

@@ -91,6 +91,11 @@ class SimVehicle:
             raise RejectedMessage(f"VehicleStateMsg.agent: {msg.agent} on vehicle {self.index}'s key")
         check_state(msg)
 
+    @property
+    def batch_link(self) -> VehicleBatchLink | None:
+        """The vehicle batch this vehicle is served through (shared with the process's other agents), if any."""
+        return self._batch
+
     def latest_state(self) -> VehicleReading | None:
         return self._state
 

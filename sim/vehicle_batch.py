@@ -67,6 +67,7 @@ class VehicleBatchLink:
         self.senses: dict[int, tuple[float, SenseMsg]] = {}
         self._pending: list[CommandMsg] = []
         self._flush_handle: asyncio.Handle | None = None
+        self.held = False
 
     def register(self, agent: int, counters: Counters, wakeup: asyncio.Event | None) -> None:
         """Agent `agent` of this process reads its vehicle through this batch."""
@@ -80,7 +81,12 @@ class VehicleBatchLink:
 
     # ---------------------------------------------------------------- world -> agents
     def poll(self) -> None:
-        """Take in what arrived (cheap when nothing did: every agent of the batch calls it each tick)."""
+        """Take in what arrived (cheap when nothing did: every agent of the batch calls it each tick).
+
+        While `held` (a process ticking its agents together polled once for all of them), it does nothing.
+        """
+        if self.held:
+            return
         items = self._inbox.drain()
         if not items:
             return
