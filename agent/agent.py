@@ -5,33 +5,28 @@ from __future__ import annotations
 import asyncio
 import collections
 import enum
-import math
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
 from agent.clock import SimClock, Tick, WallClock
 from agent.config import AgentConfig
+from agent.control_law import Command, ControlLaw
 from agent.neighbours import NeighbourTable
 from agent.share_batch import ShareHub, check_share
 from agent.vehicle import SenseReading, Sensing, Vehicle, VehicleReading
-from control.bearing_formation import (BearingDistanceParams, BearingFormationParams,
-                                       bearing_distance_velocity, bearing_velocity_rows, unit_row)
 from control.leader import leader_velocity
 from control.saturation import saturate_speed
 from transport.bridge import wait_event
 from transport.decode_cache import SharedDecodes
 from transport.faults import FaultLayer
 from transport.keys import Keys
-from transport.messages import (ClockTick, Counters, OpsMsg, RejectedMessage, SharedBearing, ShareMsg, StatusMsg,
-                                decode_counted, encode)
+from transport.messages import ClockTick, Counters, OpsMsg, SharedBearing, ShareMsg, StatusMsg, decode_counted, encode
 from transport.session import Transport
 
 
 RARE_KEYS_EVERY = 4  # wall clock: liveliness and ops (stop, leader, partition) taken in at 1/4 of the loop rate
 LOOP_TIMES_KEPT = 200  # status reports the median and max loop time of the last this many ticks (10 s at 20 Hz)
-_NO_BEARING = (math.nan, math.nan, math.nan)  # a neighbour's bearing to me that is not (freshly) shared
 
 
 def _median_of_sorted(values: list[float]) -> float:
@@ -53,16 +48,6 @@ class Mode(enum.Enum):
     HOLDING = "holding"     # a failsafe holds position (stale neighbours, no measurements, lost link)
     LANDING = "landing"     # the vehicle link stayed lost for land_after_link_loss_s: land, and stay landed
     STOPPED = "stopped"
-
-
-@dataclass
-class Command:
-    """What the control stage decided for this tick."""
-
-    velocity_world_mps: np.ndarray
-    hold: bool
-    reason: str = ""
-    yaw_rate_rps: float = 0.0  # vision: centre steering, also while halted (to find a lost neighbour again)
 
 
 def share_decoder(agent_count: int) -> SharedDecodes:
@@ -103,31 +88,8 @@ class Agent:
         self._link_lost_since: float | None = None
         self._leader_velocity = (np.array(config.leader_velocity_mps, dtype=float)
                                  if config.leader_velocity_mps is not None else None)
-        desired = np.asarray(config.desired_positions_m, dtype=float)
-        me = desired[config.agent_id]
-        self._desired_bearing = {}
-        self._desired_distance = {}
-        self._desired_unit = {}  # the desired bearing as eq. 20's kernel takes it (unit, z dropped in 2-D)
-        for j in config.neighbours:
-            delta = desired[j] - me
-            dist = float(np.linalg.norm(delta))
-            if dist < 1e-9:
-                raise ValueError(f"agents {config.agent_id} and {j} share a desired position")
-            self._desired_bearing[j] = tuple(float(c) for c in delta / dist)
-            self._desired_unit[j] = unit_row(self._desired_bearing[j], config.dimension == 2)
-            self._desired_distance[j] = dist
-        # the law's parameters are checked once, not at every tick
-        self._bearing_params = BearingFormationParams(config.gain, config.dimension)
-        self._distance_params = (BearingDistanceParams(config.gain, config.distance_gain, config.dimension)
-                                 if config.law == "bearing_distance" else None)
-        self._rotation_of_rows = None  # the rotation whose rows `_rotation_rows` holds
-        self._rotation_rows: list[tuple[float, float, float]] = []
-        self._range_neighbours = frozenset(config.range_neighbours)
+        self.law = ControlLaw(config)  # estimate and control: the law's own state lives there
         self._share_source: dict[str, int | None] = {}  # share key -> the agent id it names
-        self._contact = None
-        if config.sensing == "vision":  # perception pulls in OpenCV and scipy: only robots that see pay for them
-            from agent.vision_control import VisualContact
-            self._contact = VisualContact(self._desired_bearing, config.steer_yaw, config.max_yaw_rate_rps)
         self._subscribe()
 
     # ---------------------------------------------------------------- wiring
@@ -352,31 +314,11 @@ class Agent:
         if sense is not None and sense.step != self._last_sense_step:
             self._last_sense_step = sense.step
             self.counters.received += 1
-        world = self._bearings_world(state, sense)
+        world = self.law.bearings_world(state, sense)
         command = self._control(tick, state, sense, world)
         self._actuate(tick, command)
         if world is not None:
             self._share(tick, sense, world)
-
-    def _bearings_world(self, state: VehicleReading | None,
-                        sense: SenseReading | None) -> list[tuple[float, float, float]] | None:
-        """Each measured body-frame bearing rotated to the world frame (R_wb b), in floats: one per measurement.
-
-        The rotation's rows are converted once per rotation object (a point robot's never changes).
-        """
-        if state is None or sense is None:
-            return None
-        rotation = state.rotation_world_body
-        if rotation is not self._rotation_of_rows:
-            self._rotation_of_rows = rotation
-            self._rotation_rows = [tuple(row) for row in np.asarray(rotation, dtype=float).tolist()]
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self._rotation_rows
-        world = []
-        for m in sense.measurements:
-            b = m.bearing_body  # 3 floats (geometric sensing) or an array (vision)
-            x, y, z = b if type(b) is tuple else (float(b[0]), float(b[1]), float(b[2]))
-            world.append((r00 * x + r01 * y + r02 * z, r10 * x + r11 * y + r12 * z, r20 * x + r21 * y + r22 * z))
-        return world
 
     def _control(self, tick: Tick, state: VehicleReading | None, sense: SenseReading | None,
                  world: list[tuple[float, float, float]] | None) -> Command:
@@ -394,36 +336,7 @@ class Agent:
         stale = self.table.stale(tick.time_s, cfg.staleness_s)
         if stale:
             return Command(np.zeros(3), True, f"stale neighbours {stale}")
-        live = set(self.table.live())
-        picked = [(m, b) for m, b in zip(sense.measurements, world)
-                  if m.neighbour in live and m.neighbour in self._desired_bearing]
-        if not picked:
-            return Command(np.zeros(3), True, "no live neighbour measured")
-        rows = [m for m, _ in picked]
-        bearings = [b for _, b in picked]
-        yaw_rate = 0.0
-        if cfg.sensing == "vision":
-            missing, yaw_rate = self._contact.update(rows, np.array(bearings), live, state.rotation_world_body)
-            if missing:
-                return Command(np.zeros(3), True, f"lost visual contact with {missing}", yaw_rate)
-        if cfg.law == "ibvr":
-            from agent.vision_control import ibvr_velocity_from_vision
-            v = ibvr_velocity_from_vision(rows, np.array(bearings), self._desired_distance, sense.focal_px,
-                                          cfg.marker_radius_m, cfg.gain, cfg.dimension)
-            return Command(saturate_speed(v, cfg.max_speed_mps), False, "", yaw_rate)
-        mutual_of = self.table.mutual_bearing_world
-        mutual = [mutual_of(m.neighbour, cfg.agent_id, tick.time_s, cfg.staleness_s) for m in rows]  # None: unshared
-        if cfg.law == "bearing_distance":
-            desired = [self._desired_bearing[m.neighbour] for m in rows]
-            ranges = [m.range_m if m.neighbour in self._range_neighbours else math.nan for m in rows]
-            dist = [self._desired_distance[m.neighbour] for m in rows]
-            v = bearing_distance_velocity(np.array(bearings), np.array(desired),
-                                          np.array([_NO_BEARING if b is None else b for b in mutual]),
-                                          np.array(ranges), np.array(dist), self._distance_params)
-        else:  # eq. 20 in floats on rows built here (the public function checks its inputs; these need no check)
-            units = [self._desired_unit[m.neighbour] for m in rows]
-            v = bearing_velocity_rows(bearings, units, mutual, cfg.gain, cfg.dimension == 2)
-        return Command(saturate_speed(v, cfg.max_speed_mps), False, "", yaw_rate)
+        return self.law.command(tick.time_s, state, sense, world, self.table)
 
     def _sense_age_s(self, tick: Tick, sense: SenseReading) -> float:
         """Sim-time age in lockstep; arrival age on the wall clock otherwise (the source's clock is not ours)."""

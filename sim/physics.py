@@ -15,6 +15,8 @@ from sim.vehicles import PointParams, QuadrotorParams
 # the specs live apart (no MuJoCo in them); VehicleSpec and WorldSpec are still imported from here
 from sim.world_spec import GROUND_SPAWN_TOLERANCE_M, VehicleSpec, VehicleState, VehicleStates, WorldSpec, assemble_mjcf
 
+__all__ = ["PhysicsWorld", "VehicleSpec", "VehicleState", "VehicleStates", "WorldSpec"]
+
 _HOLD = int(FlightMode.HOLD)  # modes from HOLD up track a position target: their setpoints follow the state
 
 

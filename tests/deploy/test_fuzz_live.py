@@ -1,6 +1,5 @@
 """Random bytes on every key a live agent subscribes to: counted in decode_errors, the run carries on and converges."""
 
-import asyncio
 import subprocess
 import sys
 import time

@@ -10,7 +10,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import pytest
 
 from perception.vision_pipeline import VisionPipeline
 from sim.cameras import CameraRig, marker_centres_world_m, marker_visible_fractions, set_point_vehicle_pose
