@@ -8,6 +8,7 @@ from collections.abc import Callable
 from transport.keys import Keys
 from transport.messages import (Counters, RejectedMessage, ShareBatchMsg, ShareMsg, decode_counted, encode,
                                 validate)
+from transport.per_iteration import PerIteration
 from transport.session import Transport
 
 
@@ -48,9 +49,7 @@ class ShareHub:
         self._wakeups: list[asyncio.Event] = []
         self._followers: dict[int, list[_Follower]] = {}
         self._first_counters: Counters | None = None
-        self._out: dict[tuple[int, int], object] = {}
-        self._pending: dict[tuple[int, int], list[ShareMsg]] = {}
-        self._flush_handle: asyncio.Handle | None = None
+        self._out: dict[tuple[int, int], PerIteration[ShareMsg]] = {}
         self.held = False
 
     def _span_of(self, agent: int) -> tuple[int, int]:
@@ -120,19 +119,15 @@ class ShareHub:
     def publish(self, share: ShareMsg) -> None:
         """Queue agent `share.agent`'s share; this loop iteration's shares of one batch leave together."""
         span = self._span_of(share.agent)
-        if span not in self._out:
-            self._out[span] = self._transport.publisher(self._keys.batch_share(*span))
-            self._pending[span] = []
-        self._pending[span].append(share)
-        if self._flush_handle is None:
-            self._flush_handle = self._loop.call_soon(self.flush)
+        out = self._out.get(span)
+        if out is None:
+            first, last = span
+            publisher = self._transport.publisher(self._keys.batch_share(first, last))
+            out = self._out[span] = PerIteration(lambda shares: publisher.put(encode(
+                ShareBatchMsg(first=first, last=last, shares=shares))), self._loop)
+        out.add(share)
 
     def flush(self) -> None:
         """Send what is queued now."""
-        if self._flush_handle is not None:
-            self._flush_handle.cancel()
-            self._flush_handle = None
-        for (first, last), shares in self._pending.items():
-            if shares:
-                self._out[first, last].put(encode(ShareBatchMsg(first=first, last=last, shares=shares)))
-                self._pending[first, last] = []
+        for out in self._out.values():
+            out.flush()

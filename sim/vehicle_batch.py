@@ -9,6 +9,7 @@ import math
 from transport.keys import Keys
 from transport.messages import (CommandBatchMsg, CommandMsg, Counters, RejectedMessage, SenseMsg, VehicleBatchMsg,
                                 VehicleStateMsg, decode_counted, encode, validate)
+from transport.per_iteration import PerIteration
 from transport.session import Transport
 
 
@@ -59,14 +60,13 @@ class VehicleBatchLink:
         self._wake = _WakeAll()
         self._inbox = transport.subscribe(keys.batch_state(first, last),
                                           inbox=transport.inbox(8, self._wake if lockstep else None, notify=lockstep))
-        self._out = transport.publisher(keys.batch_cmd(first, last))
-        self._loop = asyncio.get_running_loop()
+        out = transport.publisher(keys.batch_cmd(first, last))
+        self._commands = PerIteration(lambda commands: out.put(encode(
+            CommandBatchMsg(first=first, last=last, commands=commands))))
         self._counters: dict[int, Counters] = {}
         self._process_counters: Counters | None = None
         self.states: dict[int, tuple[float, VehicleStateMsg]] = {}  # agent -> (received monotonic s, newest state)
         self.senses: dict[int, tuple[float, SenseMsg]] = {}
-        self._pending: list[CommandMsg] = []
-        self._flush_handle: asyncio.Handle | None = None
         self.held = False
 
     def register(self, agent: int, counters: Counters, wakeup: asyncio.Event | None) -> None:
@@ -124,19 +124,11 @@ class VehicleBatchLink:
     # ---------------------------------------------------------------- agents -> world
     def send(self, msg: CommandMsg) -> None:
         """Queue one setpoint; the process's setpoints of this loop iteration leave together."""
-        self._pending.append(msg)
-        if self._flush_handle is None:
-            self._flush_handle = self._loop.call_soon(self.flush)
+        self._commands.add(msg)
 
     def flush(self) -> None:
         """Send what is queued now (also at close, so a final hold or land is not lost)."""
-        if self._flush_handle is not None:
-            self._flush_handle.cancel()
-            self._flush_handle = None
-        if not self._pending:
-            return
-        commands, self._pending = self._pending, []
-        self._out.put(encode(CommandBatchMsg(first=self.first, last=self.last, commands=commands)))
+        self._commands.flush()
 
 
 def batch_links(transport: Transport, keys: Keys, spans: set[tuple[int, int]], *, agent_count: int | None,
