@@ -79,6 +79,8 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
         "cpu_core_fraction_per_agent": summary["resources"]["cpu_core_fraction"]["per_agent_mean"],
         "cpu_core_fraction_world": summary["resources"]["cpu_core_fraction"]["world"],
         "cpu_cores_all_agents": summary["resources"]["cpu_core_fraction"]["all_agents"],
+        "cpu_core_fraction_router": summary["resources"]["cpu_core_fraction"]["router"],
+        "cpu_core_fraction_supervisor": summary["resources"]["cpu_core_fraction"]["supervisor"],
         "final_max_bearing_error_deg": summary["final_bearing_error_deg"]["max"],
         "run_dir": str(out_dir),
     }

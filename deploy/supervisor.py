@@ -280,6 +280,8 @@ class Supervisor:
                 self.record.rss_mb.setdefault(name, []).append(rss)
                 self.record.shm_mb.setdefault(name, []).append(_rss_shmem_mb(child.popen.pid))
                 self.record.cpu_s.setdefault(name, []).append((time.monotonic(), cpu.user + cpu.system))
+        cpu = psutil.Process().cpu_times()  # this process too: it takes in every status and truth sample
+        self.record.cpu_s.setdefault("supervisor", []).append((time.monotonic(), cpu.user + cpu.system))
 
     def _apply_fault(self, fault) -> None:
         """Process faults by signal, partitions by `ops/partition`; each one noted in the summary."""
