@@ -5,42 +5,45 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import msgspec
 import numpy as np
 
 from control.transport_geometry import gma
 from control.transport_velocity import TransportMeasurement
 from deploy.carry_scenario import TransportScenario, make_cascade, reference_fn, world_params
-from transport.carry_messages import ManipulatorCmdMsg, TransportStateMsg
+from transport.carry_messages import ManipulatorCmdMsg, latest_state
+from transport.messages import Counters, encode
 from transport.session import Transport
 
 STATE_SILENCE_LIMIT_S = 120.0  # no world state for this long: the brain gives up
 
 
 async def run_brain(t: Transport, s: TransportScenario, prefix: str, out: Path, orientation: str | None,
-                    duration_s: float) -> None:
-    """Step the cascade on every world state; after duration_s of transport send ops/stop and write brain_*.npz."""
-    enc, dec = msgspec.msgpack.encode, msgspec.msgpack.decode
+                    duration_s: float) -> Counters:
+    """Step the cascade on every world state; after duration_s of transport send ops/stop and write brain_*.npz.
+
+    Malformed world states are counted (decode_errors, rejected) and dropped; returns the counts.
+    """
     state_in = t.subscribe(f"{prefix}/world/transport_state", maxlen=4)
     cascade, reference = make_cascade(s, world_params(s)), reference_fn(s, orientation)
     cmd_out = [t.publisher(f"{prefix}/agent/{i}/transport_cmd") for i in range(3)]
     log: dict[str, list] = {k: [] for k in ("step", "t", "phase", "pose_f", "ref", "delta", "delta_d", "stopped")}
     last_rx = time.monotonic()
+    counters = Counters()
     while True:
         items = await state_in.wait(1.0)  # may return [] on a spurious wake-up: not a timeout
-        if not items:
+        st = latest_state([item.payload for item in items], counters)  # malformed ones counted and dropped
+        if st is None:
             if time.monotonic() - last_rx > STATE_SILENCE_LIMIT_S:
-                raise RuntimeError("brain: no world state for 120 s")
+                raise RuntimeError("brain: no valid world state for 120 s")
             continue
         last_rx = time.monotonic()
-        st = dec(items[-1].payload, type=TransportStateMsg)
         meas = TransportMeasurement(np.array(st.base_poses), np.array(st.object_position_m),
                                     np.array(st.object_rpy_rad), np.array(st.arm_ee_in_base_m),
                                     np.array([*st.base_stamps_s, st.object_stamp_s]), st.operator_contact)
         cmd = cascade.step(meas, st.time_s, reference)
         t_tr = None if cascade.transport_start_s is None else st.time_s - cascade.transport_start_s
         for i in range(3):
-            cmd_out[i].put(enc(ManipulatorCmdMsg(
+            cmd_out[i].put(encode(ManipulatorCmdMsg(
                 agent=i, step=st.step, time_s=st.time_s, base_velocity_body=cmd.base_velocity_body[i].tolist(),
                 arm_target_in_base_m=cmd.arm_targets_in_base_m[i].tolist(),
                 close_gripper=cmd.close_grippers, stopped=cmd.stopped, transport_time_s=t_tr)))
@@ -55,4 +58,4 @@ async def run_brain(t: Transport, s: TransportScenario, prefix: str, out: Path, 
         if t_tr is not None and t_tr >= duration_s:
             t.put(f"{prefix}/ops/stop", b"")
             np.savez_compressed(out / f"brain_{orientation}.npz", **{k: np.asarray(v) for k, v in log.items()})
-            return
+            return counters

@@ -12,7 +12,6 @@ import threading
 import time
 from pathlib import Path
 
-import msgspec
 import numpy as np
 
 from agent.carry_agent import run_carry_agent
@@ -26,10 +25,13 @@ from deploy.processes import child_env, free_tcp_port
 from deploy.reproduce import json_safe
 from sim.transport_world import TransportWorld, serve_transport_world
 from transport.carry_messages import CutMsg, PushMsg, TransportStateMsg
+from transport.messages import Counters, decode_counted, encode
 from transport.router import serve_router
 from transport.session import SessionConfig, Transport
 
 ROLES = ("brain", "agent0", "agent1", "agent2", "world")  # spawn order: the world last, after its listeners
+SUPERVISOR = "supervisor"  # this process: it reads world states to time the push and the cut
+WIRE_COUNTERS = ("decode_errors", "rejected")  # malformed payloads each process counted and dropped
 
 
 async def run_role(role: str, s: TransportScenario, endpoint: str, prefix: str, out: Path, orientation: str | None,
@@ -40,11 +42,36 @@ async def run_role(role: str, s: TransportScenario, endpoint: str, prefix: str, 
         if role == "world":
             await asyncio.sleep(1.0)  # let the brain and agents subscribe before step 0
             log = await serve_transport_world(t, prefix, TransportWorld(world_params(s)))
+            counts = {k: int(log.pop(k)) for k in WIRE_COUNTERS}
             np.savez_compressed(out / f"world_{orientation}.npz", **log)
-        elif role == "brain":
-            await run_brain(t, s, prefix, out, orientation, duration_s)
         else:
-            await run_carry_agent(t, int(role.removeprefix("agent")), prefix)
+            if role == "brain":
+                counters = await run_brain(t, s, prefix, out, orientation, duration_s)
+            else:
+                counters = await run_carry_agent(t, int(role.removeprefix("agent")), prefix)
+            counts = {k: getattr(counters, k) for k in WIRE_COUNTERS}
+        _wire_path(out, role, orientation).write_text(json.dumps(counts) + "\n")
+
+
+def _wire_path(out: Path, role: str, orientation: str | None) -> Path:
+    """Where a role writes how many payloads it dropped as malformed in one leg."""
+    return Path(out) / f"wire_{role}_{orientation}.json"
+
+
+def wire_counts(out: Path, orientations, roles=ROLES) -> dict:
+    """{role: {decode_errors, rejected}} summed over the legs, from the roles' wire_*.json; None for a role that
+    did not report every leg (it was stopped before it could)."""
+    totals: dict = {role: dict.fromkeys(WIRE_COUNTERS, 0) for role in roles}
+    for orientation in orientations:
+        for role in roles:
+            path = _wire_path(out, role, orientation)
+            if not path.exists():
+                totals[role] = None
+            elif totals[role] is not None:
+                counts = json.loads(path.read_text())
+                for k in WIRE_COUNTERS:
+                    totals[role][k] += int(counts[k])
+    return totals
 
 
 def merge_logs(world: dict, brain: dict, object_height_m: float) -> dict:
@@ -62,24 +89,29 @@ def merge_logs(world: dict, brain: dict, object_height_m: float) -> dict:
     return arrays
 
 
-async def _inject_faults(scenario: TransportScenario, endpoint: str, prefix: str, children: list) -> None:
-    """While every child lives: the scenario's push (ops/push) and data cut (ops/cut) at their transport times."""
+async def _inject_faults(scenario: TransportScenario, endpoint: str, prefix: str, children: list,
+                         counters: Counters | None = None) -> None:
+    """While every child lives: the scenario's push (ops/push) and data cut (ops/cut) at their transport times.
+
+    Malformed world states are counted in counters (decode_errors, rejected) and dropped.
+    """
+    counters = Counters() if counters is None else counters
     with Transport(SessionConfig(connect=(endpoint,))) as t:
         state_in = t.subscribe(f"{prefix}/world/transport_state", maxlen=4)
         pushed = cut = False
         while any(c.poll() is None for c in children) and not any(c.returncode for c in children):
             for item in await state_in.wait(0.5):
-                tt = msgspec.msgpack.decode(item.payload, type=TransportStateMsg).transport_time_s
+                state = decode_counted(item.payload, TransportStateMsg, counters)
+                tt = None if state is None else state.transport_time_s
                 if tt is None:
                     continue
                 if scenario.push and not pushed and tt >= scenario.push.at_s:
                     p = scenario.push
-                    t.put(f"{prefix}/ops/push", msgspec.msgpack.encode(PushMsg(dx_m=p.dx_m, dy_m=p.dy_m,
-                                                                               hold_s=p.hold_s)))
+                    t.put(f"{prefix}/ops/push", encode(PushMsg(dx_m=p.dx_m, dy_m=p.dy_m, hold_s=p.hold_s)))
                     pushed = True
                 if scenario.data_cut and not cut and tt >= scenario.data_cut.at_s:
                     c = scenario.data_cut
-                    t.put(f"{prefix}/ops/cut", msgspec.msgpack.encode(CutMsg(base=c.base, duration_s=c.duration_s)))
+                    t.put(f"{prefix}/ops/cut", encode(CutMsg(base=c.base, duration_s=c.duration_s)))
                     cut = True
 
 
@@ -130,12 +162,17 @@ def run_transport_processes(name: str, out_dir: Path, duration_s: float | None =
     duration = scenario.duration_s if duration_s is None else duration_s
     metrics = empty_metrics()
     source = name if Path(name).suffix else str(SCENARIO_DIR / f"{name}.toml")
+    supervisor = Counters()
+    legs = scenario_legs(scenario)
     try:
-        for orientation in scenario_legs(scenario):
+        for orientation in legs:
             wall0 = time.perf_counter()
+            for role in ROLES:  # a role that dies before writing its counts must not report an earlier run's
+                _wire_path(out_dir, role, orientation).unlink(missing_ok=True)
             children = _spawn_leg(source, out_dir, endpoint, prefix, orientation, duration)
             try:
-                asyncio.run(asyncio.wait_for(_inject_faults(scenario, endpoint, prefix, children), timeout_s))
+                asyncio.run(asyncio.wait_for(_inject_faults(scenario, endpoint, prefix, children, supervisor),
+                                             timeout_s))
             finally:
                 _stop(children)
             failed = [c.args[c.args.index("--role") + 1] for c in children if c.returncode not in (0, None)]
@@ -150,8 +187,13 @@ def run_transport_processes(name: str, out_dir: Path, duration_s: float | None =
     finally:
         stop.set()
         router.join(10.0)  # the router closes its session before the interpreter exits
+    wire = wire_counts(out_dir, legs)
+    wire[SUPERVISOR] = {k: getattr(supervisor, k) for k in WIRE_COUNTERS}
+    metrics.update({k: sum(counts[k] for counts in wire.values() if counts) for k in WIRE_COUNTERS})
     result = json_safe({"name": scenario.name, "description": scenario.description, "metrics": metrics,
-                        "notes": "processes: Zenoh router, world (MuJoCo, lockstep), brain, agent0..2",
+                        "wire": wire,
+                        "notes": "processes: Zenoh router, world (MuJoCo, lockstep), brain, agent0..2; metrics "
+                                 "decode_errors and rejected: malformed payloads dropped (per process in wire)",
                         "plots": sorted(p.name for p in out_dir.glob("*.png"))})
     (out_dir / "result.json").write_text(json.dumps(result, indent=2) + "\n")
     return result
@@ -166,7 +208,7 @@ def publish_push(dx_m: float, dy_m: float = 0.0, hold_s: float = 10.0, *, endpoi
     async def send() -> None:
         with Transport(SessionConfig(connect=(endpoint,))) as t:
             await asyncio.sleep(0.3)  # let the session reach the router
-            t.put(f"zf/{swarm}/ops/push", msgspec.msgpack.encode(PushMsg(dx_m=dx_m, dy_m=dy_m, hold_s=hold_s)))
+            t.put(f"zf/{swarm}/ops/push", encode(PushMsg(dx_m=dx_m, dy_m=dy_m, hold_s=hold_s)))
             await asyncio.sleep(0.2)
 
     asyncio.run(send())
