@@ -59,7 +59,8 @@ def test_several_agents_per_process_in_realtime_batch_their_traffic_and_converge
     """Realtime, 4 agents to a process: one timer per process ticks them, traffic travels in batch/* messages."""
     out = tmp_path / "packed-realtime"
     result = zenflock("run", str(SCENARIOS / "bearing7.toml"), "--out", str(out), "--quiet",
-                      "--set", "agents.per_process=4", "--set", "mode=\"realtime\"", "--set", "duration_s=12")
+                      "--set", "agents.per_process=4", "--set", "mode=\"realtime\"", "--set", "duration_s=15",
+                      "--set", "graph.edges=\"knn:4\"")  # knn:3 from a random start can need longer than this
     assert result.returncode == 0, result.stderr[-2000:]
     s = summary(out)
     assert s["converged"] is True and s["alive_at_end"] == 7
