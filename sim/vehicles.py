@@ -192,9 +192,12 @@ def _check_camera_count(camera_count: int) -> int:
 class _MarkedVehicleBuilder:
     """What every vehicle builder shares: a name, a marker of its own colour, cameras, and the spawn pose."""
 
+    default_params = None  # each kind's parameters when none are given
+
     def __init__(self, name: str, initial_position_m: tuple[float, float, float],
                  marker_rgba: tuple[float, float, float, float], marker_radius_m: float, camera_fovy_deg: float,
-                 params, camera_count: int, initial_yaw_rad: float) -> None:
+                 params=None, *, camera_count: int = 1, initial_yaw_rad: float = 0.0) -> None:
+        params = self.default_params if params is None else params
         if not marker_radius_m > 0.0:
             raise ValueError(f"marker_radius_m must be > 0: got {marker_radius_m}")
         if not math.isfinite(initial_yaw_rad):
@@ -210,6 +213,10 @@ class _MarkedVehicleBuilder:
         self.body_name = name
         self.marker_name = ""
         self.camera_names: tuple[str, ...] = ()
+        self._configure(params)
+
+    def _configure(self, params) -> None:
+        """What a kind derives from its parameters (joint and actuator names, marker offset...)."""
 
     @property
     def camera_name(self) -> str:
@@ -224,20 +231,10 @@ class PointVehicleBuilder(_MarkedVehicleBuilder):
     hinge's qpos after compiling (PhysicsWorld does).
     """
 
-    def __init__(
-        self,
-        name: str,
-        initial_position_m: tuple[float, float, float],
-        marker_rgba: tuple[float, float, float, float],
-        marker_radius_m: float,
-        camera_fovy_deg: float,
-        params: PointParams = PointParams(),
-        *,
-        camera_count: int = 1,
-        initial_yaw_rad: float = 0.0,
-    ) -> None:
-        super().__init__(name, initial_position_m, marker_rgba, marker_radius_m, camera_fovy_deg, params,
-                         camera_count, initial_yaw_rad)
+    default_params = PointParams()
+
+    def _configure(self, params: PointParams) -> None:
+        name = self.name
         self.joint_names = tuple(f"{name}_{axis}" for axis in ("x", "y", "z", "yaw"))
         self.actuator_names = tuple(f"{joint}_velocity" for joint in self.joint_names)
         self.marker_offset_body_m = (0.0, 0.0, params.body_half_size_m[2] + self.marker_radius_m)
@@ -293,20 +290,10 @@ class PointVehicleBuilder(_MarkedVehicleBuilder):
 class QuadrotorBuilder(_MarkedVehicleBuilder):
     """Adds one free-flying X quadrotor: hub, arms, rotors, feet, four thrust motors and an IMU site."""
 
-    def __init__(
-        self,
-        name: str,
-        initial_position_m: tuple[float, float, float],
-        marker_rgba: tuple[float, float, float, float],
-        marker_radius_m: float,
-        camera_fovy_deg: float,
-        params: QuadrotorParams = QuadrotorParams(),
-        *,
-        camera_count: int = 1,
-        initial_yaw_rad: float = 0.0,
-    ) -> None:
-        super().__init__(name, initial_position_m, marker_rgba, marker_radius_m, camera_fovy_deg, params,
-                         camera_count, initial_yaw_rad)
+    default_params = QuadrotorParams()
+
+    def _configure(self, params: QuadrotorParams) -> None:
+        name = self.name
         x_m, y_m, z_m = self.initial_position_m
         # A spawn below the standing height would start inside the floor: stand on it instead.
         self.initial_position_m = (x_m, y_m, max(z_m, params.rest_height_m))
