@@ -105,9 +105,8 @@ class Agent:
                                    w if self.config.lockstep else None)
         else:
             self._share_in = t.inbox(64 * max(1, len(self.config.neighbours)), w, notify)
-            via = f"{k.prefix}/agent/*/share" if self.config.shared_subscriptions else None
             for j in self.config.neighbours:
-                t.subscribe(k.agent_share(j), inbox=self._share_in, via=via)
+                t.subscribe(k.agent_share(j), inbox=self._share_in)
             self._share_out = t.publisher(k.agent_share(self.config.agent_id))
         self._alive_in = t.watch_liveliness(f"{k.prefix}/agent/*", inbox=t.inbox(256, w, notify))
         self._ops_in = t.subscribe(k.ops("**"), inbox=t.inbox(32, w, notify))

@@ -34,7 +34,6 @@ class AgentConfig:
     status_hz: float = 2.0
     lockstep_wait_s: float = 0.5         # wall-time bound on waiting for a step's inputs (< the world's deadline)
     session: SessionConfig = field(default_factory=SessionConfig)
-    shared_subscriptions: bool = False   # many agents per process: one wildcard subscriber per kind of key
     # (first, last) of every agent process of the run when processes hold several agents: the world serves
     # their vehicles, and they publish their shares, over batch/<first>-<last>/* (one message per process)
     batches: tuple[tuple[int, int], ...] = ()

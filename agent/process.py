@@ -20,7 +20,7 @@ from transport.session import SessionConfig, Transport
 BackendFactory = Callable[[Transport, Keys, int, Counters, asyncio.Event | None], tuple[Vehicle, Sensing]]
 
 
-def sim_backend(count: int, shared_subscriptions: bool = False, vision: AgentConfig | None = None,
+def sim_backend(count: int, vision: AgentConfig | None = None,
                 batches: dict[int, tuple[int, int]] | None = None, lockstep: bool = False) -> BackendFactory:
     """Vehicles served by the MuJoCo world process; sensing from the world's geometry, or from the camera frames
     it renders (`vision`: the config whose marker colours and radius perception uses). `batches` maps an agent
@@ -36,12 +36,12 @@ def sim_backend(count: int, shared_subscriptions: bool = False, vision: AgentCon
             batch = links.get(span)
             if batch is None:
                 batch = links[span] = VehicleBatchLink(transport, keys, *span, agent_count=count, lockstep=lockstep)
-        vehicle = SimVehicle(transport, keys, i, counters, wakeup, count, shared_subscriptions, batch)
+        vehicle = SimVehicle(transport, keys, i, counters, wakeup, count, batch)
         if vision is not None:
             from agent.vision_sensing import VisionSensing
             colours = {j: tuple(c) for j, c in enumerate(vision.marker_colours)}
             return vehicle, VisionSensing(transport, keys, i, counters, colours, vision.marker_radius_m, wakeup, count)
-        return vehicle, GeometricSensing(transport, keys, i, counters, wakeup, count, shared_subscriptions, batch)
+        return vehicle, GeometricSensing(transport, keys, i, counters, wakeup, count, batch)
 
     return make
 
@@ -78,8 +78,8 @@ async def run_agents(configs: Sequence[AgentConfig], session: SessionConfig,
         raise ValueError("run_agents needs at least one agent config")
     first = configs[0]
     batches = {c.agent_id: c.batch_of(c.agent_id) for c in configs if c.batches}
-    backend = backend or sim_backend(first.count, first.shared_subscriptions,
-                                     first if first.sensing == "vision" else None, batches, first.lockstep)
+    backend = backend or sim_backend(first.count, first if first.sensing == "vision" else None, batches,
+                                     first.lockstep)
     loop = asyncio.get_running_loop()
     transport = Transport(session, loop)
     agents: list[Agent] = []

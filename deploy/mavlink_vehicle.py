@@ -356,12 +356,12 @@ class MavlinkVehicle(CommandPlans):
         self.counters.sent += 1
 
 
-def mavlink_backend(url: str, autopilot: str, count: int, shared_subscriptions: bool = False):
+def mavlink_backend(url: str, autopilot: str, count: int):
     """agent.process backend: this robot's autopilot over MAVLink, neighbours' measurements from the swarm."""
     from sim.sim_vehicle import GeometricSensing
 
     def make(transport, keys, i, counters, wakeup):
         return (MavlinkVehicle(url, autopilot, counters),
-                GeometricSensing(transport, keys, i, counters, wakeup, count, shared_subscriptions))
+                GeometricSensing(transport, keys, i, counters, wakeup, count))
 
     return make

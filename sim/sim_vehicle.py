@@ -43,7 +43,7 @@ class SimVehicle:
     """
 
     def __init__(self, transport: Transport, keys: Keys, index: int, counters: Counters,
-                 wakeup: asyncio.Event | None = None, count: int | None = None, shared: bool = False,
+                 wakeup: asyncio.Event | None = None, count: int | None = None,
                  batch: VehicleBatchLink | None = None) -> None:
         self.index = index
         self._counters = counters
@@ -52,8 +52,7 @@ class SimVehicle:
         self._inbox = self._cmd = None
         if batch is None:
             self._inbox = transport.subscribe(keys.vehicle_state(index), maxlen=8,
-                                              inbox=transport.inbox(8, wakeup, notify=wakeup is not None),
-                                              via=f"{keys.prefix}/vehicle/*/state" if shared else None)
+                                              inbox=transport.inbox(8, wakeup, notify=wakeup is not None))
             self._cmd = transport.publisher(keys.vehicle_cmd(index))
         else:
             batch.register(index, counters, wakeup)
@@ -136,7 +135,7 @@ class GeometricSensing:
     """Synthetic bearings/ranges for agent i from `vehicle/i/sense` (the world computes them from truth)."""
 
     def __init__(self, transport: Transport, keys: Keys, index: int, counters: Counters,
-                 wakeup: asyncio.Event | None = None, count: int | None = None, shared: bool = False,
+                 wakeup: asyncio.Event | None = None, count: int | None = None,
                  batch: VehicleBatchLink | None = None) -> None:
         self.index = index
         self._counters = counters
@@ -145,8 +144,7 @@ class GeometricSensing:
         self._inbox = None
         if batch is None:
             self._inbox = transport.subscribe(keys.vehicle_sense(index), maxlen=8,
-                                              inbox=transport.inbox(8, wakeup, notify=wakeup is not None),
-                                              via=f"{keys.prefix}/vehicle/*/sense" if shared else None)
+                                              inbox=transport.inbox(8, wakeup, notify=wakeup is not None))
         self._taken: tuple | None = None
         self._latest: SenseReading | None = None
 

@@ -105,7 +105,6 @@ class Transport:
         self._closed = False
         self._fanouts: dict[str, list[Inbox]] = {}
         self._polled: dict[str, PolledSubscription] = {}
-        self._routes: dict[str, dict[str, list[Inbox]]] = {}
         self._liveliness: dict[str, tuple[list[Inbox], set[str]]] = {}
         self._liveliness_lock = threading.Lock()
 
@@ -122,19 +121,15 @@ class Transport:
         """A new Inbox bound to this transport's loop (to pass to several `subscribe` calls)."""
         return Inbox(self._loop, maxlen, wakeup, notify)
 
-    def subscribe(self, key_expr: str, *, maxlen: int = 256, inbox: Inbox | None = None,
-                  via: str | None = None) -> Inbox:
+    def subscribe(self, key_expr: str, *, maxlen: int = 256, inbox: Inbox | None = None) -> Inbox:
         """Samples on `key_expr` go into an Inbox (a new one, or `inbox` to share one across keys).
 
         Inboxes of one process that subscribe the same key expression share one Zenoh subscriber (each
-        Zenoh subscriber with a Python callback costs a thread). With `via`, a wildcard that covers
-        `key_expr` (e.g. 'zf/s/agent/*/share'), one subscriber on `via` serves every exact key routed
-        through it: many agents in one process then cost one thread per kind of key, not per neighbour.
+        Zenoh subscriber with a Python callback costs a thread).
 
         A polled inbox (`notify=False`: the reader drains on its own clock) gets a PolledSubscription
-        instead: a Zenoh ring channel per exact key, no callback thread, emptied when the inbox drains.
-        `via` is then ignored: with no thread per key, exact keys are cheaper than a wildcard whose
-        samples for other processes' agents would cross the router only to be thrown away.
+        instead: a Zenoh ring channel per key expression, no callback thread, emptied when the inbox drains.
+        (Many agents of one process share batch keys instead of subscribing per neighbour: agent/share_batch.py.)
         """
         box = inbox if inbox is not None else Inbox(self._loop, maxlen)
         if box.polled:
@@ -150,23 +145,12 @@ class Transport:
                 source.inboxes.append(box)
             box.add_source(source)
             return box
-        if via is None:
-            fan = self._fanouts.get(key_expr)
-            if fan is None:
-                fan = self._fanouts[key_expr] = []
-                self._declare(key_expr, lambda key, payload, t: [b.push(Received(key, payload, t)) for b in fan],
-                              exact=key_expr)
-            fan.append(box)
-            return box
-        routes = self._routes.get(via)
-        if routes is None:
-            routes = self._routes[via] = {}
-
-            def deliver(key: str, payload: bytes, t: float) -> None:
-                for b in routes.get(key, ()):
-                    b.push(Received(key, payload, t))
-            self._declare(via, deliver, exact=None)
-        routes.setdefault(key_expr, []).append(box)
+        fan = self._fanouts.get(key_expr)
+        if fan is None:
+            fan = self._fanouts[key_expr] = []
+            self._declare(key_expr, lambda key, payload, t: [b.push(Received(key, payload, t)) for b in fan],
+                          exact=key_expr)
+        fan.append(box)
         return box
 
     def _declare(self, key_expr: str, deliver, exact: str | None) -> None:

@@ -7,25 +7,20 @@ import math
 import pytest
 
 from agent.share_batch import ShareHub
-from deploy.processes import free_tcp_port
 from sim.sim_vehicle import GeometricSensing, SimVehicle
 from sim.vehicle_batch import VehicleBatchLink
 from transport.decode_cache import SharedDecodes
 from transport.keys import Keys
 from transport.messages import (CommandBatchMsg, Counters, RelativeMeasurement, SenseMsg, ShareBatchMsg,
                                 SharedBearing, ShareMsg, VehicleBatchMsg, VehicleStateMsg, decode, encode)
-from transport.router import router_config
 from transport.session import SessionConfig, Transport, open_raw_session
 
 KEYS = Keys("batches")
 
 
 @pytest.fixture
-def endpoint():
-    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-    router = open_raw_session(router_config([endpoint]))
-    yield endpoint
-    router.close()
+def endpoint(loopback_router):
+    return loopback_router
 
 
 def state(i: int, step: int = 3, quaternion=(1.0, 0.0, 0.0, 0.0)) -> VehicleStateMsg:

@@ -169,11 +169,10 @@ def test_clock_and_ops(agent_parts):
     assert agent._leader_velocity is None
 
 
-def test_world_commands():
+def test_world_commands(loopback_router):
     from sim.world_config import WorldConfig
     from sim.world_process import World
-    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-    router = open_raw_session(router_config([endpoint]))
+    endpoint = loopback_router
     loop = asyncio.new_event_loop()
     transport = Transport(SessionConfig(connect=(endpoint,)), loop)
     config = WorldConfig(swarm="fuzz", vehicle="point", initial_positions_m=tuple((float(i), 0.0, 0.0) for i in range(3)),
@@ -202,16 +201,14 @@ def test_world_commands():
         world.close()
         transport.close()
         loop.close()
-        router.close()
 
 
-def test_world_command_batches():
+def test_world_command_batches(loopback_router):
     """A process of several agents sends its setpoints in one batch: a bad batch is counted once, a bad setpoint
     inside a good batch once, and the good setpoints still apply."""
     from sim.world_config import WorldConfig
     from sim.world_process import World
-    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-    router = open_raw_session(router_config([endpoint]))
+    endpoint = loopback_router
     loop = asyncio.new_event_loop()
     transport = Transport(SessionConfig(connect=(endpoint,)), loop)
     config = WorldConfig(swarm="fuzz", vehicle="point", initial_positions_m=tuple((float(i), 0.0, 0.0) for i in range(3)),
@@ -249,4 +246,3 @@ def test_world_command_batches():
         world.close()
         transport.close()
         loop.close()
-        router.close()

@@ -12,11 +12,8 @@ from transport.router import router_config
 
 
 @pytest.fixture
-def router():
-    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-    session = open_raw_session(router_config([endpoint]))
-    yield endpoint
-    session.close()
+def router(loopback_router):
+    return loopback_router
 
 
 async def wait_for(predicate, timeout_s=5.0):
@@ -121,17 +118,17 @@ def test_bad_session_config_is_a_clear_error():
         SessionConfig(connect=("127.0.0.1:7447",))
 
 
-def test_shared_and_routed_subscriptions_deliver_to_every_inbox(router):
-    """Many agents in one process: one Zenoh subscriber per key expression, fanned out to each inbox."""
+def test_shared_subscriptions_deliver_to_every_inbox(router):
+    """Several readers in one process: one Zenoh subscriber per key expression, fanned out to each inbox."""
     async def main():
         cfg = SessionConfig(connect=(router,))
         pub_side, sub_side = Transport(cfg), Transport(cfg)
         try:
             a = sub_side.subscribe("zf/t/clock")
             b = sub_side.subscribe("zf/t/clock")          # same key: shares the subscriber
-            r1 = sub_side.subscribe("zf/t/agent/1/share", via="zf/t/agent/*/share")
-            r2 = sub_side.subscribe("zf/t/agent/2/share", via="zf/t/agent/*/share")
-            assert len(sub_side._owned.handles) == 2  # one per distinct key expression
+            r1 = sub_side.subscribe("zf/t/agent/1/share")
+            r2 = sub_side.subscribe("zf/t/agent/2/share")
+            assert len(sub_side._owned.handles) == 3  # one per distinct key expression
             await asyncio.sleep(0.3)
             pub_side.put("zf/t/clock", b"c")
             pub_side.put("zf/t/agent/1/share", b"one")
@@ -172,7 +169,7 @@ def test_a_polled_inbox_takes_samples_at_drain_and_counts_a_full_ring(router):
         a, b = Transport(cfg), Transport(cfg)
         try:
             one, two = b.inbox(8, notify=False), b.inbox(8, notify=False)
-            b.subscribe("zf/t/agent/1/share", inbox=one, via="zf/t/agent/*/share")  # via is ignored
+            b.subscribe("zf/t/agent/1/share", inbox=one)
             b.subscribe("zf/t/agent/1/share", inbox=two)
             b.subscribe("zf/t/agent/2/share", inbox=two)
             pub1, pub2 = a.publisher("zf/t/agent/1/share"), a.publisher("zf/t/agent/2/share")
