@@ -17,7 +17,7 @@ from agent.share_batch import ShareHub, check_share
 from agent.vehicle import SenseReading, Sensing, Vehicle, VehicleReading
 from control.leader import leader_velocity
 from control.saturation import saturate_speed
-from transport.bridge import wait_event
+from transport.bridge import pump_until
 from transport.decode_cache import SharedDecodes
 from transport.faults import FaultLayer
 from transport.keys import Keys
@@ -209,18 +209,7 @@ class Agent:
 
     async def _wait_until(self, predicate, timeout_s: float | None) -> bool:
         """Pump inputs until predicate() holds, the agent stops, or timeout_s (wall) passes."""
-        deadline = None if timeout_s is None else time.monotonic() + timeout_s
-        while True:
-            self._wakeup.clear()
-            self._pump()
-            if predicate():
-                return True
-            if self._stop.is_set():
-                return False
-            remaining = None if deadline is None else deadline - time.monotonic()
-            if remaining is not None and remaining <= 0:
-                return False
-            await wait_event(self._wakeup, remaining)
+        return await pump_until(self._pump, predicate, timeout_s, wakeup=self._wakeup, stopped=self._stop.is_set)
 
     # ---------------------------------------------------------------- the loop
     async def run(self) -> None:

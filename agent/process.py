@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import gc
-import signal
 import time
 from collections.abc import Callable, Sequence
 
@@ -14,6 +12,7 @@ from agent.share_batch import ShareHub
 from agent.vehicle import Sensing, Vehicle
 from transport.keys import Keys
 from transport.messages import Counters
+from transport.process_start import process_started
 from transport.session import SessionConfig, Transport
 
 # (transport, keys, agent id, counters, wakeup) -> (vehicle, sensing)
@@ -104,21 +103,13 @@ async def run_agents(configs: Sequence[AgentConfig], session: SessionConfig,
             for a in agents:
                 a.stop()
 
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            try:
-                loop.add_signal_handler(sig, stop_all)
-            except (NotImplementedError, RuntimeError):  # not the main thread
-                pass
         watcher = None
         if stop is not None:
             async def watch() -> None:
                 await stop.wait()
                 stop_all()
             watcher = asyncio.create_task(watch())
-        # what start-up built (modules, scenario, sessions) lives as long as the process: the cyclic
-        # collector need not walk it again at each full collection, which cost more than the loop itself
-        gc.collect()
-        gc.freeze()
+        process_started(stop_all, loop)
         if len(agents) > 1 and all(not a.config.lockstep for a in agents) and \
                 len({a.config.rate_hz for a in agents}) == 1:
             links = [getattr(a.vehicle, "batch_link", None) for a in agents]

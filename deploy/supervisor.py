@@ -15,8 +15,9 @@ from deploy.processes import ProcessGroup, free_tcp_port
 from deploy.user_errors import RunError
 from deploy.recorder import Recorder
 from deploy.summary import RunRecord, write_outputs
-from transport.bridge import wait_event
+from transport.bridge import pump_until
 from transport.keys import Keys
+from transport.process_start import on_stop_signals
 from transport.messages import (DecodeError, OpsMsg, RejectedMessage, StatusMsg, TruthMsg, WorldStatusMsg,
                                 decode, encode)
 from transport.session import SessionConfig, Transport
@@ -121,18 +122,12 @@ class Supervisor:
                     self.record.deaths.append((i, self.record.last_time_s))
 
     async def _wait(self, predicate, timeout_s: float, on_tick=None) -> bool:
-        deadline = time.monotonic() + timeout_s
-        while True:
-            self._wakeup.clear()
+        def pump() -> None:
             self._pump()
             if on_tick is not None:
                 on_tick()
-            if predicate():
-                return True
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                return False
-            await wait_event(self._wakeup, min(remaining, POLL_S if self._polled else 0.2))
+        return await pump_until(pump, predicate, timeout_s, wakeup=self._wakeup,
+                                max_sleep_s=POLL_S if self._polled else 0.2)
 
     def _check_children(self) -> None:
         for name, child in self.procs.children.items():
@@ -383,13 +378,8 @@ class _Progress:
 
 def run_scenario(plan: RunPlan, opts: RunOptions) -> dict:
     """Blocking entry point: run the scenario, return the summary dict. SIGTERM/SIGINT reap the children."""
-    import signal
-
     async def main() -> dict:
-        task = asyncio.current_task()
-        loop = asyncio.get_running_loop()
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            loop.add_signal_handler(sig, task.cancel)
+        on_stop_signals(asyncio.current_task().cancel)
         try:
             return await Supervisor(plan, opts).run()
         except asyncio.CancelledError:

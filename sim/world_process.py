@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import gc
-import signal
 import time
 
 import numpy as np
@@ -12,8 +10,9 @@ import numpy as np
 from sim.physics import PhysicsWorld, VehicleSpec, WorldSpec
 from sim.sensing import relative_measurement_rows
 from sim.world_config import WorldConfig, marker_colour
-from transport.bridge import wait_event
+from transport.bridge import pump_until, wait_event
 from transport.keys import Keys
+from transport.process_start import process_started
 from transport.messages import (ClockTick, CommandBatchMsg, CommandMsg, OpsMsg, RejectedMessage, SenseMsg,
                                 TruthMsg, VehicleBatchMsg, VehicleStateMsg, WorldStatusMsg, decode_counted, encode,
                                 validate)
@@ -254,16 +253,7 @@ class World:
 
     # ------------------------------------------------------------------ loops
     async def _wait(self, predicate, timeout_s: float | None) -> bool:
-        deadline = None if timeout_s is None else time.monotonic() + timeout_s
-        while True:
-            self._wakeup.clear()
-            self._pump()
-            if predicate() or self._stop:
-                return predicate()
-            remaining = None if deadline is None else deadline - time.monotonic()
-            if remaining is not None and remaining <= 0:
-                return False
-            await wait_event(self._wakeup, remaining)
+        return await pump_until(self._pump, predicate, timeout_s, wakeup=self._wakeup, stopped=lambda: self._stop)
 
     def _step_physics(self, duration_s: float) -> None:
         """Advance physics; MAVLink autopilots are served every 20 ms of sim time (telemetry at 25 Hz)."""
@@ -341,13 +331,7 @@ async def run_world(config: WorldConfig) -> WorldStatusMsg:
     world = None
     try:
         world = World(config, transport)
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            try:
-                loop.add_signal_handler(sig, world.request_stop)
-            except (NotImplementedError, RuntimeError):
-                pass
-        gc.collect()  # start-up's objects live as long as the process: keep the cyclic collector off them
-        gc.freeze()
+        process_started(world.request_stop, loop)
         status = await world.run()
         await asyncio.sleep(0.1)  # let the final messages leave
         return status

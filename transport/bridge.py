@@ -6,6 +6,7 @@ import asyncio
 import collections
 import threading
 import time
+from collections.abc import Callable
 from typing import NamedTuple
 
 
@@ -119,3 +120,34 @@ async def wait_event(event: asyncio.Event, timeout_s: float | None) -> bool:
         return True
     except TimeoutError:
         return False
+
+
+def _never() -> bool:
+    return False
+
+
+async def pump_until(pump: Callable[[], None], predicate: Callable[[], bool], timeout_s: float | None, *,
+                     wakeup: asyncio.Event, stopped: Callable[[], bool] = _never,
+                     max_sleep_s: float | None = None) -> bool:
+    """Take in what arrived (`pump()`) until `predicate()` holds (True), or `stopped()` holds or `timeout_s` of wall
+    time pass (False); None waits without bound.
+
+    Between rounds it sleeps on `wakeup` (set by the inboxes `pump` drains), cleared before each pump so that a
+    sample landing during the pump still wakes the next round; `max_sleep_s` bounds each sleep for a reader whose
+    inboxes do not wake it (polled subscriptions). The predicate is tested after each pump, so a wait whose
+    condition already holds costs one pump and no sleep.
+    """
+    deadline = None if timeout_s is None else time.monotonic() + timeout_s
+    while True:
+        wakeup.clear()
+        pump()
+        if predicate():
+            return True
+        if stopped():
+            return False
+        remaining = None if deadline is None else deadline - time.monotonic()
+        if remaining is not None and remaining <= 0:
+            return False
+        if max_sleep_s is not None:
+            remaining = max_sleep_s if remaining is None else min(remaining, max_sleep_s)
+        await wait_event(wakeup, remaining)

@@ -1,0 +1,65 @@
+"""Lockstep runs against summaries recorded before the ports-and-plug-ins move: structure changed, behaviour did not.
+
+The references were written by the tree of commit 83e622d (before agent/links/ and the law plug-ins) with the
+commands below; on the machine that recorded them the new tree reproduces them bit for bit (==). Floats are
+compared to 1e-9 relative here so that a CPU whose BLAS or libm kernels round a last bit differently does not
+fail the check; every count, flag, edge and name must match exactly.
+"""
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from tests.deploy.conftest import SCENARIOS, summary, zenflock
+
+pytestmark = pytest.mark.processes
+
+REFERENCE = Path(__file__).parent / "reference"
+TIMING_KEYS = {"wall_s", "realtime_factor"}
+
+CASES = {
+    "bearing7-8s": ("bearing7.toml", ["--set", "duration_s=8"]),
+    # batched traffic (3 agents to a process), bearing+distance law, 30 % share loss
+    "loss30-batched-bearing-distance-8s": ("faults/loss30.toml", [
+        "--set", "duration_s=8", "--set", "agents.per_process=3", "--set", 'control.law="bearing_distance"',
+        "--set", "sensing.range_edges=[[0,1]]"]),
+}
+
+
+def _differences(expected, got, path: str = "") -> list[str]:
+    if isinstance(expected, dict) and isinstance(got, dict):
+        out = [f"{path}.{k}: missing" for k in expected if k not in got]
+        out += [f"{path}.{k}: unexpected" for k in got if k not in expected]
+        for k in expected.keys() & got.keys():
+            out += _differences(expected[k], got[k], f"{path}.{k}")
+        return out
+    if isinstance(expected, list) and isinstance(got, list):
+        if len(expected) != len(got):
+            return [f"{path}: {len(expected)} items expected, got {len(got)}"]
+        return [d for i, (a, b) in enumerate(zip(expected, got)) for d in _differences(a, b, f"{path}[{i}]")]
+    if isinstance(expected, float) and isinstance(got, float):
+        return [] if math.isclose(expected, got, rel_tol=1e-9, abs_tol=1e-12) else [f"{path}: {expected!r} != {got!r}"]
+    return [] if expected == got and type(expected) is type(got) else [f"{path}: {expected!r} != {got!r}"]
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_lockstep_summary_matches_the_reference(tmp_path, name):
+    scenario, extra = CASES[name]
+    out = tmp_path / name
+    result = zenflock("run", str(SCENARIOS / scenario), "--out", str(out), "--quiet", *extra)
+    assert result.returncode == 0, result.stderr[-2000:]
+    got = {k: v for k, v in summary(out).items() if k not in TIMING_KEYS}
+    expected = json.loads((REFERENCE / f"{name}.summary.json").read_text())
+    assert _differences(expected, got) == []
+
+
+def test_the_comparison_can_fail():
+    """Control: a summary one message or one last bit away from the reference is reported."""
+    expected = json.loads((REFERENCE / "bearing7-8s.summary.json").read_text())
+    changed = json.loads(json.dumps(expected))
+    changed["messages"]["received"] += 1
+    changed["final_bearing_error_deg"]["max"] *= 1 + 1e-6
+    assert len(_differences(expected, changed)) == 2
+    assert _differences(expected, expected) == []
