@@ -9,16 +9,17 @@ import time
 
 import numpy as np
 
+from agent.algorithm import Observation
 from agent.clock import SimClock, Tick, WallClock
 from agent.config import AgentConfig
-from agent.control_law import Command, ControlLaw
+from agent.control_stage import Command, ControlStage
+from agent.links import SharedSources
+from agent.links.readings import SenseReading, Sensing, Vehicle, VehicleReading
 from agent.neighbours import NeighbourTable
-from agent.share_batch import ShareHub, check_share
-from agent.vehicle import SenseReading, Sensing, Vehicle, VehicleReading
+from agent.shares import Shares
 from control.leader import leader_velocity
 from control.saturation import saturate_speed
 from transport.bridge import pump_until
-from transport.decode_cache import SharedDecodes
 from transport.faults import FaultLayer
 from transport.keys import Keys
 from transport.messages import ClockTick, Counters, OpsMsg, SharedBearing, ShareMsg, StatusMsg, decode_counted, encode
@@ -50,30 +51,25 @@ class Mode(enum.Enum):
     STOPPED = "stopped"
 
 
-def share_decoder(agent_count: int) -> SharedDecodes:
-    """The decoder of agent/<j>/share payloads for a swarm of `agent_count` (one per process)."""
-    return SharedDecodes(ShareMsg, agent_count=agent_count, check=check_share)
-
-
 class Agent:
-    """Runs one robot's loop. Give it a transport (possibly shared with other agents) and its vehicle."""
+    """Runs one robot's loop. Give it a transport (possibly shared with other agents of its process), its links, and
+    the process's share traffic (`shares`) and shared sources (`shared`, which hold `shares` and vehicle batches)."""
 
     def __init__(self, config: AgentConfig, transport: Transport, vehicle: Vehicle, sensing: Sensing,
-                 *, wakeup: asyncio.Event, counters: Counters, epoch_monotonic_s: float | None = None,
-                 share_decodes: SharedDecodes | None = None, share_hub: ShareHub | None = None) -> None:
+                 *, shares: Shares, shared: SharedSources, wakeup: asyncio.Event, counters: Counters,
+                 epoch_monotonic_s: float | None = None) -> None:
         self.config = config
         self.keys = Keys(config.swarm)
         self.transport = transport
         self.vehicle = vehicle
         self.sensing = sensing
+        self.shares = shares
+        self._shared = shared
         self.counters = counters
         self._wakeup = wakeup
         self.mode = Mode.STARTING
         self.hold_reason = ""
         self.table = NeighbourTable(tuple(sorted(config.neighbours)))
-        # agents of one process share this, so a share several of them follow is decoded once
-        self._share_decodes = share_decodes or share_decoder(config.count)
-        self._share_hub = share_hub  # processes of many agents: shares travel one batch per process and tick
         self.faults = FaultLayer(config.agent_id, config.impairment, dict(config.link_impairments), config.seed)
         self.clock: SimClock | WallClock = (SimClock() if config.lockstep
                                               else WallClock(config.rate_hz, epoch_monotonic_s))
@@ -88,30 +84,25 @@ class Agent:
         self._link_lost_since: float | None = None
         self._leader_velocity = (np.array(config.leader_velocity_mps, dtype=float)
                                  if config.leader_velocity_mps is not None else None)
-        self.law = ControlLaw(config)  # estimate and control: the law's own state lives there
-        self._share_source: dict[str, int | None] = {}  # share key -> the agent id it names
+        self.stage = ControlStage(config)  # estimate and control: the plug-ins' own state lives there
         self._subscribe()
 
     # ---------------------------------------------------------------- wiring
     def _subscribe(self) -> None:
-        t, k, w = self.transport, self.keys, self._wakeup
-        # a wall-clock agent drains its inboxes at each tick: arrivals need not wake its loop
-        notify = self.config.lockstep
-        # only lockstep agents follow the world's clock
-        self._clock_in = t.subscribe(k.world_clock(), inbox=t.inbox(16, w)) if self.config.lockstep else t.inbox(1)
-        self._share_in = self._share_out = None
-        if self._share_hub is not None:
-            self._share_hub.follow(self.config.neighbours, self._take_share_msg, self.counters,
-                                   w if self.config.lockstep else None)
+        t, k, cfg = self.transport, self.keys, self.config
+        # a lockstep agent waits for its inputs and is woken by each; a wall-clock agent drains them at its ticks
+        w = self._wakeup if cfg.lockstep else None
+        self._clock_in = t.subscribe(k.world_clock(), maxlen=16, wakeup=w) if cfg.lockstep else None
+        self._following = self.shares.follow(cfg.agent_id, cfg.neighbours, self._take_share, self.counters, w)
+        alive, ops = f"{k.prefix}/agent/*", k.ops("**")
+        if cfg.lockstep:
+            self._alive_in = t.watch_liveliness(alive, maxlen=256, wakeup=w)
+            self._ops_in = t.subscribe(ops, maxlen=32, wakeup=w)
         else:
-            self._share_in = t.inbox(64 * max(1, len(self.config.neighbours)), w, notify)
-            for j in self.config.neighbours:
-                t.subscribe(k.agent_share(j), inbox=self._share_in)
-            self._share_out = t.publisher(k.agent_share(self.config.agent_id))
-        self._alive_in = t.watch_liveliness(f"{k.prefix}/agent/*", inbox=t.inbox(256, w, notify))
-        self._ops_in = t.subscribe(k.ops("**"), inbox=t.inbox(32, w, notify))
-        self._status_out = t.publisher(k.agent_status(self.config.agent_id))
-        t.liveliness_token(k.agent_alive(self.config.agent_id))
+            self._alive_in = t.poll_liveliness(alive, maxlen=256)
+            self._ops_in = t.poll(ops, maxlen=32)
+        self._status_out = t.publisher(k.agent_status(cfg.agent_id))
+        t.liveliness_token(k.agent_alive(cfg.agent_id))
 
     def stop(self) -> None:
         self._stop.set()
@@ -137,22 +128,22 @@ class Agent:
             self._tick_sleep = None
 
     # ---------------------------------------------------------------- inputs
-    def _pump(self, rare: bool = True) -> None:
-        """Take in everything that arrived: clock ticks, vehicle and sensing, shares, and (when `rare`)
-        liveliness and ops, which change seldom: a wall-clock agent takes those in every RARE_KEYS_EVERY ticks."""
+    def _pump(self) -> None:
+        """Take in everything that arrived: the process's shared sources (shares, vehicle batches), then our own."""
+        self._shared.poll()
+        self._pump_own()
+
+    def _pump_own(self, rare: bool = True) -> None:
+        """Our own inputs: vehicle and sensing (reading what the shared sources took in), clock ticks, and (when
+        `rare`) liveliness and ops, which change seldom: a wall-clock agent takes those in every RARE_KEYS_EVERY ticks."""
         self.vehicle.poll()
         self.sensing.poll()
-        if self.config.lockstep:
+        if self._clock_in is not None:
             for item in self._clock_in.drain():
                 tick = decode_counted(item.payload, ClockTick, self.counters)
                 if tick is not None and isinstance(self.clock, SimClock):
                     self.clock.feed(tick.step, tick.time_s)
                     self._dt_s = tick.dt_s
-        if self._share_hub is not None:
-            self._share_hub.poll()
-        else:
-            for item in self._share_in.drain():
-                self._take_share(item.key, item.payload)
         if rare:
             self._pump_rare()
 
@@ -163,25 +154,14 @@ class Agent:
                 self.table.set_alive(j, item.kind == "put", self.clock.now_s())
         for item in self._ops_in.drain():
             self._take_ops(item.key, item.payload)
-        overflow = (self._clock_in.dropped_overflow + self._ops_in.dropped_overflow
-                    + (self._share_in.dropped_overflow if self._share_in is not None else 0))
+        overflow = self._ops_in.dropped_overflow + self._following.dropped_overflow
+        if self._clock_in is not None:
+            overflow += self._clock_in.dropped_overflow
         self.counters.dropped_overflow = overflow
         self.counters.dropped_injected = self.faults.counters.dropped_injected
         self.counters.dropped_partition = self.faults.counters.partitioned
 
-    def _take_share(self, key: str, payload: bytes) -> None:
-        share = self._share_decodes.decode_counted(payload, self.counters)
-        if share is None:
-            return
-        src = self._share_source.get(key)
-        if src is None:
-            src = self._share_source[key] = self.keys.index_in(key, "agent")
-        if share.agent != src:
-            self.counters.rejected += 1  # as decode_counted counts a RejectedMessage
-            return
-        self._take_share_msg(share)
-
-    def _take_share_msg(self, share: ShareMsg) -> None:
+    def _take_share(self, share: ShareMsg) -> None:
         """A valid share of a neighbour: seen now, delivered to the loop through the fault layer."""
         self.table.seen(share.agent, share.step)
         if self.config.lockstep:
@@ -225,10 +205,11 @@ class Agent:
 
     def wall_tick(self) -> bool:
         """One wall-clock tick taken now, for a process that ticks its agents together on one timer
-        (agent.process.tick_together); False once the agent has stopped (then call `finish()`)."""
+        (agent.process.tick_together), which polled the shared sources for all of them; False once the agent has
+        stopped (then call `finish()`)."""
         if self._stop.is_set():
             return False
-        self._run_tick(self._take_wall_tick())
+        self._run_tick(self._take_wall_tick(poll_shared=False))
         return True
 
     def finish(self) -> None:
@@ -247,8 +228,10 @@ class Agent:
             self._next_status_s = time.monotonic() + 1.0 / self.config.status_hz
             self._publish_status(tick)
 
-    def _take_wall_tick(self) -> Tick:
-        self._pump(rare=self.counters.ticks % RARE_KEYS_EVERY == 0)
+    def _take_wall_tick(self, poll_shared: bool = True) -> Tick:
+        if poll_shared:
+            self._shared.poll()
+        self._pump_own(rare=self.counters.ticks % RARE_KEYS_EVERY == 0)
         tick = self.clock.take()
         if tick.late:
             self.counters.deadline_misses += 1
@@ -302,15 +285,23 @@ class Agent:
         if sense is not None and sense.step != self._last_sense_step:
             self._last_sense_step = sense.step
             self.counters.received += 1
-        world = self.law.bearings_world(state, sense)
-        command = self._control(tick, state, sense, world)
+        world = self.stage.bearings_world(state, sense)
+        obs, failure = (self.stage.observe(tick.time_s, state, sense, world, self.table) if world is not None
+                        else (None, ""))
+        command = self._control(tick, state, sense, obs, failure)
+        values: dict = {}
+        if obs is not None:
+            values, failure = self.stage.share_values(obs)
+            if failure:
+                command = Command(np.zeros(3), True, failure)
         self._actuate(tick, command)
         if world is not None:
-            self._share(tick, sense, world)
+            self._share(tick, sense, world, values)
 
     def _control(self, tick: Tick, state: VehicleReading | None, sense: SenseReading | None,
-                 world: list[tuple[float, float, float]] | None) -> Command:
-        """Estimate (bearings to world frame) and control (Tron eq. 7/20/23), then failsafes."""
+                 obs: Observation | None, failure: str) -> Command:
+        """The runtime's failsafes (state, link, leader, staleness), then the law (Tron eq. 7/20/23, IBVR eq. 13,
+        or a plug-in) on the estimated observation."""
         cfg = self.config
         if state is None:
             return Command(np.zeros(3), True, "no vehicle state")
@@ -324,7 +315,9 @@ class Agent:
         stale = self.table.stale(tick.time_s, cfg.staleness_s)
         if stale:
             return Command(np.zeros(3), True, f"stale neighbours {stale}")
-        return self.law.command(tick.time_s, state, sense, world, self.table)
+        if failure:
+            return Command(np.zeros(3), True, failure)
+        return self.stage.command(obs, self.table.live())
 
     def _sense_age_s(self, tick: Tick, sense: SenseReading) -> float:
         """Sim-time age in lockstep; arrival age on the wall clock otherwise (the source's clock is not ours)."""
@@ -357,16 +350,13 @@ class Agent:
         if (self.mode, self.hold_reason) != before and self.counters.ticks > 1:
             self._publish_status(tick)  # a change of state is news: report it at once, not at the next status tick
 
-    def _share(self, tick: Tick, sense: SenseReading, world: list[tuple[float, float, float]]) -> None:
+    def _share(self, tick: Tick, sense: SenseReading, world: list[tuple[float, float, float]],
+               values: dict[str, tuple[float, ...]]) -> None:
         bearings = [SharedBearing(neighbour=m.neighbour, bearing_world=b, range_m=float(m.range_m))
                     for m, b in zip(sense.measurements, world)]
         self._seq += 1
-        msg = ShareMsg(agent=self.config.agent_id, step=tick.step, seq=self._seq, time_s=tick.time_s,
-                       bearings=bearings)
-        if self._share_hub is not None:
-            self._share_hub.publish(msg)
-        else:
-            self._share_out.put(encode(msg))
+        self.shares.publish(ShareMsg(agent=self.config.agent_id, step=tick.step, seq=self._seq, time_s=tick.time_s,
+                                     bearings=bearings, values=values))
         self.counters.sent += 1
 
     # ---------------------------------------------------------------- reporting
@@ -374,13 +364,13 @@ class Agent:
         if self.mode is Mode.STARTING and self.vehicle.latest_state() is not None:
             self.mode = Mode.READY
         ms = sorted(self._loop_ms) or [0.0]  # a few hundred floats: cheaper in Python than through an array
+        seen = self.sensing.stats()
+        self.counters.plugin_errors = self.stage.errors
         msg = StatusMsg(agent=self.config.agent_id, step=max(tick.step, 0), time_s=float(tick.time_s),
                         state=self.mode.value, counters=self.counters, live_neighbours=self.table.live(),
                         loop_ms_p50=_median_of_sorted(ms), loop_ms_max=ms[-1], final=final,
-                        reason=self.hold_reason,
-                        perception_ms_per_frame=float(getattr(self.sensing, "perception_ms_per_frame", 0.0)),
-                        frames_skipped=int(getattr(self.sensing, "frames_skipped", 0)),
-                        perception_errors=int(getattr(self.sensing, "perception_errors", 0)))
+                        reason=self.hold_reason, perception_ms_per_frame=seen.perception_ms_per_frame,
+                        frames_skipped=seen.frames_skipped, perception_errors=seen.perception_errors)
         try:
             self._status_out.put(encode(msg))  # telemetry: not counted in `sent`
         except Exception:  # noqa: BLE001 - a closing session must not turn shutdown into a crash

@@ -18,7 +18,11 @@ class AgentConfig:
     neighbours: tuple[int, ...]
     desired_positions_m: tuple[tuple[float, float, float], ...]
     range_neighbours: tuple[int, ...] = ()
-    law: str = "bearing"                 # bearing | bearing_distance
+    law: str = "bearing"                 # a built-in law (agent.laws.BUILTIN_LAWS) or "module.path:ClassName"
+    law_params: tuple[tuple[str, object], ...] = ()  # [control.params]: the law's `params`, beside the built-in gains
+    plugin_paths: tuple[str, ...] = ()   # folders a plug-in module may be imported from (the scenario file's own)
+    estimators: tuple[str, ...] = ()     # [estimation] plugins: "module.path:ClassName", run in order before the law
+    estimator_params: tuple[tuple[str, object], ...] = ()
     gain: float = 1.0
     distance_gain: float = 1.0
     rate_hz: float = 20.0
@@ -37,7 +41,8 @@ class AgentConfig:
     # (first, last) of every agent process of the run when processes hold several agents: the world serves
     # their vehicles, and they publish their shares, over batch/<first>-<last>/* (one message per process)
     batches: tuple[tuple[int, int], ...] = ()
-    vehicle_link: str = "zenoh"          # zenoh (the sim's vehicle keys) | mavlink (an autopilot)
+    vehicle_link: str = "sim"            # agent.links.VEHICLE_LINKS: sim | sim_batch | mavlink
+    sensing_link: str = "geometric"      # agent.links.SENSING_LINKS: geometric | geometric_batch | vision
     mavlink_url: str = ""                # e.g. udpin:127.0.0.1:14550 (we listen, the autopilot sends)
     autopilot: str = "ardupilot"         # ardupilot | px4
     sensing: str = "geometric"           # geometric (the world's vehicle/<i>/sense) | vision (own camera frames)
@@ -51,8 +56,8 @@ class AgentConfig:
     def __post_init__(self) -> None:
         if not 0 <= self.agent_id < self.count:
             raise ValueError(f"agent_id must be in [0, {self.count}): got {self.agent_id}")
-        if self.law not in ("bearing", "bearing_distance", "ibvr"):
-            raise ValueError(f"law must be bearing, bearing_distance or ibvr: got {self.law!r}")
+        if not self.law:
+            raise ValueError("law must name a built-in law or module.path:ClassName: got ''")
         if self.sensing not in ("geometric", "vision"):
             raise ValueError(f"sensing must be geometric or vision: got {self.sensing!r}")
         if self.law == "ibvr" and self.sensing != "vision":

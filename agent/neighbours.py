@@ -17,6 +17,10 @@ class NeighbourEntry:
     seen_step: int = -1             # newest step seen on the wire, before fault injection
     alive: bool = True
     duplicates: int = 0
+    # the share as plug-ins read it (agent.algorithm.Share), made once per share, not per tick
+    values: dict = field(default_factory=dict)
+    bearings_world: dict = field(default_factory=dict)  # the neighbour's measured bearings: their id -> unit vector
+    ranges_m: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -43,6 +47,11 @@ class NeighbourTable:
             entry.duplicates += 1
             return False
         entry.share, entry.received_s, entry.last_seq = share, now_s, share.seq
+        bearings, ranges = {}, {}
+        for b in share.bearings:  # the first row about a neighbour counts, as it always did
+            if b.neighbour not in bearings:
+                bearings[b.neighbour], ranges[b.neighbour] = b.bearing_world, b.range_m
+        entry.values, entry.bearings_world, entry.ranges_m = share.values, bearings, ranges
         return True
 
     def set_alive(self, j: int, alive: bool, now_s: float | None = None) -> None:
@@ -68,14 +77,3 @@ class NeighbourTable:
     def stale(self, now_s: float, staleness_s: float) -> list[int]:
         """Live neighbours whose last delivered share is older than staleness_s."""
         return [j for j in self.live() if now_s - self.entries[j].received_s > staleness_s]
-
-    def mutual_bearing_world(self, j: int, me: int, now_s: float,
-                             staleness_s: float) -> tuple[float, float, float] | None:
-        """Neighbour j's own measured bearing to me (t~_ji, world frame), if its share is fresh."""
-        entry = self.entries.get(j)
-        if entry is None or entry.share is None or now_s - entry.received_s > staleness_s:
-            return None
-        for b in entry.share.bearings:
-            if b.neighbour == me:
-                return b.bearing_world
-        return None

@@ -1,6 +1,8 @@
-"""Pure maths of the papers' estimation and control laws: numpy, scipy, casadi and osqp only; no I/O, no asyncio, no Zenoh.
+"""Pure maths of the papers' estimation and control laws. Imports numpy, scipy, casadi and osqp only, and no other
+package of the project: no I/O, no asyncio, no Zenoh.
 
-Modules: formation_shapes, graphs, rigidity (shapes, edge sets, bearing/distance rigidity); so3, reshaping,
+Modules: camera_model (pinhole intrinsics and camera mounts, shared by perception and the world's cameras);
+formation_shapes, graphs, rigidity (shapes, edge sets, bearing/distance rigidity); so3, reshaping,
 pairwise_costs, distributed_gradient (Tron's framework, eq. 5-8 and 13-23); bearing_formation, saturation, leader
 (per-agent laws, Tron eq. 7, 18-20, 23); rotation_estimation, bearing_localization (Tron eq. 13-17, 22);
 kalman_consensus (poster, Olfati-Saber 2007); cbf_flocking (poster, Ibuki et al. 2020); ibvr (IBVR seed eq. 1-13);

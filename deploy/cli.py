@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Optional
 
@@ -51,8 +52,10 @@ def _plan(scenario_path: Path, overrides: dict, router: Optional[str]):
 
 
 def _run(scenario_path: Path, out: Optional[Path], overrides: dict, router: Optional[str], quiet: bool) -> dict:
+    from deploy.plan import check_plugins
     from deploy.supervisor import RunOptions, run_scenario
     plan = _plan(scenario_path, overrides, router)
+    check_plugins(plan)  # a law that cannot be found or made: one line, exit 2, before any process starts
     out = out or Path("runs") / plan.scenario.name
     summary = run_scenario(plan, RunOptions(scenario_path=scenario_path, out_dir=out, router=router,
                                             overrides=overrides, progress=not quiet))
@@ -136,11 +139,11 @@ def agent(scenario: Path = typer.Option(..., "--scenario", help="scenario TOML")
         if not 0 <= i < len(plan.agents):
             raise UsageError(f"agent id {i} outside 0..{len(plan.agents) - 1} of {scenario}")
     configs = [plan.agents[i] for i in wanted]
-    link = {"sim": "zenoh", "mavlink": "mavlink", None: configs[0].vehicle_link}.get(vehicle)
-    if link is None:
+    if vehicle not in (None, "sim", "mavlink"):
         raise UsageError(f"--vehicle must be sim or mavlink: got {vehicle!r}")
-    backend = None
-    if link == "mavlink":
+    if vehicle == "sim":
+        configs = [replace(c, vehicle_link="sim_batch" if c.batches else "sim") for c in configs]
+    if vehicle == "mavlink" or configs[0].vehicle_link == "mavlink":
         if len(configs) != 1:
             raise UsageError("a MAVLink vehicle is one robot: give --id, not several --ids")
         url = mavlink or configs[0].mavlink_url
@@ -149,14 +152,13 @@ def agent(scenario: Path = typer.Option(..., "--scenario", help="scenario TOML")
             raise UsageError("--vehicle mavlink needs --mavlink URL (e.g. udpin:0.0.0.0:14550)")
         if pilot not in ("ardupilot", "px4"):
             raise UsageError(f"--autopilot must be ardupilot or px4: got {pilot!r}")
-        from deploy.mavlink_vehicle import mavlink_backend
-        backend = mavlink_backend(url, pilot, configs[0].count)
+        configs = [replace(configs[0], vehicle_link="mavlink", mavlink_url=url, autopilot=pilot)]
     from transport.session import use_compact_runtime
     use_compact_runtime()
     if nice:
         import os
         os.nice(nice)  # before Zenoh starts its thread, which inherits it
-    _profiled(lambda: asyncio.run(run_agents(configs, configs[0].session, backend)), f"agents-{wanted[0]}")
+    _profiled(lambda: asyncio.run(run_agents(configs, configs[0].session)), f"agents-{wanted[0]}")
 
 
 @app.command()

@@ -143,6 +143,9 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
         camera_width_px=s.sensing.width, camera_height_px=s.sensing.height, initial_yaws_rad=yaws,
         vehicle_batches=tuple(spans))
     desired_t = tuple(map(tuple, desired.tolist()))
+    plugin_paths = (str(s.folder),) if s.folder is not None else ()
+    vehicle_link = "mavlink" if mav.link == "mavlink" else "sim_batch" if spans else "sim"
+    sensing_link = "vision" if vision else "geometric_batch" if spans else "geometric"
     agents = []
     for i in range(n):
         leader_v = None
@@ -154,14 +157,27 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
         agents.append(AgentConfig(
             agent_id=i, swarm=swarm, count=n, neighbours=tuple(neighbours[i]), desired_positions_m=desired_t,
             range_neighbours=tuple(j for j in neighbours[i] if (min(i, j), max(i, j)) in range_pairs),
-            law=s.control.law, gain=s.control.gain, distance_gain=s.control.distance_gain,
+            law=s.control.law, law_params=tuple(s.control.params.items()), plugin_paths=plugin_paths,
+            estimators=tuple(s.estimation.plugins), estimator_params=tuple(s.estimation.params.items()),
+            gain=s.control.gain, distance_gain=s.control.distance_gain,
             rate_hz=s.control.rate_hz, max_speed_mps=s.control.max_speed_mps, dimension=d, lockstep=lockstep,
             staleness_s=s.control.staleness_s, leader_velocity_mps=leader_v, impairment=default_imp,
             link_impairments=links, seed=s.seed, lockstep_wait_s=0.5 * s.world.lockstep_deadline_s,
-            session=session, vehicle_link=mav.link,
-            batches=tuple(spans),
+            session=session, vehicle_link=vehicle_link, sensing_link=sensing_link, batches=tuple(spans),
             mavlink_url=agent_urls[i] if agent_urls else "", autopilot=mav.autopilot, sensing=s.sensing.mode,
             sense_every_steps=camera_every if vision else 1, sense_phase=i % camera_every if vision else 0,
             steer_yaw=vision and s.sensing.cameras == 1, marker_radius_m=s.sensing.marker_radius_m,
             marker_colours=tuple(marker_colour(j, n)[:3] for j in range(n)) if vision else ()))
     return RunPlan(s, swarm, desired, initial, edges, range_pairs, world, tuple(agents))
+
+
+def check_plugins(plan: RunPlan) -> None:
+    """Every agent's law and estimators can be found, imported and made with their parameters (else a one-line
+    ScenarioError naming the key): a run with a bad plug-in is refused before any process starts."""
+    from agent.plugins import PluginError, make_estimators, make_law
+    for config in plan.agents:
+        try:
+            make_law(config)
+            make_estimators(config)
+        except PluginError as exc:
+            raise ScenarioError(str(exc)) from None

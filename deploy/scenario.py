@@ -2,11 +2,22 @@
 
 from __future__ import annotations
 
+import re
 import tomllib
 from pathlib import Path
-from typing import Literal, Union
+from typing import Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
+
+from agent.laws import BUILTIN_LAWS
+
+PLUGIN_SPEC = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*:[A-Za-z_][A-Za-z0-9_]*$")
+
+
+def _plugin_spec(value: str, what: str) -> str:
+    if not PLUGIN_SPEC.match(value):
+        raise ValueError(f"expected {what}module.path:ClassName: got {value!r}")
+    return value
 
 
 class ScenarioError(ValueError):
@@ -80,7 +91,9 @@ class SensingSection(_Section):
 
 
 class ControlSection(_Section):
-    law: Literal["bearing", "bearing_distance", "ibvr"] = "bearing"
+    law: str = Field("bearing", description="bearing | bearing_distance | ibvr | module.path:ClassName (a plug-in "
+                                            "law, importable from the scenario's folder or PYTHONPATH)")
+    params: dict[str, Any] = Field({}, description="the law's `params` (agent.algorithm.Law)")
     gain: float = Field(1.0, gt=0)
     distance_gain: float = Field(1.0, gt=0)
     rate_hz: float = Field(20.0, gt=0, le=1000)
@@ -89,6 +102,21 @@ class ControlSection(_Section):
     converge_distance_rel: float = Field(0.05, gt=0, description="ibvr: converged = every edge's relative "
                                                                   "distance error below this for 2 s")
     staleness_s: float = Field(1.0, gt=0)
+
+    @field_validator("law")
+    @classmethod
+    def _law(cls, v):
+        return v if v in BUILTIN_LAWS else _plugin_spec(v, f"one of {', '.join(BUILTIN_LAWS)} or ")
+
+
+class EstimationSection(_Section):
+    plugins: list[str] = Field([], description="estimators run in order before the law: module.path:ClassName")
+    params: dict[str, Any] = Field({}, description="the estimators' `params` (agent.algorithm.Estimator)")
+
+    @field_validator("plugins")
+    @classmethod
+    def _plugins(cls, v):
+        return [_plugin_spec(p, "") for p in v]
 
 
 class _Impairment(_Section):
@@ -159,10 +187,16 @@ class Scenario(_Section):
     formation: FormationSection = FormationSection()
     sensing: SensingSection = SensingSection()
     control: ControlSection = ControlSection()
+    estimation: EstimationSection = EstimationSection()
     network: NetworkSection = NetworkSection()
     leader: LeaderSection | None = None
     faults: list[FaultEntry] = []
     world: WorldSection = WorldSection()
+    _folder: Path | None = PrivateAttr(None)  # where the file was read from: plug-ins import from there too
+
+    @property
+    def folder(self) -> Path | None:
+        return self._folder
 
     @model_validator(mode="after")
     def _cross_checks(self):
@@ -243,4 +277,6 @@ def load_scenario(path: str | Path, overrides: dict | None = None) -> Scenario:
         for part in parents:
             node = node.setdefault(part, {})
         node[leaf] = value
-    return parse_scenario(data, str(path))
+    scenario = parse_scenario(data, str(path))
+    scenario._folder = path.resolve().parent
+    return scenario

@@ -140,6 +140,10 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
         "watchdog_holds": ws.watchdog_holds if ws else 0,
         "live_graph": _live_graph(plan, alive_idx, edges),
     }
+    plugin_errors = sum(c.plugin_errors for c in counters)
+    if plugin_errors:  # ticks a law or estimator raised on (each held its robot, reason in the agent's status)
+        summary["plugin_errors"] = plugin_errors
+        summary["plugin_failures"] = sorted({st.reason for st in record.statuses.values() if " raised " in st.reason})
     if s.sensing.mode == "vision":
         perception = [st.perception_ms_per_frame for st in record.statuses.values() if st.perception_ms_per_frame]
         summary["vision"] = {

@@ -155,14 +155,15 @@ class Supervisor:
             # realtime: the traffic waits in Zenoh rings until the loop's next pass (every POLL_S), so no Zenoh
             # thread runs Python per sample; lockstep runs faster than the wall clock and is woken per sample
             self._polled = plan.scenario.mode == "realtime"
-            self._all_in = t.inbox(100_000, self._wakeup, notify=not self._polled)
             if plan.scenario.world.record:  # the log wants every message (camera frames only when asked)
-                for key in self.keys.recorded(cameras=plan.scenario.world.record_cameras):
-                    t.subscribe(key, inbox=self._all_in)
+                keys = self.keys.recorded(cameras=plan.scenario.world.record_cameras)
             else:  # only what the summary needs: a large swarm's traffic would cost this process a core
-                for key in (self.keys.world_truth(), self.keys.world_status(), f"{self.keys.prefix}/agent/*/status"):
-                    t.subscribe(key, inbox=self._all_in)
-            self._alive_in = t.watch_liveliness(f"{self.keys.prefix}/agent/*", inbox=t.inbox(10_000, self._wakeup))
+                keys = [self.keys.world_truth(), self.keys.world_status(), f"{self.keys.prefix}/agent/*/status"]
+            self._all_in = None
+            for key in keys:
+                self._all_in = (t.poll(key, maxlen=100_000, inbox=self._all_in) if self._polled else
+                                t.subscribe(key, maxlen=100_000, wakeup=self._wakeup, inbox=self._all_in))
+            self._alive_in = t.watch_liveliness(f"{self.keys.prefix}/agent/*", maxlen=10_000, wakeup=self._wakeup)
             self._ops_start = t.publisher(self.keys.ops("start"))
             self._ops_stop = t.publisher(self.keys.ops("stop"))
             self._ops_partition = t.publisher(self.keys.ops("partition"))

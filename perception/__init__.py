@@ -1,9 +1,9 @@
 """Pixels and IMU readings to measurements (bearings, ranges, relative rotations, tracked IDs). OpenCV and filterpy; no I/O. May import control.
 
-Camera frame everywhere: x right, y down, z forward (OpenCV); the body camera looks along body +x (camera_model.py).
+Camera frame everywhere: x right, y down, z forward (OpenCV); the body camera looks along body +x (control/camera_model.py).
 """
 
-from perception.camera_model import MUJOCO_TO_CV, ROTATION_BODY_CAMERA, Intrinsics
+from control.camera_model import MUJOCO_TO_CV, ROTATION_BODY_CAMERA, CameraMount, Intrinsics
 from perception.levelling import (camera_to_body, level_bearings, levelling_rotation, planar_angle_rad,
                                   relative_yaw_from_mutual_bearings, roll_pitch_from_rotation)
 from perception.ellipse_fit import ransac_ellipse, ransac_iterations
@@ -13,7 +13,7 @@ from perception.range_filter import RangeFilterParams, RangeKalman
 from perception.relative_pose import RelativePose, RelativePoseParams, relative_pose_from_views, rotation_angle_deg
 from perception.steering import SteeringParams, centre_steering_yaw_rate, lost_contact_halt, saturate_yaw_rate
 from perception.tracking import IouTracker, Track, TrackerParams, box_iou
-from perception.vision_pipeline import (CameraMount, VisionMeasurement, VisionPipeline, VisionReading, to_measurement,
+from perception.vision_pipeline import (VisionMeasurement, VisionPipeline, VisionReading, to_measurement,
                                         vision_measurements)
 
 __all__ = [

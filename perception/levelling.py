@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from perception.camera_model import ROTATION_BODY_CAMERA
+from control.camera_model import ROTATION_BODY_CAMERA
 
 
 def roll_pitch_from_rotation(rotation_world_body: np.ndarray) -> tuple[float, float]:

@@ -1,7 +1,7 @@
 """Coloured spherical markers in a frame: colour threshold -> contour -> RANSAC ellipse -> sphere cone -> bearing, range.
 
 Tron, side panels "Projective geometry of circular targets" (eq. 32) and "RANSAC" (eq. 35); IBVR eq. 4 for the
-area range. All directions are in the camera frame of perception/camera_model.py (x right, y down, z forward).
+area range. All directions are in the camera frame of control/camera_model.py (x right, y down, z forward).
 Colour windows: perception/colour_blobs.py; geometry: perception/ellipse_fit.py, perception/sphere_cone.py (names re-exported).
 """
 
@@ -14,7 +14,7 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
-from perception.camera_model import Intrinsics
+from control.camera_model import Intrinsics
 from perception.colour_blobs import ColourBlobs
 from perception.ellipse_fit import ELLIPSE_SAMPLE_SIZE, ellipse_to_conic, ransac_ellipse, ransac_iterations, sampson_distances_px
 from perception.sphere_cone import (PixelSolidAngles, cone_rms_px, range_from_angular_radius_m, range_from_solid_angle_m,

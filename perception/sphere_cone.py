@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from control.ibvr import SphereCamera, distance_from_area_m
-from perception.camera_model import Intrinsics
+from control.camera_model import Intrinsics
 
 
 def sphere_cones_from_conics(conics_px: np.ndarray, intrinsics: Intrinsics) -> tuple[np.ndarray, ...]:

@@ -3,28 +3,20 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Mapping
 
 import numpy as np
 
-from perception.camera_model import ROTATION_BODY_CAMERA, Intrinsics
+from control.camera_model import CameraMount, Intrinsics
 from perception.marker_detection import DetectionParams, MarkerDetection, MarkerDetector, MarkerIdentity
 from perception.range_filter import RangeFilterParams, RangeKalman
 from perception.tracking import IouTracker, TrackerParams
 
 
 @dataclass(frozen=True)
-class CameraMount:
-    """Where a camera sits on the body: optical centre (m) and rotation camera (OpenCV axes) -> body."""
-
-    position_body_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    rotation_body_camera: np.ndarray = field(default_factory=lambda: ROTATION_BODY_CAMERA.copy())
-
-
-@dataclass(frozen=True)
 class VisionMeasurement:
-    """One neighbour seen by vision. Same first three fields as agent.vehicle.Measurement (body frame, metres).
+    """One neighbour seen by vision. Same first three fields as agent.links.Measurement (body frame, metres).
 
     bearing_body points from this robot's body origin to the neighbour's body origin when reference="body" (lever
     arms removed), or from the camera to the marker centre when reference="marker".

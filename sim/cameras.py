@@ -1,6 +1,6 @@
 """Per-vehicle onboard camera frames rendered headless from a PhysicsWorld, with intrinsics K and camera pose truth.
 
-Frames follow perception's convention (perception/camera_model.py): image rows top to bottom, pixel (0, 0) at the
+Frames follow perception's convention (control/camera_model.py): image rows top to bottom, pixel (0, 0) at the
 centre of the top-left pixel, camera frame x right, y down, z forward (OpenCV). MuJoCo cameras look along their own
 -z with +y up; rotation_world_camera below is already converted (R_cv = R_mujoco diag(1, -1, -1)). Set MUJOCO_GL
 (e.g. "egl") before mujoco is first imported to render without a display.
@@ -14,8 +14,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from perception.camera_model import MUJOCO_TO_CV, Intrinsics
-from perception.vision_pipeline import CameraMount
+from control.camera_model import MUJOCO_TO_CV, CameraMount, Intrinsics
 from sim.physics import PhysicsWorld
 
 

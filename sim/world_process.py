@@ -47,16 +47,22 @@ class World:
         t, k = transport, self.keys
         # lockstep waits for each step's commands (woken on arrival); realtime takes them in once per step, so
         # they wait in a Zenoh ring instead of costing a Python callback (and a GIL hand-off) per command
-        self._cmd_in = t.subscribe(f"{k.prefix}/vehicle/*/cmd",
-                                   inbox=t.inbox(max(256, 8 * config.count), self._wakeup, notify=config.lockstep))
+        commands = [f"{k.prefix}/vehicle/*/cmd"]
         self.batches = tuple(config.vehicle_batches)
         batched = {i for first, last in self.batches for i in range(first, last + 1)}
         self._unbatched = [i for i in range(config.count) if i not in batched]
         if self.batches:  # a process of many agents: one message per step each way instead of two per vehicle
-            t.subscribe(f"{k.prefix}/batch/*/cmd", inbox=self._cmd_in)
+            commands.append(f"{k.prefix}/batch/*/cmd")
+        self._cmd_in = None
+        for key in commands:
+            if config.lockstep:
+                self._cmd_in = t.subscribe(key, maxlen=max(256, 8 * config.count), wakeup=self._wakeup,
+                                           inbox=self._cmd_in)
+            else:
+                self._cmd_in = t.poll(key, maxlen=max(256, 8 * config.count), inbox=self._cmd_in)
         self._batch_out = [t.publisher(k.batch_state(first, last)) for first, last in self.batches]
-        self._alive_in = t.watch_liveliness(f"{k.prefix}/agent/*", inbox=t.inbox(1024, self._wakeup))
-        self._ops_in = t.subscribe(k.ops("**"), inbox=t.inbox(64, self._wakeup))
+        self._alive_in = t.watch_liveliness(f"{k.prefix}/agent/*", maxlen=1024, wakeup=self._wakeup)
+        self._ops_in = t.subscribe(k.ops("**"), maxlen=64, wakeup=self._wakeup)
         self._state_out = {i: t.publisher(k.vehicle_state(i)) for i in self._unbatched}
         self._sense_out = {i: t.publisher(k.vehicle_sense(i)) for i in self._unbatched}
         self._truth_out = t.publisher(k.world_truth())

@@ -20,27 +20,31 @@ class Received(NamedTuple):
 
 
 class Inbox:
-    """Bounded, drop-oldest, thread-safe hand-off from Zenoh's threads to one asyncio loop.
+    """Bounded, drop-oldest, thread-safe hand-off from Zenoh's threads to one asyncio loop, in one of two modes.
 
-    With notify=False the loop is never woken (the reader drains on its own clock, e.g. a wall-clock
-    agent at 20 Hz), which saves a loop wake-up per sample.
+    - woken (default): each arrival wakes the loop, setting the inbox's own event (`wait()`) and `wakeup`, an
+      optional event several inboxes share ("something arrived somewhere"). `Transport.subscribe` makes these.
+    - polled: nothing wakes the loop; the reader drains on its own clock (e.g. a wall-clock agent at 20 Hz), which
+      saves a loop wake-up per sample. `Transport.poll` makes these: samples wait in a Zenoh ring until `drain()`.
 
     `push` runs on a Zenoh thread and never blocks: it appends under a short lock (evicting the
-    oldest item when full, counted in `dropped_overflow`) and wakes the loop at most once per batch
-    with `call_soon_threadsafe`, so a stalled loop costs bounded memory, not a blocked Zenoh thread.
+    oldest item when full, counted in `dropped_overflow`) and, when woken, wakes the loop at most once per
+    batch with `call_soon_threadsafe`, so a stalled loop costs bounded memory, not a blocked Zenoh thread.
     """
 
     def __init__(self, loop: asyncio.AbstractEventLoop, maxlen: int = 256,
-                 wakeup: asyncio.Event | None = None, notify: bool = True) -> None:
+                 wakeup: asyncio.Event | None = None, *, polled: bool = False) -> None:
         if maxlen < 1:
             raise ValueError(f"inbox maxlen must be >= 1: got {maxlen}")
+        if polled and wakeup is not None:
+            raise ValueError("a polled inbox wakes nobody: give it no wakeup event")
         self._loop = loop
         self._items: collections.deque[Received] = collections.deque(maxlen=maxlen)
         self._lock = threading.Lock()
         self._wake_pending = False
         self._event = asyncio.Event()
-        self._wakeup = wakeup  # optional event shared by several inboxes: "something arrived somewhere"
-        self._notify = notify  # False: a reader that polls on its own clock, so never wake the loop
+        self._wakeup = wakeup
+        self.polled = polled
         self._sources: list = []  # polled subscriptions (transport.polled), pumped by drain()
         self.dropped_overflow = 0
         self.pushed = 0
@@ -48,11 +52,6 @@ class Inbox:
     @property
     def maxlen(self) -> int:
         return self._items.maxlen
-
-    @property
-    def polled(self) -> bool:
-        """True when the reader drains on its own clock: samples then wait in Zenoh until `drain()`."""
-        return not self._notify
 
     def add_source(self, source) -> None:
         """A polled subscription whose `pump()` moves what arrived into its inboxes (loop thread)."""
@@ -66,7 +65,7 @@ class Inbox:
                 self.dropped_overflow += 1
             self._items.append(item)
             self.pushed += 1
-            if self._wake_pending or not self._notify:
+            if self._wake_pending or self.polled:
                 return
             self._wake_pending = True
         try:

@@ -146,8 +146,17 @@ class SharedBearing(msgspec.Struct, kw_only=True, array_like=True):
     range_m: float = math.nan
 
 
+MAX_SHARE_NAMES = 16
+MAX_SHARE_FLOATS = 64
+ShareName = Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z_][A-Za-z0-9_.]{0,31}$")]
+ShareValues = Annotated[dict[ShareName, Annotated[list[Real], msgspec.Meta(max_length=MAX_SHARE_FLOATS)]],
+                        msgspec.Meta(max_length=MAX_SHARE_NAMES)]
+
+
 class ShareMsg(Message, kw_only=True):
-    """`agent/<i>/share`: what neighbours need from agent i at step `step` (seq increases by one per publish)."""
+    """`agent/<i>/share`: what neighbours need from agent i at step `step` (seq increases by one per publish):
+    its measured bearings, and `values`, what its law and estimators share (agent.algorithm: at most 16 names,
+    64 finite floats each)."""
 
     agent: AgentId
     step: Step
@@ -155,6 +164,7 @@ class ShareMsg(Message, kw_only=True):
     time_s: Real
     bearings: list[SharedBearing]
     velocity_world_mps: Vec3 = (0.0, 0.0, 0.0)
+    values: ShareValues = {}
 
 
 class ShareBatchMsg(Message, kw_only=True):
@@ -181,6 +191,7 @@ class Counters(msgspec.Struct, kw_only=True):
     rejected: int = 0
     ticks: int = 0
     deadline_misses: int = 0
+    plugin_errors: int = 0  # ticks on which the law or an estimator raised or returned something unusable
 
 
 class StatusMsg(Message, kw_only=True):

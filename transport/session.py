@@ -117,40 +117,49 @@ class Transport:
     def put(self, key: str, payload: bytes) -> None:
         self._session.put(key, payload)
 
-    def inbox(self, maxlen: int = 256, wakeup: asyncio.Event | None = None, notify: bool = True) -> Inbox:
-        """A new Inbox bound to this transport's loop (to pass to several `subscribe` calls)."""
-        return Inbox(self._loop, maxlen, wakeup, notify)
+    def _inbox(self, maxlen: int, wakeup: asyncio.Event | None, polled: bool, given: Inbox | None,
+               key_expr: str) -> Inbox:
+        if given is None:
+            return Inbox(self._loop, maxlen, wakeup, polled=polled)
+        if given.polled != polled:
+            wanted, got = ("poll", "woken") if polled else ("subscribe", "polled")
+            raise ValueError(f"{wanted}({key_expr!r}): the inbox given is {got}; "
+                             f"an inbox takes samples in one mode only")
+        return given
 
-    def subscribe(self, key_expr: str, *, maxlen: int = 256, inbox: Inbox | None = None) -> Inbox:
-        """Samples on `key_expr` go into an Inbox (a new one, or `inbox` to share one across keys).
+    def subscribe(self, key_expr: str, *, maxlen: int = 256, wakeup: asyncio.Event | None = None,
+                  inbox: Inbox | None = None) -> Inbox:
+        """Samples on `key_expr` go into a woken Inbox: each arrival wakes the loop (and sets `wakeup`).
 
-        Inboxes of one process that subscribe the same key expression share one Zenoh subscriber (each
-        Zenoh subscriber with a Python callback costs a thread).
-
-        A polled inbox (`notify=False`: the reader drains on its own clock) gets a PolledSubscription
-        instead: a Zenoh ring channel per key expression, no callback thread, emptied when the inbox drains.
-        (Many agents of one process share batch keys instead of subscribing per neighbour: agent/share_batch.py.)
+        Pass the `inbox` an earlier call returned to gather several keys in one. Inboxes of one process that
+        subscribe the same key expression share one Zenoh subscriber (each one with a Python callback costs a thread).
         """
-        box = inbox if inbox is not None else Inbox(self._loop, maxlen)
-        if box.polled:
-            source = self._polled.get(key_expr)
-            if source is None:
-                # a small inbox (camera frames: 2) gets a small ring, so a stalled reader holds little in Zenoh;
-                # a large one (the world's commands from every vehicle) a ring as large as itself
-                capacity = min(max(RING_CAPACITY, box.maxlen), max(2 * box.maxlen, 4))
-                handle = self._session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(capacity))
-                self._owned.handles.append(handle)
-                source = self._polled[key_expr] = PolledSubscription(handle, key_expr, capacity)
-            if box not in source.inboxes:
-                source.inboxes.append(box)
-            box.add_source(source)
-            return box
+        box = self._inbox(maxlen, wakeup, False, inbox, key_expr)
         fan = self._fanouts.get(key_expr)
         if fan is None:
             fan = self._fanouts[key_expr] = []
             self._declare(key_expr, lambda key, payload, t: [b.push(Received(key, payload, t)) for b in fan],
                           exact=key_expr)
         fan.append(box)
+        return box
+
+    def poll(self, key_expr: str, *, maxlen: int = 256, inbox: Inbox | None = None) -> Inbox:
+        """Samples on `key_expr` wait in a Zenoh ring until the returned polled Inbox is drained: no callback
+        thread, no wake-up; for a reader on its own clock. Inboxes of one process polling one key share its ring.
+        (Many agents of one process share batch keys instead of subscribing per neighbour: agent/share_batch.py.)
+        """
+        box = self._inbox(maxlen, None, True, inbox, key_expr)
+        source = self._polled.get(key_expr)
+        if source is None:
+            # a small inbox (camera frames: 2) gets a small ring, so a stalled reader holds little in Zenoh;
+            # a large one (the world's commands from every vehicle) a ring as large as itself
+            capacity = min(max(RING_CAPACITY, box.maxlen), max(2 * box.maxlen, 4))
+            handle = self._session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(capacity))
+            self._owned.handles.append(handle)
+            source = self._polled[key_expr] = PolledSubscription(handle, key_expr, capacity)
+        if box not in source.inboxes:
+            source.inboxes.append(box)
+        box.add_source(source)
         return box
 
     def _declare(self, key_expr: str, deliver, exact: str | None) -> None:
@@ -167,13 +176,18 @@ class Transport:
         """Hold a liveliness token on `key` until close() (or the process dies)."""
         self._owned.handles.append(self._session.liveliness().declare_token(key))
 
-    def watch_liveliness(self, key_expr: str, *, maxlen: int = 1024, inbox: Inbox | None = None) -> Inbox:
-        """Token appearances (kind 'put') and disappearances ('delete') on `key_expr`, current ones included.
+    def watch_liveliness(self, key_expr: str, *, maxlen: int = 1024, wakeup: asyncio.Event | None = None,
+                         inbox: Inbox | None = None) -> Inbox:
+        """Token appearances (kind 'put') and disappearances ('delete') on `key_expr`, current ones included, into a
+        woken Inbox. Watchers of the same key expression share one subscriber; a late watcher is told the tokens
+        alive now, as Zenoh's history would."""
+        return self._liveliness_into(key_expr, self._inbox(maxlen, wakeup, False, inbox, key_expr))
 
-        Watchers of the same key expression share one subscriber; a late watcher is told the tokens
-        alive now, as Zenoh's history would.
-        """
-        box = inbox if inbox is not None else Inbox(self._loop, maxlen)
+    def poll_liveliness(self, key_expr: str, *, maxlen: int = 1024, inbox: Inbox | None = None) -> Inbox:
+        """`watch_liveliness` into a polled Inbox: changes wait there, waking nobody, until drained."""
+        return self._liveliness_into(key_expr, self._inbox(maxlen, None, True, inbox, key_expr))
+
+    def _liveliness_into(self, key_expr: str, box: Inbox) -> Inbox:
         watch = self._liveliness.get(key_expr)
         if watch is None:
             watch = self._liveliness[key_expr] = ([], set())

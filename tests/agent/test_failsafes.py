@@ -8,7 +8,10 @@ import numpy as np
 from agent.agent import Agent, Mode
 from agent.clock import Tick
 from agent.config import AgentConfig
-from agent.vehicle import Measurement, SenseReading, VehicleReading
+from agent.links import SharedSources
+from agent.links.readings import NO_SENSING_STATS, Measurement, SenseReading, VehicleReading
+from agent.shares import KeyShares
+from transport.keys import Keys
 from deploy.processes import free_tcp_port
 from transport.messages import Counters
 from transport.router import router_config
@@ -21,6 +24,7 @@ class FakeVehicle:
         self.calls = []
         self.state = VehicleReading(0, 0.0, np.zeros(3), np.zeros(3), np.eye(3), True, False, False)
 
+    async def connect(self, timeout_s): ...
     def poll(self): ...
     def latest_state(self): return self.state
     def link_ok(self, now): return self.link
@@ -38,6 +42,7 @@ class FakeSensing:
 
     def poll(self): ...
     def latest(self): return self.reading
+    def stats(self): return NO_SENSING_STATS
 
 
 def make_agent(land_after_s=0.05):
@@ -49,7 +54,9 @@ def make_agent(land_after_s=0.05):
     cfg = AgentConfig(agent_id=0, swarm="fs", count=3, neighbours=(1, 2), desired_positions_m=desired,
                       lockstep=True, land_after_link_loss_s=land_after_s)
     vehicle, sensing = FakeVehicle(), FakeSensing()
-    agent = Agent(cfg, transport, vehicle, sensing, wakeup=asyncio.Event(), counters=Counters())
+    shares = KeyShares(transport, Keys(cfg.swarm), agent_count=cfg.count, lockstep=cfg.lockstep)
+    agent = Agent(cfg, transport, vehicle, sensing, shares=shares, shared=SharedSources(), wakeup=asyncio.Event(),
+                  counters=Counters())
 
     def close():
         transport.close()

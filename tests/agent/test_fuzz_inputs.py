@@ -8,8 +8,9 @@ import pytest
 
 from agent.agent import Agent
 from agent.config import AgentConfig
+from agent.links import LinkContext, SharedSources, open_sensing, open_vehicle
+from agent.shares import KeyShares
 from deploy.processes import free_tcp_port
-from sim.sim_vehicle import GeometricSensing, SimVehicle
 from transport.bridge import Received
 from transport.keys import Keys
 from transport.messages import (SCHEMA_VERSION, ClockTick, CommandBatchMsg, CommandMsg, Counters, OpsMsg,
@@ -50,11 +51,14 @@ def agent_parts():
     transport = Transport(SessionConfig(connect=(endpoint,)), loop)
     keys = Keys("fuzz")
     counters, wakeup = Counters(), asyncio.Event()
-    vehicle = SimVehicle(transport, keys, 1, counters, wakeup, 7)
-    sensing = GeometricSensing(transport, keys, 1, counters, wakeup, 7)
     desired = tuple((math.cos(a), math.sin(a), 0.0) for a in np.linspace(0, 2 * np.pi, 7, endpoint=False))
     config = AgentConfig(agent_id=1, swarm="fuzz", count=7, neighbours=(0, 2), desired_positions_m=desired)
-    agent = Agent(config, transport, vehicle, sensing, wakeup=wakeup, counters=counters)
+    shared = SharedSources()
+    ctx = LinkContext(transport, config, counters, wakeup, shared)
+    vehicle, sensing = open_vehicle("sim", ctx), open_sensing("geometric", ctx)
+    shares = shared.get("shares", lambda: KeyShares(transport, keys, agent_count=7, lockstep=True))
+    agent = Agent(config, transport, vehicle, sensing, shares=shares, shared=shared, wakeup=wakeup,
+                  counters=counters)
     yield agent, vehicle, sensing, counters, keys
     transport.close()
     loop.close()
@@ -86,8 +90,11 @@ def test_shares(agent_parts):
 
     payloads, n_bad = hostile(rng, good, bad)
     before = errors(counters)
-    for p in payloads:
-        agent._take_share(keys.agent_share(0), p)
+    inbox = agent._following.inbox
+    for start in range(0, N, 64):  # as they would arrive between two polls of the process's shares
+        for p in payloads[start:start + 64]:
+            inbox.push(Received(keys.agent_share(0), p, 0.0))
+        agent.shares.poll()
     assert errors(counters) - before == n_bad
     for share in agent.faults.release(1e9):
         assert all(math.isfinite(c) for b in share.bearings for c in b.bearing_world)

@@ -12,7 +12,7 @@ import pytest
 
 from deploy.bench_perception import SceneParams, bench_perception
 from deploy.dataset import sphere_bbox_px
-from perception.camera_model import Intrinsics
+from control.camera_model import Intrinsics
 from perception.ellipse_fit import conics_through_five_points, draw_samples, ellipse_to_conic, ransac_ellipse
 from perception.marker_detection import (DetectionParams, MarkerDetector, MarkerIdentity, ransac_iterations,
                                          sphere_cone_from_conic)

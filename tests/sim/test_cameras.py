@@ -11,7 +11,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from perception.camera_model import ROTATION_BODY_CAMERA, Intrinsics
+from control.camera_model import ROTATION_BODY_CAMERA, Intrinsics
 from sim.cameras import (
     CameraRig,
     marker_centres_world_m,

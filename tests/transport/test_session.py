@@ -161,17 +161,19 @@ def test_a_late_liveliness_watcher_is_told_who_is_alive(router):
 
 
 def test_a_polled_inbox_takes_samples_at_drain_and_counts_a_full_ring(router):
-    """notify=False: no callback thread; samples wait in Zenoh's ring until drain(), shared by inboxes of one key."""
+    """poll(): no callback thread; samples wait in Zenoh's ring until drain(), shared by inboxes of one key."""
     from transport.polled import RING_CAPACITY
 
     async def main():
         cfg = SessionConfig(connect=(router,))
         a, b = Transport(cfg), Transport(cfg)
         try:
-            one, two = b.inbox(8, notify=False), b.inbox(8, notify=False)
-            b.subscribe("zf/t/agent/1/share", inbox=one)
-            b.subscribe("zf/t/agent/1/share", inbox=two)
-            b.subscribe("zf/t/agent/2/share", inbox=two)
+            one = b.poll("zf/t/agent/1/share", maxlen=8)
+            two = b.poll("zf/t/agent/1/share", maxlen=8)
+            b.poll("zf/t/agent/2/share", inbox=two)
+            assert one.polled and two.polled
+            with pytest.raises(ValueError, match="polled"):
+                b.subscribe("zf/t/agent/3/share", inbox=one)  # a polled inbox never turns into a woken one
             pub1, pub2 = a.publisher("zf/t/agent/1/share"), a.publisher("zf/t/agent/2/share")
             await asyncio.sleep(0.3)
             pub1.put(b"\x01")

@@ -1,4 +1,4 @@
-"""VisionSensing: rendered camera frames -> body-frame measurements; hostile camera payloads counted, never fatal."""
+"""The vision link: rendered camera frames -> body-frame measurements; hostile camera payloads counted, never fatal."""
 
 import asyncio
 import math
@@ -9,16 +9,17 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np
 import pytest
 
-from agent.vision_sensing import VisionSensing
+from agent.links import open_sensing
 from deploy.processes import free_tcp_port
 from sim.cameras import CameraRig
 from sim.physics import PhysicsWorld, VehicleSpec, WorldSpec
 from sim.world_config import marker_colour
 from transport.bridge import Received
-from transport.keys import Keys
 from transport.messages import SCHEMA_VERSION, CameraImage, CameraMsg, Counters, encode
 from transport.router import router_config
 from transport.session import SessionConfig, Transport, open_raw_session
+
+from tests.agent.conftest import link_context
 
 COUNT = 4
 RADIUS_M = 0.15
@@ -54,8 +55,10 @@ def sensing():
     loop = asyncio.new_event_loop()
     transport = Transport(SessionConfig(connect=(endpoint,)), loop)
     counters = Counters()
-    colours = {j: marker_colour(j, COUNT)[:3] for j in range(COUNT)}
-    yield VisionSensing(transport, Keys("vision"), 1, counters, colours, RADIUS_M, None, COUNT), counters
+    colours = tuple(marker_colour(j, COUNT)[:3] for j in range(COUNT))
+    ctx = link_context(transport, 1, COUNT, counters=counters, swarm="vision", sensing="vision",
+                       marker_colours=colours, marker_radius_m=RADIUS_M)
+    yield open_sensing("vision", ctx), counters
     transport.close()
     loop.close()
     router.close()
@@ -81,7 +84,7 @@ def test_a_rendered_frame_gives_body_bearings_ranges_and_areas(scene, sensing):
         assert abs(m.range_m - np.linalg.norm(delta)) < 0.05 * np.linalg.norm(delta)
         # the area is IBVR eq. 4 at the measured range: pi r^2 f^2 / d^2
         assert m.apparent_area_px2 == pytest.approx(math.pi * RADIUS_M ** 2 * reading.focal_px ** 2 / m.range_m ** 2)
-    assert vision.perception_ms_per_frame > 0
+    assert vision.stats().perception_ms_per_frame > 0
 
 
 def test_hostile_camera_payloads_are_counted_and_never_reach_state(scene, sensing):

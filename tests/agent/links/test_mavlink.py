@@ -13,7 +13,7 @@ import pytest
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
-from deploy.mavlink_vehicle import MavlinkCommandError, MavlinkVehicle  # noqa: E402
+from agent.links.mavlink import MavlinkCommandError, MavlinkVehicle  # noqa: E402
 from sim.mavlink_endpoint import PX4_AUTO_LOITER, PX4_OFFBOARD, MavlinkEndpoint  # noqa: E402
 from sim.physics import PhysicsWorld, VehicleSpec, WorldSpec  # noqa: E402
 from transport.messages import Counters  # noqa: E402

@@ -1,6 +1,7 @@
-"""agent's Vehicle for a real (or simulated) autopilot over MAVLink 2: ArduPilot GUIDED or PX4 OFFBOARD.
+"""The MAVLink link: a robot's Vehicle on a real (or simulated) autopilot over MAVLink 2, ArduPilot GUIDED or PX4 OFFBOARD.
 
-pymavlink is imported only here and in deploy/mavlink_commands.py (command plans, mode profiles).
+pymavlink is imported only here and in agent/links/mavlink_commands.py (command plans, mode profiles) on the robot's
+side, and in sim/mavlink_endpoint.py for the world's simulated autopilots.
 ENU world / FLU body outside, NED / FRD on the wire. URL convention: the autopilot pushes to us and
 we listen, `udpin:127.0.0.1:14550` (the sim's MavlinkEndpoint sends `udpout:` to that port; MAVProxy
 can sit between with `--master=udpin:... --out=udpout:...`); any other pymavlink URL (tcp:, serial) works too.
@@ -25,13 +26,13 @@ import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
-from agent.vehicle import VehicleReading  # noqa: E402
-from deploy.mavlink_commands import (OFFBOARD_PRESTREAM_S, PROFILES, AutopilotProfile, CallStep,  # noqa: E402
+from agent.links.mavlink_commands import (OFFBOARD_PRESTREAM_S, PROFILES, AutopilotProfile, CallStep,  # noqa: E402
                                      CommandPlans, CommandStep, MavlinkCommandError, px4_custom_mode)
+from agent.links.readings import VehicleReading  # noqa: E402
 from transport.messages import Counters  # noqa: E402
 
-__all__ = ["PROFILES", "AutopilotProfile", "MavlinkCommandError", "MavlinkVehicle", "mavlink_backend",
-           "px4_custom_mode", "rotation_enu_flu"]
+__all__ = ["PROFILES", "AutopilotProfile", "MavlinkCommandError", "MavlinkVehicle", "px4_custom_mode",
+           "rotation_enu_flu"]
 
 mavlink = mavutil.mavlink
 log = logging.getLogger(__name__)
@@ -356,12 +357,6 @@ class MavlinkVehicle(CommandPlans):
         self.counters.sent += 1
 
 
-def mavlink_backend(url: str, autopilot: str, count: int):
-    """agent.process backend: this robot's autopilot over MAVLink, neighbours' measurements from the swarm."""
-    from sim.sim_vehicle import GeometricSensing
-
-    def make(transport, keys, i, counters, wakeup):
-        return (MavlinkVehicle(url, autopilot, counters),
-                GeometricSensing(transport, keys, i, counters, wakeup, count))
-
-    return make
+def open_vehicle(ctx) -> MavlinkVehicle:
+    """The link registry's entry (agent/links/__init__.py): this robot's autopilot at the config's MAVLink URL."""
+    return MavlinkVehicle(ctx.config.mavlink_url, ctx.config.autopilot, ctx.counters)

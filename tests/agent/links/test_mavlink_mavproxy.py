@@ -12,7 +12,7 @@ import sys
 
 import pytest
 
-from tests.deploy.test_mavlink_vehicle import AUTOPILOTS, Flight, free_udp_port, takeoff_hover_land
+from tests.agent.links.test_mavlink import AUTOPILOTS, Flight, free_udp_port, takeoff_hover_land
 
 pytest.importorskip("MAVProxy", reason="MAVProxy is not installed: pip install --no-deps mavproxy pyserial")
 

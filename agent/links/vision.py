@@ -1,22 +1,18 @@
-"""agent's Sensing from onboard cameras: vehicle/<i>/camera frames -> perception -> body-frame measurements."""
+"""The vision link: a robot's Sensing from its onboard cameras, `vehicle/<i>/camera` frames -> perception -> body-frame
+measurements."""
 
 from __future__ import annotations
 
-import asyncio
 import math
 import time
 
 import numpy as np
 
-from agent.vehicle import Measurement, SenseReading
-from perception.camera_model import Intrinsics
-from perception.vision_pipeline import CameraMount, VisionPipeline
-from sim.sim_vehicle import rotation_from_wxyz
-from transport.keys import Keys
-from transport.messages import CameraMsg, Counters, RejectedMessage, decode_counted
-from transport.session import Transport
-
-ORTHONORMAL_TOLERANCE = 1e-3
+from agent.links.readings import Measurement, SenseReading, SensingStats
+from agent.links.receive_checks import check_rotation, check_unit_quaternion, rotation_from_wxyz
+from control.camera_model import CameraMount, Intrinsics
+from perception.vision_pipeline import VisionPipeline
+from transport.messages import CameraMsg, RejectedMessage, decode_counted
 
 
 class VisionSensing:
@@ -26,16 +22,14 @@ class VisionSensing:
     keep up). `latest()` carries the neighbours matched in that frame; `tracked` is that set (the halt rule's input).
     """
 
-    def __init__(self, transport: Transport, keys: Keys, index: int, counters: Counters,
-                 colours_by_id: dict[int, tuple[float, float, float]], marker_radius_m: float,
-                 wakeup: asyncio.Event | None = None, count: int | None = None) -> None:
-        self.index = index
-        self._counters = counters
-        self._count = count
-        self._colours = {j: c for j, c in colours_by_id.items() if j != index}
-        self._marker_radius_m = marker_radius_m
-        self._inbox = transport.subscribe(keys.vehicle_camera(index), maxlen=2,
-                                          inbox=transport.inbox(2, wakeup, notify=wakeup is not None))
+    def __init__(self, ctx) -> None:
+        cfg = ctx.config
+        self.index = cfg.agent_id
+        self._counters = ctx.counters
+        self._count = cfg.count
+        self._colours = {j: tuple(c) for j, c in enumerate(cfg.marker_colours) if j != self.index}
+        self._marker_radius_m = cfg.marker_radius_m
+        self._inbox = ctx.listen(ctx.keys.vehicle_camera(self.index), 2)
         self._pipeline: VisionPipeline | None = None
         self._calibration: tuple | None = None
         self._intrinsics: dict[str, Intrinsics] = {}
@@ -65,8 +59,7 @@ class VisionSensing:
             raise RejectedMessage(f"CameraMsg.agent: {msg.agent} on vehicle {self.index}'s key")
         if not msg.images:
             raise RejectedMessage("CameraMsg.images: empty")
-        if not 0.5 < math.sqrt(sum(c * c for c in msg.quaternion_wxyz)) < 1.5:
-            raise RejectedMessage("CameraMsg.quaternion_wxyz: norm is not ~1")
+        check_unit_quaternion(msg.quaternion_wxyz, "CameraMsg.quaternion_wxyz")
         for k, image in enumerate(msg.images):
             if len(image.rgb) != image.width_px * image.height_px * 3:
                 raise RejectedMessage(f"CameraMsg.images[{k}].rgb: {len(image.rgb)} bytes for "
@@ -74,9 +67,7 @@ class VisionSensing:
             fx, fy, _, _ = image.intrinsics_px
             if not (fx > 0 and fy > 0):
                 raise RejectedMessage(f"CameraMsg.images[{k}].intrinsics_px: focal lengths must be > 0")
-            r = np.asarray(image.mount_rotation_body_camera).reshape(3, 3)
-            if not np.allclose(r @ r.T, np.eye(3), atol=ORTHONORMAL_TOLERANCE):
-                raise RejectedMessage(f"CameraMsg.images[{k}].mount_rotation_body_camera: not a rotation")
+            check_rotation(image.mount_rotation_body_camera, f"CameraMsg.images[{k}].mount_rotation_body_camera")
 
     def _setup(self, msg: CameraMsg) -> None:
         """(Re)build the pipeline when the calibration (mounts, intrinsics, marker offset) changes."""
@@ -121,6 +112,6 @@ class VisionSensing:
     def latest(self) -> SenseReading | None:
         return self._latest
 
-    @property
-    def perception_ms_per_frame(self) -> float:
-        return 1e3 * self.perception_s / self.frames if self.frames else 0.0
+    def stats(self) -> SensingStats:
+        return SensingStats(perception_ms_per_frame=1e3 * self.perception_s / self.frames if self.frames else 0.0,
+                            frames_skipped=self.frames_skipped, perception_errors=self.perception_errors)

@@ -16,7 +16,7 @@ import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
 mavlink = mavutil.mavlink
-log = logging.getLogger("deploy.mavlink_vehicle")  # one logger for the adapter and its command plans
+log = logging.getLogger("agent.links.mavlink")  # one logger for the adapter and its command plans
 
 ACK_TIMEOUT_S = 1.0
 MAX_ATTEMPTS = 3

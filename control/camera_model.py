@@ -1,4 +1,4 @@
-"""Pinhole intrinsics K and the camera-frame convention shared by every perception function.
+"""Pinhole intrinsics K, camera mounts, and the camera-frame convention shared by perception and the world's cameras.
 
 Camera frame (OpenCV, used everywhere in perception/): x right, y down, z forward along the optical axis;
 pixel coordinates (u, v) have (0, 0) at the centre of the top-left pixel. A MuJoCo camera looks along its
@@ -9,7 +9,7 @@ camera x = body -y, camera y = body -z, camera z = body +x (ROTATION_BODY_CAMERA
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -74,3 +74,11 @@ class Intrinsics:
         """(M, 3) camera-frame points (z > 0) -> (M, 2) pixels."""
         p = np.asarray(points_in_camera_m, dtype=float).reshape(-1, 3)
         return np.column_stack((self.fx_px * p[:, 0] / p[:, 2] + self.cx_px, self.fy_px * p[:, 1] / p[:, 2] + self.cy_px))
+
+
+@dataclass(frozen=True)
+class CameraMount:
+    """Where a camera sits on the body: optical centre (m) and rotation camera (OpenCV axes) -> body."""
+
+    position_body_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rotation_body_camera: np.ndarray = field(default_factory=lambda: ROTATION_BODY_CAMERA.copy())

@@ -1,4 +1,7 @@
-"""The Vehicle and Sensing protocols every backend implements (sim/ now, the MAVLink adapter later)."""
+"""What a robot's links report and what an agent may ask of them: the Vehicle and Sensing protocols and their readings.
+
+Every link of `agent/links/` implements one of the two protocols; the agent never asks which one it has.
+"""
 
 from __future__ import annotations
 
@@ -46,9 +49,23 @@ class SenseReading:
     focal_px: float = float("nan")  # vision: the camera's focal length, for areas
 
 
-class Vehicle(Protocol):
-    """What an agent may ask of its vehicle. Every call is non-blocking; `poll` takes in what arrived."""
+@dataclass(frozen=True)
+class SensingStats:
+    """What a sensing link reports about its own work (zero for links that compute nothing)."""
 
+    perception_ms_per_frame: float = 0.0  # mean time to turn one exposure into measurements
+    frames_skipped: int = 0               # frames replaced by a newer one before perception got to them
+    perception_errors: int = 0            # frames perception failed on (dropped, counted)
+
+
+NO_SENSING_STATS = SensingStats()
+
+
+class Vehicle(Protocol):
+    """What an agent may ask of its vehicle. Every call but `connect` is non-blocking; `poll` takes in what arrived."""
+
+    async def connect(self, timeout_s: float) -> None:
+        """Wait until the vehicle can be flown (an autopilot's link and state); a simulated one is at once."""
     def poll(self) -> None: ...
     def latest_state(self) -> VehicleReading | None: ...
     def link_ok(self, now_monotonic_s: float) -> bool: ...
@@ -65,3 +82,4 @@ class Sensing(Protocol):
 
     def poll(self) -> None: ...
     def latest(self) -> SenseReading | None: ...
+    def stats(self) -> SensingStats: ...

@@ -1,11 +1,13 @@
-"""One agent process's side of a vehicle batch: the world's states and senses of vehicles first..last in one
-sample per step, and the process's setpoints back in one message per tick (keys `batch/<first>-<last>/*`)."""
+"""The batched link to simulated vehicles, for a process of many agents: the world's states and senses of vehicles
+first..last in one sample per step, and the process's setpoints back in one message per tick (`batch/<first>-<last>/*`).
+"""
 
 from __future__ import annotations
 
 import asyncio
-import math
 
+from agent.links.readings import NO_SENSING_STATS, SenseReading, SensingStats
+from agent.links.sim import SimSetpoints, StateReadings, check_sense, check_state, sense_reading
 from transport.keys import Keys
 from transport.messages import (CommandBatchMsg, CommandMsg, Counters, RejectedMessage, SenseMsg, VehicleBatchMsg,
                                 VehicleStateMsg, decode_counted, encode, validate)
@@ -24,31 +26,15 @@ class _WakeAll:
             event.set()
 
 
-def check_state(msg: VehicleStateMsg) -> None:
-    """What a receiver checks in a vehicle's state beyond the schema (RejectedMessage naming the field)."""
-    w, x, y, z = msg.quaternion_wxyz
-    if not 0.5 < math.sqrt(w * w + x * x + y * y + z * z) < 1.5:
-        raise RejectedMessage("VehicleStateMsg.quaternion_wxyz: norm is not ~1")
+class VehicleBatch:
+    """The batch first..last, shared by the agents of this process whose vehicles lie in it (one per process).
 
-
-def check_sense(msg: SenseMsg) -> None:
-    """What a receiver checks in a vehicle's measurements beyond the schema: unit bearings."""
-    for m in msg.measurements:
-        x, y, z = m.bearing_body
-        n = math.sqrt(x * x + y * y + z * z)
-        if not 0.5 < n < 1.5:
-            raise RejectedMessage(f"SenseMsg.measurements.bearing_body: norm {n:.3g} is not ~1")
-
-
-class VehicleBatchLink:
-    """The batch first..last, shared by the agents of this process whose vehicles lie in it.
-
-    `poll()` decodes the newest VehicleBatchMsg once for all of them and checks each agent's entries
-    (a bad entry is counted in that agent's `rejected` and dropped, the others still count); each agent's
-    SimVehicle and GeometricSensing then read their own entry. A batch that does not decode at all is
-    counted once, in the counters of the first agent registered. Setpoints are queued and leave as one
-    CommandBatchMsg when the loop next runs its ready callbacks, i.e. after every agent woken in this
-    loop iteration has acted.
+    `poll()` (the process's, once per round for all its agents) decodes each VehicleBatchMsg once and checks each
+    agent's entries (a bad entry is counted in that agent's `rejected` and dropped, the others still count); each
+    agent's BatchedSimVehicle and BatchedGeometricSensing then read their own entry. A batch that does not decode at
+    all is counted once, in the counters of the first agent registered. Setpoints are queued and leave as one
+    CommandBatchMsg when the loop next runs its ready callbacks, i.e. after every agent woken in this loop iteration
+    has acted.
     """
 
     def __init__(self, transport: Transport, keys: Keys, first: int, last: int, *, agent_count: int | None,
@@ -58,8 +44,8 @@ class VehicleBatchLink:
         self.first, self.last = first, last
         self._agent_count = agent_count
         self._wake = _WakeAll()
-        self._inbox = transport.subscribe(keys.batch_state(first, last),
-                                          inbox=transport.inbox(8, self._wake if lockstep else None, notify=lockstep))
+        key = keys.batch_state(first, last)
+        self._inbox = transport.subscribe(key, maxlen=8, wakeup=self._wake) if lockstep else transport.poll(key, maxlen=8)
         out = transport.publisher(keys.batch_cmd(first, last))
         self._commands = PerIteration(lambda commands: out.put(encode(
             CommandBatchMsg(first=first, last=last, commands=commands))))
@@ -67,12 +53,13 @@ class VehicleBatchLink:
         self._process_counters: Counters | None = None
         self.states: dict[int, tuple[float, VehicleStateMsg]] = {}  # agent -> (received monotonic s, newest state)
         self.senses: dict[int, tuple[float, SenseMsg]] = {}
-        self.held = False
 
     def register(self, agent: int, counters: Counters, wakeup: asyncio.Event | None) -> None:
         """Agent `agent` of this process reads its vehicle through this batch."""
         if not self.first <= agent <= self.last:
             raise ValueError(f"agent {agent} is not in vehicle batch {self.first}-{self.last}")
+        if agent in self._counters:
+            return  # its vehicle and its sensing both read through this batch
         self._counters[agent] = counters
         if self._process_counters is None:
             self._process_counters = counters
@@ -81,12 +68,7 @@ class VehicleBatchLink:
 
     # ---------------------------------------------------------------- world -> agents
     def poll(self) -> None:
-        """Take in what arrived (cheap when nothing did: every agent of the batch calls it each tick).
-
-        While `held` (a process ticking its agents together polled once for all of them), it does nothing.
-        """
-        if self.held:
-            return
+        """Take in what arrived (cheap when nothing did)."""
         items = self._inbox.drain()
         if not items:
             return
@@ -131,8 +113,59 @@ class VehicleBatchLink:
         self._commands.flush()
 
 
-def batch_links(transport: Transport, keys: Keys, spans: set[tuple[int, int]], *, agent_count: int | None,
-                lockstep: bool) -> dict[tuple[int, int], VehicleBatchLink]:
-    """One link per batch span this process's agents use."""
-    return {span: VehicleBatchLink(transport, keys, *span, agent_count=agent_count, lockstep=lockstep)
-            for span in sorted(spans)}
+def vehicle_batch(ctx) -> VehicleBatch:
+    """The process's one VehicleBatch holding this agent's vehicle (made by the first agent that needs it)."""
+    cfg = ctx.config
+    span = cfg.batch_of(cfg.agent_id)
+    if span is None:
+        raise ValueError(f"agent {cfg.agent_id} is in none of the batches {cfg.batches}")
+    return ctx.shared.get(("vehicle_batch", span), lambda: VehicleBatch(
+        ctx.transport, ctx.keys, *span, agent_count=cfg.count, lockstep=cfg.lockstep))
+
+
+class BatchedSimVehicle(SimSetpoints):
+    """Vehicle i of the MuJoCo world read from (and commanded through) the process's VehicleBatch."""
+
+    def __init__(self, ctx) -> None:
+        self.index, self.counters = ctx.config.agent_id, ctx.counters
+        self._batch = vehicle_batch(ctx)
+        self._batch.register(self.index, ctx.counters, ctx.wakeup)
+        self._taken: tuple | None = None  # the (received, message) last converted
+        self.readings = StateReadings()
+
+    def poll(self) -> None:
+        """Read this vehicle's newest entry of the batch (which the process polls)."""
+        newest = self._batch.states.get(self.index)
+        if newest is not None and newest is not self._taken:
+            self._taken = newest
+            self.readings.take(*newest)
+
+    def _send(self, msg: CommandMsg) -> None:
+        self._batch.send(msg)
+        self.counters.sent += 1
+
+    def close(self) -> None:
+        self._batch.flush()  # a final hold or land queued in this iteration must still leave
+
+
+class BatchedGeometricSensing:
+    """Synthetic bearings/ranges for agent i from its entry of the process's VehicleBatch."""
+
+    def __init__(self, ctx) -> None:
+        self.index = ctx.config.agent_id
+        self._batch = vehicle_batch(ctx)
+        self._batch.register(self.index, ctx.counters, ctx.wakeup)
+        self._taken: tuple | None = None
+        self._latest: SenseReading | None = None
+
+    def poll(self) -> None:
+        newest = self._batch.senses.get(self.index)
+        if newest is not None and newest is not self._taken:
+            self._taken = newest
+            self._latest = sense_reading(*newest)
+
+    def latest(self) -> SenseReading | None:
+        return self._latest
+
+    def stats(self) -> SensingStats:
+        return NO_SENSING_STATS

@@ -1,0 +1,136 @@
+"""One agent's estimate-and-control stage: measured bearings to the world frame, the observation the plug-ins see,
+the estimators and the law (agent/algorithm.py), and the holds that belong to them (the runtime's failsafes about
+state, link and staleness decide before this stage is asked)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from agent.algorithm import Measurement, Observation, Share, checked_share_values, checked_velocity
+from agent.config import AgentConfig
+from agent.links.readings import SenseReading, VehicleReading
+from agent.neighbours import NeighbourTable
+from agent.plugins import make_estimators, make_law
+from control.saturation import saturate_speed
+
+MAX_REASON_CHARS = 200
+
+
+@dataclass
+class Command:
+    """What the control stage decided for this tick."""
+
+    velocity_world_mps: np.ndarray
+    hold: bool
+    reason: str = ""
+    yaw_rate_rps: float = 0.0  # vision: centre steering, also while halted (to find a lost neighbour again)
+
+
+def _failure(who: str, exc: Exception) -> str:
+    text = f"{who} raised {type(exc).__name__}: {exc}"
+    return text if len(text) <= MAX_REASON_CHARS else text[:MAX_REASON_CHARS - 3] + "..."
+
+
+class ControlStage:
+    """The estimators and the law one agent runs, with what the stage precomputes (checked once, not per tick)."""
+
+    def __init__(self, config: AgentConfig) -> None:
+        self.config = config
+        self.law = make_law(config)
+        self.estimators = make_estimators(config)
+        self._law_name = type(self.law).__name__
+        self._graph = frozenset(config.neighbours)
+        self._rotation_of_rows = None  # the rotation whose rows `_rotation_rows` holds
+        self._rotation_rows: list[tuple[float, float, float]] = []
+        self._contact = None
+        self.errors = 0  # ticks on which a plug-in raised or returned something unusable
+        if config.sensing == "vision":  # perception pulls in OpenCV and scipy: only robots that see pay for them
+            from agent.vision_control import VisualContact
+            self._contact = VisualContact(config.neighbours, config.steer_yaw, config.max_yaw_rate_rps)
+
+    def bearings_world(self, state: VehicleReading | None,
+                       sense: SenseReading | None) -> list[tuple[float, float, float]] | None:
+        """Each measured body-frame bearing rotated to the world frame (R_wb b), in floats: one per measurement.
+
+        The rotation's rows are converted once per rotation object (a point robot's never changes).
+        """
+        if state is None or sense is None:
+            return None
+        rotation = state.rotation_world_body
+        if rotation is not self._rotation_of_rows:
+            self._rotation_of_rows = rotation
+            self._rotation_rows = [tuple(row) for row in np.asarray(rotation, dtype=float).tolist()]
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self._rotation_rows
+        world = []
+        for m in sense.measurements:
+            b = m.bearing_body  # 3 floats (geometric sensing) or an array (vision)
+            x, y, z = b if type(b) is tuple else (float(b[0]), float(b[1]), float(b[2]))
+            world.append((r00 * x + r01 * y + r02 * z, r10 * x + r11 * y + r12 * z, r20 * x + r21 * y + r22 * z))
+        return world
+
+    def observe(self, time_s: float, state: VehicleReading, sense: SenseReading,
+                world: list[tuple[float, float, float]], table: NeighbourTable) -> tuple[Observation, str]:
+        """What the law sees this tick: own state, the live graph neighbours measured, their fresh shares, after
+        every estimator's stage; and why an estimator failed ("" when none did: then the robot holds)."""
+        live = table.live()
+        live_set = set(live)
+        graph = self._graph
+        measurements = tuple(Measurement(m.neighbour, b, float(m.range_m), m.apparent_area_px2)
+                             for m, b in zip(sense.measurements, world)
+                             if m.neighbour in live_set and m.neighbour in graph)
+        staleness_s = self.config.staleness_s
+        shares = {}
+        for j in live:
+            entry = table.entries[j]
+            age_s = time_s - entry.received_s
+            if entry.share is not None and age_s <= staleness_s:
+                shares[j] = Share(entry.values, age_s, entry.bearings_world, entry.ranges_m)
+        obs = Observation(time_s, state.step, state.position_m, state.velocity_world_mps,
+                          state.rotation_world_body, measurements, shares, sense.focal_px)
+        for estimator in self.estimators:
+            try:
+                estimated = estimator.estimate(obs)
+                if not isinstance(estimated, Observation):
+                    raise ValueError(f"estimate() returned {type(estimated).__name__}, expected an Observation")
+            except Exception as exc:  # noqa: BLE001 - a failing plug-in holds the robot, never kills it
+                self.errors += 1
+                return obs, _failure(type(estimator).__name__, exc)
+            obs = estimated
+        return obs, ""
+
+    def command(self, obs: Observation, live: list[int]) -> Command:
+        """The law's velocity for the live measured neighbours (saturated), or a hold naming why there is none:
+        no live neighbour measured, lost visual contact, a law that raised or returned something unusable."""
+        if not obs.measurements:
+            return Command(np.zeros(3), True, "no live neighbour measured")
+        yaw_rate = 0.0
+        if self._contact is not None:
+            rows = obs.measurements
+            missing, yaw_rate = self._contact.update(rows, np.array([m.bearing_world for m in rows]), set(live),
+                                                     obs.rotation_world_body)
+            if missing:
+                return Command(np.zeros(3), True, f"lost visual contact with {missing}", yaw_rate)
+        try:
+            v = checked_velocity(self.law.velocity(obs), self._law_name)
+        except Exception as exc:  # noqa: BLE001 - a failing law holds the robot with the reason, never kills it
+            self.errors += 1
+            return Command(np.zeros(3), True, _failure(self._law_name, exc), yaw_rate)
+        return Command(saturate_speed(v, self.config.max_speed_mps), False, "", yaw_rate)
+
+    def share_values(self, obs: Observation) -> tuple[dict[str, tuple[float, ...]], str]:
+        """What the estimators and the law share this tick ({} when none), and a failure reason ("" when none)."""
+        values: dict[str, tuple[float, ...]] = {}
+        for plugin in (*self.estimators, self.law):
+            name = type(plugin).__name__
+            try:
+                own = checked_share_values(plugin.share(obs), name)
+                clash = values.keys() & own.keys()
+                if clash:
+                    raise ValueError(f"share() names {sorted(clash)} already shared by an earlier stage")
+            except Exception as exc:  # noqa: BLE001 - a failing plug-in holds the robot, never kills it
+                self.errors += 1
+                return {}, _failure(name, exc)
+            values.update(own)
+        return values, ""

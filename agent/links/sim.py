@@ -1,0 +1,152 @@
+"""The per-robot link to a vehicle simulated by the world process: state from `vehicle/<i>/state`, setpoints to
+`vehicle/<i>/cmd`, synthetic measurements from `vehicle/<i>/sense` (no MuJoCo here: the world is another process)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from agent.links.readings import NO_SENSING_STATS, Measurement, SenseReading, SensingStats, VehicleReading
+from agent.links.receive_checks import check_unit_quaternion, check_unit_vector, rotation_from_wxyz
+from transport.messages import CommandMsg, Counters, RejectedMessage, SenseMsg, VehicleStateMsg, decode_counted, encode
+
+LINK_TIMEOUT_S = 2.0  # no state for this long (wall time) = link lost
+SENSE_BEARING_TOLERANCE = 0.5  # a synthetic bearing is normalised on arrival; only a norm far from 1 is refused
+
+
+def check_state(msg: VehicleStateMsg) -> None:
+    """What a receiver checks in a vehicle's state beyond the schema (RejectedMessage naming the field)."""
+    check_unit_quaternion(msg.quaternion_wxyz, "VehicleStateMsg.quaternion_wxyz")
+
+
+def check_sense(msg: SenseMsg) -> None:
+    """What a receiver checks in a vehicle's measurements beyond the schema: unit bearings."""
+    for m in msg.measurements:
+        check_unit_vector(m.bearing_body, "SenseMsg.measurements.bearing_body", tolerance=SENSE_BEARING_TOLERANCE)
+
+
+def sense_reading(received_monotonic_s: float, msg: SenseMsg) -> SenseReading:
+    """A checked SenseMsg as the agent's reading: bearings normalised, kept as floats (no array per row)."""
+    measurements = []
+    for m in msg.measurements:
+        x, y, z = m.bearing_body
+        n = math.sqrt(x * x + y * y + z * z)
+        measurements.append(Measurement(m.neighbour, (x / n, y / n, z / n), m.range_m))
+    return SenseReading(msg.step, msg.time_s, tuple(measurements), received_monotonic_s)
+
+
+class StateReadings:
+    """Checked VehicleStateMsgs of one vehicle turned into VehicleReadings; a rotation is converted once per attitude."""
+
+    def __init__(self) -> None:
+        self.state: VehicleReading | None = None
+        self.last_rx_monotonic_s = -np.inf
+        self._quaternion: tuple | None = None
+        self._rotation = np.eye(3)
+
+    def take(self, received_monotonic_s: float, msg: VehicleStateMsg) -> None:
+        self.last_rx_monotonic_s = received_monotonic_s
+        if msg.quaternion_wxyz != self._quaternion:  # a point robot never turns: convert once
+            self._quaternion = msg.quaternion_wxyz
+            self._rotation = rotation_from_wxyz(msg.quaternion_wxyz, "VehicleStateMsg.quaternion_wxyz")
+        # position and velocity stay the decoded tuples: the agent's loop needs no array of them
+        self.state = VehicleReading(msg.step, msg.time_s, msg.position_m, msg.velocity_world_mps, self._rotation,
+                                    msg.armed, msg.landed, msg.holding)
+
+
+class SimSetpoints:
+    """The Vehicle calls of a simulated vehicle as CommandMsgs; a subclass says where they go (`_send`)."""
+
+    index: int
+    counters: Counters
+    readings: StateReadings
+
+    async def connect(self, timeout_s: float) -> None:
+        """A simulated vehicle needs no connecting: the world serves it from the start."""
+
+    def latest_state(self) -> VehicleReading | None:
+        return self.readings.state
+
+    def link_ok(self, now_monotonic_s: float) -> bool:
+        return now_monotonic_s - self.readings.last_rx_monotonic_s < LINK_TIMEOUT_S
+
+    def _send(self, msg: CommandMsg) -> None:
+        raise NotImplementedError
+
+    def send_velocity(self, velocity_world_mps: np.ndarray, yaw_rate_rps: float, *, step: int, time_s: float) -> None:
+        x, y, z = velocity_world_mps
+        self._send(CommandMsg(agent=self.index, step=step, time_s=time_s, mode="velocity",
+                              velocity_world_mps=(float(x), float(y), float(z)), yaw_rate_rps=float(yaw_rate_rps)))
+
+    def hold(self, *, step: int, time_s: float) -> None:
+        self._send(CommandMsg(agent=self.index, step=step, time_s=time_s, mode="hold"))
+
+    def arm(self) -> None:
+        self._send(CommandMsg(agent=self.index, step=0, time_s=0.0, mode="arm"))
+
+    def takeoff(self, altitude_m: float) -> None:
+        self._send(CommandMsg(agent=self.index, step=0, time_s=0.0, mode="takeoff", altitude_m=altitude_m))
+
+    def land(self) -> None:
+        self._send(CommandMsg(agent=self.index, step=0, time_s=0.0, mode="land"))
+
+
+class SimVehicle(SimSetpoints):
+    """Vehicle i of the MuJoCo world over its own keys (one agent per process: what a robot runs)."""
+
+    def __init__(self, ctx) -> None:
+        self.index, self.counters = ctx.config.agent_id, ctx.counters
+        self._count = ctx.config.count
+        self._inbox = ctx.listen(ctx.keys.vehicle_state(self.index), 8)
+        self._cmd = ctx.transport.publisher(ctx.keys.vehicle_cmd(self.index))
+        self.readings = StateReadings()
+
+    def poll(self) -> None:
+        newest = None
+        for item in self._inbox.drain():  # every payload is checked (and counted); only the newest is used
+            msg = decode_counted(item.payload, VehicleStateMsg, self.counters, agent_count=self._count,
+                                 check=self._check)
+            if msg is not None:
+                newest = (item.received_monotonic_s, msg)
+        if newest is not None:
+            self.readings.take(*newest)
+
+    def _check(self, msg: VehicleStateMsg) -> None:
+        if msg.agent != self.index:
+            raise RejectedMessage(f"VehicleStateMsg.agent: {msg.agent} on vehicle {self.index}'s key")
+        check_state(msg)
+
+    def _send(self, msg: CommandMsg) -> None:
+        self._cmd.put(encode(msg))
+        self.counters.sent += 1
+
+    def close(self) -> None:
+        pass
+
+
+class GeometricSensing:
+    """Synthetic bearings/ranges for agent i from `vehicle/i/sense` (the world computes them from truth)."""
+
+    def __init__(self, ctx) -> None:
+        self.index, self._counters = ctx.config.agent_id, ctx.counters
+        self._count = ctx.config.count
+        self._inbox = ctx.listen(ctx.keys.vehicle_sense(self.index), 8)
+        self._latest: SenseReading | None = None
+
+    def poll(self) -> None:
+        for item in self._inbox.drain():
+            msg = decode_counted(item.payload, SenseMsg, self._counters, agent_count=self._count, check=self._check)
+            if msg is not None:
+                self._latest = sense_reading(item.received_monotonic_s, msg)
+
+    def _check(self, msg: SenseMsg) -> None:
+        if msg.agent != self.index:
+            raise RejectedMessage(f"SenseMsg.agent: {msg.agent} on agent {self.index}'s key")
+        check_sense(msg)
+
+    def latest(self) -> SenseReading | None:
+        return self._latest
+
+    def stats(self) -> SensingStats:
+        return NO_SENSING_STATS

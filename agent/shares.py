@@ -1,0 +1,211 @@
+"""How shares reach an agent and leave it: one interface (`Shares`), per key (`agent/<j>/share`, one agent per
+process: what a robot runs) or in batches (`batch/<first>-<last>/share`, one message per process and tick each way)."""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Callable, Sequence
+from typing import Protocol
+
+from agent.links.receive_checks import check_unit_vector
+from transport.decode_cache import SharedDecodes
+from transport.keys import Keys
+from transport.messages import (Counters, RejectedMessage, ShareBatchMsg, ShareMsg, decode_counted, encode,
+                                validate)
+from transport.per_iteration import PerIteration
+from transport.session import Transport
+
+SHARE_BEARING_TOLERANCE = 1e-3  # a shared world bearing was normalised by its sender: only rounding is allowed
+
+
+def check_share(share: ShareMsg) -> None:
+    """What a receiver checks in a share beyond the schema: world bearings are unit vectors."""
+    for b in share.bearings:
+        check_unit_vector(b.bearing_world, "ShareMsg.bearings.bearing_world", tolerance=SHARE_BEARING_TOLERANCE)
+
+
+class Following(Protocol):
+    """One agent's subscription to its neighbours' shares."""
+
+    @property
+    def dropped_overflow(self) -> int: ...
+
+
+class Shares(Protocol):
+    """The process's share traffic, whichever way it travels. Each agent `follow()`s its neighbours, its
+    `deliver(share)` called with each valid share inside `poll()`; `publish()` sends its own share. A bad share is
+    counted in each follower's decode_errors or rejected, and dropped."""
+
+    def follow(self, agent_id: int, neighbours: Sequence[int], deliver: Callable[[ShareMsg], None],
+               counters: Counters, wakeup: asyncio.Event | None) -> Following: ...
+    def publish(self, share: ShareMsg) -> None: ...
+    def poll(self) -> None: ...
+    def flush(self) -> None: ...
+
+
+class _KeyFollower:
+    __slots__ = ("inbox", "deliver", "counters", "sources")
+
+    def __init__(self, inbox, deliver: Callable[[ShareMsg], None], counters: Counters) -> None:
+        self.inbox, self.deliver, self.counters = inbox, deliver, counters
+        self.sources: dict[str, int | None] = {}  # share key -> the agent id it names
+
+    @property
+    def dropped_overflow(self) -> int:
+        return self.inbox.dropped_overflow if self.inbox is not None else 0
+
+
+class KeyShares:
+    """Shares per key: each agent subscribes to `agent/<j>/share` of each neighbour j (woken on arrival in lockstep,
+    polled at each tick on the wall clock) and publishes on its own. A share several agents of one process follow
+    is decoded once (transport.decode_cache); one that names another sender than its key is rejected."""
+
+    def __init__(self, transport: Transport, keys: Keys, *, agent_count: int, lockstep: bool) -> None:
+        self._transport, self._keys = transport, keys
+        self._lockstep = lockstep
+        self._decodes = SharedDecodes(ShareMsg, agent_count=agent_count, check=check_share)
+        self._followers: list[_KeyFollower] = []
+        self._out: dict[int, object] = {}
+
+    def follow(self, agent_id: int, neighbours: Sequence[int], deliver: Callable[[ShareMsg], None],
+               counters: Counters, wakeup: asyncio.Event | None) -> Following:
+        t, maxlen, inbox = self._transport, 64 * max(1, len(neighbours)), None
+        for j in neighbours:
+            key = self._keys.agent_share(j)
+            inbox = (t.subscribe(key, maxlen=maxlen, wakeup=wakeup, inbox=inbox) if self._lockstep
+                     else t.poll(key, maxlen=maxlen, inbox=inbox))
+        follower = _KeyFollower(inbox, deliver, counters)
+        self._followers.append(follower)
+        self._out[agent_id] = t.publisher(self._keys.agent_share(agent_id))
+        return follower
+
+    def poll(self) -> None:
+        for f in self._followers:
+            if f.inbox is None:
+                continue
+            for item in f.inbox.drain():
+                share = self._decodes.decode_counted(item.payload, f.counters)
+                if share is None:
+                    continue
+                src = f.sources.get(item.key)
+                if src is None:
+                    src = f.sources[item.key] = self._keys.index_in(item.key, "agent")
+                if share.agent != src:
+                    f.counters.rejected += 1  # as decode_counted counts a RejectedMessage
+                    continue
+                f.deliver(share)
+
+    def publish(self, share: ShareMsg) -> None:
+        self._out[share.agent].put(encode(share))
+
+    def flush(self) -> None:
+        """Nothing is queued: each share leaves when published."""
+
+
+class _BatchFollower:
+    __slots__ = ("deliver", "counters")
+    dropped_overflow = 0  # a batch inbox is the process's, not one agent's
+
+    def __init__(self, deliver: Callable[[ShareMsg], None], counters: Counters) -> None:
+        self.deliver, self.counters = deliver, counters
+
+
+class BatchShares:
+    """Shares in batches, when every process's agents publish together (`AgentConfig.batches`).
+
+    The process subscribes once per batch that holds a followed neighbour; `poll()` decodes each arriving
+    ShareBatchMsg once and hands every valid share to the agents that follow its sender (a bad share is counted in
+    each follower's `rejected`, as if each had decoded it; a batch that does not decode, in the first follower's
+    counters). Published shares leave as one ShareBatchMsg per batch when the loop next runs its ready
+    callbacks, after every agent woken in this loop iteration has acted.
+    """
+
+    def __init__(self, transport: Transport, keys: Keys, batches: tuple[tuple[int, int], ...], *,
+                 agent_count: int, lockstep: bool) -> None:
+        self._transport, self._keys = transport, keys
+        self._batches = tuple(batches)
+        self._agent_count = agent_count
+        self._lockstep = lockstep
+        self._loop = asyncio.get_running_loop()
+        self._inboxes: dict[tuple[int, int], object] = {}
+        self._wakeups: list[asyncio.Event] = []
+        self._followers: dict[int, list[_BatchFollower]] = {}
+        self._first_counters: Counters | None = None
+        self._out: dict[tuple[int, int], PerIteration[ShareMsg]] = {}
+
+    def _span_of(self, agent: int) -> tuple[int, int]:
+        for first, last in self._batches:
+            if first <= agent <= last:
+                return first, last
+        raise ValueError(f"agent {agent} is in none of the batches {self._batches}")
+
+    def set(self) -> None:
+        """Wake every follower (an Inbox calls this when a batch arrives; lockstep agents wait on their event)."""
+        for event in self._wakeups:
+            event.set()
+
+    def follow(self, agent_id: int, neighbours: Sequence[int], deliver: Callable[[ShareMsg], None],
+               counters: Counters, wakeup: asyncio.Event | None) -> Following:
+        """`deliver(share)` is called with each valid share of these neighbours (on the loop, inside `poll()`)."""
+        if self._first_counters is None:
+            self._first_counters = counters
+        if wakeup is not None:
+            self._wakeups.append(wakeup)
+        follower = _BatchFollower(deliver, counters)
+        for j in neighbours:
+            self._followers.setdefault(j, []).append(follower)
+            span = self._span_of(j)
+            if span not in self._inboxes:
+                key = self._keys.batch_share(*span)
+                self._inboxes[span] = (self._transport.subscribe(key, maxlen=16, wakeup=self) if self._lockstep
+                                       else self._transport.poll(key, maxlen=16))
+        return follower
+
+    def poll(self) -> None:
+        """Take in every batch that arrived (cheap when none did)."""
+        for span, inbox in self._inboxes.items():
+            for item in inbox.drain():
+                self._take(span, item.payload)
+
+    def _take(self, span: tuple[int, int], payload: bytes) -> None:
+        def check(batch: ShareBatchMsg) -> None:
+            if (batch.first, batch.last) != span:
+                raise RejectedMessage(f"ShareBatchMsg.first/last: {batch.first}-{batch.last} on batch "
+                                      f"{span[0]}-{span[1]}'s key")
+
+        batch = decode_counted(payload, ShareBatchMsg, self._first_counters or Counters(),
+                               agent_count=self._agent_count, check=check)
+        if batch is None:
+            return
+        first, last = span
+        for share in batch.shares:
+            followers = self._followers.get(share.agent)
+            if not followers:
+                continue  # a sender nobody here follows (or an id outside the batch: nobody follows it here)
+            try:
+                if not first <= share.agent <= last:
+                    raise RejectedMessage(f"ShareBatchMsg.shares.agent: {share.agent} outside {first}-{last}")
+                validate(share, agent_count=self._agent_count)  # nested: decoding checked only the schema
+                check_share(share)
+            except RejectedMessage:
+                for f in followers:
+                    f.counters.rejected += 1
+                continue
+            for f in followers:
+                f.deliver(share)
+
+    def publish(self, share: ShareMsg) -> None:
+        """Queue agent `share.agent`'s share; this loop iteration's shares of one batch leave together."""
+        span = self._span_of(share.agent)
+        out = self._out.get(span)
+        if out is None:
+            first, last = span
+            publisher = self._transport.publisher(self._keys.batch_share(first, last))
+            out = self._out[span] = PerIteration(lambda shares: publisher.put(encode(
+                ShareBatchMsg(first=first, last=last, shares=shares))), self._loop)
+        out.add(share)
+
+    def flush(self) -> None:
+        """Send what is queued now."""
+        for out in self._out.values():
+            out.flush()

@@ -1,0 +1,24 @@
+"""Helpers for tests that open an agent's links and share traffic by hand."""
+
+import asyncio
+import math
+
+from agent.config import AgentConfig
+from agent.links import LinkContext, SharedSources
+from transport.messages import Counters
+from transport.session import Transport
+
+
+def agent_config(agent: int, count: int, *, swarm: str = "links", **fields) -> AgentConfig:
+    """A minimal AgentConfig for agent `agent` of `count` on a circle (every other agent a neighbour)."""
+    desired = tuple((math.cos(2 * math.pi * k / count), math.sin(2 * math.pi * k / count), 0.0) for k in range(count))
+    fields.setdefault("neighbours", tuple(j for j in range(count) if j != agent))
+    fields.setdefault("lockstep", False)
+    return AgentConfig(agent_id=agent, swarm=swarm, count=count, desired_positions_m=desired, **fields)
+
+
+def link_context(transport: Transport, agent: int, count: int, *, counters: Counters | None = None,
+                 wakeup: asyncio.Event | None = None, shared: SharedSources | None = None, **fields) -> LinkContext:
+    """The LinkContext agent.process would give agent `agent` (counters fresh unless given)."""
+    return LinkContext(transport, agent_config(agent, count, **fields), counters or Counters(), wakeup,
+                       shared or SharedSources())

@@ -1,0 +1,116 @@
+"""Shares reach agents through one interface whether they travel per key or in batches; bad ones are counted by
+every follower and dropped."""
+
+import asyncio
+import math
+
+
+from agent.shares import BatchShares, KeyShares
+from transport.decode_cache import SharedDecodes
+from transport.keys import Keys
+from transport.messages import Counters, ShareBatchMsg, SharedBearing, ShareMsg, encode
+from transport.session import SessionConfig, Transport
+
+KEYS = Keys("shares")
+
+
+async def until(predicate, timeout_s: float = 5.0) -> bool:
+    deadline = asyncio.get_running_loop().time() + timeout_s
+    while not predicate():
+        if asyncio.get_running_loop().time() > deadline:
+            return False
+        await asyncio.sleep(0.02)
+    return True
+
+
+def share(agent: int, seq: int, bearing=(0.0, 1.0, 0.0)) -> ShareMsg:
+    return ShareMsg(agent=agent, step=seq, seq=seq, time_s=0.05 * seq,
+                    bearings=[SharedBearing(neighbour=(agent + 1) % 4, bearing_world=bearing)])
+
+
+def test_shares_cross_between_processes_in_batches_and_bad_ones_are_counted_by_each_follower(loopback_router):
+    endpoint = loopback_router
+
+    async def body():
+        spans = ((0, 1), (2, 3))
+        sender_t = Transport(SessionConfig(connect=(endpoint,)))
+        receiver_t = Transport(SessionConfig(connect=(endpoint,)))
+        try:
+            sender = BatchShares(sender_t, KEYS, spans, agent_count=4, lockstep=False)
+            receiver = BatchShares(receiver_t, KEYS, spans, agent_count=4, lockstep=False)
+            got = {2: [], 3: []}
+            counters = {2: Counters(), 3: Counters()}
+            receiver.follow(2, (0, 1), got[2].append, counters[2], None)
+            receiver.follow(3, (1, 3), got[3].append, counters[3], None)
+            await asyncio.sleep(0.3)
+            sender.publish(share(0, 1))
+            sender.publish(share(1, 1, bearing=(0.0, 0.5, 0.0)))  # not a unit vector
+            await asyncio.sleep(0)
+            sender.publish(share(1, 2))  # a later loop iteration: a second batch
+            # a peer that slips a share of agent 3 into batch 0-1, and one that sends a share where a batch goes
+            sender_t.put(KEYS.batch_share(0, 1), encode(ShareBatchMsg(first=0, last=1, shares=[share(3, 1)])))
+            sender_t.put(KEYS.batch_share(0, 1), encode(share(3, 1)))  # not a batch: a decode error
+
+            def polled():
+                receiver.poll()
+                return len(got[3]) == 1 and counters[2].decode_errors == 1
+            assert await until(polled)
+            assert [(s.agent, s.seq) for s in got[2]] == [(0, 1), (1, 2)]
+            assert [(s.agent, s.seq) for s in got[3]] == [(1, 2)]
+            assert counters[2].rejected == 1  # the share that is not a unit vector
+            assert counters[3].rejected == 2  # that one too (it follows 1), and agent 3's share in the wrong batch
+            assert counters[3].decode_errors == 0  # a batch that does not decode is counted once per process
+        finally:
+            sender_t.close()
+            receiver_t.close()
+    asyncio.run(body())
+
+
+def test_shared_decodes_decode_a_payload_once_but_count_bad_ones_for_every_reader():
+    decodes = SharedDecodes(ShareMsg, agent_count=4, max_entries=2)
+    good = encode(share(0, 1))
+    a, b = Counters(), Counters()
+    first, second = decodes.decode_counted(good, a), decodes.decode_counted(bytes(good), b)
+    assert first is second and first.seq == 1 and decodes.decoded == 1
+    for counters in (a, b):
+        assert decodes.decode_counted(b"junk", counters) is None
+    assert a.decode_errors == b.decode_errors == 1 and decodes.decoded == 2
+    outside = encode(ShareMsg(agent=9, step=1, seq=1, time_s=0.0, bearings=[]))
+    assert decodes.decode_counted(outside, a) is None and a.rejected == 1
+    assert decodes.decoded == 3  # the memo held two payloads: it started afresh
+    assert not math.isnan(decodes.decode_counted(good, a).time_s) and decodes.decoded == 4
+
+
+def test_shares_per_key_reach_every_follower_once_decoded_and_a_forged_sender_is_rejected(loopback_router):
+    """Per key (one agent to a process, or several in one): the same interface as batches."""
+    async def body():
+        sender_t = Transport(SessionConfig(connect=(loopback_router,)))
+        receiver_t = Transport(SessionConfig(connect=(loopback_router,)))
+        try:
+            sender = KeyShares(sender_t, KEYS, agent_count=4, lockstep=False)
+            receiver = KeyShares(receiver_t, KEYS, agent_count=4, lockstep=True)
+            sender.follow(0, (), lambda s: None, Counters(), None)  # declares agent 0's publisher
+            got = {1: [], 2: []}
+            counters = {1: Counters(), 2: Counters()}
+            wakeups = {1: asyncio.Event(), 2: asyncio.Event()}
+            for i in (1, 2):
+                receiver.follow(i, (0,), got[i].append, counters[i], wakeups[i])
+            await asyncio.sleep(0.3)
+            sender.publish(share(0, 1))
+            sender_t.put(KEYS.agent_share(0), encode(share(3, 1)))  # names agent 3 on agent 0's key
+            sender_t.put(KEYS.agent_share(0), encode(share(0, 2, bearing=(0.0, 2.0, 0.0))))  # not a unit vector
+            sender_t.put(KEYS.agent_share(0), b"junk")
+            assert await until(lambda: wakeups[1].is_set() and wakeups[2].is_set())  # lockstep: woken on arrival
+
+            def polled():
+                receiver.poll()
+                return all(c.decode_errors == 1 for c in counters.values())
+            assert await until(polled)
+            for i in (1, 2):
+                assert [(s.agent, s.seq) for s in got[i]] == [(0, 1)]
+                assert counters[i].rejected == 2
+            assert got[1][0] is got[2][0]  # decoded once for the process
+        finally:
+            sender_t.close()
+            receiver_t.close()
+    asyncio.run(body())
