@@ -200,7 +200,7 @@ def bench(name: str = typer.Argument(..., help="scale | transport | qp | formati
                                                    help="scale/soak: agent processes' niceness (default: the bench's)"),
           json_path: Optional[Path] = typer.Option(None, "--json", help="also write the figures here")) -> None:
     """Benchmarks that print figures (and write them with --json)."""
-    from deploy.benches import run_bench
+    from deploy.bench import run_bench
     figures = run_bench(name, agents=agents, per_process=per_process, duration_s=duration, agent_nice=agent_nice)
     from rich.console import Console
     from rich.table import Table

@@ -1,1 +1,1 @@
-"""Paper reproductions and benches in the batch simulator: control/ plus numpy, matplotlib (Agg) and rich; no processes."""
+"""Paper reproductions in the batch simulator: control/ plus numpy, matplotlib (Agg) and rich; no processes."""

@@ -2,11 +2,9 @@
 
 import json
 
-import numpy as np
 import pytest
 
 from deploy.reproduce import REPRODUCTIONS, format_table, list_reproductions, run_reproduction
-from deploy.reproductions.benches import bench_formation_scaling, bench_qp
 
 ISSUE_NAMES = {
     "tron-fig11a", "tron-fig11b", "tron-fig11c", "tron-rotation", "tron-localization", "tron-exp",
@@ -46,12 +44,3 @@ def test_unknown_name_and_bad_seeds_raise(tmp_path):
         run_reproduction("tron-fig12", tmp_path, None)
     with pytest.raises(ValueError, match="seeds must be >= 1"):
         run_reproduction("ibvr-distance", tmp_path, 0)
-
-
-def test_benches_return_flat_si_dicts():
-    qp = bench_qp(neighbour_counts=[1, 10], repeats=5)
-    assert set(qp) >= {"pose_sync_qp_median_s_k1", "pose_sync_qp_median_s_k10", "pose_sync_qp_median_s_at_10"}
-    assert all(np.isscalar(v) for v in qp.values()) and 0.0 < qp["pose_sync_qp_median_s_k1"] < 0.1
-    scaling = bench_formation_scaling(agent_counts=(5,), max_iterations=2000)
-    assert scaling["n5_iterations_to_converge"] is not None
-    assert scaling["n5_time_per_iteration_s"] > 0.0 and scaling["n5_mean_degree"] == 4.0

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from deploy.bench_perception import SceneParams, bench_perception
+from deploy.bench.perception import SceneParams, bench_perception
 from deploy.dataset import sphere_bbox_px
 from perception.camera_model import Intrinsics
 from perception.ellipse_fit import conics_through_five_points, draw_samples, ellipse_to_conic, ransac_ellipse

@@ -1,8 +1,8 @@
-"""deploy/bench_mpc.py: keys, routes agreeing with ipopt, navigation QP fast enough."""
+"""deploy/bench/mpc.py: keys, routes agreeing with ipopt, navigation QP fast enough."""
 
 import pytest
 
-from deploy.bench_mpc import bench_mpc
+from deploy.bench.mpc import bench_mpc
 
 
 def test_bench_mpc_reports_routes():

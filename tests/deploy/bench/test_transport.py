@@ -1,9 +1,11 @@
-"""bench transport on a tiny run: both paths measured through a real router, every figure present and sane."""
+"""deploy/bench/transport.py on a tiny run: both paths measured through a real router, every figure present and sane."""
 
 import math
 import multiprocessing
 
-from deploy.bench_transport import bench_transport, raw_payload, share_message
+import pytest
+
+from deploy.bench.transport import bench_transport, raw_payload, share_message
 from transport.messages import encode
 
 KEYS = ("p50_latency_us", "p99_latency_us", "throughput_msgs_per_s", "raw_p50_latency_us", "raw_p99_latency_us",
@@ -16,6 +18,7 @@ def test_raw_payload_has_the_share_size():
     assert raw_payload(7, size)[:8] != raw_payload(8, size)[:8]
 
 
+@pytest.mark.processes
 def test_small_run_reports_every_figure_and_cleans_up():
     figures = bench_transport(messages=200, warmup=20, seconds_throughput=0.6)
     assert set(KEYS) <= set(figures)

@@ -1,13 +1,14 @@
-"""`zenflock bench NAME`: each benchmark returns flat figures with SI units in the keys."""
+"""`zenflock bench scale`: N point agents in realtime through the real runtime; realtime factor, misses, RSS, CPU."""
 
 from __future__ import annotations
 
 import tempfile
 from pathlib import Path
 
+from deploy.bench.dispatch import BenchOptions
+
 # the scale bench's agents run this much nicer than the world (which plays the hardware) and the router
 SCALE_AGENT_NICE = 0
-BENCHES = ("scale", "transport", "qp", "formation", "perception", "soak", "faults", "mpc")
 
 
 def scale_scenario_text(agents: int, per_process: int, duration_s: float) -> str:
@@ -86,47 +87,6 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
     }
 
 
-def bench_soak(agents: int = 20, duration_s: float = 1800.0, out_dir: Path | None = None,
-               agent_nice: int | None = None) -> dict:
-    """Issue 5's soak: N agents in realtime for a long time; RSS growth per process after the first 10 s."""
-    figures = bench_scale(agents, 1, duration_s, out_dir, agent_nice)
-    import json
-    resources = json.loads((Path(figures["run_dir"]) / "resources.json").read_text())
-    growth = resources["rss_growth_percent"]
-    agent_growth = [v for k, v in growth.items() if k.startswith("agents-")]
-    figures.update({
-        "rss_growth_percent_agent_max": max(agent_growth) if agent_growth else None,
-        "rss_growth_percent_agent_mean": sum(agent_growth) / len(agent_growth) if agent_growth else None,
-        "rss_growth_percent_world": growth.get("world"),
-    })
-    return figures
-
-
-def run_bench(name: str, *, agents: int = 100, per_process: int = 1, duration_s: float = 20.0,
-              agent_nice: int | None = None) -> dict:
-    if name == "scale":
-        return bench_scale(agents, per_process, duration_s, agent_nice=agent_nice)
-    if name == "mpc":
-        from deploy.bench_mpc import bench_mpc
-        return bench_mpc()
-    if name == "faults":
-        from deploy.bench_faults import bench_faults
-        return bench_faults(out_dir=Path("runs") / "bench-faults")
-    if name == "soak":
-        return bench_soak(agents, duration_s, agent_nice=agent_nice)
-    if name == "transport":
-        from deploy.bench_transport import bench_transport
-        return bench_transport()
-    if name == "qp":
-        from deploy.reproductions.benches import bench_qp
-        return bench_qp()
-    if name == "formation":
-        from deploy.reproductions.benches import bench_formation_scaling
-        return bench_formation_scaling()
-    if name == "perception":
-        from deploy.bench_perception import bench_perception, format_report
-        result = bench_perception(frames=60)
-        print(format_report(result))  # the per-distance-band tables for both range methods
-        return {k: v for k, v in result.items() if isinstance(v, (int, float, str))}
-    from deploy.user_errors import UsageError
-    raise UsageError(f"unknown bench {name!r}; try: {', '.join(BENCHES)}")
+def run(options: BenchOptions) -> dict:
+    """`zenflock bench scale`: --agents in realtime, --per-process agents to a process, for --duration seconds."""
+    return bench_scale(options.agents, options.per_process, options.duration_s, agent_nice=options.agent_nice)

@@ -1,56 +1,18 @@
-"""Benches as pure functions returning flat dicts with SI-unit keys: OSQP safety-QP solve times and bearing-formation scaling."""
+"""`zenflock bench formation`: bearing-only formation in the batch simulator, iterations to converge and time, N = 5..100."""
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
 
 from control.batch_sim import formation_velocities, simulate_bearing_formation
 from control.bearing_formation import BearingFormationParams, bearing_formation_velocity
-from control.cbf_flocking import FlockingParams, SafetyParams, cbf_safety_filter, pose_sync_qp
 from control.graphs import edges_from_spec, neighbour_lists
 from control.rigidity import bearing_rigidity
-from control.so3 import perturb_rotations
+from deploy.bench.dispatch import BenchOptions
+from deploy.bench.timing import call_durations_s
 from deploy.reproductions import plotting
-
-
-def _timed(function, repeats: int) -> np.ndarray:
-    durations = np.empty(repeats)
-    for k in range(repeats):
-        start = time.perf_counter()
-        function()
-        durations[k] = time.perf_counter() - start
-    return durations
-
-
-def bench_qp(neighbour_counts=range(1, 21), repeats: int = 200, seed: int = 0) -> dict:
-    """Wall time per call (setup + OSQP solve) of pose_sync_qp and of an active cbf_safety_filter, for K neighbours.
-
-    Keys: pose_sync_qp_median_s_k{K}, pose_sync_qp_p95_s_k{K}, safety_filter_median_s_k{K}, plus
-    pose_sync_qp_median_s_at_10 (goal < 1e-3 s) and repeats.
-    """
-    if repeats < 1:
-        raise ValueError(f"repeats must be >= 1: got {repeats}")
-    rng = np.random.default_rng(seed)
-    safety = SafetyParams(barrier_gain=1.0, safety_distance_m=0.5)
-    params = FlockingParams(safety=safety)
-    figures: dict = {"repeats": repeats}
-    for count in neighbour_counts:
-        directions = rng.standard_normal((count, 3))
-        directions /= np.linalg.norm(directions, axis=1, keepdims=True)
-        neighbours = directions * rng.uniform(0.7, 3.0, (count, 1))
-        rotations = perturb_rotations(np.tile(np.eye(3), (count, 1, 1)), 0.5, rng)
-        nominal = 2.0 * np.sum(neighbours, axis=0)  # heads into the crowd: some barrier rows are active
-        sync = _timed(lambda: pose_sync_qp(neighbours, rotations, neighbours, params), repeats)
-        filtered = _timed(lambda: cbf_safety_filter(nominal, neighbours, safety), repeats)
-        figures[f"pose_sync_qp_median_s_k{count}"] = float(np.median(sync))
-        figures[f"pose_sync_qp_p95_s_k{count}"] = float(np.percentile(sync, 95))
-        figures[f"safety_filter_median_s_k{count}"] = float(np.median(filtered))
-    if "pose_sync_qp_median_s_k10" in figures:
-        figures["pose_sync_qp_median_s_at_10"] = figures["pose_sync_qp_median_s_k10"]
-    return figures
 
 
 def _rigid_random_formation(count: int, neighbours: int, rng: np.random.Generator) -> tuple[np.ndarray, list]:
@@ -103,7 +65,8 @@ def bench_formation_scaling(
                 converged_at = iterations + int(below[0])
             positions, iterations = out["positions"][-1], iterations + chunk_iterations
             final_error = float(worst[-1])
-        step = _timed(lambda: formation_velocities(positions, desired, edges, law="bearing", gain=1.0, dimension=3), 50)
+        step = call_durations_s(
+            lambda: formation_velocities(positions, desired, edges, law="bearing", gain=1.0, dimension=3), 50)
         groups = neighbour_lists(edges, count)
         params = BearingFormationParams(gain=1.0, dimension=3)
         sample = groups[: min(count, 20)]
@@ -115,7 +78,7 @@ def bench_formation_scaling(
                 bearing_formation_velocity(offsets / np.linalg.norm(offsets, axis=1, keepdims=True),
                                            goal / np.linalg.norm(goal, axis=1, keepdims=True), None, params)
 
-        per_agent = _timed(one_agent_each, 20) / len(sample)
+        per_agent = call_durations_s(one_agent_each, 20) / len(sample)
         figures[f"n{count}_iterations_to_converge"] = converged_at
         figures[f"n{count}_final_max_bearing_error_deg"] = final_error
         figures[f"n{count}_time_per_iteration_s"] = float(np.median(step))
@@ -131,3 +94,8 @@ def bench_formation_scaling(
             "per-agent law time (x10 us)": 1e5 * np.array([figures[f"n{n}_per_agent_law_time_s"] for n in counts]),
         }, xlabel="agents N", ylabel="see legend", title=f"bearing formation scaling, knn:{neighbours}")
     return figures
+
+
+def run(options: BenchOptions) -> dict:
+    """`zenflock bench formation`: N = 5, 10, 20, 50, 100 on knn:4."""
+    return bench_formation_scaling()

@@ -1,4 +1,4 @@
-"""Perception bench: the JSON keys, per-band tables for both range methods, per-stage times, and the printed report."""
+"""deploy/bench/perception.py: the JSON keys, per-band tables for both range methods, per-stage times, and the report."""
 
 import os
 
@@ -6,12 +6,12 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import json
 
-from deploy.bench_perception import STAGES, SceneParams, format_report, main
+from deploy.bench.perception import STAGES, SceneParams, bench_perception, format_report
 
 
-def test_bench_keys_bands_and_json(tmp_path, capsys):
-    result = main(frames=6, json_path=str(tmp_path / "bench.json"), seed=2)
-    saved = json.loads((tmp_path / "bench.json").read_text())
+def test_bench_keys_bands_and_json():
+    result = bench_perception(frames=6, params=SceneParams(seed=2))
+    saved = json.loads(json.dumps(result))  # the result is JSON-able as it is
     for key in ("bearing_error_deg_median", "bearing_error_deg_p95", "range_error_rel_median", "range_error_rel_p95",
                 "ms_per_frame_median", "range_area_error_rel_median", "range_angular_radius_error_rel_p95"):
         assert key in saved
@@ -21,7 +21,7 @@ def test_bench_keys_bands_and_json(tmp_path, capsys):
     assert all(f"ms_per_frame_{stage}_median" in saved for stage in STAGES + ("other",))
     assert all(saved[f"ms_per_frame_{stage}_median"] >= 0.0 for stage in STAGES)
     assert 0.0 < saved["ms_per_frame_detect_median"] <= saved["ms_per_frame_median"] <= saved["ms_per_frame_p95"]
-    out = capsys.readouterr().out
+    out = format_report(result)
     assert "angular-radius" in out and "perception step" in out and "range filter" in out
-    assert format_report(result).count("\n") == 8
+    assert out.count("\n") == 8
     assert SceneParams().marker_radius_m == 0.15

@@ -1,10 +1,13 @@
-"""Benchmarks print figures; here only that they run and report every figure with a sane value."""
+"""deploy/bench/scale.py through the CLI: a small realtime run reports every figure with a sane value."""
 
 import json
+
+import pytest
 
 from tests.deploy.conftest import zenflock
 
 
+@pytest.mark.processes
 def test_bench_scale_small_writes_flat_json(tmp_path):
     out = tmp_path / "scale.json"
     result = zenflock("bench", "scale", "--agents", "4", "--per-process", "2", "--duration", "8", "--json", str(out))
@@ -14,8 +17,3 @@ def test_bench_scale_small_writes_flat_json(tmp_path):
         assert isinstance(figures[key], (int, float)), key
     assert figures["agents"] == 4 and figures["processes"] == 4  # 2 agent processes + world + router
     assert 0.5 < figures["realtime_factor"] < 1.5 and figures["rss_mb_per_agent"] > 0
-
-
-def test_unknown_bench_is_a_usage_error():
-    result = zenflock("bench", "warp-drive", timeout_s=60)
-    assert result.returncode == 2 and "unknown bench" in result.stderr

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
+
+from deploy.bench.dispatch import BenchOptions
 
 DISTANCE_BANDS_M = ((1.0, 2.0), (2.0, 3.0), (3.0, 4.0), (4.0, 5.0), (5.0, 6.0))
 STAGES = ("detect", "track", "range_filter")  # timed inside VisionPipeline.step; the rest of the step is "other"
@@ -242,26 +242,9 @@ def format_report(result: dict) -> str:
     return "\n".join(lines)
 
 
-def main(frames: int = 60, json_path: str | None = None, **scene: object) -> dict:
-    result = bench_perception(frames, SceneParams(**scene))
-    print(format_report(result))
-    if json_path:
-        Path(json_path).write_text(json.dumps(result, indent=2))
-    return result
 
-
-if __name__ == "__main__":
-    import argparse
-
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--frames", type=int, default=60)
-    parser.add_argument("--json", default=None)
-    parser.add_argument("--marker-radius-m", type=float, default=SceneParams.marker_radius_m)
-    parser.add_argument("--width", type=int, default=SceneParams.width_px)
-    parser.add_argument("--height", type=int, default=SceneParams.height_px)
-    parser.add_argument("--fov-deg", type=float, default=SceneParams.fov_deg)
-    parser.add_argument("--neighbours", type=int, default=SceneParams.neighbours)
-    parser.add_argument("--seed", type=int, default=SceneParams.seed)
-    arguments = parser.parse_args()
-    main(arguments.frames, arguments.json, marker_radius_m=arguments.marker_radius_m, width_px=arguments.width,
-         height_px=arguments.height, fov_deg=arguments.fov_deg, neighbours=arguments.neighbours, seed=arguments.seed)
+def run(options: BenchOptions) -> dict:
+    """`zenflock bench perception`: 60 frames; prints the per-band tables, returns the flat figures."""
+    result = bench_perception(frames=60)
+    print(format_report(result))  # the per-distance-band tables for both range methods
+    return {k: v for k, v in result.items() if isinstance(v, (int, float, str))}

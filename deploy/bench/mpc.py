@@ -12,6 +12,7 @@ import numpy as np
 
 from control.transport_mpc import BasesMPCParams, BasesVelocityMPC, NavigationMPC, NavigationMPCParams, SolverOptions
 from control.transport_velocity import DisplacementMPC, DisplacementMPCParams
+from deploy.bench.dispatch import BenchOptions
 
 ROUTES = {"ipopt": SolverOptions(route="ipopt"), "qp_osqp": SolverOptions(route="qp", qp_solver="osqp"),
           "qp_qpoases": SolverOptions(route="qp", qp_solver="qpoases")}
@@ -131,11 +132,7 @@ def bench_mpc(samples: int = 200, mpcs: tuple[str, ...] = ("bases", "navigation"
     return result
 
 
-if __name__ == "__main__":
-    import argparse
-    import json
 
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--samples", type=int, default=200)
-    args = parser.parse_args()
-    print(json.dumps(bench_mpc(args.samples), indent=2))
+def run(options: BenchOptions) -> dict:
+    """`zenflock bench mpc`: every MPC on every route, 200 samples."""
+    return bench_mpc()

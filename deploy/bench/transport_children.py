@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 import time
 
-from deploy.bench_transport_paths import ECHO_ID, MEASURER_ID, close_paths, open_paths, raw_payload, share_message
+from deploy.bench.transport_paths import ECHO_ID, MEASURER_ID, close_paths, open_paths, raw_payload, share_message
 from transport.router import router_config
 from transport.session import open_raw_session
 

@@ -8,7 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "faults" / "loss30.toml"
+from deploy.bench.dispatch import BenchOptions
+
+SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "faults" / "loss30.toml"
 LOSSES = (0.0, 0.2, 0.4, 0.6)
 LATENCIES_MS = (0.0, 100.0, 200.0, 300.0)
 
@@ -83,3 +85,8 @@ def _plot(rows: list[dict], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def run(options: BenchOptions) -> dict:
+    """`zenflock bench faults`: 5 seeds per point, written to runs/bench-faults."""
+    return bench_faults(out_dir=Path("runs") / "bench-faults")

@@ -1,7 +1,7 @@
 """`bench transport`: round-trip latency and one-way throughput of share-sized messages, zenflock path vs raw zenoh.
 
-The parent: it spawns the router and two clients (deploy/bench_transport_children.py), schedules interleaved
-blocks on both paths (deploy/bench_transport_paths.py; raw zenoh lives in transport/raw_baseline.py) and reports.
+The parent: it spawns the router and two clients (deploy/bench/transport_children.py), schedules interleaved
+blocks on both paths (deploy/bench/transport_paths.py; raw zenoh lives in transport/raw_baseline.py) and reports.
 """
 
 from __future__ import annotations
@@ -13,12 +13,13 @@ import time
 
 import numpy as np
 
-from deploy.bench_transport_children import PONG_TIMEOUT_S, REPLY_MARGIN_S, child_main
-from deploy.bench_transport_paths import raw_payload, share_message
+from deploy.bench.transport_children import PONG_TIMEOUT_S, REPLY_MARGIN_S, child_main
+from deploy.bench.dispatch import BenchOptions
+from deploy.bench.transport_paths import raw_payload, share_message
 from deploy.processes import free_tcp_port
 from transport.messages import encode
 
-__all__ = ["bench_transport", "raw_payload", "share_message"]
+__all__ = ["bench_transport", "raw_payload", "run", "share_message"]
 
 PATHS = ("zenflock", "raw")
 LATENCY_BLOCKS = 10         # per path, interleaved zenflock, raw, zenflock, raw, ...
@@ -143,3 +144,8 @@ def _figures(rtts: dict, rates: dict, size: int, messages: int) -> dict:
         "message_bytes": size,
         "messages": messages,
     }
+
+
+def run(options: BenchOptions) -> dict:
+    """`zenflock bench transport`: 5000 round trips and 3 s of streaming per path."""
+    return bench_transport()

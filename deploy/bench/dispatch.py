@@ -1,0 +1,30 @@
+"""`zenflock bench NAME` picks the bench module of that name once and runs it with the CLI's options."""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+
+from deploy.user_errors import UsageError
+
+BENCHES = ("scale", "transport", "qp", "formation", "perception", "soak", "faults", "mpc")
+
+
+@dataclass(frozen=True)
+class BenchOptions:
+    """The CLI's options; the realtime benches (scale, soak) use them, the others run at their defaults."""
+
+    agents: int = 100
+    per_process: int = 1
+    duration_s: float = 20.0
+    agent_nice: int | None = None  # None: the bench's own default
+
+
+def run_bench(name: str, *, agents: int = 100, per_process: int = 1, duration_s: float = 20.0,
+              agent_nice: int | None = None) -> dict:
+    """The figures of bench `name` (deploy/bench/<name>.py's run); an unknown name is a UsageError listing BENCHES."""
+    if name not in BENCHES:
+        raise UsageError(f"unknown bench {name!r}; try: {', '.join(BENCHES)}")
+    module = importlib.import_module(f"deploy.bench.{name}")  # imported only when asked: mujoco, casadi, zenoh
+    return module.run(BenchOptions(agents=agents, per_process=per_process, duration_s=duration_s,
+                                   agent_nice=agent_nice))
