@@ -4,30 +4,23 @@
 from __future__ import annotations
 
 import math
+from typing import Literal, overload
 
 import mujoco
 import numpy as np
 
 from sim.mjcf_builder import STANDARD_GRAVITY_MPS2, FloorParams, SurroundingsParams
+from sim.physics_views import PointBinding, QuadrotorBinding, VehicleRows
 from sim.point_autopilot import PointAutopilot
 from sim.quadrotor_autopilot import FlightMode, GuidanceParams, QuadrotorAutopilot, QuadrotorGains
 from sim.vehicles import PointParams, QuadrotorParams
 # the specs live apart (no MuJoCo in them); VehicleSpec and WorldSpec are still imported from here
 from sim.world_spec import GROUND_SPAWN_TOLERANCE_M, VehicleSpec, VehicleState, VehicleStates, WorldSpec, assemble_mjcf
 
-__all__ = ["PhysicsWorld", "VehicleSpec", "VehicleState", "VehicleStates", "WorldSpec"]
+__all__ = ["PhysicsWorld", "PointBinding", "QuadrotorBinding", "VehicleSpec", "VehicleState", "VehicleStates",
+           "WorldSpec"]
 
 _HOLD = int(FlightMode.HOLD)  # modes from HOLD up track a position target: their setpoints follow the state
-
-
-def _contiguous_block(addresses: np.ndarray) -> slice | None:
-    """The slice a (P, k) address array covers when it is start, start + 1, ... in row-major order, else None."""
-    if addresses.size == 0:
-        return None
-    start = int(addresses.flat[0])
-    if not np.array_equal(addresses.ravel(), np.arange(start, start + addresses.size)):
-        return None
-    return slice(start, start + addresses.size)
 
 
 class PhysicsWorld:
@@ -48,19 +41,6 @@ class PhysicsWorld:
         self.count = len(spec.vehicles)
         self.timestep_s = 1.0 / spec.physics_hz
         self._step_count = 0
-        vehicles = sorted(spec.vehicles, key=lambda vehicle: vehicle.index)
-        self._point_indices = np.array([v.index for v in vehicles if v.kind == "point"], dtype=np.int64)
-        self._quad_indices = np.array([v.index for v in vehicles if v.kind == "quadrotor"], dtype=np.int64)
-        self._row_of = {
-            int(index): row for rows in (self._point_indices, self._quad_indices) for row, index in enumerate(rows)
-        }
-        self._is_quadrotor = [vehicle.kind == "quadrotor" for vehicle in vehicles]
-        # Per vehicle index, for the batched commands: its row in its kind's group, and whether it is a quadrotor.
-        self._group_rows = np.zeros(self.count, dtype=np.int64)
-        self._group_rows[self._point_indices] = np.arange(len(self._point_indices))
-        self._group_rows[self._quad_indices] = np.arange(len(self._quad_indices))
-        self._quadrotor_mask = np.array(self._is_quadrotor, dtype=bool).reshape(-1)
-
         self.mjcf_xml, builders = assemble_mjcf(
             spec, point_params, quadrotor_params, floor_params, surroundings_params
         )
@@ -69,8 +49,6 @@ class PhysicsWorld:
 
         model = self.model
         body_id = lambda name: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)  # noqa: E731
-        joint_id = lambda name: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)  # noqa: E731
-        actuator_id = lambda name: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name)  # noqa: E731
         ordered = [builders[index] for index in range(self.count)]
         self.body_ids = np.array([body_id(b.body_name) for b in ordered], dtype=np.int64)
         self.camera_names_by_vehicle = tuple(b.camera_names for b in ordered)
@@ -78,40 +56,17 @@ class PhysicsWorld:
         self.marker_geom_names = tuple(b.marker_name for b in ordered)
         self.marker_offsets_body_m = np.array([b.marker_offset_body_m for b in ordered]).reshape(-1, 3)
 
-        points = [builders[int(index)] for index in self._point_indices]
-        self._point_qpos = np.array(
-            [[model.jnt_qposadr[joint_id(name)] for name in b.joint_names] for b in points], dtype=np.int64
-        ).reshape(-1, 4)
-        self._point_dofs = np.array(
-            [[model.jnt_dofadr[joint_id(name)] for name in b.joint_names] for b in points], dtype=np.int64
-        ).reshape(-1, 4)
-        self._point_actuators = np.array(
-            [[actuator_id(name) for name in b.actuator_names] for b in points], dtype=np.int64
-        ).reshape(-1, 4)
-        self._point_origin_m = np.array([b.initial_position_m for b in points]).reshape(-1, 3)
-        # Points come first in the MJCF, so their joints and actuators are usually one block each: read and
-        # write them through views instead of gathering and scattering every physics step.
-        self._point_qpos_block = _contiguous_block(self._point_qpos)
-        self._point_ctrl_block = _contiguous_block(self._point_actuators)
-        self._point_position_m = np.empty_like(self._point_origin_m)  # reused by _apply_controls
-        # The point rows _apply_controls recomputes at every physics step of a step() call, and their addresses.
-        self._tracking_point_rows = np.zeros(0, dtype=np.int64)
-        self._tracking_point_qpos = self._point_qpos[:0]
-        self._tracking_point_actuators = self._point_actuators[:0]
-        self._tracking_point_origin_m = self._point_origin_m[:0]
+        kinds = [vehicle.kind for vehicle in sorted(spec.vehicles, key=lambda vehicle: vehicle.index)]
+        point_indices = np.array([i for i, kind in enumerate(kinds) if kind == "point"], dtype=np.int64)
+        quad_indices = np.array([i for i, kind in enumerate(kinds) if kind == "quadrotor"], dtype=np.int64)
+        points = [builders[int(index)] for index in point_indices]
+        quads = [builders[int(index)] for index in quad_indices]
+        self._points = PointBinding.of(model, point_indices, points)
+        self._quadrotors = QuadrotorBinding.of(model, quad_indices, quads, self.body_ids[quad_indices])
+        self._rows = VehicleRows.of(self._points, self._quadrotors)
+        self._tracking = self._points.tracking(np.zeros(0, dtype=np.int64))  # set by every step() call
         # The yaw hinge's starting angle (the quadrotors' starting yaw is their body quaternion in the MJCF).
-        self.data.qpos[self._point_qpos[:, 3]] = [b.initial_yaw_rad for b in points]
-        quads = [builders[int(index)] for index in self._quad_indices]
-        quad_dof = np.array([model.jnt_dofadr[joint_id(b.joint_name)] for b in quads], dtype=np.int64)
-        self._quad_linear_dofs = (quad_dof[:, None] + np.arange(3)).reshape(-1, 3)
-        self._quad_angular_dofs = (quad_dof[:, None] + np.arange(3, 6)).reshape(-1, 3)
-        self._quad_body_ids = self.body_ids[self._quad_indices]
-        self._quad_motors = np.array(
-            [[actuator_id(name) for name in b.motor_names] for b in quads], dtype=np.int64
-        ).reshape(-1, 4)
-        self._linear_dofs = np.zeros((self.count, 3), dtype=np.int64)
-        self._linear_dofs[self._point_indices] = self._point_dofs[:, :3]
-        self._linear_dofs[self._quad_indices] = self._quad_linear_dofs
+        self.data.qpos[self._points.qpos_addresses[:, 3]] = [b.initial_yaw_rad for b in points]
 
         self.gravity_mps2 = STANDARD_GRAVITY_MPS2
         self.point_autopilot = PointAutopilot(len(points), point_params.rest_height_m, guidance_params)
@@ -124,11 +79,11 @@ class PhysicsWorld:
 
     def _spawn(self, point_rest_height_m: float, quadrotor_rest_height_m: float) -> None:
         """Airborne vehicles spawn armed and holding; vehicles at ground level spawn landed (quadrotors disarmed)."""
-        for row, index in enumerate(self._point_indices):
+        for row, index in enumerate(self._points.indices):
             position_m, yaw_rad = self._pose(index)
             self.point_autopilot.landed[row] = position_m[2] <= point_rest_height_m + GROUND_SPAWN_TOLERANCE_M
             self.point_autopilot.guidance.hold(row, position_m, yaw_rad)
-        for row, index in enumerate(self._quad_indices):
+        for row, index in enumerate(self._quadrotors.indices):
             position_m, yaw_rad = self._pose(index)
             if position_m[2] <= quadrotor_rest_height_m + GROUND_SPAWN_TOLERANCE_M:
                 self.quadrotor_autopilot.landed[row] = True
@@ -144,14 +99,23 @@ class PhysicsWorld:
     def step_count(self) -> int:
         return self._step_count
 
-    # ---- commands ---------------------------------------------------------------------------
-    def _lookup(self, index: int) -> tuple[bool, int]:
-        """(is_quadrotor, row in its group) for a vehicle index, or a ValueError."""
-        row = self._row_of.get(int(index)) if 0 <= int(index) < self.count else None
-        if row is None:
-            raise ValueError(f"vehicle index must be in 0..{self.count - 1}: got {index}")
-        return self._is_quadrotor[int(index)], row
+    @overload
+    def bind(self, kind: Literal["point"]) -> PointBinding: ...
+    @overload
+    def bind(self, kind: Literal["quadrotor"]) -> QuadrotorBinding: ...
 
+    def bind(self, kind: str) -> PointBinding | QuadrotorBinding:
+        """The MuJoCo addresses of one kind's vehicles, one row each in index order (as dm_control's physics.bind).
+
+        `world.bind("point").qpos_addresses` etc.: the world's own cache that step() reads, not a copy.
+        """
+        if kind == "point":
+            return self._points
+        if kind == "quadrotor":
+            return self._quadrotors
+        raise ValueError(f"kind must be 'point' or 'quadrotor': got {kind!r}")
+
+    # ---- commands ---------------------------------------------------------------------------
     def _pose(self, index: int) -> tuple[np.ndarray, float]:
         rotation = self.data.xmat[self.body_ids[index]].reshape(3, 3)
         return self.data.xpos[self.body_ids[index]].copy(), math.atan2(rotation[1, 0], rotation[0, 0])
@@ -167,7 +131,7 @@ class PhysicsWorld:
             raise ValueError(
                 f"velocity_world_mps must be 3 finite numbers and yaw_rate_rps finite: got {velocity_world_mps}, {yaw_rate_rps}"
             )
-        is_quad, row = self._lookup(index)
+        is_quad, row = self._rows.lookup(index)
         if is_quad:
             self.quadrotor_autopilot.command_velocity(row, velocity, float(yaw_rate_rps))
         else:
@@ -213,8 +177,8 @@ class PhysicsWorld:
         if len(reversed_unique) < count:
             keep = count - 1 - reversed_first
             indices, velocities, yaw_rates = indices[keep], velocities[keep], yaw_rates[keep]
-        quad = self._quadrotor_mask[indices]
-        rows = self._group_rows[indices]
+        quad = self._rows.is_quadrotor[indices]
+        rows = self._rows.group_rows[indices]
         if not quad.any():  # all point vehicles: the common case, without the masks
             self.point_autopilot.guidance.command_velocities(rows, velocities, yaw_rates)
             self.point_autopilot.landed[rows] = False
@@ -231,7 +195,7 @@ class PhysicsWorld:
 
     def hold(self, index: int) -> None:
         """Hold the current position and yaw (ignored by a quadrotor that is disarmed or on the ground)."""
-        is_quad, row = self._lookup(index)
+        is_quad, row = self._rows.lookup(index)
         position_m, yaw_rad = self._pose(index)
         if is_quad:
             self.quadrotor_autopilot.hold(row, position_m, yaw_rad)
@@ -239,7 +203,7 @@ class PhysicsWorld:
             self.point_autopilot.guidance.hold(row, position_m, yaw_rad)
 
     def arm(self, index: int) -> None:
-        is_quad, row = self._lookup(index)
+        is_quad, row = self._rows.lookup(index)
         if is_quad:
             self.quadrotor_autopilot.arm(row, *self._pose(index))
         else:
@@ -247,7 +211,7 @@ class PhysicsWorld:
 
     def disarm(self, index: int) -> None:
         """Quadrotor: motors off, even in flight. Point vehicle: only the flag changes."""
-        is_quad, row = self._lookup(index)
+        is_quad, row = self._rows.lookup(index)
         if is_quad:
             self.quadrotor_autopilot.disarm(row)
         else:
@@ -257,7 +221,7 @@ class PhysicsWorld:
         """Arm if needed, climb to `altitude_m` (world z) over the current position, then hold there."""
         if not (math.isfinite(altitude_m) and altitude_m > 0.0):
             raise ValueError(f"altitude_m must be a finite height above the floor (> 0): got {altitude_m}")
-        is_quad, row = self._lookup(index)
+        is_quad, row = self._rows.lookup(index)
         position_m, yaw_rad = self._pose(index)
         if is_quad:
             self.quadrotor_autopilot.takeoff(row, position_m, yaw_rad, altitude_m)
@@ -268,7 +232,7 @@ class PhysicsWorld:
 
     def land(self, index: int) -> None:
         """Descend over the current position; on the ground the vehicle reports landed and disarms."""
-        is_quad, row = self._lookup(index)
+        is_quad, row = self._rows.lookup(index)
         position_m, yaw_rad = self._pose(index)
         if is_quad:
             self.quadrotor_autopilot.land(row, position_m, yaw_rad)
@@ -285,38 +249,30 @@ class PhysicsWorld:
         others' setpoints depend on their commands and modes alone, which nothing changes within the call,
         so their controls from the first physics step still stand in data.ctrl.
         """
-        data = self.data
-        if len(self._point_indices):
+        data, points, quadrotors = self.data, self._points, self._quadrotors
+        if len(points.indices):
             autopilot = self.point_autopilot
             if all_points:
-                self._tracking_point_rows = rows = np.flatnonzero(autopilot.guidance.mode >= _HOLD)
-                self._tracking_point_qpos = self._point_qpos[rows]
-                self._tracking_point_actuators = self._point_actuators[rows]
-                self._tracking_point_origin_m = self._point_origin_m[rows]
-                qpos_block = self._point_qpos_block
-                joint_positions = (
-                    data.qpos[qpos_block].reshape(-1, 4) if qpos_block is not None else data.qpos[self._point_qpos]
-                )
-                position_m = np.add(self._point_origin_m, joint_positions[:, :3], out=self._point_position_m)
-                if self._point_ctrl_block is not None:
-                    autopilot.velocity_controls(
-                        position_m, joint_positions[:, 3], out=data.ctrl[self._point_ctrl_block].reshape(-1, 4)
-                    )
+                self._tracking = points.tracking(np.flatnonzero(autopilot.guidance.mode >= _HOLD))
+                joint_positions = points.joint_positions(data.qpos)
+                position_m = np.add(points.origin_m, joint_positions[:, :3], out=points.position_buffer_m)
+                controls = points.controls(data.ctrl)
+                if controls is not None:
+                    autopilot.velocity_controls(position_m, joint_positions[:, 3], out=controls)
                 else:
-                    data.ctrl[self._point_actuators] = autopilot.velocity_controls(position_m, joint_positions[:, 3])
-            elif len(self._tracking_point_rows):
-                joint_positions = data.qpos[self._tracking_point_qpos]
-                data.ctrl[self._tracking_point_actuators] = autopilot.velocity_controls(
-                    self._tracking_point_origin_m + joint_positions[:, :3],
-                    joint_positions[:, 3],
-                    rows=self._tracking_point_rows,
+                    data.ctrl[points.actuator_ids] = autopilot.velocity_controls(position_m, joint_positions[:, 3])
+            elif len(self._tracking.rows):
+                tracking = self._tracking
+                joint_positions = data.qpos[tracking.qpos_addresses]
+                data.ctrl[tracking.actuator_ids] = autopilot.velocity_controls(
+                    tracking.origin_m + joint_positions[:, :3], joint_positions[:, 3], rows=tracking.rows
                 )
-        if len(self._quad_indices):
-            data.ctrl[self._quad_motors] = self.quadrotor_autopilot.motor_thrusts_n(
-                data.xpos[self._quad_body_ids],
-                data.qvel[self._quad_linear_dofs],
-                data.xmat[self._quad_body_ids].reshape(-1, 3, 3),
-                data.qvel[self._quad_angular_dofs],
+        if len(quadrotors.indices):
+            data.ctrl[quadrotors.motor_ids] = self.quadrotor_autopilot.motor_thrusts_n(
+                data.xpos[quadrotors.body_ids],
+                data.qvel[quadrotors.linear_dof_addresses],
+                data.xmat[quadrotors.body_ids].reshape(-1, 3, 3),
+                data.qvel[quadrotors.angular_dof_addresses],
             )
 
     def step(self, duration_s: float) -> None:
@@ -329,7 +285,7 @@ class PhysicsWorld:
             mujoco.mj_step1(model, data)
             self._apply_controls(all_points=step == 0)
             if step == steps - 1:
-                self._velocity_before_last_step_mps = np.take(data.qvel, self._linear_dofs)
+                self._velocity_before_last_step_mps = np.take(data.qvel, self._rows.linear_dof_addresses)
             mujoco.mj_step2(model, data)
         self._step_count += steps
         if steps:
@@ -344,7 +300,7 @@ class PhysicsWorld:
 
     def velocities_mps(self) -> np.ndarray:
         """(N, 3) body-origin velocities in world frame."""
-        return np.take(self.data.qvel, self._linear_dofs)
+        return np.take(self.data.qvel, self._rows.linear_dof_addresses)
 
     def rotations_world_body(self) -> np.ndarray:
         """(N, 3, 3) body-to-world rotations."""
@@ -354,18 +310,19 @@ class PhysicsWorld:
         """Every vehicle's `vehicle_state` at once, as arrays with one row per vehicle index (for publishing)."""
         data = self.data
         rotations = np.take(data.xmat, self.body_ids, axis=0).reshape(-1, 3, 3)
-        velocities = np.take(data.qvel, self._linear_dofs)
+        velocities = np.take(data.qvel, self._rows.linear_dof_addresses)
         angular = np.zeros((self.count, 3))
         armed = np.zeros(self.count, dtype=bool)
         landed = np.zeros(self.count, dtype=bool)
-        if len(self._point_indices):
-            angular[self._point_indices, 2] = data.qvel[self._point_dofs[:, 3]]
-            armed[self._point_indices] = self.point_autopilot.armed
-            landed[self._point_indices] = self.point_autopilot.landed
-        if len(self._quad_indices):
-            angular[self._quad_indices] = data.qvel[self._quad_angular_dofs]
-            armed[self._quad_indices] = self.quadrotor_autopilot.armed
-            landed[self._quad_indices] = self.quadrotor_autopilot.landed
+        points, quadrotors = self._points, self._quadrotors
+        if len(points.indices):
+            angular[points.indices, 2] = data.qvel[points.dof_addresses[:, 3]]
+            armed[points.indices] = self.point_autopilot.armed
+            landed[points.indices] = self.point_autopilot.landed
+        if len(quadrotors.indices):
+            angular[quadrotors.indices] = data.qvel[quadrotors.angular_dof_addresses]
+            armed[quadrotors.indices] = self.quadrotor_autopilot.armed
+            landed[quadrotors.indices] = self.quadrotor_autopilot.landed
         acceleration = (velocities - self._velocity_before_last_step_mps) / self.timestep_s
         acceleration[:, 2] += self.gravity_mps2
         return VehicleStates(
@@ -379,17 +336,17 @@ class PhysicsWorld:
         )
 
     def vehicle_state(self, index: int) -> VehicleState:
-        is_quad, row = self._lookup(index)
+        is_quad, row = self._rows.lookup(index)
         data = self.data
         body = self.body_ids[index]
         rotation_world_body = data.xmat[body].reshape(3, 3).copy()
-        velocity_world_mps = data.qvel[self._linear_dofs[index]]
+        velocity_world_mps = data.qvel[self._rows.linear_dof_addresses[index]]
         if is_quad:
-            angular_velocity_body_rps = data.qvel[self._quad_angular_dofs[row]]
+            angular_velocity_body_rps = data.qvel[self._quadrotors.angular_dof_addresses[row]]
             armed = bool(self.quadrotor_autopilot.armed[row])
             landed = bool(self.quadrotor_autopilot.landed[row])
         else:
-            angular_velocity_body_rps = np.array([0.0, 0.0, data.qvel[self._point_dofs[row, 3]]])
+            angular_velocity_body_rps = np.array([0.0, 0.0, data.qvel[self._points.dof_addresses[row, 3]]])
             armed = bool(self.point_autopilot.armed[row])
             landed = bool(self.point_autopilot.landed[row])
         acceleration_world_mps2 = (velocity_world_mps - self._velocity_before_last_step_mps[index]) / self.timestep_s

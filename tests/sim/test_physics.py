@@ -75,6 +75,26 @@ def test_initial_yaw_is_spawned_and_held_by_both_kinds(height_m):
     world.close()
 
 
+def test_bind_gives_each_kinds_addresses_in_index_order():
+    world = _world(("point", (0.0, 0.0, 1.0)), ("quadrotor", (2.0, 0.0, 2.0)), ("point", (0.0, 3.0, 0.5)))
+    points, quadrotors = world.bind("point"), world.bind("quadrotor")
+    assert points.indices.tolist() == [0, 2] and quadrotors.indices.tolist() == [1]
+    world.set_velocity_command(0, np.array([0.5, -0.2, 0.1]))
+    world.step(0.2)
+    slides_m = world.data.qpos[points.qpos_addresses[:, :3]]
+    np.testing.assert_allclose(points.origin_m + slides_m, world.positions_m()[[0, 2]], atol=1e-12)
+    np.testing.assert_array_equal(points.joint_positions(world.data.qpos), world.data.qpos[points.qpos_addresses])
+    np.testing.assert_array_equal(world.data.xpos[quadrotors.body_ids], world.positions_m()[[1]])
+    np.testing.assert_array_equal(world.data.qvel[quadrotors.linear_dof_addresses], world.velocities_mps()[[1]])
+    assert points.qpos_block is not None and points.ctrl_block is not None  # points come first in the MJCF
+    assert quadrotors.motor_ids.shape == (1, 4) and points.actuator_ids.shape == (2, 4)
+    with pytest.raises(ValueError, match="read-only"):
+        points.qpos_addresses[0, 0] = 0  # the world's own addresses
+    with pytest.raises(ValueError, match="kind must be 'point' or 'quadrotor': got 'blimp'"):
+        world.bind("blimp")
+    world.close()
+
+
 def test_bad_commands_are_rejected():
     world = _world(("point", (0.0, 0.0, 1.0)))
     with pytest.raises(ValueError, match="vehicle index"):

@@ -2,6 +2,7 @@
 
 import math
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -47,12 +48,12 @@ def _reference_setpoints(guidance: Guidance, position_m: np.ndarray, yaw_rad: np
 
 
 def _reference_apply_controls(world: PhysicsWorld) -> None:
-    """PhysicsWorld._apply_controls as it was: gather, full point autopilot, scatter, at every physics step."""
-    data = world.data
-    if len(world._point_indices):
+    """PhysicsWorld's controls as they were: gather, full point autopilot, scatter, at every physics step."""
+    data, points, quadrotors = world.data, world.bind("point"), world.bind("quadrotor")
+    if len(points.indices):
         autopilot = world.point_autopilot
-        joint_positions = data.qpos[world._point_qpos]
-        position_m = world._point_origin_m + joint_positions[:, :3]
+        joint_positions = data.qpos[points.qpos_addresses]
+        position_m = points.origin_m + joint_positions[:, :3]
         velocity_mps, yaw_rate_rps = _reference_setpoints(autopilot.guidance, position_m, joint_positions[:, 3])
         landing = autopilot.guidance.mode == _LAND
         if landing.any():
@@ -60,21 +61,32 @@ def _reference_apply_controls(world: PhysicsWorld) -> None:
             autopilot.guidance.mode[down] = _IDLE
             autopilot.landed[down] = True
             autopilot.armed[down] = False
-        data.ctrl[world._point_actuators] = np.concatenate((velocity_mps, yaw_rate_rps[:, None]), axis=1)
-    if len(world._quad_indices):
-        data.ctrl[world._quad_motors] = world.quadrotor_autopilot.motor_thrusts_n(
-            data.xpos[world._quad_body_ids],
-            data.qvel[world._quad_linear_dofs],
-            data.xmat[world._quad_body_ids].reshape(-1, 3, 3),
-            data.qvel[world._quad_angular_dofs],
+        data.ctrl[points.actuator_ids] = np.concatenate((velocity_mps, yaw_rate_rps[:, None]), axis=1)
+    if len(quadrotors.indices):
+        data.ctrl[quadrotors.motor_ids] = world.quadrotor_autopilot.motor_thrusts_n(
+            data.xpos[quadrotors.body_ids],
+            data.qvel[quadrotors.linear_dof_addresses],
+            data.xmat[quadrotors.body_ids].reshape(-1, 3, 3),
+            data.qvel[quadrotors.angular_dof_addresses],
         )
+
+
+def _reference_step(world: PhysicsWorld, duration_s: float) -> None:
+    """PhysicsWorld.step as it was: the plain controls at every physics step, then kinematics for truth."""
+    model, data = world.model, world.data
+    for _ in range(round(duration_s * world.spec.physics_hz)):
+        mujoco.mj_step1(model, data)
+        _reference_apply_controls(world)
+        mujoco.mj_step2(model, data)
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_camlight(model, data)
 
 
 def _reference_world(spec: WorldSpec) -> PhysicsWorld:
     world = PhysicsWorld(spec)
     guidance = world.quadrotor_autopilot.guidance
     guidance.setpoints = lambda position_m, yaw_rad: _reference_setpoints(guidance, position_m, yaw_rad)
-    world._apply_controls = lambda all_points=True: _reference_apply_controls(world)
+    world.step = lambda duration_s: _reference_step(world, duration_s)
     return world
 
 
@@ -144,7 +156,8 @@ def test_stepping_matches_the_reference_bit_for_bit(contiguous_views):
     spec = _mixed_spec()
     world, reference = PhysicsWorld(spec), _reference_world(spec)
     if not contiguous_views:  # the gather/scatter fallback for points whose joints are not one block
-        world._point_qpos_block = world._point_ctrl_block = None
+        points = world.bind("point")
+        points.qpos_block = points.ctrl_block = None
     modes_seen = set()
     for got, expected in zip(_run_script(world, 0.05, 40, batched=False), _run_script(reference, 0.05, 40, False)):
         for got_array, expected_array in zip(got, expected):
