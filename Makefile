@@ -1,11 +1,12 @@
 # The two commands: `make demo` and `make test`. Both create .venv and install the project first.
+# `make test-fast`: every test that starts no process (pure maths, codecs, in-process Zenoh), in under a minute.
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 export MUJOCO_GL ?= egl
 
-.PHONY: demo test venv clean
+.PHONY: demo test test-fast venv clean
 
 venv: $(STAMP)
 
@@ -27,6 +28,9 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
+
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -m "not processes"
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

@@ -73,6 +73,7 @@ class Agent:
         self.faults = FaultLayer(config.agent_id, config.impairment, dict(config.link_impairments), config.seed)
         self.clock: SimClock | WallClock = (SimClock() if config.lockstep
                                               else WallClock(config.rate_hz, epoch_monotonic_s))
+        self._dt_s = config.period_s  # lockstep: the world's step, as its clock ticks say
         self._stop = asyncio.Event()
         self._tick_sleep: asyncio.Future | None = None
         self._seq = 0
@@ -165,7 +166,7 @@ class Agent:
         """A valid share of a neighbour: seen now, delivered to the loop through the fault layer."""
         self.table.seen(share.agent, share.step)
         if self.config.lockstep:
-            offer_s = share.time_s + getattr(self, "_dt_s", self.config.period_s)  # used one step later
+            offer_s = share.time_s + self._dt_s  # used one step later
         else:
             offer_s = self.clock.now_s()
         self.faults.offer(share.agent, share, offer_s)

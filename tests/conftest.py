@@ -1,10 +1,30 @@
-"""Fixtures every test package may use."""
+"""Fixtures every test package may use, and the rule that a test which starts a process says so."""
+
+import multiprocessing.util
+import os
+import subprocess
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering, before any test module imports mujoco
 
 import pytest
 
 from deploy.processes import free_tcp_port
 from transport.router import router_config
 from transport.session import open_raw_session
+
+
+@pytest.fixture(autouse=True)
+def _processes_are_marked(request, monkeypatch):
+    """A test that starts a process (subprocess or multiprocessing) must carry @pytest.mark.processes, so that
+    `make test-fast` (-m "not processes") stays fast: an unmarked one fails the moment it tries."""
+    if request.node.get_closest_marker("processes") is not None:
+        return
+
+    def refuse(*args, **kwargs):
+        raise RuntimeError(f"{request.node.nodeid} starts a process: mark it @pytest.mark.processes")
+
+    monkeypatch.setattr(subprocess.Popen, "_execute_child", refuse)
+    monkeypatch.setattr(multiprocessing.util, "spawnv_passfds", refuse)
 
 
 @pytest.fixture

@@ -146,7 +146,7 @@ class Transport:
     def poll(self, key_expr: str, *, maxlen: int = 256, inbox: Inbox | None = None) -> Inbox:
         """Samples on `key_expr` wait in a Zenoh ring until the returned polled Inbox is drained: no callback
         thread, no wake-up; for a reader on its own clock. Inboxes of one process polling one key share its ring.
-        (Many agents of one process share batch keys instead of subscribing per neighbour: agent/share_batch.py.)
+        (Many agents of one process share batch keys instead of subscribing per neighbour: agent/shares.py.)
         """
         box = self._inbox(maxlen, None, True, inbox, key_expr)
         source = self._polled.get(key_expr)

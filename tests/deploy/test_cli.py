@@ -1,6 +1,10 @@
 """The CLI for people: bad input is one line on stderr and exit code 2; check reports rigidity."""
 
+import pytest
+
 from tests.deploy.conftest import SCENARIOS, zenflock
+
+pytestmark = pytest.mark.processes
 
 
 def write(tmp_path, text):

@@ -4,6 +4,8 @@ import pytest
 
 from tests.deploy.conftest import SCENARIOS, summary, zenflock
 
+pytestmark = pytest.mark.processes
+
 
 def run(tmp_path, name):
     out = tmp_path / name

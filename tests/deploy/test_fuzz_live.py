@@ -11,6 +11,8 @@ import zenoh  # noqa: F401  (tests may use zenoh directly to play a hostile peer
 from tests.deploy.conftest import ROOT, SCENARIOS, summary
 from transport.session import SessionConfig, open_raw_session
 
+pytestmark = pytest.mark.processes
+
 
 @pytest.mark.parametrize("per_process", [1, 4])
 def test_random_bytes_on_every_subscribed_key_are_counted_and_harmless(tmp_path, router_process, per_process):

@@ -6,6 +6,8 @@ from tests.deploy.conftest import SCENARIOS, summary, zenflock
 
 pytest.importorskip("MAVProxy", reason="MAVProxy not installed: pip install --no-deps mavproxy pyserial")
 
+pytestmark = pytest.mark.processes
+
 
 def test_three_quadrotors_over_mavlink_converge(tmp_path):
     out = tmp_path / "mav3"

@@ -3,11 +3,15 @@
 import asyncio
 from pathlib import Path
 
+import pytest
+
 from deploy.plan import make_plan
 from deploy.scenario import load_scenario
 from deploy.supervisor import RunOptions, Supervisor
 from tests.deploy.conftest import SCENARIOS
 from transport.session import SessionConfig
+
+pytestmark = pytest.mark.processes
 
 
 def test_two_linked_routers_converge_like_one(tmp_path, router_process):

@@ -36,7 +36,7 @@ max_speed_mps = 1.0
 """
 
 LAWS = '''
-from agent.algorithm import Law, Observation
+from agent.algorithm import Estimator, Law, Observation
 
 
 class Drift(Law):
@@ -66,6 +66,24 @@ class Brittle(Law):
         return (0.2, 0.0, 0.0)
 
 
+class Halve(Estimator):
+    """An estimator stage: tells the law half of params['vx'] (obs.estimates), and shares what it told."""
+
+    def estimate(self, obs):
+        return obs.replace(estimates={**obs.estimates, "vx": 0.5 * self.params["vx"]})
+
+    def share(self, obs):
+        return {"told_vx": [0.5 * self.params["vx"]]}
+
+
+class FromEstimate(Law):
+    """Drifts at the velocity the estimator stage put in obs.estimates, once a neighbour's estimator shared it."""
+
+    def velocity(self, obs):
+        heard = any("told_vx" in s.values for s in obs.shares.values())
+        return (obs.estimates["vx"] if heard else 0.0, 0.0, 0.0)
+
+
 class Fussy(Law):
     """Refuses a negative gain in setup()."""
 
@@ -78,10 +96,10 @@ class Fussy(Law):
 '''
 
 
-def write_scenario(folder, name, law, params, duration_s=5.0):
+def write_scenario(folder, name, law, params, duration_s=5.0, extra=""):
     (folder / "my_laws.py").write_text(textwrap.dedent(LAWS))
     path = folder / f"{name}.toml"
-    path.write_text(SCENARIO.format(name=name, law=law, params=params, duration_s=duration_s))
+    path.write_text(SCENARIO.format(name=name, law=law, params=params, duration_s=duration_s) + extra)
     return path
 
 
@@ -123,6 +141,17 @@ def test_shared_values_reach_the_neighbours_law(tmp_path):
     times, xs = truth_x(out)
     speed = (x_at(times, xs, 5.0) - x_at(times, xs, 1.0)) / 4.0
     assert speed == pytest.approx([0.15, 0.10, 0.05], abs=0.005)
+
+
+def test_an_estimator_stage_runs_before_the_law_and_shares_too(tmp_path):
+    path = write_scenario(tmp_path, "stages", "my_laws:FromEstimate", "", extra=(
+        '[estimation]\nplugins = ["my_laws:Halve"]\n[estimation.params]\nvx = 0.4\n'))
+    out = tmp_path / "run"
+    result = zenflock("run", str(path), "--out", str(out), "--quiet")
+    assert result.returncode == 0, result.stderr[-2000:]
+    times, xs = truth_x(out)
+    speed = (x_at(times, xs, 5.0) - x_at(times, xs, 1.0)) / 4.0
+    assert speed == pytest.approx([0.2, 0.2, 0.2], abs=0.005)
 
 
 def test_a_law_that_raises_holds_its_robot_with_the_reason_and_the_run_goes_on(tmp_path):

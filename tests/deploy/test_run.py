@@ -2,9 +2,12 @@
 
 import json
 
+import pytest
 from mcap.reader import make_reader
 
 from tests.deploy.conftest import SCENARIOS, summary, zenflock
+
+pytestmark = pytest.mark.processes
 
 TIMING_KEYS = {"wall_s", "realtime_factor"}
 

@@ -7,6 +7,8 @@ from mcap.reader import make_reader
 
 from tests.deploy.conftest import SCENARIOS, summary, zenflock
 
+pytestmark = pytest.mark.processes
+
 TRIANGLE = """
 name = "hide3"
 seed = 2

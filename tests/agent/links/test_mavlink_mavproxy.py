@@ -16,6 +16,8 @@ from tests.agent.links.test_mavlink import AUTOPILOTS, Flight, free_udp_port, ta
 
 pytest.importorskip("MAVProxy", reason="MAVProxy is not installed: pip install --no-deps mavproxy pyserial")
 
+pytestmark = pytest.mark.processes
+
 PACE_S = 0.008  # wall seconds per 20 ms physics step: at most ~2.5x real time, so MAVProxy's own loop keeps up
 CONNECT_TIMEOUT_S = 80.0  # sim seconds (~30 s wall): MAVProxy's start-up on a loaded machine
 
