@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import asyncio
 
-from control.transport_velocity import InputWatchdog
-from transport.carry_messages import ROBOTS, ManipulatorCmdMsg, TransportStateMsg, latest_state, sender_check
+from control.carry_velocity import InputWatchdog
+from transport.carry_messages import ROBOTS, ManipulatorCmdMsg, CarryStateMsg, latest_state, sender_check
 from transport.messages import Counters, decode_counted, encode
 from transport.session import Transport
 
@@ -13,31 +13,31 @@ BRAIN_WAIT_S = 0.2  # lockstep: how long to wait for the brain's command of the 
 
 
 def take_brain_command(payload: bytes, index: int, counters: Counters) -> ManipulatorCmdMsg | None:
-    """agent/<index>/transport_cmd: the brain's command to this robot, or None (counted) when malformed."""
+    """agent/<index>/carry_cmd: the brain's command to this robot, or None (counted) when malformed."""
     return decode_counted(payload, ManipulatorCmdMsg, counters, agent_count=ROBOTS,
-                          check=sender_check(f"agent/{index}/transport_cmd", index))
+                          check=sender_check(f"agent/{index}/carry_cmd", index))
 
 
-def relay(st: TransportStateMsg, last: ManipulatorCmdMsg, index: int, watchdog: InputWatchdog) -> ManipulatorCmdMsg:
+def relay(st: CarryStateMsg, last: ManipulatorCmdMsg, index: int, watchdog: InputWatchdog) -> ManipulatorCmdMsg:
     """What robot `index` sends the world for state st: the brain's last command, zero base velocity if stale."""
     fresh = watchdog.fresh(st.time_s, [last.time_s])  # §4.4.1: a stale brain command stops this robot
     return ManipulatorCmdMsg(
         agent=index, step=st.step, time_s=st.time_s,
         base_velocity_body=last.base_velocity_body if fresh else (0.0, 0.0, 0.0),
         arm_target_in_base_m=last.arm_target_in_base_m, close_gripper=last.close_gripper,
-        stopped=last.stopped or not fresh, transport_time_s=last.transport_time_s)
+        stopped=last.stopped or not fresh, carry_time_s=last.carry_time_s)
 
 
 async def run_carry_agent(t: Transport, index: int, prefix: str) -> Counters:
-    """Until ops/stop: per world state, the brain's latest command to vehicle/<index>/transport_cmd (§4.4.1 stop).
+    """Until ops/stop: per world state, the brain's latest command to vehicle/<index>/carry_cmd (§4.4.1 stop).
 
     Malformed world states and brain commands are counted (decode_errors, rejected) and dropped; returns the counts.
     """
     counters = Counters()
-    state_in = t.subscribe(f"{prefix}/world/transport_state", maxlen=4)
-    brain_in = t.subscribe(f"{prefix}/agent/{index}/transport_cmd", maxlen=16)
+    state_in = t.subscribe(f"{prefix}/world/carry_state", maxlen=4)
+    brain_in = t.subscribe(f"{prefix}/agent/{index}/carry_cmd", maxlen=16)
     stop_in = t.subscribe(f"{prefix}/ops/stop", maxlen=1)
-    out_pub = t.publisher(f"{prefix}/vehicle/{index}/transport_cmd")
+    out_pub = t.publisher(f"{prefix}/vehicle/{index}/carry_cmd")
     watchdog, last = InputWatchdog(), None
     while not stop_in.drain():
         items = await state_in.wait(1.0)

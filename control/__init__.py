@@ -4,6 +4,6 @@ Modules: formation_shapes, graphs, rigidity (shapes, edge sets, bearing/distance
 pairwise_costs, distributed_gradient (Tron's framework, eq. 5-8 and 13-23); bearing_formation, saturation, leader
 (per-agent laws, Tron eq. 7, 18-20, 23); rotation_estimation, bearing_localization (Tron eq. 13-17, 22);
 kalman_consensus (poster, Olfati-Saber 2007); cbf_flocking (poster, Ibuki et al. 2020); ibvr (IBVR seed eq. 1-13);
-formation_metrics, batch_sim, flocking_sim (ground-truth metrics and vectorised simulators); transport_geometry,
-transport_mpc, transport_velocity (the collaborative-transport thesis, eq. 2.16-4.21, CasADi MPCs).
+formation_metrics, batch_sim, flocking_sim (ground-truth metrics and vectorised simulators); carry_geometry,
+carry_mpc, carry_velocity (the collaborative-carrying thesis, eq. 2.16-4.21, CasADi MPCs).
 """

@@ -10,8 +10,8 @@ import time
 
 import numpy as np
 
-from control.transport_mpc import BasesMPCParams, BasesVelocityMPC, NavigationMPC, NavigationMPCParams, SolverOptions
-from control.transport_velocity import DisplacementMPC, DisplacementMPCParams
+from control.carry_mpc import BasesMPCParams, BasesVelocityMPC, NavigationMPC, NavigationMPCParams, SolverOptions
+from control.carry_velocity import DisplacementMPC, DisplacementMPCParams
 
 ROUTES = {"ipopt": SolverOptions(route="ipopt"), "qp_osqp": SolverOptions(route="qp", qp_solver="osqp"),
           "qp_qpoases": SolverOptions(route="qp", qp_solver="qpoases")}

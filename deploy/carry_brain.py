@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from control.transport_geometry import gma
-from control.transport_velocity import TransportMeasurement
-from deploy.carry_scenario import TransportScenario, make_cascade, reference_fn, world_params
+from control.carry_geometry import gma
+from control.carry_velocity import CarryMeasurement
+from deploy.carry_scenario import CarryScenario, make_cascade, reference_fn, world_params
 from transport.carry_messages import ManipulatorCmdMsg, latest_state
 from transport.messages import Counters, encode
 from transport.session import Transport
@@ -17,15 +17,15 @@ from transport.session import Transport
 STATE_SILENCE_LIMIT_S = 120.0  # no world state for this long: the brain gives up
 
 
-async def run_brain(t: Transport, s: TransportScenario, prefix: str, out: Path, orientation: str | None,
+async def run_brain(t: Transport, s: CarryScenario, prefix: str, out: Path, orientation: str | None,
                     duration_s: float) -> Counters:
-    """Step the cascade on every world state; after duration_s of transport send ops/stop and write brain_*.npz.
+    """Step the cascade on every world state; after duration_s of carrying send ops/stop and write brain_*.npz.
 
     Malformed world states are counted (decode_errors, rejected) and dropped; returns the counts.
     """
-    state_in = t.subscribe(f"{prefix}/world/transport_state", maxlen=4)
+    state_in = t.subscribe(f"{prefix}/world/carry_state", maxlen=4)
     cascade, reference = make_cascade(s, world_params(s)), reference_fn(s, orientation)
-    cmd_out = [t.publisher(f"{prefix}/agent/{i}/transport_cmd") for i in range(3)]
+    cmd_out = [t.publisher(f"{prefix}/agent/{i}/carry_cmd") for i in range(3)]
     log: dict[str, list] = {k: [] for k in ("step", "t", "phase", "pose_f", "ref", "delta", "delta_d", "stopped")}
     last_rx = time.monotonic()
     counters = Counters()
@@ -37,16 +37,16 @@ async def run_brain(t: Transport, s: TransportScenario, prefix: str, out: Path, 
                 raise RuntimeError("brain: no valid world state for 120 s")
             continue
         last_rx = time.monotonic()
-        meas = TransportMeasurement(np.array(st.base_poses), np.array(st.object_position_m),
+        meas = CarryMeasurement(np.array(st.base_poses), np.array(st.object_position_m),
                                     np.array(st.object_rpy_rad), np.array(st.arm_ee_in_base_m),
                                     np.array([*st.base_stamps_s, st.object_stamp_s]), st.operator_contact)
         cmd = cascade.step(meas, st.time_s, reference)
-        t_tr = None if cascade.transport_start_s is None else st.time_s - cascade.transport_start_s
+        t_tr = None if cascade.carry_start_s is None else st.time_s - cascade.carry_start_s
         for i in range(3):
             cmd_out[i].put(encode(ManipulatorCmdMsg(
                 agent=i, step=st.step, time_s=st.time_s, base_velocity_body=cmd.base_velocity_body[i].tolist(),
                 arm_target_in_base_m=cmd.arm_targets_in_base_m[i].tolist(),
-                close_gripper=cmd.close_grippers, stopped=cmd.stopped, transport_time_s=t_tr)))
+                close_gripper=cmd.close_grippers, stopped=cmd.stopped, carry_time_s=t_tr)))
         obj, rpy = meas.object_position_m, meas.object_rpy_rad
         for name, value in (("step", st.step), ("t", st.time_s if t_tr is None else t_tr),
                             ("phase", cmd.phase.value), ("pose_f", cmd.formation_pose),

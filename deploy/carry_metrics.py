@@ -6,20 +6,20 @@ import math
 
 import numpy as np
 
-from control.transport_geometry import gma
-from control.transport_velocity import Phase
-from deploy.carry_scenario import TransportScenario
+from control.carry_geometry import gma
+from control.carry_velocity import Phase
+from deploy.carry_scenario import CarryScenario
 
 DROP_TOLERANCE_M = 0.02
 SETTLE_THRESHOLD_M = 0.01
 
 
-def transport_mask(a: dict) -> np.ndarray:
-    """Rows of a leg's log taken in the transport phase (after the start procedure)."""
-    return a["phase"] == Phase.TRANSPORT.value
+def carry_mask(a: dict) -> np.ndarray:
+    """Rows of a leg's log taken in the carrying phase (after the start procedure)."""
+    return a["phase"] == Phase.CARRY.value
 
 
-def leg_metrics(s: TransportScenario, a: dict) -> dict:
+def leg_metrics(s: CarryScenario, a: dict) -> dict:
     """Every figure of one leg: the common ones, then the obstacle, push and data-cut ones its scenario asks for."""
     metrics = _common_metrics(s, a)
     for extra, fn in ((s.obstacle, _obstacle_metrics), (s.push, _push_metrics), (s.data_cut, _cut_metrics)):
@@ -42,8 +42,8 @@ def empty_metrics() -> dict:
             "push_settle_s": None}
 
 
-def _common_metrics(s: TransportScenario, a: dict) -> dict:
-    tr = transport_mask(a)
+def _common_metrics(s: CarryScenario, a: dict) -> dict:
+    tr = carry_mask(a)
     err = np.linalg.norm(a["pose_f"][tr, :2] - a["ref"][tr, :2], axis=1)
     z_err = np.abs(a["obj"][tr, 2] - a["object_height_m"])
     metrics = {
@@ -59,8 +59,8 @@ def _common_metrics(s: TransportScenario, a: dict) -> dict:
     return metrics
 
 
-def _obstacle_metrics(s: TransportScenario, a: dict) -> dict:
-    tr = transport_mask(a)
+def _obstacle_metrics(s: CarryScenario, a: dict) -> dict:
+    tr = carry_mask(a)
     dist = np.linalg.norm(a["pose_f"][tr, :2] - np.asarray(s.obstacle.xy_m), axis=1)
     goal = np.asarray(s.reference.goal_xy_m)
     final_err = float(np.linalg.norm(a["pose_f"][-1, :2] - goal))
@@ -70,8 +70,8 @@ def _obstacle_metrics(s: TransportScenario, a: dict) -> dict:
             "final_goal_error_m": final_err, "rms_tracking_error_m": rms_last}
 
 
-def _push_metrics(s: TransportScenario, a: dict) -> dict:
-    tr = transport_mask(a)
+def _push_metrics(s: CarryScenario, a: dict) -> dict:
+    tr = carry_mask(a)
     t, delta, pose = a["t"][tr], a["delta"][tr], a["pose_f"][tr]
     after = t >= s.push.at_s
     push_dir = np.array([s.push.dx_m, s.push.dy_m]) / max(math.hypot(s.push.dx_m, s.push.dy_m), 1e-12)
@@ -84,7 +84,7 @@ def _push_metrics(s: TransportScenario, a: dict) -> dict:
             "final_displacement_m": float(mag[-1])}
 
 
-def _cut_metrics(s: TransportScenario, a: dict) -> dict:
+def _cut_metrics(s: CarryScenario, a: dict) -> dict:
     t, stopped, speed = a["fine_t"], a["fine_stopped"], a["fine_speed"]
     cut = s.data_cut
     start = cut.at_s

@@ -7,17 +7,17 @@ from pathlib import Path
 
 import numpy as np
 
-from deploy.carry_metrics import transport_mask
-from deploy.carry_scenario import GoalReference, TransportScenario
+from deploy.carry_metrics import carry_mask
+from deploy.carry_scenario import GoalReference, CarryScenario
 
 
-def write_transport_plots(out_dir: Path, s: TransportScenario, a: dict, suffix: str = "") -> None:
+def write_carry_plots(out_dir: Path, s: CarryScenario, a: dict, suffix: str = "") -> None:
     """The thesis' figures: reference vs actual per axis (5.6.1-2), displacement (5.6.3-4 / 5.9.2-3), xy path."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    tr = transport_mask(a)
+    tr = carry_mask(a)
     t, pose, ref, delta, delta_d = a["t"][tr], a["pose_f"][tr], a["ref"][tr], a["delta"][tr], a["delta_d"][tr]
     fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
     pose, ref = pose.copy(), ref.copy()
@@ -32,7 +32,7 @@ def write_transport_plots(out_dir: Path, s: TransportScenario, a: dict, suffix: 
         axes[k].plot(t, pose[:, k], "C0-", label="formation")
         axes[k].set_ylabel(label)
     axes[0].legend(fontsize=8)
-    axes[-1].set_xlabel("transport time [s]")
+    axes[-1].set_xlabel("carrying time [s]")
     fig.suptitle(f"{s.name}{suffix}: formation pose")
     fig.tight_layout()
     fig.savefig(out_dir / f"pose_per_axis{suffix}.png", dpi=100)
@@ -44,7 +44,7 @@ def write_transport_plots(out_dir: Path, s: TransportScenario, a: dict, suffix: 
         axes[k].plot(t, delta[:, k], "C0-", label="measured delta (eq. 4.14)")
         axes[k].set_ylabel(label)
     axes[0].legend(fontsize=8)
-    axes[-1].set_xlabel("transport time [s]")
+    axes[-1].set_xlabel("carrying time [s]")
     fig.tight_layout()
     fig.savefig(out_dir / f"displacement{suffix}.png", dpi=100)
     plt.close(fig)
@@ -73,7 +73,7 @@ def write_transport_plots(out_dir: Path, s: TransportScenario, a: dict, suffix: 
     fig, ax = plt.subplots(figsize=(7, 2.5))
     ax.plot(a["t"], a["obj"][:, 2], "C0-")
     ax.axhline(a["object_height_m"], color="C1", ls="--")
-    ax.set_xlabel("time [s] (setup, then transport)")
+    ax.set_xlabel("time [s] (setup, then carrying)")
     ax.set_ylabel("box height [m]")
     fig.tight_layout()
     fig.savefig(out_dir / f"box_height{suffix}.png", dpi=100)

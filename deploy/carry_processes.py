@@ -15,16 +15,16 @@ from pathlib import Path
 import numpy as np
 
 from agent.carry_agent import run_carry_agent
-from control.transport_velocity import Phase
+from control.carry_velocity import Phase
 from deploy.carry_brain import run_brain
 from deploy.carry_metrics import add_leg, empty_metrics, leg_metrics
-from deploy.carry_plots import write_transport_plots
-from deploy.carry_scenario import (OBJECT_HEIGHT_M, SCENARIO_DIR, TransportScenario, load_transport_scenario,
+from deploy.carry_plots import write_carry_plots
+from deploy.carry_scenario import (OBJECT_HEIGHT_M, SCENARIO_DIR, CarryScenario, load_carry_scenario,
                                    scenario_legs, world_params)
 from deploy.processes import child_env, free_tcp_port
 from deploy.reproduce import json_safe
-from sim.transport_world import TransportWorld, serve_transport_world
-from transport.carry_messages import CutMsg, PushMsg, TransportStateMsg
+from sim.carry_world import CarryWorld, serve_carry_world
+from transport.carry_messages import CutMsg, PushMsg, CarryStateMsg
 from transport.messages import Counters, decode_counted, encode
 from transport.router import serve_router
 from transport.session import SessionConfig, Transport
@@ -34,14 +34,14 @@ SUPERVISOR = "supervisor"  # this process: it reads world states to time the pus
 WIRE_COUNTERS = ("decode_errors", "rejected")  # malformed payloads each process counted and dropped
 
 
-async def run_role(role: str, s: TransportScenario, endpoint: str, prefix: str, out: Path, orientation: str | None,
+async def run_role(role: str, s: CarryScenario, endpoint: str, prefix: str, out: Path, orientation: str | None,
                    duration_s: float) -> None:
     """One process of a multi-process leg: 'world', 'brain' or 'agent<i>'."""
     with Transport(SessionConfig(connect=(endpoint,))) as t:
         t.liveliness_token(f"{prefix}/agent/{role}")
         if role == "world":
             await asyncio.sleep(1.0)  # let the brain and agents subscribe before step 0
-            log = await serve_transport_world(t, prefix, TransportWorld(world_params(s)))
+            log = await serve_carry_world(t, prefix, CarryWorld(world_params(s)))
             counts = {k: int(log.pop(k)) for k in WIRE_COUNTERS}
             np.savez_compressed(out / f"world_{orientation}.npz", **log)
         else:
@@ -79,7 +79,7 @@ def merge_logs(world: dict, brain: dict, object_height_m: float) -> dict:
     steps = np.intersect1d(world["step"], brain["step"])
     w = {k: v[np.searchsorted(world["step"], steps)] for k, v in world.items()}
     b = {k: v[np.searchsorted(brain["step"], steps)] for k, v in brain.items()}
-    tr = b["phase"] == Phase.TRANSPORT.value
+    tr = b["phase"] == Phase.CARRY.value
     arrays = {k: b[k][::10] for k in ("t", "phase", "pose_f", "ref", "delta", "delta_d", "stopped")}
     arrays.update({k: w[k][::10] for k in ("obj", "rpy", "bases", "speed")})
     arrays["grip"] = w["dropped"][::10]
@@ -89,20 +89,20 @@ def merge_logs(world: dict, brain: dict, object_height_m: float) -> dict:
     return arrays
 
 
-async def _inject_faults(scenario: TransportScenario, endpoint: str, prefix: str, children: list,
+async def _inject_faults(scenario: CarryScenario, endpoint: str, prefix: str, children: list,
                          counters: Counters | None = None) -> None:
-    """While every child lives: the scenario's push (ops/push) and data cut (ops/cut) at their transport times.
+    """While every child lives: the scenario's push (ops/push) and data cut (ops/cut) at their carrying times.
 
     Malformed world states are counted in counters (decode_errors, rejected) and dropped.
     """
     counters = Counters() if counters is None else counters
     with Transport(SessionConfig(connect=(endpoint,))) as t:
-        state_in = t.subscribe(f"{prefix}/world/transport_state", maxlen=4)
+        state_in = t.subscribe(f"{prefix}/world/carry_state", maxlen=4)
         pushed = cut = False
         while any(c.poll() is None for c in children) and not any(c.returncode for c in children):
             for item in await state_in.wait(0.5):
-                state = decode_counted(item.payload, TransportStateMsg, counters)
-                tt = None if state is None else state.transport_time_s
+                state = decode_counted(item.payload, CarryStateMsg, counters)
+                tt = None if state is None else state.carry_time_s
                 if tt is None:
                     continue
                 if scenario.push and not pushed and tt >= scenario.push.at_s:
@@ -117,12 +117,12 @@ async def _inject_faults(scenario: TransportScenario, endpoint: str, prefix: str
 
 def _spawn_leg(source: str, out_dir: Path, endpoint: str, prefix: str, orientation: str | None,
                duration: float) -> list[subprocess.Popen]:
-    """The leg's processes (`python -m deploy.transport_run ... --role R`), each logging to out_dir/R_<leg>.log."""
+    """The leg's processes (`python -m deploy.carry_run ... --role R`), each logging to out_dir/R_<leg>.log."""
     children = []
     for role in ROLES:
         log = open(out_dir / f"{role}_{orientation}.log", "wb")
         children.append(subprocess.Popen(
-            [sys.executable, "-m", "deploy.transport_run", source, "--out", str(out_dir), "--role", role,
+            [sys.executable, "-m", "deploy.carry_run", source, "--out", str(out_dir), "--role", role,
              "--endpoint", endpoint, "--prefix", prefix, "--orientation", str(orientation),
              "--duration", str(duration)], stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
             env=child_env(), cwd=os.getcwd()))
@@ -141,15 +141,15 @@ def _stop(children: list[subprocess.Popen]) -> None:
                 c.wait()
 
 
-def run_transport_processes(name: str, out_dir: Path, duration_s: float | None = None, timeout_s: float = 900.0,
-                            swarm: str = "transport", endpoint: str | None = None) -> dict:
-    """As run_transport, but every robot, the world and the brain are processes talking over a Zenoh router.
+def run_carry_processes(name: str, out_dir: Path, duration_s: float | None = None, timeout_s: float = 900.0,
+                            swarm: str = "carry", endpoint: str | None = None) -> dict:
+    """As run_carry, but every robot, the world and the brain are processes talking over a Zenoh router.
 
     The supervisor (this process) hosts the router (on endpoint, default a free loopback port), spawns world, brain
-    and agent0..2 per leg, injects the scenario's push (ops/push) and data cut (ops/cut) at their transport times,
+    and agent0..2 per leg, injects the scenario's push (ops/push) and data cut (ops/cut) at their carrying times,
     then merges the logs. Raises RuntimeError naming the processes that failed (their logs are in out_dir).
     """
-    scenario = load_transport_scenario(name)
+    scenario = load_carry_scenario(name)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     endpoint = endpoint or f"tcp/127.0.0.1:{free_tcp_port()}"  # a fixed one lets `zenflock push` reach the run
@@ -177,13 +177,13 @@ def run_transport_processes(name: str, out_dir: Path, duration_s: float | None =
                 _stop(children)
             failed = [c.args[c.args.index("--role") + 1] for c in children if c.returncode not in (0, None)]
             if failed:
-                raise RuntimeError(f"transport processes failed: {failed} (logs in {out_dir})")
+                raise RuntimeError(f"carry processes failed: {failed} (logs in {out_dir})")
             arrays = merge_logs(dict(np.load(out_dir / f"world_{orientation}.npz")),
                                 dict(np.load(out_dir / f"brain_{orientation}.npz")), OBJECT_HEIGHT_M)
             arrays["wall_s"] = time.perf_counter() - wall0
             arrays["sim_s"] = float(arrays["t"][-1]) + (arrays["setup_s"] or 0.0)
             suffix = add_leg(metrics, leg_metrics(scenario, arrays), orientation)
-            write_transport_plots(out_dir, scenario, arrays, suffix)
+            write_carry_plots(out_dir, scenario, arrays, suffix)
     finally:
         stop.set()
         router.join(10.0)  # the router closes its session before the interpreter exits
@@ -200,7 +200,7 @@ def run_transport_processes(name: str, out_dir: Path, duration_s: float | None =
 
 
 def publish_push(dx_m: float, dy_m: float = 0.0, hold_s: float = 10.0, *, endpoint: str = "tcp/127.0.0.1:7447",
-                 swarm: str = "transport") -> None:
+                 swarm: str = "carry") -> None:
     """`zenflock push --dx 0.05 --dy 0`: one PushMsg on zf/<swarm>/ops/push through the router at endpoint."""
     if not (math.isfinite(dx_m) and math.isfinite(dy_m) and hold_s > 0):
         raise ValueError(f"push needs finite dx, dy and hold_s > 0: got {dx_m}, {dy_m}, {hold_s}")

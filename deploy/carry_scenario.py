@@ -1,4 +1,4 @@
-"""Collaborative-carrying scenarios (transport-*.toml): schema, loader, and the world, brain and reference they give."""
+"""Collaborative-carrying scenarios (carry-*.toml): schema, loader, and the world, brain and reference they give."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from control.transport_mpc import NavigationMPCParams
-from control.transport_velocity import DisplacementMPCParams, TransportCascade, TransportParams
-from sim.transport_world import TransportWorldParams
+from control.carry_mpc import NavigationMPCParams
+from control.carry_velocity import DisplacementMPCParams, CarryCascade, CarryParams
+from sim.carry_world import CarryWorldParams
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
 OBJECT_HEIGHT_M = 0.45  # carrying height of the object centre the brain holds
@@ -47,7 +47,7 @@ class Obstacle(_Strict):
 
 
 class Push(_Strict):
-    at_s: float = Field(..., ge=0, description="transport time of the push")
+    at_s: float = Field(..., ge=0, description="carrying time of the push")
     dx_m: float = 0.05
     dy_m: float = 0.0
     hold_s: float = Field(10.0, gt=0)
@@ -59,12 +59,12 @@ class DataCut(_Strict):
     duration_s: float = Field(1.0, gt=0)
 
 
-class TransportScenario(_Strict):
-    """One transport-*.toml file."""
+class CarryScenario(_Strict):
+    """One carry-*.toml file."""
 
     name: str
     description: str = ""
-    duration_s: float = Field(..., gt=0, description="transport phase length, after the start procedure")
+    duration_s: float = Field(..., gt=0, description="carrying phase length, after the start procedure")
     setup_timeout_s: float = Field(60.0, gt=0)
     object_xy_m: tuple[float, float] = (0.0, 0.0)
     side_m: float = Field(0.9, gt=0)
@@ -81,27 +81,27 @@ class TransportScenario(_Strict):
     seed: int = 1
 
 
-def load_transport_scenario(name_or_path: str | Path) -> TransportScenario:
+def load_carry_scenario(name_or_path: str | Path) -> CarryScenario:
     """A scenario by name (scenarios/NAME.toml) or path; a wrong key or value raises ValueError naming it."""
     path = Path(name_or_path)
     if not path.suffix:
         path = SCENARIO_DIR / f"{name_or_path}.toml"
     try:
-        return TransportScenario(**tomllib.loads(path.read_text()))
+        return CarryScenario(**tomllib.loads(path.read_text()))
     except FileNotFoundError:
-        raise ValueError(f"no transport scenario {str(name_or_path)!r}: expected {path}") from None
+        raise ValueError(f"no carry scenario {str(name_or_path)!r}: expected {path}") from None
     except ValidationError as error:
         first = error.errors()[0]
         raise ValueError(f"{path.name}: {'.'.join(str(p) for p in first['loc'])}: {first['msg']}") from None
 
 
-def scenario_legs(s: TransportScenario) -> list[str | None]:
+def scenario_legs(s: CarryScenario) -> list[str | None]:
     """The legs of a run: each circle orientation in turn, else one leg (None)."""
     return s.reference.orientations if isinstance(s.reference, CircleReference) else [None]
 
 
-def reference_fn(s: TransportScenario, orientation: str | None):
-    """reference(t_s) -> (3,) formation pose [x, y, theta] at transport time t_s; None when the operator steers."""
+def reference_fn(s: CarryScenario, orientation: str | None):
+    """reference(t_s) -> (3,) formation pose [x, y, theta] at carrying time t_s; None when the operator steers."""
     ref = s.reference
     if isinstance(ref, CircleReference):
         w = 2 * math.pi / ref.period_s
@@ -114,22 +114,22 @@ def reference_fn(s: TransportScenario, orientation: str | None):
     return None
 
 
-def world_params(s: TransportScenario) -> TransportWorldParams:
+def world_params(s: CarryScenario) -> CarryWorldParams:
     """The MuJoCo world of a scenario: a circle starts the object on the circle at (radius, 0)."""
     object_xy = (s.reference.radius_m, 0.0) if isinstance(s.reference, CircleReference) else s.object_xy_m
     theta0 = s.reference.theta0_rad if isinstance(s.reference, CircleReference) else math.pi / 2
-    return TransportWorldParams(side_m=s.side_m, object_xy_m=object_xy, object_yaw_rad=theta0,
+    return CarryWorldParams(side_m=s.side_m, object_xy_m=object_xy, object_yaw_rad=theta0,
                                 obstacle_xy_m=s.obstacle.xy_m if s.obstacle else None,
                                 obstacle_radius_m=s.obstacle.radius_m if s.obstacle else 0.15)
 
 
-def make_cascade(s: TransportScenario, wp: TransportWorldParams) -> TransportCascade:
+def make_cascade(s: CarryScenario, wp: CarryWorldParams) -> CarryCascade:
     """The formation brain (cascaded MPC) for a scenario's world, with its obstacle if any."""
-    params = TransportParams(side_m=s.side_m, grasp_points_m=tuple(map(tuple, wp.grasp_points_in_object())),
+    params = CarryParams(side_m=s.side_m, grasp_points_m=tuple(map(tuple, wp.grasp_points_in_object())),
                              arm_home_m=tuple(wp.arm_home_in_base()), object_height_m=OBJECT_HEIGHT_M,
                              displacement=DisplacementMPCParams(r=tuple(s.displacement_r)),
                              navigation=NavigationMPCParams(influence_clearance_m=s.obstacle_influence_m))
-    cascade = TransportCascade(params, reference_preview=s.reference_preview)
+    cascade = CarryCascade(params, reference_preview=s.reference_preview)
     if s.obstacle:
         cascade.obstacles = [(*s.obstacle.xy_m, s.obstacle.clearance_m)]
     return cascade

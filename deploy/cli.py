@@ -234,7 +234,7 @@ def reproduce(name: Optional[str] = typer.Argument(None),
     from rich.console import Console
     from deploy.reproduce import format_table, list_reproductions, run_reproduction
     names = dict(list_reproductions())
-    names.update(TRANSPORT_REPRODUCTIONS)
+    names.update(CARRY_REPRODUCTIONS)
     if list_ or name is None:
         for n, text in names.items():
             print(f"{n:20s} {text}")
@@ -242,18 +242,18 @@ def reproduce(name: Optional[str] = typer.Argument(None),
     if name not in names:
         raise UsageError(f"unknown reproduction {name!r}; try: {', '.join(names)}")
     folder = out or Path("runs") / "reproduce" / name
-    if name in TRANSPORT_REPRODUCTIONS:  # real processes and MuJoCo, not the batch simulator
-        from deploy.transport_run import run_transport_processes
-        result = run_transport_processes(name, folder)
+    if name in CARRY_REPRODUCTIONS:  # real processes and MuJoCo, not the batch simulator
+        from deploy.carry_run import run_carry_processes
+        result = run_carry_processes(name, folder)
     else:
         result = run_reproduction(name, folder, seeds)
     Console().print(format_table(result))
 
 
-TRANSPORT_REPRODUCTIONS = {
-    "transport-circle": "Thesis §5.6-5.7: three manipulators carry a box around r = 0.5 m, fixed then rotating heading.",
-    "transport-obstacle": "Thesis §5.8: from (1.0, 1.0) to (-1.0, -1.5) around an obstacle, with a 1 s data cut.",
-    "transport-push": "Thesis §5.9: an operator pushes the box 5 cm in x; the formation follows.",
+CARRY_REPRODUCTIONS = {
+    "carry-circle": "Thesis §5.6-5.7: three manipulators carry a box around r = 0.5 m, fixed then rotating heading.",
+    "carry-obstacle": "Thesis §5.8: from (1.0, 1.0) to (-1.0, -1.5) around an obstacle, with a 1 s data cut.",
+    "carry-push": "Thesis §5.9: an operator pushes the box 5 cm in x; the formation follows.",
 }
 
 
@@ -264,7 +264,7 @@ def push(dx: float = typer.Option(..., "--dx", help="push of the box in x [m]"),
          router: str = typer.Option("tcp/127.0.0.1:7447", "--router", help="the transport run's router"),
          swarm: str = typer.Option("transport", "--swarm")) -> None:
     """Push the carried box (ops/push), as the thesis' human operator does."""
-    from deploy.transport_run import publish_push
+    from deploy.carry_run import publish_push
     try:
         publish_push(dx, dy, hold, endpoint=router, swarm=swarm)
     except ValueError as exc:

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from control.transport_geometry import body_to_world_velocity, omni_body_velocity, omni_wheel_speeds
+from control.carry_geometry import body_to_world_velocity, omni_body_velocity, omni_wheel_speeds
 
 
 def _v(values) -> str:

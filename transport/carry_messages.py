@@ -19,7 +19,7 @@ Duration = Annotated[float, msgspec.Meta(gt=0, le=MAX_ABS_VALUE)]
 PerRobot = tuple[Vec3, Vec3, Vec3]  # one (x, y, z) or (x, y, yaw) row per robot
 
 
-class TransportStateMsg(Message, kw_only=True):
+class CarryStateMsg(Message, kw_only=True):
     """world -> brain and agents, every step: motion capture (with per-source stamps) and the arms' joint state."""
 
     step: Step
@@ -32,11 +32,11 @@ class TransportStateMsg(Message, kw_only=True):
     arm_ee_in_base_m: PerRobot
     grippers_closed: bool
     operator_contact: bool
-    transport_time_s: Real | None = None
+    carry_time_s: Real | None = None
 
 
 class ManipulatorCmdMsg(Message, kw_only=True):
-    """brain -> agent i (agent/<i>/transport_cmd) and agent i -> world (vehicle/<i>/transport_cmd)."""
+    """brain -> agent i (agent/<i>/carry_cmd) and agent i -> world (vehicle/<i>/carry_cmd)."""
 
     agent: RobotId
     step: Step
@@ -45,7 +45,7 @@ class ManipulatorCmdMsg(Message, kw_only=True):
     arm_target_in_base_m: Vec3
     close_gripper: bool
     stopped: bool = False
-    transport_time_s: Real | None = None
+    carry_time_s: Real | None = None
 
 
 class PushMsg(Message, kw_only=True):
@@ -64,7 +64,7 @@ class CutMsg(Message, kw_only=True):
 
 
 def key_robot(key: str) -> int | None:
-    """'<prefix>/vehicle/<i>/transport_cmd' or '<prefix>/agent/<i>/transport_cmd' -> i (None if not a number)."""
+    """'<prefix>/vehicle/<i>/carry_cmd' or '<prefix>/agent/<i>/carry_cmd' -> i (None if not a number)."""
     parts = key.rsplit("/", 2)
     return int(parts[-2]) if len(parts) == 3 and parts[-2].isdigit() else None
 
@@ -80,11 +80,11 @@ def sender_check(key: str, index: int | None = None):
     return check
 
 
-def latest_state(payloads, counters: Counters) -> TransportStateMsg | None:
-    """The newest valid TransportStateMsg of a batch of payloads (each bad one counted and dropped), or None."""
+def latest_state(payloads, counters: Counters) -> CarryStateMsg | None:
+    """The newest valid CarryStateMsg of a batch of payloads (each bad one counted and dropped), or None."""
     latest = None
     for payload in payloads:
-        state = decode_counted(payload, TransportStateMsg, counters)
+        state = decode_counted(payload, CarryStateMsg, counters)
         if state is not None:
             latest = state
     return latest

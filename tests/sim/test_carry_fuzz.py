@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 
 from agent.carry_agent import relay, take_brain_command
-from control.transport_velocity import InputWatchdog
-from sim.transport_world import TransportWorld, TransportWorldInputs, apply_commands, serve_transport_world
+from control.carry_velocity import InputWatchdog
+from sim.carry_world import CarryWorld, CarryWorldInputs, apply_commands, serve_carry_world
 from transport.bridge import Inbox, Received
-from transport.carry_messages import CutMsg, ManipulatorCmdMsg, PushMsg, TransportStateMsg, latest_state
+from transport.carry_messages import CutMsg, ManipulatorCmdMsg, PushMsg, CarryStateMsg, latest_state
 from transport.messages import SCHEMA_VERSION, Counters, decode, encode
 
 N = 50_000
@@ -59,7 +59,7 @@ def bad_float(rng) -> float:
 def good_cmd(agent: int, step: int, rng) -> ManipulatorCmdMsg:
     return ManipulatorCmdMsg(agent=agent, step=step, time_s=0.01 * step,
                              base_velocity_body=tuple(rng.uniform(-0.1, 0.1, 3).tolist()),
-                             arm_target_in_base_m=(0.38, 0.0, 0.40), close_gripper=False, transport_time_s=None)
+                             arm_target_in_base_m=(0.38, 0.0, 0.40), close_gripper=False, carry_time_s=None)
 
 
 def bad_cmd(agent: int, step: int, k: int, rng) -> bytes:
@@ -73,7 +73,7 @@ def bad_cmd(agent: int, step: int, k: int, rng) -> bytes:
     if choice == 2:
         return raw(msg, time_s=bad_float(rng))
     if choice == 3:
-        return raw(msg, transport_time_s=bad_float(rng))
+        return raw(msg, carry_time_s=bad_float(rng))
     if choice == 4:
         return raw(msg, base_velocity_body=[0.1, 0.0])  # wrong length
     if choice == 5:
@@ -91,13 +91,13 @@ def bad_cmd(agent: int, step: int, k: int, rng) -> bytes:
     return msgspec.msgpack.encode([1, 2, 3])  # not a map
 
 
-def good_state(k: int, rng) -> TransportStateMsg:
+def good_state(k: int, rng) -> CarryStateMsg:
     poses = tuple(tuple(rng.uniform(-1, 1, 3).tolist()) for _ in range(3))
-    return TransportStateMsg(step=k, time_s=0.01 * k, base_poses=poses,
+    return CarryStateMsg(step=k, time_s=0.01 * k, base_poses=poses,
                              base_stamps_s=(0.01 * k,) * 3, object_position_m=(0.0, 0.0, 0.4),
                              object_rpy_rad=(0.0, 0.0, 1.57), object_stamp_s=0.01 * k,
                              arm_ee_in_base_m=((0.38, 0.0, 0.4),) * 3, grippers_closed=True, operator_contact=False,
-                             transport_time_s=None if k % 20 == 0 else 0.01 * k)
+                             carry_time_s=None if k % 20 == 0 else 0.01 * k)
 
 
 def bad_state(k: int, rng) -> bytes:
@@ -116,7 +116,7 @@ def bad_state(k: int, rng) -> bytes:
     if choice == 5:
         return raw(msg, arm_ee_in_base_m=[[0.3, 0.0, bad_float(rng)]] * 3)
     if choice == 6:
-        return raw(msg, transport_time_s=bad_float(rng))
+        return raw(msg, carry_time_s=bad_float(rng))
     if choice == 7:
         return raw(msg, v=0)
     return raw(msg, grippers_closed="yes")
@@ -124,10 +124,10 @@ def bad_state(k: int, rng) -> bytes:
 
 @pytest.fixture(scope="module")
 def world():
-    return TransportWorld()
+    return CarryWorld()
 
 
-def assert_world_finite(world: TransportWorld) -> None:
+def assert_world_finite(world: CarryWorld) -> None:
     truth = world.truth()
     for name in ("base_poses", "base_velocity_world", "object_position_m", "object_rpy_rad", "arm_ee_in_base_m"):
         assert np.all(np.isfinite(getattr(truth, name))), name
@@ -138,10 +138,10 @@ def assert_world_finite(world: TransportWorld) -> None:
 def test_world_commands(world):
     world.reset()
     rng = np.random.default_rng(11)
-    inputs = TransportWorldInputs()
+    inputs = CarryWorldInputs()
     n_bad = n_good = taken = 0
     for robot in range(3):
-        key = f"{PREFIX}/vehicle/{robot}/transport_cmd"
+        key = f"{PREFIX}/vehicle/{robot}/carry_cmd"
         payloads, is_good = hostile(rng, lambda k, rng: good_cmd(robot, 0, rng),
                                     lambda k, rng: bad_cmd(robot, 0, k, rng))
         for payload, good in zip(payloads, is_good):
@@ -155,26 +155,26 @@ def test_world_commands(world):
     assert taken == n_good  # every good command is taken for its robot
     # a valid command for another step is no error, just not this step's
     commands = {}
-    inputs.take_command(f"{PREFIX}/vehicle/0/transport_cmd", encode(good_cmd(0, 5, rng)), 0, commands)
+    inputs.take_command(f"{PREFIX}/vehicle/0/carry_cmd", encode(good_cmd(0, 5, rng)), 0, commands)
     assert commands == {} and errors(inputs.counters) == n_bad
 
 
 def test_good_commands_act_and_extremes_stay_finite(world):
     world.reset()
     rng = np.random.default_rng(12)
-    inputs = TransportWorldInputs()
+    inputs = CarryWorldInputs()
     commands: dict[int, ManipulatorCmdMsg] = {}
     for k in range(300):  # good commands among hostile ones, as one step's drain would see them
         robot = k % 3
-        key = f"{PREFIX}/vehicle/{robot}/transport_cmd"
+        key = f"{PREFIX}/vehicle/{robot}/carry_cmd"
         inputs.take_command(key, bad_cmd(robot, 0, k, rng), 0, commands)
         inputs.take_command(key, rng.bytes(40), 0, commands)
     assert commands == {} and errors(inputs.counters) == 600
     for robot in range(3):
         cmd = ManipulatorCmdMsg(agent=robot, step=0, time_s=0.0, base_velocity_body=(0.05, 0.0, 0.0),
                                 arm_target_in_base_m=tuple(world.params.arm_home_in_base().tolist()),
-                                close_gripper=False, transport_time_s=1.5)
-        inputs.take_command(f"{PREFIX}/vehicle/{robot}/transport_cmd", encode(cmd), 0, commands)
+                                close_gripper=False, carry_time_s=1.5)
+        inputs.take_command(f"{PREFIX}/vehicle/{robot}/carry_cmd", encode(cmd), 0, commands)
     start = world.truth().base_poses.copy()
     assert apply_commands(world, commands, world.truth(), None) == 1.5
     for _ in range(50):
@@ -196,7 +196,7 @@ def test_good_commands_act_and_extremes_stay_finite(world):
 def test_world_ops(world):
     world.reset()
     rng = np.random.default_rng(13)
-    inputs = TransportWorldInputs()
+    inputs = CarryWorldInputs()
     pushes = []
     original_push = world.push
 
@@ -291,7 +291,7 @@ def test_states_into_robots_brain_and_supervisor():
 
 def test_brain_commands_into_a_robot_and_on_to_the_world(world):
     rng = np.random.default_rng(15)
-    counters, inputs, watchdog = Counters(), TransportWorldInputs(), InputWatchdog()
+    counters, inputs, watchdog = Counters(), CarryWorldInputs(), InputWatchdog()
     index = 1
     payloads, is_good = hostile(rng, lambda k, rng: good_cmd(index, k, rng),
                                 lambda k, rng: bad_cmd(index, k, k, rng))
@@ -301,10 +301,10 @@ def test_brain_commands_into_a_robot_and_on_to_the_world(world):
         assert (cmd is not None) == good
         if cmd is None:
             continue
-        st = decode(encode(good_state(k, rng)), TransportStateMsg)
+        st = decode(encode(good_state(k, rng)), CarryStateMsg)
         out = relay(st, cmd, index, watchdog)
         commands: dict[int, ManipulatorCmdMsg] = {}
-        inputs.take_command(f"{PREFIX}/vehicle/{index}/transport_cmd", encode(out), k, commands)
+        inputs.take_command(f"{PREFIX}/vehicle/{index}/carry_cmd", encode(out), k, commands)
         assert list(commands) == [index] and commands[index].base_velocity_body == cmd.base_velocity_body
         relayed += 1
     assert errors(counters) == is_good.count(False) and errors(inputs.counters) == 0
@@ -312,10 +312,11 @@ def test_brain_commands_into_a_robot_and_on_to_the_world(world):
 
 
 def test_wire_is_what_the_unbounded_structs_sent():
-    """Payloads as the carry processes sent them before the bounds (plain lists, v = 1) still decode."""
+    """Payloads laid out as the carry processes sent them before the bounds (plain lists, v = 1) still decode
+    (the field names are today's: transport_time_s became carry_time_s with the keys)."""
     old = {"v": 1, "agent": 2, "step": 3, "time_s": 0.03, "base_velocity_body": [0.1, 0.0, 0.0],
            "arm_target_in_base_m": [0.38, 0.0, 0.4], "close_gripper": True, "stopped": False,
-           "transport_time_s": None}
+           "carry_time_s": None}
     cmd = decode(msgspec.msgpack.encode(old), ManipulatorCmdMsg)
     assert cmd.agent == 2 and cmd.base_velocity_body == (0.1, 0.0, 0.0)
     assert msgspec.msgpack.decode(encode(cmd)) == {**old, "base_velocity_body": [0.1, 0.0, 0.0]}
@@ -330,7 +331,7 @@ class _Publisher:
 
 
 class _FakeTransport:
-    """What serve_transport_world uses of a Transport, in-process: each state it publishes gets the robots'
+    """What serve_carry_world uses of a Transport, in-process: each state it publishes gets the robots'
     commands for that step back, mixed with hostile commands and ops, until `steps` states went out."""
 
     def __init__(self, rng, steps: int) -> None:
@@ -348,17 +349,17 @@ class _FakeTransport:
         return _Publisher(self._on_state)
 
     def _on_state(self, payload: bytes) -> None:
-        st = decode(payload, TransportStateMsg)  # the world's own states pass the strict decode
+        st = decode(payload, CarryStateMsg)  # the world's own states pass the strict decode
         self.states.append(st)
-        cmd_in, ops_in = self.inboxes[f"{PREFIX}/vehicle/*/transport_cmd"], self.inboxes[f"{PREFIX}/ops/*"]
+        cmd_in, ops_in = self.inboxes[f"{PREFIX}/vehicle/*/carry_cmd"], self.inboxes[f"{PREFIX}/ops/*"]
         if st.step == self.steps - 1:
             ops_in.push(Received(f"{PREFIX}/ops/stop", b"", 0.0))
             return
         rng = self.rng
         for k in range(20):  # the inboxes hold 64: fewer than that per step, so none is evicted uncounted
             robot = k % 3
-            cmd_in.push(Received(f"{PREFIX}/vehicle/{robot}/transport_cmd", bad_cmd(robot, st.step, k, rng), 0.0))
-            cmd_in.push(Received(f"{PREFIX}/vehicle/{robot}/transport_cmd", rng.bytes(30), 0.0))
+            cmd_in.push(Received(f"{PREFIX}/vehicle/{robot}/carry_cmd", bad_cmd(robot, st.step, k, rng), 0.0))
+            cmd_in.push(Received(f"{PREFIX}/vehicle/{robot}/carry_cmd", rng.bytes(30), 0.0))
             ops_in.push(Received(f"{PREFIX}/ops/{'push' if k % 2 else 'cut'}",
                                  raw(PushMsg(dx_m=0.01), dx_m=math.nan) if k % 2 else raw(CutMsg(base=0, duration_s=1),
                                                                                         base=5), 0.0))
@@ -366,20 +367,20 @@ class _FakeTransport:
         for robot in range(3):
             cmd = ManipulatorCmdMsg(agent=robot, step=st.step, time_s=st.time_s, base_velocity_body=(0.05, 0.0, 0.0),
                                     arm_target_in_base_m=(0.38, 0.0, 0.40), close_gripper=False,
-                                    transport_time_s=0.01 * st.step)
-            cmd_in.push(Received(f"{PREFIX}/vehicle/{robot}/transport_cmd", encode(cmd), 0.0))
+                                    carry_time_s=0.01 * st.step)
+            cmd_in.push(Received(f"{PREFIX}/vehicle/{robot}/carry_cmd", encode(cmd), 0.0))
 
 
-def test_serve_transport_world_counts_and_returns_them():
+def test_serve_carry_world_counts_and_returns_them():
     rng = np.random.default_rng(16)
     fake = _FakeTransport(rng, steps=40)
-    world = TransportWorld()
+    world = CarryWorld()
     start = world.truth().base_poses.copy()
-    log = asyncio.run(serve_transport_world(fake, PREFIX, world, command_deadline_s=5.0))
+    log = asyncio.run(serve_carry_world(fake, PREFIX, world, command_deadline_s=5.0))
     assert log["decode_errors"] + log["rejected"] == fake.n_bad > 0
     assert log["decode_errors"] > 0 and log["rejected"] > 0
     assert list(log["step"]) == list(range(40)) and len(fake.states) == 40
-    assert fake.states[-1].transport_time_s == pytest.approx(0.01 * 38)  # the good commands acted
+    assert fake.states[-1].carry_time_s == pytest.approx(0.01 * 38)  # the good commands acted
     assert np.all(np.isfinite(log["bases"])) and np.all(np.isfinite(log["obj"]))
     assert np.all(np.linalg.norm(log["bases"][-1][:, :2] - start[:, :2], axis=1) > 0.005)
     assert_world_finite(world)

@@ -1,12 +1,12 @@
-"""One-process transport runs: scenario schema errors, a short push run with its result.json, the watchdog stop."""
+"""One-process carry runs: scenario schema errors, a short push run with its result.json, the watchdog stop."""
 
 import json
 
 import pytest
 
-from deploy.transport_run import load_transport_scenario, run_transport
+from deploy.carry_run import load_carry_scenario, run_carry
 
-CUT = """name = "transport-cut-test"
+CUT = """name = "carry-cut-test"
 duration_s = 3.0
 object_xy_m = [0.0, 0.0]
 [reference]
@@ -20,21 +20,21 @@ duration_s = 1.0
 
 
 def test_scenarios_load_and_errors_name_the_key(tmp_path):
-    for name in ("transport-circle", "transport-obstacle", "transport-push"):
-        assert load_transport_scenario(name).name == name
+    for name in ("carry-circle", "carry-obstacle", "carry-push"):
+        assert load_carry_scenario(name).name == name
     bad = tmp_path / "bad.toml"
     bad.write_text(CUT + "colour = 'red'\n")
     with pytest.raises(ValueError, match="colour"):
-        load_transport_scenario(bad)
+        load_carry_scenario(bad)
     bad.write_text(CUT.replace('kind = "goal"', 'kind = "spiral"'))
     with pytest.raises(ValueError, match="reference"):
-        load_transport_scenario(bad)
-    with pytest.raises(ValueError, match="no transport scenario"):
-        load_transport_scenario("transport-nothing")
+        load_carry_scenario(bad)
+    with pytest.raises(ValueError, match="no carry scenario"):
+        load_carry_scenario("carry-nothing")
 
 
 def test_short_push_run_writes_result(tmp_path):
-    result = run_transport("transport-push", tmp_path, duration_s=12.0)
+    result = run_carry("carry-push", tmp_path, duration_s=12.0)
     on_disk = json.loads((tmp_path / "result.json").read_text())
     assert on_disk["metrics"] == result["metrics"]
     m = result["metrics"]
@@ -49,7 +49,7 @@ def test_short_push_run_writes_result(tmp_path):
 def test_data_cut_stops_every_robot_and_resumes(tmp_path):
     path = tmp_path / "cut.toml"
     path.write_text(CUT)
-    m = run_transport(str(path), tmp_path / "out")["metrics"]
+    m = run_carry(str(path), tmp_path / "out")["metrics"]
     assert m["watchdog_trip_after_cut_s"] <= 0.5
     assert m["robots_stopped_after_cut_s"] <= 0.5  # issue 7: every robot stops within 0.5 s
     assert m["resumed_after_cut"] is True
@@ -57,9 +57,9 @@ def test_data_cut_stops_every_robot_and_resumes(tmp_path):
 
 
 def test_processes_push_run_matches_one_process(tmp_path):
-    from deploy.transport_run import run_transport_processes
+    from deploy.carry_run import run_carry_processes
 
-    m = run_transport_processes("transport-push", tmp_path, duration_s=10.0, timeout_s=120.0)["metrics"]
+    m = run_carry_processes("carry-push", tmp_path, duration_s=10.0, timeout_s=120.0)["metrics"]
     assert m["box_dropped"] is False
     assert m["push_settle_s"] is not None and m["push_settle_s"] < 30.0
     assert m["formation_moved_along_push_m"] > 0.02

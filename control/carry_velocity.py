@@ -1,5 +1,5 @@
 """Object controller's lower half: displacement MPC (thesis eq. 4.15-4.18), velocity controller (4.19-4.21), watchdog
-(§4.4.1), and the cascaded transport controller.
+(§4.4.1), and the cascaded carrying controller.
 
 The cascade is the thesis' centralized formation brain (Fig. 4.1.1 and 4.2.1): formation pose estimator (eq. 4.1-4.2),
 fixed geometry (4.4-4.7), bases velocity MPC (4.8-4.10), navigation MPC (4.11-4.13), displacement MPC (4.15-4.18)
@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from control.transport_geometry import (base_pose_targets,
+from control.carry_geometry import (base_pose_targets,
                                         formation_pose, gma, rotation_z)
-from control.transport_mpc import (BasesMPCParams, BasesVelocityMPC, LeastSquaresMPC, MPCSolution, NavigationMPC,
+from control.carry_mpc import (BasesMPCParams, BasesVelocityMPC, LeastSquaresMPC, MPCSolution, NavigationMPC,
                                    NavigationMPCParams, SolverOptions, check_mpc_params, integrator_rollout)
 
 
@@ -144,16 +144,16 @@ class InputWatchdog:
 
 
 class Phase(enum.Enum):
-    """Start procedure of §4.3 then transport; STOPPED is the watchdog state."""
+    """Start procedure of §4.3 then carrying (the thesis' transport phase); STOPPED is the watchdog state."""
 
     APPROACH = "approach"
     GRASP = "grasp"
     LIFT = "lift"
-    TRANSPORT = "transport"
+    CARRY = "carry"
 
 
 @dataclass(frozen=True)
-class TransportParams:
+class CarryParams:
     """Formation geometry and the cascade's rates and tolerances (SI units).
 
     side_m is the triangle side L (d = L / sqrt(3), eq. 4.4); grasp_points_m are the nominal G^i in the object frame
@@ -200,7 +200,7 @@ class TransportParams:
 
 
 @dataclass(frozen=True)
-class TransportMeasurement:
+class CarryMeasurement:
     """What the motion-capture system and the arms report (world frame, ENU): poses and their time stamps."""
 
     base_poses: np.ndarray          # (3, 3) x [m], y [m], theta [rad]
@@ -212,7 +212,7 @@ class TransportMeasurement:
 
 
 @dataclass(frozen=True)
-class TransportCommand:
+class CarryCommand:
     """One tick's outputs: body-frame base velocities (3, 3), arm EE targets in base frames (3, 3), gripper, phase."""
 
     base_velocity_body: np.ndarray
@@ -224,17 +224,17 @@ class TransportCommand:
     formation_pose: np.ndarray       # (3,) estimate used this tick
 
 
-class TransportCascade:
-    """The centralized formation brain: step(measurement, now_s, reference) -> TransportCommand, every inner period.
+class CarryCascade:
+    """The centralized formation brain: step(measurement, now_s, reference) -> CarryCommand, every inner period.
 
-    reference(t_s) -> (3,) formation pose [x, y, theta] at transport time t_s (None: the operator steers, delta^d = 0,
+    reference(t_s) -> (3,) formation pose [x, y, theta] at carrying time t_s (None: the operator steers, delta^d = 0,
     as in §5.9); with reference_preview the navigation MPC sees it at every step of its horizon, else the current
     value held. The outer loop (bases and navigation MPCs) runs every outer_period_s; the displacement MPC and the
     velocity controller every inner_period_s. Any input older than the watchdog timeout stops every robot (§4.4.1:
     the cascade halts when its top stops); fresh data resumes from the held set-points.
     """
 
-    def __init__(self, params: TransportParams, reference_preview: bool = True) -> None:
+    def __init__(self, params: CarryParams, reference_preview: bool = True) -> None:
         self.params = params
         self.reference_preview = reference_preview
         self.bases = [BasesVelocityMPC(params.bases) for _ in range(3)]
@@ -242,7 +242,7 @@ class TransportCascade:
         self.displacement = DisplacementMPC(params.displacement)
         self.grasp = np.asarray(params.grasp_points_m, dtype=float)
         self.phase = Phase.APPROACH
-        self.transport_start_s: float | None = None
+        self.carry_start_s: float | None = None
         self._phase_since_s: float | None = None
         self._tick = 0
         self._outer_every = int(round(params.outer_period_s / params.inner_period_s))
@@ -253,15 +253,15 @@ class TransportCascade:
         self._rho: np.ndarray | None = None
         self._approach_done = False
 
-    def _outer(self, meas: TransportMeasurement, pose_f: np.ndarray, now_s: float, reference) -> None:
+    def _outer(self, meas: CarryMeasurement, pose_f: np.ndarray, now_s: float, reference) -> None:
         p = self.params
         theta_obj = float(meas.object_rpy_rad[2])
         targets = base_pose_targets(meas.object_position_m[:2], theta_obj, meas.base_poses[:, 2], p.distance_m)
         for i in range(3):
             sol = self.bases[i].solve(meas.base_poses[i], targets[i], meas.object_position_m[:2], p.distance_m)
             self._base_cmd[i] = sol.first_input
-        if self.phase is Phase.TRANSPORT and reference is not None and not meas.operator_contact:
-            t = now_s - self.transport_start_s
+        if self.phase is Phase.CARRY and reference is not None and not meas.operator_contact:
+            t = now_s - self.carry_start_s
             nav = p.navigation
             if self.reference_preview:
                 preview = np.array([reference(t + (k + 1) * nav.dt_s) for k in range(nav.horizon)], dtype=float)
@@ -275,7 +275,7 @@ class TransportCascade:
             np.all(np.linalg.norm(meas.base_poses[:, :2] - targets[:, :2], axis=1) < p.approach_tolerance_m)
             and np.all(np.abs(gma(meas.base_poses[:, 2] - targets[:, 2])) < p.approach_tolerance_rad))
 
-    def _advance_phase(self, meas: TransportMeasurement, now_s: float) -> None:
+    def _advance_phase(self, meas: CarryMeasurement, now_s: float) -> None:
         p = self.params
         if self._phase_since_s is None:
             self._phase_since_s = now_s
@@ -284,8 +284,8 @@ class TransportCascade:
         elif self.phase is Phase.GRASP and now_s - self._phase_since_s >= p.grasp_settle_s:
             self.phase, self._phase_since_s = Phase.LIFT, now_s
         elif self.phase is Phase.LIFT and abs(meas.object_position_m[2] - p.object_height_m) < p.lift_tolerance_m:
-            self.phase, self._phase_since_s = Phase.TRANSPORT, now_s
-            self.transport_start_s = now_s
+            self.phase, self._phase_since_s = Phase.CARRY, now_s
+            self.carry_start_s = now_s
 
     @staticmethod
     def _object_rotation(rpy: np.ndarray) -> np.ndarray:
@@ -295,17 +295,17 @@ class TransportCascade:
         ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
         return rotation_z(yaw) @ ry @ rx
 
-    def _ee_world(self, meas: TransportMeasurement) -> np.ndarray:
+    def _ee_world(self, meas: CarryMeasurement) -> np.ndarray:
         return np.stack([np.r_[meas.base_poses[i, :2], 0.0] + rotation_z(meas.base_poses[i, 2])
                          @ meas.arm_ee_in_base_m[i] for i in range(3)])
 
-    def _relative_pose(self, meas: TransportMeasurement, pose_f: np.ndarray) -> np.ndarray:
+    def _relative_pose(self, meas: CarryMeasurement, pose_f: np.ndarray) -> np.ndarray:
         """Object pose in the formation frame: [x, y] (formation axes), z, roll, pitch, yaw - theta_f."""
         rel = rotation_z(pose_f[2])[:2, :2].T @ (meas.object_position_m[:2] - pose_f[:2])
         return np.array([rel[0], rel[1], meas.object_position_m[2], meas.object_rpy_rad[0], meas.object_rpy_rad[1],
                          gma(meas.object_rpy_rad[2] - pose_f[2])])
 
-    def _inner(self, meas: TransportMeasurement, pose_f: np.ndarray) -> None:
+    def _inner(self, meas: CarryMeasurement, pose_f: np.ndarray) -> None:
         """Displacement MPC (eq. 4.15) then the velocity controller (eq. 4.17-4.19, rigid form) -> arm targets.
 
         Eq. 4.19 integrates each arm's set-point in its own (turning) base frame, which bends the grasp triangle
@@ -342,8 +342,8 @@ class TransportCascade:
                             for i in range(3)])
         self._arm_desired = limit_arm_targets(targets, meas.arm_ee_in_base_m, p.arm_offset_max_m)
 
-    def step(self, meas: TransportMeasurement, now_s: float,
-             reference: Callable[[float], np.ndarray] | None = None) -> TransportCommand:
+    def step(self, meas: CarryMeasurement, now_s: float,
+             reference: Callable[[float], np.ndarray] | None = None) -> CarryCommand:
         p = self.params
         centre, theta_f = formation_pose(meas.base_poses[:, :2])
         pose_f = np.array([centre[0], centre[1], theta_f])
@@ -351,14 +351,14 @@ class TransportCascade:
             self._tick = 0  # run the outer loop as soon as data is back
             for mpc in (*self.bases, self.navigation, self.displacement):
                 mpc.reset()
-            return TransportCommand(np.zeros((3, 3)), self._arm_desired.copy(), self.phase is not Phase.APPROACH,
+            return CarryCommand(np.zeros((3, 3)), self._arm_desired.copy(), self.phase is not Phase.APPROACH,
                                     self.phase, True, np.zeros(3), pose_f)
         if self._tick % self._outer_every == 0:
             self._outer(meas, pose_f, now_s, reference)
             self._advance_phase(meas, now_s)
         self._tick += 1
-        if self.phase in (Phase.LIFT, Phase.TRANSPORT):
+        if self.phase in (Phase.LIFT, Phase.CARRY):
             self._inner(meas, pose_f)
-        base_cmd = self._base_cmd if self.phase in (Phase.APPROACH, Phase.TRANSPORT) else np.zeros((3, 3))
-        return TransportCommand(base_cmd.copy(), self._arm_desired.copy(), self.phase is not Phase.APPROACH,
+        base_cmd = self._base_cmd if self.phase in (Phase.APPROACH, Phase.CARRY) else np.zeros((3, 3))
+        return CarryCommand(base_cmd.copy(), self._arm_desired.copy(), self.phase is not Phase.APPROACH,
                                 self.phase, False, self._delta_d.copy(), pose_f)

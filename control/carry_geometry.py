@@ -1,4 +1,4 @@
-"""Collaborative-transport geometry (thesis eq. 2.16-2.17, 3.1-3.3, 4.1-4.7, 4.17-4.18): pure numpy."""
+"""Collaborative-carrying geometry (thesis eq. 2.16-2.17, 3.1-3.3, 4.1-4.7, 4.17-4.18): pure numpy."""
 
 from __future__ import annotations
 

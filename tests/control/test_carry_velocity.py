@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from control.transport_velocity import (InputWatchdog, TransportParams, arm_position_step, joint_reference,
+from control.carry_velocity import (InputWatchdog, CarryParams, arm_position_step, joint_reference,
                                         limit_arm_targets)
 
 GRASP = ((0.0, 0.14, 0.0), (-0.12, -0.07, 0.0), (0.12, -0.07, 0.0))
@@ -33,15 +33,15 @@ def test_watchdog_trips_before_half_a_second():
         InputWatchdog(0.0)
 
 
-def test_transport_params_validation():
-    p = TransportParams(grasp_points_m=GRASP)
+def test_carry_params_validation():
+    p = CarryParams(grasp_points_m=GRASP)
     assert p.distance_m == pytest.approx(0.9 / math.sqrt(3))
     with pytest.raises(ValueError, match="grasp_points_m"):
-        TransportParams(grasp_points_m=((0, 0, 0),))
+        CarryParams(grasp_points_m=((0, 0, 0),))
     with pytest.raises(ValueError, match="multiple of inner_period_s"):
-        TransportParams(grasp_points_m=GRASP, outer_period_s=0.105)
+        CarryParams(grasp_points_m=GRASP, outer_period_s=0.105)
     with pytest.raises(ValueError, match="side_m"):
-        TransportParams(grasp_points_m=GRASP, side_m=-1.0)
+        CarryParams(grasp_points_m=GRASP, side_m=-1.0)
 
 
 def test_limit_arm_targets_bounds_the_offset():

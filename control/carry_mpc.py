@@ -1,7 +1,7 @@
 """CasADi least-squares MPC engine and two of the thesis' MPCs: bases velocity (eq. 4.8-4.10), navigation (4.11-4.13).
 
 The displacement MPC (eq. 4.15-4.18) uses the same engine and lives with the velocity controller it feeds, in
-``control/transport_velocity.py``.
+``control/carry_velocity.py``.
 
 Each MPC is a least-squares problem over the stacked inputs U (single shooting, RK4 rollout of eq. 2.16-2.17):
     min_U  sum_k ||r_k(U, p)||^2   s.t.  lbu <= U <= ubu,  lbg <= A(p) U <= ubg
@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from control.transport_geometry import rk4_step
+from control.carry_geometry import rk4_step
 
 ROUTES = ("ipopt", "qp")
 QP_SOLVERS = ("osqp", "qpoases")

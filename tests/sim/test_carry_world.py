@@ -1,4 +1,4 @@
-"""The MuJoCo transport world: build, omni drive (eq. 3.1-3.3), grasp and lift under gravity, drop, push."""
+"""The MuJoCo carrying world: build, omni drive (eq. 3.1-3.3), grasp and lift under gravity, drop, push."""
 
 import math
 
@@ -6,16 +6,16 @@ import numpy as np
 import pytest
 
 from sim.omni_base import OmniBaseParams, omni_drive
-from sim.transport_world import TransportWorld, TransportWorldParams
+from sim.carry_world import CarryWorld, CarryWorldParams
 
 
 @pytest.fixture(scope="module")
 def at_vertices():
-    return TransportWorld(TransportWorldParams(start_offset_m=0.0, start_yaw_offset_rad=0.0))
+    return CarryWorld(CarryWorldParams(start_offset_m=0.0, start_yaw_offset_rad=0.0))
 
 
 def test_initial_state_and_geometry():
-    world = TransportWorld()
+    world = CarryWorld()
     truth = world.truth()
     p = world.params
     radial = np.linalg.norm(truth.base_poses[:, :2] - np.asarray(p.object_xy_m), axis=1)
@@ -25,7 +25,7 @@ def test_initial_state_and_geometry():
     assert not truth.grippers_closed and not truth.dropped
     np.testing.assert_allclose(truth.arm_ee_in_base_m, np.tile(p.arm_home_in_base(), (3, 1)))
     with pytest.raises(ValueError, match="grasp_radius_m"):
-        TransportWorldParams(grasp_radius_m=0.5)
+        CarryWorldParams(grasp_radius_m=0.5)
 
 
 def test_omni_drive_limits_wheels_and_rotates_to_world():
@@ -38,7 +38,7 @@ def test_omni_drive_limits_wheels_and_rotates_to_world():
 
 
 def test_bases_follow_body_velocity_commands():
-    world = TransportWorld()
+    world = CarryWorld()
     world.set_base_velocity(np.tile([0.05, 0.0, 0.1], (3, 1)))
     for _ in range(50):  # 0.5 s; the drive refreshes its body -> world rotation once per step() call
         world.step(5)
@@ -63,7 +63,7 @@ def test_grasp_and_lift_against_gravity(at_vertices):
 
 
 def test_overloaded_gripper_drops_the_object():
-    world = TransportWorld(TransportWorldParams(start_offset_m=0.0, start_yaw_offset_rad=0.0, grip_force_max_n=3.0))
+    world = CarryWorld(CarryWorldParams(start_offset_m=0.0, start_yaw_offset_rad=0.0, grip_force_max_n=3.0))
     world.close_grippers(True)
     world.set_arm_targets(np.tile(world.params.arm_home_in_base() + [0.0, 0.0, 0.05], (3, 1)))
     world.step(300)

@@ -1,4 +1,4 @@
-"""Collaborative-transport reproductions (thesis §5.6-5.9) in one process: MuJoCo world + cascaded MPC brain."""
+"""Collaborative-carrying reproductions (thesis §5.6-5.9) in one process: MuJoCo world + cascaded MPC brain."""
 
 from __future__ import annotations
 
@@ -8,28 +8,28 @@ from pathlib import Path
 
 import numpy as np
 
-from control.transport_geometry import gma
-from control.transport_velocity import TransportMeasurement
+from control.carry_geometry import gma
+from control.carry_velocity import CarryMeasurement
 from deploy.carry_metrics import add_leg, empty_metrics, leg_metrics
-from deploy.carry_plots import write_transport_plots
-from deploy.carry_processes import publish_push, run_role, run_transport_processes
-from deploy.carry_scenario import (SCENARIO_DIR, TransportScenario, load_transport_scenario, make_cascade,
+from deploy.carry_plots import write_carry_plots
+from deploy.carry_processes import publish_push, run_role, run_carry_processes
+from deploy.carry_scenario import (SCENARIO_DIR, CarryScenario, load_carry_scenario, make_cascade,
                                    reference_fn, scenario_legs, world_params)
 from deploy.reproduce import json_safe
-from sim.transport_world import TransportWorld
+from sim.carry_world import CarryWorld
 
-__all__ = ["SCENARIO_DIR", "TRANSPORT_REPRODUCTIONS", "TransportScenario", "load_transport_scenario", "publish_push",
-           "run_leg", "run_transport", "run_transport_processes", "write_transport_plots"]
+__all__ = ["SCENARIO_DIR", "CARRY_REPRODUCTIONS", "CarryScenario", "load_carry_scenario", "publish_push",
+           "run_leg", "run_carry", "run_carry_processes", "write_carry_plots"]
 
-TRANSPORT_REPRODUCTIONS = ("transport-circle", "transport-obstacle", "transport-push")
+CARRY_REPRODUCTIONS = ("carry-circle", "carry-obstacle", "carry-push")
 
 
-def run_leg(scenario: TransportScenario, orientation: str | None = None, duration_s: float | None = None) -> dict:
-    """Simulate one leg: start procedure then transport; returns logged arrays (10 Hz) and timing figures."""
+def run_leg(scenario: CarryScenario, orientation: str | None = None, duration_s: float | None = None) -> dict:
+    """Simulate one leg: start procedure then carrying; returns logged arrays (10 Hz) and timing figures."""
     s = scenario
     rng = np.random.default_rng(s.seed)
     wp = world_params(s)
-    world = TransportWorld(wp)
+    world = CarryWorld(wp)
     cascade = make_cascade(s, wp)
     params = cascade.params
     reference = reference_fn(s, orientation)
@@ -46,7 +46,7 @@ def run_leg(scenario: TransportScenario, orientation: str | None = None, duratio
     truth = world.truth()
     while True:
         now = truth.time_s
-        t_tr = None if cascade.transport_start_s is None else now - cascade.transport_start_s
+        t_tr = None if cascade.carry_start_s is None else now - cascade.carry_start_s
         if t_tr is None and now > s.setup_timeout_s:
             raise RuntimeError(f"start procedure did not finish within {s.setup_timeout_s} s (phase "
                                f"{cascade.phase.value})")
@@ -66,19 +66,19 @@ def run_leg(scenario: TransportScenario, orientation: str | None = None, duratio
         if s.push and t_tr is not None and not pushed and t_tr >= s.push.at_s:
             world.push(s.push.dx_m, s.push.dy_m, s.push.hold_s)
             pushed = True
-        meas = TransportMeasurement(poses, truth.object_position_m, truth.object_rpy_rad, truth.arm_ee_in_base_m,
+        meas = CarryMeasurement(poses, truth.object_position_m, truth.object_rpy_rad, truth.arm_ee_in_base_m,
                                     stamps.copy(), truth.operator_contact)
         cmd = cascade.step(meas, now, reference)
         world.set_base_velocity(cmd.base_velocity_body)
         world.set_arm_targets(cmd.arm_targets_in_base_m)
         if cmd.close_grippers != truth.grippers_closed and not truth.dropped:
             world.close_grippers(cmd.close_grippers)
-        if s.data_cut and cascade.transport_start_s is not None:
-            log["fine_t"].append(now - cascade.transport_start_s)
+        if s.data_cut and cascade.carry_start_s is not None:
+            log["fine_t"].append(now - cascade.carry_start_s)
             log["fine_stopped"].append(cmd.stopped)
             log["fine_speed"].append(float(np.max(np.linalg.norm(truth.base_velocity_world[:, :2], axis=1))))
         if tick % 10 == 0:
-            t_tr = None if cascade.transport_start_s is None else now - cascade.transport_start_s
+            t_tr = None if cascade.carry_start_s is None else now - cascade.carry_start_s
             log["t"].append(now if t_tr is None else t_tr)
             log["phase"].append(cmd.phase.value)
             log["pose_f"].append(cmd.formation_pose)
@@ -99,19 +99,19 @@ def run_leg(scenario: TransportScenario, orientation: str | None = None, duratio
     arrays = {k: np.asarray(v) for k, v in log.items()}
     arrays["wall_s"] = time.perf_counter() - wall0
     arrays["sim_s"] = truth.time_s
-    arrays["setup_s"] = cascade.transport_start_s
+    arrays["setup_s"] = cascade.carry_start_s
     arrays["dropped"] = truth.dropped
     arrays["object_height_m"] = params.object_height_m
     return arrays
 
 
-def run_transport(name: str, out_dir: Path, duration_s: float | None = None) -> dict:
-    """Run transport-circle | transport-obstacle | transport-push (or a scenario path); write out_dir/result.json.
+def run_carry(name: str, out_dir: Path, duration_s: float | None = None) -> dict:
+    """Run carry-circle | carry-obstacle | carry-push (or a scenario path); write out_dir/result.json.
 
     result.json: name, description, metrics (rms_tracking_error_m, box_dropped, min_obstacle_clearance_m,
-    push_settle_s and more), paper, notes, plots. duration_s overrides each leg's transport time (short test runs).
+    push_settle_s and more), paper, notes, plots. duration_s overrides each leg's carrying time (short test runs).
     """
-    scenario = load_transport_scenario(name)
+    scenario = load_carry_scenario(name)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     metrics = empty_metrics()
@@ -119,7 +119,7 @@ def run_transport(name: str, out_dir: Path, duration_s: float | None = None) -> 
         arrays = run_leg(scenario, orientation, duration_s)
         suffix = add_leg(metrics, leg_metrics(scenario, arrays), orientation)
         np.savez_compressed(out_dir / f"log{suffix}.npz", **{k: v for k, v in arrays.items()})
-        write_transport_plots(out_dir, scenario, arrays, suffix)
+        write_carry_plots(out_dir, scenario, arrays, suffix)
     result = json_safe({
         "name": scenario.name, "description": scenario.description, "metrics": metrics,
         "paper": {"acceptance": "circle fixed RMS < 0.05 m, rotating < 0.08 m; box never dropped (height within "
@@ -136,7 +136,7 @@ if __name__ == "__main__":
     import asyncio
 
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("name", help=f"one of {', '.join(TRANSPORT_REPRODUCTIONS)} or a scenario .toml path")
+    parser.add_argument("name", help=f"one of {', '.join(CARRY_REPRODUCTIONS)} or a scenario .toml path")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--duration", type=float, default=None)
     parser.add_argument("--processes", action="store_true", help="run as router + world + brain + 3 agents")
@@ -149,9 +149,9 @@ if __name__ == "__main__":
         from deploy.processes import exit_with_parent
 
         exit_with_parent()
-        scen = load_transport_scenario(args.name)
+        scen = load_carry_scenario(args.name)
         asyncio.run(run_role(args.role, scen, args.endpoint, args.prefix, args.out,
                              None if args.orientation == "None" else args.orientation, args.duration))
     else:
-        run = run_transport_processes if args.processes else run_transport
+        run = run_carry_processes if args.processes else run_carry
         print(json.dumps(run(args.name, args.out, args.duration)["metrics"], indent=2))

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from control.transport_geometry import rotation_z
-from control.transport_mpc import BasesMPCParams, BasesVelocityMPC, NavigationMPC, NavigationMPCParams, SolverOptions
-from control.transport_velocity import DisplacementMPC, DisplacementMPCParams
+from control.carry_geometry import rotation_z
+from control.carry_mpc import BasesMPCParams, BasesVelocityMPC, NavigationMPC, NavigationMPCParams, SolverOptions
+from control.carry_velocity import DisplacementMPC, DisplacementMPCParams
 
 IPOPT = SolverOptions(route="ipopt")
 QP = SolverOptions(route="qp")

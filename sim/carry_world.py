@@ -1,4 +1,4 @@
-"""MuJoCo world for collaborative transport: three omni bases with prismatic arms grasping an object, push, obstacle."""
+"""MuJoCo world for collaborative carrying: three omni bases with prismatic arms grasping an object, push, obstacle."""
 
 from __future__ import annotations
 
@@ -8,15 +8,15 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from control.transport_geometry import base_position_targets, rotation_z
+from control.carry_geometry import base_position_targets, rotation_z
 from sim.mjcf_builder import STANDARD_GRAVITY_MPS2
 from sim.omni_base import OmniBaseParams, omni_base_mjcf, omni_drive
-from transport.carry_messages import ROBOTS, CutMsg, ManipulatorCmdMsg, PushMsg, TransportStateMsg, sender_check
+from transport.carry_messages import ROBOTS, CutMsg, ManipulatorCmdMsg, PushMsg, CarryStateMsg, sender_check
 from transport.messages import Counters, decode_counted, encode
 
 
 @dataclass(frozen=True)
-class TransportWorldParams:
+class CarryWorldParams:
     """Object, formation and operator parameters (SI). The object starts on a pedestal at object_xy_m.
 
     side_m: triangle side L; grasp_radius_m: grasp points' distance from the object centre; object_rest_z_m: object
@@ -71,7 +71,7 @@ class TransportWorldParams:
 
 
 @dataclass(frozen=True)
-class TransportTruth:
+class CarryTruth:
     """Ground truth after a step (world ENU, SI)."""
 
     time_s: float
@@ -95,8 +95,8 @@ def _rpy_from_quat(q: np.ndarray) -> np.ndarray:
     return np.array([roll, pitch, yaw])
 
 
-def build_transport_mjcf(params: TransportWorldParams) -> str:
-    """MJCF of the transport world, defined at the grasp configuration (connect anchors hold at qpos0)."""
+def build_carry_mjcf(params: CarryWorldParams) -> str:
+    """MJCF of the carrying world, defined at the grasp configuration (connect anchors hold at qpos0)."""
     p = params
     ox, oy = p.object_xy_m
     vertices = base_position_targets(np.array([ox, oy]), p.object_yaw_rad, p.distance_m)
@@ -115,7 +115,7 @@ def build_transport_mjcf(params: TransportWorldParams) -> str:
                     f'contype="0" conaffinity="0"/>')
     connects = "".join(f'<connect name="grip{i}" body1="ee{i}" body2="object" anchor="0 0 0" active="false" '
                        f'solref="0.01 1"/>' for i in range(3))
-    return f"""<mujoco model="transport">
+    return f"""<mujoco model="carry">
   <compiler angle="radian"/>
   <option timestep="{p.timestep_s}" gravity="0 0 {-STANDARD_GRAVITY_MPS2}" integrator="implicitfast"/>
   <visual><global offwidth="640" offheight="480"/></visual>
@@ -137,12 +137,12 @@ def build_transport_mjcf(params: TransportWorldParams) -> str:
 </mujoco>"""
 
 
-class TransportWorld:
-    """Steps the transport model: set_base_velocity / set_arm_targets / close_grippers / push, then step(n)."""
+class CarryWorld:
+    """Steps the carrying model: set_base_velocity / set_arm_targets / close_grippers / push, then step(n)."""
 
-    def __init__(self, params: TransportWorldParams = TransportWorldParams()) -> None:
+    def __init__(self, params: CarryWorldParams = CarryWorldParams()) -> None:
         self.params = params
-        self.model = mujoco.MjModel.from_xml_string(build_transport_mjcf(params))
+        self.model = mujoco.MjModel.from_xml_string(build_carry_mjcf(params))
         self.data = mujoco.MjData(self.model)
         m = self.model
         jid = lambda name: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)  # noqa: E731
@@ -254,10 +254,10 @@ class TransportWorld:
                     self.data.eq_active[:] = False
                     self._dropped = True
 
-    def truth(self) -> TransportTruth:
+    def truth(self) -> CarryTruth:
         q, v = self.data.qpos, self.data.qvel
         obj_quat = q[self._obj_q + 3:self._obj_q + 7]
-        return TransportTruth(
+        return CarryTruth(
             time_s=self.time_s,
             base_poses=q[self._base_q].copy(),
             base_velocity_world=v[self._base_v].copy(),
@@ -283,7 +283,7 @@ class TransportWorld:
 
 
 @dataclass
-class TransportWorldInputs:
+class CarryWorldInputs:
     """What reaches the world process over the wire: ops/stop, ops/push, ops/cut and the robots' commands.
 
     Every payload is decoded with transport.messages.decode_counted: a malformed one (bytes that are no message of
@@ -298,7 +298,7 @@ class TransportWorldInputs:
     cut_stamp_s: float = 0.0
     held_poses: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
 
-    def take_ops(self, world: TransportWorld, key: str, payload: bytes, truth: TransportTruth) -> None:
+    def take_ops(self, world: CarryWorld, key: str, payload: bytes, truth: CarryTruth) -> None:
         """One ops/<verb> sample: stop (any payload), push (PushMsg), cut (CutMsg); other verbs are not the world's."""
         kind = key.rsplit("/", 1)[-1]
         if kind == "stop":
@@ -315,12 +315,12 @@ class TransportWorldInputs:
                 self.held_poses = truth.base_poses.copy()
 
     def take_command(self, key: str, payload: bytes, step: int, commands: dict[int, ManipulatorCmdMsg]) -> None:
-        """One vehicle/<i>/transport_cmd sample: kept in commands[i] when valid, from robot i, and for this step."""
+        """One vehicle/<i>/carry_cmd sample: kept in commands[i] when valid, from robot i, and for this step."""
         cmd = decode_counted(payload, ManipulatorCmdMsg, self.counters, agent_count=ROBOTS, check=sender_check(key))
         if cmd is not None and cmd.step == step:
             commands[cmd.agent] = cmd
 
-    def mocap(self, truth: TransportTruth) -> tuple[np.ndarray, np.ndarray]:
+    def mocap(self, truth: CarryTruth) -> tuple[np.ndarray, np.ndarray]:
         """(base poses (3, 3), stamps (4,): three bases then the object) as motion capture reports them (cuts held)."""
         stamps = np.full(4, truth.time_s)
         poses = truth.base_poses.copy()
@@ -329,10 +329,10 @@ class TransportWorldInputs:
         return poses, stamps
 
 
-def apply_commands(world: TransportWorld, commands: dict[int, ManipulatorCmdMsg], truth: TransportTruth,
-                   transport_time: float | None) -> float | None:
+def apply_commands(world: CarryWorld, commands: dict[int, ManipulatorCmdMsg], truth: CarryTruth,
+                   carry_time: float | None) -> float | None:
     """Set the robots' commanded base velocities, arm targets and grippers (a robot without a command keeps its
-    previous set-points); returns the transport time the commands carry (or the previous one)."""
+    previous set-points); returns the carrying time the commands hold (or the previous one)."""
     velocity = world._base_cmd_body.copy()
     targets = world.data.ctrl[world._arm_act].copy()
     close = truth.grippers_closed
@@ -340,15 +340,15 @@ def apply_commands(world: TransportWorld, commands: dict[int, ManipulatorCmdMsg]
         velocity[i] = cmd.base_velocity_body
         targets[i] = cmd.arm_target_in_base_m
         close = cmd.close_gripper
-        transport_time = cmd.transport_time_s
+        carry_time = cmd.carry_time_s
     world.set_base_velocity(velocity)
     world.set_arm_targets(targets)
     if close != truth.grippers_closed and not truth.dropped:
         world.close_grippers(close)
-    return transport_time
+    return carry_time
 
 
-async def serve_transport_world(transport, prefix: str, world: TransportWorld, *, inner_period_s: float = 0.01,
+async def serve_carry_world(transport, prefix: str, world: CarryWorld, *, inner_period_s: float = 0.01,
                                 command_deadline_s: float = 2.0) -> dict:
     """Lockstep: publish state k, wait for the three robots' commands for step k (deadline -> hold), step, repeat.
 
@@ -359,21 +359,21 @@ async def serve_transport_world(transport, prefix: str, world: TransportWorld, *
 
     n_phys = int(round(inner_period_s / world.params.timestep_s))
     wake = asyncio.Event()
-    cmd_in = transport.subscribe(f"{prefix}/vehicle/*/transport_cmd", inbox=transport.inbox(64, wake))
+    cmd_in = transport.subscribe(f"{prefix}/vehicle/*/carry_cmd", inbox=transport.inbox(64, wake))
     ops_in = transport.subscribe(f"{prefix}/ops/*", inbox=transport.inbox(64, wake))
-    state_out = transport.publisher(f"{prefix}/world/transport_state")
-    inputs = TransportWorldInputs()
+    state_out = transport.publisher(f"{prefix}/world/carry_state")
+    inputs = CarryWorldInputs()
     log = {k: [] for k in ("step", "obj", "rpy", "bases", "speed", "dropped")}
-    step, transport_time = 0, None
+    step, carry_time = 0, None
     while True:
         truth = world.truth()
         poses, stamps = inputs.mocap(truth)
-        state = TransportStateMsg(
+        state = CarryStateMsg(
             step=step, time_s=truth.time_s, base_poses=poses.tolist(), base_stamps_s=stamps[:3].tolist(),
             object_position_m=truth.object_position_m.tolist(), object_rpy_rad=truth.object_rpy_rad.tolist(),
             object_stamp_s=float(stamps[3]), arm_ee_in_base_m=truth.arm_ee_in_base_m.tolist(),
             grippers_closed=truth.grippers_closed, operator_contact=truth.operator_contact,
-            transport_time_s=transport_time)
+            carry_time_s=carry_time)
         state_out.put(encode(state))
         for name, value in (("step", step), ("obj", truth.object_position_m), ("rpy", truth.object_rpy_rad),
                             ("bases", truth.base_poses), ("dropped", truth.dropped),
@@ -399,6 +399,6 @@ async def serve_transport_world(transport, prefix: str, world: TransportWorld, *
             result: dict = {k: np.asarray(v) for k, v in log.items()}
             result.update(decode_errors=inputs.counters.decode_errors, rejected=inputs.counters.rejected)
             return result
-        transport_time = apply_commands(world, commands, truth, transport_time)
+        carry_time = apply_commands(world, commands, truth, carry_time)
         world.step(n_phys)
         step += 1
