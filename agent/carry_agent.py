@@ -5,17 +5,18 @@ from __future__ import annotations
 import asyncio
 
 from control.carry_velocity import InputWatchdog
-from transport.carry_messages import ROBOTS, ManipulatorCmdMsg, CarryStateMsg, latest_state, sender_check
+from transport.carry_messages import ROBOTS, CarryStateMsg, ManipulatorCmdMsg, latest_state, sender_check
+from transport.keys import Keys
 from transport.messages import Counters, decode_counted, encode
 from transport.session import Transport
 
 BRAIN_WAIT_S = 0.2  # lockstep: how long to wait for the brain's command of the current step
 
 
-def take_brain_command(payload: bytes, index: int, counters: Counters) -> ManipulatorCmdMsg | None:
-    """agent/<index>/carry_cmd: the brain's command to this robot, or None (counted) when malformed."""
-    return decode_counted(payload, ManipulatorCmdMsg, counters, agent_count=ROBOTS,
-                          check=sender_check(f"agent/{index}/carry_cmd", index))
+def take_brain_command(key: str, payload: bytes, index: int, counters: Counters) -> ManipulatorCmdMsg | None:
+    """One sample of Keys.carry_brain_cmd(index): the brain's command to this robot, or None (counted) when
+    malformed or another robot's."""
+    return decode_counted(payload, ManipulatorCmdMsg, counters, agent_count=ROBOTS, check=sender_check(key, index))
 
 
 def relay(st: CarryStateMsg, last: ManipulatorCmdMsg, index: int, watchdog: InputWatchdog) -> ManipulatorCmdMsg:
@@ -28,16 +29,16 @@ def relay(st: CarryStateMsg, last: ManipulatorCmdMsg, index: int, watchdog: Inpu
         stopped=last.stopped or not fresh, carry_time_s=last.carry_time_s)
 
 
-async def run_carry_agent(t: Transport, index: int, prefix: str) -> Counters:
-    """Until ops/stop: per world state, the brain's latest command to vehicle/<index>/carry_cmd (§4.4.1 stop).
+async def run_carry_agent(t: Transport, index: int, keys: Keys) -> Counters:
+    """Until ops/stop: per world state, the brain's latest command on to the world, keys.carry_cmd(index) (§4.4.1 stop).
 
     Malformed world states and brain commands are counted (decode_errors, rejected) and dropped; returns the counts.
     """
     counters = Counters()
-    state_in = t.subscribe(f"{prefix}/world/carry_state", maxlen=4)
-    brain_in = t.subscribe(f"{prefix}/agent/{index}/carry_cmd", maxlen=16)
-    stop_in = t.subscribe(f"{prefix}/ops/stop", maxlen=1)
-    out_pub = t.publisher(f"{prefix}/vehicle/{index}/carry_cmd")
+    state_in = t.subscribe(keys.carry_state(), maxlen=4)
+    brain_in = t.subscribe(keys.carry_brain_cmd(index), maxlen=16)
+    stop_in = t.subscribe(keys.ops("stop"), maxlen=1)
+    out_pub = t.publisher(keys.carry_cmd(index))
     watchdog, last = InputWatchdog(), None
     while not stop_in.drain():
         items = await state_in.wait(1.0)
@@ -48,7 +49,7 @@ async def run_carry_agent(t: Transport, index: int, prefix: str) -> Counters:
         received = brain_in.drain()
         while True:  # lockstep: wait briefly for the brain's command for this step
             for item in received:
-                cmd = take_brain_command(item.payload, index, counters)
+                cmd = take_brain_command(item.key, item.payload, index, counters)
                 if cmd is not None:
                     last = cmd
             remaining = deadline - asyncio.get_running_loop().time()

@@ -10,22 +10,23 @@ import numpy as np
 from control.carry_geometry import gma
 from control.carry_velocity import CarryMeasurement
 from deploy.carry_scenario import CarryScenario, make_cascade, reference_fn, world_params
-from transport.carry_messages import ManipulatorCmdMsg, latest_state
+from transport.carry_messages import ROBOTS, ManipulatorCmdMsg, latest_state
+from transport.keys import Keys
 from transport.messages import Counters, encode
 from transport.session import Transport
 
 STATE_SILENCE_LIMIT_S = 120.0  # no world state for this long: the brain gives up
 
 
-async def run_brain(t: Transport, s: CarryScenario, prefix: str, out: Path, orientation: str | None,
+async def run_brain(t: Transport, s: CarryScenario, keys: Keys, out: Path, orientation: str | None,
                     duration_s: float) -> Counters:
     """Step the cascade on every world state; after duration_s of carrying send ops/stop and write brain_*.npz.
 
     Malformed world states are counted (decode_errors, rejected) and dropped; returns the counts.
     """
-    state_in = t.subscribe(f"{prefix}/world/carry_state", maxlen=4)
+    state_in = t.subscribe(keys.carry_state(), maxlen=4)
     cascade, reference = make_cascade(s, world_params(s)), reference_fn(s, orientation)
-    cmd_out = [t.publisher(f"{prefix}/agent/{i}/carry_cmd") for i in range(3)]
+    cmd_out = [t.publisher(keys.carry_brain_cmd(i)) for i in range(ROBOTS)]
     log: dict[str, list] = {k: [] for k in ("step", "t", "phase", "pose_f", "ref", "delta", "delta_d", "stopped")}
     last_rx = time.monotonic()
     counters = Counters()
@@ -56,6 +57,6 @@ async def run_brain(t: Transport, s: CarryScenario, prefix: str, out: Path, orie
                             ("delta_d", cmd.displacement_target), ("stopped", cmd.stopped)):
             log[name].append(value)
         if t_tr is not None and t_tr >= duration_s:
-            t.put(f"{prefix}/ops/stop", b"")
+            t.put(keys.ops("stop"), b"")
             np.savez_compressed(out / f"brain_{orientation}.npz", **{k: np.asarray(v) for k, v in log.items()})
             return counters

@@ -23,8 +23,10 @@ from deploy.carry_scenario import (OBJECT_HEIGHT_M, SCENARIO_DIR, CarryScenario,
                                    scenario_legs, world_params)
 from deploy.processes import child_env, free_tcp_port
 from deploy.reproduce import json_safe
-from sim.carry_world import CarryWorld, serve_carry_world
-from transport.carry_messages import CutMsg, PushMsg, CarryStateMsg
+from sim.carry_world import CarryWorld
+from sim.carry_world_process import serve_carry_world
+from transport.carry_messages import CarryStateMsg, CutMsg, PushMsg
+from transport.keys import Keys
 from transport.messages import Counters, decode_counted, encode
 from transport.router import serve_router
 from transport.session import SessionConfig, Transport
@@ -34,21 +36,21 @@ SUPERVISOR = "supervisor"  # this process: it reads world states to time the pus
 WIRE_COUNTERS = ("decode_errors", "rejected")  # malformed payloads each process counted and dropped
 
 
-async def run_role(role: str, s: CarryScenario, endpoint: str, prefix: str, out: Path, orientation: str | None,
+async def run_role(role: str, s: CarryScenario, endpoint: str, keys: Keys, out: Path, orientation: str | None,
                    duration_s: float) -> None:
     """One process of a multi-process leg: 'world', 'brain' or 'agent<i>'."""
     with Transport(SessionConfig(connect=(endpoint,))) as t:
-        t.liveliness_token(f"{prefix}/agent/{role}")
+        t.liveliness_token(keys.agent_alive(role))
         if role == "world":
             await asyncio.sleep(1.0)  # let the brain and agents subscribe before step 0
-            log = await serve_carry_world(t, prefix, CarryWorld(world_params(s)))
+            log = await serve_carry_world(t, keys, CarryWorld(world_params(s)))
             counts = {k: int(log.pop(k)) for k in WIRE_COUNTERS}
             np.savez_compressed(out / f"world_{orientation}.npz", **log)
         else:
             if role == "brain":
-                counters = await run_brain(t, s, prefix, out, orientation, duration_s)
+                counters = await run_brain(t, s, keys, out, orientation, duration_s)
             else:
-                counters = await run_carry_agent(t, int(role.removeprefix("agent")), prefix)
+                counters = await run_carry_agent(t, int(role.removeprefix("agent")), keys)
             counts = {k: getattr(counters, k) for k in WIRE_COUNTERS}
         _wire_path(out, role, orientation).write_text(json.dumps(counts) + "\n")
 
@@ -89,7 +91,7 @@ def merge_logs(world: dict, brain: dict, object_height_m: float) -> dict:
     return arrays
 
 
-async def _inject_faults(scenario: CarryScenario, endpoint: str, prefix: str, children: list,
+async def _inject_faults(scenario: CarryScenario, endpoint: str, keys: Keys, children: list,
                          counters: Counters | None = None) -> None:
     """While every child lives: the scenario's push (ops/push) and data cut (ops/cut) at their carrying times.
 
@@ -97,7 +99,7 @@ async def _inject_faults(scenario: CarryScenario, endpoint: str, prefix: str, ch
     """
     counters = Counters() if counters is None else counters
     with Transport(SessionConfig(connect=(endpoint,))) as t:
-        state_in = t.subscribe(f"{prefix}/world/carry_state", maxlen=4)
+        state_in = t.subscribe(keys.carry_state(), maxlen=4)
         pushed = cut = False
         while any(c.poll() is None for c in children) and not any(c.returncode for c in children):
             for item in await state_in.wait(0.5):
@@ -107,15 +109,15 @@ async def _inject_faults(scenario: CarryScenario, endpoint: str, prefix: str, ch
                     continue
                 if scenario.push and not pushed and tt >= scenario.push.at_s:
                     p = scenario.push
-                    t.put(f"{prefix}/ops/push", encode(PushMsg(dx_m=p.dx_m, dy_m=p.dy_m, hold_s=p.hold_s)))
+                    t.put(keys.ops("push"), encode(PushMsg(dx_m=p.dx_m, dy_m=p.dy_m, hold_s=p.hold_s)))
                     pushed = True
                 if scenario.data_cut and not cut and tt >= scenario.data_cut.at_s:
                     c = scenario.data_cut
-                    t.put(f"{prefix}/ops/cut", encode(CutMsg(base=c.base, duration_s=c.duration_s)))
+                    t.put(keys.ops("cut"), encode(CutMsg(base=c.base, duration_s=c.duration_s)))
                     cut = True
 
 
-def _spawn_leg(source: str, out_dir: Path, endpoint: str, prefix: str, orientation: str | None,
+def _spawn_leg(source: str, out_dir: Path, endpoint: str, keys: Keys, orientation: str | None,
                duration: float) -> list[subprocess.Popen]:
     """The leg's processes (`python -m deploy.carry_run ... --role R`), each logging to out_dir/R_<leg>.log."""
     children = []
@@ -123,7 +125,7 @@ def _spawn_leg(source: str, out_dir: Path, endpoint: str, prefix: str, orientati
         log = open(out_dir / f"{role}_{orientation}.log", "wb")
         children.append(subprocess.Popen(
             [sys.executable, "-m", "deploy.carry_run", source, "--out", str(out_dir), "--role", role,
-             "--endpoint", endpoint, "--prefix", prefix, "--orientation", str(orientation),
+             "--endpoint", endpoint, "--swarm", keys.swarm, "--orientation", str(orientation),
              "--duration", str(duration)], stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
             env=child_env(), cwd=os.getcwd()))
         log.close()
@@ -150,6 +152,7 @@ def run_carry_processes(name: str, out_dir: Path, duration_s: float | None = Non
     then merges the logs. Raises RuntimeError naming the processes that failed (their logs are in out_dir).
     """
     scenario = load_carry_scenario(name)
+    keys = Keys(swarm)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     endpoint = endpoint or f"tcp/127.0.0.1:{free_tcp_port()}"  # a fixed one lets `zenflock push` reach the run
@@ -158,7 +161,6 @@ def run_carry_processes(name: str, out_dir: Path, duration_s: float | None = Non
                               daemon=True)
     router.start()
     ready.wait(10.0)
-    prefix = f"zf/{swarm}"
     duration = scenario.duration_s if duration_s is None else duration_s
     metrics = empty_metrics()
     source = name if Path(name).suffix else str(SCENARIO_DIR / f"{name}.toml")
@@ -169,9 +171,9 @@ def run_carry_processes(name: str, out_dir: Path, duration_s: float | None = Non
             wall0 = time.perf_counter()
             for role in ROLES:  # a role that dies before writing its counts must not report an earlier run's
                 _wire_path(out_dir, role, orientation).unlink(missing_ok=True)
-            children = _spawn_leg(source, out_dir, endpoint, prefix, orientation, duration)
+            children = _spawn_leg(source, out_dir, endpoint, keys, orientation, duration)
             try:
-                asyncio.run(asyncio.wait_for(_inject_faults(scenario, endpoint, prefix, children, supervisor),
+                asyncio.run(asyncio.wait_for(_inject_faults(scenario, endpoint, keys, children, supervisor),
                                              timeout_s))
             finally:
                 _stop(children)
@@ -202,13 +204,14 @@ def run_carry_processes(name: str, out_dir: Path, duration_s: float | None = Non
 def publish_push(dx_m: float, dy_m: float = 0.0, hold_s: float = 10.0, *, endpoint: str = "tcp/127.0.0.1:7447",
                  swarm: str = "carry") -> None:
     """`zenflock push --dx 0.05 --dy 0`: one PushMsg on zf/<swarm>/ops/push through the router at endpoint."""
+    keys = Keys(swarm)
     if not (math.isfinite(dx_m) and math.isfinite(dy_m) and hold_s > 0):
         raise ValueError(f"push needs finite dx, dy and hold_s > 0: got {dx_m}, {dy_m}, {hold_s}")
 
     async def send() -> None:
         with Transport(SessionConfig(connect=(endpoint,))) as t:
             await asyncio.sleep(0.3)  # let the session reach the router
-            t.put(f"zf/{swarm}/ops/push", encode(PushMsg(dx_m=dx_m, dy_m=dy_m, hold_s=hold_s)))
+            t.put(keys.ops("push"), encode(PushMsg(dx_m=dx_m, dy_m=dy_m, hold_s=hold_s)))
             await asyncio.sleep(0.2)
 
     asyncio.run(send())

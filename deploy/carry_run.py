@@ -142,7 +142,7 @@ if __name__ == "__main__":
     parser.add_argument("--processes", action="store_true", help="run as router + world + brain + 3 agents")
     parser.add_argument("--role", default=None, help=argparse.SUPPRESS)
     parser.add_argument("--endpoint", default=None, help=argparse.SUPPRESS)
-    parser.add_argument("--prefix", default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--swarm", default=None, help=argparse.SUPPRESS)
     parser.add_argument("--orientation", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.role:
@@ -150,7 +150,9 @@ if __name__ == "__main__":
 
         exit_with_parent()
         scen = load_carry_scenario(args.name)
-        asyncio.run(run_role(args.role, scen, args.endpoint, args.prefix, args.out,
+        from transport.keys import Keys
+
+        asyncio.run(run_role(args.role, scen, args.endpoint, Keys(args.swarm), args.out,
                              None if args.orientation == "None" else args.orientation, args.duration))
     else:
         run = run_carry_processes if args.processes else run_carry

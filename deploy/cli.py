@@ -261,8 +261,8 @@ CARRY_REPRODUCTIONS = {
 def push(dx: float = typer.Option(..., "--dx", help="push of the box in x [m]"),
          dy: float = typer.Option(0.0, "--dy", help="push in y [m]"),
          hold: float = typer.Option(10.0, "--hold", help="how long the operator holds it [s]"),
-         router: str = typer.Option("tcp/127.0.0.1:7447", "--router", help="the transport run's router"),
-         swarm: str = typer.Option("transport", "--swarm")) -> None:
+         router: str = typer.Option("tcp/127.0.0.1:7447", "--router", help="the carry run's router"),
+         swarm: str = typer.Option("carry", "--swarm", help="the carry run's swarm")) -> None:
     """Push the carried box (ops/push), as the thesis' human operator does."""
     from deploy.carry_run import publish_push
     try:

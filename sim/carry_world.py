@@ -11,8 +11,6 @@ import numpy as np
 from control.carry_geometry import base_position_targets, rotation_z
 from sim.mjcf_builder import STANDARD_GRAVITY_MPS2
 from sim.omni_base import OmniBaseParams, omni_base_mjcf, omni_drive
-from transport.carry_messages import ROBOTS, CutMsg, ManipulatorCmdMsg, PushMsg, CarryStateMsg, sender_check
-from transport.messages import Counters, decode_counted, encode
 
 
 @dataclass(frozen=True)
@@ -187,6 +185,14 @@ class CarryWorld:
     def time_s(self) -> float:
         return float(self.data.time)
 
+    def base_velocity_cmd_body(self) -> np.ndarray:
+        """(3, 3) the body-frame [vx, vy, wz] commands held now (a copy)."""
+        return self._base_cmd_body.copy()
+
+    def arm_targets_in_base_m(self) -> np.ndarray:
+        """(3, 3) the arms' EE position targets held now, in each base frame (a copy)."""
+        return self.data.ctrl[self._arm_act].copy()
+
     def set_base_velocity(self, v_body: np.ndarray) -> None:
         """(3, 3) body-frame [vx, vy, wz] commands, held until the next call; the omni drive realises them."""
         self._base_cmd_body = np.asarray(v_body, dtype=float).reshape(3, 3).copy()
@@ -276,129 +282,3 @@ class CarryWorld:
         t = self.truth()
         return np.stack([np.r_[t.base_poses[i, :2], 0.0] + rotation_z(t.base_poses[i, 2]) @ t.arm_ee_in_base_m[i]
                          for i in range(3)])
-
-
-# ---- the world as a process (lockstep over Zenoh) ------------------------------------------------------------------
-# The wire structs live in transport/carry_messages.py.
-
-
-@dataclass
-class CarryWorldInputs:
-    """What reaches the world process over the wire: ops/stop, ops/push, ops/cut and the robots' commands.
-
-    Every payload is decoded with transport.messages.decode_counted: a malformed one (bytes that are no message of
-    its key's type, wrong schema version, non-finite or huge values, wrong-length vectors, a robot id outside 0..2
-    or other than its key's) is counted in counters.decode_errors / counters.rejected and dropped.
-    """
-
-    counters: Counters = field(default_factory=Counters)
-    stop: bool = False
-    cut_base: int = -1
-    cut_until_s: float = -1.0
-    cut_stamp_s: float = 0.0
-    held_poses: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
-
-    def take_ops(self, world: CarryWorld, key: str, payload: bytes, truth: CarryTruth) -> None:
-        """One ops/<verb> sample: stop (any payload), push (PushMsg), cut (CutMsg); other verbs are not the world's."""
-        kind = key.rsplit("/", 1)[-1]
-        if kind == "stop":
-            self.stop = True
-        elif kind == "push":
-            push = decode_counted(payload, PushMsg, self.counters)
-            if push is not None:
-                world.push(push.dx_m, push.dy_m, push.hold_s)
-        elif kind == "cut":
-            cut = decode_counted(payload, CutMsg, self.counters)
-            if cut is not None:
-                self.cut_base, self.cut_stamp_s = cut.base, truth.time_s
-                self.cut_until_s = truth.time_s + cut.duration_s
-                self.held_poses = truth.base_poses.copy()
-
-    def take_command(self, key: str, payload: bytes, step: int, commands: dict[int, ManipulatorCmdMsg]) -> None:
-        """One vehicle/<i>/carry_cmd sample: kept in commands[i] when valid, from robot i, and for this step."""
-        cmd = decode_counted(payload, ManipulatorCmdMsg, self.counters, agent_count=ROBOTS, check=sender_check(key))
-        if cmd is not None and cmd.step == step:
-            commands[cmd.agent] = cmd
-
-    def mocap(self, truth: CarryTruth) -> tuple[np.ndarray, np.ndarray]:
-        """(base poses (3, 3), stamps (4,): three bases then the object) as motion capture reports them (cuts held)."""
-        stamps = np.full(4, truth.time_s)
-        poses = truth.base_poses.copy()
-        if truth.time_s < self.cut_until_s:
-            poses[self.cut_base], stamps[self.cut_base] = self.held_poses[self.cut_base], self.cut_stamp_s
-        return poses, stamps
-
-
-def apply_commands(world: CarryWorld, commands: dict[int, ManipulatorCmdMsg], truth: CarryTruth,
-                   carry_time: float | None) -> float | None:
-    """Set the robots' commanded base velocities, arm targets and grippers (a robot without a command keeps its
-    previous set-points); returns the carrying time the commands hold (or the previous one)."""
-    velocity = world._base_cmd_body.copy()
-    targets = world.data.ctrl[world._arm_act].copy()
-    close = truth.grippers_closed
-    for i, cmd in commands.items():
-        velocity[i] = cmd.base_velocity_body
-        targets[i] = cmd.arm_target_in_base_m
-        close = cmd.close_gripper
-        carry_time = cmd.carry_time_s
-    world.set_base_velocity(velocity)
-    world.set_arm_targets(targets)
-    if close != truth.grippers_closed and not truth.dropped:
-        world.close_grippers(close)
-    return carry_time
-
-
-async def serve_carry_world(transport, prefix: str, world: CarryWorld, *, inner_period_s: float = 0.01,
-                                command_deadline_s: float = 2.0) -> dict:
-    """Lockstep: publish state k, wait for the three robots' commands for step k (deadline -> hold), step, repeat.
-
-    Returns when an ops/stop arrives; the result holds the per-step truth log (numpy arrays keyed by name) and the
-    counts of payloads dropped as malformed, `decode_errors` and `rejected` (ints).
-    """
-    import asyncio
-
-    n_phys = int(round(inner_period_s / world.params.timestep_s))
-    wake = asyncio.Event()
-    cmd_in = transport.subscribe(f"{prefix}/vehicle/*/carry_cmd", inbox=transport.inbox(64, wake))
-    ops_in = transport.subscribe(f"{prefix}/ops/*", inbox=transport.inbox(64, wake))
-    state_out = transport.publisher(f"{prefix}/world/carry_state")
-    inputs = CarryWorldInputs()
-    log = {k: [] for k in ("step", "obj", "rpy", "bases", "speed", "dropped")}
-    step, carry_time = 0, None
-    while True:
-        truth = world.truth()
-        poses, stamps = inputs.mocap(truth)
-        state = CarryStateMsg(
-            step=step, time_s=truth.time_s, base_poses=poses.tolist(), base_stamps_s=stamps[:3].tolist(),
-            object_position_m=truth.object_position_m.tolist(), object_rpy_rad=truth.object_rpy_rad.tolist(),
-            object_stamp_s=float(stamps[3]), arm_ee_in_base_m=truth.arm_ee_in_base_m.tolist(),
-            grippers_closed=truth.grippers_closed, operator_contact=truth.operator_contact,
-            carry_time_s=carry_time)
-        state_out.put(encode(state))
-        for name, value in (("step", step), ("obj", truth.object_position_m), ("rpy", truth.object_rpy_rad),
-                            ("bases", truth.base_poses), ("dropped", truth.dropped),
-                            ("speed", float(np.max(np.linalg.norm(truth.base_velocity_world[:, :2], axis=1))))):
-            log[name].append(value)
-        commands: dict[int, ManipulatorCmdMsg] = {}
-        deadline = asyncio.get_running_loop().time() + command_deadline_s
-        while len(commands) < 3 and not inputs.stop:
-            wake.clear()  # before draining, so a sample landing after the drain still wakes us
-            for item in ops_in.drain():
-                inputs.take_ops(world, item.key, item.payload, truth)
-            for item in cmd_in.drain():
-                inputs.take_command(item.key, item.payload, step, commands)
-            remaining = deadline - asyncio.get_running_loop().time()
-            if len(commands) < 3 and not inputs.stop:
-                if remaining <= 0:
-                    break  # a robot that missed the deadline keeps its previous set-points
-                try:
-                    await asyncio.wait_for(wake.wait(), remaining)
-                except TimeoutError:
-                    pass
-        if inputs.stop:
-            result: dict = {k: np.asarray(v) for k, v in log.items()}
-            result.update(decode_errors=inputs.counters.decode_errors, rejected=inputs.counters.rejected)
-            return result
-        carry_time = apply_commands(world, commands, truth, carry_time)
-        world.step(n_phys)
-        step += 1

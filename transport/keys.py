@@ -72,6 +72,19 @@ class Keys:
         """Liveliness token key of agent i."""
         return f"{self.prefix}/agent/{i}"
 
+    # the carrying run: three manipulators, their formation brain and the world, in lockstep
+    def carry_state(self) -> str:
+        """World -> brain, robots and supervisor, every step: motion capture and the arms' state (CarryStateMsg)."""
+        return f"{self.prefix}/world/carry_state"
+
+    def carry_brain_cmd(self, i: int | str) -> str:
+        """Brain -> robot i: its command for the current step (ManipulatorCmdMsg)."""
+        return f"{self.prefix}/agent/{i}/carry_cmd"
+
+    def carry_cmd(self, i: int | str) -> str:
+        """Robot i -> world: the command it relays, stopped when stale ('*': every robot's) (ManipulatorCmdMsg)."""
+        return f"{self.prefix}/vehicle/{i}/carry_cmd"
+
     # operator
     def ops(self, name: str) -> str:
         return f"{self.prefix}/ops/{name}"

@@ -16,14 +16,16 @@ import pytest
 
 from agent.carry_agent import relay, take_brain_command
 from control.carry_velocity import InputWatchdog
-from sim.carry_world import CarryWorld, CarryWorldInputs, apply_commands, serve_carry_world
+from sim.carry_world import CarryWorld
+from sim.carry_world_process import CarryWorldInputs, apply_commands, serve_carry_world
 from transport.bridge import Inbox, Received
 from transport.carry_messages import CutMsg, ManipulatorCmdMsg, PushMsg, CarryStateMsg, latest_state
+from transport.keys import Keys
 from transport.messages import SCHEMA_VERSION, Counters, decode, encode
 
 N = 50_000
 BAD_FLOATS = (math.nan, math.inf, -math.inf, 1e300, -1e12, 1.0000001e6)
-PREFIX = "zf/fuzz"
+KEYS = Keys("fuzz")
 
 
 def errors(counters) -> int:
@@ -131,7 +133,7 @@ def assert_world_finite(world: CarryWorld) -> None:
     truth = world.truth()
     for name in ("base_poses", "base_velocity_world", "object_position_m", "object_rpy_rad", "arm_ee_in_base_m"):
         assert np.all(np.isfinite(getattr(truth, name))), name
-    assert np.all(np.isfinite(world._base_cmd_body)) and np.all(np.isfinite(world.data.ctrl))
+    assert np.all(np.isfinite(world.base_velocity_cmd_body())) and np.all(np.isfinite(world.data.ctrl))
     assert np.all(np.isfinite(world.data.xfrc_applied))
 
 
@@ -141,7 +143,7 @@ def test_world_commands(world):
     inputs = CarryWorldInputs()
     n_bad = n_good = taken = 0
     for robot in range(3):
-        key = f"{PREFIX}/vehicle/{robot}/carry_cmd"
+        key = KEYS.carry_cmd(robot)
         payloads, is_good = hostile(rng, lambda k, rng: good_cmd(robot, 0, rng),
                                     lambda k, rng: bad_cmd(robot, 0, k, rng))
         for payload, good in zip(payloads, is_good):
@@ -155,7 +157,7 @@ def test_world_commands(world):
     assert taken == n_good  # every good command is taken for its robot
     # a valid command for another step is no error, just not this step's
     commands = {}
-    inputs.take_command(f"{PREFIX}/vehicle/0/carry_cmd", encode(good_cmd(0, 5, rng)), 0, commands)
+    inputs.take_command(KEYS.carry_cmd(0), encode(good_cmd(0, 5, rng)), 0, commands)
     assert commands == {} and errors(inputs.counters) == n_bad
 
 
@@ -166,7 +168,7 @@ def test_good_commands_act_and_extremes_stay_finite(world):
     commands: dict[int, ManipulatorCmdMsg] = {}
     for k in range(300):  # good commands among hostile ones, as one step's drain would see them
         robot = k % 3
-        key = f"{PREFIX}/vehicle/{robot}/carry_cmd"
+        key = KEYS.carry_cmd(robot)
         inputs.take_command(key, bad_cmd(robot, 0, k, rng), 0, commands)
         inputs.take_command(key, rng.bytes(40), 0, commands)
     assert commands == {} and errors(inputs.counters) == 600
@@ -174,7 +176,7 @@ def test_good_commands_act_and_extremes_stay_finite(world):
         cmd = ManipulatorCmdMsg(agent=robot, step=0, time_s=0.0, base_velocity_body=(0.05, 0.0, 0.0),
                                 arm_target_in_base_m=tuple(world.params.arm_home_in_base().tolist()),
                                 close_gripper=False, carry_time_s=1.5)
-        inputs.take_command(f"{PREFIX}/vehicle/{robot}/carry_cmd", encode(cmd), 0, commands)
+        inputs.take_command(KEYS.carry_cmd(robot), encode(cmd), 0, commands)
     start = world.truth().base_poses.copy()
     assert apply_commands(world, commands, world.truth(), None) == 1.5
     for _ in range(50):
@@ -243,15 +245,15 @@ def test_world_ops(world):
         cut_payloads, cut_good = hostile(rng, lambda k, rng: CutMsg(base=k % 3, duration_s=1.0), bad_cut)
         cuts = 0
         for (push, p_ok), (cut, c_ok) in zip(zip(push_payloads, push_good), zip(cut_payloads, cut_good)):
-            inputs.take_ops(world, f"{PREFIX}/ops/push", push, truth)
+            inputs.take_ops(world, KEYS.ops("push"), push, truth)
             before = (inputs.cut_base, inputs.cut_until_s)
             inputs.cut_base, inputs.cut_until_s = -1, -1.0
-            inputs.take_ops(world, f"{PREFIX}/ops/cut", cut, truth)
+            inputs.take_ops(world, KEYS.ops("cut"), cut, truth)
             cuts += inputs.cut_base != -1
             if inputs.cut_base == -1:
                 inputs.cut_base, inputs.cut_until_s = before
             assert inputs.cut_base in (-1, 0, 1, 2) and math.isfinite(inputs.cut_until_s)
-            inputs.take_ops(world, f"{PREFIX}/ops/unknown", cut, truth)  # not the world's verb: ignored
+            inputs.take_ops(world, KEYS.ops("unknown"), cut, truth)  # not the world's verb: ignored
         n_bad = push_good.count(False) + cut_good.count(False)
         assert errors(inputs.counters) == n_bad
         assert len(pushes) == push_good.count(True) and cuts == cut_good.count(True)
@@ -261,7 +263,7 @@ def test_world_ops(world):
         assert np.all(np.isfinite(poses)) and np.all(np.isfinite(stamps))
         world.step(100)
         assert_world_finite(world)
-        inputs.take_ops(world, f"{PREFIX}/ops/stop", b"", truth)
+        inputs.take_ops(world, KEYS.ops("stop"), b"", truth)
         assert inputs.stop
     finally:
         del world.push
@@ -297,14 +299,14 @@ def test_brain_commands_into_a_robot_and_on_to_the_world(world):
                                 lambda k, rng: bad_cmd(index, k, k, rng))
     relayed = 0
     for k, (payload, good) in enumerate(zip(payloads, is_good)):
-        cmd = take_brain_command(payload, index, counters)
+        cmd = take_brain_command(KEYS.carry_brain_cmd(index), payload, index, counters)
         assert (cmd is not None) == good
         if cmd is None:
             continue
         st = decode(encode(good_state(k, rng)), CarryStateMsg)
         out = relay(st, cmd, index, watchdog)
         commands: dict[int, ManipulatorCmdMsg] = {}
-        inputs.take_command(f"{PREFIX}/vehicle/{index}/carry_cmd", encode(out), k, commands)
+        inputs.take_command(KEYS.carry_cmd(index), encode(out), k, commands)
         assert list(commands) == [index] and commands[index].base_velocity_body == cmd.base_velocity_body
         relayed += 1
     assert errors(counters) == is_good.count(False) and errors(inputs.counters) == 0
@@ -351,16 +353,16 @@ class _FakeTransport:
     def _on_state(self, payload: bytes) -> None:
         st = decode(payload, CarryStateMsg)  # the world's own states pass the strict decode
         self.states.append(st)
-        cmd_in, ops_in = self.inboxes[f"{PREFIX}/vehicle/*/carry_cmd"], self.inboxes[f"{PREFIX}/ops/*"]
+        cmd_in, ops_in = self.inboxes[KEYS.carry_cmd("*")], self.inboxes[KEYS.ops("*")]
         if st.step == self.steps - 1:
-            ops_in.push(Received(f"{PREFIX}/ops/stop", b"", 0.0))
+            ops_in.push(Received(KEYS.ops("stop"), b"", 0.0))
             return
         rng = self.rng
         for k in range(20):  # the inboxes hold 64: fewer than that per step, so none is evicted uncounted
             robot = k % 3
-            cmd_in.push(Received(f"{PREFIX}/vehicle/{robot}/carry_cmd", bad_cmd(robot, st.step, k, rng), 0.0))
-            cmd_in.push(Received(f"{PREFIX}/vehicle/{robot}/carry_cmd", rng.bytes(30), 0.0))
-            ops_in.push(Received(f"{PREFIX}/ops/{'push' if k % 2 else 'cut'}",
+            cmd_in.push(Received(KEYS.carry_cmd(robot), bad_cmd(robot, st.step, k, rng), 0.0))
+            cmd_in.push(Received(KEYS.carry_cmd(robot), rng.bytes(30), 0.0))
+            ops_in.push(Received(KEYS.ops('push' if k % 2 else 'cut'),
                                  raw(PushMsg(dx_m=0.01), dx_m=math.nan) if k % 2 else raw(CutMsg(base=0, duration_s=1),
                                                                                         base=5), 0.0))
             self.n_bad += 3
@@ -368,7 +370,7 @@ class _FakeTransport:
             cmd = ManipulatorCmdMsg(agent=robot, step=st.step, time_s=st.time_s, base_velocity_body=(0.05, 0.0, 0.0),
                                     arm_target_in_base_m=(0.38, 0.0, 0.40), close_gripper=False,
                                     carry_time_s=0.01 * st.step)
-            cmd_in.push(Received(f"{PREFIX}/vehicle/{robot}/carry_cmd", encode(cmd), 0.0))
+            cmd_in.push(Received(KEYS.carry_cmd(robot), encode(cmd), 0.0))
 
 
 def test_serve_carry_world_counts_and_returns_them():
@@ -376,7 +378,7 @@ def test_serve_carry_world_counts_and_returns_them():
     fake = _FakeTransport(rng, steps=40)
     world = CarryWorld()
     start = world.truth().base_poses.copy()
-    log = asyncio.run(serve_carry_world(fake, PREFIX, world, command_deadline_s=5.0))
+    log = asyncio.run(serve_carry_world(fake, KEYS, world, command_deadline_s=5.0))
     assert log["decode_errors"] + log["rejected"] == fake.n_bad > 0
     assert log["decode_errors"] > 0 and log["rejected"] > 0
     assert list(log["step"]) == list(range(40)) and len(fake.states) == 40
