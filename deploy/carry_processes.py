@@ -5,10 +5,6 @@ from __future__ import annotations
 import asyncio
 import json
 import math
-import os
-import subprocess
-import sys
-import threading
 import time
 from pathlib import Path
 
@@ -21,16 +17,18 @@ from deploy.carry_metrics import add_leg, empty_metrics, leg_metrics
 from deploy.carry_plots import write_carry_plots
 from deploy.carry_scenario import (OBJECT_HEIGHT_M, SCENARIO_DIR, CarryScenario, load_carry_scenario,
                                    scenario_legs, world_params)
-from deploy.processes import child_env, free_tcp_port
+from deploy.processes import Child, ProcessGroup, free_tcp_port
 from deploy.reproduce import json_safe
+from deploy.user_errors import RunError
 from sim.carry_world import CarryWorld
 from sim.carry_world_process import serve_carry_world
 from transport.carry_messages import CarryStateMsg, CutMsg, PushMsg
 from transport.keys import Keys
 from transport.messages import Counters, decode_counted, encode
-from transport.router import serve_router
+from transport.process_start import on_stop_signals
 from transport.session import SessionConfig, Transport
 
+ROUTER = "router"
 ROLES = ("brain", "agent0", "agent1", "agent2", "world")  # spawn order: the world last, after its listeners
 SUPERVISOR = "supervisor"  # this process: it reads world states to time the push and the cut
 WIRE_COUNTERS = ("decode_errors", "rejected")  # malformed payloads each process counted and dropped
@@ -38,7 +36,7 @@ WIRE_COUNTERS = ("decode_errors", "rejected")  # malformed payloads each process
 
 async def run_role(role: str, s: CarryScenario, endpoint: str, keys: Keys, out: Path, orientation: str | None,
                    duration_s: float) -> None:
-    """One process of a multi-process leg: 'world', 'brain' or 'agent<i>'."""
+    """One process of a multi-process leg: 'world', 'brain' or 'agent<i>' (`zenflock carry-role`)."""
     with Transport(SessionConfig(connect=(endpoint,))) as t:
         t.liveliness_token(keys.agent_alive(role))
         if role == "world":
@@ -91,9 +89,14 @@ def merge_logs(world: dict, brain: dict, object_height_m: float) -> dict:
     return arrays
 
 
-async def _inject_faults(scenario: CarryScenario, endpoint: str, keys: Keys, children: list,
+def _leg_running(roles: list[Child], router: Child) -> bool:
+    """True while the router lives and some role runs, none of them having failed."""
+    return router.alive and any(c.alive for c in roles) and not any(c.popen.returncode for c in roles)
+
+
+async def _inject_faults(scenario: CarryScenario, endpoint: str, keys: Keys, roles: list[Child], router: Child,
                          counters: Counters | None = None) -> None:
-    """While every child lives: the scenario's push (ops/push) and data cut (ops/cut) at their carrying times.
+    """While the leg runs: the scenario's push (ops/push) and data cut (ops/cut) at their carrying times.
 
     Malformed world states are counted in counters (decode_errors, rejected) and dropped.
     """
@@ -101,7 +104,7 @@ async def _inject_faults(scenario: CarryScenario, endpoint: str, keys: Keys, chi
     with Transport(SessionConfig(connect=(endpoint,))) as t:
         state_in = t.subscribe(keys.carry_state(), maxlen=4)
         pushed = cut = False
-        while any(c.poll() is None for c in children) and not any(c.returncode for c in children):
+        while _leg_running(roles, router):
             for item in await state_in.wait(0.5):
                 state = decode_counted(item.payload, CarryStateMsg, counters)
                 tt = None if state is None else state.carry_time_s
@@ -117,78 +120,79 @@ async def _inject_faults(scenario: CarryScenario, endpoint: str, keys: Keys, chi
                     cut = True
 
 
-def _spawn_leg(source: str, out_dir: Path, endpoint: str, keys: Keys, orientation: str | None,
-               duration: float) -> list[subprocess.Popen]:
-    """The leg's processes (`python -m deploy.carry_run ... --role R`), each logging to out_dir/R_<leg>.log."""
-    children = []
-    for role in ROLES:
-        log = open(out_dir / f"{role}_{orientation}.log", "wb")
-        children.append(subprocess.Popen(
-            [sys.executable, "-m", "deploy.carry_run", source, "--out", str(out_dir), "--role", role,
-             "--endpoint", endpoint, "--swarm", keys.swarm, "--orientation", str(orientation),
-             "--duration", str(duration)], stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            env=child_env(), cwd=os.getcwd()))
-        log.close()
-    return children
+def _role_args(role: str, source: str, out_dir: Path, endpoint: str, keys: Keys, orientation: str | None,
+               duration_s: float) -> list[str]:
+    """`zenflock carry-role ...`: the command line of one role of one leg."""
+    leg = [] if orientation is None else ["--orientation", orientation]
+    return ["carry-role", role, source, "--out", str(out_dir), "--router", endpoint, "--swarm", keys.swarm, *leg,
+            "--duration", str(duration_s)]
 
 
-def _stop(children: list[subprocess.Popen]) -> None:
-    for c in children:
-        if c.poll() is None:
-            c.terminate()
-            try:
-                c.wait(10)
-            except subprocess.TimeoutExpired:
-                c.kill()
-                c.wait()
+async def _run_leg(group: ProcessGroup, scenario: CarryScenario, source: str, out_dir: Path, endpoint: str,
+                   keys: Keys, orientation: str | None, duration_s: float, timeout_s: float,
+                   counters: Counters) -> None:
+    """Spawn the leg's roles (each logging to out_dir/<role>_<leg>.log), time its faults, reap them; RunError
+    naming the processes that failed or the bound that passed."""
+    names = {role: f"{role}_{orientation}" for role in ROLES}
+    for role in ROLES:  # a role that dies before writing its counts must not report an earlier run's
+        _wire_path(out_dir, role, orientation).unlink(missing_ok=True)
+        group.spawn(names[role], _role_args(role, source, out_dir, endpoint, keys, orientation, duration_s))
+    roles = [group.children[name] for name in names.values()]
+    router = group.children[ROUTER]
+    try:
+        await asyncio.wait_for(_inject_faults(scenario, endpoint, keys, roles, router, counters), timeout_s)
+    except TimeoutError:
+        raise RunError(f"carry leg {orientation} did not finish within {timeout_s:.0f} s (logs in {out_dir})") \
+            from None
+    finally:
+        failed = [role for role, name in names.items() if group.children[name].popen.returncode not in (0, None)]
+        failed += [] if router.alive else [ROUTER]
+        group.terminate(list(names.values()), grace_s=10.0)
+    if failed:
+        raise RunError(f"carry processes failed: {failed} (logs in {out_dir})")
 
 
 def run_carry_processes(name: str, out_dir: Path, duration_s: float | None = None, timeout_s: float = 900.0,
-                            swarm: str = "carry", endpoint: str | None = None) -> dict:
+                        swarm: str = "carry", endpoint: str | None = None) -> dict:
     """As run_carry, but every robot, the world and the brain are processes talking over a Zenoh router.
 
-    The supervisor (this process) hosts the router (on endpoint, default a free loopback port), spawns world, brain
-    and agent0..2 per leg, injects the scenario's push (ops/push) and data cut (ops/cut) at their carrying times,
-    then merges the logs. Raises RuntimeError naming the processes that failed (their logs are in out_dir).
+    This process (the supervisor) spawns the router (on endpoint, default a free loopback port), then world, brain
+    and agent0..2 per leg through one deploy.processes.ProcessGroup (logs in out_dir), injects the scenario's push
+    (ops/push) and data cut (ops/cut) at their carrying times, then merges the logs. Every child is reaped, also on
+    failure, SIGTERM or SIGINT. Raises RunError naming the processes that failed, ValueError for a bad swarm name.
     """
     scenario = load_carry_scenario(name)
     keys = Keys(swarm)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     endpoint = endpoint or f"tcp/127.0.0.1:{free_tcp_port()}"  # a fixed one lets `zenflock push` reach the run
-    ready, stop = threading.Event(), threading.Event()
-    router = threading.Thread(target=serve_router, args=([endpoint],), kwargs={"ready": ready, "stop": stop},
-                              daemon=True)
-    router.start()
-    ready.wait(10.0)
     duration = scenario.duration_s if duration_s is None else duration_s
-    metrics = empty_metrics()
     source = name if Path(name).suffix else str(SCENARIO_DIR / f"{name}.toml")
+    metrics = empty_metrics()
     supervisor = Counters()
     legs = scenario_legs(scenario)
-    try:
-        for orientation in legs:
-            wall0 = time.perf_counter()
-            for role in ROLES:  # a role that dies before writing its counts must not report an earlier run's
-                _wire_path(out_dir, role, orientation).unlink(missing_ok=True)
-            children = _spawn_leg(source, out_dir, endpoint, keys, orientation, duration)
-            try:
-                asyncio.run(asyncio.wait_for(_inject_faults(scenario, endpoint, keys, children, supervisor),
-                                             timeout_s))
-            finally:
-                _stop(children)
-            failed = [c.args[c.args.index("--role") + 1] for c in children if c.returncode not in (0, None)]
-            if failed:
-                raise RuntimeError(f"carry processes failed: {failed} (logs in {out_dir})")
-            arrays = merge_logs(dict(np.load(out_dir / f"world_{orientation}.npz")),
-                                dict(np.load(out_dir / f"brain_{orientation}.npz")), OBJECT_HEIGHT_M)
-            arrays["wall_s"] = time.perf_counter() - wall0
-            arrays["sim_s"] = float(arrays["t"][-1]) + (arrays["setup_s"] or 0.0)
-            suffix = add_leg(metrics, leg_metrics(scenario, arrays), orientation)
-            write_carry_plots(out_dir, scenario, arrays, suffix)
-    finally:
-        stop.set()
-        router.join(10.0)  # the router closes its session before the interpreter exits
+
+    async def supervise() -> None:
+        on_stop_signals(asyncio.current_task().cancel)
+        group = ProcessGroup(out_dir)
+        try:
+            group.spawn(ROUTER, ["router", "--listen", endpoint])
+            for orientation in legs:
+                wall0 = time.perf_counter()
+                await _run_leg(group, scenario, source, out_dir, endpoint, keys, orientation, duration, timeout_s,
+                               supervisor)
+                arrays = merge_logs(dict(np.load(out_dir / f"world_{orientation}.npz")),
+                                    dict(np.load(out_dir / f"brain_{orientation}.npz")), OBJECT_HEIGHT_M)
+                arrays["wall_s"] = time.perf_counter() - wall0
+                arrays["sim_s"] = float(arrays["t"][-1]) + (arrays["setup_s"] or 0.0)
+                suffix = add_leg(metrics, leg_metrics(scenario, arrays), orientation)
+                write_carry_plots(out_dir, scenario, arrays, suffix)
+        except asyncio.CancelledError:
+            raise RunError(f"interrupted: every process of the carry run was stopped (logs in {out_dir})") from None
+        finally:
+            group.close()
+
+    asyncio.run(supervise())
     wire = wire_counts(out_dir, legs)
     wire[SUPERVISOR] = {k: getattr(supervisor, k) for k in WIRE_COUNTERS}
     metrics.update({k: sum(counts[k] for counts in wire.values() if counts) for k in WIRE_COUNTERS})

@@ -12,16 +12,14 @@ from control.carry_geometry import gma
 from control.carry_velocity import CarryMeasurement
 from deploy.carry_metrics import add_leg, empty_metrics, leg_metrics
 from deploy.carry_plots import write_carry_plots
-from deploy.carry_processes import publish_push, run_role, run_carry_processes
-from deploy.carry_scenario import (SCENARIO_DIR, CarryScenario, load_carry_scenario, make_cascade,
-                                   reference_fn, scenario_legs, world_params)
+from deploy.carry_processes import publish_push, run_carry_processes
+from deploy.carry_scenario import (SCENARIO_DIR, CarryScenario, load_carry_scenario, make_cascade, reference_fn,
+                                   scenario_legs, world_params)
 from deploy.reproduce import json_safe
 from sim.carry_world import CarryWorld
 
-__all__ = ["SCENARIO_DIR", "CARRY_REPRODUCTIONS", "CarryScenario", "load_carry_scenario", "publish_push",
-           "run_leg", "run_carry", "run_carry_processes", "write_carry_plots"]
-
-CARRY_REPRODUCTIONS = ("carry-circle", "carry-obstacle", "carry-push")
+__all__ = ["SCENARIO_DIR", "CarryScenario", "load_carry_scenario", "publish_push", "run_carry", "run_carry_processes",
+           "run_leg", "write_carry_plots"]
 
 
 def run_leg(scenario: CarryScenario, orientation: str | None = None, duration_s: float | None = None) -> dict:
@@ -106,7 +104,8 @@ def run_leg(scenario: CarryScenario, orientation: str | None = None, duration_s:
 
 
 def run_carry(name: str, out_dir: Path, duration_s: float | None = None) -> dict:
-    """Run carry-circle | carry-obstacle | carry-push (or a scenario path); write out_dir/result.json.
+    """`zenflock carry NAME --out DIR`: carry-circle | carry-obstacle | carry-push (or a scenario path) in this
+    process; writes out_dir/result.json.
 
     result.json: name, description, metrics (rms_tracking_error_m, box_dropped, min_obstacle_clearance_m,
     push_settle_s and more), paper, notes, plots. duration_s overrides each leg's carrying time (short test runs).
@@ -130,30 +129,3 @@ def run_carry(name: str, out_dir: Path, duration_s: float | None = None) -> dict
     (out_dir / "result.json").write_text(json.dumps(result, indent=2) + "\n")
     return result
 
-
-if __name__ == "__main__":
-    import argparse
-    import asyncio
-
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("name", help=f"one of {', '.join(CARRY_REPRODUCTIONS)} or a scenario .toml path")
-    parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("--duration", type=float, default=None)
-    parser.add_argument("--processes", action="store_true", help="run as router + world + brain + 3 agents")
-    parser.add_argument("--role", default=None, help=argparse.SUPPRESS)
-    parser.add_argument("--endpoint", default=None, help=argparse.SUPPRESS)
-    parser.add_argument("--swarm", default=None, help=argparse.SUPPRESS)
-    parser.add_argument("--orientation", default=None, help=argparse.SUPPRESS)
-    args = parser.parse_args()
-    if args.role:
-        from deploy.processes import exit_with_parent
-
-        exit_with_parent()
-        scen = load_carry_scenario(args.name)
-        from transport.keys import Keys
-
-        asyncio.run(run_role(args.role, scen, args.endpoint, Keys(args.swarm), args.out,
-                             None if args.orientation == "None" else args.orientation, args.duration))
-    else:
-        run = run_carry_processes if args.processes else run_carry
-        print(json.dumps(run(args.name, args.out, args.duration)["metrics"], indent=2))

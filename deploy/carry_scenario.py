@@ -12,6 +12,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from control.carry_mpc import NavigationMPCParams
 from control.carry_velocity import DisplacementMPCParams, CarryCascade, CarryParams
+from deploy.scenario import ScenarioError
 from sim.carry_world import CarryWorldParams
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
@@ -82,17 +83,20 @@ class CarryScenario(_Strict):
 
 
 def load_carry_scenario(name_or_path: str | Path) -> CarryScenario:
-    """A scenario by name (scenarios/NAME.toml) or path; a wrong key or value raises ValueError naming it."""
+    """A scenario by name (scenarios/NAME.toml) or path; a missing file, bad TOML or a wrong key or value raises
+    ScenarioError (a ValueError) in one line naming it."""
     path = Path(name_or_path)
     if not path.suffix:
         path = SCENARIO_DIR / f"{name_or_path}.toml"
     try:
         return CarryScenario(**tomllib.loads(path.read_text()))
     except FileNotFoundError:
-        raise ValueError(f"no carry scenario {str(name_or_path)!r}: expected {path}") from None
+        raise ScenarioError(f"no carry scenario {str(name_or_path)!r}: expected {path}") from None
+    except tomllib.TOMLDecodeError as error:
+        raise ScenarioError(f"{path.name}: not valid TOML: {error}") from None
     except ValidationError as error:
         first = error.errors()[0]
-        raise ValueError(f"{path.name}: {'.'.join(str(p) for p in first['loc'])}: {first['msg']}") from None
+        raise ScenarioError(f"{path.name}: {'.'.join(str(p) for p in first['loc'])}: {first['msg']}") from None
 
 
 def scenario_legs(s: CarryScenario) -> list[str | None]:

@@ -242,8 +242,8 @@ def reproduce(name: Optional[str] = typer.Argument(None),
     if name not in names:
         raise UsageError(f"unknown reproduction {name!r}; try: {', '.join(names)}")
     folder = out or Path("runs") / "reproduce" / name
-    if name in CARRY_REPRODUCTIONS:  # real processes and MuJoCo, not the batch simulator
-        from deploy.carry_run import run_carry_processes
+    if name in CARRY_REPRODUCTIONS:  # real processes and MuJoCo, not the batch simulator: `zenflock carry --processes`
+        from deploy.carry_processes import run_carry_processes
         result = run_carry_processes(name, folder)
     else:
         result = run_reproduction(name, folder, seeds)
@@ -257,14 +257,72 @@ CARRY_REPRODUCTIONS = {
 }
 
 
+CARRY_SWARM = "carry"  # the swarm of a carry run, and so where `zenflock push` sends by default
+
+
+def _carry_keys(swarm: str):
+    from transport.keys import Keys
+    try:
+        return Keys(swarm)
+    except ValueError as exc:
+        raise UsageError(f"--swarm: {exc}") from None
+
+
+@app.command()
+def carry(name: str = typer.Argument(..., help=f"{' | '.join(CARRY_REPRODUCTIONS)}, or a scenario .toml"),
+          out: Path = typer.Option(..., "--out", help="run folder: result.json, plots, logs"),
+          duration: Optional[float] = typer.Option(None, "--duration",
+                                                   help="seconds of carrying per leg (default: the scenario's)"),
+          processes: bool = typer.Option(False, "--processes",
+                                         help="router, world, brain and one agent per manipulator as processes"),
+          router: Optional[str] = typer.Option(None, "--router",
+                                               help="--processes: the router's endpoint, for `zenflock push` "
+                                                    "(default a free loopback port)"),
+          swarm: str = typer.Option(CARRY_SWARM, "--swarm", help="--processes: the swarm name (keys zf/<swarm>/)")
+          ) -> None:
+    """The thesis' collaborative carrying: three mobile manipulators and a cascaded MPC brain (MuJoCo)."""
+    from deploy.carry_scenario import load_carry_scenario
+    load_carry_scenario(name)  # an unknown name or a bad file is a one-line error before anything starts
+    if duration is not None and not duration > 0:
+        raise UsageError(f"--duration must be > 0: got {duration}")
+    if processes:
+        _carry_keys(swarm)
+        if router is not None:
+            _session(router)  # a malformed endpoint is a one-line error too
+        from deploy.carry_processes import run_carry_processes
+        result = run_carry_processes(name, out, duration, swarm=swarm, endpoint=router)
+    else:
+        from deploy.carry_run import run_carry
+        result = run_carry(name, out, duration)
+    print(json.dumps(result["metrics"], indent=2))
+
+
+@app.command("carry-role", hidden=True)
+def carry_role(role: str = typer.Argument(..., help="world | brain | agent0 | agent1 | agent2"),
+               name: str = typer.Argument(..., help="scenario name or .toml"),
+               out: Path = typer.Option(..., "--out"),
+               router: str = typer.Option(..., "--router"),
+               swarm: str = typer.Option(..., "--swarm"),
+               orientation: Optional[str] = typer.Option(None, "--orientation", help="the leg (circle: fixed | rotating)"),
+               duration: float = typer.Option(..., "--duration", help="seconds of carrying")) -> None:
+    """One process of a `zenflock carry --processes` leg (the run starts these)."""
+    from deploy.carry_processes import ROLES, run_role
+    from deploy.carry_scenario import load_carry_scenario
+    if role not in ROLES:
+        raise UsageError(f"carry role must be one of {', '.join(ROLES)}: got {role!r}")
+    scenario, keys = load_carry_scenario(name), _carry_keys(swarm)
+    _profiled(lambda: asyncio.run(run_role(role, scenario, router, keys, out, orientation, duration)),
+              f"carry-{role}-{orientation}")
+
+
 @app.command()
 def push(dx: float = typer.Option(..., "--dx", help="push of the box in x [m]"),
          dy: float = typer.Option(0.0, "--dy", help="push in y [m]"),
          hold: float = typer.Option(10.0, "--hold", help="how long the operator holds it [s]"),
          router: str = typer.Option("tcp/127.0.0.1:7447", "--router", help="the carry run's router"),
-         swarm: str = typer.Option("carry", "--swarm", help="the carry run's swarm")) -> None:
+         swarm: str = typer.Option(CARRY_SWARM, "--swarm", help="the carry run's swarm")) -> None:
     """Push the carried box (ops/push), as the thesis' human operator does."""
-    from deploy.carry_run import publish_push
+    from deploy.carry_processes import publish_push
     try:
         publish_push(dx, dy, hold, endpoint=router, swarm=swarm)
     except ValueError as exc:

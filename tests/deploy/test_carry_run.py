@@ -1,10 +1,20 @@
-"""One-process carry runs: scenario schema errors, a short push run with its result.json, the watchdog stop."""
+"""Carry runs: scenario schema errors, a short push run with its result.json, the watchdog stop; the same run as
+processes, and `zenflock carry` (one-line errors, an interrupted run leaves no process behind)."""
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
 
 from deploy.carry_run import load_carry_scenario, run_carry
+from deploy.processes import free_tcp_port
+from deploy.scenario import ScenarioError
+from tests.deploy.conftest import ROOT, zenflock
 
 CUT = """name = "carry-cut-test"
 duration_s = 3.0
@@ -29,8 +39,11 @@ def test_scenarios_load_and_errors_name_the_key(tmp_path):
     bad.write_text(CUT.replace('kind = "goal"', 'kind = "spiral"'))
     with pytest.raises(ValueError, match="reference"):
         load_carry_scenario(bad)
-    with pytest.raises(ValueError, match="no carry scenario"):
+    with pytest.raises(ScenarioError, match="no carry scenario"):
         load_carry_scenario("carry-nothing")
+    bad.write_text("name = [")
+    with pytest.raises(ScenarioError, match="not valid TOML"):
+        load_carry_scenario(bad)
 
 
 def test_short_push_run_writes_result(tmp_path):
@@ -56,6 +69,7 @@ def test_data_cut_stops_every_robot_and_resumes(tmp_path):
     assert m["box_dropped"] is False
 
 
+@pytest.mark.processes
 def test_processes_push_run_matches_one_process(tmp_path):
     from deploy.carry_run import run_carry_processes
 
@@ -64,3 +78,56 @@ def test_processes_push_run_matches_one_process(tmp_path):
     assert m["push_settle_s"] is not None and m["push_settle_s"] < 30.0
     assert m["formation_moved_along_push_m"] > 0.02
     assert (tmp_path / "result.json").exists()
+    assert {"router.log", "world_None.log", "brain_None.log", "agent0_None.log"} <= {p.name for p in tmp_path.iterdir()}
+
+
+@pytest.mark.processes
+def test_cli_errors_are_one_line_exit_2(tmp_path):
+    for args in (["carry-nothing"], [str(tmp_path / "missing.toml")], ["carry-push", "--duration", "-1"],
+                 ["carry-push", "--processes", "--swarm", "no/slash"], ["carry-push", "--processes", "--router", "x"]):
+        result = zenflock("carry", *args, "--out", str(tmp_path / "out"), timeout_s=60)
+        lines = result.stderr.strip().splitlines()
+        assert result.returncode == 2 and len(lines) == 1 and lines[0].startswith("error: "), (args, result.stderr)
+    bad = tmp_path / "bad.toml"
+    bad.write_text(CUT + "colour = 'red'\n")
+    result = zenflock("carry", str(bad), "--out", str(tmp_path / "out"), timeout_s=60)
+    assert result.returncode == 2 and "colour" in result.stderr and result.stderr.count("\n") == 1
+    assert not (tmp_path / "out").exists()  # nothing ran
+
+
+def _processes_naming(*needles: str) -> list[str]:
+    """Command lines of this machine's processes (other than this one) that contain any of the needles."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if any(n in cmdline for n in needles):
+            found.append(cmdline)
+    return found
+
+
+@pytest.mark.processes
+def test_interrupted_processes_run_leaves_no_process_behind(tmp_path):
+    out, endpoint = tmp_path / "run", f"tcp/127.0.0.1:{free_tcp_port()}"
+    run = subprocess.Popen([sys.executable, "-m", "deploy.cli", "carry", "carry-push", "--out", str(out),
+                            "--processes", "--router", endpoint], cwd=ROOT, stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120.0
+        while not (out / "world_None.log").exists() and time.monotonic() < deadline and run.poll() is None:
+            time.sleep(0.2)
+        assert (out / "world_None.log").exists(), "the run did not start its world"
+        time.sleep(2.0)  # router, world, brain and agents up and talking
+        assert len(_processes_naming(str(out), endpoint)) >= 6
+        run.send_signal(signal.SIGTERM)
+        _, stderr = run.communicate(timeout=60)
+    finally:
+        if run.poll() is None:
+            run.kill()
+            run.wait(10)
+    assert run.returncode == 1 and "interrupted" in stderr and stderr.strip().count("\n") == 0, stderr
+    assert _processes_naming(str(out), endpoint) == []
