@@ -30,7 +30,7 @@ def relay(st: CarryStateMsg, last: ManipulatorCmdMsg, index: int, watchdog: Inpu
 
 
 async def run_carry_agent(t: Transport, index: int, keys: Keys) -> Counters:
-    """Until ops/stop: per world state, the brain's latest command on to the world, keys.carry_cmd(index) (§4.4.1 stop).
+    """Until ops/stop: per world state, the brain's latest command on to keys.carry_cmd(index) (§4.4.1 stop).
 
     Malformed world states and brain commands are counted (decode_errors, rejected) and dropped; returns the counts.
     """

@@ -17,9 +17,9 @@ import casadi as ca
 import numpy as np
 
 from control.carry_geometry import (base_pose_targets,
-                                        formation_pose, gma, rotation_z)
+                                    formation_pose, gma, rotation_z)
 from control.carry_mpc import (BasesMPCParams, BasesVelocityMPC, LeastSquaresMPC, MPCSolution, NavigationMPC,
-                                   NavigationMPCParams, SolverOptions, check_mpc_params, integrator_rollout)
+                               NavigationMPCParams, SolverOptions, check_mpc_params, integrator_rollout)
 
 
 # ---- displacement MPC with grasp matrix, eq. 4.15-4.18 -----------------------------------------------------------
@@ -352,7 +352,7 @@ class CarryCascade:
             for mpc in (*self.bases, self.navigation, self.displacement):
                 mpc.reset()
             return CarryCommand(np.zeros((3, 3)), self._arm_desired.copy(), self.phase is not Phase.APPROACH,
-                                    self.phase, True, np.zeros(3), pose_f)
+                                self.phase, True, np.zeros(3), pose_f)
         if self._tick % self._outer_every == 0:
             self._outer(meas, pose_f, now_s, reference)
             self._advance_phase(meas, now_s)
@@ -361,4 +361,4 @@ class CarryCascade:
             self._inner(meas, pose_f)
         base_cmd = self._base_cmd if self.phase in (Phase.APPROACH, Phase.CARRY) else np.zeros((3, 3))
         return CarryCommand(base_cmd.copy(), self._arm_desired.copy(), self.phase is not Phase.APPROACH,
-                                self.phase, False, self._delta_d.copy(), pose_f)
+                            self.phase, False, self._delta_d.copy(), pose_f)

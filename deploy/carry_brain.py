@@ -39,8 +39,8 @@ async def run_brain(t: Transport, s: CarryScenario, keys: Keys, out: Path, orien
             continue
         last_rx = time.monotonic()
         meas = CarryMeasurement(np.array(st.base_poses), np.array(st.object_position_m),
-                                    np.array(st.object_rpy_rad), np.array(st.arm_ee_in_base_m),
-                                    np.array([*st.base_stamps_s, st.object_stamp_s]), st.operator_contact)
+                                np.array(st.object_rpy_rad), np.array(st.arm_ee_in_base_m),
+                                np.array([*st.base_stamps_s, st.object_stamp_s]), st.operator_contact)
         cmd = cascade.step(meas, st.time_s, reference)
         t_tr = None if cascade.carry_start_s is None else st.time_s - cascade.carry_start_s
         for i in range(3):

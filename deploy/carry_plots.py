@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from deploy.carry_metrics import carry_mask
-from deploy.carry_scenario import GoalReference, CarryScenario
+from deploy.carry_scenario import CarryScenario, GoalReference
 
 
 def write_carry_plots(out_dir: Path, s: CarryScenario, a: dict, suffix: str = "") -> None:

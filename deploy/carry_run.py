@@ -65,7 +65,7 @@ def run_leg(scenario: CarryScenario, orientation: str | None = None, duration_s:
             world.push(s.push.dx_m, s.push.dy_m, s.push.hold_s)
             pushed = True
         meas = CarryMeasurement(poses, truth.object_position_m, truth.object_rpy_rad, truth.arm_ee_in_base_m,
-                                    stamps.copy(), truth.operator_contact)
+                                stamps.copy(), truth.operator_contact)
         cmd = cascade.step(meas, now, reference)
         world.set_base_velocity(cmd.base_velocity_body)
         world.set_arm_targets(cmd.arm_targets_in_base_m)

@@ -11,7 +11,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from control.carry_mpc import NavigationMPCParams
-from control.carry_velocity import DisplacementMPCParams, CarryCascade, CarryParams
+from control.carry_velocity import CarryCascade, CarryParams, DisplacementMPCParams
 from deploy.scenario import ScenarioError
 from sim.carry_world import CarryWorldParams
 
@@ -123,16 +123,16 @@ def world_params(s: CarryScenario) -> CarryWorldParams:
     object_xy = (s.reference.radius_m, 0.0) if isinstance(s.reference, CircleReference) else s.object_xy_m
     theta0 = s.reference.theta0_rad if isinstance(s.reference, CircleReference) else math.pi / 2
     return CarryWorldParams(side_m=s.side_m, object_xy_m=object_xy, object_yaw_rad=theta0,
-                                obstacle_xy_m=s.obstacle.xy_m if s.obstacle else None,
-                                obstacle_radius_m=s.obstacle.radius_m if s.obstacle else 0.15)
+                            obstacle_xy_m=s.obstacle.xy_m if s.obstacle else None,
+                            obstacle_radius_m=s.obstacle.radius_m if s.obstacle else 0.15)
 
 
 def make_cascade(s: CarryScenario, wp: CarryWorldParams) -> CarryCascade:
     """The formation brain (cascaded MPC) for a scenario's world, with its obstacle if any."""
     params = CarryParams(side_m=s.side_m, grasp_points_m=tuple(map(tuple, wp.grasp_points_in_object())),
-                             arm_home_m=tuple(wp.arm_home_in_base()), object_height_m=OBJECT_HEIGHT_M,
-                             displacement=DisplacementMPCParams(r=tuple(s.displacement_r)),
-                             navigation=NavigationMPCParams(influence_clearance_m=s.obstacle_influence_m))
+                         arm_home_m=tuple(wp.arm_home_in_base()), object_height_m=OBJECT_HEIGHT_M,
+                         displacement=DisplacementMPCParams(r=tuple(s.displacement_r)),
+                         navigation=NavigationMPCParams(influence_clearance_m=s.obstacle_influence_m))
     cascade = CarryCascade(params, reference_preview=s.reference_preview)
     if s.obstacle:
         cascade.obstacles = [(*s.obstacle.xy_m, s.obstacle.clearance_m)]

@@ -303,7 +303,7 @@ def carry_role(role: str = typer.Argument(..., help="world | brain | agent0 | ag
                out: Path = typer.Option(..., "--out"),
                router: str = typer.Option(..., "--router"),
                swarm: str = typer.Option(..., "--swarm"),
-               orientation: Optional[str] = typer.Option(None, "--orientation", help="the leg (circle: fixed | rotating)"),
+               orientation: Optional[str] = typer.Option(None, "--orientation", help="the leg: fixed | rotating"),
                duration: float = typer.Option(..., "--duration", help="seconds of carrying")) -> None:
     """One process of a `zenflock carry --processes` leg (the run starts these)."""
     from deploy.carry_processes import ROLES, run_role

@@ -1,4 +1,4 @@
-"""The carrying world as a process: lockstep over Zenoh, checked inputs (ops, robot commands), motion capture with cuts."""
+"""The carrying world as a process: lockstep over Zenoh, its checked inputs (ops, robot commands), motion capture."""
 
 from __future__ import annotations
 

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from control.carry_velocity import (InputWatchdog, CarryParams, arm_position_step, joint_reference,
-                                        limit_arm_targets)
+from control.carry_velocity import (CarryParams, InputWatchdog, arm_position_step, joint_reference,
+                                    limit_arm_targets)
 
 GRASP = ((0.0, 0.14, 0.0), (-0.12, -0.07, 0.0), (0.12, -0.07, 0.0))
 

@@ -19,7 +19,7 @@ from control.carry_velocity import InputWatchdog
 from sim.carry_world import CarryWorld
 from sim.carry_world_process import CarryWorldInputs, apply_commands, serve_carry_world
 from transport.bridge import Inbox, Received
-from transport.carry_messages import CutMsg, ManipulatorCmdMsg, PushMsg, CarryStateMsg, latest_state
+from transport.carry_messages import CarryStateMsg, CutMsg, ManipulatorCmdMsg, PushMsg, latest_state
 from transport.keys import Keys
 from transport.messages import SCHEMA_VERSION, Counters, decode, encode
 
@@ -96,10 +96,10 @@ def bad_cmd(agent: int, step: int, k: int, rng) -> bytes:
 def good_state(k: int, rng) -> CarryStateMsg:
     poses = tuple(tuple(rng.uniform(-1, 1, 3).tolist()) for _ in range(3))
     return CarryStateMsg(step=k, time_s=0.01 * k, base_poses=poses,
-                             base_stamps_s=(0.01 * k,) * 3, object_position_m=(0.0, 0.0, 0.4),
-                             object_rpy_rad=(0.0, 0.0, 1.57), object_stamp_s=0.01 * k,
-                             arm_ee_in_base_m=((0.38, 0.0, 0.4),) * 3, grippers_closed=True, operator_contact=False,
-                             carry_time_s=None if k % 20 == 0 else 0.01 * k)
+                         base_stamps_s=(0.01 * k,) * 3, object_position_m=(0.0, 0.0, 0.4),
+                         object_rpy_rad=(0.0, 0.0, 1.57), object_stamp_s=0.01 * k,
+                         arm_ee_in_base_m=((0.38, 0.0, 0.4),) * 3, grippers_closed=True, operator_contact=False,
+                         carry_time_s=None if k % 20 == 0 else 0.01 * k)
 
 
 def bad_state(k: int, rng) -> bytes:
