@@ -1,4 +1,4 @@
-"""`zenflock bench mpc`: solve times of the three transport MPCs per route (ipopt, QP via OSQP / qpOASES), warm/cold."""
+"""`zenflock bench mpc`: solve times of the three carry MPCs per route (ipopt, QP via OSQP / qpOASES), warm/cold."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import time
 
 import numpy as np
 
-from control.transport_mpc import BasesMPCParams, BasesVelocityMPC, NavigationMPC, NavigationMPCParams, SolverOptions
-from control.transport_velocity import DisplacementMPC, DisplacementMPCParams
+from control.carry_mpc import BasesMPCParams, BasesVelocityMPC, NavigationMPC, NavigationMPCParams, SolverOptions
+from control.carry_velocity import DisplacementMPC, DisplacementMPCParams
 from deploy.bench.dispatch import BenchOptions
 
 ROUTES = {"ipopt": SolverOptions(route="ipopt"), "qp_osqp": SolverOptions(route="qp", qp_solver="osqp"),
