@@ -1,5 +1,5 @@
 # The two commands: `make demo` and `make test`. Both create .venv and install the project first.
-# `make test-fast`: every test that starts no process (pure maths, codecs, in-process Zenoh), in under a minute.
+# `make test-fast`: the tests that start no process and are not long acceptance runs, in under a minute.
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
@@ -30,7 +30,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 test-fast: $(STAMP)
-	$(PY) -m pytest -q -m "not processes"
+	$(PY) -m pytest -q -m "not processes and not slow"
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

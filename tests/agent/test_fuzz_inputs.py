@@ -69,6 +69,7 @@ def errors(counters):
     return counters.decode_errors + counters.rejected
 
 
+@pytest.mark.slow
 def test_shares(agent_parts):
     agent, _, _, counters, keys = agent_parts
     rng = np.random.default_rng(1)
@@ -100,6 +101,7 @@ def test_shares(agent_parts):
         assert all(math.isfinite(c) for b in share.bearings for c in b.bearing_world)
 
 
+@pytest.mark.slow
 def test_vehicle_state_and_sense(agent_parts):
     _, vehicle, sensing, counters, keys = agent_parts
     rng = np.random.default_rng(2)
@@ -151,6 +153,7 @@ def test_vehicle_state_and_sense(agent_parts):
     assert all(np.all(np.isfinite(m.bearing_body)) for m in sense.measurements)
 
 
+@pytest.mark.slow
 def test_clock_and_ops(agent_parts):
     agent, _, _, counters, keys = agent_parts
     rng = np.random.default_rng(3)
@@ -176,6 +179,7 @@ def test_clock_and_ops(agent_parts):
     assert agent._leader_velocity is None
 
 
+@pytest.mark.slow
 def test_world_commands(loopback_router):
     from sim.world_config import WorldConfig
     from sim.world_process import World

@@ -1,6 +1,7 @@
 """Tests for control.bearing_localization (Tron eq. 16, 17, 22) against the centralized least-squares solution."""
 
 import numpy as np
+import pytest
 
 from control.batch_sim import perturb_bearings
 from control.bearing_localization import (
@@ -44,6 +45,7 @@ def test_noisy_distributed_is_within_1_5x_of_centralized():
     assert localization_rmse_m(central, truth) > 1e-3  # noise does cost accuracy
 
 
+@pytest.mark.slow
 def test_distance_measurements_fix_the_scale():
     rng, truth, rotations, directed, bearings = _problem(2)
     distances = np.linalg.norm(truth[directed[:, 1]] - truth[directed[:, 0]], axis=1)

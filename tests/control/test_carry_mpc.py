@@ -52,6 +52,7 @@ def test_navigation_respects_bounds_and_routes_agree(route):
     np.testing.assert_allclose(sol.states[1], sol.states[0] + 0.1 * sol.inputs[0], atol=1e-12)  # RK4 of x' = u
 
 
+@pytest.mark.slow
 def test_navigation_goes_round_the_obstacle():
     nav = NavigationMPC(NavigationMPCParams(solver=QP))
     obstacle = (0.1, -0.3, 0.6)

@@ -33,6 +33,7 @@ def test_active_constraint_gives_the_euclidean_projection():
     np.testing.assert_allclose(cbf_safety_filter(nominal, neighbour, SAFETY), expected, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_two_agents_head_on_never_closer_than_safety_distance():
     start = np.array([[-2.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
     goals = start[::-1].copy()
@@ -57,6 +58,7 @@ def test_pose_sync_qp_moves_toward_neighbours_and_aligns_attitude():
     assert neighbours[0] @ velocity[:3] <= SAFETY.barrier_gain * (4.0 - 0.25) + 1e-6
 
 
+@pytest.mark.slow
 def test_flock_synchronises_attitude_without_collisions_and_follows_beacon():
     rng = np.random.default_rng(0)
     count = 5

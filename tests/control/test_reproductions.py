@@ -18,6 +18,7 @@ def test_every_issue_reproduction_is_listed_with_a_description():
     assert all(text and "\n" not in text for text in listed.values())
 
 
+@pytest.mark.slow
 def test_run_writes_result_json_and_plots(tmp_path):
     result = run_reproduction("tron-fig11b", tmp_path, seeds=2)
     saved = json.loads((tmp_path / "result.json").read_text())
@@ -31,6 +32,7 @@ def test_run_writes_result_json_and_plots(tmp_path):
     assert table.row_count >= len(metrics)
 
 
+@pytest.mark.slow
 def test_kcf_reproduction_meets_the_acceptance(tmp_path):
     metrics = run_reproduction("poster-kcf", tmp_path, seeds=100)["metrics"]
     centralized = metrics["centralized_rmse_at_200_m"][0]

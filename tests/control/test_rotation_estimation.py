@@ -1,6 +1,7 @@
 """Tests for control.rotation_estimation (Tron eq. 13-15)."""
 
 import numpy as np
+import pytest
 
 from control.distributed_gradient import directed_edges
 from control.graphs import edges_from_spec
@@ -26,6 +27,7 @@ def test_noiseless_start_inside_set_x_converges_below_1e_6_rad():
     assert history[-1] < 1e-9 * history[0]
 
 
+@pytest.mark.slow
 def test_three_degree_noise_on_50_nodes_gives_mean_error_below_noise():
     rng = np.random.default_rng(1)
     edges, directed = _network(50, rng)

@@ -46,6 +46,7 @@ def test_scenarios_load_and_errors_name_the_key(tmp_path):
         load_carry_scenario(bad)
 
 
+@pytest.mark.slow
 def test_short_push_run_writes_result(tmp_path):
     result = run_carry("carry-push", tmp_path, duration_s=12.0)
     on_disk = json.loads((tmp_path / "result.json").read_text())
@@ -59,6 +60,7 @@ def test_short_push_run_writes_result(tmp_path):
     assert {"pose_per_axis.png", "displacement.png", "path_xy.png", "box_height.png"} <= set(result["plots"])
 
 
+@pytest.mark.slow
 def test_data_cut_stops_every_robot_and_resumes(tmp_path):
     path = tmp_path / "cut.toml"
     path.write_text(CUT)

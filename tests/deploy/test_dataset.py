@@ -8,6 +8,7 @@ import json
 
 import cv2
 import numpy as np
+import pytest
 
 from deploy.dataset import kitti_sphere_from_label, sphere_bbox_px, write_dataset
 
@@ -19,6 +20,7 @@ vehicle = "point"
 """
 
 
+@pytest.mark.slow
 def test_200_frames_round_trip(tmp_path):
     scenario = tmp_path / "scenario.toml"
     scenario.write_text(SCENARIO)

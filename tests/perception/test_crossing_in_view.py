@@ -10,6 +10,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import pytest
 
 from perception.vision_pipeline import VisionPipeline
 from sim.cameras import CameraRig, marker_centres_world_m, marker_visible_fractions, set_point_vehicle_pose
@@ -132,6 +133,7 @@ def _bearing_target(bearing_body: np.ndarray, truth_body: dict[int, np.ndarray],
     return min(inside, key=inside.get) if inside else None
 
 
+@pytest.mark.slow
 def test_crossing_neighbours_are_detected_without_id_swaps(capsys):
     specs = tuple(
         VehicleSpec(i, "point", OBSERVER_POSITION_M if i == 0 else (2.0 * i, 8.0, 1.0), marker_colour(i, 4),

@@ -183,6 +183,7 @@ def test_wrong_frames_are_rejected_with_clear_errors():
         DetectionParams(range_method="guess")
 
 
+@pytest.mark.slow
 def test_rendered_accuracy_meets_the_acceptance_numbers():
     """Neighbours 1-6 m anywhere in the FOV: bearing median <= 0.2 deg, p95 <= 0.5; range median <= 3 %, p95 <= 8 %."""
     result = bench_perception(frames=16, params=SceneParams(seed=5))

@@ -137,6 +137,7 @@ def assert_world_finite(world: CarryWorld) -> None:
     assert np.all(np.isfinite(world.data.xfrc_applied))
 
 
+@pytest.mark.slow
 def test_world_commands(world):
     world.reset()
     rng = np.random.default_rng(11)
@@ -195,6 +196,7 @@ def test_good_commands_act_and_extremes_stay_finite(world):
         assert_world_finite(world)
 
 
+@pytest.mark.slow
 def test_world_ops(world):
     world.reset()
     rng = np.random.default_rng(13)
@@ -269,6 +271,7 @@ def test_world_ops(world):
         del world.push
 
 
+@pytest.mark.slow
 def test_states_into_robots_brain_and_supervisor():
     """latest_state is how a robot and the brain read world states; the supervisor uses the same decode."""
     rng = np.random.default_rng(14)
@@ -291,6 +294,7 @@ def test_states_into_robots_brain_and_supervisor():
     assert seen == is_good.count(True)
 
 
+@pytest.mark.slow
 def test_brain_commands_into_a_robot_and_on_to_the_world(world):
     rng = np.random.default_rng(15)
     counters, inputs, watchdog = Counters(), CarryWorldInputs(), InputWatchdog()
@@ -340,11 +344,8 @@ class _FakeTransport:
         self.rng, self.steps, self.n_bad, self.states = rng, steps, 0, []
         self.inboxes: dict[str, Inbox] = {}
 
-    def inbox(self, maxlen, wake):
-        return Inbox(asyncio.get_running_loop(), maxlen, wake)
-
-    def subscribe(self, key_expr, *, inbox):
-        self.inboxes[key_expr] = inbox
+    def subscribe(self, key_expr, *, maxlen, wakeup):
+        inbox = self.inboxes[key_expr] = Inbox(asyncio.get_running_loop(), maxlen, wakeup)
         return inbox
 
     def publisher(self, key):

@@ -115,6 +115,7 @@ def test_telemetry_is_mavlink2_ned_with_heartbeat_mode_and_armed_flag(rig_factor
     assert rig.last("ATTITUDE").yaw == pytest.approx(math.pi / 2, abs=0.01)  # ENU yaw 0 = facing east
 
 
+@pytest.mark.slow
 def test_ardupilot_rules_acks_and_velocity_in_ned(rig_factory):
     rig = rig_factory("ardupilot")
     assert rig.command(31999) == mavlink.MAV_RESULT_UNSUPPORTED  # unknown command

@@ -158,6 +158,7 @@ def test_point_takeoff_and_land():
 
 
 # ---- quadrotors -------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_quadrotor_spawned_airborne_hovers():
     world = _world(("quadrotor", (1.0, -1.0, 2.0)))
     state = world.vehicle_state(0)
@@ -186,6 +187,7 @@ def test_quadrotor_tracks_a_velocity_setpoint():
     assert abs(world.positions_m()[0][2] - 2.0) < 0.05
 
 
+@pytest.mark.slow
 def test_quadrotor_yaw_rate_command_turns_it():
     world = _world(("quadrotor", (0.0, 0.0, 2.0)))
     world.set_velocity_command(0, np.zeros(3), yaw_rate_rps=0.5)
@@ -198,6 +200,7 @@ def test_quadrotor_yaw_rate_command_turns_it():
     assert np.linalg.norm(world.positions_m()[0] - [0.0, 0.0, 2.0]) < 0.1
 
 
+@pytest.mark.slow
 def test_quadrotor_takes_off_from_the_ground_and_lands_disarmed():
     world = _world(("quadrotor", (3.0, 0.0, 0.0)))
     state = world.vehicle_state(0)
@@ -247,6 +250,7 @@ def test_throughput_is_printed(kind, count, capsys):
 
 
 @pytest.mark.parametrize("physics_hz", [200.0, 1000.0])
+@pytest.mark.slow
 def test_quadrotor_respects_the_tilt_and_speed_limits_at_any_physics_rate(physics_hz):
     world = _world(("quadrotor", (0.0, 0.0, 2.0)), physics_hz=physics_hz)
     world.set_velocity_command(0, np.array([8.0, 3.0, 0.0]), yaw_rate_rps=1.0)
@@ -260,6 +264,7 @@ def test_quadrotor_respects_the_tilt_and_speed_limits_at_any_physics_rate(physic
     assert np.linalg.norm(world.velocities_mps()[0][:2]) == pytest.approx(5.0, abs=0.05)
 
 
+@pytest.mark.slow
 def test_quadrotor_disarmed_in_flight_falls_and_reports_landed():
     world = _world(("quadrotor", (0.0, 0.0, 1.0)))
     world.disarm(0)

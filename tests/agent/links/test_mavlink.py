@@ -130,6 +130,7 @@ async def takeoff_hover_land(flight: Flight, altitude_m: float = 2.0, hover_s: f
 
 
 @pytest.mark.parametrize("autopilot", AUTOPILOTS)
+@pytest.mark.slow
 def test_arm_take_off_to_2m_hover_within_10cm_and_land(flights, autopilot):
     flight = flights(autopilot)
     measured = asyncio.run(takeoff_hover_land(flight))
@@ -141,6 +142,7 @@ def test_arm_take_off_to_2m_hover_within_10cm_and_land(flights, autopilot):
     assert flight.vehicle.errors == []
 
 
+@pytest.mark.slow
 def test_px4_refuses_offboard_before_a_second_of_setpoints_and_the_adapter_copes(flights):
     flight = flights("px4", offboard_prestream_s=0.2)  # asks too early on purpose
     measured = asyncio.run(takeoff_hover_land(flight, hover_s=1.0))
@@ -149,6 +151,7 @@ def test_px4_refuses_offboard_before_a_second_of_setpoints_and_the_adapter_copes
     assert measured["hover_max_error_m"] < 0.1 and measured["landed"], measured
 
 
+@pytest.mark.slow
 def test_velocity_setpoints_are_enu_and_restreamed_at_25_hz(flights):
     flight = flights("ardupilot", position_m=(0.0, 0.0, 2.0))  # airborne, in LOITER
     vehicle = flight.vehicle
@@ -169,6 +172,7 @@ def test_velocity_setpoints_are_enu_and_restreamed_at_25_hz(flights):
 
 
 @pytest.mark.parametrize("autopilot", AUTOPILOTS)
+@pytest.mark.slow
 def test_cut_link_is_detected_within_2s_and_the_adapter_reconnects(flights, autopilot):
     flight = flights(autopilot, position_m=(0.0, 0.0, 2.0))
     vehicle, endpoint = flight.vehicle, flight.endpoint
@@ -195,6 +199,7 @@ def test_cut_link_is_detected_within_2s_and_the_adapter_reconnects(flights, auto
     assert vehicle.stats["link_restored"] == 1 and vehicle.errors == []
 
 
+@pytest.mark.slow
 def test_refused_and_unanswered_commands_raise_clear_errors(flights):
     flight = flights("ardupilot")  # on the ground, disarmed
     with pytest.raises(MavlinkCommandError, match="MAV_CMD_NAV_LAND refused: DENIED"):
