@@ -20,9 +20,9 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
-from typing import Any
+from collections.abc import Mapping, Sequence
+from types import MappingProxyType
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -31,8 +31,13 @@ from transport.messages import MAX_ABS_VALUE, MAX_SHARE_FLOATS, MAX_SHARE_NAMES,
 SHARE_NAME = re.compile(ShareName.__metadata__[0].pattern)  # the wire's rule for a name, checked before sending
 
 
-@dataclass(slots=True)
-class Measurement:
+_NOTHING: Mapping[Any, Any] = MappingProxyType({})
+
+# The per-tick types are NamedTuples: immutable, and built many times a tick at 500 robots on two cores, where a
+# frozen dataclass costs several times as much to build.
+
+
+class Measurement(NamedTuple):
     """One live graph neighbour this robot measured: unit bearing in the world frame, range in metres or NaN."""
 
     neighbour: int
@@ -41,19 +46,23 @@ class Measurement:
     apparent_area_px2: float = math.nan  # vision: the marker's image area (IBVR eq. 4); NaN otherwise
 
 
-@dataclass(slots=True)
-class Share:
+class Share(NamedTuple):
     """A neighbour's latest share: the values its law and estimators named (name -> floats), how old it is (on this
-    robot's clock), and the bearings that neighbour measured (their neighbour id -> unit world bearing, range)."""
+    robot's clock), and the bearings that neighbour measured (rows with `neighbour`, `bearing_world`, `range_m`)."""
 
-    values: Mapping[str, tuple[float, ...]]
+    values: Mapping[str, list[float]]
     age_s: float
-    bearings_world: Mapping[int, tuple[float, float, float]] = field(default_factory=dict)
-    ranges_m: Mapping[int, float] = field(default_factory=dict)
+    bearings: Sequence[Any] = ()
+
+    def bearing_to(self, agent: int) -> tuple[float, float, float] | None:
+        """The unit world bearing this neighbour measured to `agent` (t~_ji for agent i), or None."""
+        for row in self.bearings:
+            if row.neighbour == agent:
+                return row.bearing_world
+        return None
 
 
-@dataclass(frozen=True, slots=True)
-class Observation:
+class Observation(NamedTuple):
     """What one robot knows at one tick. Frames: ENU world, body FLU; `rotation_world_body` maps body to world.
 
     `measurements` are the live graph neighbours measured now; `shares` maps each live neighbour whose share is fresh
@@ -68,11 +77,11 @@ class Observation:
     measurements: tuple[Measurement, ...]
     shares: Mapping[int, Share]
     focal_px: float = math.nan  # vision: the camera's focal length in pixels
-    estimates: Mapping[str, Any] = field(default_factory=dict)
+    estimates: Mapping[str, Any] = _NOTHING
 
     def replace(self, **changes: Any) -> "Observation":
         """A copy with some fields changed (an estimator's result for the next stage)."""
-        return replace(self, **changes)
+        return self._replace(**changes)
 
 
 class Plugin:
@@ -142,7 +151,8 @@ def checked_share_values(values: Any, who: str) -> dict[str, tuple[float, ...]]:
 def checked_velocity(velocity: Any, who: str) -> tuple[float, float, float]:
     """A law's velocity() result as three finite floats, or ValueError naming what is wrong."""
     try:
-        x, y, z = (float(c) for c in velocity)
+        x, y, z = velocity
+        x, y, z = float(x), float(y), float(z)
     except (TypeError, ValueError):
         raise ValueError(f"{who}.velocity() returned {velocity!r}, expected three floats (m/s)") from None
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):

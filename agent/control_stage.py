@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent.algorithm import Measurement, Observation, Share, checked_share_values, checked_velocity
+from agent.algorithm import Measurement, Observation, Plugin, Share, checked_share_values, checked_velocity
 from agent.config import AgentConfig
 from agent.links.readings import SenseReading, VehicleReading
 from agent.neighbours import NeighbourTable
@@ -41,6 +41,8 @@ class ControlStage:
         self.law = make_law(config)
         self.estimators = make_estimators(config)
         self._law_name = type(self.law).__name__
+        # the stages that share something: the built-in laws share nothing, so their tick skips the whole call
+        self._sharing = [p for p in (*self.estimators, self.law) if type(p).share is not Plugin.share]
         self._graph = frozenset(config.neighbours)
         self._rotation_of_rows = None  # the rotation whose rows `_rotation_rows` holds
         self._rotation_rows: list[tuple[float, float, float]] = []
@@ -75,18 +77,20 @@ class ControlStage:
         """What the law sees this tick: own state, the live graph neighbours measured, their fresh shares, after
         every estimator's stage; and why an estimator failed ("" when none did: then the robot holds)."""
         live = table.live()
-        live_set = set(live)
+        live_set = table.live_set()
         graph = self._graph
-        measurements = tuple(Measurement(m.neighbour, b, float(m.range_m), m.apparent_area_px2)
-                             for m, b in zip(sense.measurements, world)
-                             if m.neighbour in live_set and m.neighbour in graph)
+        measurements = tuple([Measurement(m.neighbour, b, m.range_m, m.apparent_area_px2)
+                              for m, b in zip(sense.measurements, world)
+                              if m.neighbour in live_set and m.neighbour in graph])
         staleness_s = self.config.staleness_s
         shares = {}
+        entries = table.entries
         for j in live:
-            entry = table.entries[j]
+            entry = entries[j]
             age_s = time_s - entry.received_s
-            if entry.share is not None and age_s <= staleness_s:
-                shares[j] = Share(entry.values, age_s, entry.bearings_world, entry.ranges_m)
+            share = entry.share
+            if age_s <= staleness_s and share is not None:
+                shares[j] = Share(share.values, age_s, share.bearings)
         obs = Observation(time_s, state.step, state.position_m, state.velocity_world_mps,
                           state.rotation_world_body, measurements, shares, sense.focal_px)
         for estimator in self.estimators:
@@ -122,7 +126,7 @@ class ControlStage:
     def share_values(self, obs: Observation) -> tuple[dict[str, tuple[float, ...]], str]:
         """What the estimators and the law share this tick ({} when none), and a failure reason ("" when none)."""
         values: dict[str, tuple[float, ...]] = {}
-        for plugin in (*self.estimators, self.law):
+        for plugin in self._sharing:
             name = type(plugin).__name__
             try:
                 own = checked_share_values(plugin.share(obs), name)

@@ -36,7 +36,7 @@ class FormationLaw(Law):
         out = []
         for m in obs.measurements:
             share = shares.get(m.neighbour)
-            out.append(None if share is None else share.bearings_world.get(me))
+            out.append(None if share is None else share.bearing_to(me))
         return out
 
 

@@ -17,10 +17,6 @@ class NeighbourEntry:
     seen_step: int = -1             # newest step seen on the wire, before fault injection
     alive: bool = True
     duplicates: int = 0
-    # the share as plug-ins read it (agent.algorithm.Share), made once per share, not per tick
-    values: dict = field(default_factory=dict)
-    bearings_world: dict = field(default_factory=dict)  # the neighbour's measured bearings: their id -> unit vector
-    ranges_m: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -32,6 +28,8 @@ class NeighbourTable:
 
     def __post_init__(self) -> None:
         self.entries = {j: NeighbourEntry() for j in self.ids}
+        self._live: list[int] | None = None  # cached: liveliness changes seldom, the loop asks several times a tick
+        self._live_set: frozenset[int] = frozenset()
 
     def seen(self, j: int, step: int) -> None:
         entry = self.entries.get(j)
@@ -47,11 +45,6 @@ class NeighbourTable:
             entry.duplicates += 1
             return False
         entry.share, entry.received_s, entry.last_seq = share, now_s, share.seq
-        bearings, ranges = {}, {}
-        for b in share.bearings:  # the first row about a neighbour counts, as it always did
-            if b.neighbour not in bearings:
-                bearings[b.neighbour], ranges[b.neighbour] = b.bearing_world, b.range_m
-        entry.values, entry.bearings_world, entry.ranges_m = share.values, bearings, ranges
         return True
 
     def set_alive(self, j: int, alive: bool, now_s: float | None = None) -> None:
@@ -59,6 +52,7 @@ class NeighbourTable:
         entry = self.entries.get(j)
         if entry is None:
             return
+        self._live = None
         if alive and not entry.alive:
             fresh = self.entries[j] = NeighbourEntry()
             if now_s is not None:
@@ -69,7 +63,15 @@ class NeighbourTable:
             entry.share = None
 
     def live(self) -> list[int]:
-        return [j for j in self.ids if self.entries[j].alive]
+        """The neighbours alive now, in id order (the same list until liveliness changes: do not mutate it)."""
+        if self._live is None:
+            self._live = [j for j in self.ids if self.entries[j].alive]
+            self._live_set = frozenset(self._live)
+        return self._live
+
+    def live_set(self) -> frozenset[int]:
+        self.live()
+        return self._live_set
 
     def age_s(self, j: int, now_s: float) -> float:
         return now_s - self.entries[j].received_s

@@ -7,7 +7,7 @@ import asyncio
 from collections.abc import Callable, Sequence
 from typing import Protocol
 
-from agent.links.receive_checks import check_unit_vector
+from agent.links.receive_checks import check_unit_vectors
 from transport.decode_cache import SharedDecodes
 from transport.keys import Keys
 from transport.messages import (Counters, RejectedMessage, ShareBatchMsg, ShareMsg, decode_counted, encode,
@@ -20,8 +20,8 @@ SHARE_BEARING_TOLERANCE = 1e-3  # a shared world bearing was normalised by its s
 
 def check_share(share: ShareMsg) -> None:
     """What a receiver checks in a share beyond the schema: world bearings are unit vectors."""
-    for b in share.bearings:
-        check_unit_vector(b.bearing_world, "ShareMsg.bearings.bearing_world", tolerance=SHARE_BEARING_TOLERANCE)
+    check_unit_vectors((b.bearing_world for b in share.bearings), "ShareMsg.bearings.bearing_world",
+                       tolerance=SHARE_BEARING_TOLERANCE)
 
 
 class Following(Protocol):

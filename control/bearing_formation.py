@@ -136,21 +136,36 @@ def bearing_velocity_rows(measured: list, desired_units: list, mutual: list, gai
     unit vector (z = 0 in 2-D) or None to skip the row; mutual[k]: j's t~_ji as 3 floats or None (the own
     term is then used twice). Returns v_i = -k sum_j (grad_{T_i} phi_ij + grad_{T_i} phi_ji) as 3 floats.
     """
+    # Performance optimization: `_unit` and `_gradient_own` written out in the loop, the same operations in the same
+    # order (bit for bit: tests/control/test_bearing_formation.py checks it against them); a 500-robot process
+    # runs this 10,000 times a second and the calls were a fifth of it.
+    sqrt, inf, min_norm = math.sqrt, math.inf, PLANAR_BEARING_MIN_NORM
     vx = vy = vz = 0.0
     for row_m, d, row_u in zip(measured, desired_units, mutual):
-        m = _unit(row_m, planar)
-        if m is None or d is None:
+        x, y, z = row_m[0], row_m[1], 0.0 if planar else row_m[2]
+        norm = sqrt(x * x + y * y + z * z)
+        if not (norm >= min_norm and norm < inf) or d is None:
             continue
-        own = _gradient_own(m, d)
-        u = _unit(row_u, planar) if row_u is not None else None
-        if u is None:
-            other = own
-        else:
-            g = _gradient_own(u, (-d[0], -d[1], -d[2]))
-            other = (-g[0], -g[1], -g[2])
-        vx += own[0] + other[0]
-        vy += own[1] + other[1]
-        vz += own[2] + other[2]
+        m0, m1, m2 = x / norm, y / norm, z / norm
+        d0, d1, d2 = d
+        c = m0 * d0 + m1 * d1 + m2 * d2
+        f_c = 1.0 - c
+        o0, o1, o2 = -f_c * m0 + (d0 - c * m0), -f_c * m1 + (d1 - c * m1), -f_c * m2 + (d2 - c * m2)
+        t0, t1, t2 = o0, o1, o2  # the mutual term: the own one again when j's bearing is not shared
+        if row_u is not None:
+            x, y, z = row_u[0], row_u[1], 0.0 if planar else row_u[2]
+            norm = sqrt(x * x + y * y + z * z)
+            if norm >= min_norm and norm < inf:
+                u0, u1, u2 = x / norm, y / norm, z / norm
+                e0, e1, e2 = -d0, -d1, -d2
+                c = u0 * e0 + u1 * e1 + u2 * e2
+                f_c = 1.0 - c
+                t0 = -(-f_c * u0 + (e0 - c * u0))
+                t1 = -(-f_c * u1 + (e1 - c * u1))
+                t2 = -(-f_c * u2 + (e2 - c * u2))
+        vx += o0 + t0
+        vy += o1 + t1
+        vz += o2 + t2
     k = -gain
     return (k * vx, k * vy, 0.0 if planar else k * vz)
 

@@ -24,10 +24,17 @@ def check_unit_quaternion(q: Iterable[float], field: str) -> None:
 
 def check_unit_vector(v: Iterable[float], field: str, *, tolerance: float) -> None:
     """v = (x, y, z) must have a norm within `tolerance` of 1 (a bearing)."""
-    x, y, z = v
-    norm = math.sqrt(x * x + y * y + z * z)
-    if not abs(norm - 1.0) <= tolerance:
-        raise RejectedMessage(f"{field}: norm {norm:.3g} is not ~1")
+    check_unit_vectors((v,), field, tolerance=tolerance)
+
+
+def check_unit_vectors(vectors: Iterable[Iterable[float]], field: str, *, tolerance: float) -> None:
+    """Every (x, y, z) of `vectors` must have a norm within `tolerance` of 1 (one call per message: a receive path
+    checks every bearing of every share at every tick)."""
+    low, high = (1.0 - tolerance) ** 2 if tolerance < 1.0 else 0.0, (1.0 + tolerance) ** 2
+    for x, y, z in vectors:
+        squared = x * x + y * y + z * z
+        if not low <= squared <= high:  # NaN fails too
+            raise RejectedMessage(f"{field}: norm {math.sqrt(squared):.3g} is not ~1")
 
 
 def check_rotation(rows: Iterable[float], field: str) -> None:

@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from agent.links.readings import NO_SENSING_STATS, Measurement, SenseReading, SensingStats, VehicleReading
-from agent.links.receive_checks import check_unit_quaternion, check_unit_vector, rotation_from_wxyz
+from agent.links.receive_checks import check_unit_quaternion, check_unit_vectors, rotation_from_wxyz
 from transport.messages import CommandMsg, Counters, RejectedMessage, SenseMsg, VehicleStateMsg, decode_counted, encode
 
 LINK_TIMEOUT_S = 2.0  # no state for this long (wall time) = link lost
@@ -22,8 +22,8 @@ def check_state(msg: VehicleStateMsg) -> None:
 
 def check_sense(msg: SenseMsg) -> None:
     """What a receiver checks in a vehicle's measurements beyond the schema: unit bearings."""
-    for m in msg.measurements:
-        check_unit_vector(m.bearing_body, "SenseMsg.measurements.bearing_body", tolerance=SENSE_BEARING_TOLERANCE)
+    check_unit_vectors((m.bearing_body for m in msg.measurements), "SenseMsg.measurements.bearing_body",
+                       tolerance=SENSE_BEARING_TOLERANCE)
 
 
 def sense_reading(received_monotonic_s: float, msg: SenseMsg) -> SenseReading:

@@ -1,5 +1,7 @@
 """Tests for control.bearing_formation: Tron eq. 7, 18-20, 23 against finite differences of the cost."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -154,3 +156,45 @@ def test_bearing_formation_velocity_equals_the_numpy_reference(dimension):
             np.testing.assert_allclose(bearing_formation_velocity(bearings, desired, m, params),
                                        bearing_formation_velocity_reference(bearings, desired, m, params),
                                        rtol=1e-12, atol=1e-12)
+
+
+def _kernel_with_calls(measured, desired_units, mutual, gain, planar):
+    """bearing_velocity_rows as it was before its helpers were written out in its loop: the plain reference."""
+    from control.bearing_formation import _gradient_own, _unit
+    vx = vy = vz = 0.0
+    for row_m, d, row_u in zip(measured, desired_units, mutual):
+        m = _unit(row_m, planar)
+        if m is None or d is None:
+            continue
+        own = _gradient_own(m, d)
+        u = _unit(row_u, planar) if row_u is not None else None
+        if u is None:
+            other = own
+        else:
+            g = _gradient_own(u, (-d[0], -d[1], -d[2]))
+            other = (-g[0], -g[1], -g[2])
+        vx += own[0] + other[0]
+        vy += own[1] + other[1]
+        vz += own[2] + other[2]
+    k = -gain
+    return (k * vx, k * vy, 0.0 if planar else k * vz)
+
+
+@pytest.mark.parametrize("planar", [True, False])
+def test_the_written_out_kernel_equals_the_plain_one_bit_for_bit(planar):
+    """Unusable rows (NaN, inf, zero), unshared mutual bearings and skipped desired rows included."""
+    from control.bearing_formation import bearing_velocity_rows, unit_row
+    rng = np.random.default_rng(5)
+    for trial in range(2000):
+        k = int(rng.integers(0, 7))
+        rows = [tuple(float(c) for c in rng.normal(size=3) * rng.uniform(0.1, 3.0)) for _ in range(3 * k)]
+        measured, desired, mutual = rows[:k], [unit_row(r, planar) for r in rows[k:2 * k]], rows[2 * k:]
+        if k and trial % 3 == 0:
+            measured[rng.integers(k)] = (math.nan, 0.0, 1.0)
+            mutual[rng.integers(k)] = None
+        if k and trial % 5 == 0:
+            measured[rng.integers(k)] = (0.0, 0.0, 0.0) if planar else (math.inf, 0.0, 0.0)
+            desired[rng.integers(k)] = None
+        gain = float(rng.uniform(0.1, 3.0))
+        assert bearing_velocity_rows(measured, desired, mutual, gain, planar) == \
+            _kernel_with_calls(measured, desired, mutual, gain, planar)
