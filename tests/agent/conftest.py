@@ -17,6 +17,16 @@ def agent_config(agent: int, count: int, *, swarm: str = "links", **fields) -> A
     return AgentConfig(agent_id=agent, swarm=swarm, count=count, desired_positions_m=desired, **fields)
 
 
+async def until(predicate, timeout_s: float = 5.0) -> bool:
+    """Poll `predicate` every 20 ms on the running loop until it holds (True) or `timeout_s` passes (False)."""
+    deadline = asyncio.get_running_loop().time() + timeout_s
+    while not predicate():
+        if asyncio.get_running_loop().time() > deadline:
+            return False
+        await asyncio.sleep(0.02)
+    return True
+
+
 def link_context(transport: Transport, agent: int, count: int, *, counters: Counters | None = None,
                  wakeup: asyncio.Event | None = None, shared: SharedSources | None = None, **fields) -> LinkContext:
     """The LinkContext agent.process would give agent `agent` (counters fresh unless given)."""

@@ -11,16 +11,9 @@ from transport.keys import Keys
 from transport.messages import Counters, ShareBatchMsg, SharedBearing, ShareMsg, encode
 from transport.session import SessionConfig, Transport
 
+from tests.agent.conftest import until
+
 KEYS = Keys("shares")
-
-
-async def until(predicate, timeout_s: float = 5.0) -> bool:
-    deadline = asyncio.get_running_loop().time() + timeout_s
-    while not predicate():
-        if asyncio.get_running_loop().time() > deadline:
-            return False
-        await asyncio.sleep(0.02)
-    return True
 
 
 def share(agent: int, seq: int, bearing=(0.0, 1.0, 0.0)) -> ShareMsg:

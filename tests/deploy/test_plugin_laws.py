@@ -120,12 +120,23 @@ def x_at(times, xs, t):
     return xs[int(np.argmin(np.abs(times - t)))]
 
 
+def run(path, out):
+    """`zenflock run` of a scenario that must succeed; (times_s, x positions) of its truth."""
+    result = zenflock("run", str(path), "--out", str(out), "--quiet")
+    assert result.returncode == 0, result.stderr[-2000:]
+    return truth_x(out)
+
+
+def speeds_after_1s_mps(path, out):
+    """Each robot's mean x speed over 1-5 s of the run (the first share arrives one step in)."""
+    times, xs = run(path, out)
+    return (x_at(times, xs, 5.0) - x_at(times, xs, 1.0)) / 4.0
+
+
 def test_a_law_beside_the_scenario_moves_every_robot_by_its_parameter(tmp_path):
     path = write_scenario(tmp_path, "drift", "my_laws:Drift", "vx = 0.2")
     out = tmp_path / "run"
-    result = zenflock("run", str(path), "--out", str(out), "--quiet")
-    assert result.returncode == 0, result.stderr[-2000:]
-    times, xs = truth_x(out)
+    times, xs = run(path, out)
     assert times[-1] == pytest.approx(5.0, abs=0.06)
     moved = x_at(times, xs, 5.0) - x_at(times, xs, 0.0)
     assert np.all(np.abs(moved - 1.0) <= 0.1), moved
@@ -135,34 +146,22 @@ def test_a_law_beside_the_scenario_moves_every_robot_by_its_parameter(tmp_path):
 def test_shared_values_reach_the_neighbours_law(tmp_path):
     """Robot 0 hears ids 1 and 2 (mean 1.5), robot 2 hears 0 and 1 (mean 0.5): 0.15 and 0.05 m/s with k = 0.1."""
     path = write_scenario(tmp_path, "ids", "my_laws:MeanOfIds", "k = 0.1")
-    out = tmp_path / "run"
-    result = zenflock("run", str(path), "--out", str(out), "--quiet")
-    assert result.returncode == 0, result.stderr[-2000:]
-    times, xs = truth_x(out)
-    speed = (x_at(times, xs, 5.0) - x_at(times, xs, 1.0)) / 4.0
-    assert speed == pytest.approx([0.15, 0.10, 0.05], abs=0.005)
+    assert speeds_after_1s_mps(path, tmp_path / "run") == pytest.approx([0.15, 0.10, 0.05], abs=0.005)
 
 
 def test_an_estimator_stage_runs_before_the_law_and_shares_too(tmp_path):
     path = write_scenario(tmp_path, "stages", "my_laws:FromEstimate", "", extra=(
         '[estimation]\nplugins = ["my_laws:Halve"]\n[estimation.params]\nvx = 0.4\n'))
-    out = tmp_path / "run"
-    result = zenflock("run", str(path), "--out", str(out), "--quiet")
-    assert result.returncode == 0, result.stderr[-2000:]
-    times, xs = truth_x(out)
-    speed = (x_at(times, xs, 5.0) - x_at(times, xs, 1.0)) / 4.0
-    assert speed == pytest.approx([0.2, 0.2, 0.2], abs=0.005)
+    assert speeds_after_1s_mps(path, tmp_path / "run") == pytest.approx([0.2, 0.2, 0.2], abs=0.005)
 
 
 def test_a_law_that_raises_holds_its_robot_with_the_reason_and_the_run_goes_on(tmp_path):
     path = write_scenario(tmp_path, "brittle", "my_laws:Brittle", "who = 1\nafter_s = 1.0")
     out = tmp_path / "run"
-    result = zenflock("run", str(path), "--out", str(out), "--quiet")
-    assert result.returncode == 0, result.stderr[-2000:]
+    times, xs = run(path, out)
     s = summary(out)
     assert s["alive_at_end"] == 3 and s["plugin_errors"] >= 70  # every tick after 1 s, of robot 1 only
     assert s["plugin_failures"] == ["Brittle raised ZeroDivisionError: the law divided by zero"]
-    times, xs = truth_x(out)
     moved = x_at(times, xs, 5.0) - x_at(times, xs, 1.2)
     assert abs(moved[1]) < 0.01  # held
     assert moved[0] == pytest.approx(0.76, abs=0.05) and moved[2] == pytest.approx(0.76, abs=0.05)

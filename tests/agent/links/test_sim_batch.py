@@ -6,7 +6,7 @@ import asyncio
 import pytest
 
 from agent.links import SharedSources, open_sensing, open_vehicle
-from tests.agent.conftest import link_context
+from tests.agent.conftest import link_context, until
 from transport.keys import Keys
 from transport.messages import (CommandBatchMsg, Counters, RelativeMeasurement, SenseMsg, VehicleBatchMsg,
                                 VehicleStateMsg, decode, encode)
@@ -40,15 +40,6 @@ def state(i: int, step: int = 3, quaternion=(1.0, 0.0, 0.0, 0.0)) -> VehicleStat
 def sense(i: int, bearing=(1.0, 0.0, 0.0), step: int = 3) -> SenseMsg:
     return SenseMsg(agent=i, step=step, time_s=0.15,
                     measurements=[RelativeMeasurement(neighbour=(i + 1) % 4, bearing_body=bearing)])
-
-
-async def until(predicate, timeout_s: float = 5.0) -> bool:
-    deadline = asyncio.get_running_loop().time() + timeout_s
-    while not predicate():
-        if asyncio.get_running_loop().time() > deadline:
-            return False
-        await asyncio.sleep(0.02)
-    return True
 
 
 def test_world_batch_reaches_each_agent_and_a_bad_entry_only_costs_its_agent(endpoint):
