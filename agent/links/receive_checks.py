@@ -22,11 +22,6 @@ def check_unit_quaternion(q: Iterable[float], field: str) -> None:
         raise RejectedMessage(f"{field}: norm {norm:.3g} is not ~1")
 
 
-def check_unit_vector(v: Iterable[float], field: str, *, tolerance: float) -> None:
-    """v = (x, y, z) must have a norm within `tolerance` of 1 (a bearing)."""
-    check_unit_vectors((v,), field, tolerance=tolerance)
-
-
 def check_unit_vectors(vectors: Iterable[Iterable[float]], field: str, *, tolerance: float) -> None:
     """Every (x, y, z) of `vectors` must have a norm within `tolerance` of 1 (one call per message: a receive path
     checks every bearing of every share at every tick)."""

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from agent.links.receive_checks import check_rotation, check_unit_quaternion, check_unit_vector, rotation_from_wxyz
+from agent.links.receive_checks import check_rotation, check_unit_quaternion, check_unit_vectors, rotation_from_wxyz
 from transport.messages import RejectedMessage
 
 
@@ -26,8 +26,10 @@ def test_rotation_from_wxyz_rejects_a_non_unit_quaternion():
 
 @pytest.mark.parametrize("check, good, bad, field", [
     (lambda v, f: check_unit_quaternion(v, f), (0.6, 0.8, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), "Msg.quaternion_wxyz"),
-    (lambda v, f: check_unit_vector(v, f, tolerance=1e-3), (0.6, 0.8, 0.0), (0.6, 0.81, 0.0), "Msg.bearing"),
-    (lambda v, f: check_unit_vector(v, f, tolerance=1e-3), (0.0, 0.0, 1.0), (float("nan"), 0.0, 1.0), "Msg.bearing"),
+    (lambda v, f: check_unit_vectors([(1, 0, 0), v], f, tolerance=1e-3), (0.6, 0.8, 0.0), (0.6, 0.81, 0.0),
+     "Msg.bearing"),
+    (lambda v, f: check_unit_vectors([v], f, tolerance=1e-3), (0.0, 0.0, 1.0), (float("nan"), 0.0, 1.0),
+     "Msg.bearing"),
     (lambda v, f: check_rotation(v, f), tuple(np.eye(3).ravel()), (2.0, 0, 0, 0, 1, 0, 0, 0, 1), "Msg.mount"),
 ])
 def test_each_check_passes_good_values_and_names_the_field_of_bad_ones(check, good, bad, field):
