@@ -94,10 +94,9 @@ class Supervisor:
 
     # ------------------------------------------------------------------ helpers
     def _pump(self) -> None:
-        now_ns = time.time_ns()
         for item in self._all_in.drain():
             if self.recorder is not None:
-                self.recorder.record(item.key, item.payload, now_ns)
+                self.recorder.record(item.key, item.payload, item.received_monotonic_s)
             parts = item.key.split("/")
             try:
                 if item.key == self.keys.world_truth():
@@ -171,7 +170,7 @@ class Supervisor:
             self._pending_faults: list = []
             self._router = router
             if plan.scenario.world.record:
-                self.recorder = Recorder(opts.out_dir / "log.mcap")
+                self.recorder = Recorder(opts.out_dir / "log.mcap", lockstep=plan.scenario.mode == "lockstep")
             self._spawn_mavproxies()
             world_router = opts.world_router or router
             self.procs.spawn("world", ["world", *_child_args(opts, world_router)])

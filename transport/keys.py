@@ -39,6 +39,10 @@ class Keys:
     def vehicle_cmd(self, i: int | str) -> str:
         return f"{self.prefix}/vehicle/{i}/cmd"
 
+    def vehicle_mavlink_cmd(self, i: int | str) -> str:
+        """Agent i -> the record: a copy of each setpoint its MAVLink link sends its autopilot (CommandMsg)."""
+        return f"{self.prefix}/vehicle/{i}/mavlink_cmd"
+
     # batches: the vehicles first..last (one agent process's) in one message per step each way
     def batch_state(self, first: int, last: int) -> str:
         """World -> agents: every state and sense of vehicles first..last (VehicleBatchMsg)."""
@@ -95,7 +99,7 @@ class Keys:
     def recorded(self, cameras: bool = False) -> list[str]:
         """Non-overlapping key expressions covering every key, without vehicle/*/camera unless `cameras`."""
         p = self.prefix
-        vehicle = [f"{p}/vehicle/*/{kind}" for kind in ("state", "sense", "cmd")]
+        vehicle = [f"{p}/vehicle/*/{kind}" for kind in ("state", "sense", "cmd", "mavlink_cmd")]
         if cameras:
             vehicle = [f"{p}/vehicle/**"]
         return [f"{p}/world/**", *vehicle, f"{p}/batch/**", f"{p}/agent/**", f"{p}/ops/**"]

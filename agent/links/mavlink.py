@@ -29,7 +29,7 @@ from scipy.spatial.transform import Rotation  # noqa: E402
 from agent.links.mavlink_commands import (OFFBOARD_PRESTREAM_S, PROFILES, AutopilotProfile, CallStep,  # noqa: E402
                                      CommandPlans, CommandStep, MavlinkCommandError, px4_custom_mode)
 from agent.links.readings import VehicleReading  # noqa: E402
-from transport.messages import Counters  # noqa: E402
+from transport.messages import CommandMsg, Counters, encode  # noqa: E402
 
 __all__ = ["PROFILES", "AutopilotProfile", "MavlinkCommandError", "MavlinkVehicle", "px4_custom_mode",
            "rotation_enu_flu"]
@@ -61,11 +61,17 @@ def rotation_enu_flu(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.nd
 
 
 class MavlinkVehicle(CommandPlans):
-    """Vehicle over MAVLink: state from LOCAL_POSITION_NED/ATTITUDE, setpoints by SET_POSITION_TARGET_LOCAL_NED."""
+    """Vehicle over MAVLink: state from LOCAL_POSITION_NED/ATTITUDE, setpoints by SET_POSITION_TARGET_LOCAL_NED.
+
+    `copy_commands`, if given, is called with a CommandMsg (ENU, stamped with the agent's last step and time) for
+    each setpoint and command the vehicle is given: velocity, hold (altitude_m = the target's height), takeoff,
+    land, arm, disarm. The 25 Hz re-sends of the same setpoint are not copied.
+    """
 
     def __init__(self, url: str, autopilot: str, counters: Counters, *, system_id: int | None = None,
                  clock: Callable[[], float] = time.monotonic,
-                 offboard_prestream_s: float = OFFBOARD_PRESTREAM_S) -> None:
+                 offboard_prestream_s: float = OFFBOARD_PRESTREAM_S, agent_id: int = 0,
+                 copy_commands: Callable[[CommandMsg], None] | None = None) -> None:
         if autopilot not in PROFILES:
             raise ValueError(f"autopilot must be one of {tuple(PROFILES)}: got {autopilot!r}")
         if system_id is not None and not 1 <= system_id <= 255:
@@ -102,6 +108,9 @@ class MavlinkVehicle(CommandPlans):
         self._engage = False  # we want the autopilot in the profile's guided mode
         self._next_engage_s = -math.inf
         self._closed = False
+        self.agent_id = agent_id
+        self._copy_commands = copy_commands
+        self._stamp = (0, 0.0)  # (step, time_s) of the agent's last setpoint: copies of later commands carry it
 
     # ------------------------------------------------------------------ Vehicle
     def poll(self) -> None:
@@ -144,12 +153,14 @@ class MavlinkVehicle(CommandPlans):
         if velocity.shape != (3,) or not np.all(np.isfinite(velocity)) or not math.isfinite(yaw_rate_rps):
             raise ValueError(f"velocity_world_mps must be 3 finite numbers and yaw_rate_rps finite: "
                              f"got {velocity_world_mps}, {yaw_rate_rps}")
+        self._stamp = (step, time_s)
         if self._plan_name not in ("takeoff", "land"):
             self._engage = True
         self._set_stream("velocity", ENU_TO_NED @ velocity, -float(yaw_rate_rps))
 
     def hold(self, *, step: int, time_s: float) -> None:
         """Hold where the vehicle is now: a position target, kept while hold() is called again."""
+        self._stamp = (step, time_s)
         if self._stream is not None and self._stream[0] == "hold":
             return
         if self._reading is None:
@@ -158,6 +169,7 @@ class MavlinkVehicle(CommandPlans):
             self._set_stream("hold", ENU_TO_NED @ self._reading.position_m, 0.0)
 
     def arm(self) -> None:
+        self._copy("arm")
         self._engage = True
         self._start_plan("arm", [*self._engage_steps(), self._arm_command(True)])
 
@@ -165,6 +177,7 @@ class MavlinkVehicle(CommandPlans):
         """Arm if needed and climb to `altitude_m` above home (the local origin) over the current position."""
         if not (math.isfinite(altitude_m) and altitude_m > 0.0):
             raise ValueError(f"altitude_m must be a finite height above home (> 0): got {altitude_m}")
+        self._copy("takeoff", altitude_m=float(altitude_m))
         self._engage = True
         reading = self._reading
         if reading is not None and reading.armed and not reading.landed:  # airborne: fly to the altitude
@@ -180,12 +193,14 @@ class MavlinkVehicle(CommandPlans):
 
     def land(self) -> None:
         """Land where the vehicle is (MAV_CMD_NAV_LAND); stops the setpoint stream and any pending plan."""
+        self._copy("land")
         self._engage = False
         self._clear_stream()
         land = CommandStep(mavlink.MAV_CMD_NAV_LAND, (0, 0, 0, math.nan, math.nan, math.nan, 0))
         self._start_plan("land", [land])
 
     def disarm(self, *, force: bool = False) -> None:
+        self._copy("disarm")
         self._engage = False
         self._clear_stream()
         self._start_plan("disarm", [self._arm_command(False, force)])
@@ -324,7 +339,20 @@ class MavlinkVehicle(CommandPlans):
                                        ENU_TO_NED @ self._velocity_ned, self._rotation, self.armed, landed, holding)
 
     # ------------------------------------------------------------------ setpoints
+    def _copy(self, mode: str, velocity_world_mps=(0.0, 0.0, 0.0), yaw_rate_rps: float = 0.0,
+              altitude_m: float = 0.0) -> None:
+        if self._copy_commands is not None:
+            step, time_s = self._stamp
+            self._copy_commands(CommandMsg(agent=self.agent_id, step=max(0, step), time_s=time_s, mode=mode,
+                                           velocity_world_mps=velocity_world_mps, yaw_rate_rps=yaw_rate_rps,
+                                           altitude_m=altitude_m))
+
     def _set_stream(self, kind: str, vector_ned: np.ndarray, yaw_rate_ned: float) -> None:
+        vector_enu = ENU_TO_NED @ vector_ned
+        if kind == "velocity":
+            self._copy("velocity", tuple(float(x) for x in vector_enu), -float(yaw_rate_ned))
+        else:
+            self._copy("hold", altitude_m=float(vector_enu[2]))
         if self._stream is None:
             self._stream_since = self._clock()
         self._stream = (kind, vector_ned, yaw_rate_ned)
@@ -358,5 +386,8 @@ class MavlinkVehicle(CommandPlans):
 
 
 def open_vehicle(ctx) -> MavlinkVehicle:
-    """The link registry's entry (agent/links/__init__.py): this robot's autopilot at the config's MAVLink URL."""
-    return MavlinkVehicle(ctx.config.mavlink_url, ctx.config.autopilot, ctx.counters)
+    """The link registry's entry (agent/links/__init__.py): this robot's autopilot at the config's MAVLink URL, a copy
+    of each command on `vehicle/<i>/mavlink_cmd` for the run's record."""
+    copies = ctx.transport.publisher(ctx.keys.vehicle_mavlink_cmd(ctx.config.agent_id))
+    return MavlinkVehicle(ctx.config.mavlink_url, ctx.config.autopilot, ctx.counters, agent_id=ctx.config.agent_id,
+                          copy_commands=lambda command: copies.put(encode(command)))

@@ -3,6 +3,7 @@
 import pytest
 
 from tests.deploy.conftest import SCENARIOS, summary, zenflock
+from tests.deploy.mcap_schemas import assert_channels, assert_log_validates
 
 pytest.importorskip("MAVProxy", reason="MAVProxy not installed: pip install --no-deps mavproxy pyserial")
 
@@ -17,6 +18,16 @@ def test_three_quadrotors_over_mavlink_converge(tmp_path):
     assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 1.0
     assert s["alive_at_end"] == 3
     assert (out / "logs" / "mavproxy-2.log").exists()  # agent 2's link went through a real MAVProxy
+    # the record: every message valid against its schema (jsonschema), the setpoints each link sent its autopilot
+    check = assert_log_validates(out, keep=("mavlink_cmd",))
+    assert_channels(check, "share", "sense", "state", "mavlink_cmd")
+    for i in range(3):
+        commands = check.payloads[f"zf/mavlink3/vehicle/{i}/mavlink_cmd"]
+        assert sum(c["mode"] == "velocity" for c in commands) > 100  # the 20 Hz loop's, of 25 s
+        assert all(c["agent"] == i for c in commands)
+    # realtime: publish_time is the sender's stamp on the log's (receipt) clock, never after receipt
+    shares = [t for topic in check.topics_ending("share") for t in check.times_ns[topic]]
+    assert all(publish <= log for log, publish in shares) and any(publish < log for log, publish in shares)
 
 
 def test_mavlink_link_needs_realtime_quadrotors(tmp_path):

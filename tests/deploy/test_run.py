@@ -6,6 +6,7 @@ import pytest
 from mcap.reader import make_reader
 
 from tests.deploy.conftest import SCENARIOS, summary, zenflock
+from tests.deploy.mcap_schemas import assert_channels, assert_log_validates
 
 pytestmark = pytest.mark.processes
 
@@ -37,6 +38,15 @@ def test_lockstep_bearing_run_converges_and_is_reproducible(tmp_path):
         first_share = next(m for _, ch, m in reader.iter_messages() if ch.topic.endswith("agent/0/share"))
     assert "zf/bearing7/world/truth" in topics and "zf/bearing7/vehicle/3/cmd" in topics
     assert json.loads(first_share.data)["agent"] == 0
+    # every message valid against its channel's schema (jsonschema); lockstep: the log's timeline is sim time
+    check = assert_log_validates(out, keep=("agent/0/share",))
+    assert_channels(check, "share", "sense", "cmd", "state", "truth", "clock", "status")
+    log_ns = [log for times in check.times_ns.values() for log, _ in times]
+    assert (max(log_ns) - min(log_ns)) / 1e9 == pytest.approx(30.0, abs=0.1)  # bearing7's duration_s of sim
+    share_times = check.times_ns["zf/bearing7/agent/0/share"]
+    stamps_ns = [round(share["time_s"] * 1e9) for share in check.payloads["zf/bearing7/agent/0/share"]]
+    assert [publish for _, publish in share_times] == stamps_ns and len(stamps_ns) > 500
+    assert all(log >= publish for log, publish in share_times)  # received no earlier than sent
 
 
 def test_quadrotors_converge_in_3d_realtime(tmp_path):

@@ -6,6 +6,7 @@ import pytest
 from mcap.reader import make_reader
 
 from tests.deploy.conftest import SCENARIOS, summary, zenflock
+from tests.deploy.mcap_schemas import assert_channels, assert_log_validates
 
 pytestmark = pytest.mark.processes
 
@@ -62,6 +63,8 @@ def test_vision7_closes_the_formation_on_camera_measurements(tmp_path):
     assert vision["camera_frames"] >= 0.95 * 7 * 10 * 20
     assert vision["frames_skipped"] <= 0.05 * vision["camera_frames"]
     assert vision["perception_ms_per_frame_mean"] > 0
+    check = assert_log_validates(out)  # every message valid against its channel's schema (jsonschema)
+    assert_channels(check, "share", "cmd", "state", "truth", "clock", "status")
     print(f"vision7: max bearing error {s['final_bearing_error_deg']['max']:.3f} deg, realtime factor "
           f"{s['realtime_factor']}, render {vision['render_ms_per_frame']} ms/frame, perception "
           f"{vision['perception_ms_per_frame_mean']} ms/frame")

@@ -16,7 +16,7 @@ from pymavlink import mavutil  # noqa: E402
 from agent.links.mavlink import MavlinkCommandError, MavlinkVehicle  # noqa: E402
 from sim.mavlink_endpoint import PX4_AUTO_LOITER, PX4_OFFBOARD, MavlinkEndpoint  # noqa: E402
 from sim.physics import PhysicsWorld, VehicleSpec, WorldSpec  # noqa: E402
-from transport.messages import Counters  # noqa: E402
+from transport.messages import CommandMsg, Counters, decode, encode  # noqa: E402
 
 mavlink = mavutil.mavlink
 RED = (1.0, 0.0, 0.0, 1.0)
@@ -152,11 +152,13 @@ def test_px4_refuses_offboard_before_a_second_of_setpoints_and_the_adapter_copes
 
 
 @pytest.mark.slow
-def test_velocity_setpoints_are_enu_and_restreamed_at_25_hz(flights):
-    flight = flights("ardupilot", position_m=(0.0, 0.0, 2.0))  # airborne, in LOITER
+def test_velocity_setpoints_are_enu_and_restreamed_at_25_hz_and_copied_once_each(flights):
+    copies = []  # what the link publishes on vehicle/<i>/mavlink_cmd for the run's record
+    flight = flights("ardupilot", position_m=(0.0, 0.0, 2.0), agent_id=4, copy_commands=copies.append)
     vehicle = flight.vehicle
     flight.run(1.0, until=lambda: vehicle.latest_state() is not None)
-    vehicle.send_velocity(np.array([0.5, -0.25, 0.0]), 0.0, step=0, time_s=flight.now_s)  # once only
+    sent_s = flight.now_s
+    vehicle.send_velocity(np.array([0.5, -0.25, 0.0]), 0.0, step=0, time_s=sent_s)  # once only
     flight.run(2.0)
     assert flight.endpoint.mode == 4  # the adapter engaged GUIDED by itself
     setpoints = flight.endpoint.counters["setpoints"]
@@ -169,6 +171,11 @@ def test_velocity_setpoints_are_enu_and_restreamed_at_25_hz(flights):
     held = flight.truth().position_m.copy()
     flight.run(2.0)
     assert np.linalg.norm(flight.truth().position_m - held) < 0.05 and vehicle.latest_state().holding
+    # one copy per setpoint given (not per 25 Hz re-send), in ENU, stamped with the agent's step and time
+    assert [(c.mode, c.agent, c.step) for c in copies] == [("velocity", 4, 0), ("hold", 4, 1)]
+    assert copies[0].velocity_world_mps == pytest.approx((0.5, -0.25, 0.0)) and copies[0].time_s == sent_s
+    assert copies[1].altitude_m == pytest.approx(2.0, abs=0.1)
+    assert all(decode(encode(c), CommandMsg) == c for c in copies)  # valid messages of the cmd schema
 
 
 @pytest.mark.parametrize("autopilot", AUTOPILOTS)

@@ -1,0 +1,71 @@
+"""Check a run's log.mcap against its own schemas with the third-party `jsonschema`: every message, every channel."""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import jsonschema
+from mcap.reader import make_reader
+
+
+@dataclass
+class LogCheck:
+    """What assert_log_validates read: messages per topic, (log_time, publish_time) in ns per topic."""
+
+    messages: Counter = field(default_factory=Counter)
+    times_ns: dict[str, list[tuple[int, int]]] = field(default_factory=dict)
+    payloads: dict[str, list[dict]] = field(default_factory=dict)
+
+    def topics_ending(self, suffix: str) -> list[str]:
+        return sorted(t for t in self.messages if t.endswith("/" + suffix))
+
+
+def _validator(schema_data: bytes, name: str) -> jsonschema.protocols.Validator:
+    schema = json.loads(schema_data)
+    # Foxglove's rule: the root is an object schema with its properties (not a bare $ref)
+    assert schema.get("type") == "object" and isinstance(schema.get("properties"), dict), \
+        f"{name}: schema root is not an object with properties: {sorted(schema)}"
+    cls = jsonschema.validators.validator_for(schema, default=jsonschema.Draft202012Validator)
+    cls.check_schema(schema)
+    return cls(schema)
+
+
+def assert_log_validates(run_dir: Path, *, keep: tuple[str, ...] = ()) -> LogCheck:
+    """Every message of run_dir/log.mcap is JSON valid against its channel's JSON Schema (0 failures), and no
+    channel lacks a schema. Returns the counts and times per topic; payloads of topics ending in one of `keep`."""
+    check = LogCheck()
+    failures: Counter = Counter()
+    first_error: dict[str, str] = {}
+    validators: dict[int, jsonschema.protocols.Validator] = {}
+    with open(Path(run_dir) / "log.mcap", "rb") as f:
+        reader = make_reader(f)
+        for schema, channel, message in reader.iter_messages():
+            topic = channel.topic
+            assert schema is not None and schema.encoding == "jsonschema" and channel.message_encoding == "json", \
+                f"{topic}: recorded without a JSON Schema ({channel.message_encoding})"
+            validator = validators.get(schema.id)
+            if validator is None:
+                validator = validators[schema.id] = _validator(schema.data, schema.name)
+            payload = json.loads(message.data)
+            error = jsonschema.exceptions.best_match(validator.iter_errors(payload))
+            if error is not None:
+                failures[schema.name] += 1
+                first_error.setdefault(schema.name, f"{topic}: {error.message} at {list(error.absolute_path)}")
+            check.messages[topic] += 1
+            check.times_ns.setdefault(topic, []).append((message.log_time, message.publish_time))
+            if topic.endswith(keep) and keep:
+                check.payloads.setdefault(topic, []).append(payload)
+    total = sum(check.messages.values())
+    assert total > 0, f"{run_dir}/log.mcap holds no message"
+    assert not failures, (f"{sum(failures.values())} of {total} messages fail their schema: {dict(failures)}; "
+                          f"first: {first_error}")
+    return check
+
+
+def assert_channels(check: LogCheck, *suffixes: str) -> None:
+    """The log has at least one non-empty channel ending in each of `suffixes` (e.g. 'share', 'mavlink_cmd')."""
+    missing = [s for s in suffixes if not check.topics_ending(s)]
+    assert not missing, f"no channel ending in {missing}; channels: {sorted(check.messages)}"
