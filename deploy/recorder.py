@@ -89,7 +89,8 @@ class Recorder:
     clock; a message without a stamp of its own (ops/*, an empty batch, raw bytes) has publish_time = log_time.
     Lockstep (ns of sim time): log_time is the sim time at receipt, the newest `world/clock` time received, but
     never before the message's own stamp (time_s; a batch's newest) nor before the channel's previous message;
-    a late message (a command for step k received after step k+1 began) shows log_time > publish_time.
+    a message received after a later step began (a late command, one overtaken on the way) shows
+    log_time > publish_time.
     Realtime (Unix ns): log_time is the receive time; publish_time is the stamp moved onto that clock by the
     smallest (receive - stamp) seen on its channel (its fastest delivery counts as instant): every sender stamps
     with its own clock (the world's sim time, an agent process's monotonic time), hence one offset per channel.

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 from collections import Counter
 from dataclasses import dataclass, field
@@ -23,6 +24,7 @@ class LogCheck:
         return sorted(t for t in self.messages if t.endswith("/" + suffix))
 
 
+@functools.lru_cache(maxsize=64)  # the runs of one test session share their schemas: check each once
 def _validator(schema_data: bytes, name: str) -> jsonschema.protocols.Validator:
     schema = json.loads(schema_data)
     # Foxglove's rule: the root is an object schema with its properties (not a bare $ref)
@@ -39,24 +41,21 @@ def assert_log_validates(run_dir: Path, *, keep: tuple[str, ...] = ()) -> LogChe
     check = LogCheck()
     failures: Counter = Counter()
     first_error: dict[str, str] = {}
-    validators: dict[int, jsonschema.protocols.Validator] = {}
     with open(Path(run_dir) / "log.mcap", "rb") as f:
         reader = make_reader(f)
         for schema, channel, message in reader.iter_messages():
             topic = channel.topic
             assert schema is not None and schema.encoding == "jsonschema" and channel.message_encoding == "json", \
                 f"{topic}: recorded without a JSON Schema ({channel.message_encoding})"
-            validator = validators.get(schema.id)
-            if validator is None:
-                validator = validators[schema.id] = _validator(schema.data, schema.name)
+            validator = _validator(schema.data, schema.name)
             payload = json.loads(message.data)
-            error = jsonschema.exceptions.best_match(validator.iter_errors(payload))
-            if error is not None:
+            if not validator.is_valid(payload):
+                error = jsonschema.exceptions.best_match(validator.iter_errors(payload))
                 failures[schema.name] += 1
                 first_error.setdefault(schema.name, f"{topic}: {error.message} at {list(error.absolute_path)}")
             check.messages[topic] += 1
             check.times_ns.setdefault(topic, []).append((message.log_time, message.publish_time))
-            if topic.endswith(keep) and keep:
+            if keep and topic.endswith(keep):
                 check.payloads.setdefault(topic, []).append(payload)
     total = sum(check.messages.values())
     assert total > 0, f"{run_dir}/log.mcap holds no message"

@@ -5,8 +5,10 @@ import math
 import time
 
 import jsonschema
+import msgspec
 import pytest
 from mcap.reader import make_reader
+from mcap.writer import Writer
 
 from deploy.recorder import _BATCH_TYPES, _TYPES, Recorder, json_schema
 from tests.deploy.mcap_schemas import assert_log_validates
@@ -101,3 +103,24 @@ def test_realtime_log_time_is_receipt_wall_time_and_publish_time_the_stamp_on_th
     assert [log - p for log, p in sense] == pytest.approx([0, 0, 2_000_000], abs=1000)  # 3 ms, 2 over the best
     stop_log, stop_publish = times["ops/stop"][0]
     assert stop_log == stop_publish and math.isclose(stop_log - receipts_ns[0], 1e9 - 5e6, abs_tol=5e6)
+
+
+def _log_with_schema(path, schema: dict, message) -> None:
+    with open(path, "wb") as f:
+        writer = Writer(f)
+        writer.start()
+        schema_id = writer.register_schema("zenflock.SenseMsg", "jsonschema", json.dumps(schema).encode())
+        channel = writer.register_channel(f"{PREFIX}/vehicle/1/sense", "json", schema_id)
+        writer.add_message(channel, log_time=0, data=msgspec.json.encode(message), publish_time=0)
+        writer.finish()
+
+
+def test_the_check_catches_what_the_recorder_used_to_write(tmp_path):
+    """The control experiment kept: msgspec's schema as it comes (a $ref root, number-only ranges) fails the check."""
+    _log_with_schema(tmp_path / "log.mcap", msgspec.json.schema(SenseMsg), _sense(0, 0.0))
+    with pytest.raises(AssertionError, match="schema root is not an object"):
+        assert_log_validates(tmp_path)
+    defs = msgspec.json.schema(SenseMsg)["$defs"]
+    _log_with_schema(tmp_path / "log.mcap", {**defs["SenseMsg"], "$defs": defs}, _sense(0, 0.0))
+    with pytest.raises(AssertionError, match=r"1 of 1 messages fail their schema.*None is not of type 'number'"):
+        assert_log_validates(tmp_path)
