@@ -12,7 +12,7 @@ from typing import Optional
 import typer
 
 from deploy.scenario import ScenarioError, load_scenario
-from deploy.user_errors import RunError, UsageError
+from deploy.user_errors import RunError, UsageError, one_line
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="zenflock: robot teams as asyncio processes over Zenoh, a MuJoCo world, MAVLink autopilots.")
@@ -51,12 +51,49 @@ def _plan(scenario_path: Path, overrides: dict, router: Optional[str]):
     return make_plan(scenario, _session(router))
 
 
-def _run(scenario_path: Path, out: Optional[Path], overrides: dict, router: Optional[str], quiet: bool) -> dict:
-    from deploy.plan import check_plugins
+ROUTER_CONNECT_S = 3.0  # `--router`: how long a run tries to reach it before refusing to start
+RUN_OUTPUTS = ("summary.json", "resources.json", "log.mcap", "logs", "plots")  # what a run writes into --out
+
+
+def _prepare_out(out: Path, force: bool) -> None:
+    """A run folder that can be written and holds no previous run (with --force, the previous run's files go)."""
+    import shutil
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: exists and is not a folder")
+    previous = [name for name in RUN_OUTPUTS if (out / name).exists()]
+    if previous and not force:
+        raise UsageError(f"--out {out}: holds a previous run ({', '.join(previous)}); give --force to replace it")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        for name in previous:
+            path = out / name
+            shutil.rmtree(path) if path.is_dir() and not path.is_symlink() else path.unlink()
+        probe = out / ".zenflock-write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise UsageError(f"--out {out}: cannot write there: {exc.strerror or exc}") from None
+
+
+def _run(scenario_path: Path, out: Optional[Path], overrides: dict, router: Optional[str], quiet: bool,
+         force: bool = False) -> dict:
+    from deploy.capacity import check_memory
+    from deploy.plan import check_plugins, make_plan, run_swarm
     from deploy.supervisor import RunOptions, run_scenario
-    plan = _plan(scenario_path, overrides, router)
+    scenario = load_scenario(scenario_path, overrides)
+    check_memory(scenario)  # before planning: a swarm this machine cannot hold is refused in seconds
+    # the children load the scenario themselves: the run's swarm id reaches them as an override
+    overrides = {**overrides, "swarm": run_swarm(scenario)}
+    scenario = load_scenario(scenario_path, overrides)
+    out = out or Path("runs") / scenario.name
+    _prepare_out(out, force)
+    session = _session(router)
+    if router is not None:
+        from transport.session import router_answers
+        if not router_answers(router, ROUTER_CONNECT_S):
+            raise UsageError(f"--router {router}: no Zenoh router answered within {ROUTER_CONNECT_S:.0f} s")
+    plan = make_plan(scenario, session)
     check_plugins(plan)  # a law that cannot be found or made: one line, exit 2, before any process starts
-    out = out or Path("runs") / plan.scenario.name
     summary = run_scenario(plan, RunOptions(scenario_path=scenario_path, out_dir=out, router=router,
                                             overrides=overrides, progress=not quiet))
     _print_summary(summary, out)
@@ -102,15 +139,18 @@ def run(scenario: Path = typer.Argument(..., help="scenario TOML"),
         seed: Optional[int] = typer.Option(None, "--seed", help="override seed"),
         router: Optional[str] = typer.Option(None, "--router", help="attach to this router instead of starting one"),
         set_: Optional[list[str]] = typer.Option(None, "--set", help="override KEY=JSON, e.g. network.loss=0.3"),
-        quiet: bool = typer.Option(False, "--quiet", help="no progress bar")) -> None:
+        quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
+        force: bool = typer.Option(False, "--force", help="replace a previous run in --out (its files are removed)")
+        ) -> None:
     """Run a scenario: router, world and agents; writes summary.json, log.mcap and plots/."""
-    _run(scenario, out, _overrides(agents, seed, set_), router, quiet)
+    _run(scenario, out, _overrides(agents, seed, set_), router, quiet, force)
 
 
 @app.command()
-def demo(out: Optional[Path] = typer.Option(None, "--out"), quiet: bool = typer.Option(False, "--quiet")) -> None:
+def demo(out: Optional[Path] = typer.Option(None, "--out"), quiet: bool = typer.Option(False, "--quiet"),
+         force: bool = typer.Option(False, "--force", help="replace a previous run in --out")) -> None:
     """7 quadrotors in 3-D from a random start into a bearing formation with one range edge (realtime)."""
-    summary = _run(SCENARIO_DIR / "demo.toml", out, {}, None, quiet)
+    summary = _run(SCENARIO_DIR / "demo.toml", out, {}, None, quiet, force)
     if not summary["converged"]:
         raise typer.Exit(1)
 
@@ -187,8 +227,11 @@ def router(listen: list[str] = typer.Option(..., "--listen", help="endpoint to l
 @app.command()
 def check(scenario: Path = typer.Argument(...)) -> None:
     """Validate a scenario and report bearing and distance rigidity of its formation and graph."""
+    from deploy.capacity import check_memory
     from deploy.check import check_scenario
-    ok = check_scenario(load_scenario(scenario))
+    loaded = load_scenario(scenario)
+    check_memory(loaded)  # the rigidity SVD is in the estimate: check never allocates more than the run would
+    ok = check_scenario(loaded)
     if not ok:
         raise typer.Exit(1)
 
@@ -331,9 +374,21 @@ def push(dx: float = typer.Option(..., "--dx", help="push of the box in x [m]"),
         raise UsageError(str(exc)) from None
 
 
+# click's UsageError (a bad option value, an unknown command), reached through typer's public BadParameter
+CLICK_USAGE_ERROR = typer.BadParameter.__mro__[1]
+
+
 def main() -> None:
     try:
-        app()
+        code = app(standalone_mode=False)  # typer's own argument errors come here too, as one line below
+    except CLICK_USAGE_ERROR as exc:
+        if not exc.format_message().strip() and exc.ctx is not None:  # no arguments at all: the help
+            print(exc.ctx.get_help())
+        else:
+            print(f"error: {one_line(exc.format_message())} (see --help)", file=sys.stderr)
+        sys.exit(2)
+    except typer.Abort:  # click's form of Ctrl-C
+        sys.exit(130)
     except (ScenarioError, UsageError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
@@ -342,6 +397,7 @@ def main() -> None:
         sys.exit(1)
     except KeyboardInterrupt:
         sys.exit(130)
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":

@@ -60,6 +60,18 @@ def facing_yaw(positions_m: np.ndarray, i: int, neighbours: list[int]) -> float:
     return float(math.atan2(centre[1], centre[0])) if np.linalg.norm(centre) > 1e-9 else 0.0
 
 
+def name_as_swarm(name: str) -> str:
+    """A scenario name as a Zenoh key chunk: characters other than letters, digits, '-' and '_' become '-'."""
+    return "".join(c if c.isascii() and (c.isalnum() or c in "-_") else "-" for c in name)
+
+
+def run_swarm(scenario: Scenario) -> str:
+    """The swarm id of one run: the scenario's `swarm` if it pins one, else its name and 6 random hex digits, so
+    two runs on one router never mix. Only key expressions use it: no random stream of the run is seeded by it."""
+    import secrets
+    return scenario.swarm or f"{name_as_swarm(scenario.name)}-{secrets.token_hex(3)}"
+
+
 def agent_spans(count: int, per_process: int) -> list[tuple[int, int]]:
     """The agents of each agent process as (first, last): consecutive ids, `per_process` to a process."""
     return [(k, min(k + per_process, count) - 1) for k in range(0, count, per_process)]
@@ -119,7 +131,7 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
     face = s.agents.initial_yaw == "face_neighbours" or (
         s.agents.initial_yaw == "auto" and vision and s.sensing.cameras == 1)
     yaws = tuple(facing_yaw(initial, i, neighbours[i]) if face else 0.0 for i in range(n))
-    swarm = swarm or "".join(c if c.isalnum() or c in "-_" else "-" for c in s.name)
+    swarm = swarm or s.swarm or name_as_swarm(s.name)
     lockstep = s.mode == "lockstep"
     default_imp = _impairment(s.network)
     links = {(link.src, link.dst): _impairment(link) for link in s.network.links}

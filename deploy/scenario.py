@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import math
 import re
 import tomllib
 from pathlib import Path
-from typing import Any, Literal, Union
+from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
 
 from agent.laws import BUILTIN_LAWS
+from deploy.user_errors import one_line
 
 PLUGIN_SPEC = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*:[A-Za-z_][A-Za-z0-9_]*$")
 
@@ -23,27 +25,47 @@ def _plugin_spec(value: str, what: str) -> str:
 class ScenarioError(ValueError):
     """A scenario that cannot be used; the message is one line naming the key path."""
 
+    def __str__(self) -> str:  # one line even when a key, a value or a path holds a newline
+        return one_line(super().__str__())
+
+
+# Ranges of the scenario's numbers: every float is finite (NaN and +-inf are refused everywhere) and within
+# these bounds, generous for a robot team and small enough that no derived figure overflows or waits forever.
+MAX_DURATION_S = 86_400.0      # a run, a fault time or a fault's length: at most a day
+MAX_SPEED_MPS = 100.0          # max_speed_mps and every leader velocity component
+MAX_COORDINATE_M = 10_000.0    # initial points, formation points, spreads, scales, altitudes: within 10 km
+MAX_GAIN = 1_000.0             # control gains
+MAX_DELAY_MS = 60_000.0        # injected latency and jitter: at most a minute
+MAX_SEED = 2**32 - 1           # seeds are 0 .. 2**32-1 (numpy's SeedSequence takes non-negative ints)
+NAME_RE = r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$"  # one safe path component: runs/<name> never leaves runs/
+SWARM_RE = r"^[A-Za-z0-9_-]{1,80}$"              # a Zenoh key chunk: zf/<swarm>/...
+
+Coordinate = Annotated[float, Field(ge=-MAX_COORDINATE_M, le=MAX_COORDINATE_M)]
+Speed = Annotated[float, Field(ge=-MAX_SPEED_MPS, le=MAX_SPEED_MPS)]
+AgentId = Annotated[int, Field(ge=0, le=9_999)]
+
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class AgentsSection(_Section):
     count: int = Field(7, ge=1, le=10_000)
     vehicle: Literal["point", "quadrotor"] = "point"
-    initial: Union[Literal["random", "perturbed"], list[list[float]]] = Field(
+    initial: Union[Literal["random", "perturbed"], list[list[Coordinate]]] = Field(
         "random", description="random in a box of side initial_spread_m | perturbed: the formation with every "
                               "coordinate moved by up to +-initial_spread_m | [[x, y, z], ...]")
-    initial_spread_m: float = Field(4.0, gt=0)
+    initial_spread_m: float = Field(4.0, gt=0, le=MAX_COORDINATE_M)
     initial_yaw: Literal["auto", "zero", "face_neighbours"] = Field(
         "auto", description="auto: face the graph neighbours with one forward camera, else 0")
-    static: list[int] = Field([], description="agents that stay where they are (no law), e.g. IBVR's targets")
-    altitude_m: float = Field(2.0, description="quadrotor spawn height of the formation centre (ENU z)")
+    static: list[AgentId] = Field([], description="agents that stay where they are (no law), e.g. IBVR's targets")
+    altitude_m: float = Field(2.0, ge=-MAX_COORDINATE_M, le=MAX_COORDINATE_M,
+                              description="quadrotor spawn height of the formation centre (ENU z)")
     per_process: int = Field(1, ge=1, le=1000, description="agents sharing one process and session")
     link: Literal["zenoh", "mavlink"] = "zenoh"
     autopilot: Literal["ardupilot", "px4"] = "ardupilot"
     mavlink_port_base: int = Field(14550, ge=1024, le=65000)
-    mavproxy: list[int] = Field([], description="agents whose MAVLink link goes through a MAVProxy router")
+    mavproxy: list[AgentId] = Field([], description="agents whose MAVLink link goes through a MAVProxy router")
 
     @field_validator("initial")
     @classmethod
@@ -56,7 +78,7 @@ class AgentsSection(_Section):
 
 
 class GraphSection(_Section):
-    edges: Union[str, list[list[int]]] = "knn:3"
+    edges: Union[str, list[list[AgentId]]] = "knn:3"
 
     @field_validator("edges")
     @classmethod
@@ -65,23 +87,37 @@ class GraphSection(_Section):
             if v not in ("complete", "ring") and not (v.startswith("knn:") and v[4:].isdigit() and int(v[4:]) > 0):
                 raise ValueError(f"expected complete, ring, knn:K or [[i, j], ...]: got {v!r}")
         else:
-            for e in v:
-                if len(e) != 2:
-                    raise ValueError(f"edge {e} must be a pair [i, j]")
+            _pairs(v)
         return v
+
+
+def _pairs(edges: list[list[int]]) -> None:
+    for e in edges:
+        if len(e) != 2:
+            raise ValueError(f"{e} must be a pair [i, j]")
+        if e[0] == e[1]:
+            raise ValueError(f"{e} joins agent {e[0]} to itself")
 
 
 class FormationSection(_Section):
     shape: Literal["polygon", "line", "points"] = "polygon"
-    scale_m: float = Field(2.0, gt=0)
-    points: list[list[float]] = []
+    scale_m: float = Field(2.0, gt=0, le=MAX_COORDINATE_M)
+    points: list[list[Coordinate]] = []
+
+    @field_validator("points")
+    @classmethod
+    def _points(cls, v):
+        for k, p in enumerate(v):
+            if len(p) not in (2, 3):
+                raise ValueError(f"point {k} has {len(p)} coordinates, expected 2 or 3")
+        return v
 
 
 class SensingSection(_Section):
     mode: Literal["geometric", "vision"] = "geometric"
     bearing_noise_deg: float = Field(0.0, ge=0, le=90)
     range_noise_rel: float = Field(0.0, ge=0, le=1)
-    range_edges: Union[Literal["all"], list[list[int]]] = []
+    range_edges: Union[Literal["all"], list[list[AgentId]]] = []
     camera_hz: float = Field(10.0, gt=0, le=1000, description="vision: exposures per second per vehicle")
     fov_deg: float = Field(100.0, gt=0, lt=170, description="vision: horizontal field of view of each camera")
     width: int = Field(320, ge=16, le=4096)
@@ -89,24 +125,52 @@ class SensingSection(_Section):
     cameras: int = Field(1, ge=1, le=8, description="1 forward (with centre steering) or several around the body")
     marker_radius_m: float = Field(0.15, gt=0, le=2)
 
+    @field_validator("range_edges")
+    @classmethod
+    def _range_edges(cls, v):
+        if isinstance(v, list):
+            _pairs(v)
+        return v
+
 
 class ControlSection(_Section):
     law: str = Field("bearing", description="bearing | bearing_distance | ibvr | module.path:ClassName (a plug-in "
                                             "law, importable from the scenario's folder or PYTHONPATH)")
     params: dict[str, Any] = Field({}, description="the law's `params` (agent.algorithm.Law)")
-    gain: float = Field(1.0, gt=0)
-    distance_gain: float = Field(1.0, gt=0)
-    rate_hz: float = Field(20.0, gt=0, le=1000)
-    max_speed_mps: float = Field(1.0, gt=0)
-    converge_bearing_deg: float = Field(1.0, gt=0)
-    converge_distance_rel: float = Field(0.05, gt=0, description="ibvr: converged = every edge's relative "
-                                                                  "distance error below this for 2 s")
-    staleness_s: float = Field(1.0, gt=0)
+    gain: float = Field(1.0, gt=0, le=MAX_GAIN)
+    distance_gain: float = Field(1.0, gt=0, le=MAX_GAIN)
+    rate_hz: float = Field(20.0, ge=0.1, le=1000)
+    max_speed_mps: float = Field(1.0, gt=0, le=MAX_SPEED_MPS)
+    converge_bearing_deg: float = Field(1.0, gt=0, le=180)
+    converge_distance_rel: float = Field(0.05, gt=0, le=10, description="ibvr: converged = every edge's relative "
+                                                                        "distance error below this for 2 s")
+    staleness_s: float = Field(1.0, gt=0, le=MAX_DURATION_S)
 
     @field_validator("law")
     @classmethod
     def _law(cls, v):
         return v if v in BUILTIN_LAWS else _plugin_spec(v, f"one of {', '.join(BUILTIN_LAWS)} or ")
+
+    @field_validator("params")
+    @classmethod
+    def _params(cls, v):
+        return _finite_values(v)
+
+
+def _finite_values(params: dict) -> dict:
+    """A plug-in's params hold no NaN or infinity either (nested tables and arrays included)."""
+    def walk(value, path: str) -> None:
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ValueError(f"{path} must be a finite number: got {value}")
+        if isinstance(value, dict):
+            for k, x in value.items():
+                walk(x, f"{path}.{k}")
+        elif isinstance(value, list):
+            for k, x in enumerate(value):
+                walk(x, f"{path}[{k}]")
+    for key, value in params.items():
+        walk(value, str(key))
+    return params
 
 
 class EstimationSection(_Section):
@@ -118,21 +182,26 @@ class EstimationSection(_Section):
     def _plugins(cls, v):
         return [_plugin_spec(p, "") for p in v]
 
+    @field_validator("params")
+    @classmethod
+    def _params(cls, v):
+        return _finite_values(v)
+
 
 class _Impairment(_Section):
     """What a link does to shares (transport.faults.Impairment, in scenario units)."""
 
     loss: float = Field(0.0, ge=0, le=1)
     burst_loss: float = Field(0.0, ge=0, lt=1)
-    burst_length: float = Field(1.0, ge=1)
-    latency_ms: float = Field(0.0, ge=0)
-    jitter_ms: float = Field(0.0, ge=0)
+    burst_length: float = Field(1.0, ge=1, le=1e6)
+    latency_ms: float = Field(0.0, ge=0, le=MAX_DELAY_MS)
+    jitter_ms: float = Field(0.0, ge=0, le=MAX_DELAY_MS)
     duplicate: float = Field(0.0, ge=0, le=1)
 
 
 class LinkSection(_Impairment):
-    src: int = Field(ge=0)
-    dst: int = Field(ge=0)
+    src: AgentId
+    dst: AgentId
 
 
 class NetworkSection(_Impairment):
@@ -140,8 +209,8 @@ class NetworkSection(_Impairment):
 
 
 class LeaderSection(_Section):
-    agent: int = Field(0, ge=0)
-    velocity_mps: list[float] = [0.0, 0.0, 0.0]
+    agent: AgentId = 0
+    velocity_mps: list[Speed] = Field([0.0, 0.0, 0.0], description="each component within +-100 m/s")
 
     @field_validator("velocity_mps")
     @classmethod
@@ -156,11 +225,11 @@ class FaultEntry(_Section):
     with fresh state) | partition (groups cut from each other for for_s) | hide (vision: agent's marker
     vanishes from every camera for for_s)."""
 
-    at_s: float = Field(ge=0)
+    at_s: float = Field(ge=0, le=MAX_DURATION_S)
     kind: Literal["kill", "freeze", "restart", "partition", "hide"]
-    agent: int = Field(0, ge=0)
-    for_s: float = Field(5.0, gt=0)
-    groups: list[list[int]] = []
+    agent: AgentId = 0
+    for_s: float = Field(5.0, gt=0, le=MAX_DURATION_S)
+    groups: list[list[AgentId]] = []
 
     @model_validator(mode="after")
     def _groups(self):
@@ -171,15 +240,18 @@ class FaultEntry(_Section):
 
 class WorldSection(_Section):
     physics_hz: float = Field(500.0, ge=200, le=10_000)
-    lockstep_deadline_s: float = Field(1.0, gt=0)
+    lockstep_deadline_s: float = Field(1.0, gt=0, le=3600)
     record: bool = True
     record_cameras: bool = Field(False, description="vision: also log every camera frame (large)")
 
 
 class Scenario(_Section):
-    name: str = "scenario"
-    seed: int = 0
-    duration_s: float = Field(30.0, gt=0)
+    name: str = Field("scenario", description="the run's folder runs/<name>: letters, digits, "
+                      "'.', '_', '-', starting with a letter or digit, at most 64 characters")
+    swarm: str | None = Field(None, pattern=SWARM_RE, description="the Zenoh key prefix zf/<swarm>/; default: "
+                              "the name and a random suffix per run, so runs sharing a router never mix")
+    seed: int = Field(0, ge=0, le=MAX_SEED)
+    duration_s: float = Field(30.0, gt=0, le=MAX_DURATION_S)
     dimension: Literal[2, 3] = 2
     mode: Literal["lockstep", "realtime"] = "lockstep"
     agents: AgentsSection = AgentsSection()
@@ -197,6 +269,14 @@ class Scenario(_Section):
     @property
     def folder(self) -> Path | None:
         return self._folder
+
+    @field_validator("name")
+    @classmethod
+    def _name(cls, v):
+        if not re.match(NAME_RE, v):
+            raise ValueError(f"must be one path component of letters, digits, '.', '_', '-', starting with a "
+                             f"letter or digit, at most 64 characters: got {v!r}")
+        return v
 
     @model_validator(mode="after")
     def _cross_checks(self):
@@ -242,12 +322,28 @@ class Scenario(_Section):
         for k, link in enumerate(self.network.links):
             if link.src >= n or link.dst >= n:
                 raise ValueError(f"network.links[{k}]: agent id out of range for agents.count = {n}")
+        for key, pairs in (("graph.edges", self.graph.edges), ("sensing.range_edges", self.sensing.range_edges)):
+            for e in pairs if isinstance(pairs, list) else ():
+                if max(e) >= n:
+                    raise ValueError(f"{key}: {e} names an agent outside 0..{n - 1} (agents.count = {n})")
         return self
 
 
+def _is_union_tag(part) -> bool:
+    """pydantic's names of a union's branches in an error's location (`literal['random']`, `list[...]`, `str`)."""
+    return isinstance(part, str) and ("[" in part or part in ("str", "int", "float", "bool"))
+
+
 def _format(exc: ValidationError) -> str:
-    err = exc.errors()[0]
-    path = ".".join(str(p) for p in err["loc"]) or "(top level)"
+    errors = exc.errors()
+    first = errors[0]["loc"]
+    # a value no branch of a union takes: the branch whose error got furthest into the value says what is wrong
+    head = next((first[:k] for k, p in enumerate(first) if _is_union_tag(p)), first)
+    err = max((e for e in errors if e["loc"][:len(head)] == head), key=lambda e: len(e["loc"]))
+    last = len(err["loc"]) - 1
+    loc = [p for k, p in enumerate(err["loc"])
+           if not _is_union_tag(p) or (err["type"] == "extra_forbidden" and k == last)]
+    path = ".".join(str(p) for p in loc) or "(top level)"
     msg = err["msg"].removeprefix("Value error, ")
     if err["type"] == "extra_forbidden":
         msg = "unknown key"
@@ -262,21 +358,49 @@ def parse_scenario(data: dict, source: str = "scenario") -> Scenario:
         raise ScenarioError(f"{source}: {_format(exc)}") from None
 
 
+def _read_toml(path: Path) -> dict:
+    """A scenario file's TOML as a dict; every way a file can be unusable is a one-line ScenarioError."""
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise ScenarioError(f"{path}: is a directory, not a scenario file") from None
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: not UTF-8 text (byte {exc.start}): is it a scenario TOML?") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {str(exc).splitlines()[0]}") from None
+    if not data:  # an empty (or comment-only) file would silently run every default
+        raise ScenarioError(f"{path}: empty scenario (no keys): write at least name = \"...\"")
+    return data
+
+
+def apply_overrides(data: dict, overrides: dict) -> None:
+    """Set dotted keys (`agents.count`) in a scenario's TOML dict; a path through a non-table is a ScenarioError."""
+    for dotted, value in overrides.items():
+        parts = str(dotted).split(".")
+        if not all(parts):
+            raise ScenarioError(f"--set {dotted}: empty key part")
+        node = data
+        for depth, part in enumerate(parts[:-1]):
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                where = ".".join(parts[:depth + 1])
+                raise ScenarioError(f"--set {dotted}: {where} is a {type(node).__name__}, not a table")
+        node[parts[-1]] = value
+
+
 def load_scenario(path: str | Path, overrides: dict | None = None) -> Scenario:
     """Read and validate a scenario TOML; `overrides` maps dotted keys to values (e.g. {'agents.count': 9})."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: no such file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
-    for dotted, value in (overrides or {}).items():
-        node = data
-        *parents, leaf = dotted.split(".")
-        for part in parents:
-            node = node.setdefault(part, {})
-        node[leaf] = value
+    data = _read_toml(path)
+    apply_overrides(data, overrides or {})
     scenario = parse_scenario(data, str(path))
     scenario._folder = path.resolve().parent
     return scenario

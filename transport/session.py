@@ -53,6 +53,18 @@ class SessionConfig:
         return conf
 
 
+def router_answers(endpoint: str, timeout_s: float = 3.0) -> bool:
+    """Whether a Zenoh router at `endpoint` takes a client session within timeout_s (one is opened and closed)."""
+    conf = SessionConfig(connect=(endpoint,)).to_zenoh()
+    conf.insert_json5("connect/timeout_ms", json.dumps(int(timeout_s * 1000)))
+    try:
+        session = zenoh.open(conf)
+    except zenoh.ZError:
+        return False
+    session.close()
+    return True
+
+
 # Zenoh's runtimes (rx, tx, net, accept) handed over to one application thread: a 20 Hz client has too
 # little traffic to keep six threads busy, and every hand-off between them is a wake-up and a context switch
 COMPACT_RUNTIME = ("(app: (worker_threads: 1), net: (handover: app), rx: (handover: app), "

@@ -1,6 +1,7 @@
 """Whole runs as real processes: convergence, reproducibility, quadrotors in realtime, what a run writes."""
 
 import json
+import re
 
 import pytest
 from mcap.reader import make_reader
@@ -10,6 +11,13 @@ from tests.deploy.conftest import SCENARIOS, summary, zenflock
 pytestmark = pytest.mark.processes
 
 TIMING_KEYS = {"wall_s", "realtime_factor"}
+
+
+def run_swarm(topics: set[str]) -> str:
+    """The swarm id a run of bearing7 used: its name and a random 6-hex-digit suffix (zf/bearing7-1a2b3c/...)."""
+    swarms = {t.split("/")[1] for t in topics}
+    assert len(swarms) == 1 and re.fullmatch(r"bearing7-[0-9a-f]{6}", next(iter(swarms))), swarms
+    return next(iter(swarms))
 
 
 def test_lockstep_bearing_run_converges_and_is_reproducible(tmp_path):
@@ -35,7 +43,8 @@ def test_lockstep_bearing_run_converges_and_is_reproducible(tmp_path):
         reader = make_reader(f)
         topics = {ch.topic for ch in reader.get_summary().channels.values()}
         first_share = next(m for _, ch, m in reader.iter_messages() if ch.topic.endswith("agent/0/share"))
-    assert "zf/bearing7/world/truth" in topics and "zf/bearing7/vehicle/3/cmd" in topics
+    swarm = run_swarm(topics)
+    assert f"zf/{swarm}/world/truth" in topics and f"zf/{swarm}/vehicle/3/cmd" in topics
     assert json.loads(first_share.data)["agent"] == 0
 
 
@@ -73,7 +82,8 @@ def test_several_agents_per_process_in_realtime_batch_their_traffic_and_converge
     with open(out / "log.mcap", "rb") as f:
         for _, channel, _ in make_reader(f).iter_messages():
             keys.add(channel.topic)
-    assert {"zf/bearing7/batch/0-3/state", "zf/bearing7/batch/4-6/share", "zf/bearing7/batch/0-3/cmd"} <= keys
+    swarm = run_swarm(keys)
+    assert {f"zf/{swarm}/batch/0-3/state", f"zf/{swarm}/batch/4-6/share", f"zf/{swarm}/batch/0-3/cmd"} <= keys
     assert not any(k.endswith("/share") and "/agent/" in k for k in keys)  # no per-agent shares any more
 
 
