@@ -7,6 +7,7 @@ import math
 from control.graphs import neighbour_lists
 from control.rigidity import bearing_rigidity, distance_rigidity
 from deploy.camera_coverage import camera_coverage_warnings
+from deploy.capacity import check_memory
 from deploy.plan import check_plugins, make_plan
 from deploy.scenario import Scenario
 from transport.session import SessionConfig
@@ -14,6 +15,7 @@ from transport.session import SessionConfig
 
 def check_scenario(scenario: Scenario, echo=print) -> bool:
     """Print what the scenario runs and whether its formation is rigid; False when the law cannot converge."""
+    check_memory(scenario)  # refused as the run would be; the estimate includes the rigidity SVD below
     plan = make_plan(scenario, SessionConfig())
     check_plugins(plan)
     d = scenario.dimension

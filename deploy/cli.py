@@ -227,11 +227,8 @@ def router(listen: list[str] = typer.Option(..., "--listen", help="endpoint to l
 @app.command()
 def check(scenario: Path = typer.Argument(...)) -> None:
     """Validate a scenario and report bearing and distance rigidity of its formation and graph."""
-    from deploy.capacity import check_memory
     from deploy.check import check_scenario
-    loaded = load_scenario(scenario)
-    check_memory(loaded)  # the rigidity SVD is in the estimate: check never allocates more than the run would
-    ok = check_scenario(loaded)
+    ok = check_scenario(load_scenario(scenario))  # refuses what the run would refuse, memory estimate first
     if not ok:
         raise typer.Exit(1)
 
