@@ -24,7 +24,7 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/zenflock demo
+	$(VENV)/bin/zenflock demo --force
 
 test: $(STAMP)
 	$(PY) -m pytest -q

@@ -85,13 +85,13 @@ def _run(scenario_path: Path, out: Optional[Path], overrides: dict, router: Opti
     # the children load the scenario themselves: the run's swarm id reaches them as an override
     overrides = {**overrides, "swarm": run_swarm(scenario)}
     scenario = load_scenario(scenario_path, overrides)
-    out = out or Path("runs") / scenario.name
-    _prepare_out(out, force)
     session = _session(router)
     if router is not None:
         from transport.session import router_answers
         if not router_answers(router, ROUTER_CONNECT_S):
             raise UsageError(f"--router {router}: no Zenoh router answered within {ROUTER_CONNECT_S:.0f} s")
+    out = out or Path("runs") / scenario.name
+    _prepare_out(out, force)
     plan = make_plan(scenario, session)
     check_plugins(plan)  # a law that cannot be found or made: one line, exit 2, before any process starts
     summary = run_scenario(plan, RunOptions(scenario_path=scenario_path, out_dir=out, router=router,

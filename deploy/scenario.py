@@ -46,7 +46,8 @@ AgentId = Annotated[int, Field(ge=0, le=9_999)]
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    # strict: `true` is not the number 1, nor 7.0 the count 7; finite: NaN and inf are refused everywhere
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, strict=True)
 
 
 class AgentsSection(_Section):

@@ -5,16 +5,20 @@ import json
 import math
 import subprocess
 import sys
+import re
 import tomllib
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from deploy.check import check_scenario
+from deploy.plan import make_plan
 from deploy.scenario import ScenarioError, load_scenario
 from deploy.user_errors import UsageError
 from tests.deploy.conftest import ROOT, SCENARIOS
+from transport.session import SessionConfig
 
 BEARING7 = (SCENARIOS / "bearing7.toml").read_text()
 
@@ -84,8 +88,8 @@ BASE = {section: {k: toml_value(v) for k, v in table.items()} for section, table
 def scenario_texts(draw) -> bytes:
     """bearing7 (or nothing) with random keys of known sections (some unknown) set to random TOML values, or
     random bytes."""
-    if draw(st.integers(0, 9)) == 0:
-        return draw(st.binary(max_size=200))
+    if draw(st.integers(0, 9)) == 0:  # bytes, or text in an encoding that is not UTF-8
+        return draw(st.binary(max_size=200) | st.text(min_size=1, max_size=20).map(lambda t: t.encode("utf-16")))
     tables = {k: dict(v) for k, v in BASE.items()} if draw(st.booleans()) else {}
     for section in draw(st.lists(st.sampled_from(sorted(SECTIONS)), max_size=3, unique=True)):
         keys = draw(st.lists(st.sampled_from(SECTIONS[section] + ["nosuch"]), min_size=1, max_size=3, unique=True))
@@ -96,20 +100,41 @@ def scenario_texts(draw) -> bytes:
     return "\n".join(lines).encode()
 
 
-def plan_or_one_line(path) -> None:
+SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
+
+
+def finite_numbers(value) -> bool:
+    if isinstance(value, float):
+        return math.isfinite(value)
+    if isinstance(value, dict):
+        return all(finite_numbers(v) for v in value.values())
+    if isinstance(value, (list, tuple)):
+        return all(finite_numbers(v) for v in value)
+    return True
+
+
+def plan_or_one_line(load) -> None:
+    """A valid plan (a safe name, every number finite, a finite start), or a one-line ScenarioError/UsageError."""
     try:
-        check_scenario(load_scenario(path), echo=lambda *_: None)
+        scenario = load()
+        check_scenario(scenario, echo=lambda *_: None)
+        plan = make_plan(scenario, SessionConfig())
     except (ScenarioError, UsageError) as exc:
         assert "\n" not in str(exc) and str(exc)
+        return
+    assert SAFE_NAME.fullmatch(scenario.name), scenario.name
+    assert finite_numbers(scenario.model_dump()), scenario
+    assert np.isfinite(plan.initial_m).all() and np.isfinite(plan.desired_m).all()
+    assert all(c.leader_velocity_mps is None or np.isfinite(c.leader_velocity_mps).all() for c in plan.agents)
 
 
 @pytest.mark.slow
-@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(text=scenario_texts())
 def test_any_scenario_file_gives_a_plan_or_one_line(tmp_path, text):
     path = tmp_path / "fuzzed.toml"
     path.write_bytes(text)
-    plan_or_one_line(path)
+    plan_or_one_line(lambda: load_scenario(path))
 
 
 OVERRIDE_KEYS = st.one_of(
@@ -129,10 +154,7 @@ def test_any_set_overrides_give_a_plan_or_one_line(overrides):
     if "agents.count" in overrides and not (isinstance(overrides["agents.count"], int) and
                                             overrides["agents.count"] < 13):
         overrides["agents.count"] = 10**6  # planned in a blink or refused by the memory estimate
-    try:
-        check_scenario(load_scenario(SCENARIOS / "bearing7.toml", overrides), echo=lambda *_: None)
-    except (ScenarioError, UsageError) as exc:
-        assert "\n" not in str(exc) and str(exc)
+    plan_or_one_line(lambda: load_scenario(SCENARIOS / "bearing7.toml", overrides))
 
 
 def _with_top_level(line: str) -> str:
@@ -157,7 +179,7 @@ BAD_RUN_ARGS = st.one_of(
 
 
 @pytest.mark.processes
-@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(case=st.one_of(BAD_FILES.map(lambda b: ("check", b)), BAD_RUN_ARGS.map(lambda a: ("run", a))))
 def test_the_real_cli_answers_bad_input_with_one_line_and_exit_2(tmp_path, case):
     verb, what = case

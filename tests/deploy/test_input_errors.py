@@ -55,6 +55,8 @@ FILE_CASES = {
     "inf max speed": ("[control]\nmax_speed_mps = inf\n", "control.max_speed_mps", "finite"),
     "huge max speed": ("[control]\nmax_speed_mps = 1e6\n", "control.max_speed_mps", "100"),
     "nan gain": ("[control]\ngain = nan\n", "control.gain", "finite"),
+    "a boolean gain": ("[control]\ngain = true\n", "control.gain", "number"),
+    "a count of 7.0": ("[agents]\ncount = 7.0\n", "agents.count", "integer"),
     "inf duration": ("duration_s = inf\n", "duration_s", "finite"),
     "a year's duration": ("duration_s = 3.2e7\n", "duration_s", "86400"),
     "inf spread": ("[agents]\ninitial_spread_m = inf\n", "agents.initial_spread_m", "finite"),
@@ -132,13 +134,15 @@ def test_an_out_folder_holding_a_run_is_refused_without_force(tmp_path, monkeypa
 
 
 @pytest.mark.slow
-def test_an_unreachable_router_is_one_line_before_anything_starts(monkeypatch, capsys):
+def test_an_unreachable_router_is_one_line_before_anything_starts(tmp_path, monkeypatch, capsys):
     """A dead port: refused after at most ROUTER_CONNECT_S of trying (it was a traceback after 10 s, with the world
     and agents already spawned; here the guard would fail the test if anything were spawned)."""
     from deploy.processes import free_tcp_port
     dead = f"tcp/127.0.0.1:{free_tcp_port()}"
-    code, err = cli(monkeypatch, capsys, "run", str(SCENARIOS / "bearing7.toml"), "--quiet", "--router", dead)
+    code, err = cli(monkeypatch, capsys, "run", str(SCENARIOS / "bearing7.toml"), "--quiet", "--router", dead,
+                    "--out", str(tmp_path / "never"))
     assert_one_error_line(code, err, "--router", dead, "no Zenoh router")
+    assert not (tmp_path / "never").exists()
 
 
 @pytest.mark.processes
