@@ -55,8 +55,9 @@ class AgentsSection(_Section):
     vehicle: Literal["point", "quadrotor"] = "point"
     initial: Union[Literal["random", "perturbed"], list[list[Coordinate]]] = Field(
         "random", description="random in a box of side initial_spread_m | perturbed: the formation with every "
-                              "coordinate moved by up to +-initial_spread_m | [[x, y, z], ...]")
-    initial_spread_m: float = Field(4.0, gt=0, le=MAX_COORDINATE_M)
+                              "coordinate moved by up to +-initial_spread_m | [[x, y, z], ...] (m, within "
+                              "+-10000)")
+    initial_spread_m: float = Field(4.0, gt=0, le=MAX_COORDINATE_M, description="m, (0, 10000]")
     initial_yaw: Literal["auto", "zero", "face_neighbours"] = Field(
         "auto", description="auto: face the graph neighbours with one forward camera, else 0")
     static: list[AgentId] = Field([], description="agents that stay where they are (no law), e.g. IBVR's targets")
@@ -138,10 +139,10 @@ class ControlSection(_Section):
     law: str = Field("bearing", description="bearing | bearing_distance | ibvr | module.path:ClassName (a plug-in "
                                             "law, importable from the scenario's folder or PYTHONPATH)")
     params: dict[str, Any] = Field({}, description="the law's `params` (agent.algorithm.Law)")
-    gain: float = Field(1.0, gt=0, le=MAX_GAIN)
-    distance_gain: float = Field(1.0, gt=0, le=MAX_GAIN)
+    gain: float = Field(1.0, gt=0, le=MAX_GAIN, description="(0, 1000]")
+    distance_gain: float = Field(1.0, gt=0, le=MAX_GAIN, description="(0, 1000]")
     rate_hz: float = Field(20.0, ge=0.1, le=1000)
-    max_speed_mps: float = Field(1.0, gt=0, le=MAX_SPEED_MPS)
+    max_speed_mps: float = Field(1.0, gt=0, le=MAX_SPEED_MPS, description="m/s, (0, 100]")
     converge_bearing_deg: float = Field(1.0, gt=0, le=180)
     converge_distance_rel: float = Field(0.05, gt=0, le=10, description="ibvr: converged = every edge's relative "
                                                                         "distance error below this for 2 s")
@@ -195,8 +196,8 @@ class _Impairment(_Section):
     loss: float = Field(0.0, ge=0, le=1)
     burst_loss: float = Field(0.0, ge=0, lt=1)
     burst_length: float = Field(1.0, ge=1, le=1e6)
-    latency_ms: float = Field(0.0, ge=0, le=MAX_DELAY_MS)
-    jitter_ms: float = Field(0.0, ge=0, le=MAX_DELAY_MS)
+    latency_ms: float = Field(0.0, ge=0, le=MAX_DELAY_MS, description="[0, 60000]")
+    jitter_ms: float = Field(0.0, ge=0, le=MAX_DELAY_MS, description="[0, 60000]")
     duplicate: float = Field(0.0, ge=0, le=1)
 
 
@@ -226,7 +227,7 @@ class FaultEntry(_Section):
     with fresh state) | partition (groups cut from each other for for_s) | hide (vision: agent's marker
     vanishes from every camera for for_s)."""
 
-    at_s: float = Field(ge=0, le=MAX_DURATION_S)
+    at_s: float = Field(ge=0, le=MAX_DURATION_S, description="s of sim time, [0, 86400]")
     kind: Literal["kill", "freeze", "restart", "partition", "hide"]
     agent: AgentId = 0
     for_s: float = Field(5.0, gt=0, le=MAX_DURATION_S)
@@ -251,8 +252,8 @@ class Scenario(_Section):
                       "'.', '_', '-', starting with a letter or digit, at most 64 characters")
     swarm: str | None = Field(None, pattern=SWARM_RE, description="the Zenoh key prefix zf/<swarm>/; default: "
                               "the name and a random suffix per run, so runs sharing a router never mix")
-    seed: int = Field(0, ge=0, le=MAX_SEED)
-    duration_s: float = Field(30.0, gt=0, le=MAX_DURATION_S)
+    seed: int = Field(0, ge=0, le=MAX_SEED, description="0 .. 2**32-1")
+    duration_s: float = Field(30.0, gt=0, le=MAX_DURATION_S, description="s of sim time, (0, 86400]")
     dimension: Literal[2, 3] = 2
     mode: Literal["lockstep", "realtime"] = "lockstep"
     agents: AgentsSection = AgentsSection()
