@@ -227,8 +227,11 @@ def router(listen: list[str] = typer.Option(..., "--listen", help="endpoint to l
 @app.command()
 def check(scenario: Path = typer.Argument(...)) -> None:
     """Validate a scenario and report bearing and distance rigidity of its formation and graph."""
+    from deploy.capacity import check_memory
+    loaded = load_scenario(scenario)
+    check_memory(loaded)  # before importing the planning and rigidity code: a refusal takes no time
     from deploy.check import check_scenario
-    ok = check_scenario(load_scenario(scenario))  # refuses what the run would refuse, memory estimate first
+    ok = check_scenario(loaded)  # refuses what the run would refuse (the estimate includes its rigidity SVD)
     if not ok:
         raise typer.Exit(1)
 
