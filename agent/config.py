@@ -52,6 +52,9 @@ class AgentConfig:
     marker_radius_m: float = 0.1         # vision: every robot's marker sphere
     marker_colours: tuple[tuple[float, float, float], ...] = ()  # vision: RGB in [0, 1] per agent id
     max_yaw_rate_rps: float = 1.0
+    rotation: str = "vehicle"            # vehicle (bearings rotated with the vehicle's attitude) | consensus (eq. 13)
+    rotation_gain: float = 0.5           # consensus: k of Tron eq. 7 on eq. 13
+    rotation_reshaping_b: float = 2.0    # consensus: b of f_R, Tron eq. 15
 
     def __post_init__(self) -> None:
         if not 0 <= self.agent_id < self.count:
@@ -64,6 +67,8 @@ class AgentConfig:
             raise ValueError("law ibvr needs sensing vision (it regulates apparent areas)")
         if self.sensing == "vision" and len(self.marker_colours) != self.count:
             raise ValueError(f"marker_colours has {len(self.marker_colours)} rows, expected {self.count}")
+        if self.rotation not in ("vehicle", "consensus"):
+            raise ValueError(f"rotation must be vehicle or consensus: got {self.rotation!r}")
         if self.sense_every_steps < 1:
             raise ValueError(f"sense_every_steps must be >= 1: got {self.sense_every_steps}")
         for name in ("gain", "rate_hz", "max_speed_mps", "staleness_s", "status_hz", "lockstep_wait_s"):

@@ -13,6 +13,7 @@ from agent.config import AgentConfig
 from agent.links.readings import SenseReading, VehicleReading
 from agent.neighbours import NeighbourTable
 from agent.plugins import make_estimators, make_law
+from agent.rotation_consensus import RotationConsensus
 from control.saturation import saturate_speed
 
 MAX_REASON_CHARS = 200
@@ -41,6 +42,8 @@ class ControlStage:
         self.law = make_law(config)
         self.estimators = make_estimators(config)
         self._law_name = type(self.law).__name__
+        # rotation = consensus: the law's velocity is in the common frame; the vehicle takes it in its odometry's
+        self._common_frame = next((e for e in self.estimators if isinstance(e, RotationConsensus)), None)
         # the stages that share something: the built-in laws share nothing, so their tick skips the whole call
         self._sharing = [p for p in (*self.estimators, self.law) if type(p).share is not Plugin.share]
         self._graph = frozenset(config.neighbours)
@@ -121,6 +124,8 @@ class ControlStage:
         except Exception as exc:  # noqa: BLE001 - a failing law holds the robot with the reason, never kills it
             self.errors += 1
             return Command(np.zeros(3), True, _failure(self._law_name, exc), yaw_rate)
+        if self._common_frame is not None:
+            v = self._common_frame.to_odometry(v)
         return Command(saturate_speed(v, self.config.max_speed_mps), False, "", yaw_rate)
 
     def share_values(self, obs: Observation) -> tuple[dict[str, tuple[float, ...]], str]:

@@ -30,6 +30,33 @@ def bearing_errors_deg(positions_m: np.ndarray, desired_m: np.ndarray, edges: li
     return np.degrees(np.arctan2(cross, dot))
 
 
+def gauge_yaw_rad(positions_m: np.ndarray, desired_m: np.ndarray, edges: list[Edge]) -> np.ndarray | float:
+    """R^{N x 3} x R^{N x 3} x E -> R: the yaw psi about +z minimising sum ||a_e - Rz(psi) d_e||^2 over unit edge
+    directions (actual a_e, desired d_e): atan2(sum (d x a)_z, sum of horizontal d . a). Leading axes pass."""
+    actual = _edge_vectors(positions_m, edges)
+    desired = np.broadcast_to(_edge_vectors(desired_m, edges), actual.shape)
+    actual = actual / np.maximum(np.linalg.norm(actual, axis=-1, keepdims=True), 1e-12)
+    desired = desired / np.maximum(np.linalg.norm(desired, axis=-1, keepdims=True), 1e-12)
+    cross = np.sum(desired[..., 0] * actual[..., 1] - desired[..., 1] * actual[..., 0], axis=-1)
+    dot = np.sum(desired[..., 0] * actual[..., 0] + desired[..., 1] * actual[..., 1], axis=-1)
+    yaw = np.arctan2(cross, dot)
+    return float(yaw) if np.ndim(yaw) == 0 else yaw
+
+
+def bearing_errors_up_to_yaw_deg(positions_m: np.ndarray, desired_m: np.ndarray, edges: list[Edge]) -> np.ndarray:
+    """Like bearing_errors_deg, against the desired formation turned by gauge_yaw_rad: robots that share no frame
+    (only gravity) can reach the formation's shape and vertical, never its heading. Leading axes pass."""
+    yaw = np.asarray(gauge_yaw_rad(positions_m, desired_m, edges), dtype=float)
+    c, s = np.cos(yaw)[..., None], np.sin(yaw)[..., None]
+    desired = np.asarray(desired_m, dtype=float)
+    turned = np.stack(np.broadcast_arrays(c * desired[..., 0] - s * desired[..., 1],
+                                          s * desired[..., 0] + c * desired[..., 1], desired[..., 2]), axis=-1)
+    actual = _edge_vectors(positions_m, edges)
+    wanted = _edge_vectors(turned, edges)
+    cross = np.linalg.norm(np.cross(actual, wanted), axis=-1)
+    return np.degrees(np.arctan2(cross, np.sum(actual * wanted, axis=-1)))
+
+
 def alignment_scale(positions_m: np.ndarray, desired_m: np.ndarray) -> float | np.ndarray:
     """R^{N x 3} x R^{N x 3} -> R: s minimising sum ||(p_k - p_bar) - s (d_k - d_bar)||^2 (translation + scale, no rotation).
 

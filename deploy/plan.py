@@ -141,7 +141,8 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
         camera_every_steps=camera_every, cameras=s.sensing.cameras,
         camera_fovy_deg=vertical_fov_deg(s.sensing.fov_deg, s.sensing.width, s.sensing.height),
         camera_width_px=s.sensing.width, camera_height_px=s.sensing.height, initial_yaws_rad=yaws,
-        vehicle_batches=tuple(spans))
+        vehicle_batches=tuple(spans), frame=s.estimation.frame, local_offset_m=s.estimation.local_offset_m,
+        dimension=d)
     desired_t = tuple(map(tuple, desired.tolist()))
     plugin_paths = (str(s.folder),) if s.folder is not None else ()
     vehicle_link = "mavlink" if mav.link == "mavlink" else "sim_batch" if spans else "sim"
@@ -167,7 +168,9 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
             mavlink_url=agent_urls[i] if agent_urls else "", autopilot=mav.autopilot, sensing=s.sensing.mode,
             sense_every_steps=camera_every if vision else 1, sense_phase=i % camera_every if vision else 0,
             steer_yaw=vision and s.sensing.cameras == 1, marker_radius_m=s.sensing.marker_radius_m,
-            marker_colours=tuple(marker_colour(j, n)[:3] for j in range(n)) if vision else ()))
+            marker_colours=tuple(marker_colour(j, n)[:3] for j in range(n)) if vision else (),
+            rotation=s.estimation.rotation, rotation_gain=s.estimation.rotation_gain,
+            rotation_reshaping_b=s.estimation.rotation_reshaping_b))
     return RunPlan(s, swarm, desired, initial, edges, range_pairs, world, tuple(agents))
 
 

@@ -112,6 +112,15 @@ class ControlSection(_Section):
 class EstimationSection(_Section):
     plugins: list[str] = Field([], description="estimators run in order before the law: module.path:ClassName")
     params: dict[str, Any] = Field({}, description="the estimators' `params` (agent.algorithm.Estimator)")
+    frame: Literal["shared", "local"] = Field(
+        "shared", description="local: the world reports each vehicle in its own odometry frame (seeded yaw in "
+                              "+-180 deg, origin up to local_offset_m away; roll and pitch true)")
+    local_offset_m: float = Field(5.0, ge=0, le=1000, description="local: largest odometry origin offset")
+    rotation: Literal["vehicle", "consensus"] = Field(
+        "vehicle", description="consensus: bearings rotated with a rotation estimated by Tron eq. 13/15 from "
+                               "relative yaws of mutual bearings (Fig. 6); vehicle: with the vehicle's attitude")
+    rotation_gain: float = Field(0.5, gt=0, le=100, description="consensus: gain k of eq. 7 on eq. 13 (1/s)")
+    rotation_reshaping_b: float = Field(2.0, gt=0, le=100, description="consensus: b of f_R, eq. 15")
 
     @field_validator("plugins")
     @classmethod

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from control.formation_metrics import bearing_errors_deg, distance_errors_m, min_pairwise_distance_m
+from control.formation_metrics import (bearing_errors_deg, bearing_errors_up_to_yaw_deg, distance_errors_m,
+                                      min_pairwise_distance_m)
 from transport.messages import StatusMsg, TruthMsg, WorldStatusMsg
 
 CONVERGE_HOLD_S = 2.0  # converged = max bearing error below the threshold for this long, to the end
@@ -47,7 +48,13 @@ class RunRecord:
         self.last_time_s = truth.time_s
         edges = _live_edges(self.plan.edges, set(range(len(positions))) - self.killed)
         if edges:
-            self.last_max_error_deg = float(bearing_errors_deg(positions, self.plan.desired_m, edges).max())
+            self.last_max_error_deg = float(bearing_errors(self.plan)(positions, self.plan.desired_m, edges).max())
+
+
+def bearing_errors(plan):
+    """The bearing-error metric of a run: with [estimation] frame = "local" the robots share no heading (only
+    gravity), so the formation's is free and errors are taken up to one yaw."""
+    return bearing_errors_up_to_yaw_deg if plan.scenario.estimation.frame == "local" else bearing_errors_deg
 
 
 def _live_edges(edges, alive: set[int]) -> list[tuple[int, int]]:
@@ -77,7 +84,7 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
     edges = _live_edges(plan.edges, alive)
     times = np.asarray(record.times_s)
     traj = np.asarray(record.positions_m) if record.positions_m else np.zeros((0, s.agents.count, 3))
-    per_edge = (np.array([bearing_errors_deg(p, plan.desired_m, edges) for p in traj])
+    per_edge = (np.array([bearing_errors(plan)(p, plan.desired_m, edges) for p in traj])
                 if len(traj) and edges else np.zeros((len(traj), 0)))
     max_err = per_edge.max(axis=1) if per_edge.size else np.full(len(traj), np.nan)
     allow_scale = s.control.law == "bearing"

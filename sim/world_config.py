@@ -40,10 +40,15 @@ class WorldConfig:
     camera_height_px: int = 240
     initial_yaws_rad: tuple[float, ...] = ()       # per vehicle; empty = all 0
     vehicle_batches: tuple[tuple[int, int], ...] = ()  # (first, last): vehicles served over batch/<first>-<last>/*
+    frame: str = "shared"                          # shared (states in the world frame) | local (sim.local_frames)
+    local_offset_m: float = 5.0                    # local: odometry origins up to this far from the world's
+    dimension: int = 3                             # local: 2 keeps the origin offsets horizontal
 
     def __post_init__(self) -> None:
         if self.sensing not in ("geometric", "vision"):
             raise ValueError(f"sensing must be geometric or vision: got {self.sensing!r}")
+        if self.frame not in ("shared", "local"):
+            raise ValueError(f"frame must be shared or local: got {self.frame!r}")
         if self.camera_every_steps < 1:
             raise ValueError(f"camera_every_steps must be >= 1: got {self.camera_every_steps}")
         if self.initial_yaws_rad and len(self.initial_yaws_rad) != self.count:

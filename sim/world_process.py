@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 
+from sim.local_frames import LocalFrames
 from sim.physics import PhysicsWorld, VehicleSpec, WorldSpec
 from sim.sensing import relative_measurement_rows
 from sim.world_config import WorldConfig, marker_colour
@@ -40,6 +41,9 @@ class World:
         self.physics = build_physics(config)
         self.rng = np.random.default_rng([config.seed, 0xB0D1])
         self.edges = [(i, j) for i, nbrs in enumerate(config.neighbours) for j in nbrs]
+        # frame = local: each vehicle reports, and takes setpoints, in its own odometry frame; truth stays world
+        self.local_frames = (LocalFrames.seeded(config.count, config.local_offset_m, config.seed, config.dimension)
+                             if config.frame == "local" else None)
         self.step_index = 0
         self.status = WorldStatusMsg(step=0, time_s=0.0, wall_s=0.0, realtime_factor=0.0)
         self._wakeup = asyncio.Event()
@@ -158,7 +162,10 @@ class World:
     def _apply(self, i: int, cmd: CommandMsg) -> None:
         p = self.physics
         if cmd.mode == "velocity":  # applied with every other velocity setpoint of this drain, in one call
-            self._velocities[i] = (cmd.velocity_world_mps, cmd.yaw_rate_rps)
+            velocity = cmd.velocity_world_mps
+            if self.local_frames is not None:
+                velocity = self.local_frames.velocity_to_world(i, velocity)
+            self._velocities[i] = (velocity, cmd.yaw_rate_rps)
             self._holding[i] = False
             self._commanded_step[i] = max(self._commanded_step[i], cmd.step)
             self._last_cmd_s[i] = p.time_s
@@ -220,7 +227,11 @@ class World:
         # hundred vehicles at 20 Hz must not cost the world (which keeps sim time for everyone) a numpy call per field
         states = p.vehicle_states()
         quats, vels = states.quaternions_wxyz.tolist(), states.velocities_world_mps.tolist()
-        rows = zip(states.positions_m.tolist(), vels, quats, states.angular_velocities_body_rps.tolist(),
+        reported = (states.positions_m.tolist(), vels, quats)
+        if self.local_frames is not None:  # what each vehicle's own odometry reports; truth below stays world
+            reported = tuple(a.tolist() for a in self.local_frames.states_in_odometry(
+                states.positions_m, states.velocities_world_mps, states.quaternions_wxyz))
+        rows = zip(*reported, states.angular_velocities_body_rps.tolist(),
                    states.specific_forces_body_mps2.tolist(), states.armed.tolist(), states.landed.tolist(),
                    self._holding.tolist())
         state_msgs = [VehicleStateMsg(agent=i, step=k, time_s=t, position_m=position, velocity_world_mps=velocity,

@@ -1,0 +1,75 @@
+"""The built-in rotation estimator ([estimation] rotation = "consensus"): this robot's rotation in a frame common to
+the team, by Tron eq. 13 with f_R of eq. 15, from relative yaws of levelled mutual bearings (Fig. 6)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agent.algorithm import Estimator, Measurement, Observation, Share
+from control.reshaping import Reshaping
+from control.rotation_estimation import relative_yaw_from_mutual_bearings, rotation_node_step
+
+ROTATION_SHARE = "rotation"  # R_i row-major (9 floats): neighbours need it for eq. 13 and to read my bearings
+
+
+def _rotated(rotation: np.ndarray, v) -> tuple[float, float, float]:
+    x, y, z = rotation @ np.asarray(v, dtype=float)
+    return float(x), float(y), float(z)
+
+
+class RotationConsensus(Estimator):
+    """R_i (common frame -> this robot's levelled odometry frame), starting at I; each tick one node step of eq. 7.
+
+    Sees the observation in the odometry frame (bearings levelled with roll and pitch, which gravity makes true;
+    yaw and origin the odometry's own) and returns it in the common frame: measured bearings R_i^T t_ij, the
+    attitude R_i^T R_ob, the velocity, and each neighbour's shared bearings R_j^T t_ji read with the R_j it shared.
+    params: gain (k), reshaping_b (b of eq. 15), period_s (the Euler step).
+    """
+
+    def setup(self) -> None:
+        self._gain = float(self.params["gain"])
+        self._dt = float(self.params["period_s"])
+        self._reshaping = Reshaping("tron", float(self.params["reshaping_b"]))
+        if not (self._gain > 0 and self._dt > 0):
+            raise ValueError(f"rotation consensus needs gain > 0 and period_s > 0: got {self._gain}, {self._dt}")
+        self.rotation = np.eye(3)  # R_i: common -> odometry
+
+    def estimate(self, obs: Observation) -> Observation:
+        me = self.agent_id
+        neighbour_rotations, relative, theirs = [], [], {}
+        for j, share in obs.shares.items():
+            flat = share.values.get(ROTATION_SHARE)
+            if flat is None or len(flat) != 9:
+                continue
+            theirs[j] = np.asarray(flat, dtype=float).reshape(3, 3)
+        for m in obs.measurements:
+            r_j = theirs.get(m.neighbour)
+            t_ji = None if r_j is None else obs.shares[m.neighbour].bearing_to(me)
+            if t_ji is None:
+                continue
+            measured = relative_yaw_from_mutual_bearings(m.bearing_world, t_ji)
+            if measured is not None:
+                neighbour_rotations.append(r_j)
+                relative.append(measured)
+        if relative:
+            self.rotation = rotation_node_step(self.rotation, np.array(neighbour_rotations), np.array(relative),
+                                               reshaping=self._reshaping, gain=self._gain, dt=self._dt)
+        to_common = self.rotation.T
+        measurements = tuple(m._replace(bearing_world=_rotated(to_common, m.bearing_world)) for m in obs.measurements)
+        shares = {}
+        for j, share in obs.shares.items():
+            r_j = theirs.get(j)
+            rows = () if r_j is None else tuple(  # without its rotation a neighbour's bearings cannot be read
+                Measurement(row.neighbour, _rotated(r_j.T, row.bearing_world), row.range_m) for row in share.bearings)
+            shares[j] = Share(share.values, share.age_s, rows)
+        return obs.replace(measurements=measurements, shares=shares,
+                           rotation_world_body=to_common @ np.asarray(obs.rotation_world_body, dtype=float),
+                           velocity_world_mps=_rotated(to_common, obs.velocity_world_mps),
+                           estimates={**obs.estimates, "rotation_common_odometry": self.rotation})
+
+    def share(self, obs: Observation) -> dict[str, list[float]]:
+        return {ROTATION_SHARE: self.rotation.ravel().tolist()}
+
+    def to_odometry(self, velocity_common_mps) -> np.ndarray:
+        """A velocity in the common frame as the vehicle takes it, in its odometry frame: R_i v."""
+        return self.rotation @ np.asarray(velocity_common_mps, dtype=float)

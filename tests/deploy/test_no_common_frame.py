@@ -1,0 +1,58 @@
+"""[estimation] frame = "local" (each robot in its own odometry frame, seeded yaw in +-180 deg): rotating bearings
+with the vehicle's yaw breaks the 7-robot bearing formation, Tron's rotation consensus (eq. 13/15 on Fig. 6 relative
+yaws, estimates in the shares) restores it; errors taken up to the one heading no robot can know."""
+
+import pytest
+
+from tests.deploy.conftest import summary, zenflock
+
+pytestmark = pytest.mark.processes
+
+SCENARIO = """
+name = "local7-{rotation}"
+seed = 3
+duration_s = 11.0
+dimension = 2
+mode = "lockstep"
+[agents]
+count = 7
+vehicle = "point"
+initial = "perturbed"
+initial_spread_m = 0.6
+per_process = 7
+[graph]
+edges = "knn:3"
+[formation]
+shape = "polygon"
+scale_m = 2.0
+[control]
+law = "bearing"
+gain = 2.0
+max_speed_mps = 1.0
+[estimation]
+frame = "local"
+rotation = "{rotation}"
+[world]
+record = false
+"""
+
+
+def _run(tmp_path, rotation):
+    path = tmp_path / f"{rotation}.toml"
+    path.write_text(SCENARIO.format(rotation=rotation))
+    out = tmp_path / rotation
+    done = zenflock("run", str(path), "--out", str(out), "--quiet", timeout_s=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return summary(out)
+
+
+def test_local_frames_with_vehicle_yaw_do_not_converge(tmp_path):
+    s = _run(tmp_path, "vehicle")
+    assert not s["converged"]
+    assert s["final_bearing_error_deg"]["max"] > 20.0
+
+
+def test_local_frames_with_rotation_consensus_converge_below_one_degree(tmp_path):
+    s = _run(tmp_path, "consensus")
+    assert s["converged"] and "plugin_errors" not in s
+    assert s["final_bearing_error_deg"]["max"] < 1.0
