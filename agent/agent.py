@@ -371,7 +371,8 @@ class Agent:
                         state=self.mode.value, counters=self.counters, live_neighbours=self.table.live(),
                         loop_ms_p50=_median_of_sorted(ms), loop_ms_max=ms[-1], final=final,
                         reason=self.hold_reason, perception_ms_per_frame=seen.perception_ms_per_frame,
-                        frames_skipped=seen.frames_skipped, perception_errors=seen.perception_errors)
+                        frames_skipped=seen.frames_skipped, perception_errors=seen.perception_errors,
+                        **self.stage.estimates_for_status())
         try:
             self._status_out.put(encode(msg))  # telemetry: not counted in `sent`
         except Exception:  # noqa: BLE001 - a closing session must not turn shutdown into a crash

@@ -128,6 +128,12 @@ class ControlStage:
             v = self._common_frame.to_odometry(v)
         return Command(saturate_speed(v, self.config.max_speed_mps), False, "", yaw_rate)
 
+    def estimates_for_status(self) -> dict[str, list[float]]:
+        """What the built-in estimators tell the supervisor (StatusMsg fields): R_i, row-major; {} when none runs."""
+        if self._common_frame is None:
+            return {}
+        return {"estimated_rotation": self._common_frame.rotation.ravel().tolist()}
+
     def share_values(self, obs: Observation) -> tuple[dict[str, tuple[float, ...]], str]:
         """What the estimators and the law share this tick ({} when none), and a failure reason ("" when none)."""
         values: dict[str, tuple[float, ...]] = {}

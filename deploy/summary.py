@@ -38,6 +38,12 @@ class RunRecord:
     rss_mb: dict[str, list[float]] = field(default_factory=dict)   # process name -> samples
     shm_mb: dict[str, list[float]] = field(default_factory=dict)   # process name -> shared-memory part of each sample
     cpu_s: dict[str, list[tuple[float, float]]] = field(default_factory=dict)  # name -> (monotonic, cpu s)
+    estimates: list[tuple[float, int, list[float]]] = field(default_factory=list)  # (t, agent, R_i) from statuses
+
+    def add_estimates(self, status: StatusMsg) -> None:
+        """An agent's status with an [estimation] estimate in it: kept for the `estimation` block."""
+        if status.estimated_rotation:
+            self.estimates.append((status.time_s, status.agent, list(status.estimated_rotation)))
 
     def add_truth(self, truth: TruthMsg) -> None:
         if self.times_s and truth.time_s <= self.times_s[-1]:
@@ -162,6 +168,10 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
         }
     arrays = {"times_s": times, "trajectory_m": traj, "bearing_error_deg": per_edge, "distance_error_m": dist_edge,
               "edges": edges}
+    from deploy.estimation_metrics import estimation_summary
+    estimation, arrays["estimation"] = estimation_summary(record)
+    if estimation is not None:  # only runs that estimate: other summaries keep their keys
+        summary["estimation"] = estimation
     return summary, arrays
 
 
@@ -233,4 +243,6 @@ def write_outputs(record: RunRecord, out_dir: Path) -> dict:
     summary = {**summary, "resources": resources}
     from deploy.plots import write_run_plots
     write_run_plots(out_dir / "plots", record.plan, arrays)
+    from deploy.estimation_metrics import write_estimation_plot
+    write_estimation_plot(out_dir / "plots", arrays["estimation"])
     return summary

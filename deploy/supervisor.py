@@ -107,6 +107,7 @@ class Supervisor:
                 elif len(parts) == 5 and parts[2] == "agent" and parts[4] == "status":
                     status = decode(item.payload, StatusMsg, agent_count=self.plan.scenario.agents.count)
                     self.statuses[status.agent] = status
+                    self.record.add_estimates(status)
             except (DecodeError, RejectedMessage):
                 self.record.supervisor_decode_errors += 1
         for item in self._alive_in.drain():

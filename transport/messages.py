@@ -210,6 +210,10 @@ class StatusMsg(Message, kw_only=True):
     perception_ms_per_frame: Real = 0.0  # vision: mean time to turn one exposure into measurements
     frames_skipped: int = 0  # vision: frames replaced by a newer one before perception got to them
     perception_errors: int = 0  # vision: frames perception failed on (dropped, counted)
+    # [estimation]: the agent's own estimates, at `step`: R_i (common frame -> its odometry, row-major 9 floats) and
+    # its position in the common frame; empty when not estimated
+    estimated_rotation: Annotated[list[Real], msgspec.Meta(max_length=9)] = []
+    estimated_position_m: Annotated[list[Real], msgspec.Meta(max_length=3)] = []
 
 
 class TruthMsg(Message, kw_only=True):

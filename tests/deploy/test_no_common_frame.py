@@ -50,9 +50,14 @@ def test_local_frames_with_vehicle_yaw_do_not_converge(tmp_path):
     s = _run(tmp_path, "vehicle")
     assert not s["converged"]
     assert s["final_bearing_error_deg"]["max"] > 20.0
+    assert "estimation" not in s  # nothing estimated, nothing reported
 
 
 def test_local_frames_with_rotation_consensus_converge_below_one_degree(tmp_path):
     s = _run(tmp_path, "consensus")
     assert s["converged"] and "plugin_errors" not in s
     assert s["final_bearing_error_deg"]["max"] < 1.0
+    # the summary's estimation block, from the rotations the agents reported, after removing the gauge
+    assert s["estimation"]["agents"] == 7
+    assert s["estimation"]["rotation_error_deg"]["max"] < 0.5
+    assert (tmp_path / "consensus" / "plots" / "estimation_error.png").exists()
