@@ -55,6 +55,8 @@ class AgentConfig:
     rotation: str = "vehicle"            # vehicle (bearings rotated with the vehicle's attitude) | consensus (eq. 13)
     rotation_gain: float = 0.5           # consensus: k of Tron eq. 7 on eq. 13
     rotation_reshaping_b: float = 2.0    # consensus: b of f_R, Tron eq. 15
+    position: str = "none"               # none | bearing (Tron eq. 16-17) | bearing_distance (eq. 22)
+    position_gain: float = 0.5           # bearing / bearing_distance: k of Tron eq. 7-8
 
     def __post_init__(self) -> None:
         if not 0 <= self.agent_id < self.count:
@@ -69,6 +71,8 @@ class AgentConfig:
             raise ValueError(f"marker_colours has {len(self.marker_colours)} rows, expected {self.count}")
         if self.rotation not in ("vehicle", "consensus"):
             raise ValueError(f"rotation must be vehicle or consensus: got {self.rotation!r}")
+        if self.position not in ("none", "bearing", "bearing_distance"):
+            raise ValueError(f"position must be none, bearing or bearing_distance: got {self.position!r}")
         if self.sense_every_steps < 1:
             raise ValueError(f"sense_every_steps must be >= 1: got {self.sense_every_steps}")
         for name in ("gain", "rate_hz", "max_speed_mps", "staleness_s", "status_hz", "lockstep_wait_s"):

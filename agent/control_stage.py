@@ -13,6 +13,7 @@ from agent.config import AgentConfig
 from agent.links.readings import SenseReading, VehicleReading
 from agent.neighbours import NeighbourTable
 from agent.plugins import make_estimators, make_law
+from agent.localization import BearingLocalization
 from agent.rotation_consensus import RotationConsensus
 from control.saturation import saturate_speed
 
@@ -44,6 +45,7 @@ class ControlStage:
         self._law_name = type(self.law).__name__
         # rotation = consensus: the law's velocity is in the common frame; the vehicle takes it in its odometry's
         self._common_frame = next((e for e in self.estimators if isinstance(e, RotationConsensus)), None)
+        self._localization = next((e for e in self.estimators if isinstance(e, BearingLocalization)), None)
         # the stages that share something: the built-in laws share nothing, so their tick skips the whole call
         self._sharing = [p for p in (*self.estimators, self.law) if type(p).share is not Plugin.share]
         self._graph = frozenset(config.neighbours)
@@ -129,10 +131,14 @@ class ControlStage:
         return Command(saturate_speed(v, self.config.max_speed_mps), False, "", yaw_rate)
 
     def estimates_for_status(self) -> dict[str, list[float]]:
-        """What the built-in estimators tell the supervisor (StatusMsg fields): R_i, row-major; {} when none runs."""
-        if self._common_frame is None:
-            return {}
-        return {"estimated_rotation": self._common_frame.rotation.ravel().tolist()}
+        """What the built-in estimators tell the supervisor (StatusMsg fields): R_i, row-major, and T_i; {} when
+        none runs."""
+        out = {}
+        if self._common_frame is not None:
+            out["estimated_rotation"] = self._common_frame.rotation.ravel().tolist()
+        if self._localization is not None and self._localization.position_m is not None:
+            out["estimated_position_m"] = self._localization.position_m.tolist()
+        return out
 
     def share_values(self, obs: Observation) -> tuple[dict[str, tuple[float, ...]], str]:
         """What the estimators and the law share this tick ({} when none), and a failure reason ("" when none)."""

@@ -10,6 +10,7 @@ from typing import Any
 from agent.algorithm import Estimator, Law, Plugin
 from agent.config import AgentConfig
 from agent.laws import BUILTIN_LAWS
+from agent.localization import BearingLocalization
 from agent.rotation_consensus import RotationConsensus
 
 
@@ -77,7 +78,8 @@ def make_law(config: AgentConfig) -> Law:
 
 def make_estimators(config: AgentConfig) -> list[Estimator]:
     """This agent's estimators, in order: the built-in rotation consensus first when [estimation] rotation =
-    "consensus" (so every later stage sees the common frame), then the plug-ins, each with [estimation.params]."""
+    "consensus" (so every later stage sees the common frame), the built-in localization when [estimation] position
+    is not "none", then the plug-ins, each with [estimation.params]."""
     classes = [plugin_class(spec, Estimator, config.plugin_paths, where=f"estimation.plugins[{k}]")
                for k, spec in enumerate(config.estimators)]
     builtin = []
@@ -85,4 +87,8 @@ def make_estimators(config: AgentConfig) -> list[Estimator]:
         builtin.append(_make(RotationConsensus, config, {"gain": config.rotation_gain, "period_s": config.period_s,
                                                          "reshaping_b": config.rotation_reshaping_b},
                              "estimation.rotation"))
+    if config.position != "none":
+        builtin.append(_make(BearingLocalization, config, {"gain": config.position_gain, "period_s": config.period_s,
+                                                           "ranges": config.position == "bearing_distance"},
+                             "estimation.position"))
     return builtin + [_make(cls, config, dict(config.estimator_params), "estimation.params") for cls in classes]

@@ -22,7 +22,7 @@ class RotationConsensus(Estimator):
 
     Sees the observation in the odometry frame (bearings levelled with roll and pitch, which gravity makes true;
     yaw and origin the odometry's own) and returns it in the common frame: measured bearings R_i^T t_ij, the
-    attitude R_i^T R_ob, the velocity, and each neighbour's shared bearings R_j^T t_ji read with the R_j it shared.
+    attitude R_i^T R_ob, the velocity and odometry position (axes only), and each neighbour's shared bearings R_j^T t_ji read with the R_j it shared.
     params: gain (k), reshaping_b (b of eq. 15), period_s (the Euler step).
     """
 
@@ -65,6 +65,7 @@ class RotationConsensus(Estimator):
         return obs.replace(measurements=measurements, shares=shares,
                            rotation_world_body=to_common @ np.asarray(obs.rotation_world_body, dtype=float),
                            velocity_world_mps=_rotated(to_common, obs.velocity_world_mps),
+                           position_m=_rotated(to_common, obs.position_m),  # odometry's origin: still its own
                            estimates={**obs.estimates, "rotation_common_odometry": self.rotation})
 
     def share(self, obs: Observation) -> dict[str, list[float]]:

@@ -88,8 +88,10 @@ def centralized_bearing_localization(
     return positions, solution.x[3 * (count - 1) :]
 
 
-def similarity_align(estimate_m: np.ndarray, truth_m: np.ndarray, allow_rotation: bool = True) -> np.ndarray:
-    """R^{N x 3} x R^{N x 3} -> R^{N x 3}: s R x + t closest to truth in least squares (Umeyama; R = I when not allowed)."""
+def similarity_align(estimate_m: np.ndarray, truth_m: np.ndarray, allow_rotation: bool = True,
+                     allow_scale: bool = True) -> np.ndarray:
+    """R^{N x 3} x R^{N x 3} -> R^{N x 3}: s R x + t closest to truth in least squares (Umeyama; R = I, s = 1 when
+    not allowed: without scale, the best rigid motion)."""
     estimate = np.asarray(estimate_m, dtype=float)
     truth = np.asarray(truth_m, dtype=float)
     estimate_c = estimate - estimate.mean(axis=0)
@@ -101,7 +103,7 @@ def similarity_align(estimate_m: np.ndarray, truth_m: np.ndarray, allow_rotation
         rotation = u @ correction @ vt
     rotated = estimate_c @ rotation.T
     spread = float(np.sum(rotated * rotated))
-    scale = float(np.sum(rotated * truth_c)) / spread if spread > 0 else 1.0
+    scale = float(np.sum(rotated * truth_c)) / spread if spread > 0 and allow_scale else 1.0
     return scale * rotated + truth.mean(axis=0)
 
 
@@ -109,3 +111,43 @@ def localization_rmse_m(estimate_m: np.ndarray, truth_m: np.ndarray, allow_rotat
     """R^{N x 3} x R^{N x 3} -> R: RMS position error after similarity alignment (scale is unobservable from bearings)."""
     aligned = similarity_align(estimate_m, truth_m, allow_rotation)
     return float(np.sqrt(np.mean(np.sum((aligned - truth_m) ** 2, axis=1))))
+
+
+def localization_node_step(
+    position_m: np.ndarray,
+    distances: np.ndarray,
+    neighbour_positions_m: np.ndarray,
+    bearings_ij: np.ndarray,
+    bearings_ji: np.ndarray,
+    distances_ji: np.ndarray,
+    measured_distances_m: np.ndarray,
+    *,
+    gain: float,
+    dt: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(T_i, lambda_ij, T_j, t_ij, t_ji, lambda_ji, lambda~_ij) -> (T_i+, lambda_ij+): node i's Euler step of eq. 7-8.
+
+    Tron eq. 16 (+ eq. 22 where lambda~_ij is finite) with f_T = f_D = x^2, bearings already in the common frame
+    (R_i^T t~_ij). T_i descends grad phi_ij + grad phi_ji (eq. 7); phi_ji needs j's t_ji and lambda_ji from its share
+    and counts only where both are known (finite). lambda_ij descends grad phi_ij (eq. 8), then is projected onto
+    lambda_ij >= 1 on unranged edges (eq. 17).
+    """
+    own = np.asarray(position_m, dtype=float)
+    others = np.asarray(neighbour_positions_m, dtype=float).reshape(-1, 3)
+    if len(others) == 0:
+        return own, np.asarray(distances, dtype=float)
+    measured = np.asarray(measured_distances_m, dtype=float)
+    identity = np.broadcast_to(np.eye(3), (len(others), 3, 3))
+    mine = BearingLocalizationCost(identity, np.asarray(bearings_ij, dtype=float), Reshaping(), measured)
+    terms = mine.terms(np.broadcast_to(own, others.shape), others, np.asarray(distances, dtype=float))
+    gradient = terms.grad_i.sum(axis=0)
+    back = np.asarray(bearings_ji, dtype=float).reshape(-1, 3)
+    lambda_ji = np.asarray(distances_ji, dtype=float)
+    known = np.isfinite(back).all(axis=1) & np.isfinite(lambda_ji)
+    if np.any(known):
+        theirs = BearingLocalizationCost(identity[known], back[known], Reshaping())
+        gradient = gradient + theirs.terms(others[known], np.broadcast_to(own, others[known].shape),
+                                           lambda_ji[known]).grad_j.sum(axis=0)
+    position = own - dt * gain * gradient
+    updated = np.asarray(distances, dtype=float) - dt * gain * terms.grad_y
+    return position, np.where(np.isfinite(measured), updated, np.maximum(updated, 1.0))

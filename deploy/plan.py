@@ -170,7 +170,8 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
             steer_yaw=vision and s.sensing.cameras == 1, marker_radius_m=s.sensing.marker_radius_m,
             marker_colours=tuple(marker_colour(j, n)[:3] for j in range(n)) if vision else (),
             rotation=s.estimation.rotation, rotation_gain=s.estimation.rotation_gain,
-            rotation_reshaping_b=s.estimation.rotation_reshaping_b))
+            rotation_reshaping_b=s.estimation.rotation_reshaping_b, position=s.estimation.position,
+            position_gain=s.estimation.position_gain))
     return RunPlan(s, swarm, desired, initial, edges, range_pairs, world, tuple(agents))
 
 

@@ -121,6 +121,10 @@ class EstimationSection(_Section):
                                "relative yaws of mutual bearings (Fig. 6); vehicle: with the vehicle's attitude")
     rotation_gain: float = Field(0.5, gt=0, le=100, description="consensus: gain k of eq. 7 on eq. 13 (1/s)")
     rotation_reshaping_b: float = Field(2.0, gt=0, le=100, description="consensus: b of f_R, eq. 15")
+    position: Literal["none", "bearing", "bearing_distance"] = Field(
+        "none", description="each agent's position in the common frame: bearing (Tron eq. 16-17, lambda >= 1) | "
+                            "bearing_distance (eq. 22 on sensing.range_edges)")
+    position_gain: float = Field(0.5, gt=0, le=100, description="bearing / bearing_distance: gain k of eq. 7-8")
 
     @field_validator("plugins")
     @classmethod
@@ -248,6 +252,8 @@ class Scenario(_Section):
         for i in self.agents.mavproxy:
             if not 0 <= i < n:
                 raise ValueError(f"agents.mavproxy: agent {i} but agents.count = {n}")
+        if self.estimation.position == "bearing_distance" and not self.sensing.range_edges:
+            raise ValueError("estimation.position = bearing_distance needs sensing.range_edges")
         for k, link in enumerate(self.network.links):
             if link.src >= n or link.dst >= n:
                 raise ValueError(f"network.links[{k}]: agent id out of range for agents.count = {n}")

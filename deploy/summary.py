@@ -11,7 +11,7 @@ import numpy as np
 
 from control.formation_metrics import (bearing_errors_deg, bearing_errors_up_to_yaw_deg, distance_errors_m,
                                       min_pairwise_distance_m)
-from transport.messages import StatusMsg, TruthMsg, WorldStatusMsg
+from transport.messages import ShareBatchMsg, ShareMsg, StatusMsg, TruthMsg, WorldStatusMsg, decode
 
 CONVERGE_HOLD_S = 2.0  # converged = max bearing error below the threshold for this long, to the end
 
@@ -38,12 +38,26 @@ class RunRecord:
     rss_mb: dict[str, list[float]] = field(default_factory=dict)   # process name -> samples
     shm_mb: dict[str, list[float]] = field(default_factory=dict)   # process name -> shared-memory part of each sample
     cpu_s: dict[str, list[tuple[float, float]]] = field(default_factory=dict)  # name -> (monotonic, cpu s)
-    estimates: list[tuple[float, int, list[float]]] = field(default_factory=list)  # (t, agent, R_i) from statuses
+    estimates: list[tuple[float, int, list[float], list[float]]] = field(default_factory=list)  # (t, i, R_i, T_i)
+
+    last_shares: dict[int, ShareMsg] = field(default_factory=dict)  # position estimated: each agent's latest
+
+    @property
+    def keeps_shares(self) -> bool:
+        """Whether the supervisor keeps the agents' latest shares: their measurements, for the centralized
+        localization the `estimation` block compares with."""
+        return self.plan.scenario.estimation.position != "none"
+
+    def add_shares(self, payload: bytes, batch: bool) -> None:
+        shares = decode(payload, ShareBatchMsg).shares if batch else [decode(payload, ShareMsg)]
+        for share in shares:
+            self.last_shares[share.agent] = share
 
     def add_estimates(self, status: StatusMsg) -> None:
         """An agent's status with an [estimation] estimate in it: kept for the `estimation` block."""
-        if status.estimated_rotation:
-            self.estimates.append((status.time_s, status.agent, list(status.estimated_rotation)))
+        if status.estimated_rotation or status.estimated_position_m:
+            self.estimates.append((status.time_s, status.agent, list(status.estimated_rotation),
+                                   list(status.estimated_position_m)))
 
     def add_truth(self, truth: TruthMsg) -> None:
         if self.times_s and truth.time_s <= self.times_s[-1]:

@@ -108,6 +108,8 @@ class Supervisor:
                     status = decode(item.payload, StatusMsg, agent_count=self.plan.scenario.agents.count)
                     self.statuses[status.agent] = status
                     self.record.add_estimates(status)
+                elif parts[-1] == "share" and self.record.keeps_shares:
+                    self.record.add_shares(item.payload, batch=parts[2] == "batch")
             except (DecodeError, RejectedMessage):
                 self.record.supervisor_decode_errors += 1
         for item in self._alive_in.drain():
@@ -160,6 +162,8 @@ class Supervisor:
                 keys = self.keys.recorded(cameras=plan.scenario.world.record_cameras)
             else:  # only what the summary needs: a large swarm's traffic would cost this process a core
                 keys = [self.keys.world_truth(), self.keys.world_status(), f"{self.keys.prefix}/agent/*/status"]
+                if self.record.keeps_shares:  # the measurements the centralized localization is solved from
+                    keys += [f"{self.keys.prefix}/agent/*/share", f"{self.keys.prefix}/batch/*/share"]
             self._all_in = None
             for key in keys:
                 self._all_in = (t.poll(key, maxlen=100_000, inbox=self._all_in) if self._polled else

@@ -40,6 +40,9 @@ class World:
         self.transport = transport
         self.physics = build_physics(config)
         self.rng = np.random.default_rng([config.seed, 0xB0D1])
+        # the announcements before the start (as many as wall time allows) draw their noise apart, so a seeded
+        # lockstep run's measurement noise is the same every time
+        self._announce_rng = np.random.default_rng([config.seed, 0xB0D1, 1])
         self.edges = [(i, j) for i, nbrs in enumerate(config.neighbours) for j in nbrs]
         # frame = local: each vehicle reports, and takes setpoints, in its own odometry frame; truth stays world
         self.local_frames = (LocalFrames.seeded(config.count, config.local_offset_m, config.seed, config.dimension)
@@ -218,7 +221,8 @@ class World:
         measured = []
         if self.cameras is None:
             measured = relative_measurement_rows(positions, rotations, self.edges, cfg.range_pairs,
-                                                 cfg.bearing_noise_rad, cfg.range_noise_rel, self.rng)
+                                                 cfg.bearing_noise_rad, cfg.range_noise_rel,
+                                                 self.rng if self._started else self._announce_rng)
         elif clock:  # exposures belong to the run: none before the start
             exposed = self.cameras.publish_due(k, t)
             if self._started:

@@ -64,3 +64,34 @@ def test_similarity_align_undoes_scale_rotation_translation():
     moved = 2.5 * truth @ rotation.T + np.array([1.0, -2.0, 3.0])
     np.testing.assert_allclose(similarity_align(moved, truth), truth, atol=1e-12)
     assert localization_rmse_m(moved, truth, allow_rotation=False) > 0.1
+
+
+def test_node_steps_are_the_network_gradient_step_of_eq_16_and_22():
+    """Every node's own step (its edges, neighbours' T_j, t_ji, lambda_ji) together = one step of eq. 7-8 (+ eq. 17
+    projection) over the network, with some edges ranged (eq. 22)."""
+    from control.distributed_gradient import directed_edges, gradient_step
+    from control.graphs import edges_from_spec
+    from control.pairwise_costs import BearingLocalizationCost
+    from control.bearing_localization import localization_node_step
+    rng = np.random.default_rng(9)
+    truth = rng.uniform(-3.0, 3.0, (9, 3))
+    directed = directed_edges(edges_from_spec("knn:3", truth))
+    offset = truth[directed[:, 1]] - truth[directed[:, 0]]
+    bearings = offset / np.linalg.norm(offset, axis=1, keepdims=True) + rng.normal(0.0, 0.02, offset.shape)
+    ranged = rng.uniform(size=len(directed)) < 0.3
+    ranges = np.where(ranged, np.linalg.norm(offset, axis=1) * 1.05, np.nan)
+    state = truth + rng.normal(0.0, 1.0, truth.shape)
+    lambdas = rng.uniform(0.5, 4.0, len(directed))
+    cost = BearingLocalizationCost(np.broadcast_to(np.eye(3), (len(directed), 3, 3)), bearings,
+                                   measured_distances=ranges)
+    network, network_lambdas = gradient_step(cost, state, lambdas, directed, gain=0.8, dt=0.05,
+                                             y_constrained=~cost.ranged())
+    back = {(int(i), int(j)): k for k, (i, j) in enumerate(directed)}
+    for i in range(9):
+        rows = np.flatnonzero(directed[:, 0] == i)
+        js = directed[rows, 1]
+        reverse = [back[(int(j), i)] for j in js]
+        position, own = localization_node_step(state[i], lambdas[rows], state[js], bearings[rows], bearings[reverse],
+                                               lambdas[reverse], ranges[rows], gain=0.8, dt=0.05)
+        assert np.allclose(position, network[i], atol=1e-12)
+        assert np.allclose(own, network_lambdas[rows], atol=1e-12)

@@ -12,17 +12,18 @@ from deploy.scenario import parse_scenario
 def _record(estimates, alive):
     scenario = parse_scenario({"seed": 4, "agents": {"count": 4}, "estimation": {"frame": "local"}})
     plan = SimpleNamespace(scenario=scenario)
-    return SimpleNamespace(plan=plan, estimates=estimates, alive_at_end=alive)
+    return SimpleNamespace(plan=plan, estimates=estimates, alive_at_end=alive, times_s=[], positions_m=[],
+                           last_shares={})
 
 
 def test_a_gauge_rotated_truth_has_no_error_and_an_off_agent_is_measured():
     truth = true_rotations(_record([], []).plan)
     assert not np.allclose(truth[0], truth[1])  # the seeded odometry yaws differ
     gauge = rotation_z(0.7)
-    exact = [(1.0, i, (truth[i] @ gauge).ravel().tolist()) for i in range(4)]
+    exact = [(1.0, i, (truth[i] @ gauge).ravel().tolist(), []) for i in range(4)]
     block, series = estimation_summary(_record(exact, [0, 1, 2, 3]))
     assert block["agents"] == 4 and block["rotation_error_deg"]["max"] < 1e-9
-    off = exact + [(2.0, 2, (truth[2] @ rotation_z(np.radians(12.0)) @ gauge).ravel().tolist())]
+    off = exact + [(2.0, 2, (truth[2] @ rotation_z(np.radians(12.0)) @ gauge).ravel().tolist(), [])]
     block, series = estimation_summary(_record(off, [0, 1, 2, 3]))
     assert 6.0 < block["rotation_error_deg"]["max"] < 12.0  # the best gauge shares the 12 deg among the agents
     assert len(series["times_s"]) == 2
