@@ -121,6 +121,8 @@ class ControlStage:
                                                      obs.rotation_world_body)
             if missing:
                 return Command(np.zeros(3), True, f"lost visual contact with {missing}", yaw_rate)
+        if self._common_frame is not None and not self._common_frame.settled:
+            return Command(np.zeros(3), True, "rotation consensus not settled", yaw_rate)
         try:
             v = checked_velocity(self.law.velocity(obs), self._law_name)
         except Exception as exc:  # noqa: BLE001 - a failing law holds the robot with the reason, never kills it

@@ -8,6 +8,7 @@ import mujoco
 import numpy as np
 
 from sim.cameras import CameraRig
+from sim.local_frames import LocalFrames
 from sim.physics import PhysicsWorld
 from sim.world_config import WorldConfig
 from transport.keys import Keys
@@ -22,9 +23,11 @@ class CameraPublisher:
     Close it to release the renderer.
     """
 
-    def __init__(self, physics: PhysicsWorld, config: WorldConfig, transport: Transport, keys: Keys) -> None:
+    def __init__(self, physics: PhysicsWorld, config: WorldConfig, transport: Transport, keys: Keys,
+                 local_frames: LocalFrames | None = None) -> None:
         self.physics = physics
         self.config = config
+        self.local_frames = local_frames  # frame = local: the attitude at exposure in the vehicle's odometry frame
         self.rig = CameraRig(physics, config.camera_width_px, config.camera_height_px)
         self._out = [transport.publisher(keys.vehicle_camera(i)) for i in range(config.count)]
         names = physics.camera_names_by_vehicle
@@ -66,6 +69,8 @@ class CameraPublisher:
                                       mount_rotation_body_camera=rotation,
                                       rgb=np.ascontiguousarray(frame.image).tobytes()))
         quaternion = self.physics.vehicle_state(vehicle).quaternion_wxyz
+        if self.local_frames is not None:
+            quaternion = self.local_frames.quaternion_in_odometry(vehicle, quaternion)
         self._out[vehicle].put(encode(CameraMsg(
             agent=vehicle, step=step, time_s=time_s, quaternion_wxyz=tuple(float(c) for c in quaternion),
             marker_offset_body_m=self.marker_offset_body_m, images=images)))

@@ -54,6 +54,12 @@ class LocalFrames:
                                a * q[:, 2] + z * q[:, 1], a * q[:, 3] + z * q[:, 0]], axis=1)
         return position, velocity, quaternion
 
+    def quaternion_in_odometry(self, vehicle: int, quaternion_wxyz) -> np.ndarray:
+        """One vehicle's attitude (body -> world) as its odometry reports it: q_z(-yaw_i) q."""
+        w, x, y, z = (float(c) for c in quaternion_wxyz)
+        a, s = math.cos(-0.5 * self.yaws_rad[vehicle]), math.sin(-0.5 * self.yaws_rad[vehicle])
+        return np.array([a * w - s * z, a * x - s * y, a * y + s * x, a * z + s * w])
+
     def velocity_to_world(self, vehicle: int, velocity_odometry_mps) -> tuple[float, float, float]:
         """A setpoint in vehicle's odometry frame as the world applies it: Rz(yaw_i) v."""
         c, s = math.cos(self.yaws_rad[vehicle]), math.sin(self.yaws_rad[vehicle])

@@ -93,7 +93,7 @@ class World:
         self.cameras = None
         if config.sensing == "vision":
             from sim.camera_publisher import CameraPublisher
-            self.cameras = CameraPublisher(self.physics, config, transport, self.keys)
+            self.cameras = CameraPublisher(self.physics, config, transport, self.keys, self.local_frames)
 
     # ------------------------------------------------------------------ inputs
     def _pump(self) -> None:

@@ -34,3 +34,17 @@ def test_a_gauge_rotated_truth_has_no_error_and_an_off_agent_is_measured():
 
 def test_no_estimates_no_block():
     assert estimation_summary(_record([], [0, 1]))[0] is None
+
+
+def test_bad_estimation_values_are_one_line_errors_naming_the_key():
+    import pytest
+
+    from deploy.scenario import ScenarioError
+    for estimation, key in (({"frame": "global"}, "estimation.frame"), ({"rotation": "compass"}, "estimation.rotation"),
+                            ({"position": "gps"}, "estimation.position"), ({"local_offset_m": -1}, "estimation.local_offset_m"),
+                            ({"rotation_gain": 0}, "estimation.rotation_gain")):
+        with pytest.raises(ScenarioError, match=key) as caught:
+            parse_scenario({"estimation": estimation})
+        assert "\n" not in str(caught.value)
+    with pytest.raises(ScenarioError, match="needs sensing.range_edges"):
+        parse_scenario({"estimation": {"position": "bearing_distance"}})

@@ -118,3 +118,14 @@ def test_agent_code_reads_no_truth_key(tmp_path):
     (tmp_path / "agent").mkdir()
     (tmp_path / "agent" / "cheat.py").write_text("sub = t.subscribe(keys.world_truth())\n")
     assert agent_side_truth_reads(tmp_path) == ["agent/cheat.py:1: sub = t.subscribe(keys.world_truth())"]
+
+
+def test_one_vehicles_attitude_in_odometry_is_the_batch_one():
+    """The camera messages' attitude at exposure goes through the same yaw offset as the state's."""
+    frames = LocalFrames.seeded(4, 5.0, seed=3)
+    rng = np.random.default_rng(0)
+    quaternions = rng.normal(size=(4, 4))
+    quaternions /= np.linalg.norm(quaternions, axis=1, keepdims=True)
+    _, _, batch = frames.states_in_odometry(np.zeros((4, 3)), np.zeros((4, 3)), quaternions)
+    for i in range(4):
+        assert np.allclose(frames.quaternion_in_odometry(i, quaternions[i]), batch[i], atol=1e-12)
