@@ -13,6 +13,7 @@ from agent.config import AgentConfig
 from agent.links.readings import SenseReading, VehicleReading
 from agent.neighbours import NeighbourTable
 from agent.plugins import make_estimators, make_law
+from agent.formation_heading import FormationHeading
 from agent.localization import BearingLocalization
 from agent.rotation_consensus import RotationConsensus
 from control.saturation import saturate_speed
@@ -46,6 +47,7 @@ class ControlStage:
         # rotation = consensus: the law's velocity is in the common frame; the vehicle takes it in its odometry's
         self._common_frame = next((e for e in self.estimators if isinstance(e, RotationConsensus)), None)
         self._localization = next((e for e in self.estimators if isinstance(e, BearingLocalization)), None)
+        self._heading = next((e for e in self.estimators if isinstance(e, FormationHeading)), None)
         # the stages that share something: the built-in laws share nothing, so their tick skips the whole call
         self._sharing = [p for p in (*self.estimators, self.law) if type(p).share is not Plugin.share]
         self._graph = frozenset(config.neighbours)
@@ -117,8 +119,11 @@ class ControlStage:
         yaw_rate = 0.0
         if self._contact is not None:
             rows = obs.measurements
-            missing, yaw_rate = self._contact.update(rows, np.array([m.bearing_world for m in rows]), set(live),
-                                                     obs.rotation_world_body)
+            bearings, attitude = np.array([m.bearing_world for m in rows]), obs.rotation_world_body
+            if self._common_frame is not None:  # steer in the odometry frame: the common one turns as it settles
+                to_odometry = self._odometry_from_law()
+                bearings, attitude = bearings @ to_odometry.T, to_odometry @ np.asarray(attitude)
+            missing, yaw_rate = self._contact.update(rows, bearings, set(live), attitude)
             if missing:
                 return Command(np.zeros(3), True, f"lost visual contact with {missing}", yaw_rate)
         if self._common_frame is not None and not self._common_frame.settled:
@@ -129,8 +134,13 @@ class ControlStage:
             self.errors += 1
             return Command(np.zeros(3), True, _failure(self._law_name, exc), yaw_rate)
         if self._common_frame is not None:
-            v = self._common_frame.to_odometry(v)
+            v = self._odometry_from_law() @ np.asarray(v, dtype=float)
         return Command(saturate_speed(v, self.config.max_speed_mps), False, "", yaw_rate)
+
+    def _odometry_from_law(self) -> np.ndarray:
+        """rotation = consensus: the law's frame (common frame turned to the formation heading) -> the odometry's."""
+        law_to_common = self._heading.common_from_law() if self._heading is not None else np.eye(3)
+        return self._common_frame.rotation @ law_to_common
 
     def estimates_for_status(self) -> dict[str, list[float]]:
         """What the built-in estimators tell the supervisor (StatusMsg fields): R_i, row-major, and T_i; {} when

@@ -10,6 +10,7 @@ from typing import Any
 from agent.algorithm import Estimator, Law, Plugin
 from agent.config import AgentConfig
 from agent.laws import BUILTIN_LAWS
+from agent.formation_heading import FormationHeading
 from agent.localization import BearingLocalization
 from agent.rotation_consensus import RotationConsensus
 
@@ -91,4 +92,9 @@ def make_estimators(config: AgentConfig) -> list[Estimator]:
         builtin.append(_make(BearingLocalization, config, {"gain": config.position_gain, "period_s": config.period_s,
                                                            "ranges": config.position == "bearing_distance"},
                              "estimation.position"))
+    if config.rotation == "consensus":  # the law's frame: the common one turned to the team's formation heading
+        heading = _make(FormationHeading, config, {"gain": config.rotation_gain, "period_s": config.period_s},
+                        "estimation.rotation")
+        heading.rotation = builtin[0]
+        builtin.append(heading)
     return builtin + [_make(cls, config, dict(config.estimator_params), "estimation.params") for cls in classes]
