@@ -178,6 +178,19 @@ def _finite_values(params: dict) -> dict:
 class EstimationSection(_Section):
     plugins: list[str] = Field([], description="estimators run in order before the law: module.path:ClassName")
     params: dict[str, Any] = Field({}, description="the estimators' `params` (agent.algorithm.Estimator)")
+    frame: Literal["shared", "local"] = Field(
+        "shared", description="local: the world reports each vehicle in its own odometry frame (seeded yaw in "
+                              "+-180 deg, origin up to local_offset_m away; roll and pitch true)")
+    local_offset_m: float = Field(5.0, ge=0, le=1000, description="local: largest odometry origin offset")
+    rotation: Literal["vehicle", "consensus"] = Field(
+        "vehicle", description="consensus: bearings rotated with a rotation estimated by Tron eq. 13/15 from "
+                               "relative yaws of mutual bearings (Fig. 6); vehicle: with the vehicle's attitude")
+    rotation_gain: float = Field(0.5, gt=0, le=100, description="consensus: gain k of eq. 7 on eq. 13 (1/s)")
+    rotation_reshaping_b: float = Field(2.0, gt=0, le=100, description="consensus: b of f_R, eq. 15")
+    position: Literal["none", "bearing", "bearing_distance"] = Field(
+        "none", description="each agent's position in the common frame: bearing (Tron eq. 16-17, lambda >= 1) | "
+                            "bearing_distance (eq. 22 on sensing.range_edges)")
+    position_gain: float = Field(0.5, gt=0, le=100, description="bearing / bearing_distance: gain k of eq. 7-8")
 
     @field_validator("plugins")
     @classmethod
@@ -321,6 +334,8 @@ class Scenario(_Section):
         for i in self.agents.mavproxy:
             if not 0 <= i < n:
                 raise ValueError(f"agents.mavproxy: agent {i} but agents.count = {n}")
+        if self.estimation.position == "bearing_distance" and not self.sensing.range_edges:
+            raise ValueError("estimation.position = bearing_distance needs sensing.range_edges")
         for k, link in enumerate(self.network.links):
             if link.src >= n or link.dst >= n:
                 raise ValueError(f"network.links[{k}]: agent id out of range for agents.count = {n}")

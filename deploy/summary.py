@@ -9,8 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from control.formation_metrics import bearing_errors_deg, distance_errors_m, min_pairwise_distance_m
-from transport.messages import StatusMsg, TruthMsg, WorldStatusMsg
+from control.formation_metrics import (bearing_errors_deg, bearing_errors_up_to_yaw_deg, distance_errors_m,
+                                      min_pairwise_distance_m)
+from transport.messages import ShareBatchMsg, ShareMsg, StatusMsg, TruthMsg, WorldStatusMsg, decode
 
 CONVERGE_HOLD_S = 2.0  # converged = max bearing error below the threshold for this long, to the end
 
@@ -37,6 +38,26 @@ class RunRecord:
     rss_mb: dict[str, list[float]] = field(default_factory=dict)   # process name -> samples
     shm_mb: dict[str, list[float]] = field(default_factory=dict)   # process name -> shared-memory part of each sample
     cpu_s: dict[str, list[tuple[float, float]]] = field(default_factory=dict)  # name -> (monotonic, cpu s)
+    estimates: list[tuple[float, int, list[float], list[float]]] = field(default_factory=list)  # (t, i, R_i, T_i)
+
+    last_shares: dict[int, ShareMsg] = field(default_factory=dict)  # position estimated: each agent's latest
+
+    @property
+    def keeps_shares(self) -> bool:
+        """Whether the supervisor keeps the agents' latest shares: their measurements, for the centralized
+        localization the `estimation` block compares with."""
+        return self.plan.scenario.estimation.position != "none"
+
+    def add_shares(self, payload: bytes, batch: bool) -> None:
+        shares = decode(payload, ShareBatchMsg).shares if batch else [decode(payload, ShareMsg)]
+        for share in shares:
+            self.last_shares[share.agent] = share
+
+    def add_estimates(self, status: StatusMsg) -> None:
+        """An agent's status with an [estimation] estimate in it: kept for the `estimation` block."""
+        if status.estimated_rotation or status.estimated_position_m:
+            self.estimates.append((status.time_s, status.agent, list(status.estimated_rotation),
+                                   list(status.estimated_position_m)))
 
     def add_truth(self, truth: TruthMsg) -> None:
         if self.times_s and truth.time_s <= self.times_s[-1]:
@@ -47,7 +68,13 @@ class RunRecord:
         self.last_time_s = truth.time_s
         edges = _live_edges(self.plan.edges, set(range(len(positions))) - self.killed)
         if edges:
-            self.last_max_error_deg = float(bearing_errors_deg(positions, self.plan.desired_m, edges).max())
+            self.last_max_error_deg = float(bearing_errors(self.plan)(positions, self.plan.desired_m, edges).max())
+
+
+def bearing_errors(plan):
+    """The bearing-error metric of a run: with [estimation] frame = "local" the robots share no heading (only
+    gravity), so the formation's is free and errors are taken up to one yaw."""
+    return bearing_errors_up_to_yaw_deg if plan.scenario.estimation.frame == "local" else bearing_errors_deg
 
 
 def _live_edges(edges, alive: set[int]) -> list[tuple[int, int]]:
@@ -77,7 +104,7 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
     edges = _live_edges(plan.edges, alive)
     times = np.asarray(record.times_s)
     traj = np.asarray(record.positions_m) if record.positions_m else np.zeros((0, s.agents.count, 3))
-    per_edge = (np.array([bearing_errors_deg(p, plan.desired_m, edges) for p in traj])
+    per_edge = (np.array([bearing_errors(plan)(p, plan.desired_m, edges) for p in traj])
                 if len(traj) and edges else np.zeros((len(traj), 0)))
     max_err = per_edge.max(axis=1) if per_edge.size else np.full(len(traj), np.nan)
     allow_scale = s.control.law == "bearing"
@@ -155,6 +182,10 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
         }
     arrays = {"times_s": times, "trajectory_m": traj, "bearing_error_deg": per_edge, "distance_error_m": dist_edge,
               "edges": edges}
+    from deploy.estimation_metrics import estimation_summary
+    estimation, arrays["estimation"] = estimation_summary(record)
+    if estimation is not None:  # only runs that estimate: other summaries keep their keys
+        summary["estimation"] = estimation
     return summary, arrays
 
 
@@ -226,4 +257,6 @@ def write_outputs(record: RunRecord, out_dir: Path) -> dict:
     summary = {**summary, "resources": resources}
     from deploy.plots import write_run_plots
     write_run_plots(out_dir / "plots", record.plan, arrays)
+    from deploy.estimation_metrics import write_estimation_plot
+    write_estimation_plot(out_dir / "plots", arrays["estimation"])
     return summary
