@@ -108,9 +108,11 @@ def run(scenario: Path = typer.Argument(..., help="scenario TOML"),
 
 
 @app.command()
-def demo(out: Optional[Path] = typer.Option(None, "--out"), quiet: bool = typer.Option(False, "--quiet")) -> None:
+def demo(out: Optional[Path] = typer.Option(None, "--out"),
+         set_: Optional[list[str]] = typer.Option(None, "--set", help="override KEY=JSON, e.g. mode=lockstep"),
+         quiet: bool = typer.Option(False, "--quiet")) -> None:
     """7 quadrotors in 3-D from a random start into a bearing formation with one range edge (realtime)."""
-    summary = _run(SCENARIO_DIR / "demo.toml", out, {}, None, quiet)
+    summary = _run(SCENARIO_DIR / "demo.toml", out, _overrides(None, None, set_), None, quiet)
     if not summary["converged"]:
         raise typer.Exit(1)
 
@@ -195,15 +197,19 @@ def check(scenario: Path = typer.Argument(...)) -> None:
 
 @app.command()
 def bench(name: str = typer.Argument(..., help="scale | transport | qp | formation | perception | faults | soak | mpc"),
-          agents: int = typer.Option(100, "--agents"),
+          agents: Optional[int] = typer.Option(None, "--agents", min=1, help="default: scale 100, soak 20, faults 7"),
           per_process: int = typer.Option(1, "--per-process"),
-          duration: float = typer.Option(20.0, "--duration", help="seconds of realtime running"),
+          duration: Optional[float] = typer.Option(None, "--duration", min=0.5,
+                                                   help="seconds per run (default: scale 20, soak 1800, faults 30)"),
+          quick: bool = typer.Option(False, "--quick", help="faults: 1 seed, the clean point and the strongest "
+                                                            "impairment of each kind"),
           agent_nice: Optional[int] = typer.Option(None, "--agent-nice", min=0, max=19,
                                                    help="scale/soak: agent processes' niceness (default: the bench's)"),
           json_path: Optional[Path] = typer.Option(None, "--json", help="also write the figures here")) -> None:
     """Benchmarks that print figures (and write them with --json)."""
     from deploy.bench import run_bench
-    figures = run_bench(name, agents=agents, per_process=per_process, duration_s=duration, agent_nice=agent_nice)
+    figures = run_bench(name, agents=agents, per_process=per_process, duration_s=duration, agent_nice=agent_nice,
+                        quick=quick)
     from rich.console import Console
     from rich.table import Table
     table = Table(title=f"bench {name}")
@@ -231,6 +237,7 @@ def dataset(scenario: Path = typer.Argument(..., help="scenario TOML (its agents
 def reproduce(name: Optional[str] = typer.Argument(None),
               out: Optional[Path] = typer.Option(None, "--out"),
               seeds: Optional[int] = typer.Option(None, "--seeds"),
+              quick: bool = typer.Option(False, "--quick", help="a small size: shows it runs, not the paper's figures"),
               list_: bool = typer.Option(False, "--list", help="list the reproductions")) -> None:
     """Reproduce a paper result in the batch simulator: result.json, plots, and a table beside the paper's."""
     from rich.console import Console
@@ -245,10 +252,15 @@ def reproduce(name: Optional[str] = typer.Argument(None),
         raise UsageError(f"unknown reproduction {name!r}; try: {', '.join(names)}")
     folder = out or Path("runs") / "reproduce" / name
     if name in CARRY_REPRODUCTIONS:  # real processes and MuJoCo, not the batch simulator: `zenflock carry --processes`
+        if quick:
+            raise UsageError(f"--quick is for the batch-simulator reproductions; for {name}: zenflock carry --duration")
         from deploy.carry_processes import run_carry_processes
         result = run_carry_processes(name, folder)
     else:
-        result = run_reproduction(name, folder, seeds)
+        try:
+            result = run_reproduction(name, folder, seeds, quick)
+        except ValueError as exc:  # --seeds 0
+            raise UsageError(str(exc)) from None
     Console().print(format_table(result))
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from deploy.reproductions import ibvr, poster, tron
 
-REPRODUCTIONS: dict[str, Callable[[Path, int | None], dict]] = {
+REPRODUCTIONS: dict[str, Callable[[Path, int | None, bool], dict]] = {
     "tron-fig11a": tron.tron_fig11a,
     "tron-fig11b": tron.tron_fig11b,
     "tron-fig11c": tron.tron_fig11c,
@@ -41,11 +41,12 @@ def json_safe(value):
     return value
 
 
-def run_reproduction(name: str, out_dir: Path, seeds: int | None) -> dict:
+def run_reproduction(name: str, out_dir: Path, seeds: int | None, quick: bool = False) -> dict:
     """Run one reproduction: writes out_dir/result.json (name, metrics, paper, notes, plots) and PNGs; returns the dict.
 
     seeds is the number of random runs (random starts, Monte Carlo runs) where the reproduction has them; None
-    uses the reproduction's default. Raises ValueError for an unknown name or seeds < 1.
+    uses the reproduction's default. `quick`: a small size (fewer iterations or steps) that shows the reproduction
+    runs and writes everything, not the paper's figures (poster-kcf has no quick size). Raises ValueError for an unknown name or seeds < 1.
     """
     if name not in REPRODUCTIONS:
         raise ValueError(f"unknown reproduction {name!r}: expected one of {', '.join(REPRODUCTIONS)}")
@@ -53,13 +54,13 @@ def run_reproduction(name: str, out_dir: Path, seeds: int | None) -> dict:
         raise ValueError(f"seeds must be >= 1: got {seeds}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    outcome = REPRODUCTIONS[name](out_dir, seeds)
+    outcome = REPRODUCTIONS[name](out_dir, seeds, quick)
     result = json_safe({
         "name": name,
         "description": dict(list_reproductions())[name],
         "metrics": outcome["metrics"],
         "paper": outcome.get("paper", {}),
-        "notes": outcome.get("notes", ""),
+        "notes": outcome.get("notes", "") + (" [--quick: a small size, not the paper's]" if quick else ""),
         "plots": sorted(path.name for path in out_dir.glob("*.png")),
     })
     (out_dir / "result.json").write_text(json.dumps(result, indent=2) + "\n")

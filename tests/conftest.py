@@ -13,6 +13,16 @@ from transport.router import router_config
 from transport.session import open_raw_session
 
 
+pytest_plugins = ["pytester"]  # tests/test_suite_rules.py runs small suites of its own
+
+
+def pytest_configure(config):
+    """pyproject's `timeout` only bounds a test when pytest-timeout is loaded: without it, refuse to run at all."""
+    if not config.pluginmanager.hasplugin("timeout"):
+        raise pytest.UsageError("pytest-timeout is not installed, so no test would be bounded in time: "
+                                "pip install -e '.[test]'")
+
+
 @pytest.fixture(autouse=True)
 def _processes_are_marked(request, monkeypatch):
     """A test that starts a process (subprocess or multiprocessing) must carry @pytest.mark.processes, so that

@@ -15,15 +15,19 @@ LOSSES = (0.0, 0.2, 0.4, 0.6)
 LATENCIES_MS = (0.0, 100.0, 200.0, 300.0)
 
 
-def _points() -> list[tuple[str, float, dict]]:
-    points = [("iid", p, {"network.loss": p}) for p in LOSSES]
-    points += [("bursty", p, {"network.burst_loss": p, "network.burst_length": 10.0}) for p in LOSSES if p > 0]
-    points += [("latency", ms, {"network.latency_ms": ms, "network.jitter_ms": 0.3 * ms}) for ms in LATENCIES_MS if ms > 0]
+def _points(quick: bool = False) -> list[tuple[str, float, dict]]:
+    losses, latencies = ((0.0, LOSSES[-1]), (0.0, LATENCIES_MS[-1])) if quick else (LOSSES, LATENCIES_MS)
+    points = [("iid", p, {"network.loss": p}) for p in losses]
+    points += [("bursty", p, {"network.burst_loss": p, "network.burst_length": 10.0}) for p in losses if p > 0]
+    points += [("latency", ms, {"network.latency_ms": ms, "network.jitter_ms": 0.3 * ms}) for ms in latencies if ms > 0]
     return points
 
 
-def bench_faults(seeds: int = 5, out_dir: Path | None = None, duration_s: float = 30.0) -> dict:
-    """Each point is `seeds` lockstep runs through the real runtime; writes table.md, results.json, faults.png."""
+def bench_faults(seeds: int = 5, out_dir: Path | None = None, duration_s: float = 30.0, agents: int | None = None,
+                 quick: bool = False) -> dict:
+    """Each point is `seeds` lockstep runs through the real runtime; writes table.md, results.json, faults.png.
+
+    `agents` overrides the scenario's 7; `quick`: the clean point and the strongest impairment of each kind only."""
     from deploy.plan import make_plan
     from deploy.scenario import load_scenario
     from deploy.supervisor import RunOptions, run_scenario
@@ -32,11 +36,13 @@ def bench_faults(seeds: int = 5, out_dir: Path | None = None, duration_s: float 
     out_dir = out_dir or Path(tempfile.mkdtemp(prefix="zenflock-bench-faults-"))
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = []
-    for kind, level, overrides in _points():
+    for kind, level, overrides in _points(quick):
         ttc, final = [], []
         for seed in range(seeds):
             o = {**overrides, "seed": seed, "duration_s": duration_s, "world.record": False,
                  "network.loss": overrides.get("network.loss", 0.0), "name": f"faults-{kind}-{level:g}-{seed}"}
+            if agents is not None:
+                o["agents.count"] = agents
             plan = make_plan(load_scenario(SCENARIO, o), SessionConfig())
             s = run_scenario(plan, RunOptions(scenario_path=SCENARIO, out_dir=out_dir / "runs" / o["name"],
                                               overrides=o, progress=False))
@@ -88,5 +94,7 @@ def _plot(rows: list[dict], path: Path) -> None:
 
 
 def run(options: BenchOptions) -> dict:
-    """`zenflock bench faults`: 5 seeds per point, written to runs/bench-faults."""
-    return bench_faults(out_dir=Path("runs") / "bench-faults")
+    """`zenflock bench faults`: 5 seeds per point (--quick: 1 seed, 4 points), --duration s each (30), written to
+    runs/bench-faults."""
+    return bench_faults(seeds=1 if options.quick else 5, out_dir=Path("runs") / "bench-faults",
+                        duration_s=options.duration_s or 30.0, agents=options.agents, quick=options.quick)

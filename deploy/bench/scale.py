@@ -89,4 +89,5 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
 
 def run(options: BenchOptions) -> dict:
     """`zenflock bench scale`: --agents in realtime, --per-process agents to a process, for --duration seconds."""
-    return bench_scale(options.agents, options.per_process, options.duration_s, agent_nice=options.agent_nice)
+    return bench_scale(options.agents or 100, options.per_process, options.duration_s or 20.0,
+                       agent_nice=options.agent_nice)

@@ -25,5 +25,5 @@ def bench_soak(agents: int = 20, duration_s: float = 1800.0, out_dir: Path | Non
 
 
 def run(options: BenchOptions) -> dict:
-    """`zenflock bench soak`: --agents, one to a process, in realtime for --duration seconds."""
-    return bench_soak(options.agents, options.duration_s, agent_nice=options.agent_nice)
+    """`zenflock bench soak`: --agents (20), one to a process, in realtime for --duration seconds (1800)."""
+    return bench_soak(options.agents or 20, options.duration_s or 1800.0, agent_nice=options.agent_nice)

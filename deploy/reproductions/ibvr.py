@@ -33,10 +33,11 @@ def _run(start_m: np.ndarray, static_m: np.ndarray, desired_m: np.ndarray, steps
     return np.array(positions), np.array(distances)
 
 
-def _experiment(out_dir: Path, seeds: int | None, static_m: np.ndarray, desired_m: np.ndarray, label: str) -> dict:
+def _experiment(out_dir: Path, seeds: int | None, static_m: np.ndarray, desired_m: np.ndarray, label: str,
+                quick: bool = False) -> dict:
     runs = seeds or 10
     rng = np.random.default_rng(25)
-    steps = 4000
+    steps = 600 if quick else 4000  # quick: 24 s instead of 160 s (the noisy figure reads the last 500 steps)
     final_errors, noisy_errors, settle = [], [], []
     for run in range(runs):
         # Start 1-4 m from the static agents' centroid: the law's gain falls as s^3 ~ d^-6, so a far start crawls.
@@ -73,10 +74,10 @@ def _experiment(out_dir: Path, seeds: int | None, static_m: np.ndarray, desired_
     return metrics
 
 
-def ibvr_triangle(out_dir: Path, seeds: int | None) -> dict:
+def ibvr_triangle(out_dir: Path, seeds: int | None, quick: bool = False) -> dict:
     """IBVR seed V-A.1: one mobile agent keeps equal distance (2 m) from two static agents, from random starts."""
     static = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
-    metrics = _experiment(out_dir, seeds, static, np.array([2.0, 2.0]), "triangle")
+    metrics = _experiment(out_dir, seeds, static, np.array([2.0, 2.0]), "triangle", quick)
     paper = {"final_max_distance_error_m": "did not converge on hardware (detector failed to generalise, Fig. 26)"}
     notes = ("starts 1-4 m from the static agents' centroid; static agents 2 m apart, desired 2 m to each (an equilateral triangle), sphere r = 0.15 m, f = 600 px, "
              "kappa 1.5e-7, 25 Hz, 0.3 m/s cap, 160 s; the world uses the exact cap area, the law the far-field eq. 4. A start "
@@ -84,9 +85,9 @@ def ibvr_triangle(out_dir: Path, seeds: int | None) -> dict:
     return {"metrics": metrics, "paper": paper, "notes": notes}
 
 
-def ibvr_distance(out_dir: Path, seeds: int | None) -> dict:
+def ibvr_distance(out_dir: Path, seeds: int | None, quick: bool = False) -> dict:
     """IBVR seed V-A.2: single-agent regulation to 2 m from one static agent, from random starts."""
-    metrics = _experiment(out_dir, seeds, np.array([[0.0, 0.0, 0.0]]), np.array([2.0]), "distance")
+    metrics = _experiment(out_dir, seeds, np.array([[0.0, 0.0, 0.0]]), np.array([2.0]), "distance", quick)
     paper = {"desired_distance_m": 2.0, "final_max_distance_error_m": "error converges toward zero (Fig. 27)"}
     notes = ("starts 1-4 m away; sphere r = 0.15 m, f = 600 px, kappa 1.5e-7, 25 Hz, 0.3 m/s cap; the world uses the exact cap area "
              "(eq. 1), the law the far-field eq. 4, so the model bias is area_model_error_at_desired_m")

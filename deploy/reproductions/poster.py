@@ -40,7 +40,7 @@ def _filter_bank(runs, groups, neighbours, eps, prior):
             "neighbours": neighbours, "params": KcfParams(eps), "errors": []}
 
 
-def poster_kcf(out_dir: Path, seeds: int | None) -> dict:
+def poster_kcf(out_dir: Path, seeds: int | None, quick: bool = False) -> dict:
     """Poster Fig. 3: KCF RMSE of 3 agents at iterations 5..200 (R = Q = 10 I2) beside the centralized Kalman filter."""
     runs = seeds or 300
     rng = np.random.default_rng(2007)
@@ -93,7 +93,7 @@ def poster_kcf(out_dir: Path, seeds: int | None) -> dict:
     return {"metrics": metrics, "paper": paper, "notes": notes}
 
 
-def poster_flocking(out_dir: Path, seeds: int | None) -> dict:
+def poster_flocking(out_dir: Path, seeds: int | None, quick: bool = False) -> dict:
     """Poster Fig. 4-5 (Ibuki 2020): N rigid bodies, pose sync with zeroing-CBF collision avoidance, beacon following."""
     runs = seeds or 3
     safety = SafetyParams(barrier_gain=1.0, safety_distance_m=0.5)
@@ -108,7 +108,7 @@ def poster_flocking(out_dir: Path, seeds: int | None) -> dict:
         while min_pairwise_distance_m(positions) <= 1.2 * safety.safety_distance_m:  # start safe: h_ij(0) > 0
             positions = rng.uniform(-2.0, 2.0, (count, 3))
         rotations = perturb_rotations(np.tile(np.eye(3), (count, 1, 1)), 0.8, rng)
-        out = simulate_flocking(positions, rotations, complete, params, dt_s=0.02, steps=500, detection_radius_m=2.0,
+        out = simulate_flocking(positions, rotations, complete, params, dt_s=0.02, steps=50 if quick else 500, detection_radius_m=2.0,
                                 beacon_m=beacon)
         minimum.append(float(out["min_distance_m"].min()))
         spreads.append(float(out["attitude_spread_deg"][-1]))

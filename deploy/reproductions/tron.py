@@ -48,8 +48,9 @@ def _iterations_to(errors: np.ndarray, threshold: float) -> int | None:
 
 
 def _figure_11(out_dir: Path, seeds: int | None, *, label: str, count: int, dimension: int, spec: str,
-               ranged: bool, max_steps: int, desired: np.ndarray) -> dict:
+               ranged: bool, max_steps: int, desired: np.ndarray, quick: bool = False) -> dict:
     runs = seeds or 20
+    max_steps = CHUNK_STEPS if quick else max_steps
     rng = np.random.default_rng(11)
     edges = edges_from_spec(spec, desired)
     rigidity = bearing_rigidity(desired, edges, dimension)
@@ -122,28 +123,28 @@ def _figure_11(out_dir: Path, seeds: int | None, *, label: str, count: int, dime
     return {"metrics": metrics, "paper": paper, "notes": notes}
 
 
-def tron_fig11a(out_dir: Path, seeds: int | None) -> dict:
+def tron_fig11a(out_dir: Path, seeds: int | None, quick: bool = False) -> dict:
     """Tron Fig. 11a: 7 agents, 2-D, bearing-only formation from random starts."""
     desired = formation_points("polygon", 7, 2, 2.0)
     return _figure_11(out_dir, seeds, label="Fig. 11a", count=7, dimension=2, spec="knn:3", ranged=False,
-                      max_steps=10000, desired=desired)
+                      max_steps=10000, desired=desired, quick=quick)
 
 
-def tron_fig11b(out_dir: Path, seeds: int | None) -> dict:
+def tron_fig11b(out_dir: Path, seeds: int | None, quick: bool = False) -> dict:
     """Tron Fig. 11b: 7 agents, 2-D, bearings plus one range edge (eq. 23)."""
     desired = formation_points("polygon", 7, 2, 2.0)
     return _figure_11(out_dir, seeds, label="Fig. 11b", count=7, dimension=2, spec="knn:3", ranged=True,
-                      max_steps=20000, desired=desired)
+                      max_steps=20000, desired=desired, quick=quick)
 
 
-def tron_fig11c(out_dir: Path, seeds: int | None) -> dict:
+def tron_fig11c(out_dir: Path, seeds: int | None, quick: bool = False) -> dict:
     """Tron Fig. 11c: 11 agents, 3-D, 3-6 neighbours each, bearings plus one range edge."""
     desired = np.random.default_rng(1100).uniform(-2.0, 2.0, (11, 3))
     return _figure_11(out_dir, seeds, label="Fig. 11c", count=11, dimension=3, spec="knn:3", ranged=True,
-                      max_steps=20000, desired=desired)
+                      max_steps=20000, desired=desired, quick=quick)
 
 
-def tron_rotation(out_dir: Path, seeds: int | None) -> dict:
+def tron_rotation(out_dir: Path, seeds: int | None, quick: bool = False) -> dict:
     """Tron eq. 13-15: rotation estimation on a 50-node random graph with 3 deg noise (cf. ~3 deg median, < 8 deg max)."""
     runs = seeds or 5
     rng = np.random.default_rng(13)
@@ -159,10 +160,11 @@ def tron_rotation(out_dir: Path, seeds: int | None) -> dict:
         measured = np.concatenate([noisy, np.swapaxes(noisy, 1, 2)])
         start = random_rotations(50, rng)
         estimate, history = estimate_rotations(directed, measured, start, reshaping=Reshaping("tron", 2.0), dt=0.01,
-                                               iterations=800)
+                                               iterations=100 if quick else 800)
         errors.append(np.degrees(rotation_errors_rad(estimate, truth)))
         starts.append(np.degrees(rotation_errors_rad(start, truth)))
-        clean, clean_history = estimate_rotations(directed, exact, perturb_rotations(truth, 0.3, rng), dt=0.01, iterations=600)
+        clean, clean_history = estimate_rotations(directed, exact, perturb_rotations(truth, 0.3, rng), dt=0.01,
+                                                   iterations=100 if quick else 600)
         noiseless.append(float(np.max(rotation_errors_rad(clean, truth))))
         if run == 0:
             history_plot = {"noisy (3 deg), random start": history, "noiseless, start in X (eq. 14)": clean_history}
@@ -186,9 +188,10 @@ def tron_rotation(out_dir: Path, seeds: int | None) -> dict:
     return {"metrics": metrics, "paper": paper, "notes": notes}
 
 
-def tron_localization(out_dir: Path, seeds: int | None) -> dict:
+def tron_localization(out_dir: Path, seeds: int | None, quick: bool = False) -> dict:
     """Tron eq. 16-17: bearing-only localization vs the centralized least-squares solution of the same measurements."""
     runs = seeds or 10
+    iterations = 300 if quick else 4000
     rng = np.random.default_rng(16)
     ratios, distributed_errors, central_errors, noiseless = [], [], [], []
     for _ in range(runs):
@@ -197,11 +200,11 @@ def tron_localization(out_dir: Path, seeds: int | None) -> dict:
         directed = directed_edges(edges_from_spec("knn:6", truth))
         exact = measure_bearings(truth, rotations, directed)
         clean, _, _ = distributed_bearing_localization(directed, rotations, exact, rng.standard_normal((10, 3)),
-                                                       dt=LOCALIZATION_DT, iterations=4000)
+                                                       dt=LOCALIZATION_DT, iterations=iterations)
         noiseless.append(localization_rmse_m(clean, truth))
         noisy = perturb_bearings(exact, np.radians(2.0), 3, rng)
         estimate, _, history = distributed_bearing_localization(directed, rotations, noisy, rng.standard_normal((10, 3)),
-                                                                dt=LOCALIZATION_DT, iterations=4000)
+                                                                dt=LOCALIZATION_DT, iterations=iterations)
         world = np.einsum("eji,ej->ei", rotations[directed[:, 0]], noisy)
         central, _ = centralized_bearing_localization(directed, world, 10)
         distributed_errors.append(localization_rmse_m(estimate, truth))
@@ -225,30 +228,31 @@ def tron_localization(out_dir: Path, seeds: int | None) -> dict:
     return {"metrics": metrics, "paper": paper, "notes": notes}
 
 
-def tron_exp(out_dir: Path, seeds: int | None) -> dict:
+def tron_exp(out_dir: Path, seeds: int | None, quick: bool = False) -> dict:
     """Tron Fig. 13: 3 agents with a leader: scale +0.2 m, equilateral to isosceles, group motion."""
     side_m = 1.0
     angles = np.radians([0.0, 120.0, 240.0])
     base = np.stack([np.cos(angles), np.sin(angles), np.ones(3)], axis=1) * np.array([side_m / np.sqrt(3)] * 2 + [1.0])
     edges = [(0, 1), (0, 2), (1, 2)]
+    steps = 150 if quick else 600  # 40 s at 15 Hz; quick: 10 s, all of it in the leader's motion
     common = dict(law="bearing_distance", range_edges=edges, gain=1.0, max_speed_mps=0.5, dt_s=1.0 / 15.0, dimension=3)
     leader_still = {0: np.zeros(3)}
     bigger = base[0] + (base - base[0]) * (side_m + 0.2) / side_m
-    scale_run = simulate_bearing_formation(base, bigger, edges, steps=600, leaders=leader_still, **common)
+    scale_run = simulate_bearing_formation(base, bigger, edges, steps=steps, leaders=leader_still, **common)
     legs_m, base_m = 1.3, 1.0
     apex = base[0]
     direction = (base[1:].mean(axis=0) - apex) / np.linalg.norm(base[1:].mean(axis=0) - apex)
     side = np.cross(direction, [0.0, 0.0, 1.0])
     height = np.sqrt(legs_m**2 - (base_m / 2) ** 2)
     isosceles = np.array([apex, apex + height * direction + side * base_m / 2, apex + height * direction - side * base_m / 2])
-    shape_run = simulate_bearing_formation(base, isosceles, edges, steps=600, leaders=leader_still, **common)
+    shape_run = simulate_bearing_formation(base, isosceles, edges, steps=steps, leaders=leader_still, **common)
     rng = np.random.default_rng(seeds or 13)
 
     def leader_command(time_s: float) -> np.ndarray:
         return np.array([0.15, 0.05, 0.05]) if time_s < 20.0 else np.zeros(3)
 
-    motion_run = simulate_bearing_formation(base, base, edges, steps=600, leaders={0: leader_command}, **common)
-    noisy_run = simulate_bearing_formation(base, base, edges, steps=600, leaders={0: leader_command},
+    motion_run = simulate_bearing_formation(base, base, edges, steps=steps, leaders={0: leader_command}, **common)
+    noisy_run = simulate_bearing_formation(base, base, edges, steps=steps, leaders={0: leader_command},
                                            bearing_noise_rad=np.radians(3.0), rng=rng, **common)
     moving = motion_run["time_s"] < 20.0
     for name, run in (("scale", scale_run), ("shape", shape_run), ("motion", motion_run)):
@@ -265,7 +269,7 @@ def tron_exp(out_dir: Path, seeds: int | None) -> dict:
         "shape_final_bearing_error_deg": float(shape_run["bearing_error_deg"][-1].max()),
         "motion_max_bearing_error_while_moving_deg": float(motion_run["bearing_error_deg"][moving].max()),
         "motion_final_bearing_error_deg": float(motion_run["bearing_error_deg"][-1].max()),
-        "motion_noisy_plateau_bearing_error_deg": float(np.median(noisy_run["bearing_error_deg"][300:].max(axis=1))),
+        "motion_noisy_plateau_bearing_error_deg": float(np.median(noisy_run["bearing_error_deg"][steps // 2:].max(axis=1))),
     }
     paper = {"motion_noisy_plateau_bearing_error_deg": "~5 (hardware: ellipse-fit noise, camera miscalibration)",
              "scale_final_distance_error_m": "recovers from the step (Fig. 13a)",

@@ -32,3 +32,17 @@ def link_context(transport: Transport, agent: int, count: int, *, counters: Coun
     """The LinkContext agent.process would give agent `agent` (counters fresh unless given)."""
     return LinkContext(transport, agent_config(agent, count, **fields), counters or Counters(), wakeup,
                        shared or SharedSources())
+
+
+async def routed(sender: Transport, receiver: Transport, timeout_s: float = 5.0) -> bool:
+    """True once a subscription `receiver` declares now receives `sender`'s probe puts (one every 50 ms): the
+    subscriptions `receiver` declared before it have reached the router and `sender` too (one link, in order)."""
+    probe_key = f"zf/probe/{id(receiver)}"
+    probe = receiver.subscribe(probe_key)
+    deadline = asyncio.get_running_loop().time() + timeout_s
+    while not len(probe):
+        if asyncio.get_running_loop().time() > deadline:
+            return False
+        sender.put(probe_key, b"probe")
+        await asyncio.sleep(0.05)  # the probe's pace
+    return True

@@ -11,7 +11,7 @@ from transport.keys import Keys
 from transport.messages import Counters, ShareBatchMsg, SharedBearing, ShareMsg, encode
 from transport.session import SessionConfig, Transport
 
-from tests.agent.conftest import until
+from tests.agent.conftest import routed, until
 
 KEYS = Keys("shares")
 
@@ -35,7 +35,7 @@ def test_shares_cross_between_processes_in_batches_and_bad_ones_are_counted_by_e
             counters = {2: Counters(), 3: Counters()}
             receiver.follow(2, (0, 1), got[2].append, counters[2], None)
             receiver.follow(3, (1, 3), got[3].append, counters[3], None)
-            await asyncio.sleep(0.3)
+            assert await routed(sender_t, receiver_t)
             sender.publish(share(0, 1))
             sender.publish(share(1, 1, bearing=(0.0, 0.5, 0.0)))  # not a unit vector
             await asyncio.sleep(0)
@@ -88,7 +88,7 @@ def test_shares_per_key_reach_every_follower_once_decoded_and_a_forged_sender_is
             wakeups = {1: asyncio.Event(), 2: asyncio.Event()}
             for i in (1, 2):
                 receiver.follow(i, (0,), got[i].append, counters[i], wakeups[i])
-            await asyncio.sleep(0.3)
+            assert await routed(sender_t, receiver_t)
             sender.publish(share(0, 1))
             sender_t.put(KEYS.agent_share(0), encode(share(3, 1)))  # names agent 3 on agent 0's key
             sender_t.put(KEYS.agent_share(0), encode(share(0, 2, bearing=(0.0, 2.0, 0.0))))  # not a unit vector

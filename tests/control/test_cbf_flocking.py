@@ -44,8 +44,10 @@ def test_two_agents_head_on_never_closer_than_safety_distance():
     out = simulate_filtered(start, nominal, SAFETY, dt_s=0.01, steps=800)
     assert out["min_distance_m"].min() >= SAFETY.safety_distance_m - 1e-3
     assert out["min_distance_m"][0] == pytest.approx(4.0)
-    unfiltered_gap = np.linalg.norm(np.diff(goals, axis=0))
-    assert unfiltered_gap > 0.0 and out["min_distance_m"].min() < 0.6  # they did get close
+    assert out["min_distance_m"].min() < 0.6  # they did get close
+    # the control experiment: with a barrier of 1 cm instead of 50 cm the same two pass well inside 0.5 m
+    loose = simulate_filtered(start, nominal, SafetyParams(barrier_gain=1.0, safety_distance_m=0.01), dt_s=0.01, steps=250)
+    assert loose["min_distance_m"].min() < SAFETY.safety_distance_m / 2
 
 
 def test_pose_sync_qp_moves_toward_neighbours_and_aligns_attitude():

@@ -1,6 +1,7 @@
 """Tests for deploy/reproduce.py and deploy/reproductions (kept in tests/control: they exercise control/ end to end)."""
 
 import json
+import math
 
 import pytest
 
@@ -46,3 +47,31 @@ def test_unknown_name_and_bad_seeds_raise(tmp_path):
         run_reproduction("tron-fig12", tmp_path, None)
     with pytest.raises(ValueError, match="seeds must be >= 1"):
         run_reproduction("ibvr-distance", tmp_path, 0)
+
+
+QUICK = sorted(ISSUE_NAMES - {"tron-fig11b", "poster-kcf"})  # those two run at real sizes above
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", QUICK)
+def test_every_other_reproduction_runs_at_its_quick_size(tmp_path, name):
+    """The README's reproductions at a small size: result.json with finite figures and the PNG plots it names."""
+    result = run_reproduction(name, tmp_path, seeds=1, quick=True)
+    saved = json.loads((tmp_path / "result.json").read_text())
+    assert saved == result and saved["name"] == name and "--quick" in saved["notes"]
+    numbers = [v for v in saved["metrics"].values() if isinstance(v, (int, float)) and not isinstance(v, bool)]
+    assert numbers and all(math.isfinite(v) for v in numbers)
+    assert saved["plots"] and all((tmp_path / p).stat().st_size > 1000 for p in saved["plots"])
+    assert format_table(result).row_count >= len(saved["metrics"])
+
+
+@pytest.mark.processes
+def test_reproduce_cli_quick_prints_the_table_and_errors_are_one_line(tmp_path):
+    from tests.deploy.conftest import zenflock
+    out = tmp_path / "fig11a"
+    result = zenflock("reproduce", "tron-fig11a", "--quick", "--seeds", "1", "--out", str(out), timeout_s=120)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "final_max_bearing_error_deg" in result.stdout and (out / "bearing_error.png").exists()
+    for args in (["tron-fig11a", "--seeds", "0"], ["carry-push", "--quick"]):
+        bad = zenflock("reproduce", *args, "--out", str(tmp_path / "bad"), timeout_s=60)
+        assert bad.returncode == 2 and bad.stderr.startswith("error: ") and bad.stderr.count("\n") == 1, bad.stderr

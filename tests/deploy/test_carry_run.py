@@ -46,16 +46,26 @@ def test_scenarios_load_and_errors_name_the_key(tmp_path):
         load_carry_scenario(bad)
 
 
+PUSH_RUN_S = 10.0  # the push comes at 5 s and settles in 1.7 s (README)
+
+
+@pytest.fixture(scope="module")
+def one_process_push(tmp_path_factory):
+    """One short carry-push run in this process, shared by the tests that read it (it takes ~15 s)."""
+    out = tmp_path_factory.mktemp("push-one-process")
+    return out, run_carry("carry-push", out, duration_s=PUSH_RUN_S)
+
+
 @pytest.mark.slow
-def test_short_push_run_writes_result(tmp_path):
-    result = run_carry("carry-push", tmp_path, duration_s=12.0)
-    on_disk = json.loads((tmp_path / "result.json").read_text())
+def test_short_push_run_writes_result(one_process_push):
+    out, result = one_process_push
+    on_disk = json.loads((out / "result.json").read_text())
     assert on_disk["metrics"] == result["metrics"]
     m = result["metrics"]
     for key in ("rms_tracking_error_m", "box_dropped", "min_obstacle_clearance_m", "push_settle_s"):
         assert key in m
     assert m["box_dropped"] is False
-    assert m["push_settle_s"] is not None and m["push_settle_s"] < 30.0
+    assert m["push_settle_s"] is not None and m["push_settle_s"] < 2.5  # 1.7 s measured, the thesis' 5.9 figure
     assert m["formation_moved_along_push_m"] > 0.02
     assert {"pose_per_axis.png", "displacement.png", "path_xy.png", "box_height.png"} <= set(result["plots"])
 
@@ -71,14 +81,23 @@ def test_data_cut_stops_every_robot_and_resumes(tmp_path):
     assert m["box_dropped"] is False
 
 
+@pytest.mark.slow
 @pytest.mark.processes
-def test_processes_push_run_matches_one_process(tmp_path):
+def test_processes_push_run_matches_one_process(tmp_path, one_process_push):
     from deploy.carry_run import run_carry_processes
 
-    m = run_carry_processes("carry-push", tmp_path, duration_s=10.0, timeout_s=120.0)["metrics"]
-    assert m["box_dropped"] is False
-    assert m["push_settle_s"] is not None and m["push_settle_s"] < 30.0
-    assert m["formation_moved_along_push_m"] > 0.02
+    m = run_carry_processes("carry-push", tmp_path, duration_s=PUSH_RUN_S, timeout_s=120.0)["metrics"]
+    one = one_process_push[1]["metrics"]
+    assert m["box_dropped"] is one["box_dropped"] is False
+    # Same scenario, same MPCs; as processes the brain's and agents' inputs cross Zenoh a step apart, so the box
+    # moves a little differently. Measured: settle time equal (1.7 s), peak displacement 0.1 % apart, formation's
+    # move 0.3 % apart, final displacement 0.2 mm apart. Tolerances ~10x that, far below the 5 cm push: a run that
+    # did not follow the push (moved ~0) or one that overshot fails.
+    assert m["push_settle_s"] == pytest.approx(one["push_settle_s"], abs=0.25)
+    assert m["peak_displacement_m"] == pytest.approx(one["peak_displacement_m"], rel=0.05)
+    assert m["formation_moved_along_push_m"] == pytest.approx(one["formation_moved_along_push_m"], rel=0.05)
+    assert m["final_displacement_m"] == pytest.approx(one["final_displacement_m"], abs=2e-3)
+    assert m["max_box_height_error_m"] == pytest.approx(one["max_box_height_error_m"], abs=2e-3)
     assert (tmp_path / "result.json").exists()
     assert {"router.log", "world_None.log", "brain_None.log", "agent0_None.log"} <= {p.name for p in tmp_path.iterdir()}
 
@@ -123,7 +142,8 @@ def test_interrupted_processes_run_leaves_no_process_behind(tmp_path):
         while not (out / "world_None.log").exists() and time.monotonic() < deadline and run.poll() is None:
             time.sleep(0.2)
         assert (out / "world_None.log").exists(), "the run did not start its world"
-        time.sleep(2.0)  # router, world, brain and agents up and talking
+        while len(_processes_naming(str(out), endpoint)) < 6 and time.monotonic() < deadline and run.poll() is None:
+            time.sleep(0.2)  # poll interval: router, world, brain and three agents all started
         assert len(_processes_naming(str(out), endpoint)) >= 6
         run.send_signal(signal.SIGTERM)
         _, stderr = run.communicate(timeout=60)

@@ -9,6 +9,7 @@ from deploy.plan import make_plan
 from deploy.scenario import load_scenario
 from deploy.supervisor import RunOptions, Supervisor
 from tests.deploy.conftest import SCENARIOS
+from tests.deploy.test_reference_summaries import TIMING_KEYS, _differences
 from transport.session import SessionConfig
 
 pytestmark = pytest.mark.processes
@@ -18,18 +19,20 @@ def test_two_linked_routers_converge_like_one(tmp_path, router_process):
     host_a = router_process()
     host_b = router_process(connect=host_a)
     path = SCENARIOS / "bearing7.toml"
-    overrides = {"agents.per_process": 1, "duration_s": 15.0}
+    overrides = {"agents.per_process": 1, "duration_s": 8.0}  # converged at 5.7 s (reference bearing7-8s)
     plan = make_plan(load_scenario(path, overrides), SessionConfig(connect=(host_a,)))
     opts = RunOptions(scenario_path=path, out_dir=Path(tmp_path) / "two-hosts", router=host_a, overrides=overrides,
                       progress=False, extra_agent_routers={i: host_b for i in (4, 5, 6)})
     summary = asyncio.run(asyncio.wait_for(Supervisor(plan, opts).run(), 180))
     assert summary["converged"] is True and summary["alive_at_end"] == 7
-    # lockstep is reproducible, so the split run must match a single-router run exactly
+    # lockstep is reproducible, so the split run must match a single-router run to the last digit (README):
+    # the whole summary, every float with ==, apart from the wall-clock figures
     single_opts = RunOptions(scenario_path=path, out_dir=Path(tmp_path) / "one-host", router=host_a,
                              overrides=overrides, progress=False)
     single = asyncio.run(asyncio.wait_for(Supervisor(plan, single_opts).run(), 180))
-    assert summary["final_bearing_error_deg"] == single["final_bearing_error_deg"]
-    assert summary["time_to_converge_s"] == single["time_to_converge_s"]
+    machine = TIMING_KEYS | {"resources"}  # wall time, RSS and CPU of this machine's processes
+    split, alone = ({k: v for k, v in s.items() if k not in machine} for s in (summary, single))
+    assert split == alone, _differences(alone, split)
     assert summary["messages"]["late_commands"] == 0
     log_b = (Path(tmp_path) / "two-hosts" / "logs" / "agents-5.log").read_text()
     assert "error" not in log_b.lower()

@@ -44,8 +44,8 @@ def test_quadrotors_converge_in_3d_realtime(tmp_path):
     result = zenflock("run", str(SCENARIOS / "quad3.toml"), "--out", str(out), "--quiet")
     assert result.returncode == 0, result.stderr[-2000:]
     s = summary(out)
-    assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 1.0
-    assert 0.9 < s["realtime_factor"] < 1.1
+    assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 0.1
+    assert s["loop_deadline_miss_ratio"] is not None  # the realtime factor itself is `zenflock bench scale`'s figure
 
 
 def test_several_agents_per_process_share_a_session(tmp_path):

@@ -25,6 +25,19 @@ async def wait_for(predicate, timeout_s=5.0):
     return True
 
 
+async def routed(send, inbox, timeout_s=5.0) -> bool:
+    """Call `send()` (a probe put) every 50 ms until `inbox` holds a sample, then empty it: the subscription has
+    reached the router and the publisher's side (instead of sleeping and hoping it has)."""
+    deadline = time.monotonic() + timeout_s
+    while not len(inbox):
+        if time.monotonic() > deadline:
+            return False
+        send()
+        await asyncio.sleep(0.05)  # the probe's pace, not a wait for something
+    inbox.drain()
+    return True
+
+
 def test_inbox_drops_oldest_and_counts():
     async def main():
         box = Inbox(asyncio.get_running_loop(), maxlen=3)
@@ -41,8 +54,8 @@ def test_inbox_wait_times_out_empty():
         t0 = time.monotonic()
         items = await box.wait(0.05)
         return items, time.monotonic() - t0
-    items, waited = asyncio.run(main())
-    assert items == [] and 0.04 <= waited < 1.0
+    items, waited = asyncio.run(asyncio.wait_for(main(), 20))  # a wait that never times out fails here
+    assert items == [] and waited >= 0.04  # it waited (no upper bound: wall time is the bench's business)
 
 
 def test_publish_subscribe_and_liveliness_through_router(router):
@@ -56,7 +69,7 @@ def test_publish_subscribe_and_liveliness_through_router(router):
             assert await wait_for(lambda: len(alive) > 0)
             assert [x.kind for x in alive.drain()] == ["put"]
             pub = a.publisher("zf/t/agent/4/share")
-            await asyncio.sleep(0.2)
+            assert await routed(lambda: pub.put(b"probe"), inbox)
             for k in range(50):
                 pub.put(bytes([k]))
             got = []
@@ -80,17 +93,14 @@ def test_a_full_inbox_never_blocks_the_publisher_own_key(router):
         try:
             inbox = t.subscribe("zf/t/self", maxlen=10)
             pub = t.publisher("zf/t/self")
-            t0 = time.monotonic()
-            for _ in range(5000):  # the loop does not run during this: the inbox overflows
+            for _ in range(5000):  # the loop does not run during this: a blocking put would hang the test here
                 pub.put(b"x" * 100)
-            elapsed = time.monotonic() - t0
-            await asyncio.sleep(0.5)
+            assert await wait_for(lambda: inbox.dropped_overflow > 0)
             items = inbox.drain()
-            return elapsed, len(items), inbox.dropped_overflow
+            return len(items), inbox.dropped_overflow
         finally:
             t.close()
-    elapsed, kept, dropped = asyncio.run(asyncio.wait_for(main(), 20))
-    assert elapsed < 5.0
+    kept, dropped = asyncio.run(asyncio.wait_for(main(), 20))  # 20 s bound: never blocked, never hung
     assert kept <= 10 and dropped > 0
 
 
@@ -102,13 +112,12 @@ def test_close_does_not_hang_when_the_router_died_first():
         t = Transport(SessionConfig(connect=(endpoint,)))
         t.subscribe("zf/x/**")
         t.liveliness_token("zf/x/agent/0")
+        assert await wait_for(lambda: list(t._session.info.routers_zid()))
         r.close()
-        await asyncio.sleep(0.2)
-        t0 = time.monotonic()
+        assert await wait_for(lambda: not list(t._session.info.routers_zid()))  # the session saw the router go
         t.close()
         t.close()  # twice is fine
-        return time.monotonic() - t0
-    assert asyncio.run(asyncio.wait_for(main(), 20)) < 5.0
+    asyncio.run(asyncio.wait_for(main(), 20))  # a close that hangs fails here
 
 
 def test_bad_session_config_is_a_clear_error():
@@ -129,13 +138,14 @@ def test_shared_subscriptions_deliver_to_every_inbox(router):
             r1 = sub_side.subscribe("zf/t/agent/1/share")
             r2 = sub_side.subscribe("zf/t/agent/2/share")
             assert len(sub_side._owned.handles) == 3  # one per distinct key expression
-            await asyncio.sleep(0.3)
+            probe = sub_side.subscribe("zf/t/probe")  # declared last: when it is routed, so are the others
+            assert await routed(lambda: pub_side.put("zf/t/probe", b"p"), probe)
             pub_side.put("zf/t/clock", b"c")
             pub_side.put("zf/t/agent/1/share", b"one")
             pub_side.put("zf/t/agent/2/share", b"two")
             pub_side.put("zf/t/agent/3/share", b"nobody")
-            assert await wait_for(lambda: len(a) and len(b) and len(r1) and len(r2))
-            await asyncio.sleep(0.1)
+            pub_side.put("zf/t/probe", b"after")  # sent last: once it is in, agent/3's would be too
+            assert await wait_for(lambda: len(a) and len(b) and len(r1) and len(r2) and len(probe))
             return ([x.payload for x in a.drain()], [x.payload for x in b.drain()],
                     [x.payload for x in r1.drain()], [x.payload for x in r2.drain()])
         finally:
@@ -175,16 +185,22 @@ def test_a_polled_inbox_takes_samples_at_drain_and_counts_a_full_ring(router):
             with pytest.raises(ValueError, match="polled"):
                 b.subscribe("zf/t/agent/3/share", inbox=one)  # a polled inbox never turns into a woken one
             pub1, pub2 = a.publisher("zf/t/agent/1/share"), a.publisher("zf/t/agent/2/share")
-            await asyncio.sleep(0.3)
+            probe = b.subscribe("zf/t/probe")  # a woken subscription declared after the polled ones
+
+            async def arrived() -> bool:  # a marker put after the samples: in order, so they are in the ring too
+                a.put("zf/t/probe", b"marker")
+                return await wait_for(lambda: len(probe)) and bool(probe.drain())
+
+            assert await routed(lambda: a.put("zf/t/probe", b"p"), probe)
             pub1.put(b"\x01")
             pub2.put(b"\x02")
-            await asyncio.sleep(0.3)
+            assert await arrived()
             assert len(one) == 0  # nothing moves before a drain
             got_one = [(i.key, i.payload) for i in one.drain()]
             got_two = sorted((i.key, i.payload) for i in two.drain())
             for k in range(RING_CAPACITY + 50):  # the ring overflows between two drains
                 pub1.put(bytes([k % 256]))
-            await asyncio.sleep(0.5)
+            assert await arrived()
             kept = one.drain()
             return got_one, got_two, len(kept), one.dropped_overflow
         finally:

@@ -6,7 +6,7 @@ import asyncio
 import pytest
 
 from agent.links import SharedSources, open_sensing, open_vehicle
-from tests.agent.conftest import link_context, until
+from tests.agent.conftest import link_context, routed, until
 from transport.keys import Keys
 from transport.messages import (CommandBatchMsg, Counters, RelativeMeasurement, SenseMsg, VehicleBatchMsg,
                                 VehicleStateMsg, decode, encode)
@@ -49,7 +49,7 @@ def test_world_batch_reaches_each_agent_and_a_bad_entry_only_costs_its_agent(end
         try:
             counters = {i: Counters() for i in range(3)}  # agent 3's vehicle is in the batch, its agent elsewhere
             shared, vehicles, sensing = batched_links(agents, counters, range(3))
-            await asyncio.sleep(0.3)
+            assert await routed(world, agents)  # the world's session puts the probes
             batch = VehicleBatchMsg(first=0, last=3, step=3, time_s=0.15,
                                     states=[state(0), state(1, quaternion=(3.0, 0.0, 0.0, 0.0)), state(2), state(3)],
                                     senses=[sense(0), sense(1), sense(2, bearing=(0.1, 0.0, 0.0)), sense(3)])
@@ -75,7 +75,7 @@ def test_world_batch_reaches_each_agent_and_a_bad_entry_only_costs_its_agent(end
         finally:
             agents.close()
             world.close()
-    asyncio.run(body())
+    asyncio.run(asyncio.wait_for(body(), 30))
 
 
 def test_setpoints_of_one_loop_iteration_leave_as_one_batch(endpoint):
@@ -88,13 +88,20 @@ def test_setpoints_of_one_loop_iteration_leave_as_one_batch(endpoint):
             counters = [Counters() for _ in range(4)]
             _, by_agent, _ = batched_links(agents, dict(enumerate(counters)), range(4))
             vehicles = [by_agent[i] for i in range(4)]
-            await asyncio.sleep(0.3)
+            probes = []  # the world's subscriber above, then this one: once agents' probes reach it, both are routed
+            probe_sub = world.declare_subscriber("zf/probe/cmd", lambda s: probes.append(1))
+            while not probes:  # bounded by the test's asyncio.wait_for
+                agents.put("zf/probe/cmd", b"p")
+                await asyncio.sleep(0.05)  # the probe's pace
+            probe_sub.undeclare()
             for i, v in enumerate(vehicles):
                 v.send_velocity((0.1 * i, 0.0, 0.0), 0.0, step=7, time_s=0.35)
             vehicles[3].hold(step=7, time_s=0.35)
             await asyncio.sleep(0)  # the loop runs the flush after this iteration's callbacks
             assert await until(lambda: len(got) >= 1)
-            await asyncio.sleep(0.2)
+            agents.put(KEYS.batch_cmd(0, 3), b"marker")  # after the flush, on the same link: a second batch is before it
+            assert await until(lambda: got[-1] == b"marker")
+            got.remove(b"marker")
             assert len(got) == 1
             batch = decode(got[0], CommandBatchMsg)
             assert [(c.agent, c.mode) for c in batch.commands] == [(0, "velocity"), (1, "velocity"),
@@ -109,4 +116,4 @@ def test_setpoints_of_one_loop_iteration_leave_as_one_batch(endpoint):
             sub.undeclare()
             agents.close()
             world.close()
-    asyncio.run(body())
+    asyncio.run(asyncio.wait_for(body(), 30))

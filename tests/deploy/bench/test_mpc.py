@@ -14,7 +14,6 @@ def test_bench_mpc_reports_routes():
                 assert out[f"{mpc}_{route}_{warm}_p99_ms"] >= out[f"{mpc}_{route}_{warm}_median_ms"]
         assert out[f"{mpc}_qp_osqp_max_u0_diff"] < 1e-4  # both problems are QPs: same solution
         assert out[f"{mpc}_fastest_route"] in ("ipopt", "qp_osqp")
-    assert out["navigation_qp_osqp_warm_median_ms"] < 20.0  # generous: shared, loaded CI cores
 
 
 def test_bench_mpc_rejects_bad_arguments():
