@@ -25,7 +25,7 @@ def test_bearing_formation_converges_over_impaired_links(tmp_path, name):
 def test_kill_then_restart(tmp_path):
     s = run(tmp_path, "kill_restart")
     death = next(d for d in s["deaths_seen"] if d["agent"] == 3)
-    assert death["at_s"] - 10.0 < 1.0  # noticed within 1 s of the kill
+    assert 0.0 <= death["at_s"] - 10.0 < 1.0  # noticed after the kill at 10 s (sim time), within 1 s of it
     assert any(r["agent"] == 3 and r["at_s"] >= 20.0 for r in s["rejoins_seen"])
     assert s["alive_at_end"] == 7
     assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 1.0

@@ -3,6 +3,7 @@
 import asyncio
 import math
 import os
+import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -14,7 +15,6 @@ from deploy.processes import free_tcp_port
 from sim.cameras import CameraRig
 from sim.physics import PhysicsWorld, VehicleSpec, WorldSpec
 from sim.world_config import marker_colour
-from transport.bridge import Received
 from transport.messages import SCHEMA_VERSION, CameraImage, CameraMsg, Counters, encode
 from transport.router import router_config
 from transport.session import SessionConfig, Transport, open_raw_session
@@ -50,29 +50,50 @@ def scene():
 
 @pytest.fixture
 def sensing():
+    """Agent 1's vision link on a real router, and `feed(payload)`: the world's session puts one camera payload on
+    vehicle/1/camera and the link polls until it has handled it."""
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     router = open_raw_session(router_config([endpoint]))
     loop = asyncio.new_event_loop()
     transport = Transport(SessionConfig(connect=(endpoint,)), loop)
+    world = open_raw_session(SessionConfig(connect=(endpoint,)))
     counters = Counters()
     colours = tuple(marker_colour(j, COUNT)[:3] for j in range(COUNT))
     ctx = link_context(transport, 1, COUNT, counters=counters, swarm="vision", sensing="vision",
                        marker_colours=colours, marker_radius_m=RADIUS_M)
-    yield open_sensing("vision", ctx), counters
+    vision = open_sensing("vision", ctx)
+    probe = transport.subscribe("zf/vision/probe")  # declared after the camera's: routed once this one is
+    camera = world.declare_publisher("zf/vision/vehicle/1/camera")
+
+    def handled() -> int:
+        return (counters.decode_errors + counters.rejected + vision.frames + vision.perception_errors
+                + vision.frames_skipped)
+
+    def feed(payload: bytes) -> None:
+        before, deadline = handled(), time.monotonic() + 10.0
+        camera.put(payload)
+        while handled() == before:
+            assert time.monotonic() < deadline, "the camera payload never reached the link"
+            vision.poll()
+            time.sleep(0.001)  # poll interval of the bounded wait above
+
+    deadline = time.monotonic() + 10.0
+    while not len(probe):
+        assert time.monotonic() < deadline, "the vision link's subscription never reached the router"
+        world.put("zf/vision/probe", b"p")
+        time.sleep(0.05)  # the probe's pace
+    yield vision, counters, feed
+    camera.undeclare()
+    world.close()
     transport.close()
     loop.close()
     router.close()
 
 
-def _feed(sensing, payload: bytes) -> None:
-    sensing._inbox.push(Received("zf/vision/vehicle/1/camera", payload, 0.0))
-    sensing.poll()
-
-
 def test_a_rendered_frame_gives_body_bearings_ranges_and_areas(scene, sensing):
     msg, truth = scene
-    vision, counters = sensing
-    _feed(vision, encode(msg))
+    vision, counters, _feed = sensing
+    _feed(encode(msg))
     reading = vision.latest()
     assert reading is not None and reading.step == 4 and counters.decode_errors + counters.rejected == 0
     assert {m.neighbour for m in reading.measurements} == {0, 2, 3} == vision.tracked
@@ -89,7 +110,7 @@ def test_a_rendered_frame_gives_body_bearings_ranges_and_areas(scene, sensing):
 
 def test_hostile_camera_payloads_are_counted_and_never_reach_state(scene, sensing):
     msg, _ = scene
-    vision, counters = sensing
+    vision, counters, _feed = sensing
     rng = np.random.default_rng(5)
     image = msg.images[0]
 
@@ -118,28 +139,28 @@ def test_hostile_camera_payloads_are_counted_and_never_reach_state(scene, sensin
 
     before = vision.latest()
     for k in range(400):
-        _feed(vision, variant(k))
+        _feed(variant(k))
     assert counters.decode_errors + counters.rejected == 400
     assert vision.latest() is before and vision.frames == 0
     # NaN or inf never decodes: the bounds are in the schema
     nan = CameraMsg(**{f: getattr(msg, f) for f in msg.__struct_fields__})
     nan.time_s = math.nan
-    _feed(vision, encode(nan))
+    _feed(encode(nan))
     assert counters.rejected + counters.decode_errors == 401 and vision.latest() is None
 
 
 def test_a_frame_perception_fails_on_is_counted_and_the_next_one_works(scene, sensing):
     msg, _ = scene
-    vision, _ = sensing
-    _feed(vision, encode(msg))  # builds the pipeline
+    vision, _, _feed = sensing
+    _feed(encode(msg))  # builds the pipeline
     real = vision._pipeline.step
 
     def broken(*args, **kwargs):
         raise ZeroDivisionError("float division by zero")
 
     vision._pipeline.step = broken
-    _feed(vision, encode(msg))
+    _feed(encode(msg))
     assert vision.perception_errors == 1 and "ZeroDivisionError" in vision.last_error
     vision._pipeline.step = real
-    _feed(vision, encode(msg))
+    _feed(encode(msg))
     assert vision.frames == 2 and vision.perception_errors == 1
