@@ -7,9 +7,15 @@ from tests.deploy.conftest import SCENARIOS, summary, zenflock
 pytestmark = pytest.mark.processes
 
 
+# Each scenario's own duration (30-35 s) leaves tens of seconds of converged formation after the last event; these
+# runs stop a few seconds after it (converged at 3-5 s, freeze over at 13 s, restart at 20 s, heal at 15 s).
+DURATION_S = {"loss30": 12, "burst50": 12, "latency100": 12, "freeze": 20, "kill_restart": 30, "partition": 22}
+
+
 def run(tmp_path, name):
     out = tmp_path / name
-    result = zenflock("run", str(SCENARIOS / "faults" / f"{name}.toml"), "--out", str(out), "--quiet")
+    result = zenflock("run", str(SCENARIOS / "faults" / f"{name}.toml"), "--out", str(out), "--quiet",
+                      "--set", f"duration_s={DURATION_S[name]}")
     assert result.returncode == 0, result.stderr[-2000:]
     return summary(out)
 
@@ -17,7 +23,8 @@ def run(tmp_path, name):
 @pytest.mark.parametrize("name", ["loss30", "burst50", "latency100"])
 def test_bearing_formation_converges_over_impaired_links(tmp_path, name):
     s = run(tmp_path, name)
-    assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 1.0
+    # converged means below 1 deg for the last 2 s; measured at 12 s: 1e-10, 6e-5 and 7e-4 deg
+    assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 1e-2
     if name != "latency100":
         assert s["messages"]["dropped_injected"] > 1000  # the loss really happened
 
@@ -28,7 +35,7 @@ def test_kill_then_restart(tmp_path):
     assert 0.0 <= death["at_s"] - 10.0 < 1.0  # noticed after the kill at 10 s (sim time), within 1 s of it
     assert any(r["agent"] == 3 and r["at_s"] >= 20.0 for r in s["rejoins_seen"])
     assert s["alive_at_end"] == 7
-    assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 1.0
+    assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 1e-6  # 6e-12 measured
     assert s["watchdog_holds"] >= 1  # the dead agent's vehicle held
     assert s["live_graph"]["bearing_rigid"] is True and len(s["live_graph"]["agents"]) == 7
 

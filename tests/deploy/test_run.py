@@ -41,11 +41,11 @@ def test_lockstep_bearing_run_converges_and_is_reproducible(tmp_path):
 
 def test_quadrotors_converge_in_3d_realtime(tmp_path):
     out = tmp_path / "quad3"
-    result = zenflock("run", str(SCENARIOS / "quad3.toml"), "--out", str(out), "--quiet")
+    result = zenflock("run", str(SCENARIOS / "quad3.toml"), "--out", str(out), "--quiet", "--set", "duration_s=12")
     assert result.returncode == 0, result.stderr[-2000:]
     s = summary(out)
+    # converged at 3.9 s to 0.028 deg (12 s, realtime); its realtime factor is `zenflock bench scale`'s figure
     assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 0.1
-    assert s["loop_deadline_miss_ratio"] is not None  # the realtime factor itself is `zenflock bench scale`'s figure
 
 
 def test_several_agents_per_process_share_a_session(tmp_path):
@@ -80,12 +80,13 @@ def test_several_agents_per_process_in_realtime_batch_their_traffic_and_converge
 def test_kill_fault_removes_the_agent_and_the_rest_converge(tmp_path):
     out = tmp_path / "kill"
     result = zenflock("run", str(SCENARIOS / "bearing7.toml"), "--out", str(out), "--quiet",
-                      "--set", 'faults=[{"at_s": 3.0, "kind": "kill", "agent": 3}]', "--set", "graph.edges=\"knn:4\"")
+                      "--set", 'faults=[{"at_s": 3.0, "kind": "kill", "agent": 3}]', "--set", "graph.edges=\"knn:4\"",
+                      "--set", "duration_s=12")
     assert result.returncode == 0, result.stderr[-2000:]
     s = summary(out)
     assert s["alive_at_end"] == 6
     assert [f["agent"] for f in s["faults_applied"]] == [3]
     assert any(d["agent"] == 3 for d in s["deaths_seen"])
-    assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 1.0
+    assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 0.05  # 0.0017 measured at 12 s
     assert s["watchdog_holds"] >= 1  # the dead agent's vehicle held position
     assert 3 not in s["live_graph"]["agents"] and s["live_graph"]["bearing_rigid"] is True

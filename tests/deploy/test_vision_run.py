@@ -55,7 +55,7 @@ def test_vision7_closes_the_formation_on_camera_measurements(tmp_path):
                       "--set", "duration_s=20")
     assert result.returncode == 0, result.stderr[-2000:]
     s = summary(out)
-    assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 2.0
+    assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 0.5  # below 2 deg is `converged`; README: 0.018
     assert s["alive_at_end"] == 7
     vision = s["vision"]
     # 7 robots x 10 Hz x 20 s of exposures, all rendered, and perception kept up with nearly all of them
@@ -114,7 +114,7 @@ def test_ibvr_regulates_apparent_size_to_the_desired_distances(tmp_path, name):
     assert result.returncode == 0, result.stderr[-2000:]
     s = summary(out)
     assert s["converged"] is True  # every edge within converge_distance_rel (5 %) for the last 2 s or more
-    assert s["final_distance_error_rel"]["max"] < 0.05
+    assert s["final_distance_error_rel"]["max"] < 0.02  # below 5 % is `converged`; README: 0.57 % and 0.60 %
     assert s["vision"]["perception_errors"] == 0
 
 
