@@ -201,8 +201,7 @@ def bench(name: str = typer.Argument(..., help="scale | transport | qp | formati
           per_process: int = typer.Option(1, "--per-process"),
           duration: Optional[float] = typer.Option(None, "--duration", min=0.5,
                                                    help="seconds per run (default: scale 20, soak 1800, faults 30)"),
-          quick: bool = typer.Option(False, "--quick", help="faults: 1 seed, the clean point and the strongest "
-                                                            "impairment of each kind"),
+          quick: bool = typer.Option(False, "--quick", help="faults: 1 seed, the clean point and 60 % bursty loss"),
           agent_nice: Optional[int] = typer.Option(None, "--agent-nice", min=0, max=19,
                                                    help="scale/soak: agent processes' niceness (default: the bench's)"),
           json_path: Optional[Path] = typer.Option(None, "--json", help="also write the figures here")) -> None:

@@ -18,7 +18,7 @@ class BenchOptions:
     per_process: int = 1
     duration_s: float | None = None  # None: the bench's own default (scale 20 s, soak 1800 s, faults 30 s per run)
     agent_nice: int | None = None  # None: the bench's own default
-    quick: bool = False  # faults: one seed, the clean point and the strongest impairment of each kind
+    quick: bool = False  # faults: one seed, the clean point and 60 % bursty loss
 
 
 def run_bench(name: str, *, agents: int | None = None, per_process: int = 1, duration_s: float | None = None,

@@ -16,10 +16,11 @@ LATENCIES_MS = (0.0, 100.0, 200.0, 300.0)
 
 
 def _points(quick: bool = False) -> list[tuple[str, float, dict]]:
-    losses, latencies = ((0.0, LOSSES[-1]), (0.0, LATENCIES_MS[-1])) if quick else (LOSSES, LATENCIES_MS)
-    points = [("iid", p, {"network.loss": p}) for p in losses]
-    points += [("bursty", p, {"network.burst_loss": p, "network.burst_length": 10.0}) for p in losses if p > 0]
-    points += [("latency", ms, {"network.latency_ms": ms, "network.jitter_ms": 0.3 * ms}) for ms in latencies if ms > 0]
+    points = [("iid", p, {"network.loss": p}) for p in LOSSES]
+    points += [("bursty", p, {"network.burst_loss": p, "network.burst_length": 10.0}) for p in LOSSES if p > 0]
+    points += [("latency", ms, {"network.latency_ms": ms, "network.jitter_ms": 0.3 * ms}) for ms in LATENCIES_MS if ms > 0]
+    if quick:  # the clean point and the hardest one (README: bursty 60 % takes longest to converge)
+        points = [points[0], next(p for p in points if p[:2] == ("bursty", LOSSES[-1]))]
     return points
 
 
@@ -27,7 +28,7 @@ def bench_faults(seeds: int = 5, out_dir: Path | None = None, duration_s: float 
                  quick: bool = False) -> dict:
     """Each point is `seeds` lockstep runs through the real runtime; writes table.md, results.json, faults.png.
 
-    `agents` overrides the scenario's 7; `quick`: the clean point and the strongest impairment of each kind only."""
+    `agents` overrides the scenario's 7; `quick`: the clean point and 60 % bursty loss only."""
     from deploy.plan import make_plan
     from deploy.scenario import load_scenario
     from deploy.supervisor import RunOptions, run_scenario
@@ -94,7 +95,7 @@ def _plot(rows: list[dict], path: Path) -> None:
 
 
 def run(options: BenchOptions) -> dict:
-    """`zenflock bench faults`: 5 seeds per point (--quick: 1 seed, 4 points), --duration s each (30), written to
+    """`zenflock bench faults`: 5 seeds per point (--quick: 1 seed, 2 points), --duration s each (30), written to
     runs/bench-faults."""
     return bench_faults(seeds=1 if options.quick else 5, out_dir=Path("runs") / "bench-faults",
                         duration_s=options.duration_s or 30.0, agents=options.agents, quick=options.quick)

@@ -1,4 +1,5 @@
-"""The fault scenarios of scenarios/faults/: lossy, bursty and late links; kill and restart; freeze; partition."""
+"""The fault scenarios of scenarios/faults/: lossy, bursty and late links; kill and restart; freeze (partition: in
+test_readme_features.py, with batched agents)."""
 
 import pytest
 
@@ -9,7 +10,8 @@ pytestmark = pytest.mark.processes
 
 # Each scenario's own duration (30-35 s) leaves tens of seconds of converged formation after the last event; these
 # runs stop a few seconds after it (converged at 3-5 s, freeze over at 13 s, restart at 20 s, heal at 15 s).
-DURATION_S = {"loss30": 12, "burst50": 12, "latency100": 12, "freeze": 20, "kill_restart": 30, "partition": 22}
+DURATION_S = {"loss30": 12, "burst50": 12, "latency100": 12, "freeze": 20, "kill_restart": 30}
+# partition: tests/deploy/test_readme_features.py runs partition.toml with batched agents (a cut across a batch)
 
 
 def run(tmp_path, name):
@@ -45,13 +47,4 @@ def test_freeze_holds_the_vehicle_and_the_agent_recovers(tmp_path):
     assert s["watchdog_holds"] >= 1
     assert any(d["agent"] == 2 for d in s["deaths_seen"])    # its lease ran out while frozen
     assert any(r["agent"] == 2 for r in s["rejoins_seen"])   # and it came back after SIGCONT
-    assert s["alive_at_end"] == 7 and s["converged"] is True
-
-
-def test_partition_then_heal(tmp_path):
-    s = run(tmp_path, "partition")
-    kinds = [f["kind"] for f in s["faults_applied"]]
-    assert kinds == ["partition", "heal"]
-    # 10 s of cut links at 20 Hz: shares across the cut were dropped, none after the heal
-    assert s["messages"]["dropped_partition"] > 500
     assert s["alive_at_end"] == 7 and s["converged"] is True

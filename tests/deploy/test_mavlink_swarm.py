@@ -11,10 +11,10 @@ pytestmark = pytest.mark.processes
 
 def test_three_quadrotors_over_mavlink_converge(tmp_path):
     out = tmp_path / "mav3"
-    result = zenflock("run", str(SCENARIOS / "mavlink3.toml"), "--out", str(out), "--quiet")
+    result = zenflock("run", str(SCENARIOS / "mavlink3.toml"), "--out", str(out), "--quiet", "--set", "duration_s=12")
     assert result.returncode == 0, result.stderr[-2000:]
     s = summary(out)
-    assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 1.0
+    assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 0.2  # at 3.8 s, 0.035 deg at 12 s
     assert s["alive_at_end"] == 3
     assert (out / "logs" / "mavproxy-2.log").exists()  # agent 2's link went through a real MAVProxy
 

@@ -47,7 +47,8 @@ def test_push_reaches_a_subscriber_on_the_router(loopback_router):
 
 
 def test_agents_and_seed_overrides_with_a_partition_across_batches(tmp_path):
-    """`run --agents 6 --seed 5`, three agents to a process, and a partition whose groups split batch 0-2."""
+    """`run --agents 6 --seed 5`, three agents to a process, and partition.toml's cut, shorter, its groups splitting
+batch 0-2 (this is the suite's partition test)."""
     out = tmp_path / "partition"
     fault = '[{"at_s": 1.0, "kind": "partition", "for_s": 3.0, "groups": [[0, 1], [2, 3, 4, 5]]}]'
     result = zenflock("run", str(SCENARIOS / "faults" / "partition.toml"), "--agents", "6", "--seed", "5",
@@ -58,7 +59,10 @@ def test_agents_and_seed_overrides_with_a_partition_across_batches(tmp_path):
     assert (s["agents"], s["seed"], s["alive_at_end"]) == (6, 5, 6)
     assert sorted(p.name for p in (out / "logs").glob("agents-*.log")) == ["agents-0.log", "agents-3.log"]
     assert [f["kind"] for f in s["faults_applied"]] == ["partition", "heal"]
-    assert s["messages"]["dropped_partition"] > 0  # shares across the cut were dropped inside the batches
+    # every share across the cut dropped for its 3 s (60 ticks at 20 Hz, each way), none inside a group: 61.3 measured
+    groups = ({0, 1}, {2, 3, 4, 5})
+    cross = [e for e in s["edges"] if not any(set(e) <= g for g in groups)]
+    assert 55 <= s["messages"]["dropped_partition"] / (2 * len(cross)) <= 65, (s["messages"], cross)
     assert s["converged"] is True  # and the formation closed after the heal (at 4.8 s)
 
 
