@@ -16,7 +16,8 @@ def test_lockstep_bearing_run_converges_and_is_reproducible(tmp_path):
     runs = []
     for k in range(2):
         out = tmp_path / f"run{k}"
-        result = zenflock("run", str(SCENARIOS / "bearing7.toml"), "--out", str(out), "--quiet")
+        result = zenflock("run", str(SCENARIOS / "bearing7.toml"), "--out", str(out), "--quiet",
+                          "--set", "duration_s=20")  # converged at 5.7 s; 0.022 deg at 20 s
         assert result.returncode == 0, result.stderr[-2000:]
         runs.append(summary(out))
     first, second = runs

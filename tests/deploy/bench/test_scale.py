@@ -11,7 +11,7 @@ from tests.deploy.conftest import zenflock
 @pytest.mark.processes
 def test_bench_scale_small_writes_flat_json(tmp_path):
     out = tmp_path / "scale.json"
-    result = zenflock("bench", "scale", "--agents", "4", "--per-process", "2", "--duration", "8", "--json", str(out))
+    result = zenflock("bench", "scale", "--agents", "4", "--per-process", "2", "--duration", "5", "--json", str(out))
     assert result.returncode == 0, result.stderr[-2000:]
     figures = json.loads(out.read_text())
     for key in ("realtime_factor", "loop_deadline_miss_ratio", "rss_mb_per_agent", "cpu_core_fraction_per_agent"):
