@@ -56,14 +56,14 @@ def sensing():
     router = open_raw_session(router_config([endpoint]))
     loop = asyncio.new_event_loop()
     transport = Transport(SessionConfig(connect=(endpoint,)), loop)
-    world = open_raw_session(SessionConfig(connect=(endpoint,)))
+    world = Transport(SessionConfig(connect=(endpoint,)), loop)
     counters = Counters()
     colours = tuple(marker_colour(j, COUNT)[:3] for j in range(COUNT))
     ctx = link_context(transport, 1, COUNT, counters=counters, swarm="vision", sensing="vision",
                        marker_colours=colours, marker_radius_m=RADIUS_M)
     vision = open_sensing("vision", ctx)
     probe = transport.subscribe("zf/vision/probe")  # declared after the camera's: routed once this one is
-    camera = world.declare_publisher("zf/vision/vehicle/1/camera")
+    camera = world.publisher("zf/vision/vehicle/1/camera", reliable_block=True)  # a frame is never dropped on the way
 
     def handled() -> int:
         return (counters.decode_errors + counters.rejected + vision.frames + vision.perception_errors
@@ -83,7 +83,6 @@ def sensing():
         world.put("zf/vision/probe", b"p")
         time.sleep(0.05)  # the probe's pace
     yield vision, counters, feed
-    camera.undeclare()
     world.close()
     transport.close()
     loop.close()
