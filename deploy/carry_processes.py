@@ -17,7 +17,7 @@ from deploy.carry_metrics import add_leg, empty_metrics, leg_metrics
 from deploy.carry_plots import write_carry_plots
 from deploy.carry_scenario import (OBJECT_HEIGHT_M, SCENARIO_DIR, CarryScenario, load_carry_scenario,
                                    scenario_legs, world_params)
-from deploy.processes import Child, ProcessGroup, free_tcp_port
+from deploy.processes import Child, ProcessGroup, free_tcp_port, until_listening
 from deploy.reproduce import json_safe
 from deploy.user_errors import RunError
 from sim.carry_world import CarryWorld
@@ -176,7 +176,9 @@ def run_carry_processes(name: str, out_dir: Path, duration_s: float | None = Non
         on_stop_signals(asyncio.current_task().cancel)
         group = ProcessGroup(out_dir)
         try:
-            group.spawn(ROUTER, ["router", "--listen", endpoint])
+            router = group.spawn(ROUTER, ["router", "--listen", endpoint])
+            if not await until_listening(endpoint, router.popen):
+                raise RunError(f"the carry run's router did not listen on {endpoint} (logs in {out_dir})")
             for orientation in legs:
                 wall0 = time.perf_counter()
                 await _run_leg(group, scenario, source, out_dir, endpoint, keys, orientation, duration, timeout_s,

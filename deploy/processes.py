@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import os
 import signal
 import socket
@@ -18,6 +19,22 @@ def free_tcp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+async def until_listening(endpoint: str, popen: subprocess.Popen, timeout_s: float = 60.0) -> bool:
+    """True once `endpoint` ("tcp/HOST:PORT", e.g. a router just spawned) accepts a TCP connection; False if `popen`
+    exits first or `timeout_s` passes. A client opened before its router listens fails after Zenoh's connect timeout,
+    which a loaded machine's router start can outlast."""
+    host, port = endpoint.removeprefix("tcp/").rsplit(":", 1)
+    deadline = time.monotonic() + timeout_s
+    while popen.poll() is None and time.monotonic() < deadline:
+        try:
+            _, writer = await asyncio.wait_for(asyncio.open_connection(host, int(port)), 1.0)
+            writer.close()
+            return True
+        except (OSError, asyncio.TimeoutError):
+            await asyncio.sleep(0.05)  # poll interval of this bounded wait
+    return False
 
 
 PARENT_PID_ENV = "ZENFLOCK_PARENT_PID"

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from deploy.plan import RunPlan, agent_spans
-from deploy.processes import ProcessGroup, free_tcp_port
+from deploy.processes import ProcessGroup, free_tcp_port, until_listening
 from deploy.user_errors import RunError
 from deploy.recorder import Recorder
 from deploy.summary import RunRecord, write_outputs
@@ -147,7 +147,8 @@ class Supervisor:
             router = opts.router
             if router is None:
                 router = f"tcp/127.0.0.1:{free_tcp_port()}"
-                self.procs.spawn("router", ["router", "--listen", router])
+                if not await until_listening(router, self.procs.spawn("router", ["router", "--listen", router]).popen):
+                    raise RunError(f"the run's router did not listen on {router} (logs in {opts.out_dir})")
             session = SessionConfig(connect=(router,))
             loop = asyncio.get_running_loop()
             self.transport = Transport(session, loop)

@@ -1,11 +1,10 @@
 """Shared helpers for tests that run whole scenarios as real processes."""
 
+import asyncio
 import json
 import os
-import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -25,25 +24,10 @@ def summary(run_dir: Path) -> dict:
     return json.loads((run_dir / "summary.json").read_text())
 
 
-def wait_until_listening(endpoint: str, proc: subprocess.Popen, timeout_s: float = 20.0) -> None:
-    """Return once `endpoint` ("tcp/127.0.0.1:PORT") accepts a TCP connection; fail if `proc` exits or time runs out."""
-    host, port = endpoint.removeprefix("tcp/").rsplit(":", 1)
-    deadline = time.monotonic() + timeout_s
-    while True:
-        try:
-            with socket.create_connection((host, int(port)), timeout=0.5):
-                return
-        except OSError:
-            pass
-        assert proc.poll() is None, f"router on {endpoint} exited with {proc.returncode}"
-        assert time.monotonic() < deadline, f"router on {endpoint} not listening after {timeout_s} s"
-        time.sleep(0.05)  # poll interval of the bounded wait above
-
-
 @pytest.fixture
 def router_process():
     """A `zenflock router` on a free loopback port, terminated after the test."""
-    from deploy.processes import free_tcp_port
+    from deploy.processes import free_tcp_port, until_listening
     procs = []
 
     def start(connect: str | None = None) -> str:
@@ -53,7 +37,7 @@ def router_process():
             args += ["--connect", connect]
         proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         procs.append(proc)
-        wait_until_listening(endpoint, proc)
+        assert asyncio.run(until_listening(endpoint, proc, timeout_s=30.0)), f"router on {endpoint} not listening"
         return endpoint
 
     yield start

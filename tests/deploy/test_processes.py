@@ -1,0 +1,27 @@
+"""deploy/processes.py's wait for a just-spawned router: true once its port accepts, false when it died first."""
+
+import asyncio
+import socket
+
+from deploy.processes import free_tcp_port, until_listening
+
+
+class Running:
+    def poll(self):
+        return None
+
+
+class Exited:
+    def poll(self):
+        return 1
+
+
+def test_until_listening_sees_the_port_accept_and_gives_up_when_the_process_exits():
+    with socket.socket() as server:
+        server.bind(("127.0.0.1", 0))
+        server.listen()
+        endpoint = f"tcp/127.0.0.1:{server.getsockname()[1]}"
+        assert asyncio.run(until_listening(endpoint, Running(), timeout_s=5.0)) is True
+    closed = f"tcp/127.0.0.1:{free_tcp_port()}"
+    assert asyncio.run(until_listening(closed, Exited(), timeout_s=5.0)) is False  # at once: nothing will listen
+    assert asyncio.run(until_listening(closed, Running(), timeout_s=0.3)) is False  # bounded
