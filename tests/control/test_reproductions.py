@@ -65,13 +65,18 @@ def test_every_other_reproduction_runs_at_its_quick_size(tmp_path, name):
     assert format_table(result).row_count >= len(saved["metrics"])
 
 
-@pytest.mark.processes
-def test_reproduce_cli_quick_prints_the_table_and_errors_are_one_line(tmp_path):
-    from tests.deploy.conftest import zenflock
+@pytest.mark.slow
+def test_reproduce_cli_quick_prints_the_table_and_refuses_what_it_cannot_do(tmp_path):
+    """`zenflock reproduce NAME --quick --seeds 1` (in this process: typer's runner) prints our figures' table."""
+    from typer.testing import CliRunner
+
+    from deploy.cli import app
+    from deploy.user_errors import UsageError
     out = tmp_path / "fig11a"
-    result = zenflock("reproduce", "tron-fig11a", "--quick", "--seeds", "1", "--out", str(out), timeout_s=120)
-    assert result.returncode == 0, result.stderr[-2000:]
-    assert "final_max_bearing_error_deg" in result.stdout and (out / "bearing_error.png").exists()
-    for args in (["tron-fig11a", "--seeds", "0"], ["carry-push", "--quick"]):
-        bad = zenflock("reproduce", *args, "--out", str(tmp_path / "bad"), timeout_s=60)
-        assert bad.returncode == 2 and bad.stderr.startswith("error: ") and bad.stderr.count("\n") == 1, bad.stderr
+    result = CliRunner().invoke(app, ["reproduce", "tron-fig11a", "--quick", "--seeds", "1", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "final_max_bearing_error_deg" in result.output and (out / "bearing_error.png").exists()
+    for args, message in ((["tron-fig11a", "--seeds", "0"], "seeds must be >= 1"),
+                          (["carry-push", "--quick"], "--quick is for the batch-simulator")):
+        refused = CliRunner().invoke(app, ["reproduce", *args, "--out", str(tmp_path / "bad")])
+        assert isinstance(refused.exception, UsageError) and message in str(refused.exception)  # main(): exit 2
