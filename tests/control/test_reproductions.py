@@ -1,6 +1,7 @@
 """Tests for deploy/reproduce.py and deploy/reproductions (kept in tests/control: they exercise control/ end to end)."""
 
 import json
+import math
 
 import pytest
 
@@ -46,3 +47,36 @@ def test_unknown_name_and_bad_seeds_raise(tmp_path):
         run_reproduction("tron-fig12", tmp_path, None)
     with pytest.raises(ValueError, match="seeds must be >= 1"):
         run_reproduction("ibvr-distance", tmp_path, 0)
+
+
+QUICK = sorted(ISSUE_NAMES - {"tron-fig11b", "poster-kcf"})  # those two run at real sizes above
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", QUICK)
+def test_every_other_reproduction_runs_at_its_quick_size(tmp_path, name):
+    """The README's reproductions at a small size: result.json with finite figures and the PNG plots it names."""
+    result = run_reproduction(name, tmp_path, seeds=1, quick=True)
+    saved = json.loads((tmp_path / "result.json").read_text())
+    assert saved == result and saved["name"] == name and "--quick" in saved["notes"]
+    numbers = [v for v in saved["metrics"].values() if isinstance(v, (int, float)) and not isinstance(v, bool)]
+    assert numbers and all(math.isfinite(v) for v in numbers)
+    assert saved["plots"] and all((tmp_path / p).stat().st_size > 1000 for p in saved["plots"])
+    assert format_table(result).row_count >= len(saved["metrics"])
+
+
+@pytest.mark.slow
+def test_reproduce_cli_quick_prints_the_table_and_refuses_what_it_cannot_do(tmp_path):
+    """`zenflock reproduce NAME --quick --seeds 1` (in this process: typer's runner) prints our figures' table."""
+    from typer.testing import CliRunner
+
+    from deploy.cli import app
+    from deploy.user_errors import UsageError
+    out = tmp_path / "fig11a"
+    result = CliRunner().invoke(app, ["reproduce", "tron-fig11a", "--quick", "--seeds", "1", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "final_max_bearing_error_deg" in result.output and (out / "bearing_error.png").exists()
+    for args, message in ((["tron-fig11a", "--seeds", "0"], "seeds must be >= 1"),
+                          (["carry-push", "--quick"], "--quick is for the batch-simulator")):
+        refused = CliRunner().invoke(app, ["reproduce", *args, "--out", str(tmp_path / "bad")])
+        assert isinstance(refused.exception, UsageError) and message in str(refused.exception)  # main(): exit 2
