@@ -280,6 +280,8 @@ def reproduce(name: Optional[str] = typer.Argument(None),
               out: Optional[Path] = typer.Option(None, "--out"),
               seeds: Optional[int] = typer.Option(None, "--seeds"),
               quick: bool = typer.Option(False, "--quick", help="a small size: shows it runs, not the paper's figures"),
+              live: bool = typer.Option(False, "--live", help="tron-rotation, tron-localization: also run the same "
+                                                              "graph through the runtime (lockstep), batch beside live"),
               list_: bool = typer.Option(False, "--list", help="list the reproductions")) -> None:
     """Reproduce a paper result in the batch simulator: result.json, plots, and a table beside the paper's."""
     from rich.console import Console
@@ -296,12 +298,14 @@ def reproduce(name: Optional[str] = typer.Argument(None),
     if name in CARRY_REPRODUCTIONS:  # real processes and MuJoCo, not the batch simulator: `zenflock carry --processes`
         if quick:
             raise UsageError(f"--quick is for the batch-simulator reproductions; for {name}: zenflock carry --duration")
+        if live:
+            raise UsageError(f"--live is for tron-rotation and tron-localization: {name} runs as processes already")
         from deploy.carry_processes import run_carry_processes
         result = run_carry_processes(name, folder)
     else:
         try:
-            result = run_reproduction(name, folder, seeds, quick)
-        except ValueError as exc:  # --seeds 0
+            result = run_reproduction(name, folder, seeds, quick, live)
+        except ValueError as exc:  # --seeds 0, --live for a batch-only reproduction
             raise UsageError(str(exc)) from None
     Console().print(format_table(result))
 

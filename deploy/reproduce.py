@@ -7,7 +7,7 @@ import math
 from collections.abc import Callable
 from pathlib import Path
 
-from deploy.reproductions import ibvr, poster, tron
+from deploy.reproductions import ibvr, poster, tron, tron_live
 
 REPRODUCTIONS: dict[str, Callable[[Path, int | None, bool], dict]] = {
     "tron-fig11a": tron.tron_fig11a,
@@ -41,28 +41,37 @@ def json_safe(value):
     return value
 
 
-def run_reproduction(name: str, out_dir: Path, seeds: int | None, quick: bool = False) -> dict:
+def run_reproduction(name: str, out_dir: Path, seeds: int | None, quick: bool = False, live: bool = False) -> dict:
     """Run one reproduction: writes out_dir/result.json (name, metrics, paper, notes, plots) and PNGs; returns the dict.
 
     seeds is the number of random runs (random starts, Monte Carlo runs) where the reproduction has them; None
     uses the reproduction's default. `quick`: a small size (fewer iterations or steps) that shows the reproduction
-    runs and writes everything, not the paper's figures (poster-kcf has no quick size). Raises ValueError for an unknown name or seeds < 1.
+    runs and writes everything, not the paper's figures (poster-kcf has no quick size). `live` (tron-rotation,
+    tron-localization): the same graph also runs through the runtime in out_dir/live (deploy/reproductions/tron_live.py):
+    result.json gains `live` (its metrics, under the batch names) and `live_notes`.
+    Raises ValueError for an unknown name, seeds < 1, or live for a reproduction without a live form.
     """
     if name not in REPRODUCTIONS:
         raise ValueError(f"unknown reproduction {name!r}: expected one of {', '.join(REPRODUCTIONS)}")
     if seeds is not None and seeds < 1:
         raise ValueError(f"seeds must be >= 1: got {seeds}")
+    if live and name not in tron_live.CASES:
+        raise ValueError(f"--live is for {' and '.join(tron_live.CASES)}: {name} runs in the batch simulator only")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     outcome = REPRODUCTIONS[name](out_dir, seeds, quick)
-    result = json_safe({
+    running = tron_live.run_live(name, out_dir / "live", quick) if live else None
+    result = {
         "name": name,
         "description": dict(list_reproductions())[name],
         "metrics": outcome["metrics"],
         "paper": outcome.get("paper", {}),
         "notes": outcome.get("notes", "") + (" [--quick: a small size, not the paper's]" if quick else ""),
-        "plots": sorted(path.name for path in out_dir.glob("*.png")),
-    })
+        "plots": sorted(path.name for path in out_dir.glob("*.png")) + [f"live/{p}" for p in (running or {}).get("plots", [])],
+    }
+    if running:
+        result["live"], result["live_notes"] = running["metrics"], running["notes"]
+    result = json_safe(result)
     (out_dir / "result.json").write_text(json.dumps(result, indent=2) + "\n")
     return result
 
@@ -80,17 +89,22 @@ def _cell(value) -> str:
 
 
 def format_table(result: dict):
-    """result dict -> rich Table with one row per metric: ours beside the paper's figure under the same key."""
+    """result dict -> rich Table with one row per metric: ours beside the paper's figure under the same key; with a
+    `live` block, columns batch, live and paper (a key only one of them has shows "-" in the others)."""
     from rich.table import Table
 
-    table = Table(title=f"{result['name']}: {result.get('description', '')}", caption=result.get("notes") or None)
+    live = result.get("live")
+    caption = result.get("notes") or ""
+    if live is not None:
+        caption = f"batch: {caption}\nlive: {result.get('live_notes', '')}"
+    table = Table(title=f"{result['name']}: {result.get('description', '')}", caption=caption or None)
     table.add_column("metric")
-    table.add_column("ours", justify="right")
-    table.add_column("paper", justify="right")
+    columns = [result["metrics"]] if live is None else [result["metrics"], live]
+    for header in (["ours"] if live is None else ["batch", "live"]):
+        table.add_column(header, justify="right")
     paper = result.get("paper", {})
-    for key, value in result["metrics"].items():
-        table.add_row(key, _cell(value), _cell(paper.get(key)))
-    for key in paper:
-        if key not in result["metrics"]:
-            table.add_row(key, "-", _cell(paper[key]))
+    table.add_column("paper", justify="right")
+    keys = list(dict.fromkeys([k for column in columns for k in column] + list(paper)))
+    for key in keys:
+        table.add_row(key, *(_cell(column[key]) if key in column else "-" for column in columns), _cell(paper.get(key)))
     return table

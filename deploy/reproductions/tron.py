@@ -144,19 +144,42 @@ def tron_fig11c(out_dir: Path, seeds: int | None, quick: bool = False) -> dict:
                       max_steps=20000, desired=desired, quick=quick)
 
 
+ROTATION_SEED, ROTATION_NOISE_DEG = 13, 3.0
+LOCALIZATION_SEED, LOCALIZATION_NOISE_DEG = 16, 2.0
+
+
+def _rotation_graph(rng: np.random.Generator):
+    points = rng.uniform(0.0, 1.0, (50, 3))
+    return points, edges_from_spec("knn:5", points)
+
+
+def _localization_graph(rng: np.random.Generator):
+    truth = rng.uniform(-5.0, 5.0, (10, 3))
+    return truth, edges_from_spec("knn:6", truth)
+
+
+def rotation_graph():
+    """tron-rotation's run 0 graph: (50, 3) points in the unit cube, their knn:5 edges (the live form runs it)."""
+    return _rotation_graph(np.random.default_rng(ROTATION_SEED))
+
+
+def localization_graph():
+    """tron-localization's run 0 graph: (10, 3) points in a 10 m cube, their knn:6 edges."""
+    return _localization_graph(np.random.default_rng(LOCALIZATION_SEED))
+
+
 def tron_rotation(out_dir: Path, seeds: int | None, quick: bool = False) -> dict:
     """Tron eq. 13-15: rotation estimation on a 50-node random graph with 3 deg noise (cf. ~3 deg median, < 8 deg max)."""
     runs = seeds or 5
-    rng = np.random.default_rng(13)
+    rng = np.random.default_rng(ROTATION_SEED)
     errors, noiseless, starts = [], [], []
     history_plot = {}
     for run in range(runs):
-        points = rng.uniform(0.0, 1.0, (50, 3))
-        edges = edges_from_spec("knn:5", points)
+        points, edges = _rotation_graph(rng)
         directed = directed_edges(edges)
         truth = random_rotations(50, rng)
         exact = relative_rotations(truth, directed)
-        noisy = perturb_rotations(exact[: len(edges)], np.radians(3.0), rng)
+        noisy = perturb_rotations(exact[: len(edges)], np.radians(ROTATION_NOISE_DEG), rng)
         measured = np.concatenate([noisy, np.swapaxes(noisy, 1, 2)])
         start = random_rotations(50, rng)
         estimate, history = estimate_rotations(directed, measured, start, reshaping=Reshaping("tron", 2.0), dt=0.01,
@@ -176,7 +199,7 @@ def tron_rotation(out_dir: Path, seeds: int | None, quick: bool = False) -> dict
     metrics = {
         "runs": runs,
         "nodes": 50,
-        "noise_deg": 3.0,
+        "noise_deg": ROTATION_NOISE_DEG,
         "median_error_deg": float(np.median(errors)),
         "mean_error_deg": float(np.mean(errors)),
         "max_error_deg": float(np.max(errors)),
@@ -192,17 +215,17 @@ def tron_localization(out_dir: Path, seeds: int | None, quick: bool = False) -> 
     """Tron eq. 16-17: bearing-only localization vs the centralized least-squares solution of the same measurements."""
     runs = seeds or 10
     iterations = 300 if quick else 4000
-    rng = np.random.default_rng(16)
+    rng = np.random.default_rng(LOCALIZATION_SEED)
     ratios, distributed_errors, central_errors, noiseless = [], [], [], []
     for _ in range(runs):
-        truth = rng.uniform(-5.0, 5.0, (10, 3))
+        truth, edges = _localization_graph(rng)
         rotations = random_rotations(10, rng)
-        directed = directed_edges(edges_from_spec("knn:6", truth))
+        directed = directed_edges(edges)
         exact = measure_bearings(truth, rotations, directed)
         clean, _, _ = distributed_bearing_localization(directed, rotations, exact, rng.standard_normal((10, 3)),
                                                        dt=LOCALIZATION_DT, iterations=iterations)
         noiseless.append(localization_rmse_m(clean, truth))
-        noisy = perturb_bearings(exact, np.radians(2.0), 3, rng)
+        noisy = perturb_bearings(exact, np.radians(LOCALIZATION_NOISE_DEG), 3, rng)
         estimate, _, history = distributed_bearing_localization(directed, rotations, noisy, rng.standard_normal((10, 3)),
                                                                 dt=LOCALIZATION_DT, iterations=iterations)
         world = np.einsum("eji,ej->ei", rotations[directed[:, 0]], noisy)
