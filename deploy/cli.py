@@ -12,7 +12,7 @@ from typing import Optional
 import typer
 
 from deploy.scenario import ScenarioError, load_scenario
-from deploy.user_errors import RunError, UsageError
+from deploy.user_errors import RunError, RunInterrupted, UsageError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="zenflock: robot teams as asyncio processes over Zenoh, a MuJoCo world, MAVLink autopilots.")
@@ -340,6 +340,9 @@ def main() -> None:
     except RunError as exc:  # people get one line; the run folder's logs have the rest
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(1)
+    except RunInterrupted as exc:  # SIGINT/SIGTERM during a run: reaped, partial summary written
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(130)
     except KeyboardInterrupt:
         sys.exit(130)
 

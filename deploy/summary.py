@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -34,9 +36,28 @@ class RunRecord:
     wall_s: float = 0.0
     startup_s: float = 0.0
     supervisor_decode_errors: int = 0
+    status: str = "completed"            # completed | failed | interrupted
+    failure: dict | None = None          # what failed, when and how (None when completed)
+    summary_written: bool = False        # summary.json of this run is on disk
+    created_s: float = field(default_factory=time.monotonic)  # the supervisor's start: failures' wall times
     rss_mb: dict[str, list[float]] = field(default_factory=dict)   # process name -> samples
     shm_mb: dict[str, list[float]] = field(default_factory=dict)   # process name -> shared-memory part of each sample
     cpu_s: dict[str, list[tuple[float, float]]] = field(default_factory=dict)  # name -> (monotonic, cpu s)
+
+    def fail(self, what: str, reason: str, *, exit_code: int | None = None, signal: str | None = None,
+             status: str = "failed") -> None:
+        """Note why the run did not complete: the first cause is `failure`, later ones are listed under its `also`.
+
+        When: the sim time of the last world step seen and the wall time since the supervisor started."""
+        if self.failure is not None:
+            self.failure.setdefault("also", []).append(reason)
+            if status == "failed":
+                self.status = "failed"  # a failed write after an interrupt still makes the outputs incomplete
+            return
+        self.status = status
+        self.failure = {"what": what, "reason": reason, "at_sim_s": self.last_time_s,
+                        "at_wall_s": round(time.monotonic() - self.created_s, 3), "exit_code": exit_code,
+                        "signal": signal}
 
     def add_truth(self, truth: TruthMsg) -> None:
         if self.times_s and truth.time_s <= self.times_s[-1]:
@@ -67,6 +88,11 @@ def time_to_converge(times_s: np.ndarray, max_error_deg: np.ndarray, threshold_d
     if times_s[-1] - times_s[k] < CONVERGE_HOLD_S - 1e-9:
         return None
     return float(times_s[k])
+
+
+def outcome_fields(record: RunRecord) -> dict:
+    """`status` and, unless the run completed, its `failure` (only a completed run can have converged)."""
+    return {"status": record.status, **({"failure": record.failure} if record.failure is not None else {})}
 
 
 def compute_summary(record: RunRecord) -> tuple[dict, dict]:
@@ -107,12 +133,13 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
     summary = {
         "scenario": s.name,
         "seed": s.seed,
+        **outcome_fields(record),
         "agents": s.agents.count,
         "alive_at_end": len(alive),
         "duration_sim_s": sim_s,
         "wall_s": round(record.wall_s, 3),
         "realtime_factor": round(sim_s / wall, 4) if wall > 0 else None,
-        "converged": ttc is not None,
+        "converged": ttc is not None and record.status == "completed",
         "time_to_converge_s": ttc,
         "final_bearing_error_deg": stats(per_edge[-1] if len(per_edge) else np.zeros(0)),
         "final_distance_error_m": stats(dist_edge[-1] if len(dist_edge) else np.zeros(0)),
@@ -138,6 +165,8 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
         "deaths_seen": [{"agent": i, "at_s": t} for i, t in record.deaths],
         "rejoins_seen": [{"agent": i, "at_s": t} for i, t in record.rejoins],
         "watchdog_holds": ws.watchdog_holds if ws else 0,
+        "world_step_overruns": ws.step_overruns if ws else 0,
+        "world_stall_s": round(ws.stall_s, 3) if ws else 0.0,
         "live_graph": _live_graph(plan, alive_idx, edges),
     }
     plugin_errors = sum(c.plugin_errors for c in counters)
@@ -210,20 +239,51 @@ def plan_per_process(record: RunRecord) -> int:
 
 
 def write_outputs(record: RunRecord, out_dir: Path) -> dict:
-    """summary.json and plots/ into out_dir; returns the summary."""
+    """summary.json, resources.json and plots/ into out_dir; returns the summary.
+
+    A write that fails (a full disk) is noted in the record as the run's failure, not raised: summary.json goes
+    first (small, so it most likely fits) and is written again saying which later write failed. Plots are not
+    attempted on a disk that already refused a write."""
     summary, arrays = compute_summary(record)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     # machine-dependent figures live apart, so summary.json of a seeded lockstep run is reproducible
     without_shm = {k: [r - m for r, m in zip(v, record.shm_mb.get(k, [0.0] * len(v)))]
                    for k, v in record.rss_mb.items()}
+    ws = record.world_status
     resources = {"rss_mb": _rss_summary(record.rss_mb, plan_per_process(record)),
                  "rss_mb_excluding_shared_memory": _rss_summary(without_shm, plan_per_process(record)),
                  "cpu_core_fraction": _cpu_summary(record.cpu_s, plan_per_process(record)),
                  "rss_growth_percent": {k: round(v, 2) for k, v in rss_growth(record.rss_mb).items()},
+                 "world_longest_step_gap_s": round(ws.longest_step_gap_s, 3) if ws else None,
                  "startup_s": round(record.startup_s, 3), "wall_s": round(record.wall_s, 3)}
-    (out_dir / "resources.json").write_text(json.dumps(resources, indent=2) + "\n")
-    summary = {**summary, "resources": resources}
-    from deploy.plots import write_run_plots
-    write_run_plots(out_dir / "plots", record.plan, arrays)
-    return summary
+
+    def attempt(name: str, write) -> bool:
+        try:
+            write()
+            return True
+        except OSError as exc:
+            record.fail(f"write {name}", f"could not write {out_dir / name}: {exc.strerror or exc}")
+            summary.update(outcome_fields(record), converged=False)
+            return False
+
+    def plots() -> None:
+        from deploy.plots import write_run_plots
+        write_run_plots(out_dir / "plots", record.plan, arrays)
+
+    record.summary_written = attempt("summary.json", lambda: _write_json(out_dir / "summary.json", summary))
+    later = [attempt("resources.json", lambda: _write_json(out_dir / "resources.json", resources))]
+    if not (record.failure or {}).get("what", "").startswith("write "):
+        later.append(attempt("plots/", plots))
+    if record.summary_written and not all(later):  # say which write failed
+        record.summary_written = attempt("summary.json", lambda: _write_json(out_dir / "summary.json", summary))
+    return {**summary, "resources": resources}
+
+
+def _write_json(path: Path, content: dict) -> None:
+    """Whole or not at all: a file a full disk cut short is removed, not left as half a JSON document."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.write_text(json.dumps(content, indent=2) + "\n")
+    except OSError:
+        with contextlib.suppress(OSError):
+            path.unlink(missing_ok=True)
+        raise

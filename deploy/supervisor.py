@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import signal
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -12,12 +13,13 @@ import numpy as np
 
 from deploy.plan import RunPlan, agent_spans
 from deploy.processes import ProcessGroup, free_tcp_port
-from deploy.user_errors import RunError
+from deploy.user_errors import RunError, RunFailed, RunInterrupted
 from deploy.recorder import Recorder
+from deploy.run_outcome import WORLD_STALL_LIMIT_S, RunWatch, RuntimeFailure
 from deploy.summary import RunRecord, write_outputs
 from transport.bridge import pump_until
 from transport.keys import Keys
-from transport.process_start import on_stop_signals
+from transport.process_start import STOP_SIGNALS
 from transport.messages import (DecodeError, OpsMsg, RejectedMessage, StatusMsg, TruthMsg, WorldStatusMsg,
                                 decode, encode)
 from transport.session import SessionConfig, Transport
@@ -91,6 +93,12 @@ class Supervisor:
         self._ever_alive: set[int] = set()
         self._wakeup = asyncio.Event()
         self._polled = False
+        self._started = False
+        self._stopping = False          # ops/stop sent: liveliness lost from now on is a normal shutdown, not a death
+        self._alive_at_end: list[int] | None = None
+        self._death_walls: list[float] = []  # when each of record.deaths was seen (monotonic)
+        self._watch: RunWatch | None = None
+        self.interrupted_by: str | None = None  # the signal (SIGINT, SIGTERM) that stopped the run
 
     # ------------------------------------------------------------------ helpers
     def _pump(self) -> None:
@@ -119,11 +127,17 @@ class Supervisor:
                     self._ever_alive.add(i)
                 else:
                     self.alive.discard(i)
-                    self.record.deaths.append((i, self.record.last_time_s))
+                    if not self._stopping:
+                        self.record.deaths.append((i, self.record.last_time_s))
+                        self._death_walls.append(time.monotonic())
 
     async def _wait(self, predicate, timeout_s: float, on_tick=None) -> bool:
         def pump() -> None:
-            self._pump()
+            try:
+                self._pump()
+            except OSError as exc:  # the log could not be written (a full disk): the run fails, cleanly
+                raise RuntimeFailure("write log.mcap", f"could not write {self.opts.out_dir / 'log.mcap'}: "
+                                     f"{exc.strerror or exc}") from None
             if on_tick is not None:
                 on_tick()
         return await pump_until(pump, predicate, timeout_s, wakeup=self._wakeup,
@@ -139,9 +153,10 @@ class Supervisor:
 
     # ------------------------------------------------------------------ the run
     async def run(self) -> dict:
+        """The summary of a completed run; RunFailed or RunInterrupted (with the summary written) otherwise."""
         opts, plan = self.opts, self.plan
         opts.out_dir.mkdir(parents=True, exist_ok=True)
-        self._started = False
+        graceful = False
         wall0 = time.monotonic()
         try:
             router = opts.router
@@ -195,11 +210,22 @@ class Supervisor:
                                f"(agents missing: {missing[:20]}, world seen: {self.world_status is not None})")
             self.record.startup_s = time.monotonic() - wall0
             self._started = True
-            return await self._supervise()
-        finally:
-            await self._shutdown()
+            await self._supervise()
+            graceful = True
+        except RuntimeFailure as failure:
+            self.record.fail(failure.what, failure.reason, exit_code=failure.exit_code, signal=failure.signal_name)
+            if failure.what == "router" and self._watch is not None:  # its loss ends every liveliness token: no deaths
+                kept = [k for k, wall in enumerate(self._death_walls) if wall < self._watch.router_seen_at]
+                self.record.deaths = [self.record.deaths[k] for k in kept]
+        except asyncio.CancelledError:  # SIGINT/SIGTERM: stop everything, keep what was recorded so far
+            asyncio.current_task().uncancel()
+            self.record.fail("interrupted", f"interrupted by {self.interrupted_by or 'a cancellation'}",
+                             signal=self.interrupted_by, status="interrupted")
+        finally:  # also after a RunError at start-up, which has no summary
+            await self._shutdown(graceful)
+        return self._write_summary()
 
-    async def _supervise(self) -> dict:
+    async def _supervise(self) -> None:
         s = self.plan.scenario
         faults = sorted(s.faults, key=lambda f: f.at_s)
         progress = _Progress(s.duration_s, enabled=self.opts.progress)
@@ -216,8 +242,14 @@ class Supervisor:
                     raise RunError("the world did not start stepping within 20 s of ops/start")
 
         next_rss = [time.monotonic() + 2.0]
+        self._wall_start = wall_start
+        watch = self._watch = RunWatch(self.procs, lambda: {f"agents-{i}" for i in self.killed}, own_router=self.opts.router is None,
+                         stall_limit_s=WORLD_STALL_LIMIT_S + (s.world.lockstep_deadline_s if s.mode == "lockstep" else 0))
 
         def on_tick() -> None:
+            ws = self.world_status
+            watch.check(world_progress=(ws.step if ws else -1, len(self.record.times_s)),
+                        world_final=ws is not None and ws.final, agents_alive=len(self.alive))
             if time.monotonic() >= next_rss[0]:
                 next_rss[0] = time.monotonic() + 2.0
                 self._sample_rss()
@@ -227,29 +259,51 @@ class Supervisor:
             self._end_timed_faults()
             progress.update(self.record.last_time_s, self.record.last_max_error_deg)
 
-        def finished() -> bool:
+        def finished() -> bool:  # a world that ends without its final status is a failure (RunWatch)
             ws = self.world_status
-            return (ws is not None and ws.final) or not self.procs.children["world"].alive
+            return ws is not None and ws.final
 
         budget = self.opts.finish_budget_s or s.duration_s * (1.5 if s.mode == "realtime" else 30.0) + 60.0
         with progress:
             done = await self._wait(finished, budget, on_tick)
         if not done:
-            raise RunError(f"the world did not finish within {budget:.0f} s")
+            raise RuntimeFailure("world stalled", f"the world did not finish within {budget:.0f} s")
         self.record.wall_s = time.monotonic() - wall_start
-        # stop the agents and collect their final counters
+        await self._stop_agents(5.0)
+
+    async def _stop_agents(self, timeout_s: float) -> None:
+        """ops/stop, then the agents' final counters (up to timeout_s); who holds a liveliness token is alive at the end."""
+        self._stopping = True
         self._ops_stop.put(encode(OpsMsg(verb="stop")))
-        live = (set(range(s.agents.count)) - self.killed) & self.alive  # alive = holds its liveliness token now
+        live = (set(range(self.plan.scenario.agents.count)) - self.killed) & self.alive
+        self._alive_at_end = sorted(live)
 
         def finals() -> bool:
             return all(self.statuses.get(i) is not None and self.statuses[i].final for i in live)
 
-        await self._wait(finals, 5.0)
-        self.record.statuses = dict(self.statuses)
-        self.record.world_status = self.world_status
-        self.record.killed = set(self.killed)
-        self.record.alive_at_end = sorted(live)
-        return write_outputs(self.record, self.opts.out_dir)
+        await self._wait(finals, timeout_s)
+
+    def _write_summary(self) -> dict:
+        """summary.json (and resources, plots) from what was recorded; raises RunFailed/RunInterrupted after writing."""
+        record, out = self.record, self.opts.out_dir
+        record.statuses = dict(self.statuses)
+        record.world_status = self.world_status
+        record.killed = set(self.killed)
+        if self._alive_at_end is None:
+            self._alive_at_end = sorted((set(range(self.plan.scenario.agents.count)) - self.killed) & self.alive)
+        record.alive_at_end = self._alive_at_end
+        if not record.wall_s and getattr(self, "_wall_start", None) is not None:
+            record.wall_s = time.monotonic() - self._wall_start
+        summary = write_outputs(record, out)
+        failure = record.failure
+        if record.status == "completed":
+            return summary
+        where = f"summary in {out / 'summary.json'}" if record.summary_written else "no summary written"
+        when = f"at sim {failure['at_sim_s']:.2f} s, wall {failure['at_wall_s']:.1f} s"
+        if record.status == "interrupted":
+            raise RunInterrupted(f"interrupted {when}; {where}", summary)
+        also = f" (then: {'; '.join(failure['also'])})" if failure.get("also") else ""
+        raise RunFailed(f"run failed: {failure['reason']} {when}{also}; {where}", summary)
 
     def _spawn_mavproxies(self) -> None:
         """A real MAVProxy router between the simulated autopilot and the agent, for agents.mavproxy."""
@@ -281,7 +335,6 @@ class Supervisor:
 
     def _apply_fault(self, fault) -> None:
         """Process faults by signal, partitions by `ops/partition`; each one noted in the summary."""
-        import signal
         name = f"agents-{fault.agent}"
         now = self.record.last_time_s
         if fault.kind in ("kill", "freeze", "restart") and name not in self.procs.children:
@@ -308,7 +361,6 @@ class Supervisor:
                                            "for_s": fault.for_s, "groups": fault.groups})
 
     def _end_timed_faults(self) -> None:
-        import signal
         due = [f for f in self._pending_faults if self.record.last_time_s >= f[0]]
         for item in due:
             self._pending_faults.remove(item)
@@ -323,29 +375,58 @@ class Supervisor:
                 self._ops_partition.put(encode(OpsMsg(verb="partition", groups=[])))
             self.record.faults_applied.append({"at_s": self.record.last_time_s, "kind": action, "agent": fault.agent})
 
-    async def _shutdown(self) -> None:
+    async def _shutdown(self, graceful: bool) -> None:
+        """Stop and reap every process; each step runs even when an earlier one raised (a full disk, a dead router),
+        and a step that fails is noted as the run's failure (a write that failed is named)."""
         transport = getattr(self, "transport", None)
-        try:
-            if transport is not None:
-                try:
-                    self._ops_stop.put(encode(OpsMsg(verb="stop")))
-                except Exception:  # noqa: BLE001
-                    pass
-            import signal
-            for child in self.procs.children.values():  # a frozen process cannot shut down
-                if child.alive:
-                    child.popen.send_signal(signal.SIGCONT)
-            names = [n for n in self.procs.children if n != "router"]
+        router = self.procs.children.get("router")
+        router_up = transport is not None and (router is None or router.alive)
+
+        async def final_counters() -> None:  # a run cut short: what the agents counted so far, if they can answer
+            if not graceful and self._started and router_up:
+                await self._stop_agents(1.0)
+
+        steps = [("collect the agents' final counters", final_counters),
+                 ("send ops/stop", lambda: transport is not None and self._ops_stop.put(encode(OpsMsg(verb="stop")))),
+                 ("resume frozen processes", self._resume_children),
+                 ("stop the processes", lambda: self._end_children(graceful)),
+                 ("write log.mcap", self._close_recorder),
+                 ("close the session", lambda: transport is not None and transport.close()),
+                 ("stop the router", self.procs.close)]
+        for name, step in steps:
+            try:
+                result = step()
+                if asyncio.iscoroutine(result):
+                    await result
+            except RuntimeFailure as failure:
+                self.record.fail(failure.what, failure.reason)
+            except Exception as exc:  # noqa: BLE001 - the remaining steps must still run
+                if isinstance(exc, OSError) and name.startswith("write"):
+                    self.record.fail(name, f"could not {name}: {exc.strerror or exc}")
+                else:
+                    self.record.fail(f"shutdown: {name}", f"{name} failed: {exc!r}")
+
+    def _resume_children(self) -> None:
+        for child in self.procs.children.values():  # a frozen process cannot shut down
+            if child.alive:
+                child.popen.send_signal(signal.SIGCONT)
+
+    async def _end_children(self, graceful: bool) -> None:
+        """Everything but the router: a completed run's processes get 5 s to end after ops/stop, a failed or
+        interrupted run's are sent SIGTERM at once; SIGKILL after the grace period."""
+        names = [n for n in self.procs.children if n != "router"]
+        if graceful:
             await asyncio.to_thread(self.procs.wait_all, names, 5.0)
-            self.procs.terminate(names)
+        await asyncio.to_thread(self.procs.terminate, names, 3.0 if graceful else 2.0)
+
+    def _close_recorder(self) -> None:
+        if self.recorder is None:
+            return
+        try:
+            if getattr(self, "transport", None) is not None:
+                self._pump()  # what arrived since the last pass
         finally:
-            if self.recorder is not None:
-                if transport is not None:
-                    self._pump()
-                self.recorder.close()
-            if transport is not None:
-                transport.close()
-            self.procs.close()
+            self.recorder.close()
 
 
 class _Progress:
@@ -378,15 +459,25 @@ class _Progress:
 
 
 def run_scenario(plan: RunPlan, opts: RunOptions) -> dict:
-    """Blocking entry point: run the scenario, return the summary dict. SIGTERM/SIGINT reap the children."""
+    """Blocking entry point: run the scenario, return the summary dict of a completed run. RunFailed when the runtime
+    failed; SIGTERM/SIGINT reap the children and raise RunInterrupted (both after writing summary.json)."""
     async def main() -> dict:
-        on_stop_signals(asyncio.current_task().cancel)
-        try:
-            return await Supervisor(plan, opts).run()
-        except asyncio.CancelledError:
-            raise RunError("interrupted: every process of the run was stopped") from None
+        task, supervisor = asyncio.current_task(), Supervisor(plan, opts)
+        loop = asyncio.get_running_loop()
+
+        def interrupt(sig: signal.Signals) -> None:  # once: a second Ctrl-C must not cut the shutdown short
+            if supervisor.interrupted_by is None:
+                supervisor.interrupted_by = sig.name
+                task.cancel()
+
+        for sig in STOP_SIGNALS:
+            try:
+                loop.add_signal_handler(sig, interrupt, sig)
+            except (NotImplementedError, RuntimeError, ValueError):  # not the main thread: the caller stops us
+                pass
+        return await supervisor.run()
 
     return asyncio.run(main())
 
 
-__all__ = ["RunError", "RunOptions", "Supervisor", "run_scenario"]
+__all__ = ["RunError", "RunFailed", "RunInterrupted", "RunOptions", "Supervisor", "run_scenario"]

@@ -18,6 +18,10 @@ from transport.messages import (ClockTick, CommandBatchMsg, CommandMsg, OpsMsg, 
                                 validate)
 from transport.session import Transport
 
+MAX_CATCH_UP_S = 0.25  # realtime: a world this far behind its schedule moves the schedule on instead of catching up
+STALL_MARGIN_S = 0.5   # a gap between steps this much longer than a step may take is a stall
+
+
 def build_physics(config: WorldConfig) -> PhysicsWorld:
     yaws = config.initial_yaws_rad or (0.0,) * config.count
     vehicles = tuple(
@@ -272,6 +276,16 @@ class World:
             for endpoint in self.endpoints:
                 endpoint.poll(self.physics.time_s + self._prestart_s)
 
+    def _note_step_gap(self) -> None:
+        """Longest wall time between two steps, and the time of gaps longer than a step may take (stalls)."""
+        now = time.monotonic()
+        gap, self._last_step_wall = now - self._last_step_wall, now
+        cfg = self.config
+        allowed_s = cfg.control_period_s + (cfg.lockstep_deadline_s if cfg.lockstep else 0.0) + STALL_MARGIN_S
+        self.status.longest_step_gap_s = max(self.status.longest_step_gap_s, gap)
+        if gap > allowed_s:
+            self.status.stall_s += gap
+
     def request_stop(self) -> None:
         self._stop = True
         self._wakeup.set()
@@ -290,6 +304,8 @@ class World:
             self._publish_status()
             await self._wait(lambda: self._started, 0.1)
         self._wall0 = time.monotonic()
+        schedule0 = self._wall0  # realtime: step k is due at schedule0 + k * period (moved on after a stall)
+        self._last_step_wall = self._wall0
         self._last_cmd_s[:] = self.physics.time_s
         next_status = 0.0
         while not self._stop and self.step_index < steps_total:
@@ -301,16 +317,21 @@ class World:
                 self._watchdog()
                 self.physics.step(cfg.control_period_s)
                 self.step_index += 1
+                self._note_step_gap()
             else:
                 self._pump()
                 self._watchdog()
                 self._step_physics(cfg.control_period_s)
                 self.step_index += 1
+                self._note_step_gap()
                 self._publish()
-                target = self._wall0 + self.step_index * cfg.control_period_s
+                target = schedule0 + self.step_index * cfg.control_period_s
                 delay = target - time.monotonic()
                 if delay < -cfg.control_period_s:
                     self.status.step_overruns += 1
+                if delay < -MAX_CATCH_UP_S:  # a stall (process stopped, machine overloaded): go on from now rather
+                    schedule0 -= delay       # than burst through the lost steps; sim time falls behind wall time
+                    delay = 0.0              # and the realtime factor says so
                 # commands are taken in once per step (the latest per vehicle wins), not on each arrival
                 await wait_event(self._stop_event, delay)
             if time.monotonic() >= next_status:
