@@ -6,7 +6,11 @@ import signal
 import time
 from collections.abc import Callable
 
+from pathlib import Path
+
 from deploy.processes import Child, ProcessGroup
+from deploy.summary import RunRecord
+from deploy.user_errors import RunFailed, RunInterrupted
 
 WORLD_STALL_LIMIT_S = 10.0   # no world step for this long (plus the lockstep deadline) of wall time: the world stalled
 WORLD_FINAL_GRACE_S = 1.0    # a world that exited has this long for its final status to arrive
@@ -93,3 +97,16 @@ class RunWatch:
             if not self.own_router and agents_alive == 0:
                 raise RuntimeFailure("router", f"lost the router: no world step and no agent alive for {silent:.0f} s")
             raise RuntimeFailure("world stalled", f"the world made no step for {silent:.0f} s")
+
+
+def raise_unless_completed(record: RunRecord, summary: dict, out_dir: Path) -> None:
+    """RunFailed or RunInterrupted, one line saying what, when and where the summary is, unless the run completed."""
+    failure = record.failure
+    if record.status == "completed" or failure is None:
+        return
+    where = f"summary in {out_dir / 'summary.json'}" if record.summary_written else "no summary written"
+    when = f"at sim {failure['at_sim_s']:.2f} s, wall {failure['at_wall_s']:.1f} s"
+    if record.status == "interrupted":
+        raise RunInterrupted(f"interrupted {when}; {where}", summary)
+    also = f" (then: {'; '.join(failure['also'])})" if failure.get("also") else ""
+    raise RunFailed(" ".join(f"run failed: {failure['reason']} {when}{also}; {where}".split()), summary)

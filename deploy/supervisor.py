@@ -9,13 +9,13 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 
 from deploy.plan import RunPlan, agent_spans
 from deploy.processes import ProcessGroup, free_tcp_port
 from deploy.user_errors import RunError, RunFailed, RunInterrupted
 from deploy.recorder import Recorder
-from deploy.run_outcome import WORLD_STALL_LIMIT_S, RunWatch, RuntimeFailure
+from deploy.run_outcome import WORLD_STALL_LIMIT_S, RunWatch, RuntimeFailure, raise_unless_completed
+from deploy.run_progress import RunProgress, sample_resources
 from deploy.summary import RunRecord, write_outputs
 from transport.bridge import pump_until
 from transport.keys import Keys
@@ -39,21 +39,6 @@ class RunOptions:
     # agent processes run this much nicer than the world and router (0: same priority). On an oversubscribed
     # machine the world plays the hardware and must keep sim time; late agents then show as deadline misses
     agent_nice: int = 0
-
-
-def _rss_shmem_mb(pid: int) -> float:
-    """The part of a process's RSS that is mapped shared memory (Zenoh's pools for large messages), in MB.
-
-    Every process that maps a peer's pool counts its touched pages in its own RSS, so RSS alone
-    overstates what a swarm costs; 0 where /proc does not say."""
-    try:
-        with open(f"/proc/{pid}/status") as status:
-            for line in status:
-                if line.startswith("RssShmem:"):
-                    return int(line.split()[1]) / 1e3
-    except (OSError, ValueError, IndexError):
-        pass
-    return 0.0
 
 
 POLL_S = 0.05  # realtime: how often the supervisor takes in the run's traffic
@@ -228,7 +213,7 @@ class Supervisor:
     async def _supervise(self) -> None:
         s = self.plan.scenario
         faults = sorted(s.faults, key=lambda f: f.at_s)
-        progress = _Progress(s.duration_s, enabled=self.opts.progress)
+        progress = RunProgress(s.duration_s, enabled=self.opts.progress)
 
         def started() -> bool:
             return self.world_status is not None and self.world_status.step > 0
@@ -252,7 +237,7 @@ class Supervisor:
                         world_final=ws is not None and ws.final, agents_alive=len(self.alive))
             if time.monotonic() >= next_rss[0]:
                 next_rss[0] = time.monotonic() + 2.0
-                self._sample_rss()
+                sample_resources(self.procs, self.record)
             while faults and self.record.last_time_s >= faults[0].at_s:
                 fault = faults.pop(0)
                 self._apply_fault(fault)
@@ -295,15 +280,8 @@ class Supervisor:
         if not record.wall_s and getattr(self, "_wall_start", None) is not None:
             record.wall_s = time.monotonic() - self._wall_start
         summary = write_outputs(record, out)
-        failure = record.failure
-        if record.status == "completed":
-            return summary
-        where = f"summary in {out / 'summary.json'}" if record.summary_written else "no summary written"
-        when = f"at sim {failure['at_sim_s']:.2f} s, wall {failure['at_wall_s']:.1f} s"
-        if record.status == "interrupted":
-            raise RunInterrupted(f"interrupted {when}; {where}", summary)
-        also = f" (then: {'; '.join(failure['also'])})" if failure.get("also") else ""
-        raise RunFailed(f"run failed: {failure['reason']} {when}{also}; {where}", summary)
+        raise_unless_completed(record, summary, out)
+        return summary
 
     def _spawn_mavproxies(self) -> None:
         """A real MAVProxy router between the simulated autopilot and the agent, for agents.mavproxy."""
@@ -315,23 +293,6 @@ class Supervisor:
                 f"--master=udpin:127.0.0.1:{mav.mavlink_port_base + 100 + i}",
                 f"--out=udpout:127.0.0.1:{mav.mavlink_port_base + i}", "--daemon", "--non-interactive",
                 "--no-state", "--default-modules=", "--streamrate=-1"], module="MAVProxy.mavproxy", in_log_dir=True)
-
-    def _sample_rss(self) -> None:
-        """Resident memory of every live child, in MB (kept per process for the summary and the soak bench)."""
-        import psutil
-        for name, child in self.procs.children.items():
-            if child.alive:
-                try:
-                    proc = psutil.Process(child.popen.pid)
-                    rss = proc.memory_info().rss / 1e6
-                    cpu = proc.cpu_times()
-                except psutil.Error:
-                    continue
-                self.record.rss_mb.setdefault(name, []).append(rss)
-                self.record.shm_mb.setdefault(name, []).append(_rss_shmem_mb(child.popen.pid))
-                self.record.cpu_s.setdefault(name, []).append((time.monotonic(), cpu.user + cpu.system))
-        cpu = psutil.Process().cpu_times()  # this process too: it takes in every status and truth sample
-        self.record.cpu_s.setdefault("supervisor", []).append((time.monotonic(), cpu.user + cpu.system))
 
     def _apply_fault(self, fault) -> None:
         """Process faults by signal, partitions by `ops/partition`; each one noted in the summary."""
@@ -379,6 +340,7 @@ class Supervisor:
         """Stop and reap every process; each step runs even when an earlier one raised (a full disk, a dead router),
         and a step that fails is noted as the run's failure (a write that failed is named)."""
         transport = getattr(self, "transport", None)
+        self._stopping = True  # from here on, processes end because the run does
         router = self.procs.children.get("router")
         router_up = transport is not None and (router is None or router.alive)
 
@@ -427,35 +389,6 @@ class Supervisor:
                 self._pump()  # what arrived since the last pass
         finally:
             self.recorder.close()
-
-
-class _Progress:
-    """A rich progress bar of sim time with the current max bearing error (silent when disabled)."""
-
-    def __init__(self, duration_s: float, enabled: bool) -> None:
-        self.enabled = enabled
-        self.duration_s = duration_s
-        self._last = 0.0
-        if enabled:
-            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-            self._progress = Progress(TextColumn("sim {task.fields[t]:6.1f} s"), BarColumn(),
-                                      TextColumn("max bearing error {task.fields[err]}"), TimeElapsedColumn())
-            self._task = self._progress.add_task("run", total=duration_s, t=0.0, err="-")
-
-    def __enter__(self):
-        if self.enabled:
-            self._progress.start()
-        return self
-
-    def __exit__(self, *exc):
-        if self.enabled:
-            self._progress.stop()
-
-    def update(self, t: float, err: float) -> None:
-        if self.enabled and time.monotonic() - self._last > 0.1:
-            self._last = time.monotonic()
-            text = "-" if not np.isfinite(err) else f"{err:8.3f}°"
-            self._progress.update(self._task, completed=min(t, self.duration_s), t=t, err=text)
 
 
 def run_scenario(plan: RunPlan, opts: RunOptions) -> dict:

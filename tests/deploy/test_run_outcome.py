@@ -164,6 +164,27 @@ def _mount_small_tmpfs(folder: Path) -> bool:
                           capture_output=True).returncode == 0
 
 
+def kill_all(run: subprocess.Popen, procs: dict[str, psutil.Process]) -> None:
+    for proc in [*procs.values(), psutil.Process(run.pid)] if run.poll() is None else procs.values():
+        try:
+            proc.kill()
+        except psutil.Error:
+            pass
+    psutil.wait_procs(list(procs.values()), timeout=10)
+    if run.poll() is None:
+        run.wait(timeout=10)
+
+
+def unmount(folder: Path) -> None:
+    """umount, retried while a process that is ending still holds a file there; lazily as a last resort."""
+    try:
+        until(lambda: subprocess.run(["umount", str(folder)], capture_output=True).returncode == 0, 10.0,
+              f"umount {folder}")
+    except AssertionError:
+        subprocess.run(["umount", "-l", str(folder)], check=True)
+        raise
+
+
 def test_a_full_disk_fails_the_run_quickly_and_leaves_no_process(tmp_path):
     """`--out` on a 2 MB tmpfs filled to its last 64 kB (RLIMIT_FSIZE of 64 kB instead where mounting is refused)."""
     disk = tmp_path / "disk"
@@ -178,13 +199,12 @@ def test_a_full_disk_fails_the_run_quickly_and_leaves_no_process(tmp_path):
                 import resource
                 resource.setrlimit(resource.RLIMIT_FSIZE, (64_000, 64_000))
         run = start_run(disk / "run", "--set", "duration_s=2", preexec_fn=limit)
+        procs: dict[str, psutil.Process] = {}
         try:
             procs = wait_until_stepping(run)
             code, stderr = finish(run, timeout_s=10.0)  # the run's 2 s of sim time, its failure and every exit
         finally:
-            if run.poll() is None:
-                run.kill()
-                run.wait(timeout=10)
+            kill_all(run, procs)  # a run that hung must not keep the tmpfs busy
         assert code == 1, stderr
         assert "Traceback" not in stderr and len(error_lines(stderr)) == 1, stderr
         assert "could not write" in stderr
@@ -194,7 +214,7 @@ def test_a_full_disk_fails_the_run_quickly_and_leaves_no_process(tmp_path):
             assert s["status"] == "failed" and s["failure"]["what"].startswith("write ")
     finally:
         if mounted:
-            subprocess.run(["umount", str(disk)], check=True)
+            unmount(disk)
 
 
 def test_a_clean_run_completes_with_no_deaths(tmp_path):
