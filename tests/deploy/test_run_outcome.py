@@ -186,18 +186,18 @@ def unmount(folder: Path) -> None:
 
 
 def test_a_full_disk_fails_the_run_quickly_and_leaves_no_process(tmp_path):
-    """`--out` on a 2 MB tmpfs filled to its last 64 kB (RLIMIT_FSIZE of 64 kB instead where mounting is refused)."""
+    """`--out` on a 2 MB tmpfs filled to its last 16 kB (RLIMIT_FSIZE of 16 kB instead where mounting is refused)."""
     disk = tmp_path / "disk"
     mounted = _mount_small_tmpfs(disk)
     try:
         limit = None
         if mounted:
             free = os.statvfs(disk).f_bavail * os.statvfs(disk).f_frsize
-            (disk / "filler").write_bytes(b"\0" * (free - 64_000))
+            (disk / "filler").write_bytes(b"\0" * (free - 16_000))
         else:
-            def limit():  # writes past 64 kB fail with EFBIG (Python ignores SIGXFSZ)
+            def limit():  # writes past 16 kB fail with EFBIG (Python ignores SIGXFSZ)
                 import resource
-                resource.setrlimit(resource.RLIMIT_FSIZE, (64_000, 64_000))
+                resource.setrlimit(resource.RLIMIT_FSIZE, (16_000, 16_000))
         run = start_run(disk / "run", "--set", "duration_s=2", preexec_fn=limit)
         procs: dict[str, psutil.Process] = {}
         try:
@@ -230,7 +230,7 @@ def test_a_clean_run_completes_with_no_deaths(tmp_path):
 
 def test_a_stopped_world_shows_its_stall_in_a_realtime_summary(tmp_path):
     out = tmp_path / "stalled"
-    run = start_run(out, "--set", 'mode="realtime"', "--set", "duration_s=8")
+    run = start_run(out, "--set", 'mode="realtime"', "--set", "duration_s=6")
     try:
         procs = wait_until_stepping(run)
         procs["world"].send_signal(signal.SIGSTOP)
@@ -246,5 +246,5 @@ def test_a_stopped_world_shows_its_stall_in_a_realtime_summary(tmp_path):
     assert s["status"] == "completed"
     assert s["world_step_overruns"] >= 1 and s["world_stall_s"] >= 2.5
     # the 3 s the world lost are not made up in a burst: its sim time fell behind the wall clock
-    assert s["realtime_factor"] < 8.0 / (8.0 + 2.5)
+    assert s["realtime_factor"] < 6.0 / (6.0 + 2.5)
     assert json.loads((out / "resources.json").read_text())["world_longest_step_gap_s"] >= 2.5
