@@ -12,7 +12,7 @@ from typing import Optional
 import typer
 
 from deploy.scenario import ScenarioError, load_scenario
-from deploy.user_errors import RunError, RunInterrupted, UsageError
+from deploy.user_errors import RunError, RunInterrupted, UsageError, one_line
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="zenflock: robot teams as asyncio processes over Zenoh, a MuJoCo world, MAVLink autopilots.")
@@ -51,12 +51,49 @@ def _plan(scenario_path: Path, overrides: dict, router: Optional[str]):
     return make_plan(scenario, _session(router))
 
 
-def _run(scenario_path: Path, out: Optional[Path], overrides: dict, router: Optional[str], quiet: bool) -> dict:
-    from deploy.plan import check_plugins
+ROUTER_CONNECT_S = 3.0  # `--router`: how long a run tries to reach it before refusing to start
+RUN_OUTPUTS = ("summary.json", "resources.json", "log.mcap", "logs", "plots")  # what a run writes into --out
+
+
+def _prepare_out(out: Path, force: bool) -> None:
+    """A run folder that can be written and holds no previous run (with --force, the previous run's files go)."""
+    import shutil
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: exists and is not a folder")
+    previous = [name for name in RUN_OUTPUTS if (out / name).exists()]
+    if previous and not force:
+        raise UsageError(f"--out {out}: holds a previous run ({', '.join(previous)}); give --force to replace it")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        for name in previous:
+            path = out / name
+            shutil.rmtree(path) if path.is_dir() and not path.is_symlink() else path.unlink()
+        probe = out / ".zenflock-write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise UsageError(f"--out {out}: cannot write there: {exc.strerror or exc}") from None
+
+
+def _run(scenario_path: Path, out: Optional[Path], overrides: dict, router: Optional[str], quiet: bool,
+         force: bool = False) -> dict:
+    from deploy.capacity import check_memory
+    from deploy.plan import check_plugins, make_plan, run_swarm
     from deploy.supervisor import RunOptions, run_scenario
-    plan = _plan(scenario_path, overrides, router)
+    scenario = load_scenario(scenario_path, overrides)
+    check_memory(scenario)  # before planning: a swarm this machine cannot hold is refused in seconds
+    # the children load the scenario themselves: the run's swarm id reaches them as an override
+    overrides = {**overrides, "swarm": run_swarm(scenario)}
+    scenario = load_scenario(scenario_path, overrides)
+    session = _session(router)
+    if router is not None:
+        from transport.session import router_answers
+        if not router_answers(router, ROUTER_CONNECT_S):
+            raise UsageError(f"--router {router}: no Zenoh router answered within {ROUTER_CONNECT_S:.0f} s")
+    out = out or Path("runs") / scenario.name
+    _prepare_out(out, force)
+    plan = make_plan(scenario, session)
     check_plugins(plan)  # a law that cannot be found or made: one line, exit 2, before any process starts
-    out = out or Path("runs") / plan.scenario.name
     summary = run_scenario(plan, RunOptions(scenario_path=scenario_path, out_dir=out, router=router,
                                             overrides=overrides, progress=not quiet))
     _print_summary(summary, out)
@@ -102,15 +139,20 @@ def run(scenario: Path = typer.Argument(..., help="scenario TOML"),
         seed: Optional[int] = typer.Option(None, "--seed", help="override seed"),
         router: Optional[str] = typer.Option(None, "--router", help="attach to this router instead of starting one"),
         set_: Optional[list[str]] = typer.Option(None, "--set", help="override KEY=JSON, e.g. network.loss=0.3"),
-        quiet: bool = typer.Option(False, "--quiet", help="no progress bar")) -> None:
+        quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
+        force: bool = typer.Option(False, "--force", help="replace a previous run in --out (its files are removed)")
+        ) -> None:
     """Run a scenario: router, world and agents; writes summary.json, log.mcap and plots/."""
-    _run(scenario, out, _overrides(agents, seed, set_), router, quiet)
+    _run(scenario, out, _overrides(agents, seed, set_), router, quiet, force)
 
 
 @app.command()
-def demo(out: Optional[Path] = typer.Option(None, "--out"), quiet: bool = typer.Option(False, "--quiet")) -> None:
+def demo(out: Optional[Path] = typer.Option(None, "--out"),
+         set_: Optional[list[str]] = typer.Option(None, "--set", help="override KEY=JSON, e.g. mode=lockstep"),
+         quiet: bool = typer.Option(False, "--quiet"),
+         force: bool = typer.Option(False, "--force", help="replace a previous run in --out")) -> None:
     """7 quadrotors in 3-D from a random start into a bearing formation with one range edge (realtime)."""
-    summary = _run(SCENARIO_DIR / "demo.toml", out, {}, None, quiet)
+    summary = _run(SCENARIO_DIR / "demo.toml", out, _overrides(None, None, set_), None, quiet, force)
     if not summary["converged"]:
         raise typer.Exit(1)
 
@@ -187,23 +229,29 @@ def router(listen: list[str] = typer.Option(..., "--listen", help="endpoint to l
 @app.command()
 def check(scenario: Path = typer.Argument(...)) -> None:
     """Validate a scenario and report bearing and distance rigidity of its formation and graph."""
+    from deploy.capacity import check_memory
+    loaded = load_scenario(scenario)
+    check_memory(loaded)  # before importing the planning and rigidity code: a refusal takes no time
     from deploy.check import check_scenario
-    ok = check_scenario(load_scenario(scenario))
+    ok = check_scenario(loaded)  # refuses what the run would refuse (the estimate includes its rigidity SVD)
     if not ok:
         raise typer.Exit(1)
 
 
 @app.command()
 def bench(name: str = typer.Argument(..., help="scale | transport | qp | formation | perception | faults | soak | mpc"),
-          agents: int = typer.Option(100, "--agents"),
+          agents: Optional[int] = typer.Option(None, "--agents", min=1, help="default: scale 100, soak 20, faults 7"),
           per_process: int = typer.Option(1, "--per-process"),
-          duration: float = typer.Option(20.0, "--duration", help="seconds of realtime running"),
+          duration: Optional[float] = typer.Option(None, "--duration", min=0.5,
+                                                   help="seconds per run (default: scale 20, soak 1800, faults 30)"),
+          quick: bool = typer.Option(False, "--quick", help="faults: 1 seed, the clean point and 60 % bursty loss"),
           agent_nice: Optional[int] = typer.Option(None, "--agent-nice", min=0, max=19,
                                                    help="scale/soak: agent processes' niceness (default: the bench's)"),
           json_path: Optional[Path] = typer.Option(None, "--json", help="also write the figures here")) -> None:
     """Benchmarks that print figures (and write them with --json)."""
     from deploy.bench import run_bench
-    figures = run_bench(name, agents=agents, per_process=per_process, duration_s=duration, agent_nice=agent_nice)
+    figures = run_bench(name, agents=agents, per_process=per_process, duration_s=duration, agent_nice=agent_nice,
+                        quick=quick)
     from rich.console import Console
     from rich.table import Table
     table = Table(title=f"bench {name}")
@@ -231,6 +279,7 @@ def dataset(scenario: Path = typer.Argument(..., help="scenario TOML (its agents
 def reproduce(name: Optional[str] = typer.Argument(None),
               out: Optional[Path] = typer.Option(None, "--out"),
               seeds: Optional[int] = typer.Option(None, "--seeds"),
+              quick: bool = typer.Option(False, "--quick", help="a small size: shows it runs, not the paper's figures"),
               list_: bool = typer.Option(False, "--list", help="list the reproductions")) -> None:
     """Reproduce a paper result in the batch simulator: result.json, plots, and a table beside the paper's."""
     from rich.console import Console
@@ -245,10 +294,15 @@ def reproduce(name: Optional[str] = typer.Argument(None),
         raise UsageError(f"unknown reproduction {name!r}; try: {', '.join(names)}")
     folder = out or Path("runs") / "reproduce" / name
     if name in CARRY_REPRODUCTIONS:  # real processes and MuJoCo, not the batch simulator: `zenflock carry --processes`
+        if quick:
+            raise UsageError(f"--quick is for the batch-simulator reproductions; for {name}: zenflock carry --duration")
         from deploy.carry_processes import run_carry_processes
         result = run_carry_processes(name, folder)
     else:
-        result = run_reproduction(name, folder, seeds)
+        try:
+            result = run_reproduction(name, folder, seeds, quick)
+        except ValueError as exc:  # --seeds 0
+            raise UsageError(str(exc)) from None
     Console().print(format_table(result))
 
 
@@ -331,9 +385,21 @@ def push(dx: float = typer.Option(..., "--dx", help="push of the box in x [m]"),
         raise UsageError(str(exc)) from None
 
 
+# click's UsageError (a bad option value, an unknown command), reached through typer's public BadParameter
+CLICK_USAGE_ERROR = typer.BadParameter.__mro__[1]
+
+
 def main() -> None:
     try:
-        app()
+        code = app(standalone_mode=False)  # typer's own argument errors come here too, as one line below
+    except CLICK_USAGE_ERROR as exc:
+        if not exc.format_message().strip() and exc.ctx is not None:  # no arguments at all: the help
+            print(exc.ctx.get_help())
+        else:
+            print(f"error: {one_line(exc.format_message())} (see --help)", file=sys.stderr)
+        sys.exit(2)
+    except typer.Abort:  # click's form of Ctrl-C
+        sys.exit(130)
     except (ScenarioError, UsageError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
@@ -345,6 +411,7 @@ def main() -> None:
         sys.exit(130)
     except KeyboardInterrupt:
         sys.exit(130)
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":

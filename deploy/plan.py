@@ -60,6 +60,18 @@ def facing_yaw(positions_m: np.ndarray, i: int, neighbours: list[int]) -> float:
     return float(math.atan2(centre[1], centre[0])) if np.linalg.norm(centre) > 1e-9 else 0.0
 
 
+def name_as_swarm(name: str) -> str:
+    """A scenario name as a Zenoh key chunk: characters other than letters, digits, '-' and '_' become '-'."""
+    return "".join(c if c.isascii() and (c.isalnum() or c in "-_") else "-" for c in name)
+
+
+def run_swarm(scenario: Scenario) -> str:
+    """The swarm id of one run: the scenario's `swarm` if it pins one, else its name and 6 random hex digits, so
+    two runs on one router never mix. Only key expressions use it: no random stream of the run is seeded by it."""
+    import secrets
+    return scenario.swarm or f"{name_as_swarm(scenario.name)}-{secrets.token_hex(3)}"
+
+
 def agent_spans(count: int, per_process: int) -> list[tuple[int, int]]:
     """The agents of each agent process as (first, last): consecutive ids, `per_process` to a process."""
     return [(k, min(k + per_process, count) - 1) for k in range(0, count, per_process)]
@@ -119,7 +131,7 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
     face = s.agents.initial_yaw == "face_neighbours" or (
         s.agents.initial_yaw == "auto" and vision and s.sensing.cameras == 1)
     yaws = tuple(facing_yaw(initial, i, neighbours[i]) if face else 0.0 for i in range(n))
-    swarm = swarm or "".join(c if c.isalnum() or c in "-_" else "-" for c in s.name)
+    swarm = swarm or s.swarm or name_as_swarm(s.name)
     lockstep = s.mode == "lockstep"
     default_imp = _impairment(s.network)
     links = {(link.src, link.dst): _impairment(link) for link in s.network.links}
@@ -141,7 +153,8 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
         camera_every_steps=camera_every, cameras=s.sensing.cameras,
         camera_fovy_deg=vertical_fov_deg(s.sensing.fov_deg, s.sensing.width, s.sensing.height),
         camera_width_px=s.sensing.width, camera_height_px=s.sensing.height, initial_yaws_rad=yaws,
-        vehicle_batches=tuple(spans))
+        vehicle_batches=tuple(spans), frame=s.estimation.frame, local_offset_m=s.estimation.local_offset_m,
+        dimension=d)
     desired_t = tuple(map(tuple, desired.tolist()))
     plugin_paths = (str(s.folder),) if s.folder is not None else ()
     vehicle_link = "mavlink" if mav.link == "mavlink" else "sim_batch" if spans else "sim"
@@ -167,7 +180,10 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
             mavlink_url=agent_urls[i] if agent_urls else "", autopilot=mav.autopilot, sensing=s.sensing.mode,
             sense_every_steps=camera_every if vision else 1, sense_phase=i % camera_every if vision else 0,
             steer_yaw=vision and s.sensing.cameras == 1, marker_radius_m=s.sensing.marker_radius_m,
-            marker_colours=tuple(marker_colour(j, n)[:3] for j in range(n)) if vision else ()))
+            marker_colours=tuple(marker_colour(j, n)[:3] for j in range(n)) if vision else (),
+            rotation=s.estimation.rotation, rotation_gain=s.estimation.rotation_gain,
+            rotation_reshaping_b=s.estimation.rotation_reshaping_b, position=s.estimation.position,
+            position_gain=s.estimation.position_gain))
     return RunPlan(s, swarm, desired, initial, edges, range_pairs, world, tuple(agents))
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 
 from deploy.plan import RunPlan, agent_spans
-from deploy.processes import ProcessGroup, free_tcp_port
+from deploy.processes import ProcessGroup, free_tcp_port, until_listening
 from deploy.user_errors import RunError, RunFailed, RunInterrupted
 from deploy.recorder import Recorder
 from deploy.run_outcome import WORLD_STALL_LIMIT_S, RunWatch, RuntimeFailure, raise_unless_completed
@@ -87,10 +87,9 @@ class Supervisor:
 
     # ------------------------------------------------------------------ helpers
     def _pump(self) -> None:
-        now_ns = time.time_ns()
         for item in self._all_in.drain():
             if self.recorder is not None:
-                self.recorder.record(item.key, item.payload, now_ns)
+                self.recorder.record(item.key, item.payload, item.received_monotonic_s)
             parts = item.key.split("/")
             try:
                 if item.key == self.keys.world_truth():
@@ -100,6 +99,9 @@ class Supervisor:
                 elif len(parts) == 5 and parts[2] == "agent" and parts[4] == "status":
                     status = decode(item.payload, StatusMsg, agent_count=self.plan.scenario.agents.count)
                     self.statuses[status.agent] = status
+                    self.record.add_estimates(status)
+                elif parts[-1] == "share" and self.record.keeps_shares:
+                    self.record.add_shares(item.payload, batch=parts[2] == "batch")
             except (DecodeError, RejectedMessage):
                 self.record.supervisor_decode_errors += 1
         for item in self._alive_in.drain():
@@ -147,7 +149,8 @@ class Supervisor:
             router = opts.router
             if router is None:
                 router = f"tcp/127.0.0.1:{free_tcp_port()}"
-                self.procs.spawn("router", ["router", "--listen", router])
+                if not await until_listening(router, self.procs.spawn("router", ["router", "--listen", router]).popen):
+                    raise RunError(f"the run's router did not listen on {router} (logs in {opts.out_dir})")
             session = SessionConfig(connect=(router,))
             loop = asyncio.get_running_loop()
             self.transport = Transport(session, loop)
@@ -159,6 +162,8 @@ class Supervisor:
                 keys = self.keys.recorded(cameras=plan.scenario.world.record_cameras)
             else:  # only what the summary needs: a large swarm's traffic would cost this process a core
                 keys = [self.keys.world_truth(), self.keys.world_status(), f"{self.keys.prefix}/agent/*/status"]
+                if self.record.keeps_shares:  # the measurements the centralized localization is solved from
+                    keys += [f"{self.keys.prefix}/agent/*/share", f"{self.keys.prefix}/batch/*/share"]
             self._all_in = None
             for key in keys:
                 self._all_in = (t.poll(key, maxlen=100_000, inbox=self._all_in) if self._polled else
@@ -171,7 +176,7 @@ class Supervisor:
             self._pending_faults: list = []
             self._router = router
             if plan.scenario.world.record:
-                self.recorder = Recorder(opts.out_dir / "log.mcap")
+                self.recorder = Recorder(opts.out_dir / "log.mcap", lockstep=plan.scenario.mode == "lockstep")
             self._spawn_mavproxies()
             world_router = opts.world_router or router
             self.procs.spawn("world", ["world", *_child_args(opts, world_router)])

@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 
+from sim.local_frames import LocalFrames
 from sim.physics import PhysicsWorld, VehicleSpec, WorldSpec
 from sim.sensing import relative_measurement_rows
 from sim.world_config import WorldConfig, marker_colour
@@ -43,7 +44,13 @@ class World:
         self.transport = transport
         self.physics = build_physics(config)
         self.rng = np.random.default_rng([config.seed, 0xB0D1])
+        # the announcements before the start (as many as wall time allows) draw their noise apart, so a seeded
+        # lockstep run's measurement noise is the same every time
+        self._announce_rng = np.random.default_rng([config.seed, 0xB0D1, 1])
         self.edges = [(i, j) for i, nbrs in enumerate(config.neighbours) for j in nbrs]
+        # frame = local: each vehicle reports, and takes setpoints, in its own odometry frame; truth stays world
+        self.local_frames = (LocalFrames.seeded(config.count, config.local_offset_m, config.seed, config.dimension)
+                             if config.frame == "local" else None)
         self.step_index = 0
         self.status = WorldStatusMsg(step=0, time_s=0.0, wall_s=0.0, realtime_factor=0.0)
         self._wakeup = asyncio.Event()
@@ -90,7 +97,7 @@ class World:
         self.cameras = None
         if config.sensing == "vision":
             from sim.camera_publisher import CameraPublisher
-            self.cameras = CameraPublisher(self.physics, config, transport, self.keys)
+            self.cameras = CameraPublisher(self.physics, config, transport, self.keys, self.local_frames)
 
     # ------------------------------------------------------------------ inputs
     def _pump(self) -> None:
@@ -162,7 +169,10 @@ class World:
     def _apply(self, i: int, cmd: CommandMsg) -> None:
         p = self.physics
         if cmd.mode == "velocity":  # applied with every other velocity setpoint of this drain, in one call
-            self._velocities[i] = (cmd.velocity_world_mps, cmd.yaw_rate_rps)
+            velocity = cmd.velocity_world_mps
+            if self.local_frames is not None:
+                velocity = self.local_frames.velocity_to_world(i, velocity)
+            self._velocities[i] = (velocity, cmd.yaw_rate_rps)
             self._holding[i] = False
             self._commanded_step[i] = max(self._commanded_step[i], cmd.step)
             self._last_cmd_s[i] = p.time_s
@@ -215,7 +225,8 @@ class World:
         measured = []
         if self.cameras is None:
             measured = relative_measurement_rows(positions, rotations, self.edges, cfg.range_pairs,
-                                                 cfg.bearing_noise_rad, cfg.range_noise_rel, self.rng)
+                                                 cfg.bearing_noise_rad, cfg.range_noise_rel,
+                                                 self.rng if self._started else self._announce_rng)
         elif clock:  # exposures belong to the run: none before the start
             exposed = self.cameras.publish_due(k, t)
             if self._started:
@@ -224,7 +235,11 @@ class World:
         # hundred vehicles at 20 Hz must not cost the world (which keeps sim time for everyone) a numpy call per field
         states = p.vehicle_states()
         quats, vels = states.quaternions_wxyz.tolist(), states.velocities_world_mps.tolist()
-        rows = zip(states.positions_m.tolist(), vels, quats, states.angular_velocities_body_rps.tolist(),
+        reported = (states.positions_m.tolist(), vels, quats)
+        if self.local_frames is not None:  # what each vehicle's own odometry reports; truth below stays world
+            reported = tuple(a.tolist() for a in self.local_frames.states_in_odometry(
+                states.positions_m, states.velocities_world_mps, states.quaternions_wxyz))
+        rows = zip(*reported, states.angular_velocities_body_rps.tolist(),
                    states.specific_forces_body_mps2.tolist(), states.armed.tolist(), states.landed.tolist(),
                    self._holding.tolist())
         state_msgs = [VehicleStateMsg(agent=i, step=k, time_s=t, position_m=position, velocity_world_mps=velocity,

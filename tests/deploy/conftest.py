@@ -1,10 +1,10 @@
 """Shared helpers for tests that run whole scenarios as real processes."""
 
+import asyncio
 import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -27,7 +27,7 @@ def summary(run_dir: Path) -> dict:
 @pytest.fixture
 def router_process():
     """A `zenflock router` on a free loopback port, terminated after the test."""
-    from deploy.processes import free_tcp_port
+    from deploy.processes import free_tcp_port, until_listening
     procs = []
 
     def start(connect: str | None = None) -> str:
@@ -35,8 +35,9 @@ def router_process():
         args = [sys.executable, "-m", "deploy.cli", "router", "--listen", endpoint]
         if connect:
             args += ["--connect", connect]
-        procs.append(subprocess.Popen(args, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        time.sleep(0.8)
+        proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        procs.append(proc)
+        assert asyncio.run(until_listening(endpoint, proc, timeout_s=30.0)), f"router on {endpoint} not listening"
         return endpoint
 
     yield start

@@ -1,22 +1,32 @@
 """Whole runs as real processes: convergence, reproducibility, quadrotors in realtime, what a run writes."""
 
 import json
+import re
 
 import pytest
 from mcap.reader import make_reader
 
 from tests.deploy.conftest import SCENARIOS, summary, zenflock
+from tests.deploy.mcap_schemas import assert_channels, assert_log_validates
 
 pytestmark = pytest.mark.processes
 
 TIMING_KEYS = {"wall_s", "realtime_factor"}
 
 
+def run_swarm(topics: set[str]) -> str:
+    """The swarm id a run of bearing7 used: its name and a random 6-hex-digit suffix (zf/bearing7-1a2b3c/...)."""
+    swarms = {t.split("/")[1] for t in topics}
+    assert len(swarms) == 1 and re.fullmatch(r"bearing7-[0-9a-f]{6}", next(iter(swarms))), swarms
+    return next(iter(swarms))
+
+
 def test_lockstep_bearing_run_converges_and_is_reproducible(tmp_path):
     runs = []
     for k in range(2):
         out = tmp_path / f"run{k}"
-        result = zenflock("run", str(SCENARIOS / "bearing7.toml"), "--out", str(out), "--quiet")
+        result = zenflock("run", str(SCENARIOS / "bearing7.toml"), "--out", str(out), "--quiet",
+                          "--set", "duration_s=20")  # converged at 5.7 s; 0.022 deg at 20 s
         assert result.returncode == 0, result.stderr[-2000:]
         runs.append(summary(out))
     first, second = runs
@@ -35,17 +45,27 @@ def test_lockstep_bearing_run_converges_and_is_reproducible(tmp_path):
         reader = make_reader(f)
         topics = {ch.topic for ch in reader.get_summary().channels.values()}
         first_share = next(m for _, ch, m in reader.iter_messages() if ch.topic.endswith("agent/0/share"))
-    assert "zf/bearing7/world/truth" in topics and "zf/bearing7/vehicle/3/cmd" in topics
+    swarm = run_swarm(topics)
+    assert f"zf/{swarm}/world/truth" in topics and f"zf/{swarm}/vehicle/3/cmd" in topics
     assert json.loads(first_share.data)["agent"] == 0
+    # every message valid against its channel's schema (jsonschema); lockstep: the log's timeline is sim time
+    check = assert_log_validates(out, keep=("agent/0/share",))
+    assert_channels(check, "share", "sense", "cmd", "state", "truth", "clock", "status")
+    log_ns = [log for times in check.times_ns.values() for log, _ in times]
+    assert (max(log_ns) - min(log_ns)) / 1e9 == pytest.approx(30.0, abs=0.1)  # bearing7's duration_s of sim
+    share_times = check.times_ns["zf/bearing7/agent/0/share"]
+    stamps_ns = [round(share["time_s"] * 1e9) for share in check.payloads["zf/bearing7/agent/0/share"]]
+    assert [publish for _, publish in share_times] == stamps_ns and len(stamps_ns) > 500
+    assert all(log >= publish for log, publish in share_times)  # received no earlier than sent
 
 
 def test_quadrotors_converge_in_3d_realtime(tmp_path):
     out = tmp_path / "quad3"
-    result = zenflock("run", str(SCENARIOS / "quad3.toml"), "--out", str(out), "--quiet")
+    result = zenflock("run", str(SCENARIOS / "quad3.toml"), "--out", str(out), "--quiet", "--set", "duration_s=12")
     assert result.returncode == 0, result.stderr[-2000:]
     s = summary(out)
-    assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 1.0
-    assert 0.9 < s["realtime_factor"] < 1.1
+    # converged at 3.9 s to 0.028 deg (12 s, realtime); its realtime factor is `zenflock bench scale`'s figure
+    assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 0.1
 
 
 def test_several_agents_per_process_share_a_session(tmp_path):
@@ -73,19 +93,21 @@ def test_several_agents_per_process_in_realtime_batch_their_traffic_and_converge
     with open(out / "log.mcap", "rb") as f:
         for _, channel, _ in make_reader(f).iter_messages():
             keys.add(channel.topic)
-    assert {"zf/bearing7/batch/0-3/state", "zf/bearing7/batch/4-6/share", "zf/bearing7/batch/0-3/cmd"} <= keys
+    swarm = run_swarm(keys)
+    assert {f"zf/{swarm}/batch/0-3/state", f"zf/{swarm}/batch/4-6/share", f"zf/{swarm}/batch/0-3/cmd"} <= keys
     assert not any(k.endswith("/share") and "/agent/" in k for k in keys)  # no per-agent shares any more
 
 
 def test_kill_fault_removes_the_agent_and_the_rest_converge(tmp_path):
     out = tmp_path / "kill"
     result = zenflock("run", str(SCENARIOS / "bearing7.toml"), "--out", str(out), "--quiet",
-                      "--set", 'faults=[{"at_s": 3.0, "kind": "kill", "agent": 3}]', "--set", "graph.edges=\"knn:4\"")
+                      "--set", 'faults=[{"at_s": 3.0, "kind": "kill", "agent": 3}]', "--set", "graph.edges=\"knn:4\"",
+                      "--set", "duration_s=12")
     assert result.returncode == 0, result.stderr[-2000:]
     s = summary(out)
     assert s["alive_at_end"] == 6
     assert [f["agent"] for f in s["faults_applied"]] == [3]
     assert any(d["agent"] == 3 for d in s["deaths_seen"])
-    assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 1.0
+    assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 0.05  # 0.0017 measured at 12 s
     assert s["watchdog_holds"] >= 1  # the dead agent's vehicle held position
     assert 3 not in s["live_graph"]["agents"] and s["live_graph"]["bearing_rigid"] is True

@@ -6,6 +6,7 @@ import pytest
 from mcap.reader import make_reader
 
 from tests.deploy.conftest import SCENARIOS, summary, zenflock
+from tests.deploy.mcap_schemas import assert_channels, assert_log_validates
 
 pytestmark = pytest.mark.processes
 
@@ -55,13 +56,15 @@ def test_vision7_closes_the_formation_on_camera_measurements(tmp_path):
                       "--set", "duration_s=20")
     assert result.returncode == 0, result.stderr[-2000:]
     s = summary(out)
-    assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 2.0
+    assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 0.5  # below 2 deg is `converged`; README: 0.018
     assert s["alive_at_end"] == 7
     vision = s["vision"]
     # 7 robots x 10 Hz x 20 s of exposures, all rendered, and perception kept up with nearly all of them
     assert vision["camera_frames"] >= 0.95 * 7 * 10 * 20
     assert vision["frames_skipped"] <= 0.05 * vision["camera_frames"]
     assert vision["perception_ms_per_frame_mean"] > 0
+    check = assert_log_validates(out)  # every message valid against its channel's schema (jsonschema)
+    assert_channels(check, "share", "cmd", "state", "truth", "clock", "status")
     print(f"vision7: max bearing error {s['final_bearing_error_deg']['max']:.3f} deg, realtime factor "
           f"{s['realtime_factor']}, render {vision['render_ms_per_frame']} ms/frame, perception "
           f"{vision['perception_ms_per_frame_mean']} ms/frame")
@@ -114,7 +117,7 @@ def test_ibvr_regulates_apparent_size_to_the_desired_distances(tmp_path, name):
     assert result.returncode == 0, result.stderr[-2000:]
     s = summary(out)
     assert s["converged"] is True  # every edge within converge_distance_rel (5 %) for the last 2 s or more
-    assert s["final_distance_error_rel"]["max"] < 0.05
+    assert s["final_distance_error_rel"]["max"] < 0.02  # below 5 % is `converged`; README: 0.57 % and 0.60 %
     assert s["vision"]["perception_errors"] == 0
 
 
