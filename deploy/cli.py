@@ -90,10 +90,10 @@ def _run(scenario_path: Path, out: Optional[Path], overrides: dict, router: Opti
         from transport.session import router_answers
         if not router_answers(router, ROUTER_CONNECT_S):
             raise UsageError(f"--router {router}: no Zenoh router answered within {ROUTER_CONNECT_S:.0f} s")
-    out = out or Path("runs") / scenario.name
-    _prepare_out(out, force)
     plan = make_plan(scenario, session)
     check_plugins(plan)  # a law that cannot be found or made: one line, exit 2, before any process starts
+    out = out or Path("runs") / scenario.name
+    _prepare_out(out, force)  # the last check: nothing is written for a run refused on its input
     summary = run_scenario(plan, RunOptions(scenario_path=scenario_path, out_dir=out, router=router,
                                             overrides=overrides, progress=not quiet))
     _print_summary(summary, out)

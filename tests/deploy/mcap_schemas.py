@@ -23,6 +23,13 @@ class LogCheck:
     def topics_ending(self, suffix: str) -> list[str]:
         return sorted(t for t in self.messages if t.endswith("/" + suffix))
 
+    @property
+    def swarm(self) -> str:
+        """The one swarm id of the run (zf/<swarm>/...): its name plus a random suffix unless the scenario pins it."""
+        swarms = {t.split("/")[1] for t in self.messages}
+        assert len(swarms) == 1, f"the log holds several swarms: {sorted(swarms)}"
+        return next(iter(swarms))
+
 
 @functools.lru_cache(maxsize=64)  # the runs of one test session share their schemas: check each once
 def _validator(schema_data: bytes, name: str) -> jsonschema.protocols.Validator:

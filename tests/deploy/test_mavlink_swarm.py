@@ -22,8 +22,8 @@ def test_three_quadrotors_over_mavlink_converge(tmp_path):
     check = assert_log_validates(out, keep=("mavlink_cmd",))
     assert_channels(check, "share", "sense", "state", "mavlink_cmd")
     for i in range(3):
-        commands = check.payloads[f"zf/mavlink3/vehicle/{i}/mavlink_cmd"]
-        assert sum(c["mode"] == "velocity" for c in commands) > 100  # the 20 Hz loop's, of 25 s
+        commands = check.payloads[f"zf/{check.swarm}/vehicle/{i}/mavlink_cmd"]
+        assert sum(c["mode"] == "velocity" for c in commands) > 100  # the 20 Hz loop's, of 12 s
         assert all(c["agent"] == i for c in commands)
     # realtime: publish_time is the sender's stamp on the log's (receipt) clock, never after receipt
     shares = [t for topic in check.topics_ending("share") for t in check.times_ns[topic]]

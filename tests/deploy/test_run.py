@@ -11,7 +11,6 @@ from tests.deploy.mcap_schemas import assert_channels, assert_log_validates
 
 pytestmark = pytest.mark.processes
 
-TIMING_KEYS = {"wall_s", "realtime_factor"}
 
 
 def run_swarm(topics: set[str]) -> str:
@@ -21,24 +20,21 @@ def run_swarm(topics: set[str]) -> str:
     return next(iter(swarms))
 
 
-def test_lockstep_bearing_run_converges_and_is_reproducible(tmp_path):
-    runs = []
-    for k in range(2):
-        out = tmp_path / f"run{k}"
-        result = zenflock("run", str(SCENARIOS / "bearing7.toml"), "--out", str(out), "--quiet",
-                          "--set", "duration_s=20")  # converged at 5.7 s; 0.022 deg at 20 s
-        assert result.returncode == 0, result.stderr[-2000:]
-        runs.append(summary(out))
-    first, second = runs
-    assert first["converged"] is True
+def test_lockstep_bearing_run_converges_and_writes_its_record(tmp_path):
+    """One lockstep bearing7 run and what it writes. That two runs of a seed agree bit for bit is checked against
+    stored summaries by tests/deploy/test_reference_summaries.py (and with two runs on one router in
+    test_input_errors.py), so one run suffices here."""
+    out = tmp_path / "run0"
+    result = zenflock("run", str(SCENARIOS / "bearing7.toml"), "--out", str(out), "--quiet",
+                      "--set", "duration_s=20")  # converged at 5.7 s; 0.022 deg at 20 s
+    assert result.returncode == 0, result.stderr[-2000:]
+    first = summary(out)
+    assert first["status"] == "completed" and first["converged"] is True
     assert first["final_bearing_error_deg"]["max"] < 0.05
     assert first["alive_at_end"] == 7 and first["agents"] == 7
     assert first["messages"]["decode_errors"] == 0 and first["messages"]["received"] > 0
     assert first["loop_deadline_miss_ratio"] == 0.0
-    assert {k: v for k, v in first.items() if k not in TIMING_KEYS} == \
-           {k: v for k, v in second.items() if k not in TIMING_KEYS}
     # what a run writes: plots and an MCAP log of the traffic with JSON-schema channels
-    out = tmp_path / "run0"
     for name in ("trajectories_xy.png", "bearing_error.png", "distance_error.png"):
         assert (out / "plots" / name).stat().st_size > 1000
     with open(out / "log.mcap", "rb") as f:
@@ -52,9 +48,9 @@ def test_lockstep_bearing_run_converges_and_is_reproducible(tmp_path):
     check = assert_log_validates(out, keep=("agent/0/share",))
     assert_channels(check, "share", "sense", "cmd", "state", "truth", "clock", "status")
     log_ns = [log for times in check.times_ns.values() for log, _ in times]
-    assert (max(log_ns) - min(log_ns)) / 1e9 == pytest.approx(30.0, abs=0.1)  # bearing7's duration_s of sim
-    share_times = check.times_ns["zf/bearing7/agent/0/share"]
-    stamps_ns = [round(share["time_s"] * 1e9) for share in check.payloads["zf/bearing7/agent/0/share"]]
+    assert (max(log_ns) - min(log_ns)) / 1e9 == pytest.approx(20.0, abs=0.1)  # the run's duration_s of sim
+    share_times = check.times_ns[f"zf/{swarm}/agent/0/share"]
+    stamps_ns = [round(share["time_s"] * 1e9) for share in check.payloads[f"zf/{swarm}/agent/0/share"]]
     assert [publish for _, publish in share_times] == stamps_ns and len(stamps_ns) > 500
     assert all(log >= publish for log, publish in share_times)  # received no earlier than sent
 
