@@ -12,7 +12,7 @@ from pathlib import Path
 
 from deploy.plan import RunPlan, agent_spans
 from deploy.processes import ProcessGroup, free_tcp_port, until_listening
-from deploy.user_errors import RunError, RunFailed, RunInterrupted
+from deploy.user_errors import RunError, RunFailed, RunInterrupted, one_line
 from deploy.recorder import Recorder
 from deploy.run_outcome import WORLD_STALL_LIMIT_S, RunWatch, RuntimeFailure, raise_unless_completed
 from deploy.run_progress import RunProgress, sample_resources
@@ -135,8 +135,9 @@ class Supervisor:
             if not child.alive and name not in {f"agents-{i}" for i in self.killed}:
                 if name.startswith("agents-") and self._started:
                     continue  # an agent process may end on its own once stopped
-                raise RunError(f"{name} exited with code {child.popen.returncode} before the run started:\n"
-                               f"{self.procs.tail(name)}")
+                last = self.procs.tail(name, lines=1).strip()
+                raise RunError(one_line(f"{name} exited with code {child.popen.returncode} before the run started"
+                                        f"{': ' + last if last else ''} (see {child.log_path})"))
 
     # ------------------------------------------------------------------ the run
     async def run(self) -> dict:

@@ -248,3 +248,33 @@ def test_a_stopped_world_shows_its_stall_in_a_realtime_summary(tmp_path):
     # the 3 s the world lost are not made up in a burst: its sim time fell behind the wall clock
     assert s["realtime_factor"] < 6.0 / (6.0 + 2.5)
     assert json.loads((out / "resources.json").read_text())["world_longest_step_gap_s"] >= 2.5
+
+
+CRASHING_LAW = r'''
+import os
+import sys
+from agent.algorithm import Law
+
+if os.environ.get("ZENFLOCK_PARENT_PID"):  # in a run's child process only: the supervisor's own check passes
+    print("Traceback (most recent call last):\n  a crash of several lines\nRuntimeError: no driver", file=sys.stderr,
+          flush=True)
+    os._exit(3)
+
+
+class Still(Law):
+    def velocity(self, obs):
+        return (0.0, 0.0, 0.0)
+'''
+
+
+def test_an_agent_process_dying_at_start_up_is_one_line_naming_it(tmp_path):
+    (tmp_path / "crash_laws.py").write_text(CRASHING_LAW)
+    scenario = tmp_path / "crash.toml"
+    scenario.write_text('name = "crash"\nduration_s = 5.0\n[agents]\ncount = 3\n[graph]\nedges = "knn:2"\n'
+                        '[control]\nlaw = "crash_laws:Still"\n')
+    result = subprocess.run([sys.executable, "-m", "deploy.cli", "run", str(scenario), "--out", str(tmp_path / "run"),
+                             "--quiet"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    lines = error_lines(result.stderr)
+    assert result.returncode == 1 and len(lines) == 1, result.stderr[-2000:]
+    assert lines[0].startswith("error: agents-") and "exited with code 3 before the run started" in lines[0]
+    assert "RuntimeError: no driver" in lines[0] and "logs/agents-" in lines[0]  # its last words, and where the rest is
