@@ -51,7 +51,7 @@ def test_lockstep_bearing_run_converges_and_writes_its_record(tmp_path):
     assert (max(log_ns) - min(log_ns)) / 1e9 == pytest.approx(20.0, abs=0.1)  # the run's duration_s of sim
     share_times = check.times_ns[f"zf/{swarm}/agent/0/share"]
     stamps_ns = [round(share["time_s"] * 1e9) for share in check.payloads[f"zf/{swarm}/agent/0/share"]]
-    assert [publish for _, publish in share_times] == stamps_ns and len(stamps_ns) > 500
+    assert [publish for _, publish in share_times] == stamps_ns and len(stamps_ns) >= 380  # 20 Hz for 20 s
     assert all(log >= publish for log, publish in share_times)  # received no earlier than sent
 
 
@@ -82,7 +82,10 @@ def test_several_agents_per_process_in_realtime_batch_their_traffic_and_converge
                       "--set", "graph.edges=\"knn:4\"")  # knn:3 from a random start can need longer than this
     assert result.returncode == 0, result.stderr[-2000:]
     s = summary(out)
-    assert s["converged"] is True and s["alive_at_end"] == 7
+    why = {k: s.get(k) for k in ("status", "time_to_converge_s", "final_bearing_error_deg", "realtime_factor",
+                                 "world_step_overruns", "world_stall_s", "loop_deadline_miss_ratio", "watchdog_holds",
+                                 "deaths_seen", "messages")}  # a miss under load says why
+    assert s["converged"] is True and s["alive_at_end"] == 7, why
     assert s["messages"]["decode_errors"] == 0 and s["messages"]["received"] > 7 * 3 * 100
     keys = set()
     from mcap.reader import make_reader
