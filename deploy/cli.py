@@ -12,7 +12,7 @@ from typing import Optional
 import typer
 
 from deploy.scenario import ScenarioError, load_scenario
-from deploy.user_errors import RunError, UsageError, one_line
+from deploy.user_errors import RunError, RunInterrupted, UsageError, one_line
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="zenflock: robot teams as asyncio processes over Zenoh, a MuJoCo world, MAVLink autopilots.")
@@ -90,10 +90,10 @@ def _run(scenario_path: Path, out: Optional[Path], overrides: dict, router: Opti
         from transport.session import router_answers
         if not router_answers(router, ROUTER_CONNECT_S):
             raise UsageError(f"--router {router}: no Zenoh router answered within {ROUTER_CONNECT_S:.0f} s")
-    out = out or Path("runs") / scenario.name
-    _prepare_out(out, force)
     plan = make_plan(scenario, session)
     check_plugins(plan)  # a law that cannot be found or made: one line, exit 2, before any process starts
+    out = out or Path("runs") / scenario.name
+    _prepare_out(out, force)  # the last check: nothing is written for a run refused on its input
     summary = run_scenario(plan, RunOptions(scenario_path=scenario_path, out_dir=out, router=router,
                                             overrides=overrides, progress=not quiet))
     _print_summary(summary, out)
@@ -410,6 +410,9 @@ def main() -> None:
     except RunError as exc:  # people get one line; the run folder's logs have the rest
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(1)
+    except RunInterrupted as exc:  # SIGINT/SIGTERM during a run: reaped, partial summary written
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(130)
     except KeyboardInterrupt:
         sys.exit(130)
     sys.exit(code if isinstance(code, int) else 0)
