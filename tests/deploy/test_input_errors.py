@@ -153,10 +153,10 @@ def test_force_replaces_a_previous_run_and_leaves_none_of_its_files(tmp_path):
     (out / "summary.json").write_text(json.dumps({"scenario": "earlier"}))
     (out / "notes.txt").write_text("not a run's file: kept\n")
     result = zenflock("run", str(SCENARIOS / "bearing7.toml"), "--out", str(out), "--quiet", "--force",
-                      "--set", "duration_s=2", timeout_s=120)
+                      "--agents", "3", "--set", 'graph.edges="knn:2"', "--set", "duration_s=2", timeout_s=120)
     assert result.returncode == 0, result.stderr[-2000:]
     assert not (out / "logs" / "agents-12.log").exists()
-    assert sorted(p.name for p in (out / "logs").glob("agents-*.log")) == [f"agents-{i}.log" for i in range(7)]
+    assert sorted(p.name for p in (out / "logs").glob("agents-*.log")) == [f"agents-{i}.log" for i in range(3)]
     assert summary(out)["scenario"] == "bearing7"
     assert (out / "notes.txt").exists()
 
