@@ -9,8 +9,9 @@ pytestmark = pytest.mark.processes
 
 
 # Each scenario's own duration (30-35 s) leaves tens of seconds of converged formation after the last event; these
-# runs stop a few seconds after it (converged at 3-5 s, freeze over at 13 s, restart at 20 s, heal at 15 s).
-DURATION_S = {"loss30": 12, "burst50": 12, "latency100": 12, "freeze": 20, "kill_restart": 30}
+# runs stop a few seconds after it (converged at 3-5 s, freeze over at 13 s, restart at 20 s). kill_restart keeps its
+# 35 s: on a loaded machine the restarted process took 10 s of lockstep sim to join (rejoin seen at 30 s).
+DURATION_S = {"loss30": 12, "burst50": 12, "latency100": 12, "freeze": 20, "kill_restart": 35}
 # partition: tests/deploy/test_readme_features.py runs partition.toml with batched agents (a cut across a batch)
 
 
