@@ -153,3 +153,30 @@ def lossy_links(neighbours: list[list[int]], loss: float, rng: np.random.Generat
     if not 0.0 <= loss <= 1.0:
         raise ValueError(f"loss must be in [0, 1]: got {loss}")
     return [[j for j in group if rng.random() >= loss] for group in neighbours]
+
+
+def measurement_information(observation: np.ndarray, covariance: np.ndarray,
+                            z: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """(H_j, R_j, z_j) -> (u_j, U_j) = (H_j^T R_j^-1 z_j, H_j^T R_j^-1 H_j): what node j shares of its measurement;
+    zeros when it measured nothing this iteration (its term then drops out of y_i and S_i)."""
+    n = observation.shape[1]
+    if z is None:
+        return np.zeros(n), np.zeros((n, n))
+    gain = np.linalg.solve(covariance, observation)  # R^-1 H
+    return np.asarray(z, dtype=float) @ gain, observation.T @ gain
+
+
+def kcf_node_step(prior_mean: np.ndarray, prior_covariance: np.ndarray, y: np.ndarray, s: np.ndarray,
+                  neighbour_priors: np.ndarray, transition: np.ndarray, process_noise: np.ndarray,
+                  consensus_gain: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One node of kcf_step: (x_bar_i, P_i, y_i, S_i, {x_bar_j}) -> (x_hat_i, next x_bar_i, next P_i) (poster; Olfati-Saber 2007).
+
+    M_i = (P_i^-1 + S_i)^-1; x_hat_i = x_bar_i + M_i (y_i - S_i x_bar_i) + eps M_i sum_j (x_bar_j - x_bar_i);
+    P_i <- A M_i A^T + B Q B^T (process_noise); x_bar_i <- A x_hat_i. neighbour_priors: (k, n), k >= 0 rows.
+    """
+    m = np.linalg.inv(np.linalg.inv(prior_covariance) + s)
+    m = 0.5 * (m + m.T)
+    priors = np.asarray(neighbour_priors, dtype=float).reshape(-1, prior_mean.shape[0])
+    disagreement = priors.sum(axis=0) - len(priors) * prior_mean
+    estimate = prior_mean + m @ (y - s @ prior_mean + consensus_gain * disagreement)
+    return estimate, transition @ estimate, transition @ m @ transition.T + process_noise

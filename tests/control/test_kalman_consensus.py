@@ -106,3 +106,37 @@ def test_params_and_model_are_validated():
         KcfParams(-0.1)
     with pytest.raises(ValueError, match="positive definite"):
         LinearModel(np.eye(2), np.eye(2), np.eye(2), (np.eye(2),), (np.zeros((2, 2)),))
+
+
+def test_the_per_node_kernels_reproduce_the_batch_filter_step_for_step_under_loss():
+    """What a live agent runs (measurement_information + kcf_node_step on its own and its neighbours' shares) is the
+    batch kcf_step: same estimates and priors over 30 lossy iterations of the poster's 3-agent path."""
+    from control.kalman_consensus import kcf_node_step, lossy_links, measurement_information
+
+    rng = np.random.default_rng(3)
+    path = [[1], [0, 2], [1]]
+    model = LinearModel(np.eye(2), 0.05 * np.eye(2), 10.0 * np.eye(2), (np.eye(2),) * 3, (10.0 * np.eye(2),) * 3)
+    state = initial_kcf_state(3, np.zeros(2), 10.0 * np.eye(2))
+    means, covs = state.prior_mean.copy(), state.prior_covariance.copy()
+    truth = np.array([1.0, -2.0])
+    for _ in range(30):
+        z = [truth + rng.normal(0, 3.0, 2) for _ in range(3)]
+        z[2] = None if rng.random() < 0.3 else z[2]  # agent 2 out of range some iterations
+        links = lossy_links(path, 0.3, rng)
+        info = [measurement_information(np.eye(2), 10.0 * np.eye(2), zj) for zj in z]
+        filled = [zj if zj is not None else np.zeros(2) for zj in z]
+        masked = LinearModel(model.transition, model.noise_input, model.process_covariance, model.observation,
+                             tuple(10.0 * np.eye(2) if zj is not None else 1e300 * np.eye(2) for zj in z))
+        y, s = local_aggregation(masked, filled, inclusive(links))
+        batch, state = kcf_step(state, y, s, links, model, KcfParams(0.3))
+        shared = means.copy()  # every node's x_bar_j as shared before this iteration's updates
+        for i in range(3):
+            group = inclusive(links)[i]
+            yi = sum(info[j][0] for j in group)
+            si = sum(info[j][1] for j in group)
+            x_hat, means[i], covs[i] = kcf_node_step(means[i], covs[i], yi, si, shared[links[i]], model.transition,
+                                                     model.process_noise(), 0.3)
+            np.testing.assert_allclose(x_hat, batch[i], atol=1e-9)
+        np.testing.assert_allclose(means, state.prior_mean, atol=1e-9)
+        np.testing.assert_allclose(covs, state.prior_covariance, atol=1e-9)
+        truth = truth + 0.05 * rng.normal(0, 3.0, 2)
