@@ -62,6 +62,13 @@ class Share(NamedTuple):
         return None
 
 
+class TargetMeasurement(NamedTuple):
+    """[target]: measurement iteration k and the target's measured world (x, y) in metres, or None out of range."""
+
+    iteration: int
+    position_m: tuple[float, ...] | None
+
+
 class Observation(NamedTuple):
     """What one robot knows at one tick. Frames: ENU world, body FLU; `rotation_world_body` maps body to world.
 
@@ -78,6 +85,7 @@ class Observation(NamedTuple):
     shares: Mapping[int, Share]
     focal_px: float = math.nan  # vision: the camera's focal length in pixels
     estimates: Mapping[str, Any] = _NOTHING
+    target: TargetMeasurement | None = None  # [target]: taken at this tick, else None
 
     def replace(self, **changes: Any) -> "Observation":
         """A copy with some fields changed (an estimator's result for the next stage)."""

@@ -57,6 +57,12 @@ class AgentConfig:
     rotation_reshaping_b: float = 2.0    # consensus: b of f_R, Tron eq. 15
     position: str = "none"               # none | bearing (Tron eq. 16-17) | bearing_distance (eq. 22)
     position_gain: float = 0.5           # bearing / bearing_distance: k of Tron eq. 7-8
+    target: str = "none"                 # none | kcf | local_kf (agent.target_tracking)
+    consensus_gain: float = 0.3          # kcf: eps of the consensus term
+    target_noise_m: float = 3.1623       # [target] measurement_noise_m: R = sigma^2 I2
+    target_process_noise: float = 10.0   # [target] process_noise: Q = q I2
+    target_period_s: float = 0.05        # time between the target's measurement iterations (B = dt I)
+    target_prior_m2: float = 10.0        # P(0) = this I2, x_bar(0) = 0
 
     def __post_init__(self) -> None:
         if not 0 <= self.agent_id < self.count:
@@ -71,6 +77,8 @@ class AgentConfig:
             raise ValueError(f"marker_colours has {len(self.marker_colours)} rows, expected {self.count}")
         if self.rotation not in ("vehicle", "consensus"):
             raise ValueError(f"rotation must be vehicle or consensus: got {self.rotation!r}")
+        if self.target not in ("none", "kcf", "local_kf"):
+            raise ValueError(f"target must be none, kcf or local_kf: got {self.target!r}")
         if self.position not in ("none", "bearing", "bearing_distance"):
             raise ValueError(f"position must be none, bearing or bearing_distance: got {self.position!r}")
         if self.sense_every_steps < 1:

@@ -8,7 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent.algorithm import Measurement, Observation, Plugin, Share, checked_share_values, checked_velocity
+from agent.algorithm import (Measurement, Observation, Plugin, Share, TargetMeasurement, checked_share_values,
+                             checked_velocity)
 from agent.config import AgentConfig
 from agent.links.readings import SenseReading, VehicleReading
 from agent.neighbours import NeighbourTable
@@ -98,8 +99,10 @@ class ControlStage:
             share = entry.share
             if age_s <= staleness_s and share is not None:
                 shares[j] = Share(share.values, age_s, share.bearings)
+        target = (TargetMeasurement(sense.target_k, sense.target_position_m or None) if sense.target_k >= 0
+                  else None)
         obs = Observation(time_s, state.step, state.position_m, state.velocity_world_mps,
-                          state.rotation_world_body, measurements, shares, sense.focal_px)
+                          state.rotation_world_body, measurements, shares, sense.focal_px, target=target)
         for estimator in self.estimators:
             try:
                 estimated = estimator.estimate(obs)

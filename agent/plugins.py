@@ -13,6 +13,7 @@ from agent.laws import BUILTIN_LAWS
 from agent.formation_heading import FormationHeading
 from agent.localization import BearingLocalization
 from agent.rotation_consensus import RotationConsensus
+from agent.target_tracking import TargetConsensus
 
 
 class PluginError(ValueError):
@@ -92,6 +93,11 @@ def make_estimators(config: AgentConfig) -> list[Estimator]:
         builtin.append(_make(BearingLocalization, config, {"gain": config.position_gain, "period_s": config.period_s,
                                                            "ranges": config.position == "bearing_distance"},
                              "estimation.position"))
+    if config.target != "none":
+        builtin.append(_make(TargetConsensus, config, {
+            "consensus": config.target == "kcf", "consensus_gain": config.consensus_gain,
+            "noise_m": config.target_noise_m, "process_noise": config.target_process_noise,
+            "period_s": config.target_period_s, "prior_m2": config.target_prior_m2}, "estimation.target"))
     if config.rotation == "consensus":  # the law's frame: the common one turned to the team's formation heading
         heading = _make(FormationHeading, config, {"gain": config.rotation_gain, "period_s": config.period_s},
                         "estimation.rotation")

@@ -11,6 +11,7 @@ from agent.config import AgentConfig
 from control.formation_shapes import formation_points
 from control.graphs import edges_from_spec, neighbour_lists
 from deploy.scenario import Scenario, ScenarioError
+from sim.target import TargetSpec
 from sim.world_config import WorldConfig, marker_colour
 from transport.faults import Impairment
 from transport.session import SessionConfig
@@ -154,7 +155,7 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
         camera_fovy_deg=vertical_fov_deg(s.sensing.fov_deg, s.sensing.width, s.sensing.height),
         camera_width_px=s.sensing.width, camera_height_px=s.sensing.height, initial_yaws_rad=yaws,
         vehicle_batches=tuple(spans), frame=s.estimation.frame, local_offset_m=s.estimation.local_offset_m,
-        dimension=d)
+        dimension=d, target=_target_spec(s))
     desired_t = tuple(map(tuple, desired.tolist()))
     plugin_paths = (str(s.folder),) if s.folder is not None else ()
     vehicle_link = "mavlink" if mav.link == "mavlink" else "sim_batch" if spans else "sim"
@@ -183,8 +184,31 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
             marker_colours=tuple(marker_colour(j, n)[:3] for j in range(n)) if vision else (),
             rotation=s.estimation.rotation, rotation_gain=s.estimation.rotation_gain,
             rotation_reshaping_b=s.estimation.rotation_reshaping_b, position=s.estimation.position,
-            position_gain=s.estimation.position_gain))
+            position_gain=s.estimation.position_gain, **_target_filter(s)))
     return RunPlan(s, swarm, desired, initial, edges, range_pairs, world, tuple(agents))
+
+
+def _target_every_steps(s) -> int:
+    return max(1, int(round(s.control.rate_hz / s.target.rate_hz)))
+
+
+def _target_spec(s) -> TargetSpec | None:
+    t = s.target
+    if t is None:
+        return None
+    return TargetSpec(path=t.path, center_m=tuple(t.center_m), radius_m=t.radius_m, speed_mps=t.speed_mps,
+                      sensing_range_m=t.sensing_range_m, measurement_noise_m=t.measurement_noise_m,
+                      process_noise=t.process_noise, every_steps=_target_every_steps(s))
+
+
+def _target_filter(s) -> dict:
+    """The AgentConfig fields of [estimation] target: the filter's model is the [target]'s own (R, Q, dt)."""
+    if s.target is None or s.estimation.target == "none":
+        return {}
+    return {"target": s.estimation.target, "consensus_gain": s.estimation.consensus_gain,
+            "target_noise_m": s.target.measurement_noise_m, "target_process_noise": s.target.process_noise,
+            "target_period_s": _target_every_steps(s) / s.control.rate_hz,
+            "target_prior_m2": s.estimation.target_prior_m2}
 
 
 def check_plugins(plan: RunPlan) -> None:

@@ -191,6 +191,11 @@ class EstimationSection(_Section):
         "none", description="each agent's position in the common frame: bearing (Tron eq. 16-17, lambda >= 1) | "
                             "bearing_distance (eq. 22 on sensing.range_edges)")
     position_gain: float = Field(0.5, gt=0, le=100, description="bearing / bearing_distance: gain k of eq. 7-8")
+    target: Literal["none", "kcf", "local_kf"] = Field(
+        "none", description="the [target]'s position per agent: kcf (Kalman consensus filter on own and neighbours' "
+                            "shared measurements, poster; Olfati-Saber 2007) | local_kf (own measurements only)")
+    consensus_gain: float = Field(0.3, ge=0, le=100, description="kcf: eps of the consensus term")
+    target_prior_m2: float = Field(10.0, gt=0, le=1e6, description="kcf / local_kf: P(0) = this I2 at x_bar(0) = 0")
 
     @field_validator("plugins")
     @classmethod
@@ -201,6 +206,21 @@ class EstimationSection(_Section):
     @classmethod
     def _params(cls, v):
         return _finite_values(v)
+
+
+class TargetSection(_Section):
+    """A moving planar target every robot within sensing_range_m measures (sim.target)."""
+
+    path: Literal["circle", "line", "random_walk"] = Field(
+        "random_walk", description="random_walk: x(k+1) = x(k) + dt w, w ~ N(0, process_noise I2) (the poster's "
+                                   "batch model) | circle of radius_m | line along x, at speed_mps from center_m")
+    center_m: list[float] = Field([0.0, 0.0], min_length=2, max_length=2)
+    radius_m: float = Field(5.0, gt=0, le=1e4)
+    speed_mps: float = Field(0.5, ge=0, le=100)
+    sensing_range_m: float = Field(1000.0, gt=0, le=1e6)
+    measurement_noise_m: float = Field(3.1623, gt=0, le=1e3, description="sigma per axis (R = sigma^2 I2)")
+    process_noise: float = Field(10.0, ge=0, le=1e6, description="q of Q = q I2")
+    rate_hz: float = Field(20.0, gt=0, le=1000, description="measurements per second, at most control.rate_hz")
 
 
 class _Impairment(_Section):
@@ -277,6 +297,7 @@ class Scenario(_Section):
     estimation: EstimationSection = EstimationSection()
     network: NetworkSection = NetworkSection()
     leader: LeaderSection | None = None
+    target: TargetSection | None = None
     faults: list[FaultEntry] = []
     world: WorldSection = WorldSection()
     _folder: Path | None = PrivateAttr(None)  # where the file was read from: plug-ins import from there too
@@ -336,6 +357,12 @@ class Scenario(_Section):
                 raise ValueError(f"agents.mavproxy: agent {i} but agents.count = {n}")
         if self.estimation.position == "bearing_distance" and not self.sensing.range_edges:
             raise ValueError("estimation.position = bearing_distance needs sensing.range_edges")
+        if self.estimation.target != "none" and self.target is None:
+            raise ValueError(f"estimation.target = {self.estimation.target} needs a [target] section")
+        if self.target is not None and self.target.rate_hz > self.control.rate_hz:
+            raise ValueError(f"target.rate_hz = {self.target.rate_hz} exceeds control.rate_hz = {self.control.rate_hz}")
+        if self.target is not None and self.sensing.mode == "vision":
+            raise ValueError("[target] needs sensing.mode = geometric (the world measures it for each robot)")
         for k, link in enumerate(self.network.links):
             if link.src >= n or link.dst >= n:
                 raise ValueError(f"network.links[{k}]: agent id out of range for agents.count = {n}")

@@ -13,6 +13,7 @@ import numpy as np
 
 from control.formation_metrics import (bearing_errors_deg, bearing_errors_up_to_yaw_deg, distance_errors_m,
                                       min_pairwise_distance_m)
+from deploy.target_metrics import TargetRecord
 from transport.messages import ShareBatchMsg, ShareMsg, StatusMsg, TruthMsg, WorldStatusMsg, decode
 
 CONVERGE_HOLD_S = 2.0  # converged = max bearing error below the threshold for this long, to the end
@@ -47,17 +48,21 @@ class RunRecord:
     estimates: list[tuple[float, int, list[float], list[float]]] = field(default_factory=list)  # (t, i, R_i, T_i)
 
     last_shares: dict[int, ShareMsg] = field(default_factory=dict)  # position estimated: each agent's latest
+    target: TargetRecord = field(default_factory=TargetRecord)      # [target]: truth, measurements, estimates
 
     @property
     def keeps_shares(self) -> bool:
         """Whether the supervisor keeps the agents' latest shares: their measurements, for the centralized
         localization the `estimation` block compares with."""
-        return self.plan.scenario.estimation.position != "none"
+        estimation = self.plan.scenario.estimation
+        return estimation.position != "none" or estimation.target != "none"
 
     def add_shares(self, payload: bytes, batch: bool) -> None:
         shares = decode(payload, ShareBatchMsg).shares if batch else [decode(payload, ShareMsg)]
         for share in shares:
             self.last_shares[share.agent] = share
+            if share.values:
+                self.target.add_share(share.agent, share.values)
 
     def add_estimates(self, status: StatusMsg) -> None:
         """An agent's status with an [estimation] estimate in it: kept for the `estimation` block."""
@@ -81,6 +86,8 @@ class RunRecord:
                         "signal": signal}
 
     def add_truth(self, truth: TruthMsg) -> None:
+        if truth.target_k >= 0:
+            self.target.add_truth(truth.target_k, truth.target_m)
         if self.times_s and truth.time_s <= self.times_s[-1]:
             return  # the world repeats its initial state until the clock starts
         positions = np.asarray(truth.positions_m, dtype=float)
@@ -213,6 +220,10 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
               "edges": edges}
     from deploy.estimation_metrics import estimation_summary
     estimation, arrays["estimation"] = estimation_summary(record)
+    from deploy.target_metrics import target_summary
+    tracked, arrays["target"] = target_summary(record)
+    if tracked is not None:
+        estimation = {**(estimation or {}), **tracked}
     if estimation is not None:  # only runs that estimate: other summaries keep their keys
         summary["estimation"] = estimation
     return summary, arrays
@@ -301,6 +312,8 @@ def write_outputs(record: RunRecord, out_dir: Path) -> dict:
         write_run_plots(out_dir / "plots", record.plan, arrays)
         from deploy.estimation_metrics import write_estimation_plot
         write_estimation_plot(out_dir / "plots", arrays["estimation"])
+        from deploy.target_metrics import write_target_plot
+        write_target_plot(out_dir / "plots", arrays.get("target", {}))
 
     record.summary_written = attempt("summary.json", lambda: _write_json(out_dir / "summary.json", summary))
     later = [attempt("resources.json", lambda: _write_json(out_dir / "resources.json", resources))]

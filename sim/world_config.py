@@ -5,6 +5,7 @@ from __future__ import annotations
 import colorsys
 from dataclasses import dataclass, field
 
+from sim.target import TargetSpec
 from transport.session import SessionConfig
 
 WATCHDOG_S = 0.5  # a vehicle whose command stream is silent this long (sim time) holds position (thesis §4.4.1)
@@ -43,6 +44,7 @@ class WorldConfig:
     frame: str = "shared"                          # shared (states in the world frame) | local (sim.local_frames)
     local_offset_m: float = 5.0                    # local: odometry origins up to this far from the world's
     dimension: int = 3                             # local: 2 keeps the origin offsets horizontal
+    target: TargetSpec | None = None               # [target]: the moving object every robot in range measures
 
     def __post_init__(self) -> None:
         if self.sensing not in ("geometric", "vision"):

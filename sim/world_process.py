@@ -10,6 +10,7 @@ import numpy as np
 from sim.local_frames import LocalFrames
 from sim.physics import PhysicsWorld, VehicleSpec, WorldSpec
 from sim.sensing import relative_measurement_rows
+from sim.target import Target
 from sim.world_config import WorldConfig, marker_colour
 from transport.bridge import pump_until, wait_event
 from transport.keys import Keys
@@ -51,6 +52,8 @@ class World:
         # frame = local: each vehicle reports, and takes setpoints, in its own odometry frame; truth stays world
         self.local_frames = (LocalFrames.seeded(config.count, config.local_offset_m, config.seed, config.dimension)
                              if config.frame == "local" else None)
+        self.target = (Target(config.target, config.control_period_s, config.seed)
+                       if config.target is not None else None)
         self.step_index = 0
         self.status = WorldStatusMsg(step=0, time_s=0.0, wall_s=0.0, realtime_factor=0.0)
         self._wakeup = asyncio.Event()
@@ -249,6 +252,7 @@ class World:
         # rows (j, [bx, by, bz], range) are RelativeMeasurement's wire form (an array_like struct): no struct per edge
         sense_msgs = ([SenseMsg(agent=i, step=k, time_s=t, measurements=measured[i]) for i in range(cfg.count)]
                       if self.cameras is None else None)
+        target_truth = self._measure_target(k, positions, sense_msgs) if clock else {}
         for i in self._unbatched:
             self._state_out[i].put(encode(state_msgs[i]))
             if sense_msgs is not None:
@@ -259,12 +263,25 @@ class World:
                                            senses=sense_msgs[first:last + 1] if sense_msgs is not None else [])))
         self._truth_out.put(encode(TruthMsg(step=k, time_s=t, positions_m=positions.tolist(),
                                             velocities_world_mps=vels, quaternions_wxyz=quats,
-                                            holding=self._holding.tolist())))
+                                            holding=self._holding.tolist(), **target_truth)))
         if clock:
             self._clock_out.put(encode(ClockTick(step=k, time_s=t, dt_s=cfg.control_period_s, lockstep=cfg.lockstep)))
         if self._started:  # announcements before the start are not part of the run's traffic
             per_vehicle = 2 if self.cameras is None else 1
             self.status.published += per_vehicle * len(self._unbatched) + len(self.batches) + 1 + clock
+
+    def _measure_target(self, k: int, positions: np.ndarray, sense_msgs: list[SenseMsg] | None) -> dict:
+        """[target]: at a measurement step of the run, move the target and put each robot's measurement of it in its
+        sense; the truth's target fields (only the recording and the supervisor see where the target really is)."""
+        if self.target is None:
+            return {}
+        iteration = self.target.iteration_at(k)
+        if self._started and iteration is not None and iteration > self.target.iteration:
+            self.target.advance_to(iteration)
+            if sense_msgs is not None:
+                for msg, measured in zip(sense_msgs, self.target.measure(positions)):
+                    msg.target_k, msg.target_position_m = iteration, measured
+        return {"target_m": self.target.position_m.tolist(), "target_k": self.target.iteration}
 
     def _publish_status(self, final: bool = False) -> None:
         wall = time.monotonic() - self._wall0

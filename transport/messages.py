@@ -66,6 +66,10 @@ class SenseMsg(Message, kw_only=True):
     step: Step
     time_s: Real
     measurements: list[RelativeMeasurement]
+    # [target]: the measurement iteration k taken at this step (-1: none) and this robot's noisy world-frame
+    # (x, y) of the target at it (empty: out of sensing range)
+    target_k: Annotated[int, msgspec.Meta(ge=-1)] = -1
+    target_position_m: Annotated[list[Real], msgspec.Meta(max_length=3)] = []
 
 
 MAX_IMAGE_SIDE_PX = 4096
@@ -225,6 +229,9 @@ class TruthMsg(Message, kw_only=True):
     velocities_world_mps: list[Vec3]
     quaternions_wxyz: list[Quat]
     holding: list[bool]
+    # [target]: the true target (x, y) and the latest measurement iteration k (-1 before the first); empty without
+    target_m: Annotated[list[Real], msgspec.Meta(max_length=3)] = []
+    target_k: Annotated[int, msgspec.Meta(ge=-1)] = -1
 
 
 class OpsMsg(Message, kw_only=True):

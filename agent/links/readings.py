@@ -47,6 +47,8 @@ class SenseReading:
     measurements: tuple[Measurement, ...]
     received_monotonic_s: float = 0.0
     focal_px: float = float("nan")  # vision: the camera's focal length, for areas
+    target_k: int = -1              # [target]: the measurement iteration taken at this step (-1: none) ...
+    target_position_m: tuple[float, ...] = ()  # ... and the target's measured world (x, y); () out of range
 
 
 @dataclass(frozen=True)

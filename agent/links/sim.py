@@ -33,7 +33,8 @@ def sense_reading(received_monotonic_s: float, msg: SenseMsg) -> SenseReading:
         x, y, z = m.bearing_body
         n = math.sqrt(x * x + y * y + z * z)
         measurements.append(Measurement(m.neighbour, (x / n, y / n, z / n), m.range_m))
-    return SenseReading(msg.step, msg.time_s, tuple(measurements), received_monotonic_s)
+    return SenseReading(msg.step, msg.time_s, tuple(measurements), received_monotonic_s,
+                        target_k=msg.target_k, target_position_m=tuple(msg.target_position_m))
 
 
 class StateReadings:

@@ -1,0 +1,125 @@
+"""The target part of summary.json's `estimation` block: each agent's RMSE of its [target] estimate, the same for
+the no-consensus baseline on the same measurements, and a centralized Kalman filter over every robot's measurements
+(the optimal baseline), all from what the supervisor received (the agents' shares and the world's truth)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from control.kalman_consensus import LinearModel, centralized_filter
+
+SETTLE_ITERATIONS = 20  # the RMSEs leave out the first iterations (the prior's transient), as a settled figure
+
+
+@dataclass
+class TargetRecord:
+    """What the supervisor keeps of a [target] run: truth per iteration k, every agent's shared measurement
+    information u_i = R^-1 z_i, and its per-iteration estimates (KCF and the local baseline)."""
+
+    truth_m: dict[int, np.ndarray] = field(default_factory=dict)
+    information: dict[int, dict[int, np.ndarray]] = field(default_factory=dict)  # k -> agent -> u_i
+    estimates_m: dict[int, dict[int, np.ndarray]] = field(default_factory=dict)  # agent -> k -> x_hat_i
+    local_m: dict[int, dict[int, np.ndarray]] = field(default_factory=dict)      # agent -> k -> x_hat_i (no consensus)
+
+    def add_truth(self, k: int, target_m) -> None:
+        if k >= 0 and k not in self.truth_m and len(target_m) >= 2:
+            self.truth_m[k] = np.asarray(target_m[:2], dtype=float)
+
+    def add_share(self, agent: int, values) -> None:
+        from agent.target_tracking import ESTIMATE_SHARE, INFO_SHARE, LOCAL_SHARE, PREVIOUS_INFO_SHARE
+        for name in (INFO_SHARE, PREVIOUS_INFO_SHARE):
+            row = values.get(name)
+            if row is not None and len(row) == 9 and any(row[3:7]):  # U_i = 0: out of range, nothing measured
+                self.information.setdefault(int(row[0]), {})[agent] = np.asarray(row[1:3], dtype=float)
+        for name, into in ((ESTIMATE_SHARE, self.estimates_m), (LOCAL_SHARE, self.local_m)):
+            row = values.get(name)
+            if row is not None and len(row) == 3:
+                into.setdefault(agent, {})[int(row[0])] = np.asarray(row[1:], dtype=float)
+
+
+def _rmse(errors: dict[int, float]) -> float | None:
+    settled = [e for k, e in errors.items() if k >= SETTLE_ITERATIONS]
+    return float(np.sqrt(np.mean(np.square(settled)))) if settled else None
+
+
+def centralized_errors_m(target: TargetRecord, noise_m: float, process_noise: float, period_s: float,
+                         prior_m2: float) -> dict[int, float]:
+    """k -> |x_hat(k) - x(k)| of the centralized KF (filterpy) fusing, each iteration, every measurement received."""
+    model = LinearModel(np.eye(2), period_s * np.eye(2), process_noise * np.eye(2), (np.eye(2),),
+                        (noise_m ** 2 * np.eye(2),))
+    kf = centralized_filter(model, np.zeros(2), prior_m2 * np.eye(2))
+    r = noise_m ** 2 * np.eye(2)
+    errors = {}
+    for k in range(max(target.truth_m, default=-1) + 1):
+        measured = target.information.get(k, {})
+        if measured:
+            z = np.concatenate([r @ u for _, u in sorted(measured.items())])  # z_i = R u_i
+            count = len(measured)
+            kf.update(z, R=np.kron(np.eye(count), r), H=np.tile(np.eye(2), (count, 1)))
+        if k in target.truth_m:
+            errors[k] = float(np.linalg.norm(kf.x - target.truth_m[k]))
+        kf.predict()
+    return errors
+
+
+def target_summary(record) -> tuple[dict | None, dict]:
+    """(the target keys of the `estimation` block, or None without an estimated target; arrays for the plot)."""
+    s = record.plan.scenario
+    target = record.target
+    if s.target is None or s.estimation.target == "none" or not target.estimates_m:
+        return None, {}
+    agents = sorted(target.estimates_m)
+    per_agent = {i: {k: float(np.linalg.norm(x - target.truth_m[k])) for k, x in target.estimates_m[i].items()
+                     if k in target.truth_m} for i in agents}
+    local = {i: {k: float(np.linalg.norm(x - target.truth_m[k])) for k, x in target.local_m.get(i, {}).items()
+                 if k in target.truth_m} for i in agents}
+    period_s = max(1, int(round(s.control.rate_hz / s.target.rate_hz))) / s.control.rate_hz
+    central = centralized_errors_m(target, s.target.measurement_noise_m, s.target.process_noise, period_s,
+                                   s.estimation.target_prior_m2)
+    rmse = [_rmse(per_agent[i]) for i in agents]
+    central_rmse = _rmse(central)
+    block = {
+        "target_filter": s.estimation.target,
+        "target_agents": agents,
+        "target_iterations": max((max(e, default=-1) + 1 for e in per_agent.values()), default=0),
+        "target_rmse_from_iteration": SETTLE_ITERATIONS,
+        "target_rmse_m": rmse,
+        "local_kf_rmse_m": [_rmse(local[i]) for i in agents],
+        "centralized_rmse_m": central_rmse,
+        "target_rmse_over_centralized": [r / central_rmse if r is not None and central_rmse else None for r in rmse],
+    }
+    series = {"central": central, "agents": per_agent}
+    return block, series
+
+
+def _running_rmse(errors: dict[int, float]) -> tuple[np.ndarray, np.ndarray]:
+    ks = np.array(sorted(errors))
+    if ks.size == 0:
+        return ks, ks
+    e2 = np.array([errors[k] ** 2 for k in ks])
+    return ks, np.sqrt(np.cumsum(e2) / np.arange(1, ks.size + 1))
+
+
+def write_target_plot(plot_dir: Path, series: dict) -> None:
+    """plots/target_rmse.png: each agent's running RMSE of the target over iterations beside the centralized KF's
+    (the poster's Fig. 2)."""
+    if not series:
+        return
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    plot_dir.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    for agent, errors in sorted(series["agents"].items()):
+        ax.plot(*_running_rmse(errors), label=f"agent {agent}")
+    ax.plot(*_running_rmse(series["central"]), "k--", label="centralized KF")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("running RMSE of the target [m]")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(plot_dir / "target_rmse.png", dpi=110)
+    plt.close(fig)
