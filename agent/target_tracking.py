@@ -41,8 +41,8 @@ class TargetConsensus(Estimator):
     share drops that neighbour from y_i, S_i and the consensus term for this iteration, as lossy_links does in the
     batch filter) and runs kcf_node_step. consensus = False is the baseline `local_kf`: own measurements only.
     Beside the KCF it runs that baseline on the same measurements (shared as `target_local` for the summary).
-    params: consensus (bool), consensus_gain (eps), noise_m (sigma), process_noise (q), period_s (dt between
-    iterations: B = dt I), prior_m2 (P(0) = prior_m2 I, x_bar(0) = 0).
+    params: consensus (bool), consensus_gain (eps), noise_m (sigma), process_noise (q, m^2/s), period_s (dt between
+    iterations: B Q B^T = q dt I, sim.target's random walk), prior_m2 (P(0) = prior_m2 I, x_bar(0) = 0).
     """
 
     def setup(self) -> None:
@@ -55,7 +55,7 @@ class TargetConsensus(Estimator):
                              f"consensus_gain >= 0: got {sigma}, {q}, {dt}, {prior}, {self._gain}")
         self._r = sigma * sigma * np.eye(STATE)
         self._a = np.eye(STATE)
-        self._process = dt * dt * q * np.eye(STATE)  # B Q B^T with B = dt I
+        self._process = dt * q * np.eye(STATE)  # B Q B^T with B = sqrt(dt) I: the random walk's per-iteration step
         self._mean, self._cov = np.zeros(STATE), prior * np.eye(STATE)
         self._local_mean, self._local_cov = np.zeros(STATE), prior * np.eye(STATE)
         self._pending: _Iteration | None = None

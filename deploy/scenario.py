@@ -212,14 +212,14 @@ class TargetSection(_Section):
     """A moving planar target every robot within sensing_range_m measures (sim.target)."""
 
     path: Literal["circle", "line", "random_walk"] = Field(
-        "random_walk", description="random_walk: x(k+1) = x(k) + dt w, w ~ N(0, process_noise I2) (the poster's "
-                                   "batch model) | circle of radius_m | line along x, at speed_mps from center_m")
+        "random_walk", description="random_walk: x(k+1) = x(k) + w, w ~ N(0, process_noise dt I2), dt = 1 / "
+                                   "rate_hz | circle of radius_m | line along x, at speed_mps from center_m")
     center_m: list[float] = Field([0.0, 0.0], min_length=2, max_length=2)
     radius_m: float = Field(5.0, gt=0, le=1e4)
     speed_mps: float = Field(0.5, ge=0, le=100)
     sensing_range_m: float = Field(1000.0, gt=0, le=1e6)
     measurement_noise_m: float = Field(3.1623, gt=0, le=1e3, description="sigma per axis (R = sigma^2 I2)")
-    process_noise: float = Field(10.0, ge=0, le=1e6, description="q of Q = q I2")
+    process_noise: float = Field(10.0, ge=0, le=1e6, description="q of Q = q I2, m^2/s (q dt I2 per iteration)")
     rate_hz: float = Field(20.0, gt=0, le=1000, description="measurements per second, at most control.rate_hz")
 
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agent.target_tracking import ESTIMATE_SHARE, INFO_SHARE, LOCAL_SHARE, PREVIOUS_INFO_SHARE
 from control.kalman_consensus import LinearModel, centralized_filter
 
 SETTLE_ITERATIONS = 20  # the RMSEs leave out the first iterations (the prior's transient), as a settled figure
@@ -29,7 +30,6 @@ class TargetRecord:
             self.truth_m[k] = np.asarray(target_m[:2], dtype=float)
 
     def add_share(self, agent: int, values) -> None:
-        from agent.target_tracking import ESTIMATE_SHARE, INFO_SHARE, LOCAL_SHARE, PREVIOUS_INFO_SHARE
         for name in (INFO_SHARE, PREVIOUS_INFO_SHARE):
             row = values.get(name)
             if row is not None and len(row) == 9 and any(row[3:7]):  # U_i = 0: out of range, nothing measured
@@ -48,7 +48,7 @@ def _rmse(errors: dict[int, float]) -> float | None:
 def centralized_errors_m(target: TargetRecord, noise_m: float, process_noise: float, period_s: float,
                          prior_m2: float) -> dict[int, float]:
     """k -> |x_hat(k) - x(k)| of the centralized KF (filterpy) fusing, each iteration, every measurement received."""
-    model = LinearModel(np.eye(2), period_s * np.eye(2), process_noise * np.eye(2), (np.eye(2),),
+    model = LinearModel(np.eye(2), np.sqrt(period_s) * np.eye(2), process_noise * np.eye(2), (np.eye(2),),
                         (noise_m ** 2 * np.eye(2),))
     kf = centralized_filter(model, np.zeros(2), prior_m2 * np.eye(2))
     r = noise_m ** 2 * np.eye(2)

@@ -14,8 +14,9 @@ PATHS = ("circle", "line", "random_walk")
 class TargetSpec:
     """A planar target (x, y in the world ENU frame, metres), measured every `every_steps` control steps.
 
-    random_walk follows the poster's batch model x(k+1) = x(k) + dt w(k), w ~ N(0, process_noise I2), dt the time
-    between measurements (deploy/reproductions/poster.py); circle and line move at speed_mps from center_m.
+    random_walk: x(k+1) = x(k) + w(k), w ~ N(0, process_noise dt I2), dt the time between measurements (a Wiener
+    process of diffusion q m^2/s: B = sqrt(dt) I in the poster's x(k+1) = A x(k) + B w(k), w ~ N(0, q I2));
+    circle and line move at speed_mps from center_m.
     """
 
     path: str = "random_walk"
@@ -24,7 +25,7 @@ class TargetSpec:
     speed_mps: float = 0.5
     sensing_range_m: float = 1000.0
     measurement_noise_m: float = math.sqrt(10.0)  # sigma per axis: R = sigma^2 I2
-    process_noise: float = 10.0                   # q of Q = q I2
+    process_noise: float = 10.0                   # q of Q = q I2, per second (m^2/s)
     every_steps: int = 1
 
     def __post_init__(self) -> None:
@@ -57,8 +58,8 @@ class Target:
             t = self.iteration * self.period_s
             if s.path == "random_walk":
                 if self.iteration > 0:
-                    w = self._walk_rng.normal(0.0, math.sqrt(s.process_noise), 2)
-                    self.position_m = self.position_m + self.period_s * w
+                    w = self._walk_rng.normal(0.0, math.sqrt(s.process_noise * self.period_s), 2)
+                    self.position_m = self.position_m + w
             elif s.path == "circle":
                 angle = s.speed_mps * t / s.radius_m
                 self.position_m = np.asarray(s.center_m) + s.radius_m * np.array([math.cos(angle), math.sin(angle)])

@@ -42,12 +42,13 @@ def _run_live(robots, measurements, delivered):
 def test_three_robots_sharing_tick_by_tick_are_the_batch_kcf_under_loss():
     rng = np.random.default_rng(11)
     iterations = 40
-    truth = np.cumsum(0.05 * rng.normal(0, np.sqrt(10.0), (iterations, 2)), axis=0)
+    truth = np.cumsum(rng.normal(0, np.sqrt(10.0 * 0.05), (iterations, 2)), axis=0)
     measurements = [truth[k] + rng.normal(0, np.sqrt(10.0), (3, 2)) for k in range(iterations)]
     delivered = [[[j for j in PATH[i] if rng.random() >= 0.3] for i in range(3)] for _ in range(iterations + 1)]
     live = _run_live(_robots(PARAMS), measurements, delivered)
 
-    model = LinearModel(np.eye(2), 0.05 * np.eye(2), 10.0 * np.eye(2), (np.eye(2),) * 3, (10.0 * np.eye(2),) * 3)
+    model = LinearModel(np.eye(2), np.sqrt(0.05) * np.eye(2), 10.0 * np.eye(2), (np.eye(2),) * 3,
+                        (10.0 * np.eye(2),) * 3)
     state = initial_kcf_state(3, np.zeros(2), 10.0 * np.eye(2))
     for k in range(iterations):
         links = delivered[k + 1]  # iteration k is fused at tick k + 1 from the shares of tick k

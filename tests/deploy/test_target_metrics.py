@@ -11,7 +11,8 @@ from deploy.target_metrics import TargetRecord, centralized_errors_m
 def test_centralized_errors_from_shared_information_equal_the_batch_filter():
     rng = np.random.default_rng(5)
     record, truth = TargetRecord(), np.zeros(2)
-    model = LinearModel(np.eye(2), 0.05 * np.eye(2), 10.0 * np.eye(2), (np.eye(2),) * 3, (10.0 * np.eye(2),) * 3)
+    model = LinearModel(np.eye(2), np.sqrt(0.05) * np.eye(2), 10.0 * np.eye(2), (np.eye(2),) * 3,
+                        (10.0 * np.eye(2),) * 3)
     kf = centralized_filter(model, np.zeros(2), 10.0 * np.eye(2))
     expected = {}
     for k in range(30):
@@ -22,7 +23,7 @@ def test_centralized_errors_from_shared_information_equal_the_batch_filter():
         record.add_share(3, {INFO_SHARE: [float(k), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]})  # out of range
         record.add_truth(k, truth.tolist())
         expected[k] = float(np.linalg.norm(centralized_step(kf, list(z)) - truth))
-        truth = truth + 0.05 * rng.normal(0, np.sqrt(10.0), 2)
+        truth = truth + rng.normal(0, np.sqrt(10.0 * 0.05), 2)
     got = centralized_errors_m(record, np.sqrt(10.0), 10.0, 0.05, 10.0)
     assert got.keys() == expected.keys()
     np.testing.assert_allclose([got[k] for k in expected], list(expected.values()), rtol=1e-9)

@@ -8,13 +8,13 @@ import pytest
 from sim.target import Target, TargetSpec
 
 
-def test_random_walk_is_seeded_and_steps_like_the_poster_batch_model():
+def test_random_walk_is_seeded_and_diffuses_at_q_m2_per_s():
     spec = TargetSpec(path="random_walk", process_noise=10.0)
     a, b = Target(spec, 0.05, seed=4), Target(spec, 0.05, seed=4)
     path = np.array([a.advance_to(k).copy() for k in range(2000)])
     np.testing.assert_array_equal(path[-1], b.advance_to(1999))
     steps = np.diff(path, axis=0)
-    assert np.std(steps) == pytest.approx(0.05 * math.sqrt(10.0), rel=0.05)  # dt w, w ~ N(0, q I2)
+    assert np.std(steps) == pytest.approx(math.sqrt(10.0 * 0.05), rel=0.05)  # w ~ N(0, q dt I2)
     assert not np.array_equal(path[-1], Target(spec, 0.05, seed=5).advance_to(1999))
 
 
