@@ -10,6 +10,7 @@ import numpy as np
 from agent.algorithm import Law, Observation
 from control.bearing_formation import (BearingDistanceParams, BearingFormationParams, bearing_distance_velocity,
                                        bearing_velocity_rows, unit_row)
+from agent.flocking_law import FlockingLaw
 from control.ibvr import IbvrParams, SphereCamera, apparent_area_px2, ibvr_velocity
 
 _NO_BEARING = (math.nan, math.nan, math.nan)  # a neighbour's bearing to me that is not (freshly) shared
@@ -110,4 +111,5 @@ class IbvrLaw(FormationLaw):
         return velocity
 
 
-BUILTIN_LAWS: dict[str, type[Law]] = {"bearing": BearingLaw, "bearing_distance": BearingDistanceLaw, "ibvr": IbvrLaw}
+BUILTIN_LAWS: dict[str, type[Law]] = {"bearing": BearingLaw, "bearing_distance": BearingDistanceLaw, "ibvr": IbvrLaw,
+                                      "flocking": FlockingLaw}

@@ -136,8 +136,8 @@ class SensingSection(_Section):
 
 
 class ControlSection(_Section):
-    law: str = Field("bearing", description="bearing | bearing_distance | ibvr | module.path:ClassName (a plug-in "
-                                            "law, importable from the scenario's folder or PYTHONPATH)")
+    law: str = Field("bearing", description="bearing | bearing_distance | ibvr | flocking | module.path:ClassName "
+                                            "(a plug-in law, importable from the scenario's folder or PYTHONPATH)")
     params: dict[str, Any] = Field({}, description="the law's `params` (agent.algorithm.Law)")
     gain: float = Field(1.0, gt=0, le=MAX_GAIN, description="(0, 1000]")
     distance_gain: float = Field(1.0, gt=0, le=MAX_GAIN, description="(0, 1000]")
