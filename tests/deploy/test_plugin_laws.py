@@ -173,7 +173,7 @@ def test_a_law_that_raises_holds_its_robot_with_the_reason_and_the_run_goes_on(t
     ("my_laws:Observation", "", "control.law 'my_laws:Observation': Observation is not a subclass of "
                                 "agent.algorithm.Law"),
     ("my_laws:Fussy", "gain = -1.0", "control.params: Fussy refused its parameters: ValueError: gain must be > 0"),
-    ("not a spec", "", "control.law: expected one of bearing, bearing_distance, ibvr or module.path:ClassName"),
+    ("not a spec", "", "control.law: expected one of bearing, bearing_distance, ibvr, flocking or module.path:ClassName"),
 ])
 def test_a_bad_law_is_one_line_naming_it_and_exit_2(tmp_path, law, params, expected):
     path = write_scenario(tmp_path, "bad", law, params)
