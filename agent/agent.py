@@ -372,7 +372,7 @@ class Agent:
                         loop_ms_p50=_median_of_sorted(ms), loop_ms_max=ms[-1], final=final,
                         reason=self.hold_reason, perception_ms_per_frame=seen.perception_ms_per_frame,
                         frames_skipped=seen.frames_skipped, perception_errors=seen.perception_errors,
-                        **self.stage.estimates_for_status())
+                        **self.stage.estimates_for_status(), **self.stage.qp_times_for_status())
         try:
             self._status_out.put(encode(msg))  # telemetry: not counted in `sent`
         except Exception:  # noqa: BLE001 - a closing session must not turn shutdown into a crash

@@ -63,6 +63,11 @@ class AgentConfig:
     target_process_noise: float = 10.0   # [target] process_noise: Q = q I2
     target_period_s: float = 0.05        # time between the target's measurement iterations (B = dt I)
     target_prior_m2: float = 10.0        # P(0) = this I2, x_bar(0) = 0
+    safety: str = "none"                 # none | cbf (the zeroing-CBF safety filter on every velocity)
+    safety_distance_m: float = 0.5       # D_c (flocking and safety cbf)
+    cbf_gain: float = 1.0                # k_c
+    follow: str = "none"                 # none | target (the formation follows this agent's target estimate)
+    follow_gain: float = 1.0             # k of the follow term, 1/s
 
     def __post_init__(self) -> None:
         if not 0 <= self.agent_id < self.count:
@@ -79,11 +84,16 @@ class AgentConfig:
             raise ValueError(f"rotation must be vehicle or consensus: got {self.rotation!r}")
         if self.target not in ("none", "kcf", "local_kf"):
             raise ValueError(f"target must be none, kcf or local_kf: got {self.target!r}")
+        if self.safety not in ("none", "cbf"):
+            raise ValueError(f"safety must be none or cbf: got {self.safety!r}")
+        if self.follow not in ("none", "target") or (self.follow == "target" and self.target == "none"):
+            raise ValueError(f"follow must be none, or target with a target filter: got {self.follow!r}")
         if self.position not in ("none", "bearing", "bearing_distance"):
             raise ValueError(f"position must be none, bearing or bearing_distance: got {self.position!r}")
         if self.sense_every_steps < 1:
             raise ValueError(f"sense_every_steps must be >= 1: got {self.sense_every_steps}")
-        for name in ("gain", "rate_hz", "max_speed_mps", "staleness_s", "status_hz", "lockstep_wait_s"):
+        for name in ("gain", "rate_hz", "max_speed_mps", "staleness_s", "status_hz", "lockstep_wait_s",
+                     "safety_distance_m", "cbf_gain", "follow_gain"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0: got {getattr(self, name)}")
         if self.batches and self.batch_of(self.agent_id) is None:

@@ -17,6 +17,7 @@ from agent.plugins import make_estimators, make_law
 from agent.formation_heading import FormationHeading
 from agent.localization import BearingLocalization
 from agent.rotation_consensus import RotationConsensus
+from agent.safety_filter import FollowTarget, SafetyFilter, qp_times_ms
 from control.saturation import saturate_speed
 
 MAX_REASON_CHARS = 200
@@ -55,6 +56,12 @@ class ControlStage:
         self._rotation_of_rows = None  # the rotation whose rows `_rotation_rows` holds
         self._rotation_rows: list[tuple[float, float, float]] = []
         self._contact = None
+        self._follow = FollowTarget(config) if config.follow == "target" else None
+        # the flocking law keeps its own barrier; what follow adds to it passes the same barrier as a filter
+        self._safety = (SafetyFilter(config) if config.safety == "cbf" or (self._follow and config.law == "flocking")
+                        else None)
+        self._qp_solvers = [q for q in (getattr(self.law, "solver", None), getattr(self._safety, "solver", None))
+                            if hasattr(q, "solve_times_s")]
         self.errors = 0  # ticks on which a plug-in raised or returned something unusable
         if config.sensing == "vision":  # perception pulls in OpenCV and scipy: only robots that see pay for them
             from agent.vision_control import VisualContact
@@ -133,6 +140,10 @@ class ControlStage:
             return Command(np.zeros(3), True, "rotation consensus not settled", yaw_rate)
         try:
             v = checked_velocity(self.law.velocity(obs), self._law_name)
+            if self._follow is not None:
+                v = np.asarray(v) + self._follow.velocity(obs)
+            if self._safety is not None:
+                v = self._safety.filter(np.asarray(v, dtype=float), obs)
         except Exception as exc:  # noqa: BLE001 - a failing law holds the robot with the reason, never kills it
             self.errors += 1
             return Command(np.zeros(3), True, _failure(self._law_name, exc), yaw_rate)
@@ -154,6 +165,13 @@ class ControlStage:
         if self._localization is not None and self._localization.position_m is not None:
             out["estimated_position_m"] = self._localization.position_m.tolist()
         return out
+
+    def qp_times_for_status(self) -> dict:
+        """The QP solve times (flocking's pose-sync QP, the safety filter) as StatusMsg fields; {} without a QP."""
+        if not self._qp_solvers:
+            return {}
+        p50, p99, solves = qp_times_ms(self._qp_solvers)
+        return {"qp_ms_p50": p50, "qp_ms_p99": p99, "qp_solves": solves}
 
     def share_values(self, obs: Observation) -> tuple[dict[str, tuple[float, ...]], str]:
         """What the estimators and the law share this tick ({} when none), and a failure reason ("" when none)."""

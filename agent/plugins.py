@@ -57,7 +57,8 @@ def plugin_class(spec: str, base: type[Plugin], paths: Sequence[str] = (), *, wh
 def builtin_law_params(config: AgentConfig) -> dict[str, Any]:
     """What the built-in laws read from the scenario's [control] and [sensing] keys."""
     return {"gain": config.gain, "distance_gain": config.distance_gain,
-            "range_neighbours": tuple(config.range_neighbours), "marker_radius_m": config.marker_radius_m}
+            "range_neighbours": tuple(config.range_neighbours), "marker_radius_m": config.marker_radius_m,
+            "cbf_gain": config.cbf_gain, "safety_distance_m": config.safety_distance_m}
 
 
 def _make(cls: type[Plugin], config: AgentConfig, params: Mapping[str, Any], where: str) -> Plugin:

@@ -239,12 +239,12 @@ def check(scenario: Path = typer.Argument(...)) -> None:
 
 
 @app.command()
-def bench(name: str = typer.Argument(..., help="scale | transport | qp | formation | perception | faults | soak | mpc"),
+def bench(name: str = typer.Argument(..., help="scale | transport | qp | formation | perception | faults | soak | mpc | flocking"),
           agents: Optional[int] = typer.Option(None, "--agents", min=1, help="default: scale 100, soak 20, faults 7"),
           per_process: int = typer.Option(1, "--per-process"),
           duration: Optional[float] = typer.Option(None, "--duration", min=0.5,
                                                    help="seconds per run (default: scale 20, soak 1800, faults 30)"),
-          quick: bool = typer.Option(False, "--quick", help="faults: 1 seed, the clean point and 60 % bursty loss"),
+          quick: bool = typer.Option(False, "--quick", help="faults: 1 seed, the clean point and 60 % bursty loss; flocking: 2 starts"),
           agent_nice: Optional[int] = typer.Option(None, "--agent-nice", min=0, max=19,
                                                    help="scale/soak: agent processes' niceness (default: the bench's)"),
           json_path: Optional[Path] = typer.Option(None, "--json", help="also write the figures here")) -> None:
@@ -280,8 +280,9 @@ def reproduce(name: Optional[str] = typer.Argument(None),
               out: Optional[Path] = typer.Option(None, "--out"),
               seeds: Optional[int] = typer.Option(None, "--seeds"),
               quick: bool = typer.Option(False, "--quick", help="a small size: shows it runs, not the paper's figures"),
-              live: bool = typer.Option(False, "--live", help="tron-rotation, tron-localization: also run the same "
-                                                              "graph through the runtime (lockstep), batch beside live"),
+              live: bool = typer.Option(False, "--live", help="tron-rotation, tron-localization, poster-kcf: also run "
+                                                              "the same case through the runtime (lockstep), batch "
+                                                              "beside live"),
               list_: bool = typer.Option(False, "--list", help="list the reproductions")) -> None:
     """Reproduce a paper result in the batch simulator: result.json, plots, and a table beside the paper's."""
     from rich.console import Console
@@ -299,7 +300,8 @@ def reproduce(name: Optional[str] = typer.Argument(None),
         if quick:
             raise UsageError(f"--quick is for the batch-simulator reproductions; for {name}: zenflock carry --duration")
         if live:
-            raise UsageError(f"--live is for tron-rotation and tron-localization: {name} runs as processes already")
+            raise UsageError(f"--live is for tron-rotation, tron-localization and poster-kcf: {name} runs as "
+                             "processes already")
         from deploy.carry_processes import run_carry_processes
         result = run_carry_processes(name, folder)
     else:

@@ -109,6 +109,9 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
                 raise ScenarioError(f"sensing.range_edges: {list(e)} is not an edge of the graph")
             pairs.append(pair)
         range_pairs = frozenset(pairs)
+    if (s.control.safety == "cbf" or s.control.law == "flocking") and range_pairs != edge_set:
+        what = "control.safety = cbf" if s.control.safety == "cbf" else "control.law = flocking"
+        raise ScenarioError(f"{what} needs a range to every graph neighbour: set sensing.range_edges = \"all\"")
     if s.control.law == "bearing_distance" and not range_pairs:
         raise ScenarioError("control.law: bearing_distance needs sensing.range_edges")
     if isinstance(s.agents.initial, list):
@@ -155,7 +158,9 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
         camera_fovy_deg=vertical_fov_deg(s.sensing.fov_deg, s.sensing.width, s.sensing.height),
         camera_width_px=s.sensing.width, camera_height_px=s.sensing.height, initial_yaws_rad=yaws,
         vehicle_batches=tuple(spans), frame=s.estimation.frame, local_offset_m=s.estimation.local_offset_m,
-        dimension=d, target=_target_spec(s))
+        dimension=d, target=_target_spec(s),
+        track_closest_pair=(s.world.track_closest_pair if s.world.track_closest_pair is not None
+                            else s.control.safety == "cbf" or s.control.law == "flocking"))
     desired_t = tuple(map(tuple, desired.tolist()))
     plugin_paths = (str(s.folder),) if s.folder is not None else ()
     vehicle_link = "mavlink" if mav.link == "mavlink" else "sim_batch" if spans else "sim"
@@ -184,7 +189,9 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
             marker_colours=tuple(marker_colour(j, n)[:3] for j in range(n)) if vision else (),
             rotation=s.estimation.rotation, rotation_gain=s.estimation.rotation_gain,
             rotation_reshaping_b=s.estimation.rotation_reshaping_b, position=s.estimation.position,
-            position_gain=s.estimation.position_gain, **_target_filter(s)))
+            position_gain=s.estimation.position_gain, safety=s.control.safety,
+            safety_distance_m=s.control.safety_distance_m, cbf_gain=s.control.cbf_gain, follow=s.control.follow,
+            follow_gain=s.control.follow_gain, **_target_filter(s)))
     return RunPlan(s, swarm, desired, initial, edges, range_pairs, world, tuple(agents))
 
 

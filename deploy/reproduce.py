@@ -7,7 +7,7 @@ import math
 from collections.abc import Callable
 from pathlib import Path
 
-from deploy.reproductions import ibvr, poster, tron, tron_live
+from deploy.reproductions import ibvr, poster, poster_live, tron, tron_live
 
 REPRODUCTIONS: dict[str, Callable[[Path, int | None, bool], dict]] = {
     "tron-fig11a": tron.tron_fig11a,
@@ -41,13 +41,18 @@ def json_safe(value):
     return value
 
 
+LIVE = {**{name: tron_live.run_live for name in tron_live.CASES},
+        "poster-kcf": lambda name, out_dir, quick: poster_live.run_live(out_dir, quick)}
+
+
 def run_reproduction(name: str, out_dir: Path, seeds: int | None, quick: bool = False, live: bool = False) -> dict:
     """Run one reproduction: writes out_dir/result.json (name, metrics, paper, notes, plots) and PNGs; returns the dict.
 
     seeds is the number of random runs (random starts, Monte Carlo runs) where the reproduction has them; None
     uses the reproduction's default. `quick`: a small size (fewer iterations or steps) that shows the reproduction
     runs and writes everything, not the paper's figures (poster-kcf has no quick size). `live` (tron-rotation,
-    tron-localization): the same graph also runs through the runtime in out_dir/live (deploy/reproductions/tron_live.py):
+    tron-localization, poster-kcf): the same case also runs through the runtime in out_dir/live
+    (deploy/reproductions/tron_live.py, poster_live.py):
     result.json gains `live` (its metrics, under the batch names) and `live_notes`.
     Raises ValueError for an unknown name, seeds < 1, or live for a reproduction without a live form.
     """
@@ -55,12 +60,12 @@ def run_reproduction(name: str, out_dir: Path, seeds: int | None, quick: bool = 
         raise ValueError(f"unknown reproduction {name!r}: expected one of {', '.join(REPRODUCTIONS)}")
     if seeds is not None and seeds < 1:
         raise ValueError(f"seeds must be >= 1: got {seeds}")
-    if live and name not in tron_live.CASES:
-        raise ValueError(f"--live is for {' and '.join(tron_live.CASES)}: {name} runs in the batch simulator only")
+    if live and name not in LIVE:
+        raise ValueError(f"--live is for {', '.join(LIVE)}: {name} runs in the batch simulator only")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     outcome = REPRODUCTIONS[name](out_dir, seeds, quick)
-    running = tron_live.run_live(name, out_dir / "live", quick) if live else None
+    running = LIVE[name](name, out_dir / "live", quick) if live else None
     result = {
         "name": name,
         "description": dict(list_reproductions())[name],

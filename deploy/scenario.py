@@ -147,6 +147,14 @@ class ControlSection(_Section):
     converge_distance_rel: float = Field(0.05, gt=0, le=10, description="ibvr: converged = every edge's relative "
                                                                         "distance error below this for 2 s")
     staleness_s: float = Field(1.0, gt=0, le=MAX_DURATION_S)
+    safety: Literal["none", "cbf"] = Field(
+        "none", description="cbf: every velocity the law (or follow) gives passes the zeroing-CBF safety filter "
+                            "p_ij^T v <= cbf_gain (|p_ij|^2 - safety_distance_m^2) on the measured neighbours")
+    safety_distance_m: float = Field(0.5, gt=0, le=100, description="D_c of the barrier (law flocking and safety cbf)")
+    cbf_gain: float = Field(1.0, gt=0, le=MAX_GAIN, description="k_c of the barrier, 1/(m s)")
+    follow: Literal["none", "target"] = Field(
+        "none", description="target: the formation, centred, follows the agent's own [estimation] target estimate")
+    follow_gain: float = Field(1.0, gt=0, le=MAX_GAIN, description="follow: k of v += k (x_target + o_i - p_i), 1/s")
 
     @field_validator("law")
     @classmethod
@@ -278,6 +286,9 @@ class WorldSection(_Section):
     lockstep_deadline_s: float = Field(1.0, gt=0, le=3600)
     record: bool = True
     record_cameras: bool = Field(False, description="vision: also log every camera frame (large)")
+    track_closest_pair: bool | None = Field(
+        None, description="the truth carries the least vehicle distance over every physics step (summary "
+                          "min_pairwise_distance_physics_m); default: on with control.law = flocking or safety = cbf")
 
 
 class Scenario(_Section):
@@ -361,6 +372,10 @@ class Scenario(_Section):
             raise ValueError(f"estimation.target = {self.estimation.target} needs a [target] section")
         if self.target is not None and self.target.rate_hz > self.control.rate_hz:
             raise ValueError(f"target.rate_hz = {self.target.rate_hz} exceeds control.rate_hz = {self.control.rate_hz}")
+        if self.control.follow == "target" and self.estimation.target == "none":
+            raise ValueError("control.follow = target needs estimation.target = kcf or local_kf (its own estimate)")
+        if self.target is not None and self.estimation.frame == "local":
+            raise ValueError("[target] needs estimation.frame = shared (the target is measured in the world frame)")
         if self.target is not None and self.sensing.mode == "vision":
             raise ValueError("[target] needs sensing.mode = geometric (the world measures it for each robot)")
         for k, link in enumerate(self.network.links):

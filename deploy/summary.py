@@ -49,6 +49,7 @@ class RunRecord:
 
     last_shares: dict[int, ShareMsg] = field(default_factory=dict)  # position estimated: each agent's latest
     target: TargetRecord = field(default_factory=TargetRecord)      # [target]: truth, measurements, estimates
+    closest_pair_m: float = math.inf  # the least vehicle distance over every physics step (when the world tracks it)
 
     @property
     def keeps_shares(self) -> bool:
@@ -86,8 +87,12 @@ class RunRecord:
                         "signal": signal}
 
     def add_truth(self, truth: TruthMsg) -> None:
+        if truth.closest_pair_m >= 0:
+            self.closest_pair_m = min(self.closest_pair_m, truth.closest_pair_m)
         if truth.target_k >= 0:
             self.target.add_truth(truth.target_k, truth.target_m)
+            if self.plan.scenario.control.follow == "target":
+                self.target.add_centroid(truth.target_k, truth.time_s, truth.positions_m)
         if self.times_s and truth.time_s <= self.times_s[-1]:
             return  # the world repeats its initial state until the clock starts
         positions = np.asarray(truth.positions_m, dtype=float)
@@ -179,6 +184,7 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
         "final_distance_error_m": stats(dist_edge[-1] if len(dist_edge) else np.zeros(0)),
         "final_distance_error_rel": stats(rel_edge[-1] if len(rel_edge) else np.zeros(0)),
         "min_pairwise_distance_m": None if not math.isfinite(min_dist) else float(min_dist),
+        **_physics_rate_closest(record),
         "messages": {
             "sent": sum(c.sent for c in counters) + (ws.published if ws else 0),
             "received": sum(c.received for c in counters) + (ws.commands if ws else 0),
@@ -216,6 +222,9 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
             "frames_skipped": sum(st.frames_skipped for st in record.statuses.values()),
             "perception_errors": sum(st.perception_errors for st in record.statuses.values()),
         }
+    qp = _qp_times(record)
+    if qp:
+        summary["qp_ms"] = qp
     arrays = {"times_s": times, "trajectory_m": traj, "bearing_error_deg": per_edge, "distance_error_m": dist_edge,
               "edges": edges}
     from deploy.estimation_metrics import estimation_summary
@@ -227,6 +236,27 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
     if estimation is not None:  # only runs that estimate: other summaries keep their keys
         summary["estimation"] = estimation
     return summary, arrays
+
+
+def _physics_rate_closest(record: RunRecord) -> dict:
+    """Flocking and safety cbf runs: the least distance between any two vehicles over every physics step (the world
+    tracks it), beside the alive agents' figure at the control rate above."""
+    if not record.plan.world.track_closest_pair:
+        return {}
+    closest = record.closest_pair_m
+    return {"min_pairwise_distance_physics_m": float(closest) if math.isfinite(closest) else None,
+            "safety_distance_m": record.plan.scenario.control.safety_distance_m}
+
+
+def _qp_times(record: RunRecord) -> dict:
+    """Per agent: the median and p99 of its recent QP solve times (ms), and the QPs it solved, from its last status."""
+    rows = {i: st for i, st in sorted(record.statuses.items()) if st.qp_solves}
+    if not rows:
+        return {}
+    return {"agents": list(rows), "p50": [round(st.qp_ms_p50, 4) for st in rows.values()],
+            "p99": [round(st.qp_ms_p99, 4) for st in rows.values()],
+            "solves": [st.qp_solves for st in rows.values()],
+            "p50_max": round(max(st.qp_ms_p50 for st in rows.values()), 4)}
 
 
 def rss_growth(samples: dict[str, list[float]], settle_samples: int = 5) -> dict:

@@ -24,6 +24,13 @@ class TargetRecord:
     information: dict[int, dict[int, np.ndarray]] = field(default_factory=dict)  # k -> agent -> u_i
     estimates_m: dict[int, dict[int, np.ndarray]] = field(default_factory=dict)  # agent -> k -> x_hat_i
     local_m: dict[int, dict[int, np.ndarray]] = field(default_factory=dict)      # agent -> k -> x_hat_i (no consensus)
+    centroid_error_m: dict[int, tuple[float, float]] = field(default_factory=dict)  # k -> (t, |centroid - x(k)|)
+
+    def add_centroid(self, k: int, time_s: float, positions_m: np.ndarray) -> None:
+        """control.follow = target: how far the formation's centroid (x, y of every vehicle) is from the target."""
+        if k in self.truth_m and k not in self.centroid_error_m:
+            centroid = np.asarray(positions_m, dtype=float)[:, :2].mean(axis=0)
+            self.centroid_error_m[k] = (float(time_s), float(np.linalg.norm(centroid - self.truth_m[k])))
 
     def add_truth(self, k: int, target_m) -> None:
         if k >= 0 and k not in self.truth_m and len(target_m) >= 2:
@@ -40,8 +47,29 @@ class TargetRecord:
                 into.setdefault(agent, {})[int(row[0])] = np.asarray(row[1:], dtype=float)
 
 
+RESTART_GAP_ITERATIONS = 5  # an agent's estimates that resume after a longer gap come from a restarted filter
+
+
+def _settled(errors: dict[int, float]) -> list[float]:
+    """The errors after the first SETTLE_ITERATIONS of each run of the filter: from k = 0, and again after a gap
+    (a killed and restarted robot's filter starts from its prior again)."""
+    out, start, previous = [], 0, None
+    for k in sorted(errors):
+        if previous is not None and k - previous > RESTART_GAP_ITERATIONS:
+            start = k
+        if k - start >= SETTLE_ITERATIONS:
+            out.append(errors[k])
+        previous = k
+    return out
+
+
+def _restarts(errors: dict[int, float]) -> int:
+    ks = sorted(errors)
+    return sum(b - a > RESTART_GAP_ITERATIONS for a, b in zip(ks, ks[1:]))
+
+
 def _rmse(errors: dict[int, float]) -> float | None:
-    settled = [e for k, e in errors.items() if k >= SETTLE_ITERATIONS]
+    settled = _settled(errors)
     return float(np.sqrt(np.mean(np.square(settled)))) if settled else None
 
 
@@ -88,11 +116,26 @@ def target_summary(record) -> tuple[dict | None, dict]:
         "target_rmse_from_iteration": SETTLE_ITERATIONS,
         "target_rmse_m": rmse,
         "local_kf_rmse_m": [_rmse(local[i]) for i in agents],
+        "target_filter_restarts": [_restarts(per_agent[i]) for i in agents],  # a killed robot's filter started again
         "centralized_rmse_m": central_rmse,
         "target_rmse_over_centralized": [r / central_rmse if r is not None and central_rmse else None for r in rmse],
     }
+    if s.control.follow == "target":
+        block.update(_tracking(target, s.duration_s))
+        tracking = block["formation_tracking_rmse_m"]
+        block["formation_tracking_over_centralized"] = (tracking / central_rmse if tracking is not None and central_rmse
+                                                        else None)
     series = {"central": central, "agents": per_agent}
     return block, series
+
+
+def _tracking(target: TargetRecord, duration_s: float) -> dict:
+    """control.follow = target: the RMSE of the formation centroid's distance to the true target over the run's
+    second half (the formation has caught up by then), and its ratio to the centralized filter's RMSE."""
+    from_s = 0.5 * duration_s
+    late = [e for t, e in target.centroid_error_m.values() if t >= from_s]
+    rmse = float(np.sqrt(np.mean(np.square(late)))) if late else None
+    return {"formation_tracking_rmse_m": rmse, "formation_tracking_from_s": from_s}
 
 
 def _running_rmse(errors: dict[int, float]) -> tuple[np.ndarray, np.ndarray]:

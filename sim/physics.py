@@ -41,6 +41,8 @@ class PhysicsWorld:
         self.count = len(spec.vehicles)
         self.timestep_s = 1.0 / spec.physics_hz
         self._step_count = 0
+        self.track_closest_pair = False  # set: closest_pair_m() is the least vehicle distance over every step
+        self._closest_pair_m = math.inf
         self.mjcf_xml, builders = assemble_mjcf(
             spec, point_params, quadrotor_params, floor_params, surroundings_params
         )
@@ -281,8 +283,11 @@ class PhysicsWorld:
             raise ValueError(f"duration_s must be finite and >= 0: got {duration_s}")
         steps = round(duration_s * self.spec.physics_hz)
         model, data = self.model, self.data
+        tracking = self.track_closest_pair and self.count > 1
         for step in range(steps):
             mujoco.mj_step1(model, data)
+            if tracking:
+                self._note_closest_pair()
             self._apply_controls(all_points=step == 0)
             if step == steps - 1:
                 self._velocity_before_last_step_mps = np.take(data.qvel, self._rows.linear_dof_addresses)
@@ -292,6 +297,20 @@ class PhysicsWorld:
             # Bring positions, rotations and cameras up to the integrated state for truth and rendering.
             mujoco.mj_kinematics(model, data)
             mujoco.mj_camlight(model, data)
+            if tracking:
+                self._note_closest_pair()
+
+    def _note_closest_pair(self) -> None:
+        p = np.take(self.data.xpos, self.body_ids, axis=0)
+        squared = np.sum((p[:, None, :] - p[None, :, :]) ** 2, axis=2)
+        np.fill_diagonal(squared, np.inf)
+        self._closest_pair_m = min(self._closest_pair_m, math.sqrt(float(squared.min())))
+
+    def take_closest_pair_m(self) -> float:
+        """The least distance between two vehicle origins over every physics step since the last call (inf when
+        not tracked or no step was made), and start again."""
+        closest, self._closest_pair_m = self._closest_pair_m, math.inf
+        return closest
 
     # ---- truth ------------------------------------------------------------------------------
     def positions_m(self) -> np.ndarray:

@@ -44,6 +44,7 @@ class WorldConfig:
     frame: str = "shared"                          # shared (states in the world frame) | local (sim.local_frames)
     local_offset_m: float = 5.0                    # local: odometry origins up to this far from the world's
     dimension: int = 3                             # local: 2 keeps the origin offsets horizontal
+    track_closest_pair: bool = False               # flocking / safety cbf: the truth carries the closest pair per step
     target: TargetSpec | None = None               # [target]: the moving object every robot in range measures
 
     def __post_init__(self) -> None:

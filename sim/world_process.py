@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import math
 import time
 
 import numpy as np
@@ -44,6 +45,7 @@ class World:
         self.keys = Keys(config.swarm)
         self.transport = transport
         self.physics = build_physics(config)
+        self.physics.track_closest_pair = config.track_closest_pair
         self.rng = np.random.default_rng([config.seed, 0xB0D1])
         # the announcements before the start (as many as wall time allows) draw their noise apart, so a seeded
         # lockstep run's measurement noise is the same every time
@@ -253,6 +255,10 @@ class World:
         sense_msgs = ([SenseMsg(agent=i, step=k, time_s=t, measurements=measured[i]) for i in range(cfg.count)]
                       if self.cameras is None else None)
         target_truth = self._measure_target(k, positions, sense_msgs) if clock else {}
+        if cfg.track_closest_pair:
+            closest = p.take_closest_pair_m()
+            if math.isfinite(closest):
+                target_truth["closest_pair_m"] = closest
         for i in self._unbatched:
             self._state_out[i].put(encode(state_msgs[i]))
             if sense_msgs is not None:

@@ -218,6 +218,10 @@ class StatusMsg(Message, kw_only=True):
     # its position in the common frame; empty when not estimated
     estimated_rotation: Annotated[list[Real], msgspec.Meta(max_length=9)] = []
     estimated_position_m: Annotated[list[Real], msgspec.Meta(max_length=3)] = []
+    # flocking / safety cbf: median and p99 of the recent QP solve times (ms) and how many QPs were solved
+    qp_ms_p50: Real = 0.0
+    qp_ms_p99: Real = 0.0
+    qp_solves: Annotated[int, msgspec.Meta(ge=0)] = 0
 
 
 class TruthMsg(Message, kw_only=True):
@@ -232,6 +236,8 @@ class TruthMsg(Message, kw_only=True):
     # [target]: the true target (x, y) and the latest measurement iteration k (-1 before the first); empty without
     target_m: Annotated[list[Real], msgspec.Meta(max_length=3)] = []
     target_k: Annotated[int, msgspec.Meta(ge=-1)] = -1
+    # the least distance between two vehicles over every physics step since the previous truth (-1: not tracked)
+    closest_pair_m: Real = -1.0
 
 
 class OpsMsg(Message, kw_only=True):

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 from deploy.user_errors import UsageError
 
-BENCHES = ("scale", "transport", "qp", "formation", "perception", "soak", "faults", "mpc")
+BENCHES = ("scale", "transport", "qp", "formation", "perception", "soak", "faults", "mpc", "flocking")
 
 
 @dataclass(frozen=True)

@@ -81,7 +81,15 @@ def poster_kcf(out_dir: Path, seeds: int | None, quick: bool = False) -> dict:
         "independent_rmse_table_m": {f"agent_{i + 1}": [float(rmse["independent"][k, i]) for k in index] for i in range(3)},
         "percent_iterations_rmse_above_1m": [float(100 * np.mean(rmse["kcf"][:, i] > 1.0)) for i in range(3)],
         "table_iterations": list(TABLE_ITERATIONS),
+        # the live run's figure (one run's RMSE over its iterations 20..200), here over the Monte Carlo runs
+        "rmse_iterations_20_200_m": [float(np.sqrt(np.mean(np.array(banks["kcf"]["errors"])[20:, :, i])))
+                                     for i in range(3)],
+        "centralized_rmse_iterations_20_200_m": [float(np.sqrt(np.mean(np.array(central_errors)[20:])))] * 3,
+        "independent_rmse_iterations_20_200_m": [
+            float(np.sqrt(np.mean(np.array(banks["independent"]["errors"])[20:, :, i]))) for i in range(3)],
     }
+    metrics["rmse_over_centralized"] = [k / metrics["centralized_rmse_iterations_20_200_m"][0]
+                                        for k in metrics["rmse_iterations_20_200_m"]]
     paper = {
         "rmse_at_200_m": [POSTER_RMSE_M[f"agent_{i}"][-1] for i in (1, 2, 3)],
         "rmse_table_m": POSTER_RMSE_M,

@@ -67,8 +67,8 @@ def test_live_is_refused_for_a_reproduction_without_a_live_form(tmp_path):
 
     from deploy.cli import app
     from deploy.user_errors import UsageError
-    for name, message in (("tron-fig11a", "--live is for tron-rotation and tron-localization"),
-                          ("carry-push", "--live is for tron-rotation and tron-localization")):
+    for name, message in (("tron-fig11a", "--live is for tron-rotation, tron-localization, poster-kcf"),
+                          ("carry-push", "--live is for tron-rotation, tron-localization and poster-kcf")):
         refused = CliRunner().invoke(app, ["reproduce", name, "--live", "--out", str(tmp_path / "bad")])
         assert isinstance(refused.exception, UsageError) and message in str(refused.exception)
     assert not (tmp_path / "bad" / "result.json").exists()
@@ -89,3 +89,34 @@ def test_reproduce_rotation_live_quick_meets_the_papers_bounds(tmp_path):
     assert live["median_error_deg"] <= 3.0 and live["max_error_deg"] < 8.0
     assert "live/plots/estimation_error.png" in result["plots"] and (out / "live" / "summary.json").exists()
     assert "batch" in done.stdout and "live" in done.stdout
+
+
+def test_the_live_poster_case_is_the_batch_case():
+    """The generated scenario has the batch case's graph, R, B Q B^T per iteration, P(0), gain and 200 iterations."""
+    import math
+    from deploy.reproductions import poster, poster_live
+    from deploy.scenario import parse_scenario
+    import tomllib
+    s = parse_scenario(tomllib.loads(poster_live.scenario_toml(0)))
+    assert s.graph.edges == [[0, 1], [1, 2]] and [sorted(n) for n in poster.PATH] == [[1], [0, 2], [1]]
+    assert s.target.measurement_noise_m ** 2 == pytest.approx(10.0)
+    assert s.target.process_noise / s.control.rate_hz == pytest.approx(poster.STEP_S ** 2 * 10.0)
+    assert s.estimation.consensus_gain == poster.CONSENSUS_GAIN and s.estimation.target_prior_m2 == 10.0
+    assert math.floor(s.duration_s * s.target.rate_hz) >= max(poster.TABLE_ITERATIONS)
+
+
+@pytest.mark.processes
+def test_reproduce_poster_kcf_live_quick_is_within_the_bound_of_the_centralized_filter(tmp_path):
+    """The poster's case (path graph) through the runtime: per-agent RMSE <= 1.10x the same run's centralized KF."""
+    out = tmp_path / "kcf"
+    done = zenflock("reproduce", "poster-kcf", "--live", "--quick", "--seeds", "30", "--out", str(out),
+                    timeout_s=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    result = json.loads((out / "result.json").read_text())
+    live, batch = result["live"], result["metrics"]
+    assert live["runs"] == 1 and len(live["rmse_over_centralized"]) == 3
+    assert max(live["rmse_over_centralized"]) <= 1.10
+    # the no-consensus baseline is worse, live as in the batch
+    assert sum(live["independent_rmse_iterations_20_200_m"]) > sum(live["rmse_iterations_20_200_m"])
+    assert set(live) & set(batch) >= {"rmse_iterations_20_200_m", "rmse_over_centralized"}
+    assert "live/seed-0/plots/target_rmse.png" in result["plots"]
