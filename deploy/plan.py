@@ -205,7 +205,8 @@ def _target_spec(s) -> TargetSpec | None:
         return None
     return TargetSpec(path=t.path, center_m=tuple(t.center_m), radius_m=t.radius_m, speed_mps=t.speed_mps,
                       sensing_range_m=t.sensing_range_m, measurement_noise_m=t.measurement_noise_m,
-                      process_noise=t.process_noise, every_steps=_target_every_steps(s))
+                      process_noise=t.process_noise, every_steps=_target_every_steps(s),
+                      marker_radius_m=t.marker_radius_m)
 
 
 def _target_filter(s) -> dict:

@@ -229,6 +229,7 @@ class TargetSection(_Section):
     measurement_noise_m: float = Field(3.1623, gt=0, le=1e3, description="sigma per axis (R = sigma^2 I2)")
     process_noise: float = Field(10.0, ge=0, le=1e6, description="q of Q = q I2, m^2/s (q dt I2 per iteration)")
     rate_hz: float = Field(20.0, gt=0, le=1000, description="measurements per second, at most control.rate_hz")
+    marker_radius_m: float = Field(0.25, gt=0, le=10, description="vision: the black sphere the cameras see")
 
 
 class _Impairment(_Section):
@@ -376,8 +377,9 @@ class Scenario(_Section):
             raise ValueError("control.follow = target needs estimation.target = kcf or local_kf (its own estimate)")
         if self.target is not None and self.estimation.frame == "local":
             raise ValueError("[target] needs estimation.frame = shared (the target is measured in the world frame)")
-        if self.target is not None and self.sensing.mode == "vision":
-            raise ValueError("[target] needs sensing.mode = geometric (the world measures it for each robot)")
+        if self.estimation.target != "none" and self.sensing.mode == "vision":
+            raise ValueError("estimation.target needs sensing.mode = geometric: in vision mode the [target] is rendered "
+                             "(a black sphere) but not yet measured from the images")
         for k, link in enumerate(self.network.links):
             if link.src >= n or link.dst >= n:
                 raise ValueError(f"network.links[{k}]: agent id out of range for agents.count = {n}")

@@ -207,6 +207,15 @@ class MjcfModel:
                 conaffinity="1",
             )
 
+    def add_target_marker(self, position_m: tuple[float, float, float], radius_m: float,
+                          rgba: tuple[float, float, float, float]) -> None:
+        """[target]: a mocap body `target` with one sphere that cameras see and nothing collides with."""
+        if not radius_m > 0:
+            raise ValueError(f"target marker radius must be > 0: got {radius_m}")
+        body = ET.SubElement(self.worldbody, "body", name="target", mocap="true", pos=format_values(position_m))
+        ET.SubElement(body, "geom", name="target_marker", type="sphere", size=repr(radius_m),
+                      rgba=format_values(rgba), contype="0", conaffinity="0")
+
     def to_xml_string(self) -> str:
         """The model as MJCF text, ready for mujoco.MjModel.from_xml_string."""
         return ET.tostring(self.root, encoding="unicode")

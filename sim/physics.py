@@ -306,6 +306,15 @@ class PhysicsWorld:
         np.fill_diagonal(squared, np.inf)
         self._closest_pair_m = min(self._closest_pair_m, math.sqrt(float(squared.min())))
 
+    def move_target(self, x_m: float, y_m: float) -> None:
+        """[target] in vision mode: put the target's sphere at (x, y) (its height stays); seen from the next step."""
+        body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "target")
+        if body < 0:
+            raise ValueError("this world has no target marker (WorldSpec.target_marker_radius_m = 0)")
+        mocap = self.model.body_mocapid[body]
+        self.data.mocap_pos[mocap, :2] = (x_m, y_m)
+        mujoco.mj_kinematics(self.model, self.data)
+
     def take_closest_pair_m(self) -> float:
         """The least distance between two vehicle origins over every physics step since the last call (inf when
         not tracked or no step was made), and start again."""

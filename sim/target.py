@@ -27,6 +27,7 @@ class TargetSpec:
     measurement_noise_m: float = math.sqrt(10.0)  # sigma per axis: R = sigma^2 I2
     process_noise: float = 10.0                   # q of Q = q I2, per second (m^2/s)
     every_steps: int = 1
+    marker_radius_m: float = 0.25                 # vision: the sphere the cameras see
 
     def __post_init__(self) -> None:
         if self.path not in PATHS:

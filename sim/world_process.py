@@ -32,9 +32,13 @@ def build_physics(config: WorldConfig) -> PhysicsWorld:
                     marker_rgba=marker_colour(i, config.count), marker_radius_m=config.marker_radius_m,
                     initial_yaw_rad=float(yaws[i]))
         for i, p in enumerate(config.initial_positions_m))
+    rendered_target = config.target is not None and config.sensing == "vision"
+    heights = [p[2] for p in config.initial_positions_m]
     return PhysicsWorld(WorldSpec(vehicles=vehicles, physics_hz=config.physics_hz,
                                   cameras_per_vehicle=config.cameras, camera_fov_deg=config.camera_fovy_deg,
-                                  camera_width=config.camera_width_px, camera_height=config.camera_height_px))
+                                  camera_width=config.camera_width_px, camera_height=config.camera_height_px,
+                                  target_marker_radius_m=config.target.marker_radius_m if rendered_target else 0.0,
+                                  target_marker_height_m=sum(heights) / len(heights) if rendered_target else 0.0))
 
 
 class World:
@@ -103,6 +107,8 @@ class World:
         if config.sensing == "vision":
             from sim.camera_publisher import CameraPublisher
             self.cameras = CameraPublisher(self.physics, config, transport, self.keys, self.local_frames)
+            if self.target is not None:
+                self.physics.move_target(*self.target.position_m[:2])
 
     # ------------------------------------------------------------------ inputs
     def _pump(self) -> None:
@@ -284,6 +290,8 @@ class World:
         iteration = self.target.iteration_at(k)
         if self._started and iteration is not None and iteration > self.target.iteration:
             self.target.advance_to(iteration)
+            if self.cameras is not None:  # vision: the cameras see it where it now is
+                self.physics.move_target(*self.target.position_m[:2])
             if sense_msgs is not None:
                 for msg, measured in zip(sense_msgs, self.target.measure(positions)):
                     msg.target_k, msg.target_position_m = iteration, measured

@@ -51,6 +51,8 @@ class WorldSpec:
     camera_width: int = 320
     camera_height: int = 240
     cameras_per_vehicle: int = 1  # camera k looks along body yaw 360 deg * k / n; camera 0 forward
+    target_marker_radius_m: float = 0.0  # [target] in vision mode: a sphere of this radius cameras see (0: none)
+    target_marker_height_m: float = 0.0  # ... at this height
 
     def __post_init__(self) -> None:
         if not self.physics_hz >= MIN_PHYSICS_HZ:
@@ -95,6 +97,9 @@ class VehicleStates:
     landed: np.ndarray  # (N,) bool
 
 
+TARGET_RGBA = (0.05, 0.05, 0.05, 1.0)  # black: no marker hue (markers are saturated colours of the HSV wheel)
+
+
 def assemble_mjcf(
     spec: WorldSpec,
     point_params: PointParams,
@@ -131,4 +136,6 @@ def assemble_mjcf(
             initial_yaw_rad=vehicle.initial_yaw_rad,
         )
         builders[vehicle.index].add_to(mjcf)
+    if spec.target_marker_radius_m > 0:
+        mjcf.add_target_marker((0.0, 0.0, spec.target_marker_height_m), spec.target_marker_radius_m, TARGET_RGBA)
     return mjcf.to_xml_string(), builders

@@ -196,3 +196,31 @@ def test_visible_fraction_full_none_and_partly_occluded(ring_world, ring_rig):
     edge_m = position_m + 4.0 * rotation_world_camera @ (border_ray / np.linalg.norm(border_ray))
     set_point_vehicle_pose(ring_world, 1, _body_for_marker_at(ring_world, 1, edge_m), 0.0)
     assert marker_visible_fractions(ring_rig, 0)[1] == pytest.approx(0.5, abs=0.1)
+
+
+def test_the_target_is_a_sphere_the_cameras_see_where_the_world_moves_it():
+    """[target] in vision mode: a black mocap sphere nothing collides with; moved, it shows at its new place."""
+    world = PhysicsWorld(WorldSpec(vehicles=(VehicleSpec(0, "point", (0.0, 0.0, 1.0), GREEN),), camera_fov_deg=80.0,
+                                   target_marker_radius_m=0.3, target_marker_height_m=1.0))
+    target_geom = mujoco.mj_name2id(world.model, mujoco.mjtObj.mjOBJ_GEOM, "target_marker")
+    assert world.model.geom_contype[target_geom] == 0 and world.model.geom_conaffinity[target_geom] == 0
+
+    def columns_seen() -> np.ndarray:
+        seen = rig.render_segmentation(0)
+        return np.nonzero(((seen[:, :, 0] == target_geom) & (seen[:, :, 1] == int(mujoco.mjtObj.mjOBJ_GEOM))).any(0))[0]
+
+    with CameraRig(world) as rig:
+        world.move_target(3.0, 0.0)  # straight ahead (the camera looks along +x): in the middle of the image
+        ahead = columns_seen()
+        assert len(ahead) and abs(ahead.mean() - rig.width_px / 2) < 0.1 * rig.width_px
+        pixels = rig.render(0).image[:, ahead]
+        assert (pixels.max(axis=2) < 40).any()  # black, unlike every vehicle's marker hue
+        world.move_target(3.0, 1.5)  # to the left (+y): it moves left in the image
+        assert columns_seen().mean() < ahead.mean() - 0.1 * rig.width_px
+        world.move_target(-3.0, 0.0)  # behind: out of view
+        assert len(columns_seen()) == 0
+    world.close()
+    bare = PhysicsWorld(WorldSpec(vehicles=(VehicleSpec(0, "point", (0.0, 0.0, 1.0), GREEN),)))
+    with pytest.raises(ValueError, match="no target marker"):
+        bare.move_target(1.0, 0.0)
+    bare.close()
