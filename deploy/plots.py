@@ -64,3 +64,26 @@ def write_run_plots(plot_dir: Path, plan, arrays: dict) -> None:
         fig.tight_layout()
         fig.savefig(plot_dir / name, dpi=110)
         plt.close(fig)
+
+
+def write_closest_pair_plot(plot_dir: Path, closest: list[tuple[float, float]], safety_distance_m: float) -> None:
+    """plots/closest_pair.png: the least distance between two vehicles over every physics step, against D_c (runs
+    whose world tracks it: flocking, safety cbf)."""
+    if not closest:
+        return
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    plot_dir.mkdir(parents=True, exist_ok=True)
+    times, distances = np.array(closest).T
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(times, distances, lw=0.9, label="closest pair (every physics step)")
+    ax.axhline(safety_distance_m, color="r", ls="--", lw=0.9, label=f"D_c = {safety_distance_m:g} m")
+    ax.set_xlabel("sim time [s]")
+    ax.set_ylabel("distance [m]")
+    ax.set_ylim(bottom=0.0)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(plot_dir / "closest_pair.png", dpi=110)
+    plt.close(fig)

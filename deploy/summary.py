@@ -50,6 +50,7 @@ class RunRecord:
     last_shares: dict[int, ShareMsg] = field(default_factory=dict)  # position estimated: each agent's latest
     target: TargetRecord = field(default_factory=TargetRecord)      # [target]: truth, measurements, estimates
     closest_pair_m: float = math.inf  # the least vehicle distance over every physics step (when the world tracks it)
+    closest_pairs: list[tuple[float, float]] = field(default_factory=list)  # (t, least distance since last truth)
 
     @property
     def keeps_shares(self) -> bool:
@@ -89,6 +90,7 @@ class RunRecord:
     def add_truth(self, truth: TruthMsg) -> None:
         if truth.closest_pair_m >= 0:
             self.closest_pair_m = min(self.closest_pair_m, truth.closest_pair_m)
+            self.closest_pairs.append((truth.time_s, truth.closest_pair_m))
         if truth.target_k >= 0:
             self.target.add_truth(truth.target_k, truth.target_m)
             if self.plan.scenario.control.follow == "target":
@@ -344,6 +346,8 @@ def write_outputs(record: RunRecord, out_dir: Path) -> dict:
         write_estimation_plot(out_dir / "plots", arrays["estimation"])
         from deploy.target_metrics import write_target_plot
         write_target_plot(out_dir / "plots", arrays.get("target", {}))
+        from deploy.plots import write_closest_pair_plot
+        write_closest_pair_plot(out_dir / "plots", record.closest_pairs, record.plan.scenario.control.safety_distance_m)
 
     record.summary_written = attempt("summary.json", lambda: _write_json(out_dir / "summary.json", summary))
     later = [attempt("resources.json", lambda: _write_json(out_dir / "resources.json", resources))]

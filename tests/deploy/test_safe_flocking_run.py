@@ -29,6 +29,7 @@ def test_the_safety_filter_keeps_crossing_robots_apart_and_without_it_they_colli
     check = assert_log_validates(tmp_path / "safe", keep=("truth",))
     closest = [p["closest_pair_m"] for payloads in check.payloads.values() for p in payloads if p["closest_pair_m"] >= 0]
     assert closest and min(closest) == pytest.approx(safe["min_pairwise_distance_physics_m"])
+    assert (tmp_path / "safe" / "plots" / "closest_pair.png").stat().st_size > 0
 
     unsafe = _run(tmp_path, "crossing.toml", "unsafe", 'control.safety="none"', "world.track_closest_pair=true")
     assert unsafe["min_pairwise_distance_physics_m"] < 0.2  # the control experiment: they meet
