@@ -147,6 +147,14 @@ class ControlSection(_Section):
     converge_distance_rel: float = Field(0.05, gt=0, le=10, description="ibvr: converged = every edge's relative "
                                                                         "distance error below this for 2 s")
     staleness_s: float = Field(1.0, gt=0, le=MAX_DURATION_S)
+    safety: Literal["none", "cbf"] = Field(
+        "none", description="cbf: every velocity the law (or follow) gives passes the zeroing-CBF safety filter "
+                            "p_ij^T v <= cbf_gain (|p_ij|^2 - safety_distance_m^2) on the measured neighbours")
+    safety_distance_m: float = Field(0.5, gt=0, le=100, description="D_c of the barrier (law flocking and safety cbf)")
+    cbf_gain: float = Field(1.0, gt=0, le=MAX_GAIN, description="k_c of the barrier, 1/(m s)")
+    follow: Literal["none", "target"] = Field(
+        "none", description="target: the formation, centred, follows the agent's own [estimation] target estimate")
+    follow_gain: float = Field(1.0, gt=0, le=MAX_GAIN, description="follow: k of v += k (x_target + o_i - p_i), 1/s")
 
     @field_validator("law")
     @classmethod
@@ -221,6 +229,7 @@ class TargetSection(_Section):
     measurement_noise_m: float = Field(3.1623, gt=0, le=1e3, description="sigma per axis (R = sigma^2 I2)")
     process_noise: float = Field(10.0, ge=0, le=1e6, description="q of Q = q I2, m^2/s (q dt I2 per iteration)")
     rate_hz: float = Field(20.0, gt=0, le=1000, description="measurements per second, at most control.rate_hz")
+    marker_radius_m: float = Field(0.25, gt=0, le=10, description="vision: the black sphere the cameras see")
 
 
 class _Impairment(_Section):
@@ -278,6 +287,9 @@ class WorldSection(_Section):
     lockstep_deadline_s: float = Field(1.0, gt=0, le=3600)
     record: bool = True
     record_cameras: bool = Field(False, description="vision: also log every camera frame (large)")
+    track_closest_pair: bool | None = Field(
+        None, description="the truth carries the least vehicle distance over every physics step (summary "
+                          "min_pairwise_distance_physics_m); default: on with control.law = flocking or safety = cbf")
 
 
 class Scenario(_Section):
@@ -361,8 +373,13 @@ class Scenario(_Section):
             raise ValueError(f"estimation.target = {self.estimation.target} needs a [target] section")
         if self.target is not None and self.target.rate_hz > self.control.rate_hz:
             raise ValueError(f"target.rate_hz = {self.target.rate_hz} exceeds control.rate_hz = {self.control.rate_hz}")
-        if self.target is not None and self.sensing.mode == "vision":
-            raise ValueError("[target] needs sensing.mode = geometric (the world measures it for each robot)")
+        if self.control.follow == "target" and self.estimation.target == "none":
+            raise ValueError("control.follow = target needs estimation.target = kcf or local_kf (its own estimate)")
+        if self.target is not None and self.estimation.frame == "local":
+            raise ValueError("[target] needs estimation.frame = shared (the target is measured in the world frame)")
+        if self.estimation.target != "none" and self.sensing.mode == "vision":
+            raise ValueError("estimation.target needs sensing.mode = geometric: in vision mode the [target] is rendered "
+                             "(a black sphere) but not yet measured from the images")
         for k, link in enumerate(self.network.links):
             if link.src >= n or link.dst >= n:
                 raise ValueError(f"network.links[{k}]: agent id out of range for agents.count = {n}")
