@@ -37,22 +37,38 @@ def _overrides(agents: Optional[int], seed: Optional[int], sets: list[str] | Non
     return out
 
 
-def _session(router: Optional[str]):
+def _session(router: Optional[str], tls=None):
     from transport.session import DEFAULT_ROUTER_ENDPOINT, SessionConfig
     try:
-        return SessionConfig(connect=(router or DEFAULT_ROUTER_ENDPOINT,))
+        return SessionConfig(connect=(router or DEFAULT_ROUTER_ENDPOINT,), tls=tls)
     except ValueError as exc:
         raise UsageError(f"--router: {exc}") from None
 
 
-def _plan(scenario_path: Path, overrides: dict, router: Optional[str]):
+def _identity(scenario, common_name: str, must_exist: bool = True):
+    """[security] enabled: this process's certificate in security.keys (None on a plain run)."""
+    if not scenario.security.enabled:
+        return None
+    from transport.security import TlsIdentity
+    if not scenario.security.keys:
+        raise UsageError("security.enabled needs security.keys (a `zenflock keys` folder; `zenflock run` makes one)")
+    folder = Path(scenario.security.keys)
+    if scenario.folder is not None and not folder.is_absolute():
+        folder = scenario.folder / folder
+    try:
+        return TlsIdentity.in_folder(folder, common_name, must_exist=must_exist)
+    except FileNotFoundError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _plan(scenario_path: Path, overrides: dict, router: Optional[str], common_name: str):
     from deploy.plan import make_plan
     scenario = load_scenario(scenario_path, overrides)
-    return make_plan(scenario, _session(router))
+    return make_plan(scenario, _session(router, _identity(scenario, common_name)))
 
 
 ROUTER_CONNECT_S = 3.0  # `--router`: how long a run tries to reach it before refusing to start
-RUN_OUTPUTS = ("summary.json", "resources.json", "log.mcap", "logs", "plots")  # what a run writes into --out
+RUN_OUTPUTS = ("summary.json", "resources.json", "log.mcap", "logs", "plots", "keys")  # what a run writes into --out
 
 
 def _prepare_out(out: Path, force: bool) -> None:
@@ -84,18 +100,26 @@ def _run(scenario_path: Path, out: Optional[Path], overrides: dict, router: Opti
     check_memory(scenario)  # before planning: a swarm this machine cannot hold is refused in seconds
     # the children load the scenario themselves: the run's swarm id reaches them as an override
     overrides = {**overrides, "swarm": run_swarm(scenario)}
-    scenario = load_scenario(scenario_path, overrides)
-    session = _session(router)
+    out = out or Path("runs") / scenario.name
+    made_keys = scenario.security.enabled and not scenario.security.keys
+    if made_keys:  # a secure run without a keys folder: new keys in the run folder, made below
+        overrides = {**overrides, "security.keys": str((out / "keys").resolve())}
+        scenario = load_scenario(scenario_path, overrides)
+    from transport.security import OPERATOR_CN
+    tls = _identity(scenario, OPERATOR_CN, must_exist=not made_keys)
+    session = _session(router, tls)
     if router is not None:
         from transport.session import router_answers
-        if not router_answers(router, ROUTER_CONNECT_S):
+        if not router_answers(router, ROUTER_CONNECT_S, tls):
             raise UsageError(f"--router {router}: no Zenoh router answered within {ROUTER_CONNECT_S:.0f} s")
     plan = make_plan(scenario, session)
     check_plugins(plan)  # a law that cannot be found or made: one line, exit 2, before any process starts
-    out = out or Path("runs") / scenario.name
     _prepare_out(out, force)  # the last check: nothing is written for a run refused on its input
+    if made_keys:
+        from deploy.security_keys import write_keys
+        write_keys(out / "keys", scenario.agents.count, ["main"])
     summary = run_scenario(plan, RunOptions(scenario_path=scenario_path, out_dir=out, router=router,
-                                            overrides=overrides, progress=not quiet))
+                                            overrides=overrides, progress=not quiet, tls=tls))
     _print_summary(summary, out)
     return summary
 
@@ -140,10 +164,14 @@ def run(scenario: Path = typer.Argument(..., help="scenario TOML"),
         router: Optional[str] = typer.Option(None, "--router", help="attach to this router instead of starting one"),
         set_: Optional[list[str]] = typer.Option(None, "--set", help="override KEY=JSON, e.g. network.loss=0.3"),
         quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
-        force: bool = typer.Option(False, "--force", help="replace a previous run in --out (its files are removed)")
+        force: bool = typer.Option(False, "--force", help="replace a previous run in --out (its files are removed)"),
+        secure: bool = typer.Option(False, "--secure", help="mutual TLS and access control ([security] enabled)")
         ) -> None:
     """Run a scenario: router, world and agents; writes summary.json, log.mcap and plots/."""
-    _run(scenario, out, _overrides(agents, seed, set_), router, quiet, force)
+    overrides = _overrides(agents, seed, set_)
+    if secure:
+        overrides["security.enabled"] = True
+    _run(scenario, out, overrides, router, quiet, force)
 
 
 @app.command()
@@ -170,13 +198,16 @@ def agent(scenario: Path = typer.Option(..., "--scenario", help="scenario TOML")
                                    help="lower this process's CPU priority by N (os.nice) before it starts")) -> None:
     """Run one agent (or several sharing a session) of a scenario, on a simulated or a MAVLink vehicle."""
     from agent.process import run_agents
-    plan = _plan(scenario, _overrides(None, None, set_), router)
+    from transport.security import agent_cn
     if (id_ is None) == (ids is None):
         raise UsageError("give exactly one of --id N or --ids 0,1,2")
     try:
         wanted = [id_] if id_ is not None else [int(x) for x in ids.split(",") if x.strip()]
     except ValueError:
         raise UsageError(f"--ids expects comma-separated integers: got {ids!r}") from None
+    if not wanted:
+        raise UsageError("--ids names no agent")
+    plan = _plan(scenario, _overrides(None, None, set_), router, agent_cn(min(wanted)))
     for i in wanted:
         if not 0 <= i < len(plan.agents):
             raise UsageError(f"agent id {i} outside 0..{len(plan.agents) - 1} of {scenario}")
@@ -209,21 +240,57 @@ def world(scenario: Path = typer.Option(..., "--scenario"),
           set_: Optional[list[str]] = typer.Option(None, "--set", help="override KEY=JSON")) -> None:
     """Run the MuJoCo world process of a scenario."""
     from sim.world_process import run_world
-    plan = _plan(scenario, _overrides(None, None, set_), router)
+    from transport.security import WORLD_CN
+    plan = _plan(scenario, _overrides(None, None, set_), router, WORLD_CN)
     _profiled(lambda: asyncio.run(run_world(plan.world)), "world")
 
 
 @app.command()
 def router(listen: list[str] = typer.Option(..., "--listen", help="endpoint to listen on, e.g. tcp/127.0.0.1:7447"),
-           connect: Optional[list[str]] = typer.Option(None, "--connect", help="another host's router")) -> None:
+           connect: Optional[list[str]] = typer.Option(None, "--connect", help="another host's router"),
+           keys: Optional[Path] = typer.Option(None, "--keys", help="secure: a `zenflock keys` folder (mutual TLS, "
+                                                                    "access control from --scenario)"),
+           scenario: Optional[Path] = typer.Option(None, "--scenario", help="secure: the run's scenario"),
+           name: str = typer.Option("main", "--name", help="secure: this router's certificate, router-<name>"),
+           set_: Optional[list[str]] = typer.Option(None, "--set", help="override KEY=JSON of --scenario")) -> None:
     """Run a Zenoh router (one per host; routers connect to each other)."""
     from transport.router import serve_router
+    tls, acl = None, None
+    if keys is not None:
+        if scenario is None:
+            raise UsageError("--keys needs --scenario (the access control follows the run's agents and swarm)")
+        from deploy.plan import agent_spans
+        from deploy.security_keys import routers_in
+        from transport.keys import Keys
+        from transport.security import TlsIdentity, access_control, router_cn
+        s = load_scenario(scenario, _overrides(None, None, set_))
+        try:
+            tls = TlsIdentity.in_folder(keys, router_cn(name))
+        except FileNotFoundError as exc:
+            raise UsageError(str(exc)) from None
+        from deploy.plan import name_as_swarm
+        acl = access_control(Keys(s.swarm or name_as_swarm(s.name)), agent_spans(s.agents.count, s.agents.per_process),
+                             [r for r in routers_in(keys) if r != name])
     try:
         from deploy.processes import exit_with_parent
         exit_with_parent()
-        serve_router(list(listen), list(connect or []))
+        serve_router(list(listen), list(connect or []), tls=tls, access_control=acl)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+
+
+@app.command()
+def keys(out: Path = typer.Option(..., "--out", help="folder for ca.pem and each <cn>.pem / <cn>.key"),
+         agents: int = typer.Option(..., "--agents", min=1, help="robots: certificates agent-0 .. agent-<N-1>"),
+         routers: str = typer.Option("main", "--routers", help="router names, comma-separated (router-<name>)")
+         ) -> None:
+    """A swarm's CA and one certificate per agent, the world, the operator and each router (secure runs)."""
+    from deploy.security_keys import write_keys
+    try:
+        names = write_keys(out, agents, [r.strip() for r in routers.split(",") if r.strip()])
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    print(f"{len(names)} certificates and ca.pem in {out} (private keys mode 0600)")
 
 
 @app.command()

@@ -25,7 +25,7 @@ async def until_listening(endpoint: str, popen: subprocess.Popen, timeout_s: flo
     """True once `endpoint` ("tcp/HOST:PORT", e.g. a router just spawned) accepts a TCP connection; False if `popen`
     exits first or `timeout_s` passes. A client opened before its router listens fails after Zenoh's connect timeout,
     which a loaded machine's router start can outlast."""
-    host, port = endpoint.removeprefix("tcp/").rsplit(":", 1)
+    host, port = endpoint.split("/", 1)[-1].rsplit(":", 1)  # tcp/ or tls/: both listen on TCP
     deadline = time.monotonic() + timeout_s
     while popen.poll() is None and time.monotonic() < deadline:
         try:

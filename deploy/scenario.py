@@ -292,6 +292,12 @@ class WorldSection(_Section):
                           "min_pairwise_distance_physics_m); default: on with control.law = flocking or safety = cbf")
 
 
+class SecuritySection(_Section):
+    enabled: bool = Field(False, description="mutual TLS for every process and the router's default-deny access "
+                                             "control (transport.security); zenflock run --secure sets it")
+    keys: str | None = Field(None, description="a `zenflock keys` folder; default: new keys in the run folder")
+
+
 class Scenario(_Section):
     name: str = Field("scenario", description="the run's folder runs/<name>: letters, digits, "
                       "'.', '_', '-', starting with a letter or digit, at most 64 characters")
@@ -310,6 +316,7 @@ class Scenario(_Section):
     network: NetworkSection = NetworkSection()
     leader: LeaderSection | None = None
     target: TargetSection | None = None
+    security: SecuritySection = SecuritySection()
     faults: list[FaultEntry] = []
     world: WorldSection = WorldSection()
     _folder: Path | None = PrivateAttr(None)  # where the file was read from: plug-ins import from there too

@@ -38,6 +38,8 @@ class RunRecord:
     wall_s: float = 0.0
     startup_s: float = 0.0
     supervisor_decode_errors: int = 0
+    router_tls: bool = False  # the run's router endpoint is tls/ (secure runs)
+    refused: dict[str, int] = field(default_factory=dict)  # what the supervisor did not believe, by kind (truth, status)
     status: str = "completed"            # completed | failed | interrupted
     failure: dict | None = None          # what failed, when and how (None when completed)
     summary_written: bool = False        # summary.json of this run is on disk
@@ -87,7 +89,23 @@ class RunRecord:
                         "at_wall_s": round(time.monotonic() - self.created_s, 3), "exit_code": exit_code,
                         "signal": signal}
 
+    def refuse(self, kind: str) -> None:
+        self.refused[kind] = self.refused.get(kind, 0) + 1
+
+    def truth_belongs_to_the_run(self, truth: TruthMsg) -> bool:
+        """The world's truth of this run: every vehicle, a step k at time k dt (to half a step) within the run.
+        Anything else on world/truth (a forged sample at t = 1000 s, another run's) is refused and counted."""
+        dt = self.plan.world.control_period_s
+        duration_s = self.plan.scenario.duration_s
+        ok = (len(truth.positions_m) == self.plan.scenario.agents.count and 0.0 <= truth.time_s <= duration_s + dt
+              and abs(truth.time_s - truth.step * dt) <= 0.5 * dt)
+        if not ok:
+            self.refuse("truth")
+        return ok
+
     def add_truth(self, truth: TruthMsg) -> None:
+        if not self.truth_belongs_to_the_run(truth):
+            return
         if truth.closest_pair_m >= 0:
             self.closest_pair_m = min(self.closest_pair_m, truth.closest_pair_m)
             self.closest_pairs.append((truth.time_s, truth.closest_pair_m))
@@ -211,6 +229,10 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
         "world_stall_s": round(ws.stall_s, 3) if ws else 0.0,
         "live_graph": _live_graph(plan, alive_idx, edges),
     }
+    if s.security.enabled:  # plain runs keep their keys
+        summary["security"] = {"enabled": True, "keys": s.security.keys, "router_tls": record.router_tls}
+    if record.refused:  # what reached the supervisor that it did not believe (defence in depth, secure or not)
+        summary["refused_by_supervisor"] = dict(sorted(record.refused.items()))
     plugin_errors = sum(c.plugin_errors for c in counters)
     if plugin_errors:  # ticks a law or estimator raised on (each held its robot, reason in the agent's status)
         summary["plugin_errors"] = plugin_errors

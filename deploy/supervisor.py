@@ -39,6 +39,7 @@ class RunOptions:
     # agent processes run this much nicer than the world and router (0: same priority). On an oversubscribed
     # machine the world plays the hardware and must keep sim time; late agents then show as deadline misses
     agent_nice: int = 0
+    tls: object | None = None  # [security] enabled: the operator's TlsIdentity (transport.security)
 
 
 POLL_S = 0.05  # realtime: how often the supervisor takes in the run's traffic
@@ -98,6 +99,9 @@ class Supervisor:
                     self.world_status = decode(item.payload, WorldStatusMsg)
                 elif len(parts) == 5 and parts[2] == "agent" and parts[4] == "status":
                     status = decode(item.payload, StatusMsg, agent_count=self.plan.scenario.agents.count)
+                    if str(status.agent) != parts[3]:  # agent j's status on agent i's key: not agent i's
+                        self.record.refuse("status")
+                        continue
                     self.statuses[status.agent] = status
                     self.record.add_estimates(status)
                 elif parts[-1] == "share" and self.record.keeps_shares:
@@ -149,10 +153,16 @@ class Supervisor:
         try:
             router = opts.router
             if router is None:
-                router = f"tcp/127.0.0.1:{free_tcp_port()}"
-                if not await until_listening(router, self.procs.spawn("router", ["router", "--listen", router]).popen):
+                secure = plan.scenario.security.enabled
+                router = f"{'tls' if secure else 'tcp'}/127.0.0.1:{free_tcp_port()}"
+                args = ["router", "--listen", router]
+                if secure:  # mutual TLS, and the access control of this run's roles (transport.security)
+                    args += ["--keys", plan.scenario.security.keys, "--name", "main", *_child_args(opts, router)[:2],
+                             *_child_args(opts, router)[4:]]
+                if not await until_listening(router, self.procs.spawn("router", args).popen):
                     raise RunError(f"the run's router did not listen on {router} (logs in {opts.out_dir})")
-            session = SessionConfig(connect=(router,))
+            session = SessionConfig(connect=(router,), tls=opts.tls)
+            self.record.router_tls = router.startswith("tls/")
             loop = asyncio.get_running_loop()
             self.transport = Transport(session, loop)
             t = self.transport

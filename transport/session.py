@@ -13,6 +13,7 @@ import zenoh
 
 from transport.bridge import Inbox, Received
 from transport.polled import RING_CAPACITY, PolledSubscription
+from transport.security import TlsIdentity
 
 DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
 
@@ -30,6 +31,8 @@ class SessionConfig:
     listen: tuple[str, ...] = ()
     multicast_scouting: bool = False
     lease_ms: int = 2000
+    tls: TlsIdentity | None = None  # a secure swarm: TLS links only, mutual authentication with this certificate
+    access_control_json: str = ""   # a secure swarm's router: its `access_control` block (transport.security)
 
     def __post_init__(self) -> None:
         if self.mode not in ("client", "router", "peer"):
@@ -50,12 +53,17 @@ class SessionConfig:
         if self.mode == "client":
             # keep retrying the router instead of failing when it is a little late to start
             conf.insert_json5("connect/timeout_ms", json.dumps(10_000))
+        if self.tls is not None:
+            for path, value in self.tls.zenoh_settings(listening=bool(self.listen)).items():
+                conf.insert_json5(path, json.dumps(value))
+        if self.access_control_json:
+            conf.insert_json5("access_control", self.access_control_json)
         return conf
 
 
-def router_answers(endpoint: str, timeout_s: float = 3.0) -> bool:
+def router_answers(endpoint: str, timeout_s: float = 3.0, tls: TlsIdentity | None = None) -> bool:
     """Whether a Zenoh router at `endpoint` takes a client session within timeout_s (one is opened and closed)."""
-    conf = SessionConfig(connect=(endpoint,)).to_zenoh()
+    conf = SessionConfig(connect=(endpoint,), tls=tls).to_zenoh()
     conf.insert_json5("connect/timeout_ms", json.dumps(int(timeout_s * 1000)))
     try:
         session = zenoh.open(conf)

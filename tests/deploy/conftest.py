@@ -30,9 +30,9 @@ def router_process():
     from deploy.processes import free_tcp_port, until_listening
     procs = []
 
-    def start(connect: str | None = None) -> str:
-        endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-        args = [sys.executable, "-m", "deploy.cli", "router", "--listen", endpoint]
+    def start(connect: str | None = None, extra: tuple[str, ...] = (), scheme: str = "tcp") -> str:
+        endpoint = f"{scheme}/127.0.0.1:{free_tcp_port()}"
+        args = [sys.executable, "-m", "deploy.cli", "router", "--listen", endpoint, *extra]
         if connect:
             args += ["--connect", connect]
         proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
