@@ -208,14 +208,15 @@ def run_carry_processes(name: str, out_dir: Path, duration_s: float | None = Non
 
 
 def publish_push(dx_m: float, dy_m: float = 0.0, hold_s: float = 10.0, *, endpoint: str = "tcp/127.0.0.1:7447",
-                 swarm: str = "carry") -> None:
-    """`zenflock push --dx 0.05 --dy 0`: one PushMsg on zf/<swarm>/ops/push through the router at endpoint."""
+                 swarm: str = "carry", tls=None) -> None:
+    """`zenflock push --dx 0.05 --dy 0`: one PushMsg on zf/<swarm>/ops/push through the router at endpoint (with
+    `tls`, the operator's transport.security.TlsIdentity, through a secure router)."""
     keys = Keys(swarm)
     if not (math.isfinite(dx_m) and math.isfinite(dy_m) and hold_s > 0):
         raise ValueError(f"push needs finite dx, dy and hold_s > 0: got {dx_m}, {dy_m}, {hold_s}")
 
     async def send() -> None:
-        with Transport(SessionConfig(connect=(endpoint,))) as t:
+        with Transport(SessionConfig(connect=(endpoint,), tls=tls)) as t:
             await asyncio.sleep(0.3)  # let the session reach the router
             t.put(keys.ops("push"), encode(PushMsg(dx_m=dx_m, dy_m=dy_m, hold_s=hold_s)))
             await asyncio.sleep(0.2)

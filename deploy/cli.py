@@ -314,11 +314,13 @@ def bench(name: str = typer.Argument(..., help="scale | transport | qp | formati
           quick: bool = typer.Option(False, "--quick", help="faults: 1 seed, the clean point and 60 % bursty loss; flocking: 2 starts"),
           agent_nice: Optional[int] = typer.Option(None, "--agent-nice", min=0, max=19,
                                                    help="scale/soak: agent processes' niceness (default: the bench's)"),
+          secure: bool = typer.Option(False, "--secure", help="transport: plain vs secure router (p50 ratio); "
+                                                               "scale: a secure run"),
           json_path: Optional[Path] = typer.Option(None, "--json", help="also write the figures here")) -> None:
     """Benchmarks that print figures (and write them with --json)."""
     from deploy.bench import run_bench
     figures = run_bench(name, agents=agents, per_process=per_process, duration_s=duration, agent_nice=agent_nice,
-                        quick=quick)
+                        quick=quick, secure=secure)
     from rich.console import Console
     from rich.table import Table
     table = Table(title=f"bench {name}")
@@ -449,11 +451,20 @@ def push(dx: float = typer.Option(..., "--dx", help="push of the box in x [m]"),
          dy: float = typer.Option(0.0, "--dy", help="push in y [m]"),
          hold: float = typer.Option(10.0, "--hold", help="how long the operator holds it [s]"),
          router: str = typer.Option("tcp/127.0.0.1:7447", "--router", help="the carry run's router"),
-         swarm: str = typer.Option(CARRY_SWARM, "--swarm", help="the carry run's swarm")) -> None:
+         swarm: str = typer.Option(CARRY_SWARM, "--swarm", help="the carry run's swarm"),
+         keys: Optional[Path] = typer.Option(None, "--keys", help="a secure router: the operator's certificate in "
+                                                                  "this `zenflock keys` folder")) -> None:
     """Push the carried box (ops/push), as the thesis' human operator does."""
     from deploy.carry_processes import publish_push
+    tls = None
+    if keys is not None:
+        from transport.security import OPERATOR_CN, TlsIdentity
+        try:
+            tls = TlsIdentity.in_folder(keys, OPERATOR_CN)
+        except FileNotFoundError as exc:
+            raise UsageError(str(exc)) from None
     try:
-        publish_push(dx, dy, hold, endpoint=router, swarm=swarm)
+        publish_push(dx, dy, hold, endpoint=router, swarm=swarm, tls=tls)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
 

@@ -19,13 +19,14 @@ class BenchOptions:
     duration_s: float | None = None  # None: the bench's own default (scale 20 s, soak 1800 s, faults 30 s per run)
     agent_nice: int | None = None  # None: the bench's own default
     quick: bool = False  # faults: one seed, the clean point and 60 % bursty loss
+    secure: bool = False  # transport: plain vs secure router; scale: the agents on a secure run
 
 
 def run_bench(name: str, *, agents: int | None = None, per_process: int = 1, duration_s: float | None = None,
-              agent_nice: int | None = None, quick: bool = False) -> dict:
+              agent_nice: int | None = None, quick: bool = False, secure: bool = False) -> dict:
     """The figures of bench `name` (deploy/bench/<name>.py's run); an unknown name is a UsageError listing BENCHES."""
     if name not in BENCHES:
         raise UsageError(f"unknown bench {name!r}; try: {', '.join(BENCHES)}")
     module = importlib.import_module(f"deploy.bench.{name}")  # imported only when asked: mujoco, casadi, zenoh
     return module.run(BenchOptions(agents=agents, per_process=per_process, duration_s=duration_s,
-                                   agent_nice=agent_nice, quick=quick))
+                                   agent_nice=agent_nice, quick=quick, secure=secure))

@@ -39,10 +39,11 @@ record = false
 
 
 def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path | None = None,
-                agent_nice: int | None = None) -> dict:
+                agent_nice: int | None = None, secure: bool = False) -> dict:
     """Run N agents in realtime and report realtime factor, deadline misses and memory per agent.
 
     `agent_nice` (default SCALE_AGENT_NICE) lowers the agent processes' priority below the world's and the router's.
+    `secure`: a secure run (keys in the run folder, mutual TLS, the router's access control).
     """
     from deploy.plan import make_plan
     from deploy.scenario import load_scenario
@@ -52,10 +53,19 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
     out_dir = out_dir or Path(tempfile.mkdtemp(prefix="zenflock-bench-scale-"))
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "scenario.toml"
-    path.write_text(scale_scenario_text(agents, per_process, duration_s))
-    plan = make_plan(load_scenario(path), SessionConfig())
+    text = scale_scenario_text(agents, per_process, duration_s)
+    tls = None
+    if secure:
+        from deploy.security_keys import write_keys
+        from transport.security import OPERATOR_CN, TlsIdentity
+        keys = (out_dir / "keys").resolve()
+        write_keys(keys, agents, ["main"])
+        text += f'[security]\nenabled = true\nkeys = "{keys}"\n'
+        tls = TlsIdentity.in_folder(keys, OPERATOR_CN)
+    path.write_text(text)
+    plan = make_plan(load_scenario(path), SessionConfig(tls=tls))
     nice = SCALE_AGENT_NICE if agent_nice is None else agent_nice
-    summary = run_scenario(plan, RunOptions(scenario_path=path, out_dir=out_dir, progress=False, agent_nice=nice,
+    summary = run_scenario(plan, RunOptions(scenario_path=path, out_dir=out_dir, progress=False, agent_nice=nice, tls=tls,
                                             ready_timeout_s=60.0 + 1.0 * agents,
                                             finish_budget_s=10.0 * duration_s + 120.0))  # report a slow world, not fail
     rss = summary["resources"]["rss_mb"]
@@ -64,6 +74,7 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
         "agents": agents,
         "agents_per_process": per_process,
         "agent_nice": nice,
+        "secure": secure,
         "processes": -(-agents // per_process) + 2,
         "duration_sim_s": summary["duration_sim_s"],
         "realtime_factor": summary["realtime_factor"],
@@ -90,4 +101,4 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
 def run(options: BenchOptions) -> dict:
     """`zenflock bench scale`: --agents in realtime, --per-process agents to a process, for --duration seconds."""
     return bench_scale(options.agents or 100, options.per_process, options.duration_s or 20.0,
-                       agent_nice=options.agent_nice)
+                       agent_nice=options.agent_nice, secure=options.secure)

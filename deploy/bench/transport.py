@@ -10,6 +10,7 @@ import math
 import multiprocessing as mp
 import os
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -29,10 +30,10 @@ SETTLE_S = 0.3              # after a throughput burst, let queued messages reac
 
 
 class _Child:
-    def __init__(self, ctx, role: str, endpoint: str, token: str, size: int) -> None:
+    def __init__(self, ctx, role: str, endpoint: str, token: str, size: int, keys_dir: str | None = None) -> None:
         self.role = role
         self.conn, child_conn = ctx.Pipe()
-        self.process = ctx.Process(target=child_main, args=(role, child_conn, endpoint, token, size),
+        self.process = ctx.Process(target=child_main, args=(role, child_conn, endpoint, token, size, keys_dir),
                                    name=f"bench-transport-{role}", daemon=True)
         self.process.start()
         child_conn.close()
@@ -146,6 +147,49 @@ def _figures(rtts: dict, rates: dict, size: int, messages: int) -> dict:
     }
 
 
+def bench_transport_secure(*, messages: int = 3000, warmup: int = 200) -> dict:
+    """`--secure`: round trips of the zenflock path through a plain router and through a secure one (mutual TLS,
+    a 100-agent run's default-deny access control checked on every message), two topologies up at once and
+    measured in interleaved blocks, so the p50 ratio secure / plain is of one run."""
+    import tempfile
+    from deploy.security_keys import write_keys
+    size = len(encode(share_message(1)))
+    ctx = mp.get_context("spawn")
+    token = f"{os.getpid()}-{time.monotonic_ns() % 1_000_000}"
+    rtts: dict[str, list[float]] = {"plain": [], "secure": []}
+    children: list[_Child] = []
+    with tempfile.TemporaryDirectory(prefix="zenflock-bench-keys-") as keys_dir:
+        write_keys(Path(keys_dir), 1, ["main"])
+        measurers = {}
+        try:
+            for kind in rtts:
+                scheme = "tls" if kind == "secure" else "tcp"
+                endpoint = f"{scheme}/127.0.0.1:{free_tcp_port()}"
+                folder = keys_dir if kind == "secure" else None
+                for role in ("router", "echo", "measure"):
+                    children.append(_Child(ctx, role, endpoint, f"{token}-{kind}", size, folder))
+                    children[-1].call(START_TIMEOUT_S)
+                measurers[kind] = children[-1]
+                if not measurers[kind].call(START_TIMEOUT_S + REPLY_MARGIN_S, "connect", "zenflock", START_TIMEOUT_S):
+                    raise RuntimeError(f"bench transport --secure: no echo through the {kind} router")
+                _ping(measurers[kind], "zenflock", warmup)
+            for block in _split(messages, LATENCY_BLOCKS):
+                for kind, measurer in measurers.items():
+                    rtts[kind] += _ping(measurer, "zenflock", block)
+        finally:
+            for child in reversed(children):
+                child.close()
+    us = {k: np.asarray(v) * 1e6 for k, v in rtts.items()}
+    p50 = {k: float(np.percentile(v, 50)) for k, v in us.items()}
+    return {"plain_p50_latency_us": p50["plain"], "secure_p50_latency_us": p50["secure"],
+            "plain_p99_latency_us": float(np.percentile(us["plain"], 99)),
+            "secure_p99_latency_us": float(np.percentile(us["secure"], 99)),
+            "secure_p50_ratio": p50["secure"] / p50["plain"] if p50["plain"] > 0 else math.inf,
+            "message_bytes": size, "messages": messages}
+
+
 def run(options: BenchOptions) -> dict:
-    """`zenflock bench transport`: 5000 round trips and 3 s of streaming per path."""
+    """`zenflock bench transport`: 5000 round trips and 3 s of streaming per path; --secure: plain vs secure."""
+    if options.secure:
+        return bench_transport_secure()
     return bench_transport()

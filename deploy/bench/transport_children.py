@@ -37,11 +37,11 @@ class CommandPipe:
         self._conn.send(value)
 
 
-async def _echo(conn, endpoint: str, token: str) -> None:
+async def _echo(conn, endpoint: str, token: str, keys_dir: str | None = None) -> None:
     """Echo pings back on both paths; count one-way stream messages on request."""
     loop = asyncio.get_running_loop()
     commands = CommandPipe(conn, loop)
-    transport, paths = await open_paths(endpoint, token, ECHO_ID)
+    transport, paths = await open_paths(endpoint, token, ECHO_ID, keys_dir)
     tasks = [asyncio.create_task(p.echo_forever()) for p in paths.values()]
     counter: asyncio.Task | None = None
     count = StreamCount()
@@ -101,10 +101,10 @@ class StreamCount:
                 self.seconds = now - self._first_s
 
 
-async def _measure(conn, endpoint: str, token: str, size: int) -> None:
+async def _measure(conn, endpoint: str, token: str, size: int, keys_dir: str | None = None) -> None:
     """Ping-pong and stream on request: ('ping', path, n) -> RTTs in s; ('stream', path, s) -> messages sent."""
     commands = CommandPipe(conn, asyncio.get_running_loop())
-    transport, paths = await open_paths(endpoint, token, MEASURER_ID)
+    transport, paths = await open_paths(endpoint, token, MEASURER_ID, keys_dir)
     try:
         commands.reply("ready")
         while True:
@@ -166,9 +166,27 @@ def _stream_block(path, make, seconds: float) -> int:
     return sent
 
 
-def _serve_router(conn, endpoint: str) -> None:
+def bench_access_control(agents: int = 100) -> dict:
+    """A secure router's access control as a 100-agent run has it (transport.security), plus the bench's own keys
+    for the operator certificate both clients hold: every message is checked against a run-sized rule set."""
+    from transport.keys import Keys
+    from transport.security import access_control
+    acl = access_control(Keys("bench-acl"), [(i, i) for i in range(agents)])
+    acl["rules"].append({"id": "bench", "permission": "allow", "flows": ["ingress", "egress"],
+                         "messages": ["put", "declare_subscriber"], "key_exprs": ["zf/**"]})
+    next(p for p in acl["policies"] if p["subjects"] == ["operator"])["rules"].append("bench")
+    return acl
+
+
+def _serve_router(conn, endpoint: str, keys_dir: str | None = None) -> None:
     """The router until told to stop or the parent is gone (its end of the pipe closes): no orphan router."""
-    session = open_raw_session(router_config([endpoint]))
+    if keys_dir:
+        from transport.security import TlsIdentity, router_cn
+        config = router_config([endpoint], tls=TlsIdentity.in_folder(keys_dir, router_cn("main")),
+                               access_control=bench_access_control())
+    else:
+        config = router_config([endpoint])
+    session = open_raw_session(config)
     try:
         conn.send(("ready",))
         while True:
@@ -181,11 +199,11 @@ def _serve_router(conn, endpoint: str) -> None:
         session.close()
 
 
-def child_main(role: str, conn, endpoint: str, token: str, size: int) -> None:
-    """Entry point of a spawned process (sessions are opened here, never in the parent)."""
+def child_main(role: str, conn, endpoint: str, token: str, size: int, keys_dir: str | None = None) -> None:
+    """Entry point of a spawned process (sessions are opened here, never in the parent); `keys_dir`: secure."""
     if role == "router":
-        _serve_router(conn, endpoint)
+        _serve_router(conn, endpoint, keys_dir)
     elif role == "echo":
-        asyncio.run(_echo(conn, endpoint, token))
+        asyncio.run(_echo(conn, endpoint, token, keys_dir))
     else:
-        asyncio.run(_measure(conn, endpoint, token, size))
+        asyncio.run(_measure(conn, endpoint, token, size, keys_dir))

@@ -11,6 +11,7 @@ from transport.faults import FaultLayer, Impairment
 from transport.keys import Keys
 from transport.messages import DecodeError, RejectedMessage, SharedBearing, ShareMsg, decode, encode
 from transport.raw_baseline import RawPath
+from transport.security import OPERATOR_CN, TlsIdentity
 from transport.session import SessionConfig, Transport
 
 MEASURER_ID, ECHO_ID = 0, 1  # agent ids of the two clients (the fault layers' src/dst)
@@ -90,10 +91,12 @@ def raw_payload(seq: int, size: int) -> bytes:
     return seq.to_bytes(8, "little") + bytes(size - 8)
 
 
-async def open_paths(endpoint: str, token: str, me: int):
-    """This client's Transport and both paths, keyed by name; close them with close_paths."""
+async def open_paths(endpoint: str, token: str, me: int, keys_dir: str | None = None):
+    """This client's Transport and both paths, keyed by name; close them with close_paths. With `keys_dir` (a
+    `zenflock keys` folder), a secure client: TLS with the operator's certificate."""
     loop = asyncio.get_running_loop()
-    config = SessionConfig(connect=(endpoint,))
+    tls = TlsIdentity.in_folder(keys_dir, OPERATOR_CN) if keys_dir else None
+    config = SessionConfig(connect=(endpoint,), tls=tls)
     transport = Transport(config, loop)
     zf = ZenflockPath(transport, BenchKeys.of(token, "zenflock"), me, ECHO_ID if me == MEASURER_ID else MEASURER_ID)
     raw = RawPath(config, BenchKeys.of(token, "raw"), measurer=me == MEASURER_ID, loop=loop)
