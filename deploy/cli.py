@@ -239,19 +239,24 @@ def check(scenario: Path = typer.Argument(...)) -> None:
 
 
 @app.command()
-def bench(name: str = typer.Argument(..., help="scale | transport | qp | formation | perception | faults | soak | mpc"),
+def bench(name: str = typer.Argument(..., help="scale | transport | qp | formation | perception | faults | soak | mpc "
+                                              "| vehicle"),
           agents: Optional[int] = typer.Option(None, "--agents", min=1, help="default: scale 100, soak 20, faults 7"),
           per_process: int = typer.Option(1, "--per-process"),
           duration: Optional[float] = typer.Option(None, "--duration", min=0.5,
                                                    help="seconds per run (default: scale 20, soak 1800, faults 30)"),
-          quick: bool = typer.Option(False, "--quick", help="faults: 1 seed, the clean point and 60 % bursty loss"),
+          quick: bool = typer.Option(False, "--quick", help="faults: 1 seed, the clean point and 60 % bursty loss; "
+                                                            "vehicle: a shorter program"),
+          vehicle: str = typer.Option("quadrotor", "--vehicle", help="vehicle: quadrotor | point"),
+          link: str = typer.Option("zenoh", "--link", help="vehicle: zenoh (lockstep) | mavlink (realtime)"),
           agent_nice: Optional[int] = typer.Option(None, "--agent-nice", min=0, max=19,
                                                    help="scale/soak: agent processes' niceness (default: the bench's)"),
           json_path: Optional[Path] = typer.Option(None, "--json", help="also write the figures here")) -> None:
     """Benchmarks that print figures (and write them with --json)."""
     from deploy.bench import run_bench
+    plot = json_path.with_suffix(".png") if json_path is not None and name == "vehicle" else None
     figures = run_bench(name, agents=agents, per_process=per_process, duration_s=duration, agent_nice=agent_nice,
-                        quick=quick)
+                        quick=quick, vehicle=vehicle, link=link, plot_path=plot)
     from rich.console import Console
     from rich.table import Table
     table = Table(title=f"bench {name}")

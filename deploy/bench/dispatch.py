@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import importlib
 from dataclasses import dataclass
+from pathlib import Path
 
 from deploy.user_errors import UsageError
 
-BENCHES = ("scale", "transport", "qp", "formation", "perception", "soak", "faults", "mpc")
+BENCHES = ("scale", "transport", "qp", "formation", "perception", "soak", "faults", "mpc", "vehicle")
 
 
 @dataclass(frozen=True)
@@ -18,14 +19,19 @@ class BenchOptions:
     per_process: int = 1
     duration_s: float | None = None  # None: the bench's own default (scale 20 s, soak 1800 s, faults 30 s per run)
     agent_nice: int | None = None  # None: the bench's own default
-    quick: bool = False  # faults: one seed, the clean point and 60 % bursty loss
+    quick: bool = False  # faults: one seed, the clean point and 60 % bursty loss; vehicle: a shorter program
+    vehicle: str = "quadrotor"  # vehicle: the vehicle kind flown
+    link: str = "zenoh"  # vehicle: zenoh (world process, lockstep) | mavlink (world process, realtime)
+    plot_path: Path | None = None  # vehicle: where the step-response PNG goes
 
 
 def run_bench(name: str, *, agents: int | None = None, per_process: int = 1, duration_s: float | None = None,
-              agent_nice: int | None = None, quick: bool = False) -> dict:
+              agent_nice: int | None = None, quick: bool = False, vehicle: str = "quadrotor", link: str = "zenoh",
+              plot_path: Path | None = None) -> dict:
     """The figures of bench `name` (deploy/bench/<name>.py's run); an unknown name is a UsageError listing BENCHES."""
     if name not in BENCHES:
         raise UsageError(f"unknown bench {name!r}; try: {', '.join(BENCHES)}")
     module = importlib.import_module(f"deploy.bench.{name}")  # imported only when asked: mujoco, casadi, zenoh
     return module.run(BenchOptions(agents=agents, per_process=per_process, duration_s=duration_s,
-                                   agent_nice=agent_nice, quick=quick))
+                                   agent_nice=agent_nice, quick=quick, vehicle=vehicle, link=link,
+                                   plot_path=plot_path))
