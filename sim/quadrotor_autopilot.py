@@ -9,6 +9,7 @@ from enum import IntEnum
 import numpy as np
 
 from sim.mjcf_builder import STANDARD_GRAVITY_MPS2
+from sim.multicopter_velocity import QuadrotorGains, VelocityLoop
 from sim.vehicles import QuadrotorParams
 
 
@@ -202,32 +203,6 @@ class Guidance:
         )
 
 
-@dataclass(frozen=True)
-class QuadrotorGains:
-    """Inner-loop gains, limits and land-detector thresholds of the quadrotor cascade."""
-
-    velocity_gain_per_s: float = 3.0
-    velocity_integral_gain_per_s2: float = 1.0
-    integral_limit_mps2: float = 3.0
-    integral_error_band_mps: float = 0.2
-    max_tilt_rad: float = math.radians(30.0)
-    min_thrust_fraction_of_weight: float = 0.1
-    attitude_gain_per_s2: tuple[float, float, float] = (300.0, 300.0, 60.0)
-    rate_gain_per_s: tuple[float, float, float] = (30.0, 30.0, 12.0)
-    max_yaw_error_rad: float = 0.5
-    land_speed_threshold_mps: float = 0.1
-    land_thrust_fraction_of_weight: float = 0.9
-    land_detect_time_s: float = 0.5
-
-    def __post_init__(self) -> None:
-        if not 0.0 < self.max_tilt_rad < math.pi / 2.0:
-            raise ValueError(f"max_tilt_rad must be in (0, pi/2): got {self.max_tilt_rad}")
-        if min(self.attitude_gain_per_s2) <= 0.0 or min(self.rate_gain_per_s) <= 0.0:
-            raise ValueError(
-                f"attitude and rate gains must be > 0: got {self.attitude_gain_per_s2}, {self.rate_gain_per_s}"
-            )
-
-
 def allocation_matrix(airframe: QuadrotorParams) -> np.ndarray:
     """(4, 4) map from motor thrusts (N) to [collective thrust N, roll, pitch, yaw torque N m] in body frame."""
     motors_m = airframe.motor_positions_body_m()
@@ -280,14 +255,16 @@ class QuadrotorAutopilot:
         self.guidance = Guidance(count, guidance_params)
         self.armed = np.zeros(count, dtype=bool)
         self.landed = np.zeros(count, dtype=bool)
-        self.velocity_integral_mps2 = np.zeros((count, 3))
+        self.velocity_loop = VelocityLoop(count, gains, timestep_s)
+        self.saturated = np.zeros(count, dtype=bool)  # the last thrust vector hit the tilt or thrust limit
         self.yaw_setpoint_rad = np.zeros(count)
         self.still_time_s = np.zeros(count)
         self.collective_thrust_n = np.zeros(count)
         self._allocation_inverse = np.linalg.inv(allocation_matrix(airframe))
         self._inertia_kgm2 = np.array(airframe.inertia_kgm2)
-        self._attitude_gain = np.array(gains.attitude_gain_per_s2)
-        self._rate_gain = np.array(gains.rate_gain_per_s)
+        self._attitude_p = np.array(gains.attitude_p_per_s)
+        self._rate_p = np.array(gains.rate_p_per_s)
+        self._max_rate = np.array(gains.max_rate_rps)
         self._weight_n = airframe.mass_kg * gravity_mps2
 
     # Mode changes. Positions and yaws are the vehicle's current ones, in world frame.
@@ -301,7 +278,6 @@ class QuadrotorAutopilot:
         """Cut the motors (in flight too: the vehicle falls)."""
         self.armed[row] = False
         self.guidance.idle(row)
-        self.velocity_integral_mps2[row] = 0.0
 
     def command_velocity(self, row: int, velocity_world_mps: np.ndarray, yaw_rate_rps: float) -> None:
         if self.armed[row]:
@@ -348,31 +324,23 @@ class QuadrotorAutopilot:
         )
         self.yaw_setpoint_rad[~flying] = yaw_rad[~flying]
 
-        # Velocity PI -> desired acceleration -> desired thrust vector, tilt-limited. The integral only
-        # runs near the setpoint (conditional integration), so a setpoint step does not overshoot.
-        velocity_error_mps = velocity_setpoint_mps - velocity_world_mps
-        integrated_error_mps = np.where(
-            np.abs(velocity_error_mps) < gains.integral_error_band_mps, velocity_error_mps, 0.0
-        )
-        self.velocity_integral_mps2 = np.minimum(
-            np.maximum(
-                self.velocity_integral_mps2 + gains.velocity_integral_gain_per_s2 * integrated_error_mps * dt_s,
-                -gains.integral_limit_mps2,
-            ),
-            gains.integral_limit_mps2,
-        )
-        self.velocity_integral_mps2[~flying] = 0.0
-        acceleration_mps2 = gains.velocity_gain_per_s * velocity_error_mps + self.velocity_integral_mps2
+        # Velocity loop (shaped setpoint, PID, acceleration fed forward) -> thrust vector, thrust- and tilt-limited.
+        self.velocity_loop.reset(~flying, velocity_world_mps)
+        acceleration_mps2 = self.velocity_loop.acceleration_setpoints(velocity_setpoint_mps, velocity_world_mps,
+                                                                      self.saturated)
         thrust_world_n = mass_kg * acceleration_mps2
         thrust_world_n[:, 2] += self._weight_n
+        vertical_n = thrust_world_n[:, 2].copy()
         thrust_world_n[:, 2] = np.minimum(
             np.maximum(thrust_world_n[:, 2], gains.min_thrust_fraction_of_weight * self._weight_n),
             4.0 * self.airframe.max_thrust_per_motor_n,
         )
         horizontal_n = np.hypot(thrust_world_n[:, 0], thrust_world_n[:, 1])
         horizontal_limit_n = math.tan(gains.max_tilt_rad) * thrust_world_n[:, 2]
-        scale = np.where(horizontal_n > horizontal_limit_n, horizontal_limit_n / np.maximum(horizontal_n, 1e-12), 1.0)
+        tilted_out = horizontal_n > horizontal_limit_n
+        scale = np.where(tilted_out, horizontal_limit_n / np.maximum(horizontal_n, 1e-12), 1.0)
         thrust_world_n[:, :2] *= scale[:, None]
+        self.saturated = tilted_out | (vertical_n != thrust_world_n[:, 2])
 
         # Desired attitude: body z along the thrust vector, body x toward the yaw setpoint (Lee et al. 2010).
         rotation_desired = np.empty_like(rotation_world_body)
@@ -386,15 +354,17 @@ class QuadrotorAutopilot:
         rotation_desired[:, :, 2] = z_desired
         self.collective_thrust_n = np.maximum((thrust_world_n * rotation_world_body[:, :, 2]).sum(axis=1), 0.0)
 
-        # Geometric attitude control on SO(3): e_R = vee(Rd^T R - R^T Rd) / 2, e_w = w - R^T (0, 0, yaw rate).
+        # Attitude on SO(3) (e_R = vee(Rd^T R - R^T Rd) / 2, Lee et al. 2010) as PX4's cascade: the angle error
+        # gives a body-rate setpoint (MC_ROLL_P...), rate-limited, the yaw rate fed forward; the rate error gives
+        # an angular acceleration (MC_ROLLRATE_P...), torque = J alpha + w x J w.
         error_matrix = np.swapaxes(rotation_desired, 1, 2) @ rotation_world_body
         error_matrix = error_matrix - np.swapaxes(error_matrix, 1, 2)
         attitude_error = 0.5 * error_matrix[:, (2, 0, 1), (1, 2, 0)]
-        rate_error_rps = angular_velocity_body_rps - yaw_rate_setpoint_rps[:, None] * rotation_world_body[:, 2, :]
+        rate_setpoint_rps = np.clip(-self._attitude_p * attitude_error, -self._max_rate, self._max_rate)
+        rate_setpoint_rps += yaw_rate_setpoint_rps[:, None] * rotation_world_body[:, 2, :]
         inertia = self._inertia_kgm2
-        torque_body_nm = inertia * (
-            -self._attitude_gain * attitude_error - self._rate_gain * rate_error_rps
-        ) + _cross(angular_velocity_body_rps, inertia * angular_velocity_body_rps)
+        torque_body_nm = inertia * (self._rate_p * (rate_setpoint_rps - angular_velocity_body_rps)) + _cross(
+            angular_velocity_body_rps, inertia * angular_velocity_body_rps)
 
         wrench_body = np.concatenate((self.collective_thrust_n[:, None], torque_body_nm), axis=1)
         thrusts_n = mix_motor_thrusts_n(
@@ -418,4 +388,3 @@ class QuadrotorAutopilot:
             self.landed[touched_down] = True
             self.armed[touched_down] = False
             self.guidance.mode[touched_down] = _IDLE
-            self.velocity_integral_mps2[touched_down] = 0.0
