@@ -17,6 +17,7 @@ from agent.links import SharedSources
 from agent.links.readings import SenseReading, Sensing, Vehicle, VehicleReading
 from agent.neighbours import NeighbourTable
 from agent.shares import Shares
+from agent.state_pairing import StateSensePairing
 from control.leader import leader_velocity
 from control.saturation import saturate_speed
 from transport.bridge import pump_until
@@ -86,6 +87,7 @@ class Agent:
         self._leader_velocity = (np.array(config.leader_velocity_mps, dtype=float)
                                  if config.leader_velocity_mps is not None else None)
         self.stage = ControlStage(config)  # estimate and control: the plug-ins' own state lives there
+        self._pairing = StateSensePairing()  # the law's state and measurements from the same step
         self._subscribe()
 
     # ---------------------------------------------------------------- wiring
@@ -286,6 +288,7 @@ class Agent:
         if sense is not None and sense.step != self._last_sense_step:
             self._last_sense_step = sense.step
             self.counters.received += 1
+        state, sense = self._pairing.pair(state, sense)
         world = self.stage.bearings_world(state, sense)
         obs, failure = (self.stage.observe(tick.time_s, state, sense, world, self.table) if world is not None
                         else (None, ""))
