@@ -9,6 +9,8 @@ from control.rigidity import bearing_rigidity, distance_rigidity
 from deploy.camera_coverage import camera_coverage_warnings
 from deploy.capacity import check_memory
 from deploy.plan import check_plugins, make_plan
+from deploy.vehicle_lag import (MIN_PHASE_MARGIN_DEG, VELOCITY_LAGS, formation_loop_gain_per_s, lag_at_rate,
+                                phase_margin_deg, phase_margin_warning)
 from deploy.scenario import Scenario
 from transport.session import SessionConfig
 
@@ -36,7 +38,32 @@ def check_scenario(scenario: Scenario, echo=print) -> bool:
         echo("  warning: bearing_distance law without range edges")
     if scenario.sensing.mode == "vision":
         _check_cameras(scenario, plan, echo)
+    _check_phase_margin(scenario, plan, echo)
     return bearing.rigid
+
+
+MAX_AGENTS_FOR_MARGIN = 50  # the linearisation costs 2 d N law evaluations and an eigen-decomposition of d N x d N
+
+
+def _check_phase_margin(scenario: Scenario, plan, echo) -> None:
+    """The built-in formation laws: the phase margin of the formation's fastest mode around the vehicle's velocity
+    loop (deploy/vehicle_lag.py); a warning line below MIN_PHASE_MARGIN_DEG."""
+    control, n = scenario.control, scenario.agents.count
+    if control.law not in ("bearing", "bearing_distance") or not plan.edges or n > MAX_AGENTS_FOR_MARGIN:
+        return
+    loop_gain = formation_loop_gain_per_s(plan.desired_m, plan.edges, law=control.law, gain=control.gain,
+                                          distance_gain=control.distance_gain, dimension=scenario.dimension,
+                                          range_edges=sorted(plan.range_pairs))
+    vehicle, realtime = scenario.agents.vehicle, scenario.mode == "realtime"
+    if not math.isfinite(loop_gain) or vehicle not in VELOCITY_LAGS:
+        return
+    margin = min(phase_margin_deg(loop_gain, lag_at_rate(lag, control.rate_hz, realtime))
+                 for lag in VELOCITY_LAGS[vehicle].values())
+    echo(f"velocity loop: fastest formation mode {loop_gain:.2f}/s, phase margin {margin:.0f} deg on the {vehicle} "
+         f"(>= {MIN_PHASE_MARGIN_DEG:.0f} wanted)")
+    warning = phase_margin_warning(vehicle, loop_gain, control.rate_hz, realtime)
+    if warning is not None:
+        echo(f"  warning: {warning}")
 
 
 def _check_cameras(scenario: Scenario, plan, echo) -> None:

@@ -1,7 +1,8 @@
 """`zenflock bench vehicle`: velocity step and sine responses through the whole stack (link, autopilot, physics, state).
 
 Per axis x, y, z: overshoot, 10-90 % rise time, 2 % settling time and steady-state error of a 1 m/s step, a
-first-order-plus-delay fit of it, and the velocity loop's gain and phase at 0.5, 1 and 2 Hz (a 0.2 m/s sine). The
+first-order-plus-delay fit of it, the velocity loop's gain and phase at 0.5, 1 and 2 Hz (a 0.2 m/s sine) and a
+first-order-plus-delay fit of those (the small-signal loop as the agent sees it: its setpoints at its own rate). The
 drivers are in vehicle_drive.py, the maths in vehicle_response.py; the figures are on sim time, not wall time.
 """
 
@@ -14,7 +15,8 @@ import numpy as np
 
 from deploy.bench.dispatch import BenchOptions
 from deploy.bench.vehicle_drive import AXES, QUICK_PROGRAM, Program, Trace, drive_mavlink_lockstep, drive_world
-from deploy.bench.vehicle_response import first_order_plus_delay, sine_gain_phase, step_metrics
+from deploy.bench.vehicle_response import (first_order_plus_delay, lag_from_frequency_response, sine_gain_phase,
+                                          step_metrics)
 from deploy.user_errors import UsageError
 
 VEHICLES = ("quadrotor", "point")
@@ -38,12 +40,18 @@ def response_figures(traces: list[Trace], program: Program) -> dict:
         tau_s, delay_s = first_order_plus_delay(time_s, velocity, step_start_s, step_end_s, 1.0)
         figures[f"{axis}_lag_time_constant_s"] = tau_s
         figures[f"{axis}_lag_delay_s"] = delay_s
+        sines = []
         for frequency_hz, start_s, end_s in program.sine_windows():
             # the first period is the transient; the fit uses whole periods after it
             inside = (time_s >= start_s + 1.0 / frequency_hz) & (time_s < end_s)
             gain, phase_deg = sine_gain_phase(time_s[inside], setpoint[inside], velocity[inside], frequency_hz)
             figures[f"{axis}_gain_{frequency_hz:g}hz"] = gain
             figures[f"{axis}_phase_deg_{frequency_hz:g}hz"] = phase_deg
+            sines.append((frequency_hz, gain, phase_deg))
+        if len(sines) >= 2:  # the small-signal loop (what deploy/vehicle_lag.py stores per vehicle)
+            tau_s, delay_s = lag_from_frequency_response(*zip(*sines))
+            figures[f"{axis}_loop_time_constant_s"] = tau_s
+            figures[f"{axis}_loop_delay_s"] = delay_s
     return figures
 
 

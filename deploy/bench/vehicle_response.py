@@ -90,3 +90,19 @@ def first_order_plus_delay(time_s: np.ndarray, response: np.ndarray, start_s: fl
 
     fit = least_squares(residual, x0=(0.2, 0.05), bounds=((1e-3, 0.0), (5.0, 1.0)))
     return float(fit.x[0]), float(fit.x[1])
+
+
+def lag_from_frequency_response(frequency_hz: list[float], gain: list[float],
+                                phase_deg: list[float]) -> tuple[float, float]:
+    """(time constant s, delay s) of exp(-s delay) / (tau s + 1) fitted to measured gains and phases (complex least
+    squares): the small-signal loop, as a formation's small corrections meet it (a 1 m/s step meets the limits)."""
+    w = 2.0 * np.pi * np.asarray(frequency_hz, dtype=float)
+    measured = np.asarray(gain) * np.exp(1j * np.radians(np.asarray(phase_deg)))
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        tau, delay = x
+        error = np.exp(-1j * w * delay) / (1.0 + 1j * w * tau) - measured
+        return np.concatenate((error.real, error.imag))
+
+    fit = least_squares(residual, x0=(0.1, 0.05), bounds=((0.0, 0.0), (5.0, 1.0)))
+    return float(fit.x[0]), float(fit.x[1])

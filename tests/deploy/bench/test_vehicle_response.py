@@ -55,3 +55,12 @@ def test_first_order_plus_delay_fit_recovers_the_lag():
     time_s = np.arange(0.0, 3.0, 0.05)  # the 20 Hz state stream
     tau_s, delay_s = first_order_plus_delay(time_s, _first_order_step(time_s, 0.5), 0.5, 3.0, 1.0)
     assert (tau_s, delay_s) == pytest.approx((TAU_S, DELAY_S), abs=5e-3)
+
+
+def test_lag_from_frequency_response_recovers_a_first_order_plus_delay():
+    from deploy.bench.vehicle_response import lag_from_frequency_response
+    frequencies = [0.5, 1.0, 2.0]
+    w = [2.0 * math.pi * f for f in frequencies]
+    gains = [1.0 / math.hypot(1.0, x * TAU_S) for x in w]
+    phases = [-math.degrees(math.atan(x * TAU_S) + x * DELAY_S) for x in w]
+    assert lag_from_frequency_response(frequencies, gains, phases) == pytest.approx((TAU_S, DELAY_S), abs=1e-4)
