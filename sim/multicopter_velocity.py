@@ -67,17 +67,19 @@ def sqrt_controller(error: np.ndarray, p: float, second_order_limit: float, dt_s
     """ArduPilot's sqrt_controller (AP_Math/control.cpp), element-wise: p * error near zero, beyond the linear
     distance limit / p^2 the rate sqrt(2 limit (|e| - d / 2)) that a limited second derivative can stop from, and
     never more than closes the error in one step."""
-    linear_m = second_order_limit / (p * p)
     magnitude = np.abs(error)
-    rate = np.where(magnitude > linear_m, np.sqrt(2.0 * second_order_limit * np.maximum(magnitude - 0.5 * linear_m, 0.0)),
-                    p * magnitude)
-    return np.sign(error) * np.minimum(rate, magnitude / dt_s)
+    return np.copysign(_sqrt_controller_magnitude(magnitude, p, second_order_limit, dt_s), error)
 
 
-def _limit_rows_xy(vectors: np.ndarray, limit: float) -> np.ndarray:
-    """(M, 2) rows scaled down to a norm of at most `limit`."""
-    norm = np.hypot(vectors[:, 0], vectors[:, 1])
-    return vectors * np.minimum(1.0, limit / np.maximum(norm, 1e-12))[:, None]
+def _sqrt_controller_magnitude(magnitude: np.ndarray, p: float, second_order_limit: float, dt_s: float) -> np.ndarray:
+    """sqrt_controller of errors >= 0 (the norm of a horizontal error)."""
+    linear_m = second_order_limit / (p * p)
+    root = np.sqrt(np.maximum(2.0 * second_order_limit * (magnitude - 0.5 * linear_m), 0.0))
+    rate = np.where(magnitude > linear_m, root, p * magnitude)
+    return np.minimum(rate, magnitude * (1.0 / dt_s))
+
+
+_XYZ_FROM_COLUMNS = np.array([0, 0, 1])  # (M, 2) [horizontal, vertical] -> (M, 3) x, y, z
 
 
 class VelocityLoop:
@@ -94,6 +96,13 @@ class VelocityLoop:
         self._p = np.array([gains.horizontal_velocity_p_per_s] * 2 + [gains.vertical_velocity_p_per_s])
         self._i = np.array([gains.horizontal_velocity_i_per_s2] * 2 + [gains.vertical_velocity_i_per_s2])
         self._d = np.array([gains.horizontal_velocity_d] * 2 + [gains.vertical_velocity_d])
+        self._any_d = bool(self._d.any())
+        self._i_dt = self._i * timestep_s
+        self._jerk = np.array([gains.horizontal_jerk_mps3, gains.vertical_jerk_mps3])
+        # ArduPilot's KPv = jerk_max / accel_max, horizontal and vertical (up)
+        self._shaping_p = self._jerk / np.array([gains.max_horizontal_acceleration_mps2,
+                                                 gains.max_up_acceleration_mps2])
+        self._jerk_step = self._jerk * timestep_s
         cutoff_rps = 2.0 * math.pi * gains.velocity_derivative_cutoff_hz
         self._derivative_blend = timestep_s * cutoff_rps / (1.0 + timestep_s * cutoff_rps)
 
@@ -103,23 +112,29 @@ class VelocityLoop:
         self.shaped_acceleration_mps2[rows] = 0.0
         self.integral_mps2[rows] = 0.0
         self.filtered_acceleration_mps2[rows] = 0.0
+        self._last_velocity_mps[rows] = velocity_world_mps[rows]
 
     def _shape(self, setpoint_mps: np.ndarray) -> None:
-        """One step of shape_vel_accel: acceleration toward the setpoint from the sqrt controller, jerk-limited."""
+        """One step of shape_vel_accel: acceleration toward the setpoint from the sqrt controller, jerk-limited.
+
+        Performance optimization: the horizontal error's norm and the vertical error's magnitude go through the
+        sqrt controller and the jerk limit together, as the two columns of an (M, 2) array.
+        """
         g, dt_s = self.gains, self.timestep_s
         error = setpoint_mps - self.shaped_velocity_mps
-        target = np.empty_like(error)
-        horizontal = np.hypot(error[:, 0], error[:, 1])
-        p_xy = g.horizontal_jerk_mps3 / g.max_horizontal_acceleration_mps2
-        magnitude = np.minimum(sqrt_controller(horizontal, p_xy, g.horizontal_jerk_mps3, dt_s),
-                               g.max_horizontal_acceleration_mps2)
-        target[:, :2] = error[:, :2] * (magnitude / np.maximum(horizontal, 1e-12))[:, None]
-        p_z = g.vertical_jerk_mps3 / g.max_up_acceleration_mps2
-        target[:, 2] = np.clip(sqrt_controller(error[:, 2], p_z, g.vertical_jerk_mps3, dt_s),
-                               -g.max_down_acceleration_mps2, g.max_up_acceleration_mps2)
-        change = target - self.shaped_acceleration_mps2
-        change[:, :2] = _limit_rows_xy(change[:, :2], g.horizontal_jerk_mps3 * dt_s)
-        change[:, 2] = np.clip(change[:, 2], -g.vertical_jerk_mps3 * dt_s, g.vertical_jerk_mps3 * dt_s)
+        magnitude = np.empty((len(error), 2))
+        np.hypot(error[:, 0], error[:, 1], out=magnitude[:, 0])
+        np.abs(error[:, 2], out=magnitude[:, 1])
+        rate = _sqrt_controller_magnitude(magnitude, self._shaping_p, self._jerk, dt_s)
+        limit = np.empty_like(magnitude)
+        limit[:, 0] = g.max_horizontal_acceleration_mps2
+        limit[:, 1] = np.where(error[:, 2] > 0.0, g.max_up_acceleration_mps2, g.max_down_acceleration_mps2)
+        scale = np.minimum(rate, limit) / np.maximum(magnitude, 1e-12)
+        change = error * scale[:, _XYZ_FROM_COLUMNS]  # the target acceleration ...
+        change -= self.shaped_acceleration_mps2       # ... less the current one, jerk-limited
+        np.hypot(change[:, 0], change[:, 1], out=magnitude[:, 0])
+        np.abs(change[:, 2], out=magnitude[:, 1])
+        change *= np.minimum(1.0, self._jerk_step / np.maximum(magnitude, 1e-12))[:, _XYZ_FROM_COLUMNS]
         self.shaped_acceleration_mps2 += change
         self.shaped_velocity_mps += self.shaped_acceleration_mps2 * dt_s
 
@@ -129,14 +144,21 @@ class VelocityLoop:
         last output hit the tilt or thrust limit integrate nothing this step (PX4's anti-reset-windup)."""
         dt_s = self.timestep_s
         self._shape(setpoint_mps)
-        measured_acceleration = (velocity_world_mps - self._last_velocity_mps) / dt_s
-        self._last_velocity_mps = velocity_world_mps.copy()
-        self.filtered_acceleration_mps2 += self._derivative_blend * (measured_acceleration
-                                                                     - self.filtered_acceleration_mps2)
+        if self._any_d:
+            measured_acceleration = (velocity_world_mps - self._last_velocity_mps) / dt_s
+            self._last_velocity_mps = velocity_world_mps.copy()
+            self.filtered_acceleration_mps2 += self._derivative_blend * (measured_acceleration
+                                                                         - self.filtered_acceleration_mps2)
         error = self.shaped_velocity_mps - velocity_world_mps
         limit = self.gains.integral_limit_mps2
-        self.integral_mps2 = np.where(saturated[:, None], self.integral_mps2,
-                                      np.clip(self.integral_mps2 + self._i * error * dt_s, -limit, limit))
+        if saturated.any():
+            error[saturated] = 0.0  # no integration while saturated; error is used for the integral only from here
+            proportional = self._p * (self.shaped_velocity_mps - velocity_world_mps)
+        else:
+            proportional = self._p * error
+        self.integral_mps2 = np.minimum(np.maximum(self.integral_mps2 + self._i_dt * error, -limit), limit)
         # D on the error's derivative (ArduPilot's PID): the shaped acceleration less the measured one
-        return (self.shaped_acceleration_mps2 + self._p * error + self.integral_mps2
-                + self._d * (self.shaped_acceleration_mps2 - self.filtered_acceleration_mps2))
+        output = self.shaped_acceleration_mps2 + proportional + self.integral_mps2
+        if self._any_d:
+            output += self._d * (self.shaped_acceleration_mps2 - self.filtered_acceleration_mps2)
+        return output

@@ -325,7 +325,8 @@ class QuadrotorAutopilot:
         self.yaw_setpoint_rad[~flying] = yaw_rad[~flying]
 
         # Velocity loop (shaped setpoint, PID, acceleration fed forward) -> thrust vector, thrust- and tilt-limited.
-        self.velocity_loop.reset(~flying, velocity_world_mps)
+        if not flying.all():
+            self.velocity_loop.reset(~flying, velocity_world_mps)
         acceleration_mps2 = self.velocity_loop.acceleration_setpoints(velocity_setpoint_mps, velocity_world_mps,
                                                                       self.saturated)
         thrust_world_n = mass_kg * acceleration_mps2
@@ -360,7 +361,7 @@ class QuadrotorAutopilot:
         error_matrix = np.swapaxes(rotation_desired, 1, 2) @ rotation_world_body
         error_matrix = error_matrix - np.swapaxes(error_matrix, 1, 2)
         attitude_error = 0.5 * error_matrix[:, (2, 0, 1), (1, 2, 0)]
-        rate_setpoint_rps = np.clip(-self._attitude_p * attitude_error, -self._max_rate, self._max_rate)
+        rate_setpoint_rps = np.minimum(np.maximum(-self._attitude_p * attitude_error, -self._max_rate), self._max_rate)
         rate_setpoint_rps += yaw_rate_setpoint_rps[:, None] * rotation_world_body[:, 2, :]
         inertia = self._inertia_kgm2
         torque_body_nm = inertia * (self._rate_p * (rate_setpoint_rps - angular_velocity_body_rps)) + _cross(
