@@ -104,7 +104,7 @@ def _run(scenario_path: Path, out: Optional[Path], overrides: dict, router: Opti
     made_keys = scenario.security.enabled and not scenario.security.keys
     if made_keys:  # a secure run without a keys folder: new keys in the run folder, made below
         overrides = {**overrides, "security.keys": str((out / "keys").resolve())}
-        scenario = load_scenario(scenario_path, overrides)
+    scenario = load_scenario(scenario_path, overrides)
     from transport.security import OPERATOR_CN
     tls = _identity(scenario, OPERATOR_CN, must_exist=not made_keys)
     session = _session(router, tls)

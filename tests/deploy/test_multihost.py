@@ -61,5 +61,6 @@ def test_a_secure_swarm_over_two_linked_routers_converges_like_one(tmp_path, rou
     split = asyncio.run(asyncio.wait_for(Supervisor(plan, opts).run(), 180))
     assert split["converged"] is True and split["alive_at_end"] == 7
     expected = json.loads((REFERENCE / "bearing7-8s.summary.json").read_text())
-    got = {k: v for k, v in split.items() if k not in TIMING_KEYS | {"resources"}}
+    assert split["security"]["enabled"] is True and split["security"]["router_tls"] is True
+    got = {k: v for k, v in split.items() if k not in TIMING_KEYS | {"resources", "security"}}
     assert _differences(expected, got) == []
