@@ -92,7 +92,9 @@ def _prepare_out(out: Path, force: bool) -> None:
 
 
 def _run(scenario_path: Path, out: Optional[Path], overrides: dict, router: Optional[str], quiet: bool,
-         force: bool = False) -> dict:
+         force: bool = False, hosts_path: Optional[Path] = None, netns: bool = False) -> dict:
+    if hosts_path is not None and router is not None:
+        raise UsageError("--hosts starts a router per host: give --hosts or --router, not both")
     from deploy.capacity import check_memory
     from deploy.plan import check_plugins, make_plan, run_swarm
     from deploy.supervisor import RunOptions, run_scenario
@@ -114,14 +116,45 @@ def _run(scenario_path: Path, out: Optional[Path], overrides: dict, router: Opti
             raise UsageError(f"--router {router}: no Zenoh router answered within {ROUTER_CONNECT_S:.0f} s")
     plan = make_plan(scenario, session)
     check_plugins(plan)  # a law that cannot be found or made: one line, exit 2, before any process starts
+    hosts = _hosts(hosts_path, netns, router, scenario)
     _prepare_out(out, force)  # the last check: nothing is written for a run refused on its input
     if made_keys:
         from deploy.security_keys import write_keys
-        write_keys(out / "keys", scenario.agents.count, ["main"])
-    summary = run_scenario(plan, RunOptions(scenario_path=scenario_path, out_dir=out, router=router,
-                                            overrides=overrides, progress=not quiet, tls=tls))
+        write_keys(out / "keys", scenario.agents.count, [h.name for h in hosts] if hosts else ["main"])
+    options = RunOptions(scenario_path=scenario_path, out_dir=out, router=router, overrides=overrides,
+                         progress=not quiet, tls=tls, hosts=hosts)
+    if netns:
+        from dataclasses import replace as with_changes
+        from deploy.netns_network import NamespaceNetwork
+        import secrets
+        with NamespaceNetwork(secrets.token_hex(3), hosts) as laid_out:
+            summary = run_scenario(plan, with_changes(options, hosts=laid_out))
+    else:
+        summary = run_scenario(plan, options)
     _print_summary(summary, out)
     return summary
+
+
+def _hosts(hosts_path: Optional[Path], netns: bool, router: Optional[str], scenario):
+    """--hosts HOSTS.toml: the run's hosts (None without); refuses what cannot be laid out."""
+    if hosts_path is None:
+        if netns:
+            raise UsageError("--netns needs --hosts HOSTS.toml")
+        return None
+    from deploy.host_layout import load_hosts
+    from deploy.plan import agent_spans
+    hosts = load_hosts(hosts_path, scenario.agents.count)
+    for first, last in agent_spans(scenario.agents.count, scenario.agents.per_process):
+        on = {h.name for h in hosts for i in range(first, last + 1) if i in h.agents}
+        if len(on) > 1:
+            raise UsageError(f"--hosts: agents {first}-{last} share a process (agents.per_process) but sit on "
+                             f"hosts {sorted(on)}")
+    if netns:
+        from deploy.netns_network import netns_available
+        why = netns_available()
+        if why:
+            raise UsageError(f"--netns: {why}")
+    return hosts
 
 
 def _print_summary(summary: dict, out: Path) -> None:
@@ -165,13 +198,16 @@ def run(scenario: Path = typer.Argument(..., help="scenario TOML"),
         set_: Optional[list[str]] = typer.Option(None, "--set", help="override KEY=JSON, e.g. network.loss=0.3"),
         quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
         force: bool = typer.Option(False, "--force", help="replace a previous run in --out (its files are removed)"),
-        secure: bool = typer.Option(False, "--secure", help="mutual TLS and access control ([security] enabled)")
+        secure: bool = typer.Option(False, "--secure", help="mutual TLS and access control ([security] enabled)"),
+        hosts: Optional[Path] = typer.Option(None, "--hosts", help="HOSTS.toml: a router per host, processes "
+                                                                   "placed on hosts as the multi-host recipe says"),
+        netns: bool = typer.Option(False, "--netns", help="--hosts: each host its own network namespace (root)")
         ) -> None:
     """Run a scenario: router, world and agents; writes summary.json, log.mcap and plots/."""
     overrides = _overrides(agents, seed, set_)
     if secure:
         overrides["security.enabled"] = True
-    _run(scenario, out, overrides, router, quiet, force)
+    _run(scenario, out, overrides, router, quiet, force, hosts, netns)
 
 
 @app.command()

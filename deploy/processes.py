@@ -89,12 +89,14 @@ class ProcessGroup:
     log_dir: Path
     children: dict[str, Child] = field(default_factory=dict)
 
-    def spawn(self, name: str, args: list[str], *, module: str = "deploy.cli", in_log_dir: bool = False) -> Child:
-        """`python -m module args...` with its output in logs/<name>.log (run there when in_log_dir)."""
+    def spawn(self, name: str, args: list[str], *, module: str = "deploy.cli", in_log_dir: bool = False,
+              prefix: tuple[str, ...] = ()) -> Child:
+        """`python -m module args...` with its output in logs/<name>.log (run there when in_log_dir); `prefix` runs
+        it through a launcher that execs it (`ip netns exec NS`: the child keeps the launcher's pid)."""
         self.log_dir.mkdir(parents=True, exist_ok=True)
         log_path = self.log_dir / f"{name}.log"
         log = open(log_path, "ab")
-        popen = subprocess.Popen([sys.executable, "-m", module, *args], stdout=log, stderr=subprocess.STDOUT,
+        popen = subprocess.Popen([*prefix, sys.executable, "-m", module, *args], stdout=log, stderr=subprocess.STDOUT,
                                  stdin=subprocess.DEVNULL, env=child_env(),
                                  cwd=self.log_dir if in_log_dir else None)
         log.close()

@@ -40,6 +40,7 @@ class RunOptions:
     # machine the world plays the hardware and must keep sim time; late agents then show as deadline misses
     agent_nice: int = 0
     tls: object | None = None  # [security] enabled: the operator's TlsIdentity (transport.security)
+    hosts: list | None = None  # --hosts: deploy.host_layout.Host per host (with netns and address under --netns)
 
 
 POLL_S = 0.05  # realtime: how often the supervisor takes in the run's traffic
@@ -152,7 +153,9 @@ class Supervisor:
         wall0 = time.monotonic()
         try:
             router = opts.router
-            if router is None:
+            if opts.hosts:  # one router per host, linked to the world host's (deploy/host_layout.py)
+                router = await self._start_host_routers(opts.hosts)
+            elif router is None:
                 secure = plan.scenario.security.enabled
                 router = f"{'tls' if secure else 'tcp'}/127.0.0.1:{free_tcp_port()}"
                 args = ["router", "--listen", router]
@@ -189,12 +192,12 @@ class Supervisor:
             if plan.scenario.world.record:
                 self.recorder = Recorder(opts.out_dir / "log.mcap", lockstep=plan.scenario.mode == "lockstep")
             self._spawn_mavproxies()
-            world_router = opts.world_router or router
-            self.procs.spawn("world", ["world", *_child_args(opts, world_router)])
+            world_router, prefix = opts.world_router or router, ()
+            if opts.hosts:
+                world_router, prefix = self._host_endpoints[0], self._host_prefixes[0]
+            self.procs.spawn("world", ["world", *_child_args(opts, world_router)], prefix=prefix)
             for group in _agent_groups(plan):
-                ids = ",".join(map(str, group))
-                agent_router = opts.extra_agent_routers.get(group[0], router)
-                self.procs.spawn(f"agents-{group[0]}", _agent_args(opts, ids, agent_router))
+                self._spawn_agents(group)
             n = plan.scenario.agents.count
             # a loaded machine can take tens of seconds to import numpy, MuJoCo and OpenCV in every process
             ready_timeout = opts.ready_timeout_s or (60.0 + 0.5 * n)
@@ -325,7 +328,7 @@ class Supervisor:
             self._pending_faults.append((now + fault.for_s, "thaw", fault))
         elif fault.kind == "restart":
             self.procs.kill(name)  # no-op when it is already dead
-            self.procs.spawn(name, _agent_args(self.opts, str(fault.agent), self._router))
+            self._spawn_agents([fault.agent])
             self.killed.discard(fault.agent)
             self.record.killed.discard(fault.agent)
         elif fault.kind == "partition":
@@ -384,6 +387,44 @@ class Supervisor:
                 else:
                     self.record.fail(f"shutdown: {name}", f"{name} failed: {exc!r}")
 
+    def _spawn_agents(self, group: list[int]) -> None:
+        """The process of these agents, a client of its host's router (of the run's, without --hosts)."""
+        ids, router, prefix = ",".join(map(str, group)), self._router, ()
+        if self.opts.hosts:
+            k = next(k for k, h in enumerate(self.opts.hosts) if group[0] in h.agents)
+            router, prefix = self._host_endpoints[k], self._host_prefixes[k]
+        router = self.opts.extra_agent_routers.get(group[0], router)
+        self.procs.spawn(f"agents-{group[0]}", _agent_args(self.opts, ids, router), prefix=prefix)
+
+    async def _start_host_routers(self, hosts: list) -> str:
+        """Host k's router listens on its own address (and its loopback under --netns); the others link to the
+        first (the world's) host's. Returns the endpoint this supervisor connects to (the first host's)."""
+        opts, scenario = self.opts, self.plan.scenario
+        scheme = "tls" if scenario.security.enabled else "tcp"
+        netns = hosts[0].netns is not None
+        port = free_tcp_port()
+        self._host_endpoints, self._host_prefixes = [], []
+        first = None
+        for k, host in enumerate(hosts):
+            host_port = port if netns else (port if k == 0 else free_tcp_port())
+            public = f"{scheme}/{host.address}:{host_port}"  # what other hosts (and the supervisor) reach
+            local = f"{scheme}/127.0.0.1:{host_port}"        # what this host's own processes connect to
+            listen = [public] + ([local] if netns else [])
+            args = ["router", *[a for e in listen for a in ("--listen", e)]]
+            if first is not None:
+                args += ["--connect", first]
+            if scenario.security.enabled:
+                args += ["--keys", scenario.security.keys, "--name", host.name, *_child_args(opts, local)[:2],
+                         *_child_args(opts, local)[4:]]
+            prefix = ("ip", "netns", "exec", host.netns) if netns else ()
+            child = self.procs.spawn("router" if k == 0 else f"router-{host.name}", args, prefix=prefix)
+            if not await until_listening(public, child.popen):
+                raise RunError(f"host {host.name}'s router did not listen on {public} (logs in {opts.out_dir})")
+            first = first or public
+            self._host_endpoints.append(local)
+            self._host_prefixes.append(prefix)
+        return first
+
     def _resume_children(self) -> None:
         for child in self.procs.children.values():  # a frozen process cannot shut down
             if child.alive:
@@ -392,7 +433,7 @@ class Supervisor:
     async def _end_children(self, graceful: bool) -> None:
         """Everything but the router: a completed run's processes get 5 s to end after ops/stop, a failed or
         interrupted run's are sent SIGTERM at once; SIGKILL after the grace period."""
-        names = [n for n in self.procs.children if n != "router"]
+        names = [n for n in self.procs.children if not n.startswith("router")]  # routers go last
         if graceful:
             await asyncio.to_thread(self.procs.wait_all, names, 5.0)
         await asyncio.to_thread(self.procs.terminate, names, 3.0 if graceful else 2.0)
