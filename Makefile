@@ -27,7 +27,7 @@ demo: $(STAMP)
 	$(VENV)/bin/zenflock demo --force
 
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q --durations=30
 
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -m "not processes and not slow"
