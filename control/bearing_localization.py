@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import lsq_linear
 
 from control.distributed_gradient import minimise
 from control.pairwise_costs import BearingLocalizationCost
@@ -82,6 +81,8 @@ def centralized_bearing_localization(
         target[row] = measured_distances_m[k]
     lower = np.full(unknowns, -np.inf)
     lower[3 * (count - 1) :] = np.where(ranged, -np.inf, 1.0)
+    from scipy.optimize import lsq_linear  # the centralized baseline only: scipy.optimize takes ~0.2 s to import
+
     solution = lsq_linear(matrix, target, bounds=(lower, np.full(unknowns, np.inf)), tol=1e-12, lsmr_tol="auto", max_iter=5000)
     positions = np.zeros((count, 3))
     positions[1:] = solution.x[: 3 * (count - 1)].reshape(count - 1, 3)

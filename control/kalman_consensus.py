@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
+
+if TYPE_CHECKING:  # filterpy pulls in scipy.stats (~0.5 s): only the centralized baseline imports it, when built
+    from filterpy.kalman import KalmanFilter
 
 
 @dataclass(frozen=True)
@@ -125,6 +128,8 @@ def centralized_filter(model: LinearModel, mean: np.ndarray, covariance: np.ndar
         size = block.shape[0]
         r[offset : offset + size, offset : offset + size] = block
         offset += size
+    from filterpy.kalman import KalmanFilter
+
     kf = KalmanFilter(dim_x=model.transition.shape[0], dim_z=h.shape[0])
     kf.F, kf.H, kf.R, kf.Q = model.transition.copy(), h, r, model.process_noise()
     kf.x, kf.P = np.asarray(mean, dtype=float).copy(), np.asarray(covariance, dtype=float).copy()

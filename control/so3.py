@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+
+# scipy.spatial.transform (~0.3 s to import) only where it is used: every agent process imports this module
 
 SMALL_ANGLE_RAD = 1e-8
 
@@ -39,6 +40,8 @@ def exp_so3(omega: np.ndarray) -> np.ndarray:
 
 def log_so3(rotation: np.ndarray) -> np.ndarray:
     """SO(3) -> R^3: rotation vector w with exp_so3(w) = R, ||w|| <= pi (Tron eq. 30 at R_1 = I, stable near 0 and pi)."""
+    from scipy.spatial.transform import Rotation
+
     return Rotation.from_matrix(np.asarray(rotation, dtype=float)).as_rotvec()
 
 
@@ -117,6 +120,8 @@ def bearing(from_position_m: np.ndarray, to_position_m: np.ndarray, rotation: np
 
 def random_rotations(count: int, rng: np.random.Generator) -> np.ndarray:
     """(N, rng) -> SO(3)^N: rotations uniform on SO(3) (Haar measure) from the given generator."""
+    from scipy.spatial.transform import Rotation
+
     return Rotation.random(count, random_state=rng).as_matrix()
 
 
