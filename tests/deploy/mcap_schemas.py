@@ -1,4 +1,6 @@
-"""Check a run's log.mcap against its own schemas with the third-party `jsonschema`: every message, every channel."""
+"""Check a run's log.mcap against its own schemas: every message, every channel. `jsonschema-rs` validates (a 20 s
+bearing7 log, 12k messages: 7.5 s with `jsonschema`, 0.6 s with it); `jsonschema` checks each schema against its
+meta-schema and words the first failure of a message."""
 
 from __future__ import annotations
 
@@ -9,6 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import jsonschema
+import jsonschema_rs
 from mcap.reader import make_reader
 
 
@@ -31,15 +34,21 @@ class LogCheck:
         return next(iter(swarms))
 
 
+@dataclass(frozen=True)
+class _Validators:
+    fast: jsonschema_rs.Validator  # is_valid on every message
+    worded: jsonschema.protocols.Validator  # the error of one that fails
+
+
 @functools.lru_cache(maxsize=64)  # the runs of one test session share their schemas: check each once
-def _validator(schema_data: bytes, name: str) -> jsonschema.protocols.Validator:
+def _validator(schema_data: bytes, name: str) -> _Validators:
     schema = json.loads(schema_data)
     # Foxglove's rule: the root is an object schema with its properties (not a bare $ref)
     assert schema.get("type") == "object" and isinstance(schema.get("properties"), dict), \
         f"{name}: schema root is not an object with properties: {sorted(schema)}"
     cls = jsonschema.validators.validator_for(schema, default=jsonschema.Draft202012Validator)
     cls.check_schema(schema)
-    return cls(schema)
+    return _Validators(jsonschema_rs.validator_for(schema), cls(schema))
 
 
 def assert_log_validates(run_dir: Path, *, keep: tuple[str, ...] = ()) -> LogCheck:
@@ -56,8 +65,8 @@ def assert_log_validates(run_dir: Path, *, keep: tuple[str, ...] = ()) -> LogChe
                 f"{topic}: recorded without a JSON Schema ({channel.message_encoding})"
             validator = _validator(schema.data, schema.name)
             payload = json.loads(message.data)
-            if not validator.is_valid(payload):
-                error = jsonschema.exceptions.best_match(validator.iter_errors(payload))
+            if not validator.fast.is_valid(payload):
+                error = jsonschema.exceptions.best_match(validator.worded.iter_errors(payload))
                 failures[schema.name] += 1
                 first_error.setdefault(schema.name, f"{topic}: {error.message} at {list(error.absolute_path)}")
             check.messages[topic] += 1
