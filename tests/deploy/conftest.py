@@ -24,6 +24,20 @@ def summary(run_dir: Path) -> dict:
     return json.loads((run_dir / "summary.json").read_text())
 
 
+BEARING7_8S = ("bearing7.toml", ["--set", "duration_s=8"])  # converged at 5.7 s
+
+
+@pytest.fixture(scope="session")
+def bearing7_8s_run(tmp_path_factory) -> Path:
+    """`zenflock run bearing7.toml --set duration_s=8`, once a session: the run alone that the reference summary
+    (test_reference_summaries.py) and the run split over two routers (test_multihost.py) are both compared with."""
+    out = tmp_path_factory.mktemp("bearing7-8s") / "run"
+    scenario, extra = BEARING7_8S
+    result = zenflock("run", str(SCENARIOS / scenario), "--out", str(out), "--quiet", *extra)
+    assert result.returncode == 0, result.stderr[-2000:]
+    return out
+
+
 @pytest.fixture
 def router_process():
     """A `zenflock router` on a free loopback port, terminated after the test."""

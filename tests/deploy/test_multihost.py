@@ -8,31 +8,30 @@ import pytest
 from deploy.plan import make_plan
 from deploy.scenario import load_scenario
 from deploy.supervisor import RunOptions, Supervisor
-from tests.deploy.conftest import SCENARIOS
+from tests.deploy.conftest import SCENARIOS, summary
 from tests.deploy.test_reference_summaries import TIMING_KEYS, _differences
 from transport.session import SessionConfig
 
 pytestmark = pytest.mark.processes
 
 
-def test_two_linked_routers_converge_like_one(tmp_path, router_process):
+def test_two_linked_routers_converge_like_one(tmp_path, router_process, bearing7_8s_run):
     host_a = router_process()
     host_b = router_process(connect=host_a)
     path = SCENARIOS / "bearing7.toml"
-    overrides = {"agents.per_process": 1, "duration_s": 8.0}  # converged at 5.7 s (reference bearing7-8s)
+    overrides = {"agents.per_process": 1, "duration_s": 8.0}  # the bearing7_8s_run fixture's run (converged at 5.7 s)
     plan = make_plan(load_scenario(path, overrides), SessionConfig(connect=(host_a,)))
     opts = RunOptions(scenario_path=path, out_dir=Path(tmp_path) / "two-hosts", router=host_a, overrides=overrides,
                       progress=False, extra_agent_routers={i: host_b for i in (4, 5, 6)})
-    summary = asyncio.run(asyncio.wait_for(Supervisor(plan, opts).run(), 180))
-    assert summary["converged"] is True and summary["alive_at_end"] == 7
+    two_hosts = asyncio.run(asyncio.wait_for(Supervisor(plan, opts).run(), 180))
+    assert two_hosts["converged"] is True and two_hosts["alive_at_end"] == 7
     # lockstep is reproducible, so the split run must match a single-router run to the last digit (README):
-    # the whole summary, every float with ==, apart from the wall-clock figures
-    single_opts = RunOptions(scenario_path=path, out_dir=Path(tmp_path) / "one-host", router=host_a,
-                             overrides=overrides, progress=False)
-    single = asyncio.run(asyncio.wait_for(Supervisor(plan, single_opts).run(), 180))
+    # the whole summary, every float with ==, apart from the wall-clock figures. The single-router run is the
+    # session's `zenflock run bearing7.toml --set duration_s=8` (its own router; the reference summary's run too)
+    single = summary(bearing7_8s_run)
     machine = TIMING_KEYS | {"resources"}  # wall time, RSS and CPU of this machine's processes
-    split, alone = ({k: v for k, v in s.items() if k not in machine} for s in (summary, single))
+    split, alone = ({k: v for k, v in s.items() if k not in machine} for s in (two_hosts, single))
     assert split == alone, _differences(alone, split)
-    assert summary["messages"]["late_commands"] == 0
+    assert two_hosts["messages"]["late_commands"] == 0
     log_b = (Path(tmp_path) / "two-hosts" / "logs" / "agents-5.log").read_text()
     assert "error" not in log_b.lower()

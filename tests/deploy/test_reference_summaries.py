@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.deploy.conftest import SCENARIOS, summary, zenflock
+from tests.deploy.conftest import BEARING7_8S, SCENARIOS, summary, zenflock
 
 pytestmark = pytest.mark.processes
 
@@ -20,7 +20,7 @@ REFERENCE = Path(__file__).parent / "reference"
 TIMING_KEYS = {"wall_s", "realtime_factor"}
 
 CASES = {
-    "bearing7-8s": ("bearing7.toml", ["--set", "duration_s=8"]),
+    "bearing7-8s": BEARING7_8S,  # run once a session by the bearing7_8s_run fixture
     # batched traffic (3 agents to a process), bearing+distance law, 30 % share loss
     "loss30-batched-bearing-distance-8s": ("faults/loss30.toml", [
         "--set", "duration_s=8", "--set", "agents.per_process=3", "--set", 'control.law="bearing_distance"',
@@ -45,11 +45,14 @@ def _differences(expected, got, path: str = "") -> list[str]:
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
-def test_lockstep_summary_matches_the_reference(tmp_path, name):
-    scenario, extra = CASES[name]
-    out = tmp_path / name
-    result = zenflock("run", str(SCENARIOS / scenario), "--out", str(out), "--quiet", *extra)
-    assert result.returncode == 0, result.stderr[-2000:]
+def test_lockstep_summary_matches_the_reference(tmp_path, request, name):
+    if name == "bearing7-8s":  # the session's run of it, which test_multihost.py compares a split run with too
+        out = request.getfixturevalue("bearing7_8s_run")
+    else:
+        scenario, extra = CASES[name]
+        out = tmp_path / name
+        result = zenflock("run", str(SCENARIOS / scenario), "--out", str(out), "--quiet", *extra)
+        assert result.returncode == 0, result.stderr[-2000:]
     got = {k: v for k, v in summary(out).items() if k not in TIMING_KEYS}
     expected = json.loads((REFERENCE / f"{name}.summary.json").read_text())
     assert _differences(expected, got) == []
