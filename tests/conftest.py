@@ -5,6 +5,12 @@ import os
 import subprocess
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering, before any test module imports mujoco
+# The suite starts ~1000 Python processes (each run: supervisor, router, world, agents). Under PYTHONDONTWRITEBYTECODE
+# every one compiled the tree's modules again: ~1 s of CPU per bearing7 run (measured, `/usr/bin/time` user). The
+# processes the tests start share compiled bytecode in a cache outside the tree instead, which stays as clean.
+if os.environ.pop("PYTHONDONTWRITEBYTECODE", None) is not None:
+    import tempfile
+    os.environ.setdefault("PYTHONPYCACHEPREFIX", os.path.join(tempfile.gettempdir(), f"zenflock-pycache-{os.getuid()}"))
 
 import pytest
 
