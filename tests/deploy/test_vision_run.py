@@ -125,8 +125,9 @@ def test_cameras_around_the_body_see_a_complete_graph_one_camera_could_not(tmp_p
     out = tmp_path / "allround"
     result = zenflock("run", str(SCENARIOS / "vision7.toml"), "--out", str(out), "--quiet",
                       "--set", "mode=lockstep", "--set", "agents.count=5", "--set", "graph.edges=complete",
-                      "--set", "sensing.cameras=3", "--set", "sensing.fov_deg=125", "--set", "duration_s=8")
+                      "--set", "sensing.cameras=3", "--set", "sensing.fov_deg=125", "--set", "duration_s=6")
     assert result.returncode == 0, result.stderr[-2000:]
     s = summary(out)
+    # converged at 2.25 s (below 2 deg from then on: 2 s of it are needed), 0.039 deg at 8 s
     assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 2.0
-    assert s["vision"]["camera_frames"] == 3 * 5 * 10 * 8  # three cameras per robot, each at 10 Hz
+    assert s["vision"]["camera_frames"] == 3 * 5 * 10 * 6  # three cameras per robot, each at 10 Hz
