@@ -110,10 +110,15 @@ def test_a_hidden_neighbour_halts_its_observers_within_one_control_period_and_th
     assert s["converged"] is True
 
 
-@pytest.mark.parametrize("name", ["ibvr-equal", "ibvr-hold"])
+# ibvr-equal converged at 6.9 s, 0.70 % at 12 s (0.57 % at its own 20 s); ibvr-hold converged at 9.3 s: its own 20 s
+IBVR_DURATION_S = {"ibvr-equal": 12.0, "ibvr-hold": 20.0}
+
+
+@pytest.mark.parametrize("name", sorted(IBVR_DURATION_S))
 def test_ibvr_regulates_apparent_size_to_the_desired_distances(tmp_path, name):
     out = tmp_path / name
-    result = zenflock("run", str(SCENARIOS / f"{name}.toml"), "--out", str(out), "--quiet")
+    result = zenflock("run", str(SCENARIOS / f"{name}.toml"), "--out", str(out), "--quiet",
+                      "--set", f"duration_s={IBVR_DURATION_S[name]}")
     assert result.returncode == 0, result.stderr[-2000:]
     s = summary(out)
     assert s["converged"] is True  # every edge within converge_distance_rel (5 %) for the last 2 s or more
