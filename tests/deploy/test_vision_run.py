@@ -110,10 +110,15 @@ def test_a_hidden_neighbour_halts_its_observers_within_one_control_period_and_th
     assert s["converged"] is True
 
 
-@pytest.mark.parametrize("name", ["ibvr-equal", "ibvr-hold"])
+# ibvr-equal converged at 6.9 s, 0.70 % at 12 s (0.57 % at its own 20 s); ibvr-hold converged at 9.3 s: its own 20 s
+IBVR_DURATION_S = {"ibvr-equal": 12.0, "ibvr-hold": 20.0}
+
+
+@pytest.mark.parametrize("name", sorted(IBVR_DURATION_S))
 def test_ibvr_regulates_apparent_size_to_the_desired_distances(tmp_path, name):
     out = tmp_path / name
-    result = zenflock("run", str(SCENARIOS / f"{name}.toml"), "--out", str(out), "--quiet")
+    result = zenflock("run", str(SCENARIOS / f"{name}.toml"), "--out", str(out), "--quiet",
+                      "--set", f"duration_s={IBVR_DURATION_S[name]}")
     assert result.returncode == 0, result.stderr[-2000:]
     s = summary(out)
     assert s["converged"] is True  # every edge within converge_distance_rel (5 %) for the last 2 s or more
@@ -125,8 +130,9 @@ def test_cameras_around_the_body_see_a_complete_graph_one_camera_could_not(tmp_p
     out = tmp_path / "allround"
     result = zenflock("run", str(SCENARIOS / "vision7.toml"), "--out", str(out), "--quiet",
                       "--set", "mode=lockstep", "--set", "agents.count=5", "--set", "graph.edges=complete",
-                      "--set", "sensing.cameras=3", "--set", "sensing.fov_deg=125", "--set", "duration_s=8")
+                      "--set", "sensing.cameras=3", "--set", "sensing.fov_deg=125", "--set", "duration_s=6")
     assert result.returncode == 0, result.stderr[-2000:]
     s = summary(out)
+    # converged at 2.25 s (below 2 deg from then on: 2 s of it are needed), 0.039 deg at 8 s
     assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 2.0
-    assert s["vision"]["camera_frames"] == 3 * 5 * 10 * 8  # three cameras per robot, each at 10 Hz
+    assert s["vision"]["camera_frames"] == 3 * 5 * 10 * 6  # three cameras per robot, each at 10 Hz
