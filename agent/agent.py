@@ -23,7 +23,8 @@ from control.saturation import saturate_speed
 from transport.bridge import pump_until
 from transport.faults import FaultLayer
 from transport.keys import Keys
-from transport.messages import ClockTick, Counters, OpsMsg, SharedBearing, ShareMsg, StatusMsg, decode_counted, encode
+from transport.messages import (ClockTick, Counters, HoldSpan, OpsMsg, SharedBearing, ShareMsg, StatusMsg,
+                                decode_counted, encode)
 from transport.session import Transport
 
 
@@ -84,6 +85,9 @@ class Agent:
         self._next_status_s = time.monotonic() + (config.agent_id % 10) / (10.0 * config.status_hz)
         self._last_state_step = self._last_sense_step = None
         self._link_lost_since: float | None = None
+        self._holds: collections.deque[HoldSpan] = collections.deque(maxlen=16)  # closed holds after running
+        self._hold_since: tuple[float, str] | None = None
+        self._has_run = False
         self._leader_velocity = (np.array(config.leader_velocity_mps, dtype=float)
                                  if config.leader_velocity_mps is not None else None)
         self.stage = ControlStage(config)  # estimate and control: the plug-ins' own state lives there
@@ -351,8 +355,27 @@ class Agent:
             self.mode, self.hold_reason = Mode.RUNNING, ""
             self.vehicle.send_velocity(command.velocity_world_mps, command.yaw_rate_rps, step=tick.step,
                                        time_s=tick.time_s)
+        if (self.mode, self.hold_reason) != before:
+            self._note_hold(tick.time_s)
         if (self.mode, self.hold_reason) != before and self.counters.ticks > 1:
             self._publish_status(tick)  # a change of state is news: report it at once, not at the next status tick
+
+    def _note_hold(self, time_s: float) -> None:
+        """Holds after the agent first ran, as spans for its status (the outage of a cut link as this side saw it)."""
+        if self._hold_since is not None:
+            start_s, reason = self._hold_since
+            self._holds.append(HoldSpan(start_s, time_s, reason[:200]))
+            self._hold_since = None
+        if self.mode is Mode.RUNNING:
+            self._has_run = True
+        elif self.mode is Mode.HOLDING and self._has_run:
+            self._hold_since = (time_s, self.hold_reason)
+
+    def _holds_for_status(self, time_s: float) -> list[HoldSpan]:
+        spans = list(self._holds)
+        if self._hold_since is not None:
+            spans = (spans + [HoldSpan(self._hold_since[0], time_s, self._hold_since[1][:200])])[-16:]
+        return spans
 
     def _share(self, tick: Tick, sense: SenseReading, world: list[tuple[float, float, float]],
                values: dict[str, tuple[float, ...]]) -> None:
@@ -375,6 +398,7 @@ class Agent:
                         loop_ms_p50=_median_of_sorted(ms), loop_ms_max=ms[-1], final=final,
                         reason=self.hold_reason, perception_ms_per_frame=seen.perception_ms_per_frame,
                         frames_skipped=seen.frames_skipped, perception_errors=seen.perception_errors,
+                        holds=self._holds_for_status(float(tick.time_s)) if self._holds or self._hold_since else [],
                         **self.stage.estimates_for_status(), **self.stage.qp_times_for_status())
         try:
             self._status_out.put(encode(msg))  # telemetry: not counted in `sent`

@@ -127,8 +127,9 @@ def _run(scenario_path: Path, out: Optional[Path], overrides: dict, router: Opti
         from dataclasses import replace as with_changes
         from deploy.netns_network import NamespaceNetwork
         import secrets
-        with NamespaceNetwork(secrets.token_hex(3), hosts) as laid_out:
-            summary = run_scenario(plan, with_changes(options, hosts=laid_out))
+        network = NamespaceNetwork(secrets.token_hex(3), hosts)
+        with network as laid_out:
+            summary = run_scenario(plan, with_changes(options, hosts=laid_out, network=network))
     else:
         summary = run_scenario(plan, options)
     _print_summary(summary, out)
@@ -137,6 +138,9 @@ def _run(scenario_path: Path, out: Optional[Path], overrides: dict, router: Opti
 
 def _hosts(hosts_path: Optional[Path], netns: bool, router: Optional[str], scenario):
     """--hosts HOSTS.toml: the run's hosts (None without); refuses what cannot be laid out."""
+    cuts = [(k, f) for k, f in enumerate(scenario.faults) if f.kind == "link_down"]
+    if cuts and not netns:
+        raise UsageError(f"faults[{cuts[0][0]}]: link_down takes a host's interface down: run with --hosts and --netns")
     if hosts_path is None:
         if netns:
             raise UsageError("--netns needs --hosts HOSTS.toml")
@@ -149,6 +153,12 @@ def _hosts(hosts_path: Optional[Path], netns: bool, router: Optional[str], scena
         if len(on) > 1:
             raise UsageError(f"--hosts: agents {first}-{last} share a process (agents.per_process) but sit on "
                              f"hosts {sorted(on)}")
+    names = [h.name for h in hosts]
+    for k, f in cuts:
+        if f.host not in names:
+            raise UsageError(f"faults[{k}].host: {f.host!r} is not a host of {hosts_path} ({', '.join(names)})")
+        if f.host == names[0]:
+            raise UsageError(f"faults[{k}].host: {f.host!r} runs the world and the supervisor's router; cut another")
     if netns:
         from deploy.netns_network import netns_available
         why = netns_available()

@@ -267,18 +267,22 @@ class LeaderSection(_Section):
 class FaultEntry(_Section):
     """kill (SIGKILL) | freeze (SIGSTOP for for_s, then SIGCONT) | restart (a killed agent comes back
     with fresh state) | partition (groups cut from each other for for_s) | hide (vision: agent's marker
-    vanishes from every camera for for_s)."""
+    vanishes from every camera for for_s) | link_down (`zenflock run --hosts --netns`: host `host`'s network
+    interface down for for_s, then up again)."""
 
     at_s: float = Field(ge=0, le=MAX_DURATION_S, description="s of sim time, [0, 86400]")
-    kind: Literal["kill", "freeze", "restart", "partition", "hide"]
+    kind: Literal["kill", "freeze", "restart", "partition", "hide", "link_down"]
     agent: AgentId = 0
     for_s: float = Field(5.0, gt=0, le=MAX_DURATION_S)
     groups: list[list[AgentId]] = []
+    host: str | None = Field(None, description="link_down: the host (a name of --hosts) whose link goes down")
 
     @model_validator(mode="after")
     def _groups(self):
         if self.kind == "partition" and len(self.groups) < 2:
             raise ValueError("a partition needs groups = [[...], [...]] (two or more)")
+        if self.kind == "link_down" and not self.host:
+            raise ValueError("a link_down needs host = \"<name>\" (a host of --hosts)")
         return self
 
 

@@ -231,6 +231,9 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
     }
     if s.security.enabled:  # plain runs keep their keys
         summary["security"] = {"enabled": True, "keys": s.security.keys, "router_tls": record.router_tls}
+    outages = _link_outages(record)
+    if outages:
+        summary["link_outages"] = outages
     if record.refused:  # what reached the supervisor that it did not believe (defence in depth, secure or not)
         summary["refused_by_supervisor"] = dict(sorted(record.refused.items()))
     plugin_errors = sum(c.plugin_errors for c in counters)
@@ -260,6 +263,37 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
     if estimation is not None:  # only runs that estimate: other summaries keep their keys
         summary["estimation"] = estimation
     return summary, arrays
+
+
+def _link_outages(record: RunRecord) -> list[dict]:
+    """Each link_down as the rest of the swarm saw it (through liveliness): when the cut host's agents were seen
+    gone, and when they were seen back after the link came up."""
+    applied = record.faults_applied
+    out = []
+    for down in (f for f in applied if f.get("kind") == "link_down"):
+        up = next((f for f in applied if f.get("kind") == "link_up" and f["host"] == down["host"]
+                   and f["at_s"] >= down["at_s"]), None)
+        agents = set(down["agents"])
+        gone = [(i, t) for i, t in record.deaths if i in agents and t >= down["at_s"]]
+        back = [(i, t) for i, t in record.rejoins if i in agents and up is not None and t >= up["at_s"]]
+        end_s = (up["at_s"] if up else math.inf) + 1.0
+        held = {i: [h for h in record.statuses[i].holds if down["at_s"] - 1.0 <= h.start_s <= end_s]
+                for i in sorted(agents) if i in record.statuses}
+        first_hold = [min(h.start_s for h in spans) for spans in held.values() if spans]
+        out.append({"host": down["host"], "agents": sorted(agents), "down_at_s": down["at_s"],
+                    # the cut side: when its agents held (their own statuses, delivered once the link was back)
+                    "cut_side_holds": [{"agent": i, "from_s": h.start_s, "to_s": h.end_s, "reason": h.reason}
+                                       for i, spans in held.items() for h in spans],
+                    "all_held_after_s": (max(first_hold) - down["at_s"] if len(first_hold) == len(agents)
+                                         else None),
+                    "up_at_s": up["at_s"] if up else None,
+                    "seen_gone": [{"agent": i, "at_s": t} for i, t in gone],
+                    "seen_back": [{"agent": i, "at_s": t} for i, t in back],
+                    "all_seen_gone_after_s": (max(t for _, t in gone) - down["at_s"]
+                                              if {i for i, _ in gone} == agents else None),
+                    "all_back_after_s": (max(t for _, t in back) - up["at_s"]
+                                         if up and {i for i, _ in back} == agents else None)})
+    return out
 
 
 def _physics_rate_closest(record: RunRecord) -> dict:

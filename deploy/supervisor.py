@@ -41,6 +41,7 @@ class RunOptions:
     agent_nice: int = 0
     tls: object | None = None  # [security] enabled: the operator's TlsIdentity (transport.security)
     hosts: list | None = None  # --hosts: deploy.host_layout.Host per host (with netns and address under --netns)
+    network: object | None = None  # --netns: the deploy.netns_network.NamespaceNetwork (link_down acts on it)
 
 
 POLL_S = 0.05  # realtime: how often the supervisor takes in the run's traffic
@@ -337,8 +338,18 @@ class Supervisor:
         elif fault.kind == "hide":
             self._ops_hide["hide"].put(encode(OpsMsg(verb="hide", agents=[fault.agent])))
             self._pending_faults.append((now + fault.for_s, "show", fault))
+        elif fault.kind == "link_down":
+            self.opts.network.set_link(self._host_index(fault.host), up=False)
+            self._pending_faults.append((now + fault.for_s, "link_up", fault))
+            self.record.faults_applied.append({"at_s": now, "kind": fault.kind, "host": fault.host,
+                                               "for_s": fault.for_s,
+                                               "agents": list(self.opts.hosts[self._host_index(fault.host)].agents)})
+            return
         self.record.faults_applied.append({"at_s": now, "kind": fault.kind, "agent": fault.agent,
                                            "for_s": fault.for_s, "groups": fault.groups})
+
+    def _host_index(self, name: str) -> int:
+        return next(k for k, h in enumerate(self.opts.hosts) if h.name == name)
 
     def _end_timed_faults(self) -> None:
         due = [f for f in self._pending_faults if self.record.last_time_s >= f[0]]
@@ -351,6 +362,11 @@ class Supervisor:
                     child.popen.send_signal(signal.SIGCONT)
             elif action == "show":
                 self._ops_hide["show"].put(encode(OpsMsg(verb="show", agents=[fault.agent])))
+            elif action == "link_up":
+                self.opts.network.set_link(self._host_index(fault.host), up=True)
+                self.record.faults_applied.append({"at_s": self.record.last_time_s, "kind": action,
+                                                   "host": fault.host})
+                continue
             else:
                 self._ops_partition.put(encode(OpsMsg(verb="partition", groups=[])))
             self.record.faults_applied.append({"at_s": self.record.last_time_s, "kind": action, "agent": fault.agent})

@@ -198,6 +198,14 @@ class Counters(msgspec.Struct, kw_only=True):
     plugin_errors: int = 0  # ticks on which the law or an estimator raised or returned something unusable
 
 
+class HoldSpan(msgspec.Struct, array_like=True):
+    """A time an agent held (its clock's s): from start_s to end_s, and why."""
+
+    start_s: Real
+    end_s: Real
+    reason: Annotated[str, msgspec.Meta(max_length=200)] = ""
+
+
 class StatusMsg(Message, kw_only=True):
     """`agent/<i>/status`: health for the supervisor. state: starting | ready | running | holding | stopped."""
 
@@ -222,6 +230,8 @@ class StatusMsg(Message, kw_only=True):
     qp_ms_p50: Real = 0.0
     qp_ms_p99: Real = 0.0
     qp_solves: Annotated[int, msgspec.Meta(ge=0)] = 0
+    # the agent's latest holds after it had started running (the newest 16; an open one ends at time_s)
+    holds: Annotated[list[HoldSpan], msgspec.Meta(max_length=16)] = []
 
 
 class TruthMsg(Message, kw_only=True):

@@ -44,13 +44,16 @@ def _listening(ns: str) -> set[str]:
     return {line.split()[3] for line in out.splitlines() if line.strip()}
 
 
-def test_bearing7_over_three_namespace_hosts_matches_one_host(tmp_path):
+@pytest.mark.parametrize("secure", [False, True], ids=["plain", "secure"])
+def test_bearing7_over_three_namespace_hosts_matches_one_host(tmp_path, secure):
+    """Secure: mutual TLS between the routers (router-a, -b, -c certificates) and each router's access control."""
     hosts = tmp_path / "hosts.toml"
     hosts.write_text(HOSTS)
     before = _namespaces()
     out = tmp_path / "ns"
     run = subprocess.Popen([sys.executable, "-m", "deploy.cli", "run", str(SCENARIOS / "bearing7.toml"), "--hosts",
-                            str(hosts), "--netns", "--set", "duration_s=8", "--out", str(out), "--quiet"],
+                            str(hosts), "--netns", "--set", "duration_s=8", "--out", str(out), "--quiet",
+                            *(["--secure"] if secure else [])],
                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     listening: dict[str, set[str]] = {}
     try:
@@ -66,7 +69,8 @@ def test_bearing7_over_three_namespace_hosts_matches_one_host(tmp_path):
             run.kill()
             run.wait(timeout=10)
     assert run.returncode == 0, stderr[-2000:]
-    got = {k: v for k, v in summary(out).items() if k not in TIMING_KEYS}
+    got = {k: v for k, v in summary(out).items() if k not in TIMING_KEYS | {"security"}}
+    assert summary(out).get("security", {}).get("router_tls", False) is secure
     assert _differences(json.loads((REFERENCE / "bearing7-8s.summary.json").read_text()), got) == []
     assert {p.name for p in (out / "logs").iterdir()} >= {"router.log", "router-b.log", "router-c.log"}
     # each host's router listens on its own address and its own loopback, one port; nothing on 0.0.0.0
@@ -80,3 +84,38 @@ def test_bearing7_over_three_namespace_hosts_matches_one_host(tmp_path):
     assert _namespaces() == before  # every namespace made is gone
     links = subprocess.run(["ip", "-o", "link"], capture_output=True, text=True, timeout=10).stdout
     assert not re.search(r"\bzf[0-9a-f]{6}op", links)
+
+
+CUT = """
+[[faults]]
+at_s = 7.0
+kind = "link_down"
+host = "c"
+for_s = 4.0
+"""
+
+
+def test_a_cut_host_holds_the_others_see_it_go_and_everyone_rejoins(tmp_path):
+    """Realtime, host C's interface down 7-11 s: C's agents hold (their own statuses say when), the others see them
+    gone through liveliness within the lease, they are back within 3 s of the restore and the formation converges."""
+    hosts = tmp_path / "hosts.toml"
+    hosts.write_text(HOSTS)
+    scenario = tmp_path / "cut.toml"
+    text = (SCENARIOS / "bearing7.toml").read_text().replace('mode = "lockstep"', 'mode = "realtime"')
+    scenario.write_text(text + CUT)
+    out = tmp_path / "cut"
+    done = subprocess.run([sys.executable, "-m", "deploy.cli", "run", str(scenario), "--hosts", str(hosts), "--netns",
+                           "--set", "duration_s=18", "--set", "world.record=false", "--out", str(out), "--quiet"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=150)
+    assert done.returncode == 0, done.stderr[-2000:]
+    s = summary(out)
+    (outage,) = s["link_outages"]
+    assert outage["host"] == "c" and outage["agents"] == [5, 6]
+    lease_s, staleness_s = 2.0, 1.0  # SessionConfig.lease_ms, control.staleness_s
+    # the cut side held: its agents' own clocks, compared with the supervisor's sim time (a tick and a poll apart)
+    assert outage["all_held_after_s"] is not None and outage["all_held_after_s"] <= staleness_s + 1.0
+    assert outage["all_seen_gone_after_s"] is not None and outage["all_seen_gone_after_s"] <= lease_s + 1.0
+    assert outage["all_back_after_s"] is not None and outage["all_back_after_s"] <= 3.0
+    assert s["status"] == "completed" and s["alive_at_end"] == 7
+    assert s["final_bearing_error_deg"]["max"] < 1.0
+    assert _namespaces() == set(n for n in _namespaces() if not OURS.match(n))  # nothing of ours is left
