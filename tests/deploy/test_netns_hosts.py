@@ -1,0 +1,121 @@
+"""Across hosts for real (issue 18): `zenflock run --hosts HOSTS.toml --netns` lays bearing7 over three network
+namespaces (a router each, linked to the world host's; each agent a client of its own host's router) and gives the
+single-host summary bit for bit; nothing listens beyond the configured endpoints; every namespace and link goes."""
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+
+import pytest
+
+from tests.deploy.conftest import ROOT, SCENARIOS, summary
+from tests.deploy.test_reference_summaries import REFERENCE, TIMING_KEYS, _differences
+
+pytestmark = [pytest.mark.processes,
+              pytest.mark.skipif(os.geteuid() != 0 or shutil.which("ip") is None or shutil.which("ss") is None,
+                                 reason="network namespaces need root, iproute2's ip and ss")]
+
+HOSTS = """
+[[host]]
+name = "a"
+world = true
+agents = [0, 1, 2]
+[[host]]
+name = "b"
+agents = [3, 4]
+[[host]]
+name = "c"
+agents = [5, 6]
+"""
+OURS = re.compile(r"^zf[0-9a-f]{6}(a|b|c|br)$")
+
+
+def _namespaces() -> set[str]:
+    listed = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True, timeout=10).stdout
+    return {line.split()[0] for line in listed.splitlines() if line.strip()}
+
+
+def _listening(ns: str) -> set[str]:
+    out = subprocess.run(["ip", "netns", "exec", ns, "ss", "-ltnH"], capture_output=True, text=True, timeout=10).stdout
+    return {line.split()[3] for line in out.splitlines() if line.strip()}
+
+
+@pytest.mark.parametrize("secure", [False, True], ids=["plain", "secure"])
+def test_bearing7_over_three_namespace_hosts_matches_one_host(tmp_path, secure):
+    """Secure: mutual TLS between the routers (router-a, -b, -c certificates) and each router's access control."""
+    hosts = tmp_path / "hosts.toml"
+    hosts.write_text(HOSTS)
+    before = _namespaces()
+    out = tmp_path / "ns"
+    run = subprocess.Popen([sys.executable, "-m", "deploy.cli", "run", str(SCENARIOS / "bearing7.toml"), "--hosts",
+                            str(hosts), "--netns", "--set", "duration_s=8", "--out", str(out), "--quiet",
+                            *(["--secure"] if secure else [])],
+                           cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    listening: dict[str, set[str]] = {}
+    try:
+        deadline = time.monotonic() + 150
+        while run.poll() is None and time.monotonic() < deadline:
+            for ns in _namespaces() - before:
+                if OURS.match(ns):
+                    listening.setdefault(ns, set()).update(_listening(ns))
+            time.sleep(0.2)
+        _, stderr = run.communicate(timeout=max(1.0, deadline - time.monotonic()))
+    finally:
+        if run.poll() is None:
+            run.kill()
+            run.wait(timeout=10)
+    assert run.returncode == 0, stderr[-2000:]
+    got = {k: v for k, v in summary(out).items() if k not in TIMING_KEYS | {"security"}}
+    assert summary(out).get("security", {}).get("router_tls", False) is secure
+    assert _differences(json.loads((REFERENCE / "bearing7-8s.summary.json").read_text()), got) == []
+    assert {p.name for p in (out / "logs").iterdir()} >= {"router.log", "router-b.log", "router-c.log"}
+    # each host's router listens on its own address and its own loopback, one port; nothing on 0.0.0.0
+    hosts_seen = {ns[-1]: found for ns, found in listening.items() if not ns.endswith("br")}
+    assert set(hosts_seen) == {"a", "b", "c"}
+    for host, found in hosts_seen.items():
+        assert found, f"host {host}: nothing listened"
+        addresses = {a.rsplit(":", 1)[0] for a in found}
+        assert addresses <= {"127.0.0.1", f"10.231.0.{'abc'.index(host) + 2}"}, (host, found)
+        assert len({a.rsplit(":", 1)[1] for a in found}) == 1
+    assert _namespaces() == before  # every namespace made is gone
+    links = subprocess.run(["ip", "-o", "link"], capture_output=True, text=True, timeout=10).stdout
+    assert not re.search(r"\bzf[0-9a-f]{6}op", links)
+
+
+CUT = """
+[[faults]]
+at_s = 7.0
+kind = "link_down"
+host = "c"
+for_s = 4.0
+"""
+
+
+def test_a_cut_host_holds_the_others_see_it_go_and_everyone_rejoins(tmp_path):
+    """Realtime, host C's interface down 7-11 s: C's agents hold (their own statuses say when), the others see them
+    gone through liveliness within the lease, they are back within 3 s of the restore and the formation converges."""
+    hosts = tmp_path / "hosts.toml"
+    hosts.write_text(HOSTS)
+    scenario = tmp_path / "cut.toml"
+    text = (SCENARIOS / "bearing7.toml").read_text().replace('mode = "lockstep"', 'mode = "realtime"')
+    scenario.write_text(text + CUT)
+    out = tmp_path / "cut"
+    done = subprocess.run([sys.executable, "-m", "deploy.cli", "run", str(scenario), "--hosts", str(hosts), "--netns",
+                           "--set", "duration_s=18", "--set", "world.record=false", "--out", str(out), "--quiet"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=150)
+    assert done.returncode == 0, done.stderr[-2000:]
+    s = summary(out)
+    (outage,) = s["link_outages"]
+    assert outage["host"] == "c" and outage["agents"] == [5, 6]
+    lease_s, staleness_s = 2.0, 1.0  # SessionConfig.lease_ms, control.staleness_s
+    # the cut side held: its agents' own clocks, compared with the supervisor's sim time (a tick and a poll apart)
+    assert outage["all_held_after_s"] is not None and outage["all_held_after_s"] <= staleness_s + 1.0
+    assert outage["all_seen_gone_after_s"] is not None and outage["all_seen_gone_after_s"] <= lease_s + 1.0
+    assert outage["all_back_after_s"] is not None and outage["all_back_after_s"] <= 3.0
+    assert s["status"] == "completed" and s["alive_at_end"] == 7
+    assert s["final_bearing_error_deg"]["max"] < 1.0
+    assert _namespaces() == set(n for n in _namespaces() if not OURS.match(n))  # nothing of ours is left
