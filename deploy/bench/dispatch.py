@@ -8,7 +8,8 @@ from pathlib import Path
 
 from deploy.user_errors import UsageError
 
-BENCHES = ("scale", "transport", "qp", "formation", "perception", "soak", "faults", "mpc", "flocking", "vehicle")
+BENCHES = ("scale", "transport", "qp", "formation", "perception", "soak", "faults", "mpc", "flocking", "vehicle",
+           "hosts")
 
 
 @dataclass(frozen=True)

@@ -30,10 +30,11 @@ SETTLE_S = 0.3              # after a throughput burst, let queued messages reac
 
 
 class _Child:
-    def __init__(self, ctx, role: str, endpoint: str, token: str, size: int, keys_dir: str | None = None) -> None:
+    def __init__(self, ctx, role: str, endpoint: str, token: str, size: int, keys_dir: str | None = None,
+                 netns: str | None = None) -> None:
         self.role = role
         self.conn, child_conn = ctx.Pipe()
-        self.process = ctx.Process(target=child_main, args=(role, child_conn, endpoint, token, size, keys_dir),
+        self.process = ctx.Process(target=child_main, args=(role, child_conn, endpoint, token, size, keys_dir, netns),
                                    name=f"bench-transport-{role}", daemon=True)
         self.process.start()
         child_conn.close()

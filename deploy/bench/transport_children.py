@@ -7,7 +7,7 @@ import time
 
 from deploy.bench.transport_paths import ECHO_ID, MEASURER_ID, close_paths, open_paths, raw_payload, share_message
 from transport.router import router_config
-from transport.session import open_raw_session
+from transport.session import SessionConfig, open_raw_session
 
 PONG_TIMEOUT_S = 2.0        # one round trip longer than this is an error, not a sample
 REPLY_MARGIN_S = 10.0       # beyond the expected duration of a command
@@ -199,9 +199,46 @@ def _serve_router(conn, endpoint: str, keys_dir: str | None = None) -> None:
         session.close()
 
 
-def child_main(role: str, conn, endpoint: str, token: str, size: int, keys_dir: str | None = None) -> None:
-    """Entry point of a spawned process (sessions are opened here, never in the parent); `keys_dir`: secure."""
-    if role == "router":
+def enter_network_namespace(name: str) -> None:
+    """Move this (still single-threaded) process into the named network namespace (`ip netns`), as
+    `ip netns exec` does: setns(2) on /run/netns/<name>."""
+    import ctypes
+    import os
+    clone_newnet = 0x40000000
+    fd = os.open(f"/run/netns/{name}", os.O_RDONLY)
+    try:
+        if ctypes.CDLL(None, use_errno=True).setns(fd, clone_newnet) != 0:
+            raise OSError(ctypes.get_errno(), f"setns into network namespace {name}")
+    finally:
+        os.close(fd)
+
+
+def _stay_alive(conn, endpoint: str, token: str) -> None:
+    """A liveliness token (what an agent declares) until told to stop: `bench hosts` times its rejoin."""
+    session = open_raw_session(SessionConfig(connect=(endpoint,)))
+    try:
+        token_handle = session.liveliness().declare_token(f"zf/bench-{token}/agent/0")
+        conn.send(("ready",))
+        while True:
+            try:
+                if conn.poll(0.5) and conn.recv()[0] == "stop":
+                    break
+            except (EOFError, OSError):
+                break
+        token_handle.undeclare()
+    finally:
+        session.close()
+
+
+def child_main(role: str, conn, endpoint: str, token: str, size: int, keys_dir: str | None = None,
+               netns: str | None = None) -> None:
+    """Entry point of a spawned process (sessions are opened here, never in the parent); `keys_dir`: secure;
+    `netns`: the process moves into that network namespace first (`bench hosts`)."""
+    if netns:
+        enter_network_namespace(netns)
+    if role == "alive":
+        _stay_alive(conn, endpoint, token)
+    elif role == "router":
         _serve_router(conn, endpoint, keys_dir)
     elif role == "echo":
         asyncio.run(_echo(conn, endpoint, token, keys_dir))
