@@ -105,6 +105,20 @@ class Agent:
         self._status_out = t.publisher(k.agent_status(cfg.agent_id))
         t.liveliness_token(k.agent_alive(cfg.agent_id))
 
+    async def connect_vehicle(self, timeout_s: float) -> None:
+        """Wait for the vehicle (an autopilot: link, telemetry, position estimate) with what it still waits for in
+        the status reason, reported at the status rate meanwhile; TimeoutError from the vehicle after `timeout_s`."""
+        connecting = asyncio.ensure_future(self.vehicle.connect(timeout_s))
+        try:
+            while not connecting.done():
+                self.hold_reason = self.vehicle.status_reason
+                self._publish_status(Tick(-1, 0.0))
+                await asyncio.wait({connecting}, timeout=1.0 / self.config.status_hz)
+            connecting.result()
+        finally:
+            connecting.cancel()
+            self.hold_reason = ""
+
     def stop(self) -> None:
         self._stop.set()
         self._wakeup.set()

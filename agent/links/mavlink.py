@@ -27,7 +27,9 @@ from pymavlink import mavutil  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
 from agent.links.mavlink_commands import (OFFBOARD_PRESTREAM_S, PROFILES, AutopilotProfile, CallStep,  # noqa: E402
-                                     CommandPlans, CommandStep, MavlinkCommandError, px4_custom_mode)
+                                     CommandPlans, CommandStep, ConfirmModeStep, MavlinkCommandError, UntilStep,
+                                     px4_custom_mode)
+from agent.links.mavlink_streams import REBOOT_BACKSTEP_S, PositionEstimate, StreamRequests, is_prearm_text  # noqa: E402
 from agent.links.readings import VehicleReading  # noqa: E402
 from transport.messages import CommandMsg, Counters, encode  # noqa: E402
 
@@ -111,6 +113,11 @@ class MavlinkVehicle(CommandPlans):
         self.agent_id = agent_id
         self._copy_commands = copy_commands
         self._stamp = (0, 0.0)  # (step, time_s) of the agent's last setpoint: copies of later commands carry it
+        self.streams = StreamRequests(self._send_stream_command, self._send_data_stream)
+        self.estimate = PositionEstimate()
+        self._last_boot_ms: int | None = None
+        self.global_position: tuple[float, float, float] | None = None  # GLOBAL_POSITION_INT: lat, lon (deg), alt (m)
+        self.home: tuple[float, float, float] | None = None  # HOME_POSITION: lat, lon (deg), alt (m AMSL)
 
     # ------------------------------------------------------------------ Vehicle
     def poll(self) -> None:
@@ -135,6 +142,7 @@ class MavlinkVehicle(CommandPlans):
             self.counters.sent += 1
         if self.system_id is None:
             return
+        self.streams.poll(now)
         self._auto_engage(now)
         self._advance_plan(now)
         if self._stream is not None and now - self._last_stream_tx >= STREAM_PERIOD_S - 1e-6:
@@ -171,7 +179,7 @@ class MavlinkVehicle(CommandPlans):
     def arm(self) -> None:
         self._copy("arm")
         self._engage = True
-        self._start_plan("arm", [*self._engage_steps(), self._arm_command(True)])
+        self._start_plan("arm", [*self._engage_steps(), self._await_estimate(), self._arm_command(True)])
 
     def takeoff(self, altitude_m: float) -> None:
         """Arm if needed and climb to `altitude_m` above home (the local origin) over the current position."""
@@ -184,12 +192,18 @@ class MavlinkVehicle(CommandPlans):
             self._hold_at(np.array([reading.position_m[0], reading.position_m[1], altitude_m]))
             return
         if self.profile.prestream:  # PX4: stream, OFFBOARD, arm, then a position target climbs
-            steps = [*self._engage_steps(), self._arm_command(True), CallStep(lambda: self._climb_to(altitude_m))]
+            steps = [*self._engage_steps(), self._await_estimate(), self._arm_command(True),
+                     CallStep(lambda: self._climb_to(altitude_m))]
         else:  # ArduPilot: GUIDED, arm, no setpoints (they would cancel it), NAV_TAKEOFF
             self._clear_stream()
-            steps = [*self._engage_steps(), self._arm_command(True), CallStep(self._clear_stream),
+            steps = [*self._engage_steps(), self._await_estimate(), self._arm_command(True), CallStep(self._clear_stream),
+                     ConfirmModeStep(),  # still GUIDED (a boot-time reset to STABILIZE would refuse NAV_TAKEOFF)
                      CommandStep(mavlink.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, math.nan, 0, 0, float(altitude_m)))]
         self._start_plan("takeoff", steps)
+
+    def _await_estimate(self) -> UntilStep:
+        """ArduPilot refuses to arm ("Arm: Need Position Estimate") before the EKF has a position: wait for it."""
+        return UntilStep(lambda: self.estimate.ready, "position estimate")
 
     def land(self) -> None:
         """Land where the vehicle is (MAV_CMD_NAV_LAND); stops the setpoint stream and any pending plan."""
@@ -216,12 +230,34 @@ class MavlinkVehicle(CommandPlans):
         """A command plan is still running."""
         return bool(self._plan)
 
+    @property
+    def status_reason(self) -> str:
+        """Why the vehicle cannot be flown yet ("" once it can): what connect() waits for, and the autopilot's last
+        prearm refusal (STATUSTEXT), e.g. "waiting for a position estimate (EKF flags 0x0003, need 0x10)"."""
+        if self.system_id is None or not self.link_ok(self._clock()):
+            reason = f"waiting for the autopilot's HEARTBEAT on {self.url}"
+        elif not self.streams.done:
+            reason = "requesting telemetry (SET_MESSAGE_INTERVAL" + (", REQUEST_DATA_STREAM)" if self.streams.fallback
+                                                                      else ")")
+        elif self._rotation is None:
+            reason = "waiting for ATTITUDE"
+        else:
+            reason = self.estimate.waiting_reason()
+        text = self.estimate.prearm_text
+        return f"{reason}; {text}" if reason and text else reason or text
+
+    def ready(self) -> bool:
+        """Link up, a full state, and a position estimate the autopilot will arm on."""
+        return self.link_ok(self._clock()) and self._reading is not None and self.estimate.ready
+
     async def connect(self, timeout_s: float = 10.0) -> VehicleReading:
-        """Poll until the autopilot's HEARTBEAT and a full state have arrived; TimeoutError otherwise."""
+        """Poll until the autopilot's HEARTBEAT, a full state and a position estimate have arrived (telemetry is
+        requested on the way); TimeoutError otherwise, naming what was still missing."""
         deadline = self._clock() + timeout_s
-        while not (self.link_ok(self._clock()) and self._reading is not None):
+        while not self.ready():
             if self._clock() > deadline:
-                raise TimeoutError(f"no MAVLink heartbeat and state on {self.url} within {timeout_s} s")
+                raise TimeoutError(f"no MAVLink heartbeat and state on {self.url} within {timeout_s} s: "
+                                   f"{self.status_reason}")
             self.poll()
             await asyncio.sleep(HELPER_POLL_S)
         return self._reading
@@ -275,40 +311,92 @@ class MavlinkVehicle(CommandPlans):
             self.stats["bad_data"] += 1
             return
         if kind.startswith("UNKNOWN_"):
-            self.counters.rejected += 1
-            self.stats["unknown"] += 1
+            self.stats["unknown"] += 1  # valid MAVLink of a dialect we do not speak: not ours to refuse
             return
         source = msg.get_srcSystem()
         if self.system_id is None and kind == "HEARTBEAT" and self._is_autopilot(msg):
             self.system_id, self.component_id = source, msg.get_srcComponent()
+            self.streams.start(now)
+        if self.system_id is None:
+            self.stats["before_heartbeat"] += 1  # telemetry that beat the first HEARTBEAT here: not a rejection
+            return
         if source != self.system_id:
-            self.counters.rejected += 1
-            self.stats["other_system"] += 1
+            self.stats["other_system"] += 1  # a ground station, a router, another vehicle sharing the link
+            return
+        if kind in ("LOCAL_POSITION_NED", "ATTITUDE") and not self._fresh_boot_time(msg, now):
             return
         if kind == "HEARTBEAT":
             self._on_heartbeat(msg, now)
         elif kind == "LOCAL_POSITION_NED":
-            self._position_ned = np.array([msg.x, msg.y, msg.z])
-            self._velocity_ned = np.array([msg.vx, msg.vy, msg.vz])
+            values = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
+            if not all(math.isfinite(v) for v in values):
+                self.counters.rejected += 1
+                self.stats["non_finite"] += 1
+                return
+            self._position_ned = np.array(values[:3])
+            self._velocity_ned = np.array(values[3:])
             self._boot_s = msg.time_boot_ms / 1000.0
+            self.estimate.local_position = True
         elif kind == "ATTITUDE":
+            if not all(math.isfinite(v) for v in (msg.roll, msg.pitch, msg.yaw)):
+                self.counters.rejected += 1
+                self.stats["non_finite"] += 1
+                return
             self._rotation = rotation_enu_flu(msg.roll, msg.pitch, msg.yaw)
         elif kind == "EXTENDED_SYS_STATE":
             self._landed_state = int(msg.landed_state)
+        elif kind == "EKF_STATUS_REPORT":
+            self.estimate.ekf_flags = int(msg.flags)
+        elif kind == "GLOBAL_POSITION_INT":
+            self.global_position = (msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
+        elif kind == "HOME_POSITION":
+            self.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+        elif kind == "SYS_STATUS":
+            pass
         elif kind == "COMMAND_ACK":
             if getattr(msg, "target_system", 0) in (0, SOURCE_SYSTEM):
-                self._on_ack(msg, now)
+                if msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+                    self.streams.on_ack(int(msg.result), now)
+                else:
+                    self._on_ack(msg, now)
         elif kind == "STATUSTEXT":
-            log.info("%s: %s", self.url, msg.text)
+            self._on_statustext(msg.text)
         else:
             self.stats["ignored"] += 1
             return
         self.stats[kind] += 1
+        self.streams.on_message(kind)
         self._update_reading()
 
     @staticmethod
     def _is_autopilot(msg) -> bool:
         return msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID and msg.type != mavlink.MAV_TYPE_GCS
+
+    def _on_statustext(self, text: str) -> None:
+        if is_prearm_text(text):
+            self.estimate.prearm_text = text
+            self.stats["prearm_refusals"] += 1
+            log.warning("%s: %s", self.url, text)
+        else:
+            log.info("%s: %s", self.url, text)
+
+    def _fresh_boot_time(self, msg, now: float) -> bool:
+        """False for a message stamped before the last one (reordered); a big step back is a reboot: ask again."""
+        boot_ms = int(msg.time_boot_ms)
+        last, self._last_boot_ms = self._last_boot_ms, boot_ms
+        if last is None or boot_ms >= last:
+            return True
+        if last - boot_ms < REBOOT_BACKSTEP_S * 1000.0:
+            self._last_boot_ms = last
+            self.stats["reordered"] += 1
+            return False
+        self.stats["reboots"] += 1
+        log.warning("%s: the autopilot restarted (time_boot_ms %d -> %d): requesting telemetry again",
+                    self.url, last, boot_ms)
+        self.estimate.reset()
+        self._position_ned, self._rotation, self._reading = None, None, None
+        self.streams.start(now)
+        return True
 
     def _on_heartbeat(self, msg, now: float) -> None:
         if not self._is_autopilot(msg):
@@ -317,15 +405,20 @@ class MavlinkVehicle(CommandPlans):
         if not was_linked and self._last_heartbeat_rx > -math.inf:
             self.stats["link_restored"] += 1
             log.warning("%s: heartbeat back after a link loss", self.url)
+            self.streams.start(now)  # it may have restarted while we could not hear it
         guided, mode = self.profile.guided_mode, int(msg.custom_mode)
-        if self._engage and was_linked and self.mode == guided and mode != guided and not self._plan:
+        armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        # armed only: on the ground ArduPilot resets GUIDED to STABILIZE itself at "ArduPilot Ready", re-assert it
+        if self._engage and was_linked and armed and self.mode == guided and mode != guided and not self._plan:
             self._engage = False  # someone else (a pilot, a failsafe) took the vehicle: do not fight it
             self.stats["mode_overridden"] += 1
             log.warning("%s: the autopilot left the %s guided mode (custom_mode %d); not re-engaging",
                         self.url, self.profile.name, mode)
         self._last_heartbeat_rx = now
         self.mode = mode
-        self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        self.armed = armed
+        if armed:
+            self.estimate.prearm_text = ""
 
     def _update_reading(self) -> None:
         if self._position_ned is None or self._rotation is None:
@@ -369,6 +462,14 @@ class MavlinkVehicle(CommandPlans):
         r = self._reading
         xy = r.position_m[:2] if r is not None else np.zeros(2)
         self._hold_at(np.array([xy[0], xy[1], altitude_m]))
+
+    def _send_stream_command(self, command: int, params: tuple[float, ...]) -> None:
+        self._mav.command_long_send(self.system_id, self.component_id, command, 0, *(list(params) + [0.0] * 7)[:7])
+        self.counters.sent += 1
+
+    def _send_data_stream(self, stream: int, rate_hz: int) -> None:
+        self._mav.request_data_stream_send(self.system_id, self.component_id, stream, rate_hz, 1)
+        self.counters.sent += 1
 
     def _send_setpoint(self, now: float) -> None:
         kind, vector, yaw_rate = self._stream

@@ -23,6 +23,7 @@ MAX_ATTEMPTS = 3
 DENIED_RETRY_PERIOD_S = 0.5
 DENIED_RETRY_WINDOW_S = 6.0  # PX4 OFFBOARD: keep streaming and asking this long
 ENGAGE_RETRY_PERIOD_S = 2.0
+MODE_CONFIRM_S = 2.5  # a DO_SET_MODE ACK is confirmed by a HEARTBEAT in the mode (1 Hz) within this long
 OFFBOARD_PRESTREAM_S = 1.2  # PX4 wants >= 1 s of setpoints before OFFBOARD
 FORCE_DISARM_MAGIC = 21196.0
 
@@ -84,11 +85,31 @@ class CallStep:
     fn: Callable[[], None] = field(repr=False)
 
 
+@dataclass
+class UntilStep:
+    """Wait (unbounded: the caller's helper has the timeout) until `ready()`, e.g. the autopilot's position estimate."""
+
+    ready: Callable[[], bool] = field(repr=False)
+    what: str = ""
+
+
+@dataclass
+class ConfirmModeStep:
+    """Wait for a HEARTBEAT showing the guided mode; send DO_SET_MODE again if none comes within MODE_CONFIRM_S.
+
+    An ACK is not enough: ArduPilot resets GUIDED to STABILIZE at "ArduPilot Ready", 1-2 s after its first HEARTBEAT.
+    """
+
+    since_s: float | None = None
+    attempts: int = 1
+
+
 class CommandPlans:
     """The command-plan half of MavlinkVehicle: a queue of steps that poll() advances (send, await ACK, retry).
 
     A mixin: it uses the adapter's profile, connection (_mav), system/component ids, counters, stats, errors, mode,
-    _engage flag and setpoint stream (_stream, _stream_since, _set_stream, link_ok), which MavlinkVehicle sets up.
+    _engage flag, last HEARTBEAT time, position estimate and setpoint stream (_stream, _stream_since, _set_stream,
+    link_ok), which MavlinkVehicle sets up.
     """
 
     def _engage_steps(self) -> list:
@@ -96,7 +117,11 @@ class CommandPlans:
         set_mode = CommandStep(mavlink.MAV_CMD_DO_SET_MODE,
                                (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), p2, p3, 0, 0, 0, 0),
                                retry_denied=self.profile.prestream)
-        return [PrestreamStep(self._prestream_s), set_mode] if self.profile.prestream else [set_mode]
+        steps = [set_mode, ConfirmModeStep()]
+        return [PrestreamStep(self._prestream_s), *steps] if self.profile.prestream else steps
+
+    def _set_mode_step(self) -> CommandStep:
+        return self._engage_steps()[-2]
 
     @staticmethod
     def _arm_command(arm: bool, force: bool = False) -> CommandStep:
@@ -124,6 +149,23 @@ class CommandPlans:
             step = self._plan[0]
             if isinstance(step, CallStep):
                 step.fn()
+            elif isinstance(step, UntilStep):
+                if not step.ready():
+                    return
+            elif isinstance(step, ConfirmModeStep):
+                if step.since_s is None:
+                    step.since_s = now
+                if not (self.mode == self.profile.guided_mode and self._last_heartbeat_rx > step.since_s):
+                    if now - step.since_s < MODE_CONFIRM_S:
+                        return
+                    if step.attempts >= MAX_ATTEMPTS:
+                        self._fail(f"MAV_CMD_DO_SET_MODE: HEARTBEAT still shows custom_mode {self.mode} after "
+                                   f"{step.attempts} accepted requests for {self.profile.guided_mode}")
+                        return
+                    self.stats["mode_reasserted"] += 1
+                    step.attempts, step.since_s = step.attempts + 1, None
+                    self._plan.appendleft(self._set_mode_step())
+                    continue
             elif isinstance(step, PrestreamStep):
                 if self._stream is None:
                     self._set_stream("velocity", np.zeros(3), 0.0)
@@ -157,9 +199,7 @@ class CommandPlans:
             return
         result = int(msg.result)
         if result == mavlink.MAV_RESULT_ACCEPTED:
-            step.done = True
-            if step.command == mavlink.MAV_CMD_DO_SET_MODE:
-                self.mode = self.profile.guided_mode  # the next HEARTBEAT confirms it
+            step.done = True  # a DO_SET_MODE is confirmed by the HEARTBEAT (ConfirmModeStep), not by its ACK
         elif result == mavlink.MAV_RESULT_IN_PROGRESS:
             step.ack_deadline_s = now + ACK_TIMEOUT_S
         elif (step.retry_denied and result in (mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
@@ -167,7 +207,8 @@ class CommandPlans:
             self.stats["denied_retries"] += 1  # PX4 wants more streamed setpoints: keep streaming, ask again
             step.attempts, step.next_send_s, step.ack_deadline_s = 0, now + DENIED_RETRY_PERIOD_S, math.inf
         else:
-            self._fail(f"{step.name} refused: {RESULT_NAMES.get(result, result)}")
+            text = self.estimate.prearm_text if step.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM else ""
+            self._fail(f"{step.name} refused: {RESULT_NAMES.get(result, result)}" + (f" ({text})" if text else ""))
 
     def _fail(self, message: str) -> None:
         error = MavlinkCommandError(message)

@@ -66,6 +66,8 @@ NO_SENSING_STATS = SensingStats()
 class Vehicle(Protocol):
     """What an agent may ask of its vehicle. Every call but `connect` is non-blocking; `poll` takes in what arrived."""
 
+    status_reason: str  # why it cannot be flown yet, for the agent's status ("" when it can)
+
     async def connect(self, timeout_s: float) -> None:
         """Wait until the vehicle can be flown (an autopilot's link and state); a simulated one is at once."""
     def poll(self) -> None: ...

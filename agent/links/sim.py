@@ -62,6 +62,7 @@ class SimSetpoints:
     index: int
     counters: Counters
     readings: StateReadings
+    status_reason = ""
 
     async def connect(self, timeout_s: float) -> None:
         """A simulated vehicle needs no connecting: the world serves it from the start."""

@@ -17,6 +17,7 @@ def test_three_quadrotors_over_mavlink_converge(tmp_path):
     s = summary(out)
     assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 0.2  # at 3.8 s, 0.035 deg at 12 s
     assert s["alive_at_end"] == 3
+    assert s["messages"]["rejected"] == 0  # 29-145 before: telemetry that beat the first HEARTBEAT was counted
     assert (out / "logs" / "mavproxy-2.log").exists()  # agent 2's link went through a real MAVProxy
     # the record: every message valid against its schema (jsonschema), the setpoints each link sent its autopilot
     check = assert_log_validates(out, keep=("mavlink_cmd",))

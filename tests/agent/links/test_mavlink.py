@@ -4,6 +4,7 @@ link loss and recovery, refused commands, junk packets. Time is sim time (the ad
 from __future__ import annotations
 
 import asyncio
+import math
 import os
 import socket
 
@@ -227,11 +228,13 @@ def test_adapter_counts_and_ignores_malformed_unknown_and_foreign_packets(flight
     flight = flights("ardupilot", position_m=(1.0, 2.0, 3.0))
     flight.run(0.5)
     stranger = mavutil.mavlink.MAVLink(None, srcSystem=77, srcComponent=1)
+    impostor = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     frames = [
         bytes(range(0xFD)),  # garbage
         bytes([0xFD, 1, 0, 0, 0, 1, 1]) + (0xFFFFFF).to_bytes(3, "little") + b"\x00\x12\x34",  # unknown id
         stranger.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 128, 0, 4).pack(stranger),
         stranger.local_position_ned_encode(0, 100.0, 100.0, -100.0, 0, 0, 0).pack(stranger),
+        impostor.local_position_ned_encode(10**6, math.nan, 0.0, 0.0, 0, 0, 0).pack(impostor),  # "ours", not finite
     ]
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as junk:
         for frame in frames:
@@ -239,7 +242,8 @@ def test_adapter_counts_and_ignores_malformed_unknown_and_foreign_packets(flight
         flight.run(0.5)
     stats = flight.vehicle.stats
     assert flight.counters.decode_errors >= 1 and stats["unknown"] == 1 and stats["other_system"] == 2
-    assert flight.counters.rejected == 3
+    # a dialect we do not know and another system on the link are normal traffic; only a bad value from ours is refused
+    assert flight.counters.rejected == 1 and stats["non_finite"] == 1
     assert flight.vehicle.system_id == 1
     assert flight.vehicle.latest_state().position_m == pytest.approx([1.0, 2.0, 3.0], abs=0.05)
     assert flight.vehicle.link_ok(flight.now_s)
@@ -255,3 +259,27 @@ def test_connect_times_out_without_an_autopilot():
         vehicle.close()
     with pytest.raises(ValueError, match="autopilot must be one of"):
         MavlinkVehicle("udpin:127.0.0.1:1", "inav", Counters())
+
+
+def test_telemetry_before_the_first_heartbeat_is_not_counted_as_rejected(flights):
+    """The endpoint pushes before the adapter listens (a swarm run: the world starts first), so its first HEARTBEAT
+    is lost and LOCAL_POSITION_NED/ATTITUDE arrive first: they were counted as `rejected` (29-60 a clean run)."""
+    world = PhysicsWorld(WorldSpec(vehicles=(VehicleSpec(0, "quadrotor", (0.0, 0.0, 2.0), RED),)))
+    port = free_udp_port()
+    endpoint = MavlinkEndpoint(world, 0, f"udpout:127.0.0.1:{port}", "ardupilot")
+    counters = Counters()
+    try:
+        for _ in range(5):  # the first HEARTBEAT goes out to nobody
+            world.step(STEP_S)
+            endpoint.poll(world.time_s)
+        vehicle = MavlinkVehicle(f"udpin:127.0.0.1:{port}", "ardupilot", counters, clock=lambda: world.time_s)
+        for _ in range(100):
+            world.step(STEP_S)
+            endpoint.poll(world.time_s)
+            vehicle.poll()
+        assert vehicle.latest_state() is not None and vehicle.system_id == 1
+        assert vehicle.stats["before_heartbeat"] >= 1 and counters.rejected == 0
+        vehicle.close()
+    finally:
+        endpoint.close()
+        world.close()

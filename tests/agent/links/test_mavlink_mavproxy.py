@@ -62,4 +62,5 @@ def test_through_mavproxy_take_off_to_2m_hover_within_10cm_and_land(tmp_path, au
     assert measured["reading_position_error_m"] < 0.05, measured
     assert measured["landed"] and not measured["armed"] and measured["final_z_m"] < 0.2, measured
     assert flight.vehicle.errors == []
-    assert flight.vehicle.stats["other_system"] >= 1  # MAVProxy's own heartbeats, counted and ignored
+    stats = flight.vehicle.stats  # MAVProxy's own heartbeats (and its GCS traffic), counted apart, not refused
+    assert stats["other_system"] + stats["before_heartbeat"] >= 1 and flight.counters.rejected == 0
