@@ -1,10 +1,12 @@
-"""One simulated vehicle's autopilot (ArduPilot GUIDED or PX4 OFFBOARD behaviour) on a MAVLink 2 UDP endpoint.
+"""One simulated vehicle's autopilot (ArduPilot GUIDED or PX4 OFFBOARD behaviour) on MAVLink 2, as the firmware does it.
 
-URL convention: like a real autopilot the endpoint pushes its telemetry to the ground side,
-`udpout:127.0.0.1:PORT`; the adapter (or MAVProxy's --master) listens on `udpin:127.0.0.1:PORT` and
-answers to the address the packets came from. Frames: the physics is ENU world / FLU body; MAVLink
-is NED / FRD; the local NED origin is the world origin (ground level), so a take-off altitude
-"above home" is the world z to climb to.
+URL convention: like a real autopilot the endpoint pushes to the ground side, `udpout:127.0.0.1:PORT`; the adapter
+(or MAVProxy's --master) listens on `udpin:127.0.0.1:PORT`. Any other peer that sends to it is answered too, and
+`tcpin:HOST:PORT` serves TCP clients as SITL's SERIAL0 does (sim/mavlink_peers.py). Like ArduPilot it streams
+only what is asked (sim/mavlink_telemetry.py), boots (the EKF has a position `estimate_delay_s` after start; GUIDED
+is reset to STABILIZE at "ArduPilot Ready", `ready_delay_s`; arming is refused before the estimate) and serves a few
+parameters (sim/autopilot_params.py). Frames: the physics is ENU world / FLU body; MAVLink is NED / FRD; the local
+NED origin is the world origin (ground level), so a take-off altitude "above home" is the world z to climb to.
 """
 
 from __future__ import annotations
@@ -19,25 +21,32 @@ from collections import Counter  # noqa: E402
 import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
+from sim.autopilot_params import MAV_PARAM_TYPE_REAL32, autopilot_params, ground_disarm_delay_s, setpoint_timeout_s  # noqa: E402,E501
 from sim.autopilot_modes import (ARDU_GUIDED, ARDU_LAND, ARDU_LOITER, ARDU_MODES, ARDU_STABILIZE,  # noqa: E402
                                  AUTOPILOTS, PX4_AUTO_LAND, PX4_AUTO_LOITER, PX4_MODES, PX4_OFFBOARD, px4_custom_mode)
+from sim.mavlink_peers import Peers  # noqa: E402
+from sim.mavlink_telemetry import ID, GeodeticOrigin, MessageSchedule  # noqa: E402
 from sim.physics import PhysicsWorld  # noqa: E402
 
 mavlink = mavutil.mavlink
 
-HEARTBEAT_PERIOD_S = 1.0
-TELEMETRY_PERIOD_S = 0.04  # LOCAL_POSITION_NED and ATTITUDE at 25 Hz
-EXTENDED_STATE_PERIOD_S = 0.2
-ARDUPILOT_SETPOINT_TIMEOUT_S = 3.0  # GUIDED velocity targets: stop after this long without one
-PX4_OFFBOARD_TIMEOUT_S = 0.5  # OFFBOARD: no setpoint for this long -> leave to AUTO_LOITER
-PX4_OFFBOARD_PRESTREAM_S = 1.0  # OFFBOARD is refused until setpoints have streamed this long
-GROUND_DISARM_DELAY_S = 10.0  # armed on the ground without a take-off: disarm (both autopilots)
+READY_DELAY_S = 1.0  # "ArduPilot Ready" this long after start (SITL: 1-2 s after its first HEARTBEAT)
+ESTIMATE_DELAY_S = 2.0  # the EKF has an origin and a position this long after start (SITL: ~24 s; short for tests)
 FORCE_DISARM_MAGIC = 21196.0  # MAV_CMD_COMPONENT_ARM_DISARM param2 that disarms in flight
 POSITION_GAIN_PER_S = 1.5  # position targets: v = gain * error, then speed limits
 MAX_HORIZONTAL_SPEED_MPS = 2.0
 MAX_VERTICAL_SPEED_MPS = 1.0
 CLIMB_THRESHOLD_MPS = 0.1  # a landed PX4 leaves the ground only for a setpoint that climbs
-MAX_PACKETS_PER_POLL = 256
+FIRMWARE_VERSION = (4 << 24) | (7 << 16) | (0 << 8) | 255  # 4.7.0 (official), AUTOPILOT_VERSION.flight_sw_version
+CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
+SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+           | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+           | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_AHRS)
+EKF_ATTITUDE_ONLY = mavlink.EKF_ATTITUDE
+EKF_HEALTHY = (mavlink.EKF_ATTITUDE | mavlink.EKF_VELOCITY_HORIZ | mavlink.EKF_VELOCITY_VERT | mavlink.EKF_POS_HORIZ_REL
+               | mavlink.EKF_POS_HORIZ_ABS | mavlink.EKF_POS_VERT_ABS | mavlink.EKF_PRED_POS_HORIZ_REL
+               | mavlink.EKF_PRED_POS_HORIZ_ABS)
 
 # SET_POSITION_TARGET_LOCAL_NED type_mask bits (1 = ignore).
 _IGNORE_POSITION = 0x7
@@ -62,7 +71,9 @@ class MavlinkEndpoint:
     """Vehicle `index` of a PhysicsWorld behind a MAVLink autopilot; call `poll(now_s)` every control step."""
 
     def __init__(self, physics: PhysicsWorld, index: int, url: str, autopilot: str,
-                 system_id: int | None = None) -> None:
+                 system_id: int | None = None, *, streams_on_request: bool = True,
+                 ready_delay_s: float = READY_DELAY_S, estimate_delay_s: float = ESTIMATE_DELAY_S,
+                 origin: GeodeticOrigin = GeodeticOrigin()) -> None:
         if autopilot not in AUTOPILOTS:
             raise ValueError(f"autopilot must be one of {AUTOPILOTS}: got {autopilot!r}")
         if not 0 <= index < physics.count:
@@ -77,26 +88,30 @@ class MavlinkEndpoint:
         self.component_id = mavlink.MAV_COMP_ID_AUTOPILOT1
         self.counters: Counter[str] = Counter()
         self._px4 = autopilot == "px4"
-        self._conn = mavutil.mavlink_connection(url, source_system=self.system_id,
-                                                source_component=self.component_id)
-        self._mav = self._conn.mav
-        self._mav.robust_parsing = True
+        self._peers = Peers(url)
+        self._mav = mavlink.MAVLink(self._peers, srcSystem=self.system_id, srcComponent=self.component_id)
+        self._parsers: dict = {}  # peer -> its own parser (a TCP stream may split a frame)
+        self.params = autopilot_params(autopilot, self.system_id)
+        self.schedule = MessageSchedule(streams_on_request)
+        self.origin = origin
         state = physics.vehicle_state(index)
         airborne = state.armed and not state.landed
+        self._boot_s = physics.time_s
+        # a vehicle that starts in the air has booted long ago
+        self._ready_at_s = -math.inf if airborne else self._boot_s + ready_delay_s
+        self._estimate_at_s = -math.inf if airborne else self._boot_s + estimate_delay_s
+        self._announced_ready = airborne
+        self._home_ned: np.ndarray | None = None
         if self._px4:
             self.mode = PX4_AUTO_LOITER
         else:
             self.mode = ARDU_LOITER if airborne else ARDU_STABILIZE
         self._now_s = physics.time_s
-        self._next_heartbeat_s = -math.inf
-        self._next_telemetry_s = -math.inf
-        self._next_extended_s = -math.inf
         self._target: str | None = None  # None | "velocity" | "position"
         self._target_velocity_enu = np.zeros(3)
         self._target_yaw_rate_enu = 0.0
         self._target_position_enu = np.zeros(3)
         self._last_setpoint_s = -math.inf
-        self._stream_start_s = math.inf
         self._armed_on_ground_s: float | None = None
         self._closed = False
         self.link_up = True  # False simulates a dead radio: the autopilot flies on, nothing in or out
@@ -107,19 +122,17 @@ class MavlinkEndpoint:
         if self._closed:
             return
         self._now_s = now_s
-        for _ in range(MAX_PACKETS_PER_POLL):
-            try:
-                data = self._conn.recv()
-            except OSError:
-                self.counters["socket_errors"] += 1
-                break
-            if not data:
-                break
+        for peer, data in self._peers.receive():
             if not self.link_up:
                 self.counters["dropped_link_down"] += 1
                 continue
-            for msg in self._mav.parse_buffer(data) or ():
+            parser = self._parsers.get(peer)
+            if parser is None:
+                parser = self._parsers[peer] = mavlink.MAVLink(None)
+                parser.robust_parsing = True
+            for msg in parser.parse_buffer(data) or ():
                 self._handle(msg)
+        self._boot_steps()
         self._apply_timeouts()
         self._track_position_target()
         if self.link_up:
@@ -128,15 +141,17 @@ class MavlinkEndpoint:
     def close(self) -> None:
         if not self._closed:
             self._closed = True
-            self._conn.close()
+            self._peers.close()
 
     @property
-    def local_address(self) -> tuple[str, int] | None:
-        """The (host, port) the endpoint's socket is bound to, once it has sent something."""
-        try:
-            return self._conn.port.getsockname()
-        except (AttributeError, OSError):
-            return None
+    def local_address(self) -> tuple[str, int]:
+        """The (host, port) the endpoint's socket is bound to (a TCP server's listening address)."""
+        return self._peers.local_address
+
+    @property
+    def estimate_ok(self) -> bool:
+        """The EKF has an origin and an absolute position (ArduPilot arms in GUIDED only then)."""
+        return self._now_s >= self._estimate_at_s
 
     # ------------------------------------------------------------------ state helpers
     def _state(self):
@@ -184,6 +199,30 @@ class MavlinkEndpoint:
     def _on_heartbeat(self, msg) -> None:
         self.counters["heartbeats"] += 1
 
+    def _on_command_ack(self, msg) -> None:
+        self.counters["acks_received"] += 1  # a ground station answering something we sent: nothing to do
+
+    def _on_request_data_stream(self, msg) -> None:
+        self.counters["stream_requests"] += 1
+        self.schedule.request_data_stream(int(msg.req_stream_id), int(msg.req_message_rate), bool(msg.start_stop))
+
+    def _on_param_request_list(self, msg) -> None:
+        for index, name in enumerate(self.params):
+            self._send_param(name, index)
+
+    def _on_param_request_read(self, msg) -> None:
+        names = list(self.params)
+        index = int(msg.param_index)
+        name = names[index] if 0 <= index < len(names) else _param_name(msg.param_id)
+        if name in self.params:
+            self._send_param(name, names.index(name))
+
+    def _on_param_set(self, msg) -> None:
+        name = _param_name(msg.param_id)
+        if name in self.params and math.isfinite(msg.param_value):  # unknown names are ignored, as ArduPilot does
+            self.params[name] = float(msg.param_value)
+            self._send_param(name, list(self.params).index(name))
+
     def _on_set_mode(self, msg) -> None:
         result = self._request_mode(int(msg.custom_mode))
         self._ack(msg, mavlink.MAVLINK_MSG_ID_SET_MODE, result)
@@ -197,6 +236,12 @@ class MavlinkEndpoint:
             result = self._takeoff(msg.param7)
         elif command == mavlink.MAV_CMD_NAV_LAND:
             result = self._land()
+        elif command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            result = self.schedule.set_interval(int(msg.param1), float(msg.param2))
+        elif command == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            result = self.schedule.request_once(int(msg.param1))
+        elif command == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            result = self.schedule.request_once(ID["AUTOPILOT_VERSION"])
         elif command == mavlink.MAV_CMD_DO_SET_MODE:
             if not int(msg.param1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 result = mavlink.MAV_RESULT_UNSUPPORTED
@@ -220,10 +265,7 @@ class MavlinkEndpoint:
         if use_velocity == use_position or not all(math.isfinite(v) for v in values + (msg.yaw_rate,)):
             self.counters["rejected"] += 1  # only velocity-only or position-only targets, finite
             return
-        # The PX4 pre-stream clock runs on any setpoint, in any mode.
-        if self._now_s - self._last_setpoint_s > PX4_OFFBOARD_TIMEOUT_S:
-            self._stream_start_s = self._now_s
-        self._last_setpoint_s = self._now_s
+        self._last_setpoint_s = self._now_s  # PX4's OFFBOARD rule counts any setpoint, in any mode
         if self.mode != self._guided_mode() or not self._state().armed:
             return
         enu = ENU_TO_NED @ np.array(values, dtype=float)
@@ -247,6 +289,11 @@ class MavlinkEndpoint:
         "SET_MODE": _on_set_mode,
         "COMMAND_LONG": _on_command_long,
         "SET_POSITION_TARGET_LOCAL_NED": _on_position_target,
+        "COMMAND_ACK": _on_command_ack,
+        "REQUEST_DATA_STREAM": _on_request_data_stream,
+        "PARAM_REQUEST_LIST": _on_param_request_list,
+        "PARAM_REQUEST_READ": _on_param_request_read,
+        "PARAM_SET": _on_param_set,
     }
 
     # ------------------------------------------------------------------ commands
@@ -255,11 +302,9 @@ class MavlinkEndpoint:
             return mavlink.MAV_RESULT_UNSUPPORTED
         if mode == self.mode:
             return mavlink.MAV_RESULT_ACCEPTED
-        if self._px4 and mode == PX4_OFFBOARD:
-            streaming = self._now_s - self._last_setpoint_s <= PX4_OFFBOARD_TIMEOUT_S
-            if not streaming or self._now_s - self._stream_start_s < PX4_OFFBOARD_PRESTREAM_S:
-                self.counters["offboard_refused"] += 1
-                return mavlink.MAV_RESULT_DENIED
+        if self._px4 and mode == PX4_OFFBOARD and self._now_s - self._last_setpoint_s > setpoint_timeout_s(self.params):
+            self.counters["offboard_refused"] += 1  # PX4: a setpoint within COM_OF_LOSS_T, no more
+            return mavlink.MAV_RESULT_DENIED
         if not self._px4 and mode == ARDU_STABILIZE and self._airborne():
             return mavlink.MAV_RESULT_DENIED  # no pilot sticks in the sim
         self._set_mode(mode)
@@ -270,6 +315,10 @@ class MavlinkEndpoint:
         if arm == 1.0:
             if self.mode in (ARDU_LAND, PX4_AUTO_LAND):
                 return mavlink.MAV_RESULT_DENIED
+            if not state.armed and not self.estimate_ok:
+                self._statustext(mavlink.MAV_SEVERITY_CRITICAL, "Preflight Fail: No valid position estimate"
+                                 if self._px4 else "Arm: Need Position Estimate")
+                return mavlink.MAV_RESULT_FAILED
             if not state.armed:
                 self.physics.arm(self.index)
                 self._armed_on_ground_s = self._now_s if state.landed else None
@@ -308,21 +357,42 @@ class MavlinkEndpoint:
         self._mav.command_ack_send(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
         self.counters["sent"] += 1
 
+    def _send_param(self, name: str, index: int) -> None:
+        self._mav.param_value_send(name.encode(), self.params[name], MAV_PARAM_TYPE_REAL32, len(self.params), index)
+        self.counters["sent"] += 1
+
+    def _statustext(self, severity: int, text: str) -> None:
+        self._mav.statustext_send(severity, text.encode()[:50])
+        self.counters["sent"] += 1
+
     # ------------------------------------------------------------------ behaviour
+    def _boot_steps(self) -> None:
+        """ArduPilot's start: "ArduPilot Ready" puts a disarmed GUIDED back to STABILIZE; the estimate sets home."""
+        if not self._announced_ready and self._now_s >= self._ready_at_s and self.link_up:
+            self._announced_ready = True
+            if not self._px4:
+                self._statustext(mavlink.MAV_SEVERITY_INFO, "ArduPilot Ready")
+                if self.mode == ARDU_GUIDED and not self._state().armed:
+                    self.counters["boot_mode_resets"] += 1
+                    self._set_mode(ARDU_STABILIZE)
+        if self._home_ned is None and self.estimate_ok:
+            x, y, _ = ENU_TO_NED @ self._state().position_m
+            self._home_ned = np.array([x, y, 0.0])  # home on the ground below where the estimate began
+
     def _apply_timeouts(self) -> None:
         now, state = self._now_s, self._state()
         silent_s = now - self._last_setpoint_s
-        if self._px4 and self.mode == PX4_OFFBOARD and silent_s > PX4_OFFBOARD_TIMEOUT_S:
+        if self._px4 and self.mode == PX4_OFFBOARD and silent_s > setpoint_timeout_s(self.params):
             self.counters["setpoint_timeouts"] += 1
             self._set_mode(PX4_AUTO_LOITER)
-        elif not self._px4 and self._target == "velocity" and silent_s > ARDUPILOT_SETPOINT_TIMEOUT_S:
+        elif not self._px4 and self._target == "velocity" and silent_s > setpoint_timeout_s(self.params):
             self.counters["setpoint_timeouts"] += 1
             self._target = None
             self.physics.hold(self.index)
         if state.armed and state.landed:
             if self._armed_on_ground_s is None:
                 self._armed_on_ground_s = now
-            elif now - self._armed_on_ground_s > GROUND_DISARM_DELAY_S:
+            elif now - self._armed_on_ground_s > ground_disarm_delay_s(self.params):
                 self.physics.disarm(self.index)
                 self._armed_on_ground_s = None
         else:
@@ -345,24 +415,12 @@ class MavlinkEndpoint:
 
     # ------------------------------------------------------------------ output
     def _send_due(self) -> None:
-        now = self._now_s
-        if now >= self._next_heartbeat_s:
-            self._next_heartbeat_s = now + HEARTBEAT_PERIOD_S
-            self._send_heartbeat()
-        if now >= self._next_telemetry_s:
-            self._next_telemetry_s = now + TELEMETRY_PERIOD_S
-            self._send_telemetry()
-        if now >= self._next_extended_s:
-            self._next_extended_s = now + EXTENDED_STATE_PERIOD_S
-            state = self._state()
-            if state.landed or not state.armed:
-                landed = mavlink.MAV_LANDED_STATE_ON_GROUND
-            elif self.mode in (ARDU_LAND, PX4_AUTO_LAND):
-                landed = mavlink.MAV_LANDED_STATE_LANDING
-            else:
-                landed = mavlink.MAV_LANDED_STATE_IN_AIR
-            self._mav.extended_sys_state_send(mavlink.MAV_VTOL_STATE_UNDEFINED, landed)
-            self.counters["sent"] += 1
+        for message_id in self.schedule.due(self._now_s):
+            self._senders[message_id](self)
+
+    def _boot_ms(self) -> int:
+        """time_boot_ms: since this autopilot started (a new endpoint on the same world is a rebooted one)."""
+        return int((self._now_s - self._boot_s) * 1000.0) & 0xFFFFFFFF
 
     def _send_heartbeat(self) -> None:
         armed = self._state().armed
@@ -376,13 +434,82 @@ class MavlinkEndpoint:
         self._mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, autopilot, base_mode, self.mode, status)
         self.counters["sent"] += 1
 
-    def _send_telemetry(self) -> None:
+    def _send_local_position(self) -> None:
+        if not self.estimate_ok:
+            return  # ArduPilot sends LOCAL_POSITION_NED only once the EKF has an origin
         state = self._state()
-        boot_ms = int(self._now_s * 1000.0) & 0xFFFFFFFF
         x, y, z = ENU_TO_NED @ state.position_m
         vx, vy, vz = ENU_TO_NED @ state.velocity_world_mps
-        self._mav.local_position_ned_send(boot_ms, x, y, z, vx, vy, vz)
+        self._mav.local_position_ned_send(self._boot_ms(), x, y, z, vx, vy, vz)
+        self.counters["sent"] += 1
+
+    def _send_attitude(self) -> None:
+        state = self._state()
         roll, pitch, yaw = euler_ned_frd_rad(state.rotation_world_body)
         p, q, r = FLU_TO_FRD @ state.angular_velocity_body_rps
-        self._mav.attitude_send(boot_ms, roll, pitch, yaw, p, q, r)
-        self.counters["sent"] += 2
+        self._mav.attitude_send(self._boot_ms(), roll, pitch, yaw, p, q, r)
+        self.counters["sent"] += 1
+
+    def _send_extended_sys_state(self) -> None:
+        state = self._state()
+        if state.landed or not state.armed:
+            landed = mavlink.MAV_LANDED_STATE_ON_GROUND
+        elif self.mode in (ARDU_LAND, PX4_AUTO_LAND):
+            landed = mavlink.MAV_LANDED_STATE_LANDING
+        else:
+            landed = mavlink.MAV_LANDED_STATE_IN_AIR
+        self._mav.extended_sys_state_send(mavlink.MAV_VTOL_STATE_UNDEFINED, landed)
+        self.counters["sent"] += 1
+
+    def _send_sys_status(self) -> None:
+        health = SENSORS | (mavlink.MAV_SYS_STATUS_PREARM_CHECK if self.estimate_ok else 0)
+        self._mav.sys_status_send(SENSORS | mavlink.MAV_SYS_STATUS_PREARM_CHECK,
+                                  SENSORS | mavlink.MAV_SYS_STATUS_PREARM_CHECK, health,
+                                  100, 12600, 1000, 100, 0, 0, 0, 0, 0, 0)  # 0.1 % load, 12.6 V, 10 A, 100 %
+        self.counters["sent"] += 1
+
+    def _send_global_position(self) -> None:
+        if not self.estimate_ok:
+            return
+        state = self._state()
+        north, east, down = ENU_TO_NED @ state.position_m
+        lat, lon, alt = self.origin.to_global(north, east, down)
+        vn, ve, vd = ENU_TO_NED @ state.velocity_world_mps
+        _, _, yaw = euler_ned_frd_rad(state.rotation_world_body)
+        relative = -down - (-self._home_ned[2] if self._home_ned is not None else 0.0)
+        self._mav.global_position_int_send(self._boot_ms(), round(lat * 1e7), round(lon * 1e7), round(alt * 1e3),
+                                           round(relative * 1e3), round(vn * 100), round(ve * 100), round(vd * 100),
+                                           round(math.degrees(yaw) % 360.0 * 100) % 36000)
+        self.counters["sent"] += 1
+
+    def _send_home_position(self) -> None:
+        if self._home_ned is None:
+            return  # no home before the EKF has a position
+        lat, lon, alt = self.origin.to_global(*self._home_ned)
+        self._mav.home_position_send(round(lat * 1e7), round(lon * 1e7), round(alt * 1e3), *self._home_ned,
+                                     (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0)
+        self.counters["sent"] += 1
+
+    def _send_autopilot_version(self) -> None:
+        self._mav.autopilot_version_send(CAPABILITIES, FIRMWARE_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
+                                         self.system_id)
+        self.counters["sent"] += 1
+
+    def _send_ekf_status(self) -> None:
+        flags = EKF_HEALTHY if self.estimate_ok else EKF_ATTITUDE_ONLY
+        self._mav.ekf_status_report_send(flags, 0.05, 0.05, 0.05, 0.05, 0.0)
+        self.counters["sent"] += 1
+
+    _senders = {
+        ID["HEARTBEAT"]: _send_heartbeat, ID["LOCAL_POSITION_NED"]: _send_local_position,
+        ID["ATTITUDE"]: _send_attitude, ID["EXTENDED_SYS_STATE"]: _send_extended_sys_state,
+        ID["SYS_STATUS"]: _send_sys_status, ID["GLOBAL_POSITION_INT"]: _send_global_position,
+        ID["HOME_POSITION"]: _send_home_position, ID["AUTOPILOT_VERSION"]: _send_autopilot_version,
+        ID["EKF_STATUS_REPORT"]: _send_ekf_status,
+    }
+
+
+def _param_name(raw) -> str:
+    """PARAM_* param_id: up to 16 chars, NUL-padded; pymavlink gives str or bytes."""
+    text = raw.decode(errors="replace") if isinstance(raw, bytes) else str(raw)
+    return text.split("\x00", 1)[0]

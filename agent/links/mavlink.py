@@ -142,7 +142,7 @@ class MavlinkVehicle(CommandPlans):
             self.counters.sent += 1
         if self.system_id is None:
             return
-        self.streams.poll(now)
+        self.streams.poll(now, self.link_ok(now))
         self._auto_engage(now)
         self._advance_plan(now)
         if self._stream is not None and now - self._last_stream_tx >= STREAM_PERIOD_S - 1e-6:
@@ -365,7 +365,7 @@ class MavlinkVehicle(CommandPlans):
             self.stats["ignored"] += 1
             return
         self.stats[kind] += 1
-        self.streams.on_message(kind)
+        self.streams.on_message(kind, now)
         self._update_reading()
 
     @staticmethod
@@ -395,7 +395,8 @@ class MavlinkVehicle(CommandPlans):
                     self.url, last, boot_ms)
         self.estimate.reset()
         self._position_ned, self._rotation, self._reading = None, None, None
-        self.streams.start(now)
+        if self.streams.done:  # (not when its silence already had us asking again)
+            self.streams.start(now)
         return True
 
     def _on_heartbeat(self, msg, now: float) -> None:

@@ -41,6 +41,7 @@ DATA_STREAM_RATES_HZ = {
 ACK_TIMEOUT_S = 1.0
 MAX_ATTEMPTS = 3
 DATA_STREAM_RESEND_S = 2.0  # REQUEST_DATA_STREAM has no ACK: sent again while ATTITUDE has not come
+SILENT_RESTART_S = 2.0  # ATTITUDE asked for but silent this long while HEARTBEATs come: ask again (a quick reboot)
 REBOOT_BACKSTEP_S = 1.0  # time_boot_ms that goes back this far means the autopilot restarted
 EKF_POS_HORIZ_ABS = 0x10  # EKF_STATUS_FLAGS: ArduPilot's "Need Position Estimate" until set
 
@@ -62,8 +63,11 @@ class StreamRequests:
         self.fallback = False  # the autopilot refused or ignored SET_MESSAGE_INTERVAL: data streams asked instead
         self._next_data_stream_s = math.inf
         self._attitude_seen = False
+        self._last_attitude_s = -math.inf
+        self._started_s = -math.inf
         self.requests = 0  # times start() ran: the first HEARTBEAT, then each reboot / link loss
         self.accepted = 0  # SET_MESSAGE_INTERVAL requests the autopilot accepted
+        self.silent_restarts = 0
 
     @property
     def done(self) -> bool:
@@ -71,6 +75,7 @@ class StreamRequests:
 
     def start(self, now_s: float) -> None:
         self.requests += 1
+        self._started_s = now_s
         self._pending = list(STREAM_RATES_HZ)
         self._attempts, self._ack_deadline_s = 0, -math.inf  # send the first at the next poll
         self._attitude_seen = False
@@ -78,7 +83,10 @@ class StreamRequests:
             self._pending = []
             self._next_data_stream_s = now_s
 
-    def poll(self, now_s: float) -> None:
+    def poll(self, now_s: float, link_up: bool = True) -> None:
+        if (link_up and self.done and now_s - max(self._last_attitude_s, self._started_s) > SILENT_RESTART_S):
+            self.silent_restarts += 1  # the autopilot restarted between two HEARTBEATs and forgot what we asked
+            self.start(now_s)
         if self._pending and now_s > self._ack_deadline_s:
             if self._attempts >= MAX_ATTEMPTS:
                 self._fall_back(now_s)  # never answered: an autopilot or router that does not know the command
@@ -103,9 +111,9 @@ class StreamRequests:
         elif result != mavlink.MAV_RESULT_IN_PROGRESS:
             self._fall_back(now_s)  # UNSUPPORTED, DENIED, FAILED: ask the old way, for every group at once
 
-    def on_message(self, kind: str) -> None:
+    def on_message(self, kind: str, now_s: float) -> None:
         if kind == "ATTITUDE":
-            self._attitude_seen = True
+            self._attitude_seen, self._last_attitude_s = True, now_s
 
     def _fall_back(self, now_s: float) -> None:
         self.fallback, self._pending = True, []

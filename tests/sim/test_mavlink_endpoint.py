@@ -28,13 +28,21 @@ def free_udp_port() -> int:
 class Rig:
     """A world with one quadrotor, its endpoint (udpout) and a raw client listening (udpin)."""
 
-    def __init__(self, autopilot: str, position_m=(0.0, 0.0, 0.0)) -> None:
+    def __init__(self, autopilot: str, position_m=(0.0, 0.0, 0.0), **endpoint_options) -> None:
         self.world = PhysicsWorld(WorldSpec(vehicles=(VehicleSpec(0, "quadrotor", position_m, RED),)))
         port = free_udp_port()
         self.client = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
-        self.endpoint = MavlinkEndpoint(self.world, 0, f"udpout:127.0.0.1:{port}", autopilot)
+        options = {"ready_delay_s": 0.0, "estimate_delay_s": 0.0, **endpoint_options}  # booted, unless a test asks
+        self.endpoint = MavlinkEndpoint(self.world, 0, f"udpout:127.0.0.1:{port}", autopilot, **options)
         self.received: list = []
         self.run(0.1)
+        if endpoint_options.get("streams_on_request", True):
+            self.ask(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 25.0)  # as a ground station does
+            self.ask(mavlink.MAVLINK_MSG_ID_ATTITUDE, 25.0)
+
+    def ask(self, message_id: int, rate_hz: float) -> int | None:
+        """SET_MESSAGE_INTERVAL; the result of its COMMAND_ACK."""
+        return self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, 1.0e6 / rate_hz)
 
     def run(self, seconds: float) -> None:
         for _ in range(round(seconds / 0.02)):
@@ -77,8 +85,8 @@ class Rig:
 def rig_factory():
     rigs = []
 
-    def make(autopilot: str, position_m=(0.0, 0.0, 0.0)) -> Rig:
-        rigs.append(Rig(autopilot, position_m))
+    def make(autopilot: str, position_m=(0.0, 0.0, 0.0), **endpoint_options) -> Rig:
+        rigs.append(Rig(autopilot, position_m, **endpoint_options))
         return rigs[-1]
 
     yield make
@@ -102,6 +110,7 @@ def test_euler_conversion_enu_flu_to_ned_frd():
 
 def test_telemetry_is_mavlink2_ned_with_heartbeat_mode_and_armed_flag(rig_factory):
     rig = rig_factory("ardupilot", position_m=(1.0, 2.0, 3.0))  # airborne: armed, LOITER
+    rig.received.clear()
     rig.run(1.0)
     kinds = [m.get_type() for m in rig.received]
     assert 20 <= kinds.count("LOCAL_POSITION_NED") <= 50 and kinds.count("ATTITUDE") == kinds.count("LOCAL_POSITION_NED")
@@ -139,21 +148,23 @@ def test_ardupilot_rules_acks_and_velocity_in_ned(rig_factory):
     assert rig.endpoint.counters["setpoint_timeouts"] == 1
 
 
-def test_px4_refuses_offboard_until_setpoints_stream_for_one_second_and_leaves_it_when_they_stop(rig_factory):
+def test_px4_takes_offboard_after_one_recent_setpoint_and_leaves_it_after_com_of_loss_t(rig_factory):
     rig = rig_factory("px4", position_m=(0.0, 0.0, 2.0))
     assert rig.set_mode(6) == mavlink.MAV_RESULT_DENIED  # nothing streamed
-    rig.stream(0.5)
-    assert rig.set_mode(6) == mavlink.MAV_RESULT_DENIED  # not long enough
-    rig.stream(0.7)
+    rig.velocity_ned(0.0, 0.0, 0.0)  # one setpoint is enough, as on PX4 (MAVSDK's offboard.start())
     assert rig.set_mode(6) == mavlink.MAV_RESULT_ACCEPTED
     assert rig.endpoint.mode == PX4_OFFBOARD
     rig.stream(1.0, v=(0.0, 0.0, -0.5))  # up
     assert rig.world.vehicle_state(0).velocity_world_mps[2] == pytest.approx(0.5, abs=0.1)
-    rig.run(0.7)  # no setpoints for > 0.5 s: offboard lost, the vehicle holds
+    rig.run(0.8)  # within COM_OF_LOSS_T (1 s): still offboard
+    assert rig.endpoint.mode == PX4_OFFBOARD
+    rig.run(0.4)  # no setpoints for > 1 s: offboard lost, the vehicle holds
     assert rig.endpoint.mode == PX4_AUTO_LOITER
-    assert rig.last("HEARTBEAT").custom_mode == PX4_AUTO_LOITER
     rig.run(1.0)
+    assert rig.last("HEARTBEAT").custom_mode == PX4_AUTO_LOITER
     assert abs(rig.world.vehicle_state(0).velocity_world_mps[2]) < 0.15
+    rig.run(0.5)
+    assert rig.set_mode(6) == mavlink.MAV_RESULT_DENIED  # the last setpoint is too old now
     assert rig.endpoint.counters["offboard_refused"] == 2
 
 

@@ -144,11 +144,11 @@ def test_arm_take_off_to_2m_hover_within_10cm_and_land(flights, autopilot):
 
 
 @pytest.mark.slow
-def test_px4_refuses_offboard_before_a_second_of_setpoints_and_the_adapter_copes(flights):
-    flight = flights("px4", offboard_prestream_s=0.2)  # asks too early on purpose
+def test_px4_takes_offboard_after_one_setpoint_as_px4_does(flights):
+    """PX4 wants a setpoint within COM_OF_LOSS_T, not a second of them (issue 16: MAVSDK's offboard.start())."""
+    flight = flights("px4", offboard_prestream_s=0.0)  # one setpoint, then DO_SET_MODE at once
     measured = asyncio.run(takeoff_hover_land(flight, hover_s=1.0))
-    assert flight.endpoint.counters["offboard_refused"] >= 1
-    assert flight.vehicle.stats["denied_retries"] >= 1
+    assert flight.endpoint.counters["offboard_refused"] == 0 and flight.vehicle.stats["denied_retries"] == 0
     assert measured["hover_max_error_m"] < 0.1 and measured["landed"], measured
 
 
@@ -198,9 +198,7 @@ def test_cut_link_is_detected_within_2s_and_the_adapter_reconnects(flights, auto
     restored_s = flight.run(3.0, until=lambda: vehicle.link_ok(flight.now_s))
     assert vehicle.link_ok(flight.now_s) and restored_s <= 1.0 + STEP_S
     flight.run(4.0, until=lambda: endpoint.mode in (4, PX4_OFFBOARD))
-    assert endpoint.mode in (4, PX4_OFFBOARD)  # re-engaged (PX4: refused until setpoints streamed 1 s)
-    if autopilot == "px4":
-        assert endpoint.counters["offboard_refused"] >= 1
+    assert endpoint.mode in (4, PX4_OFFBOARD)  # re-engaged (PX4: the stream never stopped, OFFBOARD at once)
     vehicle.send_velocity(np.array([0.0, 0.0, 0.5]), 0.0, step=1, time_s=flight.now_s)
     flight.run(1.5)
     assert flight.truth().velocity_world_mps[2] == pytest.approx(0.5, abs=0.1)
@@ -266,7 +264,8 @@ def test_telemetry_before_the_first_heartbeat_is_not_counted_as_rejected(flights
     is lost and LOCAL_POSITION_NED/ATTITUDE arrive first: they were counted as `rejected` (29-60 a clean run)."""
     world = PhysicsWorld(WorldSpec(vehicles=(VehicleSpec(0, "quadrotor", (0.0, 0.0, 2.0), RED),)))
     port = free_udp_port()
-    endpoint = MavlinkEndpoint(world, 0, f"udpout:127.0.0.1:{port}", "ardupilot")
+    # streaming unasked, as ArduPilot does with its SRn_* rates set (and MAVProxy's --streamrate asks for)
+    endpoint = MavlinkEndpoint(world, 0, f"udpout:127.0.0.1:{port}", "ardupilot", streams_on_request=False)
     counters = Counters()
     try:
         for _ in range(5):  # the first HEARTBEAT goes out to nobody

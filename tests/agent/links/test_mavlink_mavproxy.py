@@ -62,5 +62,5 @@ def test_through_mavproxy_take_off_to_2m_hover_within_10cm_and_land(tmp_path, au
     assert measured["reading_position_error_m"] < 0.05, measured
     assert measured["landed"] and not measured["armed"] and measured["final_z_m"] < 0.2, measured
     assert flight.vehicle.errors == []
-    stats = flight.vehicle.stats  # MAVProxy's own heartbeats (and its GCS traffic), counted apart, not refused
-    assert stats["other_system"] + stats["before_heartbeat"] >= 1 and flight.counters.rejected == 0
+    assert flight.counters.rejected == 0  # a router's own traffic (its heartbeats, when it sends them) is not refused
+    assert flight.vehicle.streams.accepted >= 1  # the stream requests went through MAVProxy to the autopilot

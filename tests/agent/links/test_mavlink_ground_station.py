@@ -1,0 +1,101 @@
+"""MavlinkVehicle as a ground station against a firmware-like endpoint (issue 16): it asks for its streams, waits for
+the position estimate with the reason in its status, re-asserts GUIDED after the boot-time reset, hears prearm
+refusals, falls back to REQUEST_DATA_STREAM, and asks again after a reboot. Time is sim time."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+
+import pytest
+
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil  # noqa: E402
+
+from agent.links.mavlink_streams import STREAM_RATES_HZ  # noqa: E402
+from sim.mavlink_endpoint import ARDU_GUIDED, MavlinkEndpoint  # noqa: E402
+from tests.agent.links.test_mavlink import Flight  # noqa: E402
+
+mavlink = mavutil.mavlink
+
+
+@pytest.fixture
+def flight_of():
+    made: list[Flight] = []
+
+    def make(autopilot="ardupilot", position_m=(0.0, 0.0, 0.0), **endpoint_options) -> Flight:
+        flight = Flight(autopilot, position_m)
+        if endpoint_options:  # the same port, a differently configured autopilot
+            flight.endpoint.close()
+            flight.endpoint = MavlinkEndpoint(flight.world, 0, f"udpout:127.0.0.1:{flight.endpoint_port}", autopilot,
+                                              **endpoint_options)
+        made.append(flight)
+        return flight
+
+    yield make
+    for flight in made:
+        flight.close()
+
+
+def test_takeoff_asked_at_boot_waits_for_the_estimate_and_reasserts_guided_after_the_reset(flight_of):
+    flight = flight_of(ready_delay_s=1.5, estimate_delay_s=4.0)
+    vehicle, endpoint = flight.vehicle, flight.endpoint
+    reasons: list[str] = []
+
+    async def fly():
+        vehicle.takeoff(2.0)  # before anything is known: GUIDED is set at once, then reset at "ArduPilot Ready"
+        while not vehicle.ready():
+            reasons.append(vehicle.status_reason)
+            await asyncio.sleep(0)
+        return await vehicle.arm_and_takeoff(2.0, timeout_s=20.0)
+
+    reading = asyncio.run(flight.fly(fly()))
+    assert reading.position_m[2] == pytest.approx(2.0, abs=0.1) and endpoint.mode == ARDU_GUIDED
+    assert endpoint.counters["boot_mode_resets"] == 1 and vehicle.stats["mode_reasserted"] >= 1
+    assert any(r.startswith("waiting for a position estimate") for r in reasons), set(reasons)
+    assert vehicle.status_reason == "" and vehicle.errors == []
+    # the streams it asked for, at its rates, one SET_MESSAGE_INTERVAL each
+    assert vehicle.streams.accepted == len(STREAM_RATES_HZ) and not vehicle.streams.fallback
+    assert endpoint.schedule.period_s[mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED] == pytest.approx(0.04)
+    assert vehicle.home is not None and vehicle.global_position is not None
+
+
+def test_a_prearm_refusal_heard_on_the_link_is_in_the_status_reason(flight_of):
+    flight = flight_of(estimate_delay_s=30.0)
+    flight.run(1.0)
+    other = mavutil.mavlink_connection(f"udpout:127.0.0.1:{flight.endpoint.local_address[1]}", source_system=200)
+    try:
+        other.mav.command_long_send(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        flight.run(0.5)  # a second ground station tried to arm: the autopilot's STATUSTEXT reaches every peer
+    finally:
+        other.close()
+    reason = flight.vehicle.status_reason
+    assert reason.startswith("waiting for a position estimate") and reason.endswith("Arm: Need Position Estimate")
+    with pytest.raises(TimeoutError, match="Arm: Need Position Estimate"):
+        asyncio.run(flight.fly(flight.vehicle.connect(timeout_s=1.0)))
+
+
+def test_an_autopilot_without_set_message_interval_gets_request_data_stream(flight_of, monkeypatch):
+    flight = flight_of(position_m=(0.0, 0.0, 2.0))
+    endpoint = flight.endpoint
+    # an older firmware: SET_MESSAGE_INTERVAL unsupported, REQUEST_DATA_STREAM still works
+    monkeypatch.setattr(endpoint.schedule, "set_interval", lambda message_id, interval_us: mavlink.MAV_RESULT_UNSUPPORTED)
+    asyncio.run(flight.fly(flight.vehicle.connect(timeout_s=5.0)))
+    assert flight.vehicle.streams.fallback and endpoint.counters["stream_requests"] >= 4
+
+
+def test_after_a_reboot_it_asks_again_and_waits_for_the_new_estimate(flight_of):
+    flight = flight_of(position_m=(0.0, 0.0, 2.0))
+    vehicle = flight.vehicle
+    asyncio.run(flight.fly(vehicle.connect(timeout_s=5.0)))
+    flight.run(3.0)  # its clock is past 3 s: the restarted one counts from 0
+    flight.endpoint.close()  # the autopilot restarts: the same system, a new boot, nothing asked for yet
+    flight.endpoint = MavlinkEndpoint(flight.world, 0, f"udpout:127.0.0.1:{flight.endpoint_port}", "ardupilot",
+                                      estimate_delay_s=1.0)
+    flight.run(0.5)
+    assert vehicle.link_ok(flight.now_s)  # too quick for a link loss: the silence of ATTITUDE tells
+    flight.run(4.0, until=lambda: vehicle.stats["reboots"] == 1)
+    assert vehicle.stats["reboots"] == 1 and vehicle.streams.requests == 2
+    asyncio.run(flight.fly(vehicle.connect(timeout_s=5.0)))
+    assert vehicle.latest_state().position_m[2] == pytest.approx(2.0, abs=0.1) and vehicle.estimate.ready
+    assert flight.counters.rejected == 0
