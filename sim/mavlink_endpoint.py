@@ -3,7 +3,7 @@
 URL convention: like a real autopilot the endpoint pushes to the ground side, `udpout:127.0.0.1:PORT`; the adapter
 (or MAVProxy's --master) listens on `udpin:127.0.0.1:PORT`. Any other peer that sends to it is answered too, and
 `tcpin:HOST:PORT` serves TCP clients as SITL's SERIAL0 does (sim/mavlink_peers.py). Like ArduPilot it streams
-only what is asked (sim/mavlink_telemetry.py), boots (the EKF has a position `estimate_delay_s` after start; GUIDED
+only what is asked (PX4: its default set unasked; sim/mavlink_telemetry.py), boots (the EKF has a position `estimate_delay_s` after start; GUIDED
 is reset to STABILIZE at "ArduPilot Ready", `ready_delay_s`; arming is refused before the estimate) and serves a few
 parameters (sim/autopilot_params.py). Frames: the physics is ENU world / FLU body; MAVLink is NED / FRD; the local
 NED origin is the world origin (ground level), so a take-off altitude "above home" is the world z to climb to.
@@ -71,7 +71,7 @@ class MavlinkEndpoint:
     """Vehicle `index` of a PhysicsWorld behind a MAVLink autopilot; call `poll(now_s)` every control step."""
 
     def __init__(self, physics: PhysicsWorld, index: int, url: str, autopilot: str,
-                 system_id: int | None = None, *, streams_on_request: bool = True,
+                 system_id: int | None = None, *, streams_on_request: bool | None = None,
                  ready_delay_s: float = READY_DELAY_S, estimate_delay_s: float = ESTIMATE_DELAY_S,
                  origin: GeodeticOrigin = GeodeticOrigin()) -> None:
         if autopilot not in AUTOPILOTS:
@@ -92,7 +92,8 @@ class MavlinkEndpoint:
         self._mav = mavlink.MAVLink(self._peers, srcSystem=self.system_id, srcComponent=self.component_id)
         self._parsers: dict = {}  # peer -> its own parser (a TCP stream may split a frame)
         self.params = autopilot_params(autopilot, self.system_id)
-        self.schedule = MessageSchedule(streams_on_request)
+        # ArduPilot streams only what is asked; PX4 streams its default set unasked (MAVSDK relies on it)
+        self.schedule = MessageSchedule(not self._px4 if streams_on_request is None else streams_on_request)
         self.origin = origin
         state = physics.vehicle_state(index)
         airborne = state.armed and not state.landed

@@ -23,9 +23,10 @@ ID = {name: getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in (
     "HEARTBEAT", "SYS_STATUS", "ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "EXTENDED_SYS_STATE",
     "EKF_STATUS_REPORT", "HOME_POSITION", "AUTOPILOT_VERSION")}
 NAMES = {v: k for k, v in ID.items()}
-# The rates a `streams_on_request=False` endpoint sends unasked (the project's endpoints before issue 16), and
-# SET_MESSAGE_INTERVAL's "0 = default rate" (Hz).
-DEFAULT_RATES_HZ = {ID["LOCAL_POSITION_NED"]: 25.0, ID["ATTITUDE"]: 25.0, ID["EXTENDED_SYS_STATE"]: 5.0}
+# What an endpoint that does not wait to be asked streams (PX4's mavlink module does, ArduPilot does not unless its
+# SRn_ parameters say so), and SET_MESSAGE_INTERVAL's "0 = default rate" (Hz).
+DEFAULT_RATES_HZ = {ID["LOCAL_POSITION_NED"]: 25.0, ID["ATTITUDE"]: 25.0, ID["EXTENDED_SYS_STATE"]: 5.0,
+                    ID["SYS_STATUS"]: 1.0, ID["GLOBAL_POSITION_INT"]: 5.0, ID["HOME_POSITION"]: 0.5}
 DEFAULT_RATE_HZ = 4.0  # SET_MESSAGE_INTERVAL with 0 for a message not in DEFAULT_RATES_HZ
 # REQUEST_DATA_STREAM groups as ArduCopter fills them (GCS_MAVLink's STREAM_*).
 DATA_STREAMS = {
