@@ -21,11 +21,13 @@ from collections import Counter  # noqa: E402
 import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
-from sim.autopilot_params import MAV_PARAM_TYPE_REAL32, autopilot_params, ground_disarm_delay_s, setpoint_timeout_s  # noqa: E402,E501
+from sim.autopilot_params import (MAV_PARAM_TYPE_REAL32, autopilot_params, ground_disarm_delay_s,  # noqa: E402
+                                  setpoint_timeout_s)
 from sim.autopilot_modes import (ARDU_GUIDED, ARDU_LAND, ARDU_LOITER, ARDU_MODES, ARDU_STABILIZE,  # noqa: E402
                                  AUTOPILOTS, PX4_AUTO_LAND, PX4_AUTO_LOITER, PX4_MODES, PX4_OFFBOARD, px4_custom_mode)
 from sim.mavlink_peers import Peers  # noqa: E402
-from sim.mavlink_telemetry import ID, GeodeticOrigin, MessageSchedule  # noqa: E402
+from sim.mavlink_telemetry import (ENU_TO_NED, ID, GeodeticOrigin, MessageSchedule, TelemetrySenders,  # noqa: E402
+                                   euler_ned_frd_rad)  # noqa: F401 - re-exported: the frames' conversion lives there
 from sim.physics import PhysicsWorld  # noqa: E402
 
 mavlink = mavutil.mavlink
@@ -37,37 +39,12 @@ POSITION_GAIN_PER_S = 1.5  # position targets: v = gain * error, then speed limi
 MAX_HORIZONTAL_SPEED_MPS = 2.0
 MAX_VERTICAL_SPEED_MPS = 1.0
 CLIMB_THRESHOLD_MPS = 0.1  # a landed PX4 leaves the ground only for a setpoint that climbs
-FIRMWARE_VERSION = (4 << 24) | (7 << 16) | (0 << 8) | 255  # 4.7.0 (official), AUTOPILOT_VERSION.flight_sw_version
-CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
-SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-           | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-           | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_AHRS)
-EKF_ATTITUDE_ONLY = mavlink.EKF_ATTITUDE
-EKF_HEALTHY = (mavlink.EKF_ATTITUDE | mavlink.EKF_VELOCITY_HORIZ | mavlink.EKF_VELOCITY_VERT | mavlink.EKF_POS_HORIZ_REL
-               | mavlink.EKF_POS_HORIZ_ABS | mavlink.EKF_POS_VERT_ABS | mavlink.EKF_PRED_POS_HORIZ_REL
-               | mavlink.EKF_PRED_POS_HORIZ_ABS)
-
 # SET_POSITION_TARGET_LOCAL_NED type_mask bits (1 = ignore).
 _IGNORE_POSITION = 0x7
 _IGNORE_VELOCITY = 0x38
 _IGNORE_YAW_RATE = 0x800
 
-# ENU <-> NED swaps x and y and flips z; FLU <-> FRD flips y and z. Both are their own inverses.
-ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-FLU_TO_FRD = np.diag([1.0, -1.0, -1.0])
-
-
-def euler_ned_frd_rad(rotation_world_body_enu_flu: np.ndarray) -> tuple[float, float, float]:
-    """(roll, pitch, yaw) of the FRD body in NED (ZYX Euler) from an ENU/FLU body -> world rotation."""
-    r = ENU_TO_NED @ rotation_world_body_enu_flu @ FLU_TO_FRD
-    roll = math.atan2(r[2, 1], r[2, 2])
-    pitch = math.asin(max(-1.0, min(1.0, -r[2, 0])))
-    yaw = math.atan2(r[1, 0], r[0, 0])
-    return roll, pitch, yaw
-
-
-class MavlinkEndpoint:
+class MavlinkEndpoint(TelemetrySenders):
     """Vehicle `index` of a PhysicsWorld behind a MAVLink autopilot; call `poll(now_s)` every control step."""
 
     def __init__(self, physics: PhysicsWorld, index: int, url: str, autopilot: str,
@@ -413,101 +390,6 @@ class MavlinkEndpoint:
             velocity[:2] *= MAX_HORIZONTAL_SPEED_MPS / horizontal
         velocity[2] = max(-MAX_VERTICAL_SPEED_MPS, min(MAX_VERTICAL_SPEED_MPS, velocity[2]))
         self.physics.set_velocity_command(self.index, velocity, self._target_yaw_rate_enu)
-
-    # ------------------------------------------------------------------ output
-    def _send_due(self) -> None:
-        for message_id in self.schedule.due(self._now_s):
-            self._senders[message_id](self)
-
-    def _boot_ms(self) -> int:
-        """time_boot_ms: since this autopilot started (a new endpoint on the same world is a rebooted one)."""
-        return int((self._now_s - self._boot_s) * 1000.0) & 0xFFFFFFFF
-
-    def _send_heartbeat(self) -> None:
-        armed = self._state().armed
-        base_mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
-        if self.mode in (ARDU_GUIDED, PX4_OFFBOARD):
-            base_mode |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
-        if armed:
-            base_mode |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-        autopilot = mavlink.MAV_AUTOPILOT_PX4 if self._px4 else mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
-        status = mavlink.MAV_STATE_ACTIVE if armed else mavlink.MAV_STATE_STANDBY
-        self._mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, autopilot, base_mode, self.mode, status)
-        self.counters["sent"] += 1
-
-    def _send_local_position(self) -> None:
-        if not self.estimate_ok:
-            return  # ArduPilot sends LOCAL_POSITION_NED only once the EKF has an origin
-        state = self._state()
-        x, y, z = ENU_TO_NED @ state.position_m
-        vx, vy, vz = ENU_TO_NED @ state.velocity_world_mps
-        self._mav.local_position_ned_send(self._boot_ms(), x, y, z, vx, vy, vz)
-        self.counters["sent"] += 1
-
-    def _send_attitude(self) -> None:
-        state = self._state()
-        roll, pitch, yaw = euler_ned_frd_rad(state.rotation_world_body)
-        p, q, r = FLU_TO_FRD @ state.angular_velocity_body_rps
-        self._mav.attitude_send(self._boot_ms(), roll, pitch, yaw, p, q, r)
-        self.counters["sent"] += 1
-
-    def _send_extended_sys_state(self) -> None:
-        state = self._state()
-        if state.landed or not state.armed:
-            landed = mavlink.MAV_LANDED_STATE_ON_GROUND
-        elif self.mode in (ARDU_LAND, PX4_AUTO_LAND):
-            landed = mavlink.MAV_LANDED_STATE_LANDING
-        else:
-            landed = mavlink.MAV_LANDED_STATE_IN_AIR
-        self._mav.extended_sys_state_send(mavlink.MAV_VTOL_STATE_UNDEFINED, landed)
-        self.counters["sent"] += 1
-
-    def _send_sys_status(self) -> None:
-        health = SENSORS | (mavlink.MAV_SYS_STATUS_PREARM_CHECK if self.estimate_ok else 0)
-        self._mav.sys_status_send(SENSORS | mavlink.MAV_SYS_STATUS_PREARM_CHECK,
-                                  SENSORS | mavlink.MAV_SYS_STATUS_PREARM_CHECK, health,
-                                  100, 12600, 1000, 100, 0, 0, 0, 0, 0, 0)  # 0.1 % load, 12.6 V, 10 A, 100 %
-        self.counters["sent"] += 1
-
-    def _send_global_position(self) -> None:
-        if not self.estimate_ok:
-            return
-        state = self._state()
-        north, east, down = ENU_TO_NED @ state.position_m
-        lat, lon, alt = self.origin.to_global(north, east, down)
-        vn, ve, vd = ENU_TO_NED @ state.velocity_world_mps
-        _, _, yaw = euler_ned_frd_rad(state.rotation_world_body)
-        relative = -down - (-self._home_ned[2] if self._home_ned is not None else 0.0)
-        self._mav.global_position_int_send(self._boot_ms(), round(lat * 1e7), round(lon * 1e7), round(alt * 1e3),
-                                           round(relative * 1e3), round(vn * 100), round(ve * 100), round(vd * 100),
-                                           round(math.degrees(yaw) % 360.0 * 100) % 36000)
-        self.counters["sent"] += 1
-
-    def _send_home_position(self) -> None:
-        if self._home_ned is None:
-            return  # no home before the EKF has a position
-        lat, lon, alt = self.origin.to_global(*self._home_ned)
-        self._mav.home_position_send(round(lat * 1e7), round(lon * 1e7), round(alt * 1e3), *self._home_ned,
-                                     (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0)
-        self.counters["sent"] += 1
-
-    def _send_autopilot_version(self) -> None:
-        self._mav.autopilot_version_send(CAPABILITIES, FIRMWARE_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
-                                         self.system_id)
-        self.counters["sent"] += 1
-
-    def _send_ekf_status(self) -> None:
-        flags = EKF_HEALTHY if self.estimate_ok else EKF_ATTITUDE_ONLY
-        self._mav.ekf_status_report_send(flags, 0.05, 0.05, 0.05, 0.05, 0.0)
-        self.counters["sent"] += 1
-
-    _senders = {
-        ID["HEARTBEAT"]: _send_heartbeat, ID["LOCAL_POSITION_NED"]: _send_local_position,
-        ID["ATTITUDE"]: _send_attitude, ID["EXTENDED_SYS_STATE"]: _send_extended_sys_state,
-        ID["SYS_STATUS"]: _send_sys_status, ID["GLOBAL_POSITION_INT"]: _send_global_position,
-        ID["HOME_POSITION"]: _send_home_position, ID["AUTOPILOT_VERSION"]: _send_autopilot_version,
-        ID["EKF_STATUS_REPORT"]: _send_ekf_status,
-    }
 
 
 def _param_name(raw) -> str:
