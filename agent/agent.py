@@ -110,10 +110,9 @@ class Agent:
         the status reason, reported at the status rate meanwhile; TimeoutError from the vehicle after `timeout_s`."""
         connecting = asyncio.ensure_future(self.vehicle.connect(timeout_s))
         try:
-            while not connecting.done():
+            while not (await asyncio.wait({connecting}, timeout=1.0 / self.config.status_hz))[0]:
                 self.hold_reason = self.vehicle.status_reason
                 self._publish_status(Tick(-1, 0.0))
-                await asyncio.wait({connecting}, timeout=1.0 / self.config.status_hz)
             connecting.result()
         finally:
             connecting.cancel()

@@ -19,6 +19,8 @@ from transport.session import SessionConfig, Transport, open_raw_session
 
 
 class FakeVehicle:
+    status_reason = ""
+
     def __init__(self):
         self.link = True
         self.calls = []
@@ -62,6 +64,7 @@ def make_agent(land_after_s=0.05):
         transport.close()
         loop.close()
         router.close()
+    agent.loop = loop
     return agent, vehicle, sensing, close
 
 
@@ -100,3 +103,23 @@ def test_no_measurements_hold():
         assert agent.mode is Mode.HOLDING and agent.hold_reason == "no fresh measurements"
     finally:
         close()
+
+
+def test_while_connecting_the_status_reason_says_what_the_vehicle_waits_for():
+    agent, vehicle, sensing, close = make_agent()
+    published: list[tuple[str, str]] = []
+    agent._publish_status = lambda tick, final=False: published.append((agent.mode.value, agent.hold_reason))
+    period_s = 1.0 / agent.config.status_hz
+
+    async def connect(timeout_s):  # an autopilot still without its position estimate for 2.5 status periods
+        vehicle.status_reason = "waiting for a position estimate (EKF flags 0x0001, need 0x10)"
+        await asyncio.sleep(2.5 * period_s)
+        vehicle.status_reason = ""
+
+    vehicle.connect = connect
+    try:
+        agent.loop.run_until_complete(agent.connect_vehicle(10.0))
+    finally:
+        close()
+    assert len(published) >= 2 and all(r.startswith("waiting for a position estimate") for _, r in published)
+    assert agent.hold_reason == ""
