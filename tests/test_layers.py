@@ -24,6 +24,7 @@ OWNERS = {
     "zenoh": ("transport/",),
     "mujoco": ("sim/",),
     "pymavlink": ("agent/links/mavlink.py", "agent/links/mavlink_commands.py", "agent/links/mavlink_streams.py",
+                  "agent/links/mavlink_input.py",
                   "sim/mavlink_endpoint.py", "sim/mavlink_telemetry.py"),
 }
 CONTROL_NEVER = {"asyncio", "zenoh", "mujoco", "cv2", "pymavlink"}  # control/ is pure maths

@@ -1,7 +1,9 @@
 """The MAVLink link: a robot's Vehicle on a real (or simulated) autopilot over MAVLink 2, ArduPilot GUIDED or PX4 OFFBOARD.
 
-pymavlink is imported only here and in agent/links/mavlink_commands.py (command plans, mode profiles) on the robot's
-side, and in sim/mavlink_endpoint.py for the world's simulated autopilots.
+pymavlink is imported only here and in agent/links/mavlink_commands.py (command plans, mode profiles),
+mavlink_input.py (what comes in) and mavlink_streams.py (what it asks for) on the robot's side, and in
+sim/mavlink_endpoint.py and sim/mavlink_telemetry.py for the world's simulated autopilots. `swarm_origin` places the
+autopilot's local frame in one swarm ENU frame (agent/links/swarm_frame.py) from its HOME_POSITION.
 ENU world / FLU body outside, NED / FRD on the wire. URL convention: the autopilot pushes to us and
 we listen, `udpin:127.0.0.1:14550` (the sim's MavlinkEndpoint sends `udpout:` to that port; MAVProxy
 can sit between with `--master=udpin:... --out=udpout:...`); any other pymavlink URL (tcp:, serial) works too.
@@ -24,12 +26,13 @@ from typing import Callable  # noqa: E402
 
 import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
-from scipy.spatial.transform import Rotation  # noqa: E402
 
 from agent.links.mavlink_commands import (OFFBOARD_PRESTREAM_S, PROFILES, AutopilotProfile, CallStep,  # noqa: E402
                                      CommandPlans, CommandStep, ConfirmModeStep, MavlinkCommandError, UntilStep,
                                      px4_custom_mode)
-from agent.links.mavlink_streams import REBOOT_BACKSTEP_S, PositionEstimate, StreamRequests, is_prearm_text  # noqa: E402
+from agent.links.mavlink_input import (ENU_TO_NED, FLU_TO_FRD, SOURCE_SYSTEM, TelemetryInput,  # noqa: E402,F401
+                                      rotation_enu_flu)  # (FLU_TO_FRD, rotation_enu_flu: re-exported)
+from agent.links.mavlink_streams import PositionEstimate, StreamRequests  # noqa: E402
 from agent.links.readings import VehicleReading  # noqa: E402
 from transport.messages import CommandMsg, Counters, encode  # noqa: E402
 
@@ -39,7 +42,7 @@ __all__ = ["PROFILES", "AutopilotProfile", "MavlinkCommandError", "MavlinkVehicl
 mavlink = mavutil.mavlink
 log = logging.getLogger(__name__)
 
-SOURCE_SYSTEM, SOURCE_COMPONENT = 245, mavlink.MAV_COMP_ID_MISSIONPLANNER  # a GCS id, as MAVSDK uses
+SOURCE_COMPONENT = mavlink.MAV_COMP_ID_MISSIONPLANNER  # with SOURCE_SYSTEM (mavlink_input.py): a GCS id, as MAVSDK uses
 LINK_TIMEOUT_S = 2.0  # no autopilot HEARTBEAT for this long = link lost
 HEARTBEAT_PERIOD_S = 1.0
 STREAM_PERIOD_S = 0.04  # the last setpoint is re-sent at 25 Hz (at most the poll rate)
@@ -52,17 +55,7 @@ VELOCITY_ONLY_MASK = 0x0DC7  # ignore position, acceleration, yaw, yaw rate
 VELOCITY_YAW_RATE_MASK = 0x05C7  # the same, but use yaw rate
 POSITION_ONLY_MASK = 0x0DF8
 
-ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # its own inverse
-FLU_TO_FRD = np.diag([1.0, -1.0, -1.0])  # its own inverse
-
-
-def rotation_enu_flu(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
-    """Body (FLU) -> world (ENU) rotation from ATTITUDE's NED/FRD ZYX Euler angles."""
-    r_ned_frd = Rotation.from_euler("ZYX", [yaw_rad, pitch_rad, roll_rad]).as_matrix()
-    return ENU_TO_NED @ r_ned_frd @ FLU_TO_FRD
-
-
-class MavlinkVehicle(CommandPlans):
+class MavlinkVehicle(TelemetryInput, CommandPlans):
     """Vehicle over MAVLink: state from LOCAL_POSITION_NED/ATTITUDE, setpoints by SET_POSITION_TARGET_LOCAL_NED.
 
     `copy_commands`, if given, is called with a CommandMsg (ENU, stamped with the agent's last step and time) for
@@ -73,7 +66,8 @@ class MavlinkVehicle(CommandPlans):
     def __init__(self, url: str, autopilot: str, counters: Counters, *, system_id: int | None = None,
                  clock: Callable[[], float] = time.monotonic,
                  offboard_prestream_s: float = OFFBOARD_PRESTREAM_S, agent_id: int = 0,
-                 copy_commands: Callable[[CommandMsg], None] | None = None) -> None:
+                 copy_commands: Callable[[CommandMsg], None] | None = None,
+                 swarm_origin: tuple[float, float, float] | None = None) -> None:
         if autopilot not in PROFILES:
             raise ValueError(f"autopilot must be one of {tuple(PROFILES)}: got {autopilot!r}")
         if system_id is not None and not 1 <= system_id <= 255:
@@ -118,6 +112,10 @@ class MavlinkVehicle(CommandPlans):
         self._last_boot_ms: int | None = None
         self.global_position: tuple[float, float, float] | None = None  # GLOBAL_POSITION_INT: lat, lon (deg), alt (m)
         self.home: tuple[float, float, float] | None = None  # HOME_POSITION: lat, lon (deg), alt (m AMSL)
+        # positions in one swarm ENU frame around `swarm_origin` (lat, lon deg, alt m AMSL) once HOME_POSITION places
+        # this autopilot's local origin in it; None: the local frame is the swarm's (the simulated endpoints)
+        self.swarm_origin = swarm_origin
+        self._origin_enu: np.ndarray | None = None if swarm_origin is not None else np.zeros(3)
 
     # ------------------------------------------------------------------ Vehicle
     def poll(self) -> None:
@@ -174,7 +172,7 @@ class MavlinkVehicle(CommandPlans):
         if self._reading is None:
             self._set_stream("velocity", np.zeros(3), 0.0)
         else:
-            self._set_stream("hold", ENU_TO_NED @ self._reading.position_m, 0.0)
+            self._hold_at(self._reading.position_m)
 
     def arm(self) -> None:
         self._copy("arm")
@@ -189,7 +187,7 @@ class MavlinkVehicle(CommandPlans):
         self._engage = True
         reading = self._reading
         if reading is not None and reading.armed and not reading.landed:  # airborne: fly to the altitude
-            self._hold_at(np.array([reading.position_m[0], reading.position_m[1], altitude_m]))
+            self._hold_at(np.array([reading.position_m[0], reading.position_m[1], self._above_home(altitude_m)]))
             return
         if self.profile.prestream:  # PX4: stream, OFFBOARD, arm, then a position target climbs
             steps = [*self._engage_steps(), self._await_estimate(), self._arm_command(True),
@@ -241,6 +239,8 @@ class MavlinkVehicle(CommandPlans):
                                                                       else ")")
         elif self._rotation is None:
             reason = "waiting for ATTITUDE"
+        elif self._origin_enu is None:
+            reason = "waiting for HOME_POSITION (to place the vehicle in the swarm frame)"
         else:
             reason = self.estimate.waiting_reason()
         text = self.estimate.prearm_text
@@ -269,12 +269,13 @@ class MavlinkVehicle(CommandPlans):
 
         def reached() -> bool:
             r = self._reading
-            return (r is not None and r.armed and not r.landed and abs(r.position_m[2] - altitude_m) < TAKEOFF_TOLERANCE_M
+            return (r is not None and r.armed and not r.landed
+                    and abs(r.position_m[2] - self._above_home(altitude_m)) < TAKEOFF_TOLERANCE_M
                     and abs(r.velocity_world_mps[2]) < SETTLED_SPEED_MPS)
 
         await self._until(lambda: not self._plan and reached(), errors, timeout_s, f"take-off to {altitude_m} m")
         position = self._reading.position_m
-        self._hold_at(np.array([position[0], position[1], altitude_m]))
+        self._hold_at(np.array([position[0], position[1], self._above_home(altitude_m)]))
         return self._reading
 
     async def land_and_disarm(self, timeout_s: float = 60.0) -> VehicleReading:
@@ -303,135 +304,6 @@ class MavlinkVehicle(CommandPlans):
                 raise TimeoutError(f"{what} did not finish within {timeout_s} s on {self.url}")
             await asyncio.sleep(HELPER_POLL_S)
 
-    # ------------------------------------------------------------------ input
-    def _handle(self, msg, now: float) -> None:
-        kind = msg.get_type()
-        if kind == "BAD_DATA":
-            self.counters.decode_errors += 1
-            self.stats["bad_data"] += 1
-            return
-        if kind.startswith("UNKNOWN_"):
-            self.stats["unknown"] += 1  # valid MAVLink of a dialect we do not speak: not ours to refuse
-            return
-        source = msg.get_srcSystem()
-        if self.system_id is None and kind == "HEARTBEAT" and self._is_autopilot(msg):
-            self.system_id, self.component_id = source, msg.get_srcComponent()
-            self.streams.start(now)
-        if self.system_id is None:
-            self.stats["before_heartbeat"] += 1  # telemetry that beat the first HEARTBEAT here: not a rejection
-            return
-        if source != self.system_id:
-            self.stats["other_system"] += 1  # a ground station, a router, another vehicle sharing the link
-            return
-        if kind in ("LOCAL_POSITION_NED", "ATTITUDE") and not self._fresh_boot_time(msg, now):
-            return
-        if kind == "HEARTBEAT":
-            self._on_heartbeat(msg, now)
-        elif kind == "LOCAL_POSITION_NED":
-            values = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
-            if not all(math.isfinite(v) for v in values):
-                self.counters.rejected += 1
-                self.stats["non_finite"] += 1
-                return
-            self._position_ned = np.array(values[:3])
-            self._velocity_ned = np.array(values[3:])
-            self._boot_s = msg.time_boot_ms / 1000.0
-            self.estimate.local_position = True
-        elif kind == "ATTITUDE":
-            if not all(math.isfinite(v) for v in (msg.roll, msg.pitch, msg.yaw)):
-                self.counters.rejected += 1
-                self.stats["non_finite"] += 1
-                return
-            self._rotation = rotation_enu_flu(msg.roll, msg.pitch, msg.yaw)
-        elif kind == "EXTENDED_SYS_STATE":
-            self._landed_state = int(msg.landed_state)
-        elif kind == "EKF_STATUS_REPORT":
-            self.estimate.ekf_flags = int(msg.flags)
-        elif kind == "GLOBAL_POSITION_INT":
-            self.global_position = (msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
-        elif kind == "HOME_POSITION":
-            self.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
-        elif kind == "SYS_STATUS":
-            pass
-        elif kind == "COMMAND_ACK":
-            if getattr(msg, "target_system", 0) in (0, SOURCE_SYSTEM):
-                if msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-                    self.streams.on_ack(int(msg.result), now)
-                else:
-                    self._on_ack(msg, now)
-        elif kind == "STATUSTEXT":
-            self._on_statustext(msg.text)
-        else:
-            self.stats["ignored"] += 1
-            return
-        self.stats[kind] += 1
-        self.streams.on_message(kind, now)
-        self._update_reading()
-
-    @staticmethod
-    def _is_autopilot(msg) -> bool:
-        return msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID and msg.type != mavlink.MAV_TYPE_GCS
-
-    def _on_statustext(self, text: str) -> None:
-        if is_prearm_text(text):
-            self.estimate.prearm_text = text
-            self.stats["prearm_refusals"] += 1
-            log.warning("%s: %s", self.url, text)
-        else:
-            log.info("%s: %s", self.url, text)
-
-    def _fresh_boot_time(self, msg, now: float) -> bool:
-        """False for a message stamped before the last one (reordered); a big step back is a reboot: ask again."""
-        boot_ms = int(msg.time_boot_ms)
-        last, self._last_boot_ms = self._last_boot_ms, boot_ms
-        if last is None or boot_ms >= last:
-            return True
-        if last - boot_ms < REBOOT_BACKSTEP_S * 1000.0:
-            self._last_boot_ms = last
-            self.stats["reordered"] += 1
-            return False
-        self.stats["reboots"] += 1
-        log.warning("%s: the autopilot restarted (time_boot_ms %d -> %d): requesting telemetry again",
-                    self.url, last, boot_ms)
-        self.estimate.reset()
-        self._position_ned, self._rotation, self._reading = None, None, None
-        if self.streams.done:  # (not when its silence already had us asking again)
-            self.streams.start(now)
-        return True
-
-    def _on_heartbeat(self, msg, now: float) -> None:
-        if not self._is_autopilot(msg):
-            return
-        was_linked = self.link_ok(now)
-        if not was_linked and self._last_heartbeat_rx > -math.inf:
-            self.stats["link_restored"] += 1
-            log.warning("%s: heartbeat back after a link loss", self.url)
-            self.streams.start(now)  # it may have restarted while we could not hear it
-        guided, mode = self.profile.guided_mode, int(msg.custom_mode)
-        armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-        # armed only: on the ground ArduPilot resets GUIDED to STABILIZE itself at "ArduPilot Ready", re-assert it
-        if self._engage and was_linked and armed and self.mode == guided and mode != guided and not self._plan:
-            self._engage = False  # someone else (a pilot, a failsafe) took the vehicle: do not fight it
-            self.stats["mode_overridden"] += 1
-            log.warning("%s: the autopilot left the %s guided mode (custom_mode %d); not re-engaging",
-                        self.url, self.profile.name, mode)
-        self._last_heartbeat_rx = now
-        self.mode = mode
-        self.armed = armed
-        if armed:
-            self.estimate.prearm_text = ""
-
-    def _update_reading(self) -> None:
-        if self._position_ned is None or self._rotation is None:
-            return
-        if self._landed_state is not None:
-            landed = self._landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
-        else:
-            landed = not self.armed
-        holding = self.mode in self.profile.hold_modes or (self._stream is not None and self._stream[0] == "hold")
-        self._reading = VehicleReading(-1, self._boot_s, ENU_TO_NED @ self._position_ned,
-                                       ENU_TO_NED @ self._velocity_ned, self._rotation, self.armed, landed, holding)
-
     # ------------------------------------------------------------------ setpoints
     def _copy(self, mode: str, velocity_world_mps=(0.0, 0.0, 0.0), yaw_rate_rps: float = 0.0,
               altitude_m: float = 0.0) -> None:
@@ -446,7 +318,7 @@ class MavlinkVehicle(CommandPlans):
         if kind == "velocity":
             self._copy("velocity", tuple(float(x) for x in vector_enu), -float(yaw_rate_ned))
         else:
-            self._copy("hold", altitude_m=float(vector_enu[2]))
+            self._copy("hold", altitude_m=float(vector_enu[2] + self._local_origin()[2]))  # the swarm frame's
         if self._stream is None:
             self._stream_since = self._clock()
         self._stream = (kind, vector_ned, yaw_rate_ned)
@@ -457,12 +329,20 @@ class MavlinkVehicle(CommandPlans):
         self._stream, self._stream_since = None, None
 
     def _hold_at(self, position_enu: np.ndarray) -> None:
-        self._set_stream("hold", ENU_TO_NED @ position_enu, 0.0)
+        """Hold at a position of the swarm frame (the autopilot's local frame on the wire)."""
+        self._set_stream("hold", ENU_TO_NED @ (np.asarray(position_enu, dtype=float) - self._local_origin()), 0.0)
+
+    def _local_origin(self) -> np.ndarray:
+        return self._origin_enu if self._origin_enu is not None else np.zeros(3)
+
+    def _above_home(self, altitude_m: float) -> float:
+        """The swarm-frame height of `altitude_m` above this autopilot's home (its local origin)."""
+        return altitude_m + float(self._local_origin()[2])
 
     def _climb_to(self, altitude_m: float) -> None:
         r = self._reading
-        xy = r.position_m[:2] if r is not None else np.zeros(2)
-        self._hold_at(np.array([xy[0], xy[1], altitude_m]))
+        xy = r.position_m[:2] if r is not None else self._local_origin()[:2]
+        self._hold_at(np.array([xy[0], xy[1], self._above_home(altitude_m)]))
 
     def _send_stream_command(self, command: int, params: tuple[float, ...]) -> None:
         self._mav.command_long_send(self.system_id, self.component_id, command, 0, *(list(params) + [0.0] * 7)[:7])

@@ -7,13 +7,16 @@ from __future__ import annotations
 import asyncio
 import os
 
+import numpy as np
 import pytest
 
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
+from agent.links.mavlink import MavlinkVehicle  # noqa: E402
 from agent.links.mavlink_streams import STREAM_RATES_HZ  # noqa: E402
 from sim.mavlink_endpoint import ARDU_GUIDED, MavlinkEndpoint  # noqa: E402
+from sim.mavlink_telemetry import GeodeticOrigin  # noqa: E402
 from tests.agent.links.test_mavlink import Flight  # noqa: E402
 
 mavlink = mavutil.mavlink
@@ -99,3 +102,27 @@ def test_after_a_reboot_it_asks_again_and_waits_for_the_new_estimate(flight_of):
     asyncio.run(flight.fly(vehicle.connect(timeout_s=5.0)))
     assert vehicle.latest_state().position_m[2] == pytest.approx(2.0, abs=0.1) and vehicle.estimate.ready
     assert flight.counters.rejected == 0
+
+
+def test_home_position_places_an_autopilot_in_the_swarm_frame_and_it_flies_there(flight_of):
+    """This autopilot's local origin is 10 m north, 5 m east and 1.5 m above the swarm origin: the adapter reports
+    and commands positions in the swarm frame, the wire stays local."""
+    swarm = GeodeticOrigin()
+    north_m, east_m, up_m = 10.0, 5.0, 1.5
+    lat, lon, _ = swarm.to_global(north_m, east_m, 0.0)
+    flight = flight_of(origin=GeodeticOrigin(lat, lon, swarm.altitude_m + up_m), estimate_delay_s=0.5)
+    flight.vehicle.close()
+    flight.vehicle = MavlinkVehicle(f"udpin:127.0.0.1:{flight.vehicle_port}", "ardupilot", flight.counters,
+                                    clock=lambda: flight.world.time_s,
+                                    swarm_origin=(swarm.latitude_deg, swarm.longitude_deg, swarm.altitude_m))
+    vehicle = flight.vehicle
+    reading = asyncio.run(flight.fly(vehicle.connect(timeout_s=5.0)))
+    offset = np.array([east_m, north_m, up_m])
+    assert reading.position_m == pytest.approx(flight.truth().position_m + offset, abs=0.02)
+    reading = asyncio.run(flight.fly(vehicle.arm_and_takeoff(2.0, timeout_s=20.0)))  # 2 m above its own home
+    assert flight.truth().position_m[2] == pytest.approx(2.0, abs=0.1)
+    assert reading.position_m[2] == pytest.approx(2.0 + up_m, abs=0.1)
+    vehicle.hold(step=0, time_s=flight.now_s)
+    held = flight.truth().position_m.copy()
+    flight.run(2.0)
+    assert np.linalg.norm(flight.truth().position_m - held) < 0.05  # held where it is, not at the swarm origin
