@@ -24,7 +24,7 @@ DENIED_RETRY_PERIOD_S = 0.5
 DENIED_RETRY_WINDOW_S = 6.0  # PX4 OFFBOARD: keep streaming and asking this long
 ENGAGE_RETRY_PERIOD_S = 2.0
 MODE_CONFIRM_S = 2.5  # a DO_SET_MODE ACK is confirmed by a HEARTBEAT in the mode (1 Hz) within this long
-OFFBOARD_PRESTREAM_S = 1.2  # PX4 wants >= 1 s of setpoints before OFFBOARD
+OFFBOARD_PRESTREAM_S = 0.2  # PX4 wants a recent setpoint (within COM_OF_LOSS_T) before OFFBOARD: a few, at 25 Hz
 FORCE_DISARM_MAGIC = 21196.0
 
 
@@ -113,15 +113,15 @@ class CommandPlans:
     """
 
     def _engage_steps(self) -> list:
-        p2, p3 = self.profile.set_mode_params
-        set_mode = CommandStep(mavlink.MAV_CMD_DO_SET_MODE,
-                               (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), p2, p3, 0, 0, 0, 0),
-                               retry_denied=self.profile.prestream)
-        steps = [set_mode, ConfirmModeStep()]
+        steps = [self._set_mode_step(), ConfirmModeStep()]
         return [PrestreamStep(self._prestream_s), *steps] if self.profile.prestream else steps
 
     def _set_mode_step(self) -> CommandStep:
-        return self._engage_steps()[-2]
+        """DO_SET_MODE to the profile's guided mode (PX4: refusals retried while the setpoints stream)."""
+        p2, p3 = self.profile.set_mode_params
+        return CommandStep(mavlink.MAV_CMD_DO_SET_MODE,
+                           (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), p2, p3, 0, 0, 0, 0),
+                           retry_denied=self.profile.prestream)
 
     @staticmethod
     def _arm_command(arm: bool, force: bool = False) -> CommandStep:
