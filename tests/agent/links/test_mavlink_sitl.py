@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from agent.links.mavlink import MavlinkVehicle
+from agent.links.swarm_frame import EARTH_RADIUS_M
 from deploy.sitl import ARDUCOPTER_ENV, SitlInstance, arducopter_binary, free_instance
 from transport.messages import Counters
 
@@ -73,3 +74,38 @@ def test_adapter_flies_arducopter_sitl_take_off_velocity_leg_land(sitl, caplog):
     assert flown["landed"] and not flown["armed"] and flown["errors"] == []
     assert flown["rejected"] == 0 and not flown["fallback"] and flown["accepted"] >= 7  # SET_MESSAGE_INTERVAL works
     assert sitl.stop() is not None and sitl.process.poll() is not None  # reaped
+
+
+def test_two_sitl_copters_side_by_side_are_placed_in_one_swarm_frame(tmp_path):
+    """`-I N --sysid N+1 --home ...` as a swarm run starts them; HOME_POSITION puts both local frames in one."""
+    binary = arducopter_binary()
+    if binary is None:
+        pytest.skip(f"{ARDUCOPTER_ENV} is unset: it names a locally built ArduCopter SITL binary")
+    origin = (-35.363262, 149.165237, 584.0)
+    offsets_enu = [np.array([0.0, 0.0, 0.0]), np.array([4.0, 10.0, 0.0])]  # the second 10 m north, 4 m east
+    first = free_instance()
+    instances = []
+    try:
+        for k, offset in enumerate(offsets_enu):
+            lat = origin[0] + np.degrees(offset[1] / EARTH_RADIUS_M)
+            lon = origin[1] + np.degrees(offset[0] / (EARTH_RADIUS_M * np.cos(np.radians(origin[0]))))
+            instances.append(SitlInstance.start(binary, tmp_path / f"sitl{k}", instance=free_instance(first + k),
+                                                system_id=k + 1, home=(lat, lon, origin[2], 0.0)))
+
+        async def connect_all():
+            vehicles = [MavlinkVehicle(s.url, "ardupilot", Counters(), swarm_origin=origin) for s in instances]
+            try:
+                readings = await asyncio.gather(*(v.connect(timeout_s=120.0) for v in vehicles))
+                return [r.position_m.copy() for r in readings], [v.system_id for v in vehicles]
+            finally:
+                for v in vehicles:
+                    v.close()
+
+        positions, system_ids = asyncio.run(connect_all())
+    finally:
+        for s in instances:
+            s.stop()
+    print(f"SITL pair in the swarm frame: {[p.round(2).tolist() for p in positions]}")
+    assert system_ids == [1, 2]
+    for position, offset in zip(positions, offsets_enu):
+        assert position[:2] == pytest.approx(offset[:2], abs=0.5), positions  # EKF on the ground: within 0.5 m
