@@ -4,6 +4,7 @@ link loss and recovery, refused commands, junk packets. Time is sim time (the ad
 from __future__ import annotations
 
 import asyncio
+import math
 import os
 import socket
 
@@ -143,11 +144,11 @@ def test_arm_take_off_to_2m_hover_within_10cm_and_land(flights, autopilot):
 
 
 @pytest.mark.slow
-def test_px4_refuses_offboard_before_a_second_of_setpoints_and_the_adapter_copes(flights):
-    flight = flights("px4", offboard_prestream_s=0.2)  # asks too early on purpose
+def test_px4_takes_offboard_after_one_setpoint_as_px4_does(flights):
+    """PX4 wants a setpoint within COM_OF_LOSS_T, not a second of them (issue 16: MAVSDK's offboard.start())."""
+    flight = flights("px4", offboard_prestream_s=0.0)  # one setpoint, then DO_SET_MODE at once
     measured = asyncio.run(takeoff_hover_land(flight, hover_s=1.0))
-    assert flight.endpoint.counters["offboard_refused"] >= 1
-    assert flight.vehicle.stats["denied_retries"] >= 1
+    assert flight.endpoint.counters["offboard_refused"] == 0 and flight.vehicle.stats["denied_retries"] == 0
     assert measured["hover_max_error_m"] < 0.1 and measured["landed"], measured
 
 
@@ -197,9 +198,7 @@ def test_cut_link_is_detected_within_2s_and_the_adapter_reconnects(flights, auto
     restored_s = flight.run(3.0, until=lambda: vehicle.link_ok(flight.now_s))
     assert vehicle.link_ok(flight.now_s) and restored_s <= 1.0 + STEP_S
     flight.run(4.0, until=lambda: endpoint.mode in (4, PX4_OFFBOARD))
-    assert endpoint.mode in (4, PX4_OFFBOARD)  # re-engaged (PX4: refused until setpoints streamed 1 s)
-    if autopilot == "px4":
-        assert endpoint.counters["offboard_refused"] >= 1
+    assert endpoint.mode in (4, PX4_OFFBOARD)  # re-engaged (PX4: the stream never stopped, OFFBOARD at once)
     vehicle.send_velocity(np.array([0.0, 0.0, 0.5]), 0.0, step=1, time_s=flight.now_s)
     flight.run(1.5)
     assert flight.truth().velocity_world_mps[2] == pytest.approx(0.5, abs=0.1)
@@ -227,11 +226,13 @@ def test_adapter_counts_and_ignores_malformed_unknown_and_foreign_packets(flight
     flight = flights("ardupilot", position_m=(1.0, 2.0, 3.0))
     flight.run(0.5)
     stranger = mavutil.mavlink.MAVLink(None, srcSystem=77, srcComponent=1)
+    impostor = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     frames = [
         bytes(range(0xFD)),  # garbage
         bytes([0xFD, 1, 0, 0, 0, 1, 1]) + (0xFFFFFF).to_bytes(3, "little") + b"\x00\x12\x34",  # unknown id
         stranger.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 128, 0, 4).pack(stranger),
         stranger.local_position_ned_encode(0, 100.0, 100.0, -100.0, 0, 0, 0).pack(stranger),
+        impostor.local_position_ned_encode(10**6, math.nan, 0.0, 0.0, 0, 0, 0).pack(impostor),  # "ours", not finite
     ]
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as junk:
         for frame in frames:
@@ -239,7 +240,8 @@ def test_adapter_counts_and_ignores_malformed_unknown_and_foreign_packets(flight
         flight.run(0.5)
     stats = flight.vehicle.stats
     assert flight.counters.decode_errors >= 1 and stats["unknown"] == 1 and stats["other_system"] == 2
-    assert flight.counters.rejected == 3
+    # a dialect we do not know and another system on the link are normal traffic; only a bad value from ours is refused
+    assert flight.counters.rejected == 1 and stats["non_finite"] == 1
     assert flight.vehicle.system_id == 1
     assert flight.vehicle.latest_state().position_m == pytest.approx([1.0, 2.0, 3.0], abs=0.05)
     assert flight.vehicle.link_ok(flight.now_s)
@@ -255,3 +257,28 @@ def test_connect_times_out_without_an_autopilot():
         vehicle.close()
     with pytest.raises(ValueError, match="autopilot must be one of"):
         MavlinkVehicle("udpin:127.0.0.1:1", "inav", Counters())
+
+
+def test_telemetry_before_the_first_heartbeat_is_not_counted_as_rejected(flights):
+    """The endpoint pushes before the adapter listens (a swarm run: the world starts first), so its first HEARTBEAT
+    is lost and LOCAL_POSITION_NED/ATTITUDE arrive first: they were counted as `rejected` (29-60 a clean run)."""
+    world = PhysicsWorld(WorldSpec(vehicles=(VehicleSpec(0, "quadrotor", (0.0, 0.0, 2.0), RED),)))
+    port = free_udp_port()
+    # streaming unasked, as ArduPilot does with its SRn_* rates set (and MAVProxy's --streamrate asks for)
+    endpoint = MavlinkEndpoint(world, 0, f"udpout:127.0.0.1:{port}", "ardupilot", streams_on_request=False)
+    counters = Counters()
+    try:
+        for _ in range(5):  # the first HEARTBEAT goes out to nobody
+            world.step(STEP_S)
+            endpoint.poll(world.time_s)
+        vehicle = MavlinkVehicle(f"udpin:127.0.0.1:{port}", "ardupilot", counters, clock=lambda: world.time_s)
+        for _ in range(100):
+            world.step(STEP_S)
+            endpoint.poll(world.time_s)
+            vehicle.poll()
+        assert vehicle.latest_state() is not None and vehicle.system_id == 1
+        assert vehicle.stats["before_heartbeat"] >= 1 and counters.rejected == 0
+        vehicle.close()
+    finally:
+        endpoint.close()
+        world.close()
