@@ -125,4 +125,6 @@ def test_home_position_places_an_autopilot_in_the_swarm_frame_and_it_flies_there
     vehicle.hold(step=0, time_s=flight.now_s)
     held = flight.truth().position_m.copy()
     flight.run(2.0)
-    assert np.linalg.norm(flight.truth().position_m - held) < 0.05  # held where it is, not at the swarm origin
+    # held where it is, not at the swarm origin 11 m away (the takeoff is done within 0.1 m of 2 m: the climb's
+    # last centimetres may still come)
+    assert np.linalg.norm(flight.truth().position_m - held) < 0.15
