@@ -15,8 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from deploy.bench.dispatch import BenchOptions
-from deploy.bench.transport import LATENCY_BLOCKS, START_TIMEOUT_S, _Child, _ping, _split
-from deploy.bench.transport_children import REPLY_MARGIN_S
+from deploy.bench.transport import START_TIMEOUT_S, _Child, interleaved_round_trips
 from deploy.bench.transport_paths import share_message
 from deploy.host_layout import Host
 from deploy.netns_network import NamespaceNetwork
@@ -57,7 +56,6 @@ def bench_hosts(messages: int = 2000, warmup: int = 100, cuts: int = CUTS) -> di
     network = NamespaceNetwork(secrets.token_hex(3), [Host("a", True, ()), Host("b", False, ())])
     routers: list[subprocess.Popen] = []
     children: list[_Child] = []
-    rtts: dict[str, list[float]] = {"within": [], "across": []}
     rejoin_s, gone_s = [], []
     with network as (host_a, host_b):
         port = free_tcp_port()
@@ -75,12 +73,7 @@ def bench_hosts(messages: int = 2000, warmup: int = 100, cuts: int = CUTS) -> di
                     children.append(_Child(ctx, role, local, f"{token}-{kind}", size, netns=ns))
                     children[-1].call(START_TIMEOUT_S + 10)
                 measurers[kind] = children[-1]
-                if not measurers[kind].call(START_TIMEOUT_S + REPLY_MARGIN_S, "connect", "zenflock", START_TIMEOUT_S):
-                    raise RuntimeError(f"bench hosts: no echo {kind} within {START_TIMEOUT_S:.0f} s")
-                _ping(measurers[kind], "zenflock", warmup)
-            for block in _split(messages, LATENCY_BLOCKS):
-                for kind, measurer in measurers.items():
-                    rtts[kind] += _ping(measurer, "zenflock", block)
+            rtts = interleaved_round_trips(measurers, messages, warmup)
             # rejoin: a token declared on host b, watched from the operator's namespace through host a's router
             children.append(_Child(ctx, "alive", local, f"{token}-alive", size, netns=host_b.netns))
             children[-1].call(START_TIMEOUT_S + 10)

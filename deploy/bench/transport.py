@@ -171,12 +171,7 @@ def bench_transport_secure(*, messages: int = 3000, warmup: int = 200) -> dict:
                     children.append(_Child(ctx, role, endpoint, f"{token}-{kind}", size, folder))
                     children[-1].call(START_TIMEOUT_S)
                 measurers[kind] = children[-1]
-                if not measurers[kind].call(START_TIMEOUT_S + REPLY_MARGIN_S, "connect", "zenflock", START_TIMEOUT_S):
-                    raise RuntimeError(f"bench transport --secure: no echo through the {kind} router")
-                _ping(measurers[kind], "zenflock", warmup)
-            for block in _split(messages, LATENCY_BLOCKS):
-                for kind, measurer in measurers.items():
-                    rtts[kind] += _ping(measurer, "zenflock", block)
+            rtts = interleaved_round_trips(measurers, messages, warmup)
         finally:
             for child in reversed(children):
                 child.close()
@@ -187,6 +182,20 @@ def bench_transport_secure(*, messages: int = 3000, warmup: int = 200) -> dict:
             "secure_p99_latency_us": float(np.percentile(us["secure"], 99)),
             "secure_p50_ratio": p50["secure"] / p50["plain"] if p50["plain"] > 0 else math.inf,
             "message_bytes": size, "messages": messages}
+
+
+def interleaved_round_trips(measurers: dict[str, _Child], messages: int, warmup: int) -> dict[str, list[float]]:
+    """Round trips (s) of the zenflock path through each measurer's topology, `messages` each after `warmup`, in
+    interleaved blocks (load from elsewhere hits all alike): a ratio of two of them is of one run."""
+    for kind, measurer in measurers.items():
+        if not measurer.call(START_TIMEOUT_S + REPLY_MARGIN_S, "connect", "zenflock", START_TIMEOUT_S):
+            raise RuntimeError(f"bench: no echo on the {kind} path within {START_TIMEOUT_S:.0f} s")
+        _ping(measurer, "zenflock", warmup)
+    rtts: dict[str, list[float]] = {kind: [] for kind in measurers}
+    for block in _split(messages, LATENCY_BLOCKS):
+        for kind, measurer in measurers.items():
+            rtts[kind] += _ping(measurer, "zenflock", block)
+    return rtts
 
 
 def run(options: BenchOptions) -> dict:

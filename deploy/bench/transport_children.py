@@ -189,14 +189,19 @@ def _serve_router(conn, endpoint: str, keys_dir: str | None = None) -> None:
     session = open_raw_session(config)
     try:
         conn.send(("ready",))
-        while True:
-            try:
-                if conn.poll(0.5) and conn.recv()[0] == "stop":
-                    break
-            except (EOFError, OSError):
-                break
+        _wait_for_stop(conn)
     finally:
         session.close()
+
+
+def _wait_for_stop(conn) -> None:
+    """Until the parent says stop, or is gone (its end of the pipe closes): no orphan child."""
+    while True:
+        try:
+            if conn.poll(0.5) and conn.recv()[0] == "stop":
+                return
+        except (EOFError, OSError):
+            return
 
 
 def enter_network_namespace(name: str) -> None:
@@ -219,12 +224,7 @@ def _stay_alive(conn, endpoint: str, token: str) -> None:
     try:
         token_handle = session.liveliness().declare_token(f"zf/bench-{token}/agent/0")
         conn.send(("ready",))
-        while True:
-            try:
-                if conn.poll(0.5) and conn.recv()[0] == "stop":
-                    break
-            except (EOFError, OSError):
-                break
+        _wait_for_stop(conn)
         token_handle.undeclare()
     finally:
         session.close()
