@@ -67,7 +67,10 @@ async def run_agents(configs: Sequence[AgentConfig], session: SessionConfig,
                                 counters=counters, epoch_monotonic_s=epoch_s))
 
         for a in agents:  # a real autopilot link must be up before the loop starts
-            await a.connect_vehicle(CONNECT_TIMEOUT_S)
+            if a.config.vehicle_link == "mavlink":  # reports what it waits for while it connects
+                await a.connect_vehicle(CONNECT_TIMEOUT_S)
+            else:  # a simulated vehicle is there at once
+                await a.vehicle.connect(CONNECT_TIMEOUT_S)
 
         def stop_all(*_: object) -> None:
             for a in agents:

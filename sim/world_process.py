@@ -316,9 +316,13 @@ class World:
         if not self.endpoints:
             self.physics.step(duration_s)
             return
+        # whole physics steps per slice: a step of duration_s / slices rounds each slice (0.025 s at 500 Hz made
+        # 12 steps, not 12.5) and MAVLink runs lost 4 % of their sim time
+        hz = self.physics.spec.physics_hz
+        steps = round(duration_s * hz)
         slices = max(1, int(round(duration_s / 0.02)))
-        for _ in range(slices):
-            self.physics.step(duration_s / slices)
+        for k in range(slices):
+            self.physics.step((steps // slices + (1 if k < steps % slices else 0)) / hz)
             for endpoint in self.endpoints:
                 endpoint.poll(self.physics.time_s + self._prestart_s)
 

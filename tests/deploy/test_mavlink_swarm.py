@@ -17,6 +17,9 @@ def test_three_quadrotors_over_mavlink_converge(tmp_path):
     s = summary(out)
     assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 0.2  # at 3.8 s, 0.035 deg at 12 s
     assert s["alive_at_end"] == 3
+    # every truth of the world's step k at k dt: served in 20 ms slices of whole physics steps (slices of 12.5 steps
+    # rounded to 12 made the sim run 4 % slow, and the supervisor refused its truth from 0.58 s on)
+    assert s["duration_sim_s"] == pytest.approx(12.0, abs=0.06) and "refused_by_supervisor" not in s
     assert s["messages"]["rejected"] == 0  # 29-145 before: telemetry that beat the first HEARTBEAT was counted
     assert (out / "logs" / "mavproxy-2.log").exists()  # agent 2's link went through a real MAVProxy
     # the record: every message valid against its schema (jsonschema), the setpoints each link sent its autopilot
