@@ -11,8 +11,37 @@ from deploy.bench.dispatch import BenchOptions
 SCALE_AGENT_NICE = 0
 
 
-def scale_scenario_text(agents: int, per_process: int, duration_s: float) -> str:
-    """The scale benchmark's scenario: point robots, realtime, geometric sensing, 20 Hz, knn:4."""
+GRID_SPACING_M = 2.0    # the desired formation: a square grid this far apart ...
+GRID_JITTER_M = 0.3     # ... each point moved up to this much (seeded), so every knn neighbour set is unique
+GRAPH_NEIGHBOURS = 6    # knn:6 on the jittered grid: bearing-rigid (tests/deploy/bench/test_scale_formation.py)
+PERTURBED_SPREAD_M = 0.5  # the perturbed start: the formation, each agent moved up to this much
+STARTS = ("perturbed", "random")
+
+
+def scale_formation(agents: int) -> list[list[float]]:
+    """The bench's desired formation: a jittered square grid (one agent per ~4 m^2), seeded, bearing-rigid on knn:6.
+
+    The polygon the bench flew before was a ring 0.3 N m in radius (150 m at 500 agents) to be reached from a random
+    start 27 m across at 1 m/s: it could not form in the run (179 deg at its end). The grid spans about as much as
+    its start, and the summary's live_graph says whether it is rigid.
+    """
+    import numpy as np
+    side = int(np.ceil(agents ** 0.5))
+    rng = np.random.default_rng([agents, 0x5CA1E])
+    grid = np.array([(i % side, i // side) for i in range(agents)], dtype=float) * GRID_SPACING_M
+    grid += rng.uniform(-GRID_JITTER_M, GRID_JITTER_M, grid.shape)
+    return np.round(grid - grid.mean(axis=0), 4).tolist()
+
+
+def scale_scenario_text(agents: int, per_process: int, duration_s: float, start: str = "perturbed") -> str:
+    """The scale benchmark's scenario: point robots, realtime, geometric sensing, 20 Hz, a jittered grid on knn:6,
+    from the formation perturbed by up to PERTURBED_SPREAD_M or from a random start over the formation's extent."""
+    if start not in STARTS:
+        raise ValueError(f"start must be one of {', '.join(STARTS)}: got {start!r}")
+    import json
+    extent = max(4.0, GRID_SPACING_M * agents ** 0.5)
+    initial = ('initial = "perturbed"\ninitial_spread_m = ' + f"{PERTURBED_SPREAD_M}" if start == "perturbed"
+               else f'initial = "random"\ninitial_spread_m = {extent:.1f}')
     return f"""name = "bench-scale"
 seed = 1
 duration_s = {duration_s}
@@ -21,16 +50,16 @@ mode = "realtime"
 [agents]
 count = {agents}
 vehicle = "point"
-initial = "random"
-initial_spread_m = {max(4.0, 1.2 * agents ** 0.5):.1f}
+{initial}
 per_process = {per_process}
 [graph]
-edges = "knn:{min(4, agents - 1)}"
+edges = "knn:{min(GRAPH_NEIGHBOURS, agents - 1)}"
 [formation]
-shape = "polygon"
-scale_m = {max(2.0, 0.3 * agents):.1f}
+shape = "points"
+points = {json.dumps(scale_formation(agents))}
 [control]
 law = "bearing"
+gain = 2.0
 rate_hz = 20.0
 [world]
 physics_hz = 200.0
@@ -39,7 +68,7 @@ record = false
 
 
 def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path | None = None,
-                agent_nice: int | None = None, secure: bool = False) -> dict:
+                agent_nice: int | None = None, secure: bool = False, start: str = "perturbed") -> dict:
     """Run N agents in realtime and report realtime factor, deadline misses and memory per agent.
 
     `agent_nice` (default SCALE_AGENT_NICE) lowers the agent processes' priority below the world's and the router's.
@@ -53,7 +82,7 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
     out_dir = out_dir or Path(tempfile.mkdtemp(prefix="zenflock-bench-scale-"))
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "scenario.toml"
-    text = scale_scenario_text(agents, per_process, duration_s)
+    text = scale_scenario_text(agents, per_process, duration_s, start)
     tls = None
     if secure:
         from deploy.security_keys import write_keys
@@ -93,12 +122,28 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
         "cpu_cores_all_agents": summary["resources"]["cpu_core_fraction"]["all_agents"],
         "cpu_core_fraction_router": summary["resources"]["cpu_core_fraction"]["router"],
         "cpu_core_fraction_supervisor": summary["resources"]["cpu_core_fraction"]["supervisor"],
+        "formation": f"jittered {GRID_SPACING_M:g} m grid, knn:{min(GRAPH_NEIGHBOURS, agents - 1)}",
+        "graph_bearing_rigid": summary["live_graph"]["bearing_rigid"],
+        "start": start,
+        "converged": summary["converged"],
+        "time_to_converge_s": summary["time_to_converge_s"],
         "final_max_bearing_error_deg": summary["final_bearing_error_deg"]["max"],
         "run_dir": str(out_dir),
     }
 
 
 def run(options: BenchOptions) -> dict:
-    """`zenflock bench scale`: --agents in realtime, --per-process agents to a process, for --duration seconds."""
-    return bench_scale(options.agents or 100, options.per_process, options.duration_s or 20.0,
-                       agent_nice=options.agent_nice, secure=options.secure)
+    """`zenflock bench scale`: --agents in realtime, --per-process agents to a process, for --duration seconds,
+    from a perturbed start (--start random: a random one; both: one run of each, figures prefixed random_)."""
+    if options.start not in (*STARTS, "both"):
+        from deploy.user_errors import UsageError
+        raise UsageError(f"--start must be perturbed, random or both: got {options.start!r}")
+
+    def one(start: str) -> dict:
+        return bench_scale(options.agents or 100, options.per_process, options.duration_s or 20.0,
+                           agent_nice=options.agent_nice, secure=options.secure, start=start)
+    if options.start == "both":
+        figures = one("perturbed")
+        figures.update({f"random_{k}": v for k, v in one("random").items()})
+        return figures
+    return one(options.start)

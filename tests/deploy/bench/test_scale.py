@@ -19,3 +19,8 @@ def test_bench_scale_small_writes_flat_json(tmp_path):
     assert figures["agents"] == 4 and figures["processes"] == 4  # 2 agent processes + world + router
     # finite, positive figures; how good they are is the bench's printout, not a test's bound
     assert all(math.isfinite(figures[k]) and figures[k] > 0 for k in ("realtime_factor", "rss_mb_per_agent"))
+    # whether the formation formed, from which start, on which graph (issue 15: convergence at scale is a figure)
+    assert figures["start"] == "perturbed" and figures["graph_bearing_rigid"] is True
+    assert figures["formation"].endswith("knn:3") and isinstance(figures["converged"], bool)
+    refused = zenflock("bench", "scale", "--agents", "4", "--start", "sideways")
+    assert refused.returncode == 2 and "--start must be" in refused.stderr
