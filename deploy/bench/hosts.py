@@ -7,10 +7,10 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import secrets
-import subprocess
-import sys
+import tempfile
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -19,7 +19,7 @@ from deploy.bench.transport import START_TIMEOUT_S, _Child, interleaved_round_tr
 from deploy.bench.transport_paths import share_message
 from deploy.host_layout import Host
 from deploy.netns_network import NamespaceNetwork
-from deploy.processes import free_tcp_port
+from deploy.processes import ProcessGroup, free_tcp_port
 from transport.messages import encode
 from transport.session import SessionConfig, open_raw_session
 
@@ -54,7 +54,8 @@ def bench_hosts(messages: int = 2000, warmup: int = 100, cuts: int = CUTS) -> di
     ctx = mp.get_context("spawn")
     token = f"{os.getpid()}-{secrets.token_hex(2)}"
     network = NamespaceNetwork(secrets.token_hex(3), [Host("a", True, ()), Host("b", False, ())])
-    routers: list[subprocess.Popen] = []
+    logs = tempfile.mkdtemp(prefix="zenflock-bench-hosts-")
+    routers = ProcessGroup(Path(logs))  # the routers' output in logs/router-<host>.log
     children: list[_Child] = []
     rejoin_s, gone_s = [], []
     with network as (host_a, host_b):
@@ -63,10 +64,9 @@ def bench_hosts(messages: int = 2000, warmup: int = 100, cuts: int = CUTS) -> di
         local = f"tcp/127.0.0.1:{port}"
         try:
             for host, connect in ((host_a, None), (host_b, public_a)):
-                args = ["ip", "netns", "exec", host.netns, sys.executable, "-m", "deploy.cli", "router",
-                        "--listen", f"tcp/{host.address}:{port}", "--listen", local]
-                routers.append(subprocess.Popen(args + (["--connect", connect] if connect else []),
-                                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+                args = ["router", "--listen", f"tcp/{host.address}:{port}", "--listen", local]
+                routers.spawn(f"router-{host.name}", args + (["--connect", connect] if connect else []),
+                              prefix=("ip", "netns", "exec", host.netns))
             measurers = {}
             for kind, measure_ns in (("within", host_a.netns), ("across", host_b.netns)):
                 for role, ns in (("echo", host_a.netns), ("measure", measure_ns)):
@@ -102,14 +102,7 @@ def bench_hosts(messages: int = 2000, warmup: int = 100, cuts: int = CUTS) -> di
         finally:
             for child in reversed(children):
                 child.close()
-            for router in routers:
-                router.terminate()
-            for router in routers:
-                try:
-                    router.wait(timeout=5)
-                except subprocess.TimeoutExpired:
-                    router.kill()
-                    router.wait(timeout=5)
+            routers.close()  # SIGTERM, SIGKILL after the grace period
     us = {k: np.asarray(v) * 1e6 for k, v in rtts.items()}
     p50 = {k: float(np.percentile(v, 50)) for k, v in us.items()}
     return {
