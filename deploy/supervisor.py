@@ -47,11 +47,17 @@ class RunOptions:
 POLL_S = 0.05  # realtime: how often the supervisor takes in the run's traffic
 
 
-def _child_args(opts: RunOptions, router: str) -> list[str]:
-    args = ["--scenario", str(Path(opts.scenario_path).resolve()), "--router", router]
+def _scenario_args(opts: RunOptions) -> list[str]:
+    """The scenario and the run's overrides, as every child (and a secure router, for its access control) takes
+    them."""
+    args = ["--scenario", str(Path(opts.scenario_path).resolve())]
     for key, value in opts.overrides.items():
         args += ["--set", f"{key}={json.dumps(value)}"]
     return args
+
+
+def _child_args(opts: RunOptions, router: str) -> list[str]:
+    return [*_scenario_args(opts), "--router", router]
 
 
 def _agent_args(opts: RunOptions, ids: str, router: str) -> list[str]:
@@ -161,8 +167,7 @@ class Supervisor:
                 router = f"{'tls' if secure else 'tcp'}/127.0.0.1:{free_tcp_port()}"
                 args = ["router", "--listen", router]
                 if secure:  # mutual TLS, and the access control of this run's roles (transport.security)
-                    args += ["--keys", plan.scenario.security.keys, "--name", "main", *_child_args(opts, router)[:2],
-                             *_child_args(opts, router)[4:]]
+                    args += ["--keys", plan.scenario.security.keys, "--name", "main", *_scenario_args(opts)]
                 if not await until_listening(router, self.procs.spawn("router", args).popen):
                     raise RunError(f"the run's router did not listen on {router} (logs in {opts.out_dir})")
             session = SessionConfig(connect=(router,), tls=opts.tls)
@@ -430,8 +435,7 @@ class Supervisor:
             if first is not None:
                 args += ["--connect", first]
             if scenario.security.enabled:
-                args += ["--keys", scenario.security.keys, "--name", host.name, *_child_args(opts, local)[:2],
-                         *_child_args(opts, local)[4:]]
+                args += ["--keys", scenario.security.keys, "--name", host.name, *_scenario_args(opts)]
             prefix = ("ip", "netns", "exec", host.netns) if netns else ()
             child = self.procs.spawn("router" if k == 0 else f"router-{host.name}", args, prefix=prefix)
             if not await until_listening(public, child.popen):
