@@ -302,8 +302,8 @@ class Agent:
         if state is not None and (state.step, state.time_s) != self._last_state_step:
             self._last_state_step = (state.step, state.time_s)  # hardware reports step -1: use its time too
             self.counters.received += 1
-        if sense is not None and sense.step != self._last_sense_step:
-            self._last_sense_step = sense.step
+        if sense is not None and (sense.step, sense.time_s) != self._last_sense_step:
+            self._last_sense_step = (sense.step, sense.time_s)  # hardware readings have step -1: their time too
             self.counters.received += 1
         state, sense = self._pairing.pair(state, sense)
         world = self.stage.bearings_world(state, sense)
@@ -331,6 +331,8 @@ class Agent:
         if self._leader_velocity is not None:
             return Command(saturate_speed(leader_velocity(self._leader_velocity, cfg.dimension),
                                           cfg.max_speed_mps), False)
+        if self.sensing.status_reason:  # e.g. "camera stalled": the sensing link knows why nothing fresh comes
+            return Command(np.zeros(3), True, self.sensing.status_reason)
         if sense is None or self._sense_age_s(tick, sense) > cfg.staleness_s:
             return Command(np.zeros(3), True, "no fresh measurements")
         stale = self.table.stale(tick.time_s, cfg.staleness_s)

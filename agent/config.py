@@ -9,6 +9,30 @@ from transport.session import SessionConfig
 
 
 @dataclass(frozen=True)
+class CameraLinkSpec:
+    """One camera of the camera link (agent.links.camera): a source cv2.VideoCapture opens (device, URL, video file)
+    or a recording (.mcap), its calibration file, and its mount: camera (OpenCV axes) -> body rotation, row-major,
+    and the optical centre in the body frame (default: at the origin looking along body +x)."""
+
+    source: str
+    calibration: str
+    name: str = "cam0"
+    mount_position_body_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    mount_rotation_body_camera: tuple[float, ...] = (0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0)
+    pace: str = "realtime"   # realtime (a file at its own frame rate) | every_frame (offline replay: none dropped)
+    record: bool = False     # publish every frame JPEG-compressed on vehicle/<i>/camera_jpeg (the run records it)
+    stall_s: float = 0.5     # no frame for this long = "camera stalled"
+
+    def __post_init__(self) -> None:
+        if len(self.mount_rotation_body_camera) != 9:
+            raise ValueError(f"mount_rotation_body_camera needs 9 values: got {len(self.mount_rotation_body_camera)}")
+        if self.pace not in ("realtime", "every_frame"):
+            raise ValueError(f"pace must be realtime or every_frame: got {self.pace!r}")
+        if not self.stall_s > 0:
+            raise ValueError(f"stall_s must be > 0: got {self.stall_s}")
+
+
+@dataclass(frozen=True)
 class AgentConfig:
     """One robot's configuration. Positions in ENU metres; desired_positions_m is the whole formation."""
 
@@ -42,7 +66,9 @@ class AgentConfig:
     # their vehicles, and they publish their shares, over batch/<first>-<last>/* (one message per process)
     batches: tuple[tuple[int, int], ...] = ()
     vehicle_link: str = "sim"            # agent.links.VEHICLE_LINKS: sim | sim_batch | mavlink
-    sensing_link: str = "geometric"      # agent.links.SENSING_LINKS: geometric | geometric_batch | vision
+    sensing_link: str = "geometric"      # agent.links.SENSING_LINKS: geometric | geometric_batch | vision | camera
+    cameras: tuple[CameraLinkSpec, ...] = ()  # sensing_link camera: the robot's own cameras
+    marker_offset_body_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # camera link: where markers sit on bodies
     mavlink_url: str = ""                # e.g. udpin:127.0.0.1:14550 (we listen, the autopilot sends)
     autopilot: str = "ardupilot"         # ardupilot | px4
     sensing: str = "geometric"           # geometric (the world's vehicle/<i>/sense) | vision (own camera frames)

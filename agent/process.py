@@ -62,7 +62,8 @@ async def run_agents(configs: Sequence[AgentConfig], session: SessionConfig,
         for cfg in configs:
             counters, wakeup = Counters(), asyncio.Event()
             ctx = LinkContext(transport, cfg, counters, wakeup if cfg.lockstep else None, shared)
-            vehicle, sensing = open_vehicle(cfg.vehicle_link, ctx), open_sensing(cfg.sensing_link, ctx)
+            vehicle = ctx.vehicle = open_vehicle(cfg.vehicle_link, ctx)
+            sensing = open_sensing(cfg.sensing_link, ctx)
             agents.append(Agent(cfg, transport, vehicle, sensing, shares=shares, shared=shared, wakeup=wakeup,
                                 counters=counters, epoch_monotonic_s=epoch_s))
 
@@ -94,6 +95,7 @@ async def run_agents(configs: Sequence[AgentConfig], session: SessionConfig,
     finally:
         for a in agents:
             a.vehicle.close()
+            a.sensing.close()
         shares.flush()
         transport.close()
     return agents

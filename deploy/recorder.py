@@ -11,7 +11,8 @@ from typing import Any
 import msgspec
 from mcap.writer import Writer
 
-from transport.messages import (CameraMsg, ClockTick, CommandBatchMsg, CommandMsg, DecodeError, Message, OpsMsg,
+from transport.messages import (CameraMsg, ClockTick, CommandBatchMsg, CommandMsg, CompressedFrameMsg, DecodeError,
+                                Message, OpsMsg,
                                 RejectedMessage, SenseMsg, ShareBatchMsg, ShareMsg, StatusMsg, TruthMsg,
                                 VehicleBatchMsg, VehicleStateMsg, WorldStatusMsg, decode)
 
@@ -19,7 +20,7 @@ from transport.messages import (CameraMsg, ClockTick, CommandBatchMsg, CommandMs
 _TYPES: dict[str, type[Message]] = {
     "world/clock": ClockTick, "world/truth": TruthMsg, "world/status": WorldStatusMsg,
     "state": VehicleStateMsg, "sense": SenseMsg, "cmd": CommandMsg, "share": ShareMsg, "status": StatusMsg,
-    "camera": CameraMsg, "mavlink_cmd": CommandMsg,
+    "camera": CameraMsg, "mavlink_cmd": CommandMsg, "camera_jpeg": CompressedFrameMsg,
 }
 _BATCH_TYPES: dict[str, type[Message]] = {"state": VehicleBatchMsg, "cmd": CommandBatchMsg, "share": ShareBatchMsg}
 JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"  # what msgspec emits (prefixItems)

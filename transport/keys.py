@@ -33,6 +33,9 @@ class Keys:
     def vehicle_camera(self, i: int | str) -> str:
         return f"{self.prefix}/vehicle/{i}/camera"
 
+    def vehicle_camera_jpeg(self, i: int | str) -> str:
+        return f"{self.prefix}/vehicle/{i}/camera_jpeg"
+
     def vehicle_sense(self, i: int | str) -> str:
         return f"{self.prefix}/vehicle/{i}/sense"
 
@@ -99,7 +102,8 @@ class Keys:
     def recorded(self, cameras: bool = False) -> list[str]:
         """Non-overlapping key expressions covering every key, without vehicle/*/camera unless `cameras`."""
         p = self.prefix
-        vehicle = [f"{p}/vehicle/*/{kind}" for kind in ("state", "sense", "cmd", "mavlink_cmd")]
+        # camera_jpeg: a camera link's frames, published only when its agent records them (--record-camera)
+        vehicle = [f"{p}/vehicle/*/{kind}" for kind in ("state", "sense", "cmd", "mavlink_cmd", "camera_jpeg")]
         if cameras:
             vehicle = [f"{p}/vehicle/**"]
         return [f"{p}/world/**", *vehicle, f"{p}/batch/**", f"{p}/agent/**", f"{p}/ops/**"]

@@ -106,6 +106,20 @@ class CameraMsg(Message, kw_only=True):
     images: list[CameraImage]
 
 
+class CompressedFrameMsg(Message, kw_only=True):
+    """`vehicle/<i>/camera_jpeg`: one frame of robot i's own camera (the camera link), JPEG-compressed, stamped at
+    capture (the agent's monotonic clock), with the attitude at capture; foxglove.CompressedImage's data and format.
+    What `zenflock agent --camera log.mcap` replays."""
+
+    agent: AgentId
+    camera: Annotated[str, msgspec.Meta(max_length=64)]
+    index: Step
+    time_s: Real
+    quaternion_wxyz: Quat = (1.0, 0.0, 0.0, 0.0)
+    format: str = "jpeg"
+    data: bytes
+
+
 class CommandMsg(Message, kw_only=True):
     """`vehicle/<i>/cmd`: a setpoint. mode: velocity | hold | takeoff | land | arm | disarm."""
 

@@ -1,6 +1,7 @@
 """A robot's links to its hardware, one module per link, picked by name: `sim` (a vehicle of the MuJoCo world, per
 robot), `sim_batch` (the same, batched for a process of many agents), `mavlink` (an autopilot); sensing `geometric`,
-`geometric_batch` (the world's synthetic measurements) and `vision` (own camera frames through perception/).
+`geometric_batch` (the world's synthetic measurements), `vision` (the world's rendered frames through perception/) and
+`camera` (the robot's own cameras: devices, streams, video files, recordings).
 
 Every vehicle link implements `Vehicle`, every sensing link `Sensing` (readings.py); the agent never asks which one it
 has. May import transport, perception and control; never sim/ (the world is another process) or deploy/.
@@ -33,6 +34,7 @@ SENSING_LINKS = {
     "geometric": "agent.links.sim:GeometricSensing",
     "geometric_batch": "agent.links.sim_batch:BatchedGeometricSensing",
     "vision": "agent.links.vision:VisionSensing",
+    "camera": "agent.links.camera:open_camera_sensing",
 }
 
 
@@ -61,6 +63,7 @@ class LinkContext:
     """What a link is opened with: the process's transport and shared sources, and one agent's config and counters.
 
     `wakeup` is set on each arrival for a lockstep agent (which waits on it); None for an agent on its own clock.
+    `vehicle` is the agent's vehicle link once it is open (a sensing link may read its attitude), else None.
     """
 
     transport: Transport
@@ -68,6 +71,7 @@ class LinkContext:
     counters: Counters
     wakeup: asyncio.Event | None
     shared: SharedSources = field(default_factory=SharedSources)
+    vehicle: Vehicle | None = None
 
     @property
     def keys(self) -> Keys:

@@ -130,6 +130,8 @@ class SimVehicle(SimSetpoints):
 class GeometricSensing:
     """Synthetic bearings/ranges for agent i from `vehicle/i/sense` (the world computes them from truth)."""
 
+    status_reason = ""
+
     def __init__(self, ctx) -> None:
         self.index, self._counters = ctx.config.agent_id, ctx.counters
         self._count = ctx.config.count
@@ -152,3 +154,6 @@ class GeometricSensing:
 
     def stats(self) -> SensingStats:
         return NO_SENSING_STATS
+
+    def close(self) -> None:
+        pass

@@ -151,6 +151,8 @@ class BatchedSimVehicle(SimSetpoints):
 class BatchedGeometricSensing:
     """Synthetic bearings/ranges for agent i from its entry of the process's VehicleBatch."""
 
+    status_reason = ""
+
     def __init__(self, ctx) -> None:
         self.index = ctx.config.agent_id
         self._batch = vehicle_batch(ctx)
@@ -169,3 +171,6 @@ class BatchedGeometricSensing:
 
     def stats(self) -> SensingStats:
         return NO_SENSING_STATS
+
+    def close(self) -> None:
+        pass

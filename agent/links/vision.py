@@ -22,6 +22,8 @@ class VisionSensing:
     keep up). `latest()` carries the neighbours matched in that frame; `tracked` is that set (the halt rule's input).
     """
 
+    status_reason = ""  # frames come from the world: its own failsafes cover a missing one
+
     def __init__(self, ctx) -> None:
         cfg = ctx.config
         self.index = cfg.agent_id
@@ -115,3 +117,6 @@ class VisionSensing:
     def stats(self) -> SensingStats:
         return SensingStats(perception_ms_per_frame=1e3 * self.perception_s / self.frames if self.frames else 0.0,
                             frames_skipped=self.frames_skipped, perception_errors=self.perception_errors)
+
+    def close(self) -> None:
+        pass

@@ -41,10 +41,12 @@ class FakeVehicle:
 class FakeSensing:
     def __init__(self):
         self.reading = None
+        self.status_reason = ""
 
     def poll(self): ...
     def latest(self): return self.reading
     def stats(self): return NO_SENSING_STATS
+    def close(self): ...
 
 
 def make_agent(land_after_s=0.05):
@@ -92,6 +94,28 @@ def test_runs_holds_on_stale_neighbours_and_lands_after_lost_link():
         vehicle.link = True
         step(agent, 4, 2.15)  # landing is terminal: nothing overrides it
         assert agent.mode is Mode.LANDING and vehicle.calls[-1] == ("land",)
+    finally:
+        close()
+
+
+def test_a_sensing_link_that_says_why_it_has_nothing_holds_with_its_reason_and_resumes():
+    """A camera link's "camera stalled": the hold names it (not "no fresh measurements"), and running resumes when
+    the link is fine again; the hold is a span in the status."""
+    agent, vehicle, sensing, close = make_agent()
+    try:
+        sensing.reading = SenseReading(0, 0.0, (Measurement(1, np.array([0.0, 1.0, 0.0]), math.nan),
+                                                Measurement(2, np.array([1.0, 0.0, 0.0]), math.nan)))
+        step(agent, 0, 0.0)
+        assert agent.mode is Mode.RUNNING
+        sensing.status_reason = "camera stalled"
+        step(agent, 1, 0.05)
+        assert agent.mode is Mode.HOLDING and agent.hold_reason == "camera stalled"
+        assert vehicle.calls[-1] == ("hold",)
+        sensing.status_reason = ""
+        sensing.reading = SenseReading(2, 0.1, sensing.reading.measurements)
+        step(agent, 2, 0.1)
+        assert agent.mode is Mode.RUNNING and vehicle.calls[-1][0] == "velocity"
+        assert [h.reason for h in agent._holds_for_status(0.1)] == ["camera stalled"]
     finally:
         close()
 

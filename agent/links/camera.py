@@ -1,0 +1,234 @@
+"""The camera link: a robot's Sensing from its own cameras (sensing link `camera`). Frames from FrameReaders
+(camera_source.py), undistorted with their calibration, through the same perception pipeline as the world's frames
+(perception/vision_pipeline.py), levelled with the vehicle's attitude at capture time."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from agent.links.camera_calibration import CameraCalibration, load_calibration
+from agent.links.camera_source import CapturedFrame, FrameReader, open_frame_source
+from agent.links.readings import Measurement, SenseReading, SensingStats, Vehicle
+from agent.links.receive_checks import rotation_from_wxyz
+from control.camera_model import CameraMount
+from perception.undistortion import FrameUndistorter
+from perception.vision_pipeline import VisionPipeline
+from transport.messages import CompressedFrameMsg, encode
+
+ATTITUDES_KEPT = 64  # vehicle attitudes kept to level a frame with the one of its capture (~1 s of 50 Hz ATTITUDE)
+JPEG_QUALITY = 98
+# full-resolution colour: with 4:2:0 the marker's hue and saturation edges blur by a pixel and its bearing with them
+JPEG_SAMPLING = cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444
+
+
+class AttitudeHistory:
+    """The vehicle's attitudes as the link saw them arrive (time.monotonic() s): `at(t)` is the one nearest t."""
+
+    def __init__(self, vehicle: Vehicle, kept: int = ATTITUDES_KEPT) -> None:
+        self._vehicle = vehicle
+        self._samples: deque[tuple[float, np.ndarray]] = deque(maxlen=kept)
+        self._last = None
+
+    def poll(self, now_monotonic_s: float) -> None:
+        state = self._vehicle.latest_state()
+        if state is not None and state is not self._last:
+            self._last = state
+            self._samples.append((now_monotonic_s, np.asarray(state.rotation_world_body, dtype=float)))
+
+    def at(self, monotonic_s: float) -> np.ndarray | None:
+        if not self._samples:
+            return None
+        return min(self._samples, key=lambda sample: abs(sample[0] - monotonic_s))[1]
+
+
+@dataclass
+class CameraFeed:
+    """One camera of the link: its reader, calibration (and the undistortion it implies) and mount."""
+
+    name: str
+    reader: FrameReader
+    calibration: CameraCalibration
+    mount: CameraMount = field(default_factory=CameraMount)
+    stall_s: float = 0.5
+    undistorter: FrameUndistorter = field(init=False)
+    pending: CapturedFrame | None = field(default=None, init=False)
+
+    def __post_init__(self) -> None:
+        c = self.calibration
+        self.undistorter = FrameUndistorter(c.camera_matrix, c.distortion, c.width_px, c.height_px)
+
+    def down_reason(self, now_monotonic_s: float) -> str:
+        """"camera ended" / "camera stalled" when this camera gives no frames, else ""."""
+        r = self.reader
+        last = r.last_frame_monotonic_s
+        quiet = now_monotonic_s - (r.started_monotonic_s if last is None else last) > self.stall_s
+        if r.finished or (r.ended and quiet):
+            return "camera ended"
+        return "camera stalled" if quiet else ""
+
+
+class CameraSensing:
+    """Neighbour measurements of robot `agent` from its own cameras. Each reading is one pipeline step over the
+    newest frame of every camera; it waits until every camera has a new one. `status_reason` says why the robot
+    must hold ("camera stalled" / "camera ended", with the camera's name when there are several).
+
+    Counters: frames_skipped = frames the readers dropped for a newer one + frames replaced before a step;
+    perception_errors = garbage frames + frames the pipeline failed on.
+    """
+
+    def __init__(self, feeds: list[CameraFeed], *, agent: int, colours: dict[int, tuple[float, float, float]],
+                 marker_radius_m: float, marker_offset_body_m=(0.0, 0.0, 0.0), attitude: AttitudeHistory | None = None,
+                 publish: Callable[[bytes], None] | None = None, clock: Callable[[], float] = time.monotonic) -> None:
+        if not feeds:
+            raise ValueError("the camera link needs at least one camera")
+        self.index = agent
+        self.feeds = feeds
+        self._attitude = attitude
+        self._publish = publish
+        self._clock = clock
+        self._epoch_s = clock()
+        self._marker_radius_m = marker_radius_m
+        self._pipeline = VisionPipeline(colours, marker_radius_m, marker_offset_body_m=tuple(marker_offset_body_m),
+                                        mounts={f.name: f.mount for f in feeds})
+        self._intrinsics = {f.name: f.undistorter.intrinsics for f in feeds}
+        self.focal_px = float(feeds[0].calibration.camera_matrix[0, 0])
+        self._latest: SenseReading | None = None
+        self.tracked: frozenset[int] = frozenset()
+        self.frames = 0
+        self.replaced = 0
+        self.pipeline_errors = 0
+        self.frames_published = 0
+        self.last_error = ""
+        self.perception_s = 0.0
+
+    @property
+    def status_reason(self) -> str:
+        now = self._clock()
+        for feed in self.feeds:
+            reason = feed.down_reason(now)
+            if reason:
+                return reason if len(self.feeds) == 1 else f"{reason}: {feed.name}"
+        return ""
+
+    def poll(self) -> None:
+        if self._attitude is not None:
+            self._attitude.poll(self._clock())
+        for feed in self.feeds:
+            frame = feed.reader.take()
+            if frame is None:
+                continue
+            if feed.pending is not None:
+                self.replaced += 1
+            feed.pending = frame
+            if self._publish is not None:
+                self._record(feed.name, frame)
+        if all(feed.pending is not None for feed in self.feeds):
+            self._process()
+
+    def _rotation_at(self, frame: CapturedFrame) -> np.ndarray | None:
+        if frame.quaternion_wxyz is not None:  # a replay: the attitude recorded with the frame
+            return rotation_from_wxyz(frame.quaternion_wxyz, "CompressedFrameMsg.quaternion_wxyz")
+        return None if self._attitude is None else self._attitude.at(frame.captured_monotonic_s)
+
+    def _process(self) -> None:
+        started = time.perf_counter()
+        frames = {f.name: f.pending for f in self.feeds}
+        for feed in self.feeds:
+            feed.pending = None
+        newest = max(frames.values(), key=lambda f: f.captured_monotonic_s)
+        try:
+            undistorted = {f.name: f.undistorter.apply(frames[f.name].rgb) for f in self.feeds}
+            reading = self._pipeline.step(undistorted, self._intrinsics, newest.captured_monotonic_s,
+                                          self._rotation_at(newest))
+        except Exception as exc:  # noqa: BLE001 - one bad frame must not stop a robot
+            self.pipeline_errors += 1
+            self.last_error = f"{type(exc).__name__}: {exc}"
+            return
+        measurements = []
+        for m in reading.measurements:
+            bearing = np.asarray(m.bearing_body, dtype=float)
+            if not (np.all(np.isfinite(bearing)) and math.isfinite(m.range_m) and m.range_m > 0):
+                continue  # perception never puts NaN into state
+            area_px2 = math.pi * self._marker_radius_m ** 2 * self.focal_px ** 2 / m.range_m ** 2  # IBVR eq. 4
+            measurements.append(Measurement(m.neighbour, bearing, float(m.range_m), area_px2))
+        self.tracked = frozenset(x.neighbour for x in measurements)
+        # hardware readings carry no sim step (-1): the agent pairs them with its newest state
+        self._latest = SenseReading(-1, newest.captured_monotonic_s, tuple(measurements),
+                                    newest.captured_monotonic_s, self.focal_px)
+        self.frames += 1
+        self.perception_s += time.perf_counter() - started
+
+    def _record(self, name: str, frame: CapturedFrame) -> None:
+        rotation = self._rotation_at(frame)
+        quaternion = (1.0, 0.0, 0.0, 0.0) if rotation is None else quaternion_wxyz(rotation)
+        ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR),
+                                (cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY, cv2.IMWRITE_JPEG_SAMPLING_FACTOR, JPEG_SAMPLING))
+        if not ok:
+            return
+        self._publish(encode(CompressedFrameMsg(agent=self.index, camera=name, index=frame.index,
+                                                time_s=frame.captured_monotonic_s - self._epoch_s,
+                                                quaternion_wxyz=quaternion, data=jpeg.tobytes())))
+        self.frames_published += 1
+
+    def latest(self) -> SenseReading | None:
+        return self._latest
+
+    def stats(self) -> SensingStats:
+        dropped = sum(f.reader.dropped for f in self.feeds) + self.replaced
+        garbage = sum(f.reader.garbage for f in self.feeds)
+        return SensingStats(perception_ms_per_frame=1e3 * self.perception_s / self.frames if self.frames else 0.0,
+                            frames_skipped=dropped, perception_errors=garbage + self.pipeline_errors)
+
+    def close(self) -> None:
+        for feed in self.feeds:
+            feed.reader.close()
+
+
+def quaternion_wxyz(rotation: np.ndarray) -> tuple[float, float, float, float]:
+    """A rotation matrix as a unit quaternion (w, x, y, z), w >= 0 (Shepperd's method)."""
+    r = np.asarray(rotation, dtype=float)
+    trace = r[0, 0] + r[1, 1] + r[2, 2]
+    if trace > 0.0:
+        s = 2.0 * math.sqrt(1.0 + trace)
+        q = (0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s)
+    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
+        q = ((r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s)
+    elif r[1, 1] > r[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
+        q = ((r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s)
+    else:
+        s = 2.0 * math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
+        q = ((r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s)
+    sign = -1.0 if q[0] < 0 else 1.0
+    return tuple(float(sign * v) for v in q)
+
+
+def open_camera_sensing(ctx) -> CameraSensing:
+    """The camera link of the agent of `ctx` (LinkContext): one FrameReader per AgentConfig.cameras entry."""
+    cfg = ctx.config
+    if not cfg.cameras:
+        raise ValueError("sensing link camera needs AgentConfig.cameras (zenflock agent --camera SOURCE)")
+    feeds = []
+    for spec in cfg.cameras:
+        calibration = load_calibration(spec.calibration)
+        source = spec.source
+        reader = FrameReader(lambda source=source, name=spec.name: open_frame_source(source, cfg.agent_id, None),
+                             name=spec.name, size_px=(calibration.width_px, calibration.height_px), pace=spec.pace)
+        mount = CameraMount(spec.mount_position_body_m, np.asarray(spec.mount_rotation_body_camera).reshape(3, 3))
+        feeds.append(CameraFeed(spec.name, reader, calibration, mount, spec.stall_s))
+    publish = None
+    if any(spec.record for spec in cfg.cameras):
+        publisher = ctx.transport.publisher(ctx.keys.vehicle_camera_jpeg(cfg.agent_id))
+        publish = publisher.put
+    colours = {j: tuple(c) for j, c in enumerate(cfg.marker_colours) if j != cfg.agent_id}
+    attitude = AttitudeHistory(ctx.vehicle) if ctx.vehicle is not None else None
+    return CameraSensing(feeds, agent=cfg.agent_id, colours=colours, marker_radius_m=cfg.marker_radius_m,
+                         marker_offset_body_m=cfg.marker_offset_body_m, attitude=attitude, publish=publish)
