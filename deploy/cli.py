@@ -386,6 +386,17 @@ def bench(name: str = typer.Argument(..., help="scale | transport | qp | formati
 
 
 @app.command()
+def calibrate(images_dir: Path = typer.Argument(..., help="folder of chessboard views (png, jpg, ...)"),
+              board: str = typer.Option("9x6", "--board", help="inner corners, COLUMNSxROWS"),
+              square_m: float = typer.Option(..., "--square-m", help="side of one square [m]"),
+              out: Path = typer.Option(..., "--out", help="calibration file to write (OpenCV YAML, or .json)")) -> None:
+    """Chessboard calibration of a camera (OpenCV); prints K, distortion and the reprojection error."""
+    from deploy.calibration import calibrate_folder
+    figures = calibrate_folder(images_dir, board, square_m, out)
+    print(json.dumps(figures, indent=2))
+
+
+@app.command()
 def dataset(scenario: Path = typer.Argument(..., help="scenario TOML (its agents, sensing camera keys)"),
             frames: int = typer.Option(200, "--frames", min=1),
             out: Path = typer.Option(..., "--out", help="dataset folder")) -> None:
