@@ -82,3 +82,14 @@ class CameraMount:
 
     position_body_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     rotation_body_camera: np.ndarray = field(default_factory=lambda: ROTATION_BODY_CAMERA.copy())
+
+
+def rotation_body_camera_from_rpy_deg(roll_deg: float, pitch_deg: float, yaw_deg: float) -> np.ndarray:
+    """A camera turned from the forward one (ROTATION_BODY_CAMERA) by body-frame yaw (about z, left positive), then
+    pitch (about y, positive looks down), then roll (about the optical axis, body x before the turn):
+    R_body_camera = Rz(yaw) Ry(pitch) Rx(roll) ROTATION_BODY_CAMERA."""
+    r, p, y = (math.radians(v) for v in (roll_deg, pitch_deg, yaw_deg))
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, math.cos(r), -math.sin(r)], [0.0, math.sin(r), math.cos(r)]])
+    ry = np.array([[math.cos(p), 0.0, math.sin(p)], [0.0, 1.0, 0.0], [-math.sin(p), 0.0, math.cos(p)]])
+    rz = np.array([[math.cos(y), -math.sin(y), 0.0], [math.sin(y), math.cos(y), 0.0], [0.0, 0.0, 1.0]])
+    return rz @ ry @ rx @ ROTATION_BODY_CAMERA

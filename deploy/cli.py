@@ -240,6 +240,16 @@ def agent(scenario: Path = typer.Option(..., "--scenario", help="scenario TOML")
           vehicle: Optional[str] = typer.Option(None, "--vehicle", help="sim | mavlink (default: the scenario's agents.link)"),
           mavlink: Optional[str] = typer.Option(None, "--mavlink", help="autopilot URL, e.g. udpin:0.0.0.0:14550"),
           autopilot: Optional[str] = typer.Option(None, "--autopilot", help="ardupilot | px4"),
+          camera: Optional[list[str]] = typer.Option(None, "--camera", help="own camera: a device (/dev/video0, 0), "
+                                                     "a URL, a video file or a .mcap recording; repeat for several"),
+          calibration: Optional[list[str]] = typer.Option(None, "--calibration", help="--camera: OpenCV YAML/JSON "
+                                                          "or ROS camera_info YAML (one, or one per --camera)"),
+          mount: Optional[list[str]] = typer.Option(None, "--mount", help="--camera: x,y,z[,roll,pitch,yaw] (m, "
+                                                    "deg) on the body; default: sensing.camera_mounts, else forward"),
+          record_camera: bool = typer.Option(False, "--record-camera", help="--camera: publish every frame (JPEG) "
+                                             "on vehicle/<i>/camera_jpeg, which the run's log records"),
+          camera_pace: str = typer.Option("realtime", "--camera-pace", help="--camera file or recording: realtime "
+                                          "| every_frame (offline: none dropped)"),
           nice: int = typer.Option(0, "--nice", min=0, max=19,
                                    help="lower this process's CPU priority by N (os.nice) before it starts")) -> None:
     """Run one agent (or several sharing a session) of a scenario, on a simulated or a MAVLink vehicle."""
@@ -272,6 +282,17 @@ def agent(scenario: Path = typer.Option(..., "--scenario", help="scenario TOML")
         if pilot not in ("ardupilot", "px4"):
             raise UsageError(f"--autopilot must be ardupilot or px4: got {pilot!r}")
         configs = [replace(configs[0], vehicle_link="mavlink", mavlink_url=url, autopilot=pilot)]
+    if camera:
+        from deploy.camera_flags import camera_specs, with_cameras
+        if len(configs) != 1:
+            raise UsageError("--camera is one robot's: give --id, not several --ids")
+        if not calibration:
+            raise UsageError("--camera needs --calibration FILE (zenflock calibrate writes one)")
+        specs = camera_specs(camera, calibration, mount or [], load_scenario(scenario, _overrides(None, None, set_)),
+                             record=record_camera, pace=camera_pace)
+        configs = [with_cameras(configs[0], specs)]
+    elif calibration or mount or record_camera:
+        raise UsageError("--calibration, --mount and --record-camera go with --camera SOURCE")
     from transport.session import use_compact_runtime
     use_compact_runtime()
     if nice:

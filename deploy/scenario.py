@@ -115,6 +115,17 @@ class FormationSection(_Section):
         return v
 
 
+class CameraMountEntry(_Section):
+    """Where one of a robot's own cameras sits (`zenflock agent --camera`, in --camera order): its optical centre
+    in the body frame and its turn from the forward camera (control.camera_model.rotation_body_camera_from_rpy_deg)."""
+
+    name: str = Field("", pattern=r"^[A-Za-z0-9._-]{0,64}$", description="default cam<k>")
+    position_body_m: list[Annotated[float, Field(ge=-100, le=100)]] = Field([0.0, 0.0, 0.0], min_length=3,
+                                                                            max_length=3)
+    rpy_deg: list[Annotated[float, Field(ge=-360, le=360)]] = Field([0.0, 0.0, 0.0], min_length=3, max_length=3,
+                                                                   description="roll, pitch (down +), yaw (left +)")
+
+
 class SensingSection(_Section):
     mode: Literal["geometric", "vision"] = "geometric"
     bearing_noise_deg: float = Field(0.0, ge=0, le=90)
@@ -126,6 +137,8 @@ class SensingSection(_Section):
     height: int = Field(240, ge=16, le=4096)
     cameras: int = Field(1, ge=1, le=8, description="1 forward (with centre steering) or several around the body")
     marker_radius_m: float = Field(0.15, gt=0, le=2)
+    camera_mounts: list[CameraMountEntry] = Field([], max_length=8, description="a robot's own cameras "
+                                                  "(zenflock agent --camera): the mount of each, in flag order")
 
     @field_validator("range_edges")
     @classmethod

@@ -232,3 +232,58 @@ def test_frames_arriving_faster_than_the_loop_polls_keep_the_newest_and_count_th
     finally:
         source.gone = True
         link.close()
+
+
+def test_an_agent_on_the_camera_link_sees_a_video_file_then_holds_with_camera_ended(scenes, tmp_path, loopback_router):
+    """The wiring, in this process: run_agents opens the `camera` sensing link of a config with a video file; its
+    frames reach perception (status perception_ms_per_frame) and, once the file has ended, the agent's status says
+    it holds because "camera ended" while the vehicle keeps reporting."""
+    import asyncio
+
+    from agent.config import CameraLinkSpec
+    from agent.links.camera_calibration import save_calibration
+    from agent.process import run_agents
+    from tests.agent.conftest import agent_config
+    from transport.messages import StatusMsg, VehicleStateMsg, decode, encode
+    from transport.session import SessionConfig, Transport
+
+    video, calibration = tmp_path / "front.mp4", tmp_path / "front.yaml"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"FFV1"), FPS, (320, 240))
+    for scene in scenes[:12]:
+        writer.write(cv2.cvtColor(scene.image, cv2.COLOR_RGB2BGR))
+    writer.release()
+    save_calibration(calibration, calibration_of(scenes[0]))
+    colours = tuple((0.0, 0.0, 0.0) if j == 0 else scenes[0].colours[j] for j in range(4))
+    config = agent_config(0, 4, swarm="camlink", sensing="vision", sensing_link="camera", marker_colours=colours,
+                          marker_radius_m=0.15, rate_hz=20.0,
+                          cameras=(CameraLinkSpec(source=str(video), calibration=str(calibration), name="front"),))
+    session = SessionConfig(connect=(loopback_router,))
+    statuses: list[StatusMsg] = []
+
+    async def main():
+        world = Transport(session, asyncio.get_running_loop())
+        status_in = world.subscribe("zf/camlink/agent/0/status", maxlen=1000)
+        stop = asyncio.Event()
+        agents = asyncio.create_task(run_agents([config], session, stop))
+        try:
+            deadline = asyncio.get_running_loop().time() + 20.0
+            step = 0
+            while asyncio.get_running_loop().time() < deadline:
+                step += 1
+                world.put("zf/camlink/vehicle/0/state", encode(VehicleStateMsg(
+                    agent=0, step=step, time_s=0.02 * step, position_m=(0.0, 0.0, 1.0), velocity_world_mps=(0, 0, 0),
+                    quaternion_wxyz=(1.0, 0.0, 0.0, 0.0), angular_velocity_body_rps=(0, 0, 0),
+                    specific_force_body_mps2=(0, 0, 9.81))))
+                statuses.extend(decode(item.payload, StatusMsg) for item in status_in.drain())
+                if any(s.reason == "camera ended" and s.perception_ms_per_frame > 0 for s in statuses):
+                    break
+                await asyncio.sleep(0.02)  # the vehicle's state rate
+        finally:
+            stop.set()
+            await asyncio.wait_for(agents, 10.0)
+            world.close()
+
+    asyncio.run(main())
+    ended = [s for s in statuses if s.reason == "camera ended"]
+    assert ended and ended[-1].state == "holding" and ended[-1].perception_ms_per_frame > 0, \
+        [(s.state, s.reason) for s in statuses]
