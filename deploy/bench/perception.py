@@ -6,6 +6,7 @@ import math
 import os
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -244,7 +245,11 @@ def format_report(result: dict) -> str:
 
 
 def run(options: BenchOptions) -> dict:
-    """`zenflock bench perception`: 60 frames; prints the per-band tables, returns the flat figures."""
+    """`zenflock bench perception`: 60 frames; prints the per-band tables, returns the flat figures. With --source
+    (a video file; "rendered" for the bench's own frames through an MP4): the camera link's cost per frame instead."""
+    if options.source is not None:
+        from deploy.bench.camera_link import bench_camera_link
+        return bench_camera_link(None if options.source == "rendered" else Path(options.source))
     result = bench_perception(frames=60)
     print(format_report(result))  # the per-distance-band tables for both range methods
     return {k: v for k, v in result.items() if isinstance(v, (int, float, str))}
