@@ -121,6 +121,17 @@ def test_the_check_finds_an_upward_import_a_cycle_and_a_misplaced_library(tmp_pa
     assert len(problems) == 6, problems
 
 
+def test_opencv_stays_in_perception_and_the_links_that_see(tmp_path):
+    """Control experiment for the cv2 owners: the camera link may import it, the agent's loop and the world may not."""
+    files = {"agent/links/camera.py": "import cv2\n", "agent/agent.py": "import cv2\n",
+             "sim/world.py": "def f():\n    import cv2\n", "perception/see.py": "import cv2\n"}
+    for name, text in files.items():
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_text(text)
+    problems = layer_problems(tmp_path)
+    assert sorted(p.split(" imports")[0] for p in problems) == ["agent/agent.py:1", "sim/world.py:2"], problems
+
+
 @pytest.mark.parametrize("package", sorted(ALLOWED))
 def test_each_package_says_what_it_is_for_and_what_it_may_import(package):
     """DESIGN.md: a folder's __init__.py says in one docstring what the package is for and what it may import."""

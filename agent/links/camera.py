@@ -10,11 +10,10 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 
 from agent.links.camera_calibration import CameraCalibration, load_calibration
-from agent.links.camera_source import CapturedFrame, FrameReader, open_frame_source
+from agent.links.camera_source import CapturedFrame, FrameReader, encode_jpeg, open_frame_source
 from agent.links.readings import Measurement, SenseReading, SensingStats, Vehicle
 from agent.links.receive_checks import rotation_from_wxyz
 from control.camera_model import CameraMount
@@ -23,9 +22,6 @@ from perception.vision_pipeline import VisionPipeline
 from transport.messages import CompressedFrameMsg, encode
 
 ATTITUDES_KEPT = 64  # vehicle attitudes kept to level a frame with the one of its capture (~1 s of 50 Hz ATTITUDE)
-JPEG_QUALITY = 98
-# full-resolution colour: with 4:2:0 the marker's hue and saturation edges blur by a pixel and its bearing with them
-JPEG_SAMPLING = cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444
 
 
 class AttitudeHistory:
@@ -166,15 +162,16 @@ class CameraSensing:
         self.perception_s += time.perf_counter() - started
 
     def _record(self, name: str, frame: CapturedFrame) -> None:
+        """The frame as its reader compressed it, with the attitude at capture (a reader that does not record
+        leaves `jpeg` None: it is compressed here, on the loop)."""
         rotation = self._rotation_at(frame)
         quaternion = (1.0, 0.0, 0.0, 0.0) if rotation is None else quaternion_wxyz(rotation)
-        ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR),
-                                (cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY, cv2.IMWRITE_JPEG_SAMPLING_FACTOR, JPEG_SAMPLING))
-        if not ok:
+        jpeg = frame.jpeg if frame.jpeg is not None else encode_jpeg(frame.rgb)
+        if jpeg is None:
             return
         self._publish(encode(CompressedFrameMsg(agent=self.index, camera=name, index=frame.index,
                                                 time_s=frame.captured_monotonic_s - self._epoch_s,
-                                                quaternion_wxyz=quaternion, data=jpeg.tobytes())))
+                                                quaternion_wxyz=quaternion, data=jpeg)))
         self.frames_published += 1
 
     def latest(self) -> SenseReading | None:
@@ -219,9 +216,11 @@ def open_camera_sensing(ctx) -> CameraSensing:
     feeds = []
     for spec in cfg.cameras:
         calibration = load_calibration(spec.calibration)
-        source = spec.source
-        reader = FrameReader(lambda source=source, name=spec.name: open_frame_source(source, cfg.agent_id, None),
-                             name=spec.name, size_px=(calibration.width_px, calibration.height_px), pace=spec.pace)
+        # a recording's frames are this robot's; of the camera of the same name when the robot has several
+        camera = spec.name if len(cfg.cameras) > 1 else None
+        reader = FrameReader(lambda source=spec.source, camera=camera: open_frame_source(source, cfg.agent_id, camera),
+                             name=spec.name, size_px=(calibration.width_px, calibration.height_px), pace=spec.pace,
+                             record=spec.record)
         mount = CameraMount(spec.mount_position_body_m, np.asarray(spec.mount_rotation_body_camera).reshape(3, 3))
         feeds.append(CameraFeed(spec.name, reader, calibration, mount, spec.stall_s))
     publish = None

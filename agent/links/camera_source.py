@@ -15,6 +15,17 @@ import cv2
 import numpy as np
 
 REOPEN_S = 1.0  # a live source that failed is opened again this often
+JPEG_QUALITY = 98
+# full-resolution colour: with 4:2:0 the marker's hue and saturation edges blur by a pixel and its bearing with them
+# (q 95 4:4:4 moved bearings 0.063 deg median; q 98 4:4:4 stays under 0.05 deg: tests/agent/links/test_camera.py)
+JPEG_PARAMS = (cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY, cv2.IMWRITE_JPEG_SAMPLING_FACTOR,
+               cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444)
+
+
+def encode_jpeg(rgb: np.ndarray) -> bytes | None:
+    """An RGB frame as JPEG (cv2.imencode), None if OpenCV cannot encode it."""
+    ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), JPEG_PARAMS)
+    return jpeg.tobytes() if ok else None
 MCAP_SUFFIX = ".mcap"
 CAMERA_FRAME_TOPIC_SUFFIX = "/camera_jpeg"  # transport.keys.Keys.vehicle_camera_jpeg
 
@@ -28,6 +39,7 @@ class CapturedFrame:
     captured_monotonic_s: float
     index: int
     quaternion_wxyz: tuple[float, float, float, float] | None = None
+    jpeg: bytes | None = None  # the frame JPEG-compressed, when the reader records
 
 
 class FrameSource(Protocol):
@@ -129,17 +141,19 @@ class FrameReader:
     (height, width, 3) uint8 (when a size is given) is `garbage`, counted and never passed on. pace="realtime"
     plays a file at its own frame times; pace="every_frame" hands on every frame (the reader waits for each to be
     taken: offline replay, tests). A live source that fails is opened again every REOPEN_S; `ended` is True while
-    it is down, and for good once a file has ended.
+    it is down, and for good once a file has ended. With `record`, each frame is JPEG-compressed here, off the loop.
     """
 
     def __init__(self, open_source: Callable[[], FrameSource], *, name: str = "camera",
-                 size_px: tuple[int, int] | None = None, pace: str = "realtime", reopen_s: float = REOPEN_S) -> None:
+                 size_px: tuple[int, int] | None = None, pace: str = "realtime", reopen_s: float = REOPEN_S,
+                 record: bool = False) -> None:
         if pace not in ("realtime", "every_frame"):
             raise ValueError(f"pace must be realtime or every_frame: got {pace!r}")
         self.name = name
         self.size_px = size_px
         self.pace = pace
         self.reopen_s = reopen_s
+        self.record = record
         self._open_source = open_source
         self._condition = threading.Condition()
         self._slot: CapturedFrame | None = None
@@ -195,7 +209,8 @@ class FrameReader:
                 if self.pace == "realtime":
                     self._stop.wait(max(first[0] + (source_s - first[1]) - time.monotonic(), 0.0))
                     captured_s = time.monotonic()  # a replayed frame is captured when it is played
-            self._offer(CapturedFrame(rgb, captured_s, self.frames, quaternion))
+            jpeg = encode_jpeg(rgb) if self.record else None
+            self._offer(CapturedFrame(rgb, captured_s, self.frames, quaternion, jpeg))
 
     def _usable(self, rgb) -> bool:
         if not isinstance(rgb, np.ndarray) or rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:

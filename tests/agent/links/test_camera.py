@@ -104,8 +104,8 @@ def test_recorded_camera_frames_are_valid_log_messages_and_replay_to_the_same_de
 
     published: list[bytes] = []
     source = ListSource([s.image for s in scenes])
-    live = camera_link(FrameReader(lambda: source, size_px=(320, 240), pace="every_frame"), scenes[0],
-                       publish=published.append)
+    live = camera_link(FrameReader(lambda: source, size_px=(320, 240), pace="every_frame", record=True), scenes[0],
+                       publish=published.append)  # the reader's thread compresses each frame
     try:
         seen = bearings_through_link(live, FRAMES)
     finally:
