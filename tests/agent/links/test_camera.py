@@ -287,3 +287,72 @@ def test_an_agent_on_the_camera_link_sees_a_video_file_then_holds_with_camera_en
     ended = [s for s in statuses if s.reason == "camera ended"]
     assert ended and ended[-1].state == "holding" and ended[-1].perception_ms_per_frame > 0, \
         [(s.state, s.reason) for s in statuses]
+
+
+class TiltedVehicle:
+    """The Vehicle side the camera link reads: latest_state() with a settable attitude."""
+
+    def __init__(self, rotation):
+        from agent.links.readings import VehicleReading
+        self.state = VehicleReading(-1, 0.0, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), rotation, True, False, False)
+
+    def latest_state(self):
+        return self.state
+
+
+def roll(deg: float) -> np.ndarray:
+    c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def test_the_attitude_nearest_the_capture_levels_the_frame(scenes):
+    """AttitudeHistory gives the attitude that arrived nearest a capture time; the link hands it to the pipeline,
+    so lever-arm removal (marker offset 0.2 m up) uses the attitude of the moment the frame was taken."""
+    from agent.links.camera import AttitudeHistory
+
+    vehicle = TiltedVehicle(roll(0.0))
+    history = AttitudeHistory(vehicle)
+    for t, deg in ((10.0, 0.0), (10.1, 10.0), (10.2, 20.0)):
+        vehicle.state = TiltedVehicle(roll(deg)).state
+        history.poll(t)
+    assert np.allclose(history.at(10.12), roll(10.0)) and np.allclose(history.at(99.0), roll(20.0))
+    vehicle.state = TiltedVehicle(roll(25.0)).state
+    source = ListSource([scenes[0].image])
+    feed = CameraFeed("front", FrameReader(lambda: source, size_px=(320, 240)), calibration_of(scenes[0]))
+    link = CameraSensing([feed], agent=0, colours=scenes[0].colours, marker_radius_m=0.15,
+                         marker_offset_body_m=(0.0, 0.0, 0.2), attitude=AttitudeHistory(vehicle))
+    try:
+        wait_for(lambda: (link.poll(), link.frames == 1)[1])
+        got = {m.neighbour: np.asarray(m.bearing_body) for m in link.latest().measurements}
+    finally:
+        source.gone = True
+        link.close()
+    expected = {}
+    for rotation in (roll(25.0), None):
+        pipeline = VisionPipeline(scenes[0].colours, 0.15, marker_offset_body_m=(0.0, 0.0, 0.2))
+        reading = pipeline.step({"front": scenes[0].image}, {"front": scenes[0].intrinsics}, 0.0, rotation)
+        expected[rotation is None] = {m.neighbour: np.asarray(m.bearing_body) for m in reading.measurements}
+    assert got and all(np.allclose(got[j], expected[False][j]) for j in got)
+    assert not all(np.allclose(got[j], expected[True][j], atol=1e-3) for j in got)  # levelling changed them
+
+
+def test_two_cameras_step_together_and_one_that_stalls_is_named(scenes):
+    sources = [ListSource([s.image for s in scenes[:3]]), ListSource([s.image for s in scenes[3:6]])]
+    # the right camera is allowed 30 s between frames, the left 0.1 s: only the left one stalls in this test
+    feeds = [CameraFeed(name, FrameReader(lambda source=source: source, size_px=(320, 240)), calibration_of(scenes[0]),
+                        stall_s=stall_s) for name, source, stall_s in zip(("right", "left"), sources, (30.0, 0.1))]
+    link = CameraSensing(feeds, agent=0, colours=scenes[0].colours, marker_radius_m=0.15)
+    try:
+        wait_for(lambda: all(f.reader.frames == 3 for f in feeds))
+        link.poll()
+        assert link.frames == 1  # one step over both cameras' newest frames
+        sources[1].frames.append(scenes[6].image)
+        wait_for(lambda: feeds[1].reader.frames == 4)
+        link.poll()
+        assert link.frames == 1  # the right camera has nothing new: no step yet
+        assert feeds[0].down_reason(time.monotonic()) == ""
+        wait_for(lambda: link.status_reason == "camera stalled: left")
+    finally:
+        for source in sources:
+            source.gone = True
+        link.close()
