@@ -61,19 +61,26 @@ class CameraFeed:
         self.undistorter = FrameUndistorter(c.camera_matrix, c.distortion, c.width_px, c.height_px)
 
     def down_reason(self, now_monotonic_s: float) -> str:
-        """"camera ended" / "camera stalled" when this camera gives no frames, else ""."""
+        """"camera ended" / "camera stalled" when this camera gives no frames, else "". A camera that gives only
+        garbage says what came and what the calibration expects."""
         r = self.reader
         last = r.last_frame_monotonic_s
         quiet = now_monotonic_s - (r.started_monotonic_s if last is None else last) > self.stall_s
         if r.finished or (r.ended and quiet):
             return "camera ended"
-        return "camera stalled" if quiet else ""
+        if not quiet:
+            return ""
+        if r.last_garbage:
+            c = self.calibration
+            return f"camera stalled (frames {r.last_garbage}, calibration {c.width_px}x{c.height_px}x3 uint8)"
+        return "camera stalled"
 
 
 class CameraSensing:
     """Neighbour measurements of robot `agent` from its own cameras. Each reading is one pipeline step over the
     newest frame of every camera; it waits until every camera has a new one. `status_reason` says why the robot
-    must hold ("camera stalled" / "camera ended", with the camera's name when there are several).
+    must hold ("camera stalled" / "camera ended", with the camera's name when there are several, and what a camera
+    that gives only garbage gives).
 
     Counters: frames_skipped = frames the readers dropped for a newer one + frames replaced before a step;
     perception_errors = garbage frames + frames the pipeline failed on.
@@ -110,7 +117,7 @@ class CameraSensing:
         for feed in self.feeds:
             reason = feed.down_reason(now)
             if reason:
-                return reason if len(self.feeds) == 1 else f"{reason}: {feed.name}"
+                return reason if len(self.feeds) == 1 else f"{reason}: {feed.name}"[:200]
         return ""
 
     def poll(self) -> None:

@@ -125,6 +125,15 @@ class McapFrameSource:
         self._frames.close()
 
 
+def describe_frame(frame) -> str:
+    """'WxHxC dtype' of an array, or its type: what a garbage frame was, for the hold reason."""
+    if isinstance(frame, np.ndarray):
+        shape = frame.shape
+        size = "x".join(str(v) for v in ((shape[1], shape[0], *shape[2:]) if len(shape) >= 2 else shape))
+        return f"{size} {frame.dtype}"
+    return type(frame).__name__
+
+
 def open_frame_source(spec: str, agent: int | None = None, camera: str | None = None) -> FrameSource:
     """A recording (.mcap) or anything cv2.VideoCapture opens; OSError when it cannot be opened."""
     if spec.endswith(MCAP_SUFFIX):
@@ -164,6 +173,7 @@ class FrameReader:
         self.ended = False        # the source is down (a live one is being opened again) or a file has ended
         self.finished = False     # a file's end: nothing more will come
         self.last_error = ""
+        self.last_garbage = ""    # what the last garbage frame was, e.g. "640x480x3 uint8"
         self.started_monotonic_s = time.monotonic()
         self.last_frame_monotonic_s: float | None = None
         self._thread = threading.Thread(target=self._run, name=f"camera-{name}", daemon=True)
@@ -202,7 +212,9 @@ class FrameReader:
             self.ended = False
             if not self._usable(rgb):
                 self.garbage += 1
+                self.last_garbage = describe_frame(rgb)
                 continue
+            self.last_garbage = ""
             if source_s is not None and not source.live:
                 if first is None:
                     first = (time.monotonic(), source_s)

@@ -183,10 +183,13 @@ def test_garbage_frames_are_counted_never_reach_perception_and_good_ones_resume(
         wait_for(lambda: link.feeds[0].reader.garbage == 4)
         link.poll()
         assert link.latest() is None and link.stats().perception_errors == 4
-        wait_for(lambda: link.status_reason == "camera stalled")
+        wait_for(lambda: link.status_reason == "camera stalled (frames bytes, calibration 320x240x3 uint8)")
+        source.frames.append(np.zeros((480, 640, 3), np.uint8))  # a camera at another size than calibrated
+        wait_for(lambda: link.status_reason == "camera stalled (frames 640x480x3 uint8, calibration 320x240x3 uint8)")
         source.frames.append(scenes[0].image)
         wait_for(lambda: (link.poll(), link.frames == 1)[1])
-        assert link.latest().measurements and link.stats().perception_errors == 4
+        assert link.latest().measurements and link.stats().perception_errors == 5
+        wait_for(lambda: link.status_reason == "camera stalled")  # the source blocks again: no garbage since
     finally:
         source.gone = True
         link.close()
