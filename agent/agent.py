@@ -5,9 +5,11 @@ from __future__ import annotations
 import asyncio
 import collections
 import enum
+import logging
 import time
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from agent.algorithm import Observation
 from agent.clock import SimClock, Tick, WallClock
@@ -24,12 +26,21 @@ from transport.bridge import pump_until
 from transport.faults import FaultLayer
 from transport.keys import Keys
 from transport.messages import (ClockTick, Counters, HoldSpan, OpsMsg, SharedBearing, ShareMsg, StatusMsg,
-                                decode_counted, encode)
+                                VehicleStateMsg, decode_counted, encode)
 from transport.session import Transport
 
 
+log = logging.getLogger(__name__)
+
+TAKEOFF_TIMEOUT_S = 60.0   # external vehicles: arm and climb to the take-off altitude within this
+LANDING_TIMEOUT_S = 60.0   # ... and land and disarm after the run within this
 RARE_KEYS_EVERY = 4  # wall clock: liveliness and ops (stop, leader, partition) taken in at 1/4 of the loop rate
 LOOP_TIMES_KEPT = 200  # status reports the median and max loop time of the last this many ticks (10 s at 20 Hz)
+
+
+def _quaternion_wxyz(rotation_world_body: np.ndarray) -> tuple[float, float, float, float]:
+    w, x, y, z = Rotation.from_matrix(rotation_world_body).as_quat(scalar_first=True).tolist()
+    return (w, x, y, z)
 
 
 def _median_of_sorted(values: list[float]) -> float:
@@ -92,6 +103,10 @@ class Agent:
                                  if config.leader_velocity_mps is not None else None)
         self.stage = ControlStage(config)  # estimate and control: the plug-ins' own state lives there
         self._pairing = StateSensePairing()  # the law's state and measurements from the same step
+        self._final_deferred = config.takeoff_altitude_m > 0.0  # it lands first (land_vehicle)
+        self._preparing = config.takeoff_altitude_m > 0.0  # starting until it has taken off
+        self._reported_out = (transport.publisher(self.keys.vehicle_reported(config.agent_id))
+                              if config.report_vehicle else None)
         self._subscribe()
 
     # ---------------------------------------------------------------- wiring
@@ -113,15 +128,39 @@ class Agent:
 
     async def connect_vehicle(self, timeout_s: float) -> None:
         """Wait for the vehicle (an autopilot: link, telemetry, position estimate) with what it still waits for in
-        the status reason, reported at the status rate meanwhile; TimeoutError from the vehicle after `timeout_s`."""
-        connecting = asyncio.ensure_future(self.vehicle.connect(timeout_s))
+        the status reason, reported at the status rate meanwhile; TimeoutError from the vehicle after `timeout_s`.
+        With a take-off altitude (external vehicles on the ground), then take off to it: the agent reports
+        `starting` until it is there, so the run starts with every vehicle in the air."""
+        await self._reporting(self.vehicle.connect(timeout_s), lambda: self.vehicle.status_reason)
+        altitude = self.config.takeoff_altitude_m
+        if altitude > 0.0:
+            await self._reporting(self.vehicle.arm_and_takeoff(altitude, timeout_s=TAKEOFF_TIMEOUT_S),
+                                  lambda: f"taking off to {altitude:.2f} m")
+        self._preparing = False
+
+    async def land_vehicle(self, timeout_s: float = LANDING_TIMEOUT_S) -> None:
+        """External vehicles, after the run: land and disarm (reason `landing` meanwhile), then the final status,
+        whose reason says how it ended ("landed and disarmed", or why the landing failed, also logged)."""
         try:
-            while not (await asyncio.wait({connecting}, timeout=1.0 / self.config.status_hz))[0]:
-                self.hold_reason = self.vehicle.status_reason
+            await self._reporting(self.vehicle.land_and_disarm(timeout_s=timeout_s), lambda: "landing")
+            outcome = "landed and disarmed"
+        except Exception as exc:  # noqa: BLE001 - the final status must still go out
+            log.error("agent %d: landing failed: %s", self.config.agent_id, exc)
+            outcome = f"landing failed: {exc}"[:200]
+        self._final_deferred = False
+        self.hold_reason = outcome
+        self.finish()
+
+    async def _reporting(self, work, reason) -> None:
+        """Await `work`, publishing the status (reason()) at the status rate meanwhile."""
+        running = asyncio.ensure_future(work)
+        try:
+            while not (await asyncio.wait({running}, timeout=1.0 / self.config.status_hz))[0]:
+                self.hold_reason = reason()
                 self._publish_status(Tick(-1, 0.0))
-            connecting.result()
+            running.result()
         finally:
-            connecting.cancel()
+            running.cancel()
             self.hold_reason = ""
 
     def stop(self) -> None:
@@ -233,8 +272,9 @@ class Agent:
         return True
 
     def finish(self) -> None:
-        """Stopped: take in what is left and publish the final status (once)."""
-        if self.mode is Mode.STOPPED:
+        """Stopped: take in what is left and publish the final status (once; after landing, for a vehicle that
+        lands at the end: `land_vehicle`)."""
+        if self.mode is Mode.STOPPED or self._final_deferred:
             return
         self.mode = Mode.STOPPED
         self._pump()
@@ -305,6 +345,8 @@ class Agent:
         if sense is not None and sense.step != self._last_sense_step:
             self._last_sense_step = sense.step
             self.counters.received += 1
+        if self._reported_out is not None and state is not None:
+            self._report_vehicle(tick, state)
         state, sense = self._pairing.pair(state, sense)
         world = self.stage.bearings_world(state, sense)
         obs, failure = (self.stage.observe(tick.time_s, state, sense, world, self.table) if world is not None
@@ -390,6 +432,17 @@ class Agent:
             spans = (spans + [HoldSpan(self._hold_since[0], time_s, self._hold_since[1][:200])])[-16:]
         return spans
 
+    def _report_vehicle(self, tick: Tick, state: VehicleReading) -> None:
+        """External vehicles: the autopilot's state in the swarm frame, for the world to measure from."""
+        w, x, y, z = _quaternion_wxyz(state.rotation_world_body)
+        msg = VehicleStateMsg(agent=self.config.agent_id, step=tick.step, time_s=float(tick.time_s),
+                              position_m=tuple(map(float, state.position_m)),
+                              velocity_world_mps=tuple(map(float, state.velocity_world_mps)),
+                              quaternion_wxyz=(w, x, y, z), angular_velocity_body_rps=(0.0, 0.0, 0.0),
+                              specific_force_body_mps2=(0.0, 0.0, 0.0), armed=bool(state.armed),
+                              landed=bool(state.landed), holding=self.mode is not Mode.RUNNING)
+        self._reported_out.put(encode(msg))
+
     def _share(self, tick: Tick, sense: SenseReading, world: list[tuple[float, float, float]],
                values: dict[str, tuple[float, ...]]) -> None:
         bearings = [SharedBearing(neighbour=m.neighbour, bearing_world=b, range_m=float(m.range_m))
@@ -401,7 +454,7 @@ class Agent:
 
     # ---------------------------------------------------------------- reporting
     def _publish_status(self, tick: Tick, final: bool = False) -> None:
-        if self.mode is Mode.STARTING and self.vehicle.latest_state() is not None:
+        if self.mode is Mode.STARTING and not self._preparing and self.vehicle.latest_state() is not None:
             self.mode = Mode.READY
         ms = sorted(self._loop_ms) or [0.0]  # a few hundred floats: cheaper in Python than through an array
         seen = self.sensing.stats()

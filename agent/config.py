@@ -45,6 +45,12 @@ class AgentConfig:
     sensing_link: str = "geometric"      # agent.links.SENSING_LINKS: geometric | geometric_batch | vision
     mavlink_url: str = ""                # e.g. udpin:127.0.0.1:14550 (we listen, the autopilot sends)
     autopilot: str = "ardupilot"         # ardupilot | px4
+    # world.vehicles = external: the swarm frame's origin (lat, lon deg, alt m AMSL) that HOME_POSITION places the
+    # autopilot in; the agent takes off to takeoff_altitude_m (swarm z) before the run, reports its vehicle's state
+    # on vehicle/<i>/reported for the world to measure from, and lands after it
+    swarm_origin: tuple[float, float, float] | None = None
+    takeoff_altitude_m: float = 0.0      # 0: the vehicle is flying already (the simulated endpoints)
+    report_vehicle: bool = False
     sensing: str = "geometric"           # geometric (the world's vehicle/<i>/sense) | vision (own camera frames)
     sense_every_steps: int = 1           # vision: the camera exposes every this many control steps ...
     sense_phase: int = 0                 # ... at steps k with (k + sense_phase) % sense_every_steps == 0

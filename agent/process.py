@@ -16,6 +16,8 @@ from transport.process_start import process_started
 from transport.session import SessionConfig, Transport
 
 CONNECT_TIMEOUT_S = 30.0  # a vehicle link (an autopilot) must be up this soon after the process starts
+# an autopilot on the ground (external vehicles): ArduCopter SITL takes ~42 s at speedup 1 to an estimate it arms on
+EXTERNAL_CONNECT_TIMEOUT_S = 150.0
 
 
 def process_shares(transport: Transport, config: AgentConfig) -> Shares:
@@ -67,8 +69,8 @@ async def run_agents(configs: Sequence[AgentConfig], session: SessionConfig,
                                 counters=counters, epoch_monotonic_s=epoch_s))
 
         for a in agents:  # a real autopilot link must be up before the loop starts
-            if a.config.vehicle_link == "mavlink":  # reports what it waits for while it connects
-                await a.connect_vehicle(CONNECT_TIMEOUT_S)
+            if a.config.vehicle_link == "mavlink":  # reports what it waits for while it connects (and takes off)
+                await a.connect_vehicle(EXTERNAL_CONNECT_TIMEOUT_S if a.config.report_vehicle else CONNECT_TIMEOUT_S)
             else:  # a simulated vehicle is there at once
                 await a.vehicle.connect(CONNECT_TIMEOUT_S)
 
@@ -90,6 +92,9 @@ async def run_agents(configs: Sequence[AgentConfig], session: SessionConfig,
             await asyncio.gather(*(a.run() for a in agents))
         if watcher is not None:
             watcher.cancel()
+        for a in agents:  # external vehicles land after the run; their final status follows
+            if a.config.takeoff_altitude_m > 0.0:
+                await a.land_vehicle()
         await asyncio.sleep(0.05)  # let the final status messages leave
     finally:
         for a in agents:

@@ -92,7 +92,8 @@ def _prepare_out(out: Path, force: bool) -> None:
 
 
 def _run(scenario_path: Path, out: Optional[Path], overrides: dict, router: Optional[str], quiet: bool,
-         force: bool = False, hosts_path: Optional[Path] = None, netns: bool = False) -> dict:
+         force: bool = False, hosts_path: Optional[Path] = None, netns: bool = False,
+         sitl: Optional[Path] = None) -> dict:
     if hosts_path is not None and router is not None:
         raise UsageError("--hosts starts a router per host: give --hosts or --router, not both")
     from deploy.capacity import check_memory
@@ -102,6 +103,13 @@ def _run(scenario_path: Path, out: Optional[Path], overrides: dict, router: Opti
     check_memory(scenario)  # before planning: a swarm this machine cannot hold is refused in seconds
     # the children load the scenario themselves: the run's swarm id reaches them as an override
     overrides = {**overrides, "swarm": run_swarm(scenario)}
+    sitl_swarm = None
+    if sitl is not None:  # one ArduCopter SITL per agent: their URLs reach every process as an override
+        sitl_swarm = _sitl_swarm(sitl, scenario)
+        overrides["agents.mavlink_urls"] = sitl_swarm.urls
+    elif scenario.world.vehicles == "external" and not scenario.agents.mavlink_urls:
+        raise UsageError("agents.mavlink_urls: world.vehicles = external needs one MAVLink URL per agent "
+                         "(or --sitl ARDUCOPTER, which starts an ArduCopter SITL per agent)")
     out = out or Path("runs") / scenario.name
     made_keys = scenario.security.enabled and not scenario.security.keys
     if made_keys:  # a secure run without a keys folder: new keys in the run folder, made below
@@ -122,7 +130,7 @@ def _run(scenario_path: Path, out: Optional[Path], overrides: dict, router: Opti
         from deploy.security_keys import write_keys
         write_keys(out / "keys", scenario.agents.count, [h.name for h in hosts] if hosts else ["main"])
     options = RunOptions(scenario_path=scenario_path, out_dir=out, router=router, overrides=overrides,
-                         progress=not quiet, tls=tls, hosts=hosts)
+                         progress=not quiet, tls=tls, hosts=hosts, sitl=sitl_swarm)
     if netns:
         from dataclasses import replace as with_changes
         from deploy.netns_network import NamespaceNetwork
@@ -134,6 +142,23 @@ def _run(scenario_path: Path, out: Optional[Path], overrides: dict, router: Opti
         summary = run_scenario(plan, options)
     _print_summary(summary, out)
     return summary
+
+
+def _sitl_swarm(binary: Path, scenario):
+    """--sitl ARDUCOPTER: instance numbers for one SITL per agent; refuses a scenario whose vehicles are simulated."""
+    import os
+    if scenario.world.vehicles != "external":
+        raise UsageError("--sitl flies ArduCopter SITL copters: the scenario needs world.vehicles = \"external\" "
+                         "(and agents.link = \"mavlink\")")
+    if not (binary.is_file() and os.access(binary, os.X_OK)):
+        raise UsageError(f"--sitl: {binary} is not an executable ArduCopter SITL binary")
+    from deploy.sitl import copter_defaults
+    from deploy.sitl_swarm import SitlSwarm
+    try:
+        copter_defaults(binary)
+    except ValueError as exc:
+        raise UsageError(f"--sitl: {exc}") from None
+    return SitlSwarm.pick(binary, scenario.agents.count)
 
 
 def _hosts(hosts_path: Optional[Path], netns: bool, router: Optional[str], scenario):
@@ -175,7 +200,9 @@ def _print_summary(summary: dict, out: Path) -> None:
     table.add_column("value")
     for key in ("agents", "alive_at_end", "converged", "time_to_converge_s", "final_bearing_error_deg",
                 "final_distance_error_m", "min_pairwise_distance_m", "realtime_factor", "loop_deadline_miss_ratio",
-                "messages"):
+                "messages", "external_vehicles"):
+        if key not in summary:
+            continue
         table.add_row(key, json.dumps(summary[key]))
     Console().print(table)
 
@@ -211,13 +238,15 @@ def run(scenario: Path = typer.Argument(..., help="scenario TOML"),
         secure: bool = typer.Option(False, "--secure", help="mutual TLS and access control ([security] enabled)"),
         hosts: Optional[Path] = typer.Option(None, "--hosts", help="HOSTS.toml: a router per host, processes "
                                                                    "placed on hosts as the multi-host recipe says"),
-        netns: bool = typer.Option(False, "--netns", help="--hosts: each host its own network namespace (root)")
+        netns: bool = typer.Option(False, "--netns", help="--hosts: each host its own network namespace (root)"),
+        sitl: Optional[Path] = typer.Option(None, "--sitl", help="ARDUCOPTER binary: one SITL copter per agent "
+                                                                 "(world.vehicles = external), landed and reaped after")
         ) -> None:
     """Run a scenario: router, world and agents; writes summary.json, log.mcap and plots/."""
     overrides = _overrides(agents, seed, set_)
     if secure:
         overrides["security.enabled"] = True
-    _run(scenario, out, overrides, router, quiet, force, hosts, netns)
+    _run(scenario, out, overrides, router, quiet, force, hosts, netns, sitl)
 
 
 @app.command()
@@ -284,10 +313,13 @@ def agent(scenario: Path = typer.Option(..., "--scenario", help="scenario TOML")
 def world(scenario: Path = typer.Option(..., "--scenario"),
           router: Optional[str] = typer.Option(None, "--router"),
           set_: Optional[list[str]] = typer.Option(None, "--set", help="override KEY=JSON")) -> None:
-    """Run the MuJoCo world process of a scenario."""
-    from sim.world_process import run_world
+    """Run the world process of a scenario: MuJoCo, or (world.vehicles = external) sensing from the autopilots."""
     from transport.security import WORLD_CN
     plan = _plan(scenario, _overrides(None, None, set_), router, WORLD_CN)
+    if plan.world.vehicles == "external":  # no MuJoCo: the vehicles are autopilots the agents fly
+        from sim.external_world import run_external_world as run_world
+    else:
+        from sim.world_process import run_world
     _profiled(lambda: asyncio.run(run_world(plan.world)), "world")
 
 

@@ -140,9 +140,12 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
     default_imp = _impairment(s.network)
     links = {(link.src, link.dst): _impairment(link) for link in s.network.links}
     mav = s.agents
+    external = s.world.vehicles == "external"
     agent_urls = tuple(f"udpin:127.0.0.1:{mav.mavlink_port_base + i}" for i in range(n)) if mav.link == "mavlink" else ()
     world_urls = tuple(f"udpout:127.0.0.1:{mav.mavlink_port_base + (100 if i in mav.mavproxy else 0) + i}"
                        for i in range(n)) if mav.link == "mavlink" else ()
+    if external:  # the agents' own autopilots (SITL or real drones; zenflock run refuses none); the world simulates none
+        agent_urls, world_urls = tuple(mav.mavlink_urls) or ("",) * n, ()
     # a process of several agents takes its vehicles' states and senses in one message per step and sends their
     # setpoints in one: the world then makes one put per process instead of two per vehicle
     spans = agent_spans(n, s.agents.per_process) if s.agents.per_process > 1 else []
@@ -159,7 +162,7 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
         camera_width_px=s.sensing.width, camera_height_px=s.sensing.height, initial_yaws_rad=yaws,
         vehicle_batches=tuple(spans), frame=s.estimation.frame, local_offset_m=s.estimation.local_offset_m,
         dimension=d, target=_target_spec(s),
-        track_closest_pair=(s.world.track_closest_pair if s.world.track_closest_pair is not None
+        vehicles=s.world.vehicles, track_closest_pair=(s.world.track_closest_pair if s.world.track_closest_pair is not None
                             else s.control.safety == "cbf" or s.control.law == "flocking"))
     desired_t = tuple(map(tuple, desired.tolist()))
     plugin_paths = (str(s.folder),) if s.folder is not None else ()
@@ -191,7 +194,9 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
             rotation_reshaping_b=s.estimation.rotation_reshaping_b, position=s.estimation.position,
             position_gain=s.estimation.position_gain, safety=s.control.safety,
             safety_distance_m=s.control.safety_distance_m, cbf_gain=s.control.cbf_gain, follow=s.control.follow,
-            follow_gain=s.control.follow_gain, **_target_filter(s)))
+            follow_gain=s.control.follow_gain, swarm_origin=tuple(s.world.origin) if external else None,
+            takeoff_altitude_m=float(initial[i, 2]) if external else 0.0, report_vehicle=external,
+            **_target_filter(s)))
     return RunPlan(s, swarm, desired, initial, edges, range_pairs, world, tuple(agents))
 
 

@@ -19,7 +19,7 @@ from transport.messages import (CameraMsg, ClockTick, CommandBatchMsg, CommandMs
 _TYPES: dict[str, type[Message]] = {
     "world/clock": ClockTick, "world/truth": TruthMsg, "world/status": WorldStatusMsg,
     "state": VehicleStateMsg, "sense": SenseMsg, "cmd": CommandMsg, "share": ShareMsg, "status": StatusMsg,
-    "camera": CameraMsg, "mavlink_cmd": CommandMsg,
+    "camera": CameraMsg, "mavlink_cmd": CommandMsg, "reported": VehicleStateMsg,
 }
 _BATCH_TYPES: dict[str, type[Message]] = {"state": VehicleBatchMsg, "cmd": CommandBatchMsg, "share": ShareBatchMsg}
 JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"  # what msgspec emits (prefixItems)

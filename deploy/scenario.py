@@ -68,6 +68,8 @@ class AgentsSection(_Section):
     autopilot: Literal["ardupilot", "px4"] = "ardupilot"
     mavlink_port_base: int = Field(14550, ge=1024, le=65000)
     mavproxy: list[AgentId] = Field([], description="agents whose MAVLink link goes through a MAVProxy router")
+    mavlink_urls: list[str] = Field([], description="world.vehicles = external: each agent's autopilot, a pymavlink "
+                                                    "URL (tcp:127.0.0.1:5760, udpin:...); zenflock run --sitl sets them")
 
     @field_validator("initial")
     @classmethod
@@ -291,9 +293,23 @@ class WorldSection(_Section):
     lockstep_deadline_s: float = Field(1.0, gt=0, le=3600)
     record: bool = True
     record_cameras: bool = Field(False, description="vision: also log every camera frame (large)")
+    vehicles: Literal["simulated", "external"] = Field(
+        "simulated", description="external: the world simulates no vehicle; it takes each agent's autopilot "
+                                 "telemetry (SITL, or real drones) and measures from it as a motion-capture system")
+    origin: list[float] = Field(
+        [-35.363262, 149.165237, 584.0], min_length=3, max_length=3,
+        description="external: the swarm frame's origin [lat deg, lon deg, alt m AMSL]; each autopilot's "
+                    "HOME_POSITION places its local frame in that one")
     track_closest_pair: bool | None = Field(
         None, description="the truth carries the least vehicle distance over every physics step (summary "
                           "min_pairwise_distance_physics_m); default: on with control.law = flocking or safety = cbf")
+
+    @field_validator("origin")
+    @classmethod
+    def _geodetic(cls, v):
+        if not (-89.0 <= v[0] <= 89.0 and -180.0 <= v[1] <= 180.0 and -500.0 <= v[2] <= 9000.0):
+            raise ValueError(f"must be [lat deg in -89..89, lon deg in -180..180, alt m in -500..9000]: got {v}")
+        return v
 
 
 class SecuritySection(_Section):
@@ -360,6 +376,17 @@ class Scenario(_Section):
                 raise ValueError("agents.link = mavlink needs mode = realtime (autopilots keep wall time)")
             if self.agents.per_process != 1:
                 raise ValueError("agents.link = mavlink needs agents.per_process = 1 (one autopilot link each)")
+        if self.world.vehicles == "external":
+            if self.agents.link != "mavlink":
+                raise ValueError("world.vehicles = external needs agents.link = mavlink (autopilots fly them)")
+            if self.agents.mavproxy:
+                raise ValueError("agents.mavproxy: not with world.vehicles = external (the agents reach their "
+                                 "autopilots at agents.mavlink_urls)")
+            if self.estimation.frame == "local":
+                raise ValueError("world.vehicles = external needs estimation.frame = shared (the autopilots report "
+                                 "in the swarm frame)")
+        if self.agents.mavlink_urls and len(self.agents.mavlink_urls) != n:
+            raise ValueError(f"agents.mavlink_urls has {len(self.agents.mavlink_urls)} URLs for agents.count = {n}")
         for i in self.agents.static:
             if not 0 <= i < n:
                 raise ValueError(f"agents.static: agent {i} but agents.count = {n}")

@@ -236,6 +236,12 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
         summary["link_outages"] = outages
     if record.refused:  # what reached the supervisor that it did not believe (defence in depth, secure or not)
         summary["refused_by_supervisor"] = dict(sorted(record.refused.items()))
+    if s.world.vehicles == "external":  # autopilots that took off for the run and land after it
+        finals = {i: st.reason for i, st in sorted(record.statuses.items()) if st.final}
+        summary["external_vehicles"] = {
+            "landed": [i for i, reason in finals.items() if reason == "landed and disarmed"],
+            "not_landed": {str(i): finals.get(i, "no final status")
+                           for i in range(s.agents.count) if finals.get(i) != "landed and disarmed"}}
     plugin_errors = sum(c.plugin_errors for c in counters)
     if plugin_errors:  # ticks a law or estimator raised on (each held its robot, reason in the agent's status)
         summary["plugin_errors"] = plugin_errors

@@ -9,7 +9,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-
+from agent.agent import LANDING_TIMEOUT_S, TAKEOFF_TIMEOUT_S
+from agent.process import EXTERNAL_CONNECT_TIMEOUT_S
 from deploy.plan import RunPlan, agent_spans
 from deploy.processes import ProcessGroup, free_tcp_port, until_listening
 from deploy.user_errors import RunError, RunFailed, RunInterrupted, one_line
@@ -42,8 +43,10 @@ class RunOptions:
     tls: object | None = None  # [security] enabled: the operator's TlsIdentity (transport.security)
     hosts: list | None = None  # --hosts: deploy.host_layout.Host per host (with netns and address under --netns)
     network: object | None = None  # --netns: the deploy.netns_network.NamespaceNetwork (link_down acts on it)
+    sitl: object | None = None  # --sitl: the deploy.sitl_swarm.SitlSwarm whose instances the agents fly
 
 
+EXTERNAL_READY_S = EXTERNAL_CONNECT_TIMEOUT_S + TAKEOFF_TIMEOUT_S  # external vehicles: connect, then take off
 POLL_S = 0.05  # realtime: how often the supervisor takes in the run's traffic
 
 
@@ -93,6 +96,7 @@ class Supervisor:
         self._death_walls: list[float] = []  # when each of record.deaths was seen (monotonic)
         self._watch: RunWatch | None = None
         self.interrupted_by: str | None = None  # the signal (SIGINT, SIGTERM) that stopped the run
+        self._external = plan.scenario.world.vehicles == "external"
 
     # ------------------------------------------------------------------ helpers
     def _pump(self) -> None:
@@ -198,6 +202,8 @@ class Supervisor:
             if plan.scenario.world.record:
                 self.recorder = Recorder(opts.out_dir / "log.mcap", lockstep=plan.scenario.mode == "lockstep")
             self._spawn_mavproxies()
+            if opts.sitl is not None:  # the autopilots first: each SITL boots while the processes import
+                opts.sitl.start(plan.initial_m, tuple(plan.scenario.world.origin))
             world_router, prefix = opts.world_router or router, ()
             if opts.hosts:
                 world_router, prefix = self._host_endpoints[0], self._host_prefixes[0]
@@ -205,8 +211,9 @@ class Supervisor:
             for group in _agent_groups(plan):
                 self._spawn_agents(group)
             n = plan.scenario.agents.count
-            # a loaded machine can take tens of seconds to import numpy, MuJoCo and OpenCV in every process
-            ready_timeout = opts.ready_timeout_s or (60.0 + 0.5 * n)
+            # a loaded machine can take tens of seconds to import numpy, MuJoCo and OpenCV in every process;
+            # external vehicles also connect, wait for a position estimate and take off first
+            ready_timeout = opts.ready_timeout_s or (60.0 + 0.5 * n + (EXTERNAL_READY_S if self._external else 0.0))
 
             def all_ready() -> bool:
                 self._check_children()
@@ -215,7 +222,8 @@ class Supervisor:
                                 for i in range(n)))
 
             if not await self._wait(all_ready, ready_timeout):
-                missing = [i for i in range(n) if i not in self.alive or i not in self.statuses]
+                missing = [i for i in range(n) if i not in self.alive or i not in self.statuses
+                           or self.statuses[i].state == "starting"]
                 raise RunError(f"not every process was ready within {ready_timeout:.0f} s "
                                f"(agents missing: {missing[:20]}, world seen: {self.world_status is not None})")
             self.record.startup_s = time.monotonic() - wall0
@@ -279,7 +287,7 @@ class Supervisor:
         if not done:
             raise RuntimeFailure("world stalled", f"the world did not finish within {budget:.0f} s")
         self.record.wall_s = time.monotonic() - wall_start
-        await self._stop_agents(5.0)
+        await self._stop_agents(5.0 + (LANDING_TIMEOUT_S if self._external else 0.0))  # external: they land first
 
     async def _stop_agents(self, timeout_s: float) -> None:
         """ops/stop, then the agents' final counters (up to timeout_s); who holds a liveliness token is alive at the end."""
@@ -392,6 +400,7 @@ class Supervisor:
                  ("send ops/stop", lambda: transport is not None and self._ops_stop.put(encode(OpsMsg(verb="stop")))),
                  ("resume frozen processes", self._resume_children),
                  ("stop the processes", lambda: self._end_children(graceful)),
+                 ("stop the SITL instances", self._stop_sitl),
                  ("write log.mcap", self._close_recorder),
                  ("close the session", lambda: transport is not None and transport.close()),
                  ("stop the router", self.procs.close)]
@@ -457,6 +466,10 @@ class Supervisor:
         if graceful:
             await asyncio.to_thread(self.procs.wait_all, names, 5.0)
         await asyncio.to_thread(self.procs.terminate, names, 3.0 if graceful else 2.0)
+
+    def _stop_sitl(self) -> None:
+        if self.opts.sitl is not None:
+            self.opts.sitl.stop(self.opts.out_dir / "logs")
 
     def _close_recorder(self) -> None:
         if self.recorder is None:

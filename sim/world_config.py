@@ -46,10 +46,15 @@ class WorldConfig:
     dimension: int = 3                             # local: 2 keeps the origin offsets horizontal
     track_closest_pair: bool = False               # flocking / safety cbf: the truth carries the closest pair per step
     target: TargetSpec | None = None               # [target]: the moving object every robot in range measures
+    vehicles: str = "simulated"                    # simulated (MuJoCo) | external (sim.external_world: autopilots)
 
     def __post_init__(self) -> None:
         if self.sensing not in ("geometric", "vision"):
             raise ValueError(f"sensing must be geometric or vision: got {self.sensing!r}")
+        if self.vehicles not in ("simulated", "external"):
+            raise ValueError(f"vehicles must be simulated or external: got {self.vehicles!r}")
+        if self.vehicles == "external" and (self.lockstep or self.sensing != "geometric" or self.frame != "shared"):
+            raise ValueError("external vehicles need realtime, geometric sensing and the shared frame")
         if self.frame not in ("shared", "local"):
             raise ValueError(f"frame must be shared or local: got {self.frame!r}")
         if self.camera_every_steps < 1:

@@ -43,6 +43,11 @@ class Keys:
         """Agent i -> the record: a copy of each setpoint its MAVLink link sends its autopilot (CommandMsg)."""
         return f"{self.prefix}/vehicle/{i}/mavlink_cmd"
 
+    def vehicle_reported(self, i: int | str) -> str:
+        """Agent i -> the world (world.vehicles = external): the state its own autopilot reports, in the swarm frame
+        (VehicleStateMsg), which the world measures from as a motion-capture system would."""
+        return f"{self.prefix}/vehicle/{i}/reported"
+
     # batches: the vehicles first..last (one agent process's) in one message per step each way
     def batch_state(self, first: int, last: int) -> str:
         """World -> agents: every state and sense of vehicles first..last (VehicleBatchMsg)."""
@@ -99,7 +104,7 @@ class Keys:
     def recorded(self, cameras: bool = False) -> list[str]:
         """Non-overlapping key expressions covering every key, without vehicle/*/camera unless `cameras`."""
         p = self.prefix
-        vehicle = [f"{p}/vehicle/*/{kind}" for kind in ("state", "sense", "cmd", "mavlink_cmd")]
+        vehicle = [f"{p}/vehicle/*/{kind}" for kind in ("state", "sense", "cmd", "mavlink_cmd", "reported")]
         if cameras:
             vehicle = [f"{p}/vehicle/**"]
         return [f"{p}/world/**", *vehicle, f"{p}/batch/**", f"{p}/agent/**", f"{p}/ops/**"]

@@ -103,7 +103,7 @@ def access_control(keys: Keys, agent_spans: list[tuple[int, int]], routers: list
     for first, last in agent_spans:
         ids = range(first, last + 1)
         publishes = [f"{p}/agent/{i}/{kind}" for i in ids for kind in ("share", "status")]
-        publishes += [f"{p}/vehicle/{i}/{kind}" for i in ids for kind in ("cmd", "mavlink_cmd")]
+        publishes += [f"{p}/vehicle/{i}/{kind}" for i in ids for kind in ("cmd", "mavlink_cmd", "reported")]
         publishes += [keys.batch_cmd(first, last), keys.batch_share(first, last)] if last > first else []
         reads = [f"{p}/agent/*/share", f"{p}/batch/*/share", f"{p}/ops/**", keys.world_clock()]
         reads += [f"{p}/vehicle/{i}/{kind}" for i in ids for kind in ("state", "sense", "camera")]
@@ -111,7 +111,7 @@ def access_control(keys: Keys, agent_spans: list[tuple[int, int]], routers: list
         role(f"agents {first}-{last}", agent_cn(first), publishes, reads, [keys.agent_alive(i) for i in ids])
     role("world", WORLD_CN, [f"{p}/world/**", f"{p}/vehicle/*/state", f"{p}/vehicle/*/sense",
                              f"{p}/vehicle/*/camera", f"{p}/batch/*/state"],
-         [f"{p}/vehicle/*/cmd", f"{p}/batch/*/cmd", f"{p}/ops/**"])
+         [f"{p}/vehicle/*/cmd", f"{p}/vehicle/*/reported", f"{p}/batch/*/cmd", f"{p}/ops/**"])
     role("operator", OPERATOR_CN, [f"{p}/ops/**"], [f"{p}/**"])
     for name in routers:  # a linked router forwards for its own host's processes, whose rights its own ACL checks
         rules.append(_rule(f"router {name} in", "ingress", _ALL_MESSAGES, [f"{p}/**"]))

@@ -369,7 +369,9 @@ class MavlinkVehicle(TelemetryInput, CommandPlans):
 
 def open_vehicle(ctx) -> MavlinkVehicle:
     """The link registry's entry (agent/links/__init__.py): this robot's autopilot at the config's MAVLink URL, a copy
-    of each command on `vehicle/<i>/mavlink_cmd` for the run's record."""
+    of each command on `vehicle/<i>/mavlink_cmd` for the run's record; placed in the swarm frame around the config's
+    swarm origin when it has one (external vehicles)."""
     copies = ctx.transport.publisher(ctx.keys.vehicle_mavlink_cmd(ctx.config.agent_id))
     return MavlinkVehicle(ctx.config.mavlink_url, ctx.config.autopilot, ctx.counters, agent_id=ctx.config.agent_id,
-                          copy_commands=lambda command: copies.put(encode(command)))
+                          copy_commands=lambda command: copies.put(encode(command)),
+                          swarm_origin=ctx.config.swarm_origin)

@@ -22,6 +22,15 @@ def enu_from_geodetic(point: tuple[float, float, float], origin: tuple[float, fl
     return np.array([east, north, alt - alt0])
 
 
+def geodetic_from_enu(enu_m, origin: tuple[float, float, float]) -> tuple[float, float, float]:
+    """East, north, up in metres from `origin` -> (lat deg, lon deg, alt m): the inverse of `enu_from_geodetic`."""
+    east, north, up = (float(v) for v in enu_m)
+    lat0, lon0, alt0 = origin
+    lat = lat0 + math.degrees(north / EARTH_RADIUS_M)
+    lon = lon0 + math.degrees(east / (EARTH_RADIUS_M * math.cos(math.radians(lat0))))
+    return lat, lon, alt0 + up
+
+
 def local_origin_in_swarm_enu(home: tuple[float, float, float], home_local_enu: np.ndarray,
                               swarm_origin: tuple[float, float, float]) -> np.ndarray:
     """Where an autopilot's local origin lies in the swarm frame: its home (HOME_POSITION, geodetic and local)."""

@@ -1,0 +1,177 @@
+"""The world of external vehicles (`[world] vehicles = "external"`): no physics; the vehicles are autopilots (ArduCopter
+SITL, or real drones under motion capture) that each agent flies over MAVLink. Each agent reports its vehicle's state in
+the swarm frame on `vehicle/<i>/reported`; from the latest reports this world measures bearings and ranges as a
+motion-capture or UWB system would, and publishes `vehicle/<i>/sense`, `world/truth`, the clock and its status, on the
+wall clock. It imports no MuJoCo: a lab machine flying real drones needs none.
+
+A vehicle that has not reported yet (or whose report is older than STALE_S) is neither measured nor a measurer: its
+neighbours see fewer measurements and their failsafes judge that, as with a robot out of a mocap volume.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from sim.sensing import relative_measurement_rows
+from sim.world_config import WorldConfig
+from transport.bridge import pump_until, wait_event
+from transport.keys import Keys
+from transport.messages import (ClockTick, OpsMsg, RejectedMessage, SenseMsg, TruthMsg, VehicleStateMsg,
+                                WorldStatusMsg, decode_counted, encode)
+from transport.process_start import process_started
+from transport.session import Transport
+
+STALE_S = 0.5          # a report older than this (wall) is not measured from: the vehicle is out of the volume
+MAX_CATCH_UP_S = 0.25  # as the simulated world: a stall moves the schedule on instead of bursting through it
+
+
+class ExternalWorld:
+    """Sensing and truth from the agents' reported vehicle states. `run()` returns at duration_s or on stop."""
+
+    def __init__(self, config: WorldConfig, transport: Transport) -> None:
+        if config.vehicles != "external":
+            raise ValueError(f"ExternalWorld serves vehicles = external: got {config.vehicles!r}")
+        self.config = config
+        self.keys = Keys(config.swarm)
+        self.transport = transport
+        self.rng = np.random.default_rng([config.seed, 0xB0D1])
+        self.edges = [(i, j) for i, nbrs in enumerate(config.neighbours) for j in nbrs]
+        self.status = WorldStatusMsg(step=0, time_s=0.0, wall_s=0.0, realtime_factor=0.0)
+        n = config.count
+        self.positions_m = np.array(config.initial_positions_m, dtype=float)  # until each vehicle reports
+        self.velocities_mps = np.zeros((n, 3))
+        self.quaternions_wxyz = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+        self.holding = np.ones(n, dtype=bool)
+        self.reported_wall_s = np.full(n, -math.inf)
+        self.reports = 0
+        self.step_index = 0
+        self._started = self._stop = False
+        self._wakeup = asyncio.Event()
+        self._stop_event = asyncio.Event()
+        t, k = transport, self.keys
+        self._reported_in = t.poll(f"{k.prefix}/vehicle/*/reported", maxlen=max(64, 8 * n))
+        self._ops_in = t.subscribe(k.ops("**"), maxlen=64, wakeup=self._wakeup)
+        self._sense_out = [t.publisher(k.vehicle_sense(i)) for i in range(n)]
+        self._truth_out = t.publisher(k.world_truth())
+        self._clock_out = t.publisher(k.world_clock())
+        self._status_out = t.publisher(k.world_status())
+        self._wall0 = time.monotonic()
+
+    # ------------------------------------------------------------------ inputs
+    def _pump(self) -> None:
+        for item in self._ops_in.drain():
+            ops = decode_counted(item.payload, OpsMsg, self.status)
+            if ops is not None and ops.verb in ("start", "stop"):
+                self._started |= ops.verb == "start"
+                self._stop |= ops.verb == "stop"
+        for item in self._reported_in.drain():
+            self._take_report(item.key, item.payload)
+
+    def _take_report(self, key: str, payload: bytes) -> None:
+        i = self.keys.index_in(key, "vehicle")
+
+        def check(msg: VehicleStateMsg) -> None:
+            if msg.agent != i:
+                raise RejectedMessage(f"VehicleStateMsg.agent: {msg.agent} on vehicle {i}'s key")
+
+        msg = decode_counted(payload, VehicleStateMsg, self.status, agent_count=self.config.count, check=check)
+        if msg is None:
+            return
+        q = np.asarray(msg.quaternion_wxyz, dtype=float)
+        if not abs(float(np.linalg.norm(q)) - 1.0) < 1e-3:  # decode_counted checks finiteness, not unit length
+            self.status.rejected += 1
+            return
+        self.positions_m[i] = msg.position_m
+        self.velocities_mps[i] = msg.velocity_world_mps
+        self.quaternions_wxyz[i] = q
+        self.holding[i] = msg.holding
+        self.reported_wall_s[i] = time.monotonic()
+        self.reports += 1
+
+    # ------------------------------------------------------------------ outputs
+    def fresh(self) -> np.ndarray:
+        """Which vehicles reported within STALE_S."""
+        return time.monotonic() - self.reported_wall_s <= STALE_S
+
+    def _publish(self, clock: bool = True) -> None:
+        cfg, k = self.config, self.step_index
+        t = k * cfg.control_period_s
+        fresh = self.fresh()
+        edges = [(i, j) for i, j in self.edges if fresh[i] and fresh[j]]
+        rotations = Rotation.from_quat(self.quaternions_wxyz, scalar_first=True).as_matrix()
+        rows = relative_measurement_rows(self.positions_m, rotations, edges, cfg.range_pairs,
+                                         cfg.bearing_noise_rad, cfg.range_noise_rel, self.rng)
+        if self._started:
+            for i, out in enumerate(self._sense_out):
+                out.put(encode(SenseMsg(agent=i, step=k, time_s=t, measurements=rows[i])))
+            self.status.published += cfg.count
+        self._truth_out.put(encode(TruthMsg(step=k, time_s=t, positions_m=self.positions_m.tolist(),
+                                            velocities_world_mps=self.velocities_mps.tolist(),
+                                            quaternions_wxyz=self.quaternions_wxyz.tolist(),
+                                            holding=(self.holding | ~fresh).tolist())))
+        if clock:
+            self._clock_out.put(encode(ClockTick(step=k, time_s=t, dt_s=cfg.control_period_s, lockstep=False)))
+        self.status.published += int(self._started) * (1 + clock)
+
+    def _publish_status(self, final: bool = False) -> None:
+        wall = time.monotonic() - self._wall0
+        s = self.status
+        s.step, s.time_s, s.wall_s, s.final = self.step_index, self.step_index * self.config.control_period_s, wall, final
+        s.realtime_factor = s.time_s / wall if wall > 0 else 0.0
+        self._status_out.put(encode(s))
+
+    # ------------------------------------------------------------------ loop
+    def request_stop(self) -> None:
+        self._stop = True
+        self._wakeup.set()
+        self._stop_event.set()
+
+    async def run(self) -> WorldStatusMsg:
+        """Announce until ops/start (truth of the reports so far, for readiness), then measure every control period
+        on the wall clock until duration_s."""
+        cfg = self.config
+        steps_total = int(round(cfg.duration_s / cfg.control_period_s))
+        while not self._started and not self._stop:
+            self._pump()
+            self._publish(clock=False)
+            self._publish_status()
+            await pump_until(self._pump, lambda: self._started, 0.1, wakeup=self._wakeup, stopped=lambda: self._stop)
+        self._wall0 = schedule0 = time.monotonic()
+        next_status = 0.0
+        while not self._stop and self.step_index < steps_total:
+            self._pump()
+            self.step_index += 1
+            self._publish()
+            delay = schedule0 + self.step_index * cfg.control_period_s - time.monotonic()
+            if delay < -cfg.control_period_s:
+                self.status.step_overruns += 1
+            if delay < -MAX_CATCH_UP_S:
+                schedule0 -= delay
+                delay = 0.0
+            await wait_event(self._stop_event, delay)
+            if time.monotonic() >= next_status:
+                next_status = time.monotonic() + 0.5
+                self._publish_status()
+        self._pump()
+        self._publish(clock=False)
+        self._publish_status(final=True)
+        return self.status
+
+
+async def run_external_world(config: WorldConfig) -> WorldStatusMsg:
+    """The world process body for external vehicles: own session, stop on SIGTERM/SIGINT, always close."""
+    loop = asyncio.get_running_loop()
+    transport = Transport(config.session, loop)
+    try:
+        world = ExternalWorld(config, transport)
+        process_started(world.request_stop, loop)
+        status = await world.run()
+        await asyncio.sleep(0.1)  # let the final messages leave
+        return status
+    finally:
+        transport.close()
