@@ -36,12 +36,25 @@ def rotation_enu_flu(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.nd
     return ENU_TO_NED @ r_ned_frd @ FLU_TO_FRD
 
 
+_TEXT = frozenset(range(0x20, 0x7F)) | {0x09, 0x0A, 0x0D}
+
+
+def _console_text(msg) -> bool:
+    """Bytes that were never MAVLink: printable text before any frame start (pymavlink's "Bad prefix"), as the
+    firmware's console prints on a port it shares with MAVLink. A frame that fails its CRC is not this."""
+    data = bytes(getattr(msg, "data", b""))
+    return getattr(msg, "reason", "") == "Bad prefix" and bool(data) and all(b in _TEXT for b in data)
+
+
 class TelemetryInput:
     """A mixin of MavlinkVehicle: `_handle(msg, now)` for each message; it sets up everything it uses."""
 
     def _handle(self, msg, now: float) -> None:
         kind = msg.get_type()
         if kind == "BAD_DATA":
+            if _console_text(msg):  # ArduPilot's SERIAL0 is its console too: boot text ("Init ArduCopter ...")
+                self.stats["console_text"] += 1
+                return
             self.counters.decode_errors += 1
             self.stats["bad_data"] += 1
             return

@@ -222,6 +222,21 @@ def test_refused_and_unanswered_commands_raise_clear_errors(flights):
     assert str(airborne.vehicle.errors[-1]) == "MAV_CMD_DO_SET_MODE: no COMMAND_ACK after 3 attempts"
 
 
+def test_console_text_on_a_shared_serial_port_is_not_a_decode_error_but_garbage_is(flights):
+    """ArduPilot SITL's SERIAL0 prints its boot text ("Init ArduCopter V4.7.0 ...") on the port it speaks MAVLink on:
+    text before any frame is told apart from bytes that are neither text nor MAVLink."""
+    flight = flights("ardupilot", position_m=(1.0, 2.0, 3.0))
+    flight.run(0.5)
+    before = flight.counters.decode_errors
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as junk:
+        junk.sendto(b"\n\nInit ArduCopter V4.7.0-dev (90700977)\n\nFree RAM: 524288\n", ("127.0.0.1", flight.vehicle_port))
+        flight.run(0.3)
+        assert flight.counters.decode_errors == before and flight.vehicle.stats["console_text"] >= 1
+        junk.sendto(bytes([0x01, 0x02, 0x80, 0xFF, 0x00, 0x13]), ("127.0.0.1", flight.vehicle_port))
+        flight.run(0.3)
+    assert flight.counters.decode_errors > before
+
+
 def test_adapter_counts_and_ignores_malformed_unknown_and_foreign_packets(flights):
     flight = flights("ardupilot", position_m=(1.0, 2.0, 3.0))
     flight.run(0.5)
