@@ -40,6 +40,7 @@ class RunRecord:
     supervisor_decode_errors: int = 0
     router_tls: bool = False  # the run's router endpoint is tls/ (secure runs)
     refused: dict[str, int] = field(default_factory=dict)  # what the supervisor did not believe, by kind (truth, status)
+    prearm: dict[int, list[str]] = field(default_factory=dict)  # MAVLink: each agent's autopilot prearm refusals seen
     status: str = "completed"            # completed | failed | interrupted
     failure: dict | None = None          # what failed, when and how (None when completed)
     summary_written: bool = False        # summary.json of this run is on disk
@@ -67,6 +68,16 @@ class RunRecord:
             self.last_shares[share.agent] = share
             if share.values:
                 self.target.add_share(share.agent, share.values)
+
+    def add_prearm(self, status: StatusMsg) -> None:
+        """The autopilot's prearm refusals ("PreArm: ...", "Arm: ..." STATUSTEXT) an agent's status reason names, each
+        kept once (the last 8): why a vehicle took long to arm, or never did."""
+        for part in status.reason.split("; "):
+            if part.startswith(("PreArm:", "Arm:")):
+                seen = self.prearm.setdefault(status.agent, [])
+                if part not in seen:
+                    seen.append(part)
+                    del seen[:-8]
 
     def add_estimates(self, status: StatusMsg) -> None:
         """An agent's status with an [estimation] estimate in it: kept for the `estimation` block."""
@@ -236,6 +247,8 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
         summary["link_outages"] = outages
     if record.refused:  # what reached the supervisor that it did not believe (defence in depth, secure or not)
         summary["refused_by_supervisor"] = dict(sorted(record.refused.items()))
+    if record.prearm:  # MAVLink: what the autopilots refused to arm for, on the way to the run
+        summary["prearm_refusals"] = {str(i): texts for i, texts in sorted(record.prearm.items())}
     if s.world.vehicles == "external":  # autopilots that took off for the run and land after it
         finals = {i: st.reason for i, st in sorted(record.statuses.items()) if st.final}
         summary["external_vehicles"] = {

@@ -116,6 +116,8 @@ class Supervisor:
                         continue
                     self.statuses[status.agent] = status
                     self.record.add_estimates(status)
+                    if status.reason:
+                        self.record.add_prearm(status)
                 elif parts[-1] == "share" and self.record.keeps_shares:
                     self.record.add_shares(item.payload, batch=parts[2] == "batch")
             except (DecodeError, RejectedMessage):

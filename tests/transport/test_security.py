@@ -29,12 +29,13 @@ def test_each_role_may_publish_only_its_own_keys():
         "router b": ["router-b"]}
     batched = _rights(acl, "agents 1-2")
     assert batched[("ingress", "put")] == {f"zf/s/agent/{i}/{k}" for i in (1, 2) for k in ("share", "status")} | {
-        f"zf/s/vehicle/{i}/{k}" for i in (1, 2) for k in ("cmd", "mavlink_cmd")} | {"zf/s/batch/1-2/cmd",
+        f"zf/s/vehicle/{i}/{k}" for i in (1, 2) for k in ("cmd", "mavlink_cmd", "reported")} | {"zf/s/batch/1-2/cmd",
                                                                                   "zf/s/batch/1-2/share"}
     assert batched[("ingress", "liveliness_token")] == {"zf/s/agent/1", "zf/s/agent/2"}
     assert "zf/s/vehicle/0/state" not in batched[("egress", "put")]  # nobody else's vehicle
     assert {"zf/s/vehicle/1/state", "zf/s/batch/1-2/state", "zf/s/agent/*/share"} <= batched[("egress", "put")]
     world = _rights(acl, "world")
+    assert "zf/s/vehicle/*/reported" in world[("egress", "put")]  # external vehicles: the agents' own reports
     assert not any(k.endswith("/ops/**") or "/agent/" in k for k in world[("ingress", "put")])
     assert _rights(acl, "operator")[("ingress", "put")] == {"zf/s/ops/**"}
     # only the operator publishes ops, only the world publishes truth
