@@ -11,6 +11,7 @@ from typing import Any
 import msgspec
 from mcap.writer import Writer
 
+from deploy.foxglove_scene import FoxgloveScene, SceneSpec, foxglove_schema
 from transport.messages import (CameraMsg, ClockTick, CommandBatchMsg, CommandMsg, DecodeError, Message, OpsMsg,
                                 RejectedMessage, SenseMsg, ShareBatchMsg, ShareMsg, StatusMsg, TruthMsg,
                                 VehicleBatchMsg, VehicleStateMsg, WorldStatusMsg, decode)
@@ -91,18 +92,21 @@ class Recorder:
     never before the message's own stamp (time_s; a batch's newest) nor before the channel's previous message;
     a message received after a later step began (a late command, one overtaken on the way) shows
     log_time > publish_time.
+    With a `scene`, world/truth (or vehicle states) and camera frames also become foxglove.* channels under
+    <prefix>/foxglove/ (deploy/foxglove_scene.py), each message at the log and publish time of the one it came from.
     Realtime (Unix ns): log_time is the receive time; publish_time is the stamp moved onto that clock by the
     smallest (receive - stamp) seen on its channel (its fastest delivery counts as instant): every sender stamps
     with its own clock (the world's sim time, an agent process's monotonic time), hence one offset per channel.
     """
 
-    def __init__(self, path: Path, *, lockstep: bool = False) -> None:
+    def __init__(self, path: Path, *, lockstep: bool = False, scene: SceneSpec | None = None) -> None:
         self.path = path
         self.lockstep = lockstep
         self._file = open(path, "wb")
         self._writer = Writer(self._file)
         self._writer.start(profile="", library="zenflock")
-        self._schemas: dict[type | None, int] = {}
+        self._schemas: dict[type | str | None, int] = {}
+        self._scene = FoxgloveScene(scene) if scene is not None else None
         self._channels: dict[str, int] = {}
         self._last_log_ns: dict[int, int] = {}  # lockstep: per channel
         self._offset_ns: dict[int, int] = {}  # realtime: per channel, receive - stamp (min)
@@ -160,6 +164,22 @@ class Recorder:
         self._writer.add_message(channel, log_time=log_ns, data=data, publish_time=publish_ns, sequence=self.messages)
         self.messages += 1
         self.raw += raw
+        if self._scene is not None and not raw:
+            for topic, name, payload in self._scene.observe(message, publish_ns):
+                self._writer.add_message(self._foxglove_channel(topic, name), log_time=log_ns, publish_time=publish_ns,
+                                         data=self._json.encode(payload), sequence=self.messages)
+                self.messages += 1
+
+    def _foxglove_channel(self, topic: str, name: str) -> int:
+        """The channel of a foxglove.<name> topic: its published JSON schema, JSON messages."""
+        channel = self._channels.get(topic)
+        if channel is None:
+            schema_id = self._schemas.get("foxglove." + name)
+            if schema_id is None:
+                schema_id = self._schemas["foxglove." + name] = self._writer.register_schema(
+                    name="foxglove." + name, encoding="jsonschema", data=foxglove_schema(name))
+            channel = self._channels[topic] = self._writer.register_channel(topic, "json", schema_id)
+        return channel
 
     def close(self) -> None:
         if not self._closed:

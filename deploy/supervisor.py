@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 
+from deploy.foxglove_scene import SceneSpec
 from deploy.plan import RunPlan, agent_spans
 from deploy.processes import ProcessGroup, free_tcp_port, until_listening
 from deploy.user_errors import RunError, RunFailed, RunInterrupted, one_line
@@ -196,7 +197,8 @@ class Supervisor:
             self._pending_faults: list = []
             self._router = router
             if plan.scenario.world.record:
-                self.recorder = Recorder(opts.out_dir / "log.mcap", lockstep=plan.scenario.mode == "lockstep")
+                self.recorder = Recorder(opts.out_dir / "log.mcap", lockstep=plan.scenario.mode == "lockstep",
+                                         scene=SceneSpec.of_plan(plan))  # + foxglove.* 3-D channels
             self._spawn_mavproxies()
             world_router, prefix = opts.world_router or router, ()
             if opts.hosts:
