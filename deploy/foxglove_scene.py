@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from control.formation_metrics import alignment_scale, bearing_errors_deg, bearing_errors_up_to_yaw_deg, gauge_yaw_rad
+from sim.world_config import marker_colour
 from transport.messages import CameraMsg, Message, TruthMsg, VehicleBatchMsg, VehicleStateMsg
 
 SCHEMA_DIR = Path(__file__).with_name("foxglove_schemas")
@@ -24,7 +25,7 @@ TRAIL_PERIOD_S = 0.5  # one trail point every 0.5 s ...
 TRAIL_POINTS = 20  # ... for the last 10 s
 STATES_AFTER_S = 0.5  # vehicle states stand in for truth when none came in this long (sim time) after the first state
 RED_AT_DEG = 10.0  # an edge's colour runs green (0 deg of bearing error) to red (this and more)
-ROUND = 4  # decimals of every coordinate written (0.1 mm): halves the JSON of full-precision floats
+ROUND = 4  # decimals of every coordinate written (0.1 mm), not the 17 digits of a full float
 Rgba = tuple[float, float, float, float]
 
 
@@ -110,7 +111,6 @@ class SceneSpec:
 
     @classmethod
     def of_plan(cls, plan) -> SceneSpec:
-        from sim.world_config import marker_colour  # no MuJoCo behind it
         n = plan.scenario.agents.count
         return cls(prefix=f"zf/{plan.swarm}", edges=tuple(sorted({(min(e), max(e)) for e in plan.edges})),
                    desired_m=np.asarray(plan.desired_m, dtype=float), colours=tuple(marker_colour(i, n) for i in range(n)),
@@ -187,8 +187,7 @@ class FoxgloveScene:
                 trail = self._trails.setdefault(i, deque(maxlen=TRAIL_POINTS))
                 trail.append(_pose(position))
                 out.append((f"{self.spec.prefix}/foxglove/trail/{i}", "PosesInFrame",
-                            {"timestamp": _time(ns), "frame_id": WORLD_FRAME, "pose": _pose((0.0, 0.0, 0.0)),
-                             "poses": list(trail)}))
+                            {"timestamp": _time(ns), "frame_id": WORLD_FRAME, "poses": list(trail)}))
         return out
 
     def transforms(self, ns: int) -> dict[str, Any]:

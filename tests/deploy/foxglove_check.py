@@ -35,12 +35,29 @@ def _validators(name: str) -> tuple[jsonschema_rs.Validator, jsonschema.protocol
     return jsonschema_rs.validator_for(schema), cls(schema)
 
 
+def _unknown_fields(schema: dict, value, path: str = "") -> list[str]:
+    """Keys of `value` its schema does not name: the published schemas allow extra properties, so a misspelt
+    optional field would pass unseen (the viewer would use its default)."""
+    problems = []
+    if isinstance(value, dict) and "properties" in schema:
+        for key, item in value.items():
+            if key in schema["properties"]:
+                problems += _unknown_fields(schema["properties"][key], item, f"{path}/{key}")
+            else:
+                problems.append(f"{path}/{key} is not a field of {schema.get('title', 'its schema')}")
+    elif isinstance(value, list) and isinstance(schema.get("items"), dict):
+        for k, item in enumerate(value):
+            problems += _unknown_fields(schema["items"], item, f"{path}/{k}")
+    return problems
+
+
 def published_errors(name: str, payload: dict) -> list[str]:
-    """Why `payload` is not a valid foxglove.<name> message (empty when it is)."""
+    """Why `payload` is not a valid foxglove.<name> message (empty when it is), or has a field its schema lacks."""
     fast, worded = _validators(name)
+    unknown = _unknown_fields(published_schema(name), payload, "")
     if fast.is_valid(payload):
-        return []
-    return [f"{e.message} at {list(e.absolute_path)}" for e in worded.iter_errors(payload)] or ["invalid"]
+        return unknown
+    return [f"{e.message} at {list(e.absolute_path)}" for e in worded.iter_errors(payload)] + unknown or ["invalid"]
 
 
 def foxglove_messages(log: Path) -> dict[str, list[tuple[int, dict]]]:

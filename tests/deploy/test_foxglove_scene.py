@@ -157,3 +157,26 @@ def test_the_published_schemas_refuse_a_malformed_message(tmp_path):
     edges = next(e for e in scene["entities"] if e["id"] == "edges")
     bad_line = dict(edges, lines=[dict(edges["lines"][0], type=7)])  # LINE_STRIP 0, LOOP 1, LIST 2 only
     assert published_errors("SceneUpdate", {"deletions": [], "entities": [bad_line]})
+    misspelt = dict(scene["entities"][0], spheres=[dict(scene["entities"][0]["spheres"][0], colour={})])
+    assert published_errors("SceneUpdate", {"deletions": [], "entities": [misspelt]}) == [
+        "/entities/0/spheres/0/colour is not a field of foxglove.SpherePrimitive"]  # an extra field, which the
+    # published schema lets through: checked by the test's own walk over its properties
+
+
+@pytest.mark.parametrize("up_to_yaw", [True, False])
+def test_without_a_common_frame_the_ghost_and_the_edge_errors_are_taken_up_to_one_yaw(tmp_path, up_to_yaw):
+    """estimation.frame = "local": the formation turned 90 deg about +z is reached; with a shared frame it is not."""
+    turned = 2.0 * DESIRED @ np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]).T + [5.0, 0.0, 0.0]
+    recorder = Recorder(tmp_path / "log.mcap", lockstep=True,
+                        scene=SceneSpec(**{**SPEC.__dict__, "up_to_yaw": up_to_yaw}))
+    recorder.record(f"{PREFIX}/world/truth", encode(_truth(0, turned)), 0.0)
+    recorder.close()
+    scene = foxglove_messages(tmp_path / "log.mcap")[f"{PREFIX}/foxglove/scene"][0][1]
+    entities = {e["id"]: e for e in scene["entities"]}
+    ghost = [[s["pose"]["position"][c] for c in "xyz"] for s in entities["formation"]["spheres"]]
+    errors = [float(m["value"].split()[0]) for m in entities["edges"]["metadata"]]
+    if up_to_yaw:
+        np.testing.assert_allclose(ghost, turned, atol=1e-4)
+        assert max(errors) < 1e-3
+    else:
+        assert np.abs(np.asarray(ghost) - turned).max() > 1.0 and min(errors) == pytest.approx(90.0, abs=1e-3)
