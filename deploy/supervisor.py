@@ -11,6 +11,7 @@ from pathlib import Path
 
 from agent.agent import LANDING_TIMEOUT_S, TAKEOFF_TIMEOUT_S
 from agent.process import EXTERNAL_CONNECT_TIMEOUT_S
+from deploy.foxglove_scene import SceneSpec
 from deploy.plan import RunPlan, agent_spans
 from deploy.processes import ProcessGroup, free_tcp_port, until_listening
 from deploy.user_errors import RunError, RunFailed, RunInterrupted, one_line
@@ -202,7 +203,8 @@ class Supervisor:
             self._pending_faults: list = []
             self._router = router
             if plan.scenario.world.record:
-                self.recorder = Recorder(opts.out_dir / "log.mcap", lockstep=plan.scenario.mode == "lockstep")
+                self.recorder = Recorder(opts.out_dir / "log.mcap", lockstep=plan.scenario.mode == "lockstep",
+                                         scene=SceneSpec.of_plan(plan))  # + foxglove.* 3-D channels
             self._spawn_mavproxies()
             if opts.sitl is not None:  # the autopilots first: each SITL boots while the processes import
                 opts.sitl.start(plan.initial_m, tuple(plan.scenario.world.origin))
