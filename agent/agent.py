@@ -9,7 +9,6 @@ import logging
 import time
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from agent.algorithm import Observation
 from agent.clock import SimClock, Tick, WallClock
@@ -39,6 +38,7 @@ LOOP_TIMES_KEPT = 200  # status reports the median and max loop time of the last
 
 
 def _quaternion_wxyz(rotation_world_body: np.ndarray) -> tuple[float, float, float, float]:
+    from scipy.spatial.transform import Rotation  # only external vehicles report (tests/test_import_cost.py)
     w, x, y, z = Rotation.from_matrix(rotation_world_body).as_quat(scalar_first=True).tolist()
     return (w, x, y, z)
 
