@@ -46,6 +46,11 @@ class Keys:
         """Agent i -> the record: a copy of each setpoint its MAVLink link sends its autopilot (CommandMsg)."""
         return f"{self.prefix}/vehicle/{i}/mavlink_cmd"
 
+    def vehicle_reported(self, i: int | str) -> str:
+        """Agent i -> the world (world.vehicles = external): the state its own autopilot reports, in the swarm frame
+        (VehicleStateMsg), which the world measures from as a motion-capture system would."""
+        return f"{self.prefix}/vehicle/{i}/reported"
+
     # batches: the vehicles first..last (one agent process's) in one message per step each way
     def batch_state(self, first: int, last: int) -> str:
         """World -> agents: every state and sense of vehicles first..last (VehicleBatchMsg)."""
@@ -103,7 +108,8 @@ class Keys:
         """Non-overlapping key expressions covering every key, without vehicle/*/camera unless `cameras`."""
         p = self.prefix
         # camera_jpeg: a camera link's frames, published only when its agent records them (--record-camera)
-        vehicle = [f"{p}/vehicle/*/{kind}" for kind in ("state", "sense", "cmd", "mavlink_cmd", "camera_jpeg")]
+        vehicle = [f"{p}/vehicle/*/{kind}" for kind in ("state", "sense", "cmd", "mavlink_cmd", "reported",
+                                                        "camera_jpeg")]
         if cameras:
             vehicle = [f"{p}/vehicle/**"]
         return [f"{p}/world/**", *vehicle, f"{p}/batch/**", f"{p}/agent/**", f"{p}/ops/**"]
