@@ -27,10 +27,10 @@ OWNERS = {
                   "agent/links/mavlink_input.py",
                   "sim/mavlink_endpoint.py", "sim/mavlink_telemetry.py"),
     # OpenCV: perception, the links that see (the world's frames, the robot's own cameras) and what calibrates,
-    # renders datasets or benches perception
+    # renders datasets, compresses the log's camera images or benches perception
     "cv2": ("perception/", "agent/links/vision.py", "agent/links/camera.py", "agent/links/camera_source.py",
             "agent/links/camera_calibration.py", "deploy/calibration.py", "deploy/dataset.py",
-            "deploy/bench/perception.py", "deploy/bench/camera_link.py"),
+            "deploy/foxglove_scene.py", "deploy/bench/perception.py", "deploy/bench/camera_link.py"),
 }
 CONTROL_NEVER = {"asyncio", "zenoh", "mujoco", "cv2", "pymavlink"}  # control/ is pure maths
 
