@@ -359,3 +359,27 @@ def test_two_cameras_step_together_and_one_that_stalls_is_named(scenes):
         for source in sources:
             source.gone = True
         link.close()
+
+
+def test_a_replay_takes_this_robots_frames_of_the_named_camera(tmp_path):
+    """`--camera log.mcap` as agent 1: the frames agent 1 recorded, of the camera asked for (several cameras), in
+    order, not agent 0's."""
+    from agent.links.camera_source import encode_jpeg, open_frame_source
+    from deploy.recorder import Recorder
+    from transport.messages import CompressedFrameMsg, encode
+
+    recorder = Recorder(tmp_path / "log.mcap")
+    for k in range(6):
+        agent, camera = k % 2, ("left", "right")[k // 2 % 2]
+        image = np.full((24, 32, 3), 40 * k, np.uint8)
+        recorder.record(f"zf/r/vehicle/{agent}/camera_jpeg", encode(CompressedFrameMsg(
+            agent=agent, camera=camera, index=k, time_s=0.1 * k, data=encode_jpeg(image))), 10.0 + 0.1 * k)
+    recorder.close()
+    for camera, expected in ((None, [1, 3, 5]), ("right", [3])):
+        source = open_frame_source(str(tmp_path / "log.mcap"), 1, camera)
+        levels = []
+        while (frame := source.read())[0] is not None:
+            levels.append(round(float(frame[0].mean()) / 40))
+            assert frame[2] == pytest.approx(0.1 * levels[-1]) and frame[3] == (1.0, 0.0, 0.0, 0.0)
+        source.close()
+        assert levels == expected, camera
