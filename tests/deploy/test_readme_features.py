@@ -18,10 +18,11 @@ pytestmark = pytest.mark.processes
 
 
 def test_demo_in_a_short_lockstep_form_converges(tmp_path):
-    """`zenflock demo`'s scenario (quadrotors, 3-D, bearings + a range edge): 4 of them, lockstep, 14 s of sim
-    (converged at 10.9 s; the demo exits 1 when its formation has not converged)."""
+    """`zenflock demo`'s scenario (quadrotors, 3-D, bearings + range edges): 4 of them (ranges on two pairs), lockstep,
+    14 s of sim (the demo exits 1 when its formation has not converged)."""
     out = tmp_path / "demo"
     result = zenflock("demo", "--set", "mode=lockstep", "--set", "agents.count=4", "--set", "duration_s=14",
+                      "--set", "sensing.range_edges=[[0,1],[2,3]]",
                       "--out", str(out), "--quiet")
     assert result.returncode == 0, result.stderr[-2000:]
     s = summary(out)
