@@ -385,13 +385,15 @@ def check(scenario: Path = typer.Argument(...)) -> None:
 
 @app.command()
 def bench(name: str = typer.Argument(..., help="scale | transport | qp | formation | perception | faults | soak | mpc "
-                                              "| flocking | vehicle | hosts"),
+                                              "| flocking | vehicle | hosts | family (issue 15's quadrotor family: "
+                                              "the full sweep takes about 1 h, --quick about 10 min)"),
           agents: Optional[int] = typer.Option(None, "--agents", min=1, help="default: scale 100, soak 20, faults 7"),
           per_process: int = typer.Option(1, "--per-process"),
           duration: Optional[float] = typer.Option(None, "--duration", min=0.5,
                                                    help="seconds per run (default: scale 20, soak 1800, faults 30)"),
           quick: bool = typer.Option(False, "--quick", help="faults: 1 seed, the clean point and 60 % bursty loss; "
-                                                            "flocking: 2 starts; vehicle: a shorter program"),
+                                                            "flocking: 2 starts; vehicle: a shorter program; "
+                                                            "family: 5 members, one over MAVLink"),
           vehicle: str = typer.Option("quadrotor", "--vehicle", help="vehicle: quadrotor | point"),
           link: str = typer.Option("zenoh", "--link", help="vehicle: zenoh (lockstep) | mavlink (realtime)"),
           agent_nice: Optional[int] = typer.Option(None, "--agent-nice", min=0, max=19,
@@ -399,19 +401,32 @@ def bench(name: str = typer.Argument(..., help="scale | transport | qp | formati
           secure: bool = typer.Option(False, "--secure", help="transport: plain vs secure router (p50 ratio); "
                                                                "scale: a secure run"),
           start: str = typer.Option("perturbed", "--start", help="scale: perturbed | random | both"),
+          mode: Optional[str] = typer.Option(None, "--mode", help="family: realtime (default) | lockstep (without "
+                                                                  "the MAVLink members)"),
           json_path: Optional[Path] = typer.Option(None, "--json", help="also write the figures here")) -> None:
     """Benchmarks that print figures (and write them with --json)."""
     from deploy.bench import run_bench
     plot = json_path.with_suffix(".png") if json_path is not None and name == "vehicle" else None
     figures = run_bench(name, agents=agents, per_process=per_process, duration_s=duration, agent_nice=agent_nice,
-                        quick=quick, vehicle=vehicle, link=link, plot_path=plot, secure=secure, start=start)
+                        quick=quick, vehicle=vehicle, link=link, plot_path=plot, secure=secure, start=start,
+                        mode=mode)
     from rich.console import Console
     from rich.table import Table
     table = Table(title=f"bench {name}")
     table.add_column("figure")
     table.add_column("value")
+    rows = {key: value for key, value in figures.items() if isinstance(value, list) and value
+            and all(isinstance(r, dict) for r in value)}  # a bench's own table (family: one row per member)
+    for key, value in rows.items():
+        rows_table = Table(title=f"bench {name}: {key}")
+        for column in value[0]:
+            rows_table.add_column(column)
+        for r in value:
+            rows_table.add_row(*(f"{v:.4g}" if isinstance(v, float) else str(v) for v in r.values()))
+        Console().print(rows_table)
     for key, value in figures.items():
-        table.add_row(key, f"{value:.4g}" if isinstance(value, float) else str(value))
+        if key not in rows:
+            table.add_row(key, f"{value:.4g}" if isinstance(value, float) else str(value))
     Console().print(table)
     if json_path is not None:
         json_path.write_text(json.dumps(figures, indent=2) + "\n")

@@ -9,7 +9,7 @@ from pathlib import Path
 from deploy.user_errors import UsageError
 
 BENCHES = ("scale", "transport", "qp", "formation", "perception", "soak", "faults", "mpc", "flocking", "vehicle",
-           "hosts")
+           "hosts", "family")
 
 
 @dataclass(frozen=True)
@@ -26,15 +26,17 @@ class BenchOptions:
     plot_path: Path | None = None  # vehicle: where the step-response PNG goes
     secure: bool = False  # transport: plain vs secure router; scale: the agents on a secure run
     start: str = "perturbed"  # scale: perturbed | random | both
+    mode: str | None = None  # family: realtime (None: the default) | lockstep
 
 
 def run_bench(name: str, *, agents: int | None = None, per_process: int = 1, duration_s: float | None = None,
               agent_nice: int | None = None, quick: bool = False, vehicle: str = "quadrotor", link: str = "zenoh",
-              plot_path: Path | None = None, secure: bool = False, start: str = "perturbed") -> dict:
+              plot_path: Path | None = None, secure: bool = False, start: str = "perturbed",
+              mode: str | None = None) -> dict:
     """The figures of bench `name` (deploy/bench/<name>.py's run); an unknown name is a UsageError listing BENCHES."""
     if name not in BENCHES:
         raise UsageError(f"unknown bench {name!r}; try: {', '.join(BENCHES)}")
     module = importlib.import_module(f"deploy.bench.{name}")  # imported only when asked: mujoco, casadi, zenoh
     return module.run(BenchOptions(agents=agents, per_process=per_process, duration_s=duration_s,
                                    agent_nice=agent_nice, quick=quick, vehicle=vehicle, link=link,
-                                   plot_path=plot_path, secure=secure, start=start))
+                                   plot_path=plot_path, secure=secure, start=start, mode=mode))
