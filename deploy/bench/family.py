@@ -2,7 +2,8 @@
 
 The acceptance: quadrotors — 3 to 7, 3-D, `bearing` and `bearing_distance`, complete and knn graphs, 0-0.5 deg
 bearing noise, direct and MAVLink links — converge below max(1 deg, 3x the noise) within 40 s and stay there, in at
-most twice the point vehicles' time. tests/deploy/test_quadrotor_family.py runs one member; this bench runs the rest.
+most twice the point vehicles' time. tests/deploy/test_quadrotor_family.py runs one member; this bench runs the rest:
+40 members (60 realtime runs of 40 s, about 1 h on 2 cores), --quick 5 of them (about 10 min).
 """
 
 from __future__ import annotations
@@ -151,7 +152,8 @@ def member_row(member: Member, quad: dict, point: dict) -> dict:
     miss = quad.get("loop_deadline_miss_ratio")
     return {"N": member.count, "law": member.law, "graph": member.graph,
             "noise_deg": member.noise_deg, "link": member.link, "threshold_deg": member.threshold_deg,
-            "converged": bool(quad.get("converged")), "ttc_quad_s": ttc_q, "ttc_point_s": ttc_p,
+            "converged": bool(quad.get("converged")), "ttc_quad_s": None if ttc_q is None else round(ttc_q, 3),
+            "ttc_point_s": None if ttc_p is None else round(ttc_p, 3),
             "ratio": None if ratio is None else round(ratio, 2),
             "final_max_deg": None if final is None else round(final, 3),
             "rt_factor": quad.get("realtime_factor"), "missed_deadline_ratio": None if miss is None else round(miss, 4),
