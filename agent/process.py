@@ -15,8 +15,9 @@ from transport.messages import Counters
 from transport.process_start import process_started
 from transport.session import SessionConfig, Transport
 
-CONNECT_TIMEOUT_S = 30.0  # a vehicle link (an autopilot) must be up this soon after the process starts
-# an autopilot on the ground (external vehicles): ArduCopter SITL takes ~42 s at speedup 1 to an estimate it arms on
+CONNECT_TIMEOUT_S = 30.0  # a simulated vehicle link must be up this soon after the process starts
+# an autopilot (a real one, or a SITL on the ground): ArduCopter SITL takes ~45 s at speedup 1 to an estimate it arms
+# on; a run's supervisor bounds the wait for its simulated endpoints with its own, shorter, readiness timeout
 EXTERNAL_CONNECT_TIMEOUT_S = 150.0
 
 
@@ -71,7 +72,7 @@ async def run_agents(configs: Sequence[AgentConfig], session: SessionConfig,
 
         for a in agents:  # a real autopilot link must be up before the loop starts
             if a.config.vehicle_link == "mavlink":  # reports what it waits for while it connects (and takes off)
-                await a.connect_vehicle(EXTERNAL_CONNECT_TIMEOUT_S if a.config.report_vehicle else CONNECT_TIMEOUT_S)
+                await a.connect_vehicle(EXTERNAL_CONNECT_TIMEOUT_S)
             else:  # a simulated vehicle is there at once
                 await a.vehicle.connect(CONNECT_TIMEOUT_S)
 
