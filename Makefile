@@ -18,9 +18,13 @@ $(STAMP): pyproject.toml
 		apt-get update -qq && apt-get install -y -qq python3-venv; }
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q -e '.[test,view]'
 	@# MAVProxy, a real MAVLink router for the adapter's tests; --no-deps keeps a 1 GB vtk pull out
 	$(PY) -m pip install -q --no-deps 'mavproxy>=1.8' 'pyserial>=3.5'
+	@# Debian's chromium for the live view's browser test (Playwright drives it; no browser download)
+	@command -v chromium >/dev/null 2>&1 || { \
+		echo "chromium is missing; installing it with apt-get"; \
+		apt-get update -qq && apt-get install -y -qq chromium; }
 	@touch $(STAMP)
 
 demo: $(STAMP)

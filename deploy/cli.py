@@ -68,7 +68,7 @@ def _plan(scenario_path: Path, overrides: dict, router: Optional[str], common_na
 
 
 ROUTER_CONNECT_S = 3.0  # `--router`: how long a run tries to reach it before refusing to start
-RUN_OUTPUTS = ("summary.json", "resources.json", "log.mcap", "logs", "plots", "keys")  # what a run writes into --out
+RUN_OUTPUTS = ("summary.json", "resources.json", "log.mcap", "logs", "plots", "keys", "run.rrd")  # what a run writes into --out
 
 
 def _prepare_out(out: Path, force: bool) -> None:
@@ -92,7 +92,8 @@ def _prepare_out(out: Path, force: bool) -> None:
 
 
 def _run(scenario_path: Path, out: Optional[Path], overrides: dict, router: Optional[str], quiet: bool,
-         force: bool = False, hosts_path: Optional[Path] = None, netns: bool = False) -> dict:
+         force: bool = False, hosts_path: Optional[Path] = None, netns: bool = False,
+         view_port: Optional[int] = None) -> dict:
     if hosts_path is not None and router is not None:
         raise UsageError("--hosts starts a router per host: give --hosts or --router, not both")
     from deploy.capacity import check_memory
@@ -114,6 +115,9 @@ def _run(scenario_path: Path, out: Optional[Path], overrides: dict, router: Opti
         from transport.session import router_answers
         if not router_answers(router, ROUTER_CONNECT_S, tls):
             raise UsageError(f"--router {router}: no Zenoh router answered within {ROUTER_CONNECT_S:.0f} s")
+    if view_port is not None:
+        from deploy.view_server import rerun_cli
+        rerun_cli()  # without the [view] extra: one line, before anything starts
     plan = make_plan(scenario, session)
     check_plugins(plan)  # a law that cannot be found or made: one line, exit 2, before any process starts
     hosts = _hosts(hosts_path, netns, router, scenario)
@@ -122,7 +126,7 @@ def _run(scenario_path: Path, out: Optional[Path], overrides: dict, router: Opti
         from deploy.security_keys import write_keys
         write_keys(out / "keys", scenario.agents.count, [h.name for h in hosts] if hosts else ["main"])
     options = RunOptions(scenario_path=scenario_path, out_dir=out, router=router, overrides=overrides,
-                         progress=not quiet, tls=tls, hosts=hosts)
+                         progress=not quiet, tls=tls, hosts=hosts, view_port=view_port)
     if netns:
         from dataclasses import replace as with_changes
         from deploy.netns_network import NamespaceNetwork
@@ -211,13 +215,50 @@ def run(scenario: Path = typer.Argument(..., help="scenario TOML"),
         secure: bool = typer.Option(False, "--secure", help="mutual TLS and access control ([security] enabled)"),
         hosts: Optional[Path] = typer.Option(None, "--hosts", help="HOSTS.toml: a router per host, processes "
                                                                    "placed on hosts as the multi-host recipe says"),
-        netns: bool = typer.Option(False, "--netns", help="--hosts: each host its own network namespace (root)")
+        netns: bool = typer.Option(False, "--netns", help="--hosts: each host its own network namespace (root)"),
+        view: bool = typer.Option(False, "--view", help="a live 3-D view (Rerun, [view] extra) served on 127.0.0.1; "
+                                                        "prints its URL, writes run.rrd"),
+        view_port: Optional[int] = typer.Option(None, "--view-port", min=1, max=65535,
+                                                help="--view: the web viewer's port (default a free one)")
         ) -> None:
     """Run a scenario: router, world and agents; writes summary.json, log.mcap and plots/."""
     overrides = _overrides(agents, seed, set_)
     if secure:
         overrides["security.enabled"] = True
-    _run(scenario, out, overrides, router, quiet, force, hosts, netns)
+    if view_port is not None and not view:
+        raise UsageError("--view-port needs --view")
+    if view:
+        from deploy.processes import free_tcp_port
+        view_port = view_port or free_tcp_port()
+    _run(scenario, out, overrides, router, quiet, force, hosts, netns, view_port)
+
+
+@app.command("view")
+def view_run(run_dir: Path = typer.Argument(..., help="a run folder (with log.mcap)"),
+             port: Optional[int] = typer.Option(None, "--port", min=1, max=65535,
+                                                help="the web viewer's port (default a free one)"),
+             for_s: Optional[float] = typer.Option(None, "--for", min=0.0, help="serve this many seconds, then end "
+                                                                               "(default: until Ctrl-C)")) -> None:
+    """Replay a finished run's log.mcap into a 3-D view served on 127.0.0.1 (prints its URL; writes run.rrd)."""
+    from deploy.processes import free_tcp_port
+    from deploy.view_server import rerun_cli
+    from deploy.view_feed import replay_run
+    rerun_cli()
+    replay_run(run_dir, port or free_tcp_port(), free_tcp_port(), for_s)
+
+
+@app.command("live-view", hidden=True)
+def live_view(scenario: Path = typer.Option(..., "--scenario"),
+              router: Optional[str] = typer.Option(None, "--router"),
+              set_: Optional[list[str]] = typer.Option(None, "--set", help="override KEY=JSON"),
+              out: Path = typer.Option(..., "--out", help="the run folder (run.rrd, logs/)"),
+              web_port: int = typer.Option(..., "--web-port"),
+              grpc_port: int = typer.Option(..., "--grpc-port")) -> None:
+    """The `view` process of `zenflock run --view` (the run starts it)."""
+    from deploy.view_feed import run_live_view
+    from transport.security import OPERATOR_CN
+    plan = _plan(scenario, _overrides(None, None, set_), router, OPERATOR_CN)
+    _profiled(lambda: run_live_view(plan, plan.world.session, out, web_port, grpc_port), "view")
 
 
 @app.command()

@@ -156,6 +156,7 @@ def outcome_fields(record: RunRecord) -> dict:
 
 def compute_summary(record: RunRecord) -> tuple[dict, dict]:
     """(summary.json dict, arrays for plots)."""
+    from deploy.view_feed import scene_of
     plan = record.plan
     s = plan.scenario
     alive = set(record.alive_at_end)
@@ -228,6 +229,7 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
         "world_step_overruns": ws.step_overruns if ws else 0,
         "world_stall_s": round(ws.stall_s, 3) if ws else 0.0,
         "live_graph": _live_graph(plan, alive_idx, edges),
+        "scene": scene_of(plan),  # what `zenflock view` draws besides the log: the desired formation, the graph
     }
     if s.security.enabled:  # plain runs keep their keys
         summary["security"] = {"enabled": True, "keys": s.security.keys, "router_tls": record.router_tls}

@@ -42,6 +42,7 @@ class RunOptions:
     tls: object | None = None  # [security] enabled: the operator's TlsIdentity (transport.security)
     hosts: list | None = None  # --hosts: deploy.host_layout.Host per host (with netns and address under --netns)
     network: object | None = None  # --netns: the deploy.netns_network.NamespaceNetwork (link_down acts on it)
+    view_port: int | None = None  # --view: the web viewer's port (a `view` process feeds it: deploy/view_feed.py)
 
 
 POLL_S = 0.05  # realtime: how often the supervisor takes in the run's traffic
@@ -198,6 +199,8 @@ class Supervisor:
             if plan.scenario.world.record:
                 self.recorder = Recorder(opts.out_dir / "log.mcap", lockstep=plan.scenario.mode == "lockstep")
             self._spawn_mavproxies()
+            if opts.view_port is not None:
+                await self._start_view(router)
             world_router, prefix = opts.world_router or router, ()
             if opts.hosts:
                 world_router, prefix = self._host_endpoints[0], self._host_prefixes[0]
@@ -407,6 +410,20 @@ class Supervisor:
                     self.record.fail(name, f"could not {name}: {exc.strerror or exc}")
                 else:
                     self.record.fail(f"shutdown: {name}", f"{name} failed: {exc!r}")
+
+    async def _start_view(self, router: str) -> None:
+        """The `view` process (deploy/view_feed.py): a Rerun viewer on 127.0.0.1 fed the run's traffic; its URL is
+        printed once the web viewer listens."""
+        from deploy.view_server import viewer_url
+        grpc_port, web_port = free_tcp_port(), self.opts.view_port
+        child = self.procs.spawn("view", ["live-view", *_child_args(self.opts, router), "--out",
+                                          str(self.opts.out_dir.resolve()), "--web-port", str(web_port),
+                                          "--grpc-port", str(grpc_port)])
+        for port in (grpc_port, web_port):
+            if not await until_listening(f"tcp/127.0.0.1:{port}", child.popen):
+                raise RunError(one_line(f"the view did not start: {self.procs.tail('view', lines=1).strip()} "
+                                        f"(see {child.log_path})"))
+        print(f"view: {viewer_url(web_port, grpc_port)}", flush=True)
 
     def _spawn_agents(self, group: list[int]) -> None:
         """The process of these agents, a client of its host's router (of the run's, without --hosts)."""

@@ -26,6 +26,8 @@ OWNERS = {
     "pymavlink": ("agent/links/mavlink.py", "agent/links/mavlink_commands.py", "agent/links/mavlink_streams.py",
                   "agent/links/mavlink_input.py",
                   "sim/mavlink_endpoint.py", "sim/mavlink_telemetry.py"),
+    "rerun": ("deploy/live_view.py",),  # the [view] extra: a plain install runs everything else without it
+    "rerun_bindings": ("deploy/live_view.py",),
 }
 CONTROL_NEVER = {"asyncio", "zenoh", "mujoco", "cv2", "pymavlink"}  # control/ is pure maths
 
@@ -101,6 +103,8 @@ def test_the_check_finds_an_upward_import_a_cycle_and_a_misplaced_library(tmp_pa
         "transport/bus.py": "import zenoh\n",
         "perception/see.py": "from control.law import x\n",
         "deploy/cli.py": "import pymavlink\n",
+        "deploy/plots.py": "def f():\n    import rerun.blueprint\n",
+        "deploy/live_view.py": "import rerun\n",
     }
     for name, text in files.items():
         (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
@@ -111,9 +115,10 @@ def test_the_check_finds_an_upward_import_a_cycle_and_a_misplaced_library(tmp_pa
     assert any(p.startswith("agent/loop.py:1 imports sim") for p in problems)
     assert any(p.startswith("agent/loop.py:2 imports zenoh") for p in problems)
     assert any(p.startswith("deploy/cli.py:1 imports pymavlink") for p in problems)
+    assert any(p.startswith("deploy/plots.py:2 imports rerun") for p in problems)
     assert any(p.startswith("cycle between packages: agent -> sim -> agent") for p in problems)
-    assert not any(p.startswith(("transport/bus.py", "perception/see.py")) for p in problems)
-    assert len(problems) == 6, problems
+    assert not any(p.startswith(("transport/bus.py", "perception/see.py", "deploy/live_view.py")) for p in problems)
+    assert len(problems) == 7, problems
 
 
 @pytest.mark.parametrize("package", sorted(ALLOWED))

@@ -1,0 +1,209 @@
+"""What a run looks like in Rerun: robots, trails, edges coloured by bearing error, the aligned desired formation, events,
+metrics and camera frames on a sim-time timeline. The one module that imports rerun (the [view] extra)."""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from control.formation_metrics import bearing_errors_deg, gauge_yaw_rad, alignment_scale, min_pairwise_distance_m
+from transport.messages import CameraMsg, OpsMsg, StatusMsg, TruthMsg, WorldStatusMsg
+
+TIMELINE = "sim_time"
+ROBOT_RGB = (255, 0, 255)       # magenta, flat-shaded: a browser test counts these pixels
+HOLDING_RGB = (255, 160, 0)     # a robot that holds (its watchdog or a failsafe)
+DEAD_RGB = (110, 110, 110)
+GHOST_RGBA = (80, 170, 255, 110)
+TRAIL_RGBA = (255, 120, 255, 110)
+EDGE_ERROR_FULL_DEG = 30.0      # an edge this far off its desired bearing is drawn fully red
+TRAIL_POINTS = 50               # 5 s of trail at the view's 10 Hz
+VIEW_PERIOD_S = 0.1             # the view's sampling of the run, in sim time: 50 Hz fell behind, 10 Hz kept up
+CAMERA_PERIOD_S = 1.0           # per robot
+METRIC_PAIRWISE_MAX_AGENTS = 200  # the closest pair is computed here (O(N^2)) only for teams this small
+
+
+def edge_colours(errors_deg: np.ndarray) -> np.ndarray:
+    """(E,) bearing errors -> (E, 3) uint8: green at 0, red at EDGE_ERROR_FULL_DEG and beyond."""
+    t = np.clip(np.asarray(errors_deg, dtype=float) / EDGE_ERROR_FULL_DEG, 0.0, 1.0)
+    return np.stack([255 * t, 220 * (1 - t), 40 * (1 - t)], axis=-1).astype(np.uint8)
+
+
+def aligned_formation(positions_m: np.ndarray, desired_m: np.ndarray, edges, heading_free: bool) -> np.ndarray:
+    """The desired formation moved onto the robots: same centroid, best scale (and best yaw when the team shares no
+    heading), so the ghost shows the shape error only."""
+    desired = np.asarray(desired_m, dtype=float)
+    centred = desired - desired.mean(axis=0)
+    if heading_free and edges:
+        yaw = gauge_yaw_rad(positions_m, desired, edges)
+        c, s = np.cos(yaw), np.sin(yaw)
+        centred = centred @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]).T
+    return positions_m.mean(axis=0) + alignment_scale(positions_m, desired) * centred
+
+
+def blueprint(vision: bool) -> rrb.Blueprint:
+    side = [rrb.TimeSeriesView(origin="/metrics", name="metrics"), rrb.TextLogView(origin="/events", name="events")]
+    if vision:
+        side.insert(0, rrb.Spatial2DView(origin="/cameras/0", name="camera of robot 0"))
+    return rrb.Blueprint(rrb.Horizontal(rrb.Spatial3DView(origin="/world", name="swarm"), rrb.Vertical(*side),
+                                        column_shares=[3, 2]), collapse_panels=True)
+
+
+@dataclass
+class SwarmView:
+    """Logs a run's messages into one Rerun recording (sinks set by the caller), sampled at VIEW_PERIOD_S."""
+
+    recording: rr.RecordingStream
+    desired_m: np.ndarray | None
+    edges: list[tuple[int, int]]
+    heading_free: bool = False
+    dead: set[int] = field(default_factory=set)
+    _trails: dict[int, deque] = field(default_factory=dict)
+    _next_truth_s: float = -1.0
+    _next_camera_s: dict[int, float] = field(default_factory=dict)
+    _states: dict[int, str] = field(default_factory=dict)
+    _estimates: dict[int, np.ndarray] = field(default_factory=dict)
+    _next_world_s: float = -1.0
+    stopped: bool = False  # ops/stop seen: what the agents do from here on is their shutdown, not the run
+
+    def start(self) -> None:
+        """What does not change over the run: the world's axes (z up)."""
+        self.recording.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+
+    def _at(self, time_s: float) -> None:
+        self.recording.set_time(TIMELINE, duration=max(0.0, float(time_s)))
+
+    def truth(self, msg: TruthMsg) -> None:
+        if msg.time_s < self._next_truth_s:
+            return
+        self._next_truth_s = msg.time_s + VIEW_PERIOD_S
+        self._at(msg.time_s)
+        rec = self.recording
+        p = np.asarray(msg.positions_m, dtype=float).reshape(-1, 3)
+        n = len(p)
+        colours = np.tile(np.array(ROBOT_RGB, dtype=np.uint8), (n, 1))
+        holding = np.asarray(msg.holding[:n], dtype=bool) if len(msg.holding) >= n else np.zeros(n, bool)
+        colours[holding] = HOLDING_RGB
+        colours[[i for i in self.dead if i < n]] = DEAD_RGB
+        radius = 0.08 * max(1.0, float(np.ptp(p, axis=0).max()) / 4.0) if n > 1 else 0.1
+        rec.log("/world/robots", rr.Points3D(p, colors=colours, radii=radius, labels=[str(i) for i in range(n)],
+                                             show_labels=n <= 20, point_shading="flat"))
+        velocities = np.asarray(msg.velocities_world_mps, dtype=float).reshape(-1, 3)
+        if len(velocities) == n:
+            rec.log("/world/velocity", rr.Arrows3D(origins=p, vectors=velocities, colors=(200, 200, 200)))
+        for i in range(n):
+            self._trails.setdefault(i, deque(maxlen=TRAIL_POINTS)).append(p[i].copy())
+        rec.log("/world/trails", rr.LineStrips3D([np.array(t) for t in self._trails.values()], colors=TRAIL_RGBA,
+                                                 radii=0.25 * radius))
+        edges = [(i, j) for i, j in self.edges if i < n and j < n and i not in self.dead and j not in self.dead]
+        if self.desired_m is not None and len(self.desired_m) == n and edges:
+            errors = bearing_errors_deg(p, self._desired_for(p, edges), edges)
+            rec.log("/world/edges", rr.LineStrips3D([[p[i], p[j]] for i, j in edges], colors=edge_colours(errors),
+                                                    radii=0.3 * radius))
+            ghost = aligned_formation(p, self.desired_m, edges, self.heading_free)
+            rec.log("/world/ghost", rr.Points3D(ghost, colors=GHOST_RGBA, radii=0.8 * radius))
+            rec.log("/metrics/bearing_error_max_deg", rr.Scalars(float(errors.max())))
+            rec.log("/metrics/bearing_error_mean_deg", rr.Scalars(float(errors.mean())))
+        elif edges:
+            rec.log("/world/edges", rr.LineStrips3D([[p[i], p[j]] for i, j in edges], colors=(0, 220, 40),
+                                                    radii=0.3 * radius))
+        if msg.closest_pair_m >= 0:
+            rec.log("/metrics/closest_pair_m", rr.Scalars(float(msg.closest_pair_m)))
+        elif 2 <= n <= METRIC_PAIRWISE_MAX_AGENTS:
+            rec.log("/metrics/closest_pair_m", rr.Scalars(min_pairwise_distance_m(p)))
+        if len(msg.target_m) >= 2:
+            target = np.zeros(3)
+            target[:len(msg.target_m)] = msg.target_m
+            rec.log("/world/target", rr.Points3D([target], colors=(255, 255, 0), radii=1.5 * radius))
+        self._estimation_errors(p)
+
+    def _desired_for(self, p: np.ndarray, edges) -> np.ndarray:
+        """The desired formation the edges' errors are taken against: turned by the best yaw when heading is free."""
+        if not self.heading_free:
+            return self.desired_m
+        return aligned_formation(p, self.desired_m, edges, True)
+
+    def _estimation_errors(self, truth_m: np.ndarray) -> None:
+        ids = [i for i in sorted(self._estimates) if i < len(truth_m) and i not in self.dead]
+        if len(ids) < 3:
+            return
+        from control.bearing_localization import similarity_align
+        estimates = np.array([self._estimates[i] for i in ids])
+        aligned = similarity_align(estimates, truth_m[ids], allow_scale=True)
+        errors = np.linalg.norm(aligned - truth_m[ids], axis=1)
+        self.recording.log("/metrics/estimation_error_max_m", rr.Scalars(float(errors.max())))
+        self.recording.log("/metrics/estimation_error_mean_m", rr.Scalars(float(errors.mean())))
+
+    def status(self, msg: StatusMsg) -> None:
+        if len(msg.estimated_position_m) == 3:
+            self._estimates[msg.agent] = np.asarray(msg.estimated_position_m, dtype=float)
+        previous = self._states.get(msg.agent)
+        self._states[msg.agent] = msg.state
+        if previous is not None and previous != msg.state and not msg.final and not self.stopped:
+            level = "WARN" if msg.state != "running" else "INFO"
+            why = f" ({msg.reason})" if msg.reason else ""
+            self.event(msg.time_s, f"agent {msg.agent}: {previous} -> {msg.state}{why}", level)
+
+    def world_status(self, msg: WorldStatusMsg) -> None:
+        if msg.time_s < self._next_world_s:
+            return
+        self._next_world_s = msg.time_s + 1.0
+        self._at(msg.time_s)
+        self.recording.log("/metrics/realtime_factor", rr.Scalars(float(msg.realtime_factor)))
+
+    def camera(self, msg: CameraMsg) -> None:
+        if msg.time_s < self._next_camera_s.get(msg.agent, -1.0):
+            return
+        self._next_camera_s[msg.agent] = msg.time_s + CAMERA_PERIOD_S
+        self._at(msg.time_s)
+        for image in msg.images:
+            pixels = np.frombuffer(image.rgb, dtype=np.uint8)
+            if pixels.size != image.width_px * image.height_px * 3:
+                continue
+            frame = pixels.reshape(image.height_px, image.width_px, 3)
+            self.recording.log(f"/cameras/{msg.agent}/{image.name}", rr.Image(frame).compress(jpeg_quality=80))
+
+    def ops(self, msg: OpsMsg, time_s: float) -> None:
+        if msg.verb == "stop" and self.stopped:
+            return
+        self.stopped = self.stopped or msg.verb == "stop"
+        if msg.verb in ("start", "stop"):
+            self.event(time_s, f"operator: {msg.verb}", "INFO")
+        elif msg.verb == "partition":
+            self.event(time_s, f"fault: partition {msg.groups}" if msg.groups else "fault: partition healed", "WARN")
+        elif msg.verb in ("hide", "show"):
+            self.event(time_s, f"fault: {msg.verb} markers of {msg.agents}", "WARN")
+        else:
+            self.event(time_s, f"operator: {msg.verb}", "INFO")
+
+    def death(self, agent: int, time_s: float) -> None:
+        self.dead.add(agent)
+        self.event(time_s, f"agent {agent} died (liveliness lost)", "ERROR")
+
+    def rejoin(self, agent: int, time_s: float) -> None:
+        self.dead.discard(agent)
+        self.event(time_s, f"agent {agent} rejoined", "INFO")
+
+    def event(self, time_s: float, text: str, level: str = "INFO") -> None:
+        self._at(time_s)
+        self.recording.log("/events", rr.TextLog(text, level=level))
+
+
+def open_recording(name: str, sinks: list, vision: bool) -> rr.RecordingStream:
+    """A recording of application `zenflock` streamed into `sinks` (a gRPC url and/or an .rrd path)."""
+    recording = rr.RecordingStream("zenflock", recording_id=name, send_properties=False)
+    made = [rr.GrpcSink(sink) if isinstance(sink, str) else rr.FileSink(str(sink)) for sink in sinks]
+    recording.set_sinks(*made, default_blueprint=blueprint(vision))
+    recording.send_recording_name(name)
+    return recording
+
+
+def close_recording(recording: rr.RecordingStream) -> None:
+    recording.flush()
+    recording.disconnect()
+
+
+__all__ = ["ROBOT_RGB", "SwarmView", "aligned_formation", "close_recording", "edge_colours", "open_recording"]
