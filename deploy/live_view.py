@@ -41,7 +41,7 @@ def aligned_formation(positions_m: np.ndarray, desired_m: np.ndarray, edges, hea
         yaw = gauge_yaw_rad(positions_m, desired, edges)
         c, s = np.cos(yaw), np.sin(yaw)
         centred = centred @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]).T
-    return positions_m.mean(axis=0) + alignment_scale(positions_m, desired) * centred
+    return positions_m.mean(axis=0) + alignment_scale(positions_m, centred) * centred
 
 
 def blueprint(vision: bool) -> rrb.Blueprint:

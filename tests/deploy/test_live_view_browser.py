@@ -140,8 +140,8 @@ def test_a_live_run_and_its_replay_show_the_robots_in_headless_chromium(tmp_path
     from deploy.processes import free_tcp_port
     import psutil
     out = tmp_path / "run"
-    run = _zenflock("run", str(SCENARIOS / "quad3.toml"), "--out", str(out), "--quiet", "--set", "duration_s=120", "--set", "agents.per_process=3",
-                    "--view", "--view-port", str(free_tcp_port()))
+    run = _zenflock("run", str(SCENARIOS / "quad3.toml"), "--out", str(out), "--quiet", "--set", "duration_s=120",
+                    "--set", "agents.per_process=3", "--view", "--view-port", str(free_tcp_port()))
     try:
         url = Lines(run).wait_for("view: ", 90.0)
         assert url.startswith("http://127.0.0.1:") and "url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A" in url, url
