@@ -408,12 +408,14 @@ def bench(name: str = typer.Argument(..., help="scale | transport | qp | formati
           secure: bool = typer.Option(False, "--secure", help="transport: plain vs secure router (p50 ratio); "
                                                                "scale: a secure run"),
           start: str = typer.Option("perturbed", "--start", help="scale: perturbed | random | both"),
+          view: bool = typer.Option(False, "--view", help="scale: with the live view (run --view) fed the run"),
           json_path: Optional[Path] = typer.Option(None, "--json", help="also write the figures here")) -> None:
     """Benchmarks that print figures (and write them with --json)."""
     from deploy.bench import run_bench
     plot = json_path.with_suffix(".png") if json_path is not None and name == "vehicle" else None
     figures = run_bench(name, agents=agents, per_process=per_process, duration_s=duration, agent_nice=agent_nice,
-                        quick=quick, vehicle=vehicle, link=link, plot_path=plot, secure=secure, start=start)
+                        quick=quick, vehicle=vehicle, link=link, plot_path=plot, secure=secure, start=start,
+                        view=view)
     from rich.console import Console
     from rich.table import Table
     table = Table(title=f"bench {name}")

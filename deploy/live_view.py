@@ -20,7 +20,8 @@ DEAD_RGB = (110, 110, 110)
 GHOST_RGBA = (80, 170, 255, 110)
 TRAIL_RGBA = (255, 120, 255, 110)
 EDGE_ERROR_FULL_DEG = 30.0      # an edge this far off its desired bearing is drawn fully red
-TRAIL_POINTS = 50               # 5 s of trail at the view's 10 Hz
+TRAIL_PERIOD_S = 0.5            # a trail point every 0.5 s of sim time (a trail is re-sent whole each time)
+TRAIL_POINTS = 20               # 10 s of trail
 VIEW_PERIOD_S = 0.1             # the view's sampling of the run, in sim time: 50 Hz fell behind, 10 Hz kept up
 CAMERA_PERIOD_S = 1.0           # per robot
 METRIC_PAIRWISE_MAX_AGENTS = 200  # the closest pair is computed here (O(N^2)) only for teams this small
@@ -67,6 +68,7 @@ class SwarmView:
     _states: dict[int, str] = field(default_factory=dict)
     _estimates: dict[int, np.ndarray] = field(default_factory=dict)
     _next_world_s: float = -1.0
+    _next_trail_s: float = -1.0
     stopped: bool = False  # ops/stop seen: what the agents do from here on is their shutdown, not the run
 
     def start(self) -> None:
@@ -94,10 +96,12 @@ class SwarmView:
         velocities = np.asarray(msg.velocities_world_mps, dtype=float).reshape(-1, 3)
         if len(velocities) == n:
             rec.log("/world/velocity", rr.Arrows3D(origins=p, vectors=velocities, colors=(200, 200, 200)))
-        for i in range(n):
-            self._trails.setdefault(i, deque(maxlen=TRAIL_POINTS)).append(p[i].copy())
-        rec.log("/world/trails", rr.LineStrips3D([np.array(t) for t in self._trails.values()], colors=TRAIL_RGBA,
-                                                 radii=0.25 * radius))
+        if msg.time_s >= self._next_trail_s:
+            self._next_trail_s = msg.time_s + TRAIL_PERIOD_S
+            for i in range(n):
+                self._trails.setdefault(i, deque(maxlen=TRAIL_POINTS)).append(p[i].copy())
+            rec.log("/world/trails", rr.LineStrips3D([np.array(t) for t in self._trails.values()], colors=TRAIL_RGBA,
+                                                     radii=0.25 * radius))
         edges = [(i, j) for i, j in self.edges if i < n and j < n and i not in self.dead and j not in self.dead]
         if self.desired_m is not None and len(self.desired_m) == n and edges:
             errors = bearing_errors_deg(p, self._desired_for(p, edges), edges)

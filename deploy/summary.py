@@ -357,7 +357,8 @@ def _cpu_summary(samples: dict[str, list[tuple[float, float]]], per_process: int
         return (v[-1][1] - v[0][1]) / (v[-1][0] - v[0][0]) if len(v) >= 2 and v[-1][0] > v[0][0] else None
     agents = [x for k, v in samples.items() if k.startswith("agents-") and (x := share(v)) is not None]
     world = share(samples.get("world", []))
-    others = {name: share(samples.get(name, [])) for name in ("router", "supervisor")}
+    others = {name: share(samples.get(name, [])) for name in ("router", "supervisor", "view") if name != "view"
+              or name in samples}  # the view process of `run --view` (its Rerun server is its child, not counted)
     return {
         "world": round(world, 4) if world is not None else None,
         **{name: round(x, 4) if x is not None else None for name, x in others.items()},

@@ -18,6 +18,7 @@ from transport.messages import (CameraMsg, DecodeError, OpsMsg, RejectedMessage,
                                 WorldStatusMsg, decode)
 
 POLL_S = 0.05  # how often the live view takes in the run's traffic (it samples at 10 Hz of sim time)
+VIEW_NICE = 10  # the view (and its server) yields the CPU to the world and the agents: a view must not cost the run
 RRD_NAME = "run.rrd"
 
 
@@ -128,6 +129,7 @@ async def _feed_live(plan, session, run_dir: Path, grpc_port: int) -> None:
 
 def run_live_view(plan, session, run_dir: Path, web_port: int, grpc_port: int) -> None:
     """The `view` process of `zenflock run --view`: serve the viewer, feed it the run until the run stops."""
+    os.nice(VIEW_NICE)  # before the server starts: it inherits it
     server = _start_server(run_dir, web_port, grpc_port)
     try:
         asyncio.run(_feed_live(plan, session, run_dir, grpc_port))

@@ -26,15 +26,16 @@ class BenchOptions:
     plot_path: Path | None = None  # vehicle: where the step-response PNG goes
     secure: bool = False  # transport: plain vs secure router; scale: the agents on a secure run
     start: str = "perturbed"  # scale: perturbed | random | both
+    view: bool = False  # scale: with the live view (`run --view`) fed the run
 
 
 def run_bench(name: str, *, agents: int | None = None, per_process: int = 1, duration_s: float | None = None,
               agent_nice: int | None = None, quick: bool = False, vehicle: str = "quadrotor", link: str = "zenoh",
-              plot_path: Path | None = None, secure: bool = False, start: str = "perturbed") -> dict:
+              plot_path: Path | None = None, secure: bool = False, start: str = "perturbed", view: bool = False) -> dict:
     """The figures of bench `name` (deploy/bench/<name>.py's run); an unknown name is a UsageError listing BENCHES."""
     if name not in BENCHES:
         raise UsageError(f"unknown bench {name!r}; try: {', '.join(BENCHES)}")
     module = importlib.import_module(f"deploy.bench.{name}")  # imported only when asked: mujoco, casadi, zenoh
     return module.run(BenchOptions(agents=agents, per_process=per_process, duration_s=duration_s,
                                    agent_nice=agent_nice, quick=quick, vehicle=vehicle, link=link,
-                                   plot_path=plot_path, secure=secure, start=start))
+                                   plot_path=plot_path, secure=secure, start=start, view=view))

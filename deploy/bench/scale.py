@@ -68,11 +68,12 @@ record = false
 
 
 def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path | None = None,
-                agent_nice: int | None = None, secure: bool = False, start: str = "perturbed") -> dict:
+                agent_nice: int | None = None, secure: bool = False, start: str = "perturbed", view: bool = False) -> dict:
     """Run N agents in realtime and report realtime factor, deadline misses and memory per agent.
 
     `agent_nice` (default SCALE_AGENT_NICE) lowers the agent processes' priority below the world's and the router's.
     `secure`: a secure run (keys in the run folder, mutual TLS, the router's access control).
+    `view`: the run with its live view (`zenflock run --view`: a view process and a Rerun server fed the run).
     """
     from deploy.plan import make_plan
     from deploy.scenario import load_scenario
@@ -94,9 +95,16 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
     path.write_text(text)
     plan = make_plan(load_scenario(path), SessionConfig(tls=tls))
     nice = SCALE_AGENT_NICE if agent_nice is None else agent_nice
+    view_port = None
+    if view:
+        from deploy.processes import free_tcp_port
+        from deploy.view_server import rerun_cli
+        rerun_cli()  # without the [view] extra: one line
+        view_port = free_tcp_port()
     summary = run_scenario(plan, RunOptions(scenario_path=path, out_dir=out_dir, progress=False, agent_nice=nice, tls=tls,
                                             ready_timeout_s=60.0 + 1.0 * agents,
-                                            finish_budget_s=10.0 * duration_s + 120.0))  # report a slow world, not fail
+                                            finish_budget_s=10.0 * duration_s + 120.0,
+                                            view_port=view_port))  # report a slow world, not fail
     rss = summary["resources"]["rss_mb"]
     private = summary["resources"]["rss_mb_excluding_shared_memory"]
     return {
@@ -104,6 +112,7 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
         "agents_per_process": per_process,
         "agent_nice": nice,
         "secure": secure,
+        "view": view,
         "processes": -(-agents // per_process) + 2,
         "duration_sim_s": summary["duration_sim_s"],
         "realtime_factor": summary["realtime_factor"],
@@ -122,6 +131,7 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
         "cpu_cores_all_agents": summary["resources"]["cpu_core_fraction"]["all_agents"],
         "cpu_core_fraction_router": summary["resources"]["cpu_core_fraction"]["router"],
         "cpu_core_fraction_supervisor": summary["resources"]["cpu_core_fraction"]["supervisor"],
+        **({"cpu_core_fraction_view": summary["resources"]["cpu_core_fraction"].get("view")} if view else {}),
         "formation": f"jittered {GRID_SPACING_M:g} m grid, knn:{min(GRAPH_NEIGHBOURS, agents - 1)}",
         "graph_bearing_rigid": summary["live_graph"]["bearing_rigid"],
         "start": start,
@@ -141,7 +151,7 @@ def run(options: BenchOptions) -> dict:
 
     def one(start: str) -> dict:
         return bench_scale(options.agents or 100, options.per_process, options.duration_s or 20.0,
-                           agent_nice=options.agent_nice, secure=options.secure, start=start)
+                           agent_nice=options.agent_nice, secure=options.secure, start=start, view=options.view)
     if options.start == "both":
         figures = one("perturbed")
         figures.update({f"random_{k}": v for k, v in one("random").items()})
