@@ -68,7 +68,8 @@ def _plan(scenario_path: Path, overrides: dict, router: Optional[str], common_na
 
 
 ROUTER_CONNECT_S = 3.0  # `--router`: how long a run tries to reach it before refusing to start
-RUN_OUTPUTS = ("summary.json", "resources.json", "log.mcap", "logs", "plots", "keys", "run.rrd")  # what a run writes into --out
+RUN_OUTPUTS = ("summary.json", "resources.json", "log.mcap", "logs", "plots", "keys", "run.rrd",
+               "scene.json")  # what a run writes into --out
 
 
 def _prepare_out(out: Path, force: bool) -> None:

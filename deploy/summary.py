@@ -156,7 +156,6 @@ def outcome_fields(record: RunRecord) -> dict:
 
 def compute_summary(record: RunRecord) -> tuple[dict, dict]:
     """(summary.json dict, arrays for plots)."""
-    from deploy.view_feed import scene_of
     plan = record.plan
     s = plan.scenario
     alive = set(record.alive_at_end)
@@ -229,7 +228,6 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
         "world_step_overruns": ws.step_overruns if ws else 0,
         "world_stall_s": round(ws.stall_s, 3) if ws else 0.0,
         "live_graph": _live_graph(plan, alive_idx, edges),
-        "scene": scene_of(plan),  # what `zenflock view` draws besides the log: the desired formation, the graph
     }
     if s.security.enabled:  # plain runs keep their keys
         summary["security"] = {"enabled": True, "keys": s.security.keys, "router_tls": record.router_tls}
@@ -409,7 +407,9 @@ def write_outputs(record: RunRecord, out_dir: Path) -> dict:
         write_closest_pair_plot(out_dir / "plots", record.closest_pairs, record.plan.scenario.control.safety_distance_m)
 
     record.summary_written = attempt("summary.json", lambda: _write_json(out_dir / "summary.json", summary))
-    later = [attempt("resources.json", lambda: _write_json(out_dir / "resources.json", resources))]
+    from deploy.view_feed import SCENE_NAME, scene_of  # what `zenflock view` draws besides the log
+    later = [attempt("resources.json", lambda: _write_json(out_dir / "resources.json", resources)),
+             attempt(SCENE_NAME, lambda: _write_json(out_dir / SCENE_NAME, scene_of(record.plan)))]
     if not (record.failure or {}).get("what", "").startswith("write "):
         later.append(attempt("plots/", plots))
     if record.summary_written and not all(later):  # say which write failed

@@ -20,6 +20,7 @@ from transport.messages import (CameraMsg, DecodeError, OpsMsg, RejectedMessage,
 POLL_S = 0.05  # how often the live view takes in the run's traffic (it samples at 10 Hz of sim time)
 VIEW_NICE = 10  # the view (and its server) yields the CPU to the world and the agents: a view must not cost the run
 RRD_NAME = "run.rrd"
+SCENE_NAME = "scene.json"  # beside summary.json: the desired formation a replay draws its ghost from
 
 
 def _start_server(run_dir: Path, web_port: int, grpc_port: int) -> ViewerServer:
@@ -36,7 +37,7 @@ def _start_server(run_dir: Path, web_port: int, grpc_port: int) -> ViewerServer:
 
 def scene_of(plan) -> dict:
     """What the view draws besides the traffic and the graph (summary.json has "edges"): the desired formation,
-    whether the team's heading is free, whether robots have cameras."""
+    whether the team's heading is free, whether robots have cameras (a run writes it as scene.json)."""
     s = plan.scenario
     return {"desired_m": [[round(float(x), 6) for x in row] for row in plan.desired_m],
             "heading_free": s.estimation.frame == "local", "vision": s.sensing.mode == "vision"}
@@ -188,7 +189,10 @@ def replay_run(run_dir: Path, web_port: int, grpc_port: int, for_s: float | None
         summary = json.loads((run_dir / "summary.json").read_text())
     except (OSError, ValueError):
         summary = {}
-    scene = summary.get("scene", {})
+    try:
+        scene = json.loads((run_dir / SCENE_NAME).read_text())
+    except (OSError, ValueError):
+        scene = {}  # a run from before scene.json: no ghost
     rrd = run_dir / RRD_NAME
     write_rrd = not rrd.exists()
     server = _start_server(run_dir, web_port, grpc_port)
