@@ -29,7 +29,7 @@ WEBGPU_FLAGS = ["--enable-unsafe-webgpu", "--enable-features=Vulkan", "--use-vul
                 "--use-webgpu-adapter=swiftshader", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
                 "--disable-gpu-rasterization"]
 ROBOT_RGB = (255, 0, 255)  # deploy/live_view.py's ROBOT_RGB (not imported: this module must load without rerun)
-MIN_ROBOT_PIXELS = 30      # three robots' markers cover ~150 pixels at 960x540
+MIN_ROBOT_PIXELS = 30      # three robots' markers cover 70-100 pixels at 640x360 (a small page renders faster in software)
 PAGE_TIMEOUT_S = 60.0
 
 
@@ -131,7 +131,7 @@ def browser_page():
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=WEBGPU_FLAGS)
         try:
-            yield browser.new_page(viewport={"width": 960, "height": 540})
+            yield browser.new_page(viewport={"width": 640, "height": 360})
         finally:
             browser.close()
 
