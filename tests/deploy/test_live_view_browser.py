@@ -29,7 +29,7 @@ WEBGPU_FLAGS = ["--enable-unsafe-webgpu", "--enable-features=Vulkan", "--use-vul
                 "--use-webgpu-adapter=swiftshader", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
                 "--disable-gpu-rasterization"]
 ROBOT_RGB = (255, 0, 255)  # deploy/live_view.py's ROBOT_RGB (not imported: this module must load without rerun)
-MIN_ROBOT_PIXELS = 30      # three robots' markers cover 70-100 pixels at 640x360 (a small page renders faster in software)
+MIN_ROBOT_PIXELS = 30      # three robots' markers cover 70-100 pixels at 640x360 (small: faster in software)
 PAGE_TIMEOUT_S = 60.0
 
 
