@@ -158,8 +158,12 @@ class SwarmView:
         self._at(msg.time_s)
         self.recording.log("/metrics/realtime_factor", rr.Scalars(float(msg.realtime_factor)))
 
+    def wants_camera(self, agent: int, time_s: float) -> bool:
+        """Whether a frame of `agent` at `time_s` would be drawn (one per CAMERA_PERIOD_S): the feed decodes only those."""
+        return time_s >= self._next_camera_s.get(agent, -1.0)
+
     def camera(self, msg: CameraMsg) -> None:
-        if msg.time_s < self._next_camera_s.get(msg.agent, -1.0):
+        if not self.wants_camera(msg.agent, msg.time_s):
             return
         self._next_camera_s[msg.agent] = msg.time_s + CAMERA_PERIOD_S
         self._at(msg.time_s)

@@ -74,8 +74,8 @@ class LiveFeed:
             elif len(parts) == 5 and parts[2] == "agent" and parts[4] == "status":
                 self.view.status(decode(payload, StatusMsg, agent_count=self.agent_count))
             elif parts[-1] == "camera":
-                if self.last_time_s >= self.view._next_camera_s.get(self.keys.index_in(key, "vehicle"), -1.0):
-                    self.view.camera(decode(payload, CameraMsg))  # decoded only when the view wants a frame
+                if self.view.wants_camera(self.keys.index_in(key, "vehicle"), self.last_time_s):
+                    self.view.camera(decode(payload, CameraMsg))  # decoded only when the view draws it
             elif len(parts) >= 4 and parts[2] == "ops":
                 ops = decode(payload, OpsMsg)
                 self.view.ops(ops, self.last_time_s)

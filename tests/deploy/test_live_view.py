@@ -31,6 +31,9 @@ class RecordingView:
     def world_status(self, msg):
         self.calls.append(("world", msg.time_s))
 
+    def wants_camera(self, agent, time_s):
+        return time_s >= self._next_camera_s.get(agent, -1.0)
+
     def camera(self, msg):
         self.calls.append(("camera", msg.agent, msg.time_s))
         self._next_camera_s[msg.agent] = msg.time_s + 1.0
