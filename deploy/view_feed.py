@@ -138,7 +138,7 @@ def run_live_view(plan, session, run_dir: Path, web_port: int, grpc_port: int) -
         server.close()
 
 
-def _replay_mcap(view, log_path: Path) -> int:
+def feed_from_mcap(view, log_path: Path) -> int:
     """Every truth, status, camera and ops message of `log_path` into the view; returns how many were taken."""
     from mcap.reader import make_reader
     taken, last_time_s = 0, 0.0
@@ -202,7 +202,7 @@ def replay_run(run_dir: Path, web_port: int, grpc_port: int, for_s: float | None
         recording = open_recording(run_dir.name, [grpc_url(grpc_port), *([rrd] if write_rrd else [])],
                                    bool(scene.get("vision")))
         view = _view(recording, scene, summary.get("edges", []))
-        taken = _replay_mcap(view, log_path)
+        taken = feed_from_mcap(view, log_path)
         _summary_events(view, summary)
         close_recording(recording)
         say(f"replayed {taken} messages of {log_path}" + (f"; wrote {rrd}" if write_rrd else ""), flush=True)

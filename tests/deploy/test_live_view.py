@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from deploy.recorder import Recorder
-from deploy.view_feed import LiveFeed, _replay_mcap
+from deploy.view_feed import LiveFeed, feed_from_mcap
 from deploy.view_server import viewer_url
 from tests.deploy.conftest import zenflock
 from transport.keys import Keys
@@ -94,7 +94,7 @@ def test_the_replay_reads_truth_status_and_ops_back_from_log_mcap(tmp_path):
     recorder.record(keys.vehicle_cmd(0), b"\x00raw", 0.1)  # neither decodable nor drawn
     recorder.close()
     view = RecordingView()
-    assert _replay_mcap(view, tmp_path / "log.mcap") == 4
+    assert feed_from_mcap(view, tmp_path / "log.mcap") == 4
     assert view.calls == [("truth", 0.0), ("ops", "start", 0.0), ("truth", 0.1), ("status", 2, "running")]
 
 
