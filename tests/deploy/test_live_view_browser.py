@@ -66,6 +66,7 @@ class Lines:
     def _read(self, stream) -> None:
         for line in stream:
             self._queue.put(line)
+        self._queue.put(None)  # the child closed its output: no line will come
 
     def wait_for(self, prefix: str, timeout_s: float) -> str:
         deadline = time.monotonic() + timeout_s
@@ -73,6 +74,8 @@ class Lines:
             try:
                 line = self._queue.get(timeout=max(0.0, deadline - time.monotonic()))
             except queue.Empty:
+                break
+            if line is None:
                 break
             self.seen.append(line)
             if line.startswith(prefix):
