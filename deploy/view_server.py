@@ -19,9 +19,13 @@ from deploy.user_errors import UsageError
 
 
 def rerun_cli() -> Path:
-    """The `rerun` executable installed beside this Python (the rerun-sdk wheel's); UsageError without [view]."""
-    path = Path(sys.executable).parent / "rerun"
-    if not path.exists():
+    """The `rerun` binary of the rerun-sdk wheel (package rerun_cli, found without importing it); UsageError without
+    the [view] extra. Not the `rerun` console script: that is a Python process whose binary child would outlive
+    a terminate()."""
+    import importlib.util
+    spec = importlib.util.find_spec("rerun_cli")
+    path = Path(spec.origin).parent / "rerun" if spec is not None and spec.origin else None
+    if path is None or not path.exists():
         raise UsageError("the view needs the [view] extra: pip install -e '.[view]' (rerun-sdk)")
     return path
 

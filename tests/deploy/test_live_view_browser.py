@@ -128,6 +128,24 @@ def _empty_viewer(page, url: str, shot: Path) -> int:
     return robot_pixels(png)
 
 
+def _ports(url: str) -> set[int]:
+    """The web viewer's and the gRPC server's ports in a viewer URL."""
+    return {int(url.split(":")[2].split("/")[0]), int(url.split("%3A")[2].split("%2F")[0])}
+
+
+def _listening(ports: set[int]) -> list:
+    import psutil
+    return [c for c in psutil.net_connections("inet") if c.status == "LISTEN" and c.laddr.port in ports]
+
+
+def _until_closed(ports: set[int], timeout_s: float = 10.0) -> list:
+    """What still listens on `ports` after up to timeout_s (the viewer server ends with the process that fed it)."""
+    deadline = time.monotonic() + timeout_s
+    while _listening(ports) and time.monotonic() < deadline:
+        time.sleep(0.1)  # poll interval of this bounded wait
+    return _listening(ports)
+
+
 @pytest.fixture
 def browser_page():
     from playwright.sync_api import sync_playwright
@@ -141,7 +159,6 @@ def browser_page():
 
 def test_a_live_run_and_its_replay_show_the_robots_in_headless_chromium(tmp_path, browser_page):
     from deploy.processes import free_tcp_port
-    import psutil
     out = tmp_path / "run"
     run = _zenflock("run", str(SCENARIOS / "quad3.toml"), "--out", str(out), "--quiet", "--set", "duration_s=120",
                     "--set", "agents.per_process=3", "--view", "--view-port", str(free_tcp_port()))
@@ -149,14 +166,15 @@ def test_a_live_run_and_its_replay_show_the_robots_in_headless_chromium(tmp_path
         url = Lines(run).wait_for("view: ", 90.0)
         assert url.startswith("http://127.0.0.1:") and "url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A" in url, url
         assert "hide_welcome_screen" in url, url  # else the page fetches fonts and examples from the internet
-        ports = {int(url.split(":")[2].split("/")[0]), int(url.split("%3A")[2].split("%2F")[0])}
-        listening = [c for c in psutil.net_connections("inet") if c.status == "LISTEN" and c.laddr.port in ports]
+        ports = _ports(url)
+        listening = _listening(ports)
         assert {c.laddr.port for c in listening} == ports and {c.laddr.ip for c in listening} == {"127.0.0.1"}
         assert _empty_viewer(browser_page, url, tmp_path / "empty.png") == 0
         assert _robots_in_page(browser_page, url, tmp_path / "live.png") >= MIN_ROBOT_PIXELS
     finally:
         code = _stop(run)
     assert code == 130  # interrupted by the test: the run reaps its processes and keeps what it recorded
+    assert _until_closed(ports) == []  # no viewer server outlives its run
     assert (out / "run.rrd").stat().st_size > 0 and (out / "log.mcap").exists()
     analytics = json.loads((out / "logs" / "rerun-home" / ".config" / "rerun" / "analytics.json").read_text())
     assert analytics["analytics_enabled"] is False
@@ -166,8 +184,10 @@ def test_a_live_run_and_its_replay_show_the_robots_in_headless_chromium(tmp_path
     try:
         lines = Lines(view)
         url = lines.wait_for("view: ", 60.0)
+        ports = _ports(url)
         lines.wait_for("replayed ", 60.0)
         assert _robots_in_page(browser_page, url, tmp_path / "replay.png") >= MIN_ROBOT_PIXELS
     finally:
         _stop(view)
     assert (out / "run.rrd").stat().st_size > 0  # the replay wrote the missing recording
+    assert _until_closed(ports) == []
