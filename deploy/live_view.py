@@ -25,6 +25,10 @@ TRAIL_POINTS = 20               # 10 s of trail
 VIEW_PERIOD_S = 0.1             # the view's sampling of the run, in sim time: 50 Hz fell behind, 10 Hz kept up
 CAMERA_PERIOD_S = 1.0           # per robot
 METRIC_PAIRWISE_MAX_AGENTS = 200  # the closest pair is computed here (O(N^2)) only for teams this small
+# each metric's line: a colour of its own, none near ROBOT_RGB (the browser test counts that colour)
+METRIC_LINES = {"bearing_error_max_deg": (230, 60, 40), "bearing_error_mean_deg": (240, 170, 40),
+                "closest_pair_m": (40, 120, 230), "realtime_factor": (120, 120, 120),
+                "estimation_error_max_m": (30, 160, 90), "estimation_error_mean_m": (120, 200, 140)}
 
 
 def edge_colours(errors_deg: np.ndarray) -> np.ndarray:
@@ -72,8 +76,10 @@ class SwarmView:
     stopped: bool = False  # ops/stop seen: what the agents do from here on is their shutdown, not the run
 
     def start(self) -> None:
-        """What does not change over the run: the world's axes (z up)."""
+        """What does not change over the run: the world's axes (z up), the metrics' line colours and names."""
         self.recording.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        for name, colour in METRIC_LINES.items():
+            self.recording.log(f"/metrics/{name}", rr.SeriesLines(colors=[colour], names=[name]), static=True)
 
     def _at(self, time_s: float) -> None:
         self.recording.set_time(TIMELINE, duration=max(0.0, float(time_s)))
