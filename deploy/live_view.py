@@ -106,20 +106,21 @@ class SwarmView:
             self._next_trail_s = msg.time_s + TRAIL_PERIOD_S
             for i in range(n):
                 self._trails.setdefault(i, deque(maxlen=TRAIL_POINTS)).append(p[i].copy())
-            rec.log("/world/trails", rr.LineStrips3D([np.array(t) for t in self._trails.values()], colors=TRAIL_RGBA,
-                                                     radii=0.25 * radius))
+            # Performance optimization: one (N, k, 3) array takes rerun's numpy path; a list of N arrays cost
+            # 20 ms per call at 100 robots
+            rec.log("/world/trails", rr.LineStrips3D(np.array([list(t) for t in self._trails.values()]),
+                                                     colors=TRAIL_RGBA, radii=0.25 * radius))
         edges = [(i, j) for i, j in self.edges if i < n and j < n and i not in self.dead and j not in self.dead]
+        segments = p[np.asarray(edges, dtype=int).reshape(-1, 2)]  # (E, 2, 3): rerun's numpy path, as for trails
         if self.desired_m is not None and len(self.desired_m) == n and edges:
             errors = bearing_errors_deg(p, self._desired_for(p, edges), edges)
-            rec.log("/world/edges", rr.LineStrips3D([[p[i], p[j]] for i, j in edges], colors=edge_colours(errors),
-                                                    radii=0.3 * radius))
+            rec.log("/world/edges", rr.LineStrips3D(segments, colors=edge_colours(errors), radii=0.3 * radius))
             ghost = aligned_formation(p, self.desired_m, edges, self.heading_free)
             rec.log("/world/ghost", rr.Points3D(ghost, colors=GHOST_RGBA, radii=0.8 * radius))
             rec.log("/metrics/bearing_error_max_deg", rr.Scalars(float(errors.max())))
             rec.log("/metrics/bearing_error_mean_deg", rr.Scalars(float(errors.mean())))
         elif edges:
-            rec.log("/world/edges", rr.LineStrips3D([[p[i], p[j]] for i, j in edges], colors=(0, 220, 40),
-                                                    radii=0.3 * radius))
+            rec.log("/world/edges", rr.LineStrips3D(segments, colors=(0, 220, 40), radii=0.3 * radius))
         if msg.closest_pair_m >= 0:
             rec.log("/metrics/closest_pair_m", rr.Scalars(float(msg.closest_pair_m)))
         elif 2 <= n <= METRIC_PAIRWISE_MAX_AGENTS:
