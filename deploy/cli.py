@@ -68,7 +68,8 @@ def _plan(scenario_path: Path, overrides: dict, router: Optional[str], common_na
 
 
 ROUTER_CONNECT_S = 3.0  # `--router`: how long a run tries to reach it before refusing to start
-RUN_OUTPUTS = ("summary.json", "resources.json", "log.mcap", "logs", "plots", "keys")  # what a run writes into --out
+RUN_OUTPUTS = ("summary.json", "resources.json", "log.mcap", "logs", "plots", "keys", "run.rrd",
+               "scene.json")  # what a run writes into --out
 
 
 def _prepare_out(out: Path, force: bool) -> None:
@@ -93,7 +94,7 @@ def _prepare_out(out: Path, force: bool) -> None:
 
 def _run(scenario_path: Path, out: Optional[Path], overrides: dict, router: Optional[str], quiet: bool,
          force: bool = False, hosts_path: Optional[Path] = None, netns: bool = False,
-         sitl: Optional[Path] = None) -> dict:
+         sitl: Optional[Path] = None, view_port: Optional[int] = None) -> dict:
     if hosts_path is not None and router is not None:
         raise UsageError("--hosts starts a router per host: give --hosts or --router, not both")
     from deploy.capacity import check_memory
@@ -122,6 +123,9 @@ def _run(scenario_path: Path, out: Optional[Path], overrides: dict, router: Opti
         from transport.session import router_answers
         if not router_answers(router, ROUTER_CONNECT_S, tls):
             raise UsageError(f"--router {router}: no Zenoh router answered within {ROUTER_CONNECT_S:.0f} s")
+    if view_port is not None:
+        from deploy.view_server import rerun_cli
+        rerun_cli()  # without the [view] extra: one line, before anything starts
     plan = make_plan(scenario, session)
     check_plugins(plan)  # a law that cannot be found or made: one line, exit 2, before any process starts
     hosts = _hosts(hosts_path, netns, router, scenario)
@@ -130,7 +134,7 @@ def _run(scenario_path: Path, out: Optional[Path], overrides: dict, router: Opti
         from deploy.security_keys import write_keys
         write_keys(out / "keys", scenario.agents.count, [h.name for h in hosts] if hosts else ["main"])
     options = RunOptions(scenario_path=scenario_path, out_dir=out, router=router, overrides=overrides,
-                         progress=not quiet, tls=tls, hosts=hosts, sitl=sitl_swarm)
+                         progress=not quiet, tls=tls, hosts=hosts, sitl=sitl_swarm, view_port=view_port)
     if netns:
         from dataclasses import replace as with_changes
         from deploy.netns_network import NamespaceNetwork
@@ -240,13 +244,50 @@ def run(scenario: Path = typer.Argument(..., help="scenario TOML"),
                                                                    "placed on hosts as the multi-host recipe says"),
         netns: bool = typer.Option(False, "--netns", help="--hosts: each host its own network namespace (root)"),
         sitl: Optional[Path] = typer.Option(None, "--sitl", help="ARDUCOPTER binary: one SITL copter per agent "
-                                                                 "(world.vehicles = external), landed and reaped after")
+                                                                 "(world.vehicles = external), landed and reaped after"),
+        view: bool = typer.Option(False, "--view", help="a live 3-D view (Rerun, [view] extra) served on 127.0.0.1; "
+                                                        "prints its URL, writes run.rrd"),
+        view_port: Optional[int] = typer.Option(None, "--view-port", min=1, max=65535,
+                                                help="--view: the web viewer's port (default a free one)")
         ) -> None:
     """Run a scenario: router, world and agents; writes summary.json, log.mcap and plots/."""
     overrides = _overrides(agents, seed, set_)
     if secure:
         overrides["security.enabled"] = True
-    _run(scenario, out, overrides, router, quiet, force, hosts, netns, sitl)
+    if view_port is not None and not view:
+        raise UsageError("--view-port needs --view")
+    if view:
+        from deploy.processes import free_tcp_port
+        view_port = view_port or free_tcp_port()
+    _run(scenario, out, overrides, router, quiet, force, hosts, netns, sitl, view_port)
+
+
+@app.command("view")
+def view_run(run_dir: Path = typer.Argument(..., help="a run folder (with log.mcap)"),
+             port: Optional[int] = typer.Option(None, "--port", min=1, max=65535,
+                                                help="the web viewer's port (default a free one)"),
+             for_s: Optional[float] = typer.Option(None, "--for", min=0.0, help="serve this many seconds, then end "
+                                                                               "(default: until Ctrl-C)")) -> None:
+    """Replay a finished run's log.mcap into a 3-D view served on 127.0.0.1 (prints its URL; writes run.rrd)."""
+    from deploy.processes import free_tcp_port
+    from deploy.view_server import rerun_cli
+    from deploy.view_feed import replay_run
+    rerun_cli()
+    replay_run(run_dir, port or free_tcp_port(), free_tcp_port(), for_s)
+
+
+@app.command("live-view", hidden=True)
+def live_view(scenario: Path = typer.Option(..., "--scenario"),
+              router: Optional[str] = typer.Option(None, "--router"),
+              set_: Optional[list[str]] = typer.Option(None, "--set", help="override KEY=JSON"),
+              out: Path = typer.Option(..., "--out", help="the run folder (run.rrd, logs/)"),
+              web_port: int = typer.Option(..., "--web-port"),
+              grpc_port: int = typer.Option(..., "--grpc-port")) -> None:
+    """The `view` process of `zenflock run --view` (the run starts it)."""
+    from deploy.view_feed import run_live_view
+    from transport.security import OPERATOR_CN
+    plan = _plan(scenario, _overrides(None, None, set_), router, OPERATOR_CN)
+    _profiled(lambda: run_live_view(plan, plan.world.session, out, web_port, grpc_port), "view")
 
 
 @app.command()
@@ -426,13 +467,14 @@ def bench(name: str = typer.Argument(..., help="scale | transport | qp | formati
                                                                       "link (rendered: its own frames via mp4v)"),
           mode: Optional[str] = typer.Option(None, "--mode", help="family: realtime (default) | lockstep (without "
                                                                   "the MAVLink members)"),
+          view: bool = typer.Option(False, "--view", help="scale: with the live view (run --view) fed the run"),
           json_path: Optional[Path] = typer.Option(None, "--json", help="also write the figures here")) -> None:
     """Benchmarks that print figures (and write them with --json)."""
     from deploy.bench import run_bench
     plot = json_path.with_suffix(".png") if json_path is not None and name == "vehicle" else None
     figures = run_bench(name, agents=agents, per_process=per_process, duration_s=duration, agent_nice=agent_nice,
                         quick=quick, vehicle=vehicle, link=link, plot_path=plot, secure=secure, start=start,
-                        source=source, mode=mode)
+                        source=source, mode=mode, view=view)
     from rich.console import Console
     from rich.table import Table
     table = Table(title=f"bench {name}")

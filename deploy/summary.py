@@ -374,7 +374,8 @@ def _cpu_summary(samples: dict[str, list[tuple[float, float]]], per_process: int
         return (v[-1][1] - v[0][1]) / (v[-1][0] - v[0][0]) if len(v) >= 2 and v[-1][0] > v[0][0] else None
     agents = [x for k, v in samples.items() if k.startswith("agents-") and (x := share(v)) is not None]
     world = share(samples.get("world", []))
-    others = {name: share(samples.get(name, [])) for name in ("router", "supervisor")}
+    others = {name: share(samples.get(name, [])) for name in ("router", "supervisor", "view") if name != "view"
+              or name in samples}  # the view process of `run --view` (its Rerun server is its child, not counted)
     return {
         "world": round(world, 4) if world is not None else None,
         **{name: round(x, 4) if x is not None else None for name, x in others.items()},
@@ -425,7 +426,9 @@ def write_outputs(record: RunRecord, out_dir: Path) -> dict:
         write_closest_pair_plot(out_dir / "plots", record.closest_pairs, record.plan.scenario.control.safety_distance_m)
 
     record.summary_written = attempt("summary.json", lambda: _write_json(out_dir / "summary.json", summary))
-    later = [attempt("resources.json", lambda: _write_json(out_dir / "resources.json", resources))]
+    from deploy.view_feed import SCENE_NAME, scene_of  # what `zenflock view` draws besides the log
+    later = [attempt("resources.json", lambda: _write_json(out_dir / "resources.json", resources)),
+             attempt(SCENE_NAME, lambda: _write_json(out_dir / SCENE_NAME, scene_of(record.plan)))]
     if not (record.failure or {}).get("what", "").startswith("write "):
         later.append(attempt("plots/", plots))
     if record.summary_written and not all(later):  # say which write failed

@@ -28,16 +28,18 @@ class BenchOptions:
     start: str = "perturbed"  # scale: perturbed | random | both
     source: str | None = None  # perception: a video file through the camera link ("rendered": its own frames)
     mode: str | None = None  # family: realtime (None: the default) | lockstep
+    view: bool = False  # scale: with the live view (`run --view`) fed the run
 
 
 def run_bench(name: str, *, agents: int | None = None, per_process: int = 1, duration_s: float | None = None,
               agent_nice: int | None = None, quick: bool = False, vehicle: str = "quadrotor", link: str = "zenoh",
               plot_path: Path | None = None, secure: bool = False, start: str = "perturbed",
-              source: str | None = None, mode: str | None = None) -> dict:
+              source: str | None = None, mode: str | None = None, view: bool = False) -> dict:
     """The figures of bench `name` (deploy/bench/<name>.py's run); an unknown name is a UsageError listing BENCHES."""
     if name not in BENCHES:
         raise UsageError(f"unknown bench {name!r}; try: {', '.join(BENCHES)}")
     module = importlib.import_module(f"deploy.bench.{name}")  # imported only when asked: mujoco, casadi, zenoh
     return module.run(BenchOptions(agents=agents, per_process=per_process, duration_s=duration_s,
                                    agent_nice=agent_nice, quick=quick, vehicle=vehicle, link=link,
-                                   plot_path=plot_path, secure=secure, start=start, source=source, mode=mode))
+                                   plot_path=plot_path, secure=secure, start=start, source=source, mode=mode,
+                                   view=view))
