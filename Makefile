@@ -24,7 +24,8 @@ $(STAMP): pyproject.toml
 	@# Debian's chromium for the live view's browser test (Playwright drives it; no browser download)
 	@command -v chromium >/dev/null 2>&1 || { \
 		echo "chromium is missing; installing it with apt-get"; \
-		apt-get update -qq && apt-get install -y -qq chromium; }
+		{ apt-get update -qq && apt-get install -y -qq chromium; } || \
+		echo "warning: chromium could not be installed: the live view's browser test will skip (install it yourself)"; }
 	@touch $(STAMP)
 
 demo: $(STAMP)
