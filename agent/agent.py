@@ -16,6 +16,7 @@ from agent.config import AgentConfig
 from agent.control_stage import Command, ControlStage
 from agent.links import SharedSources
 from agent.links.readings import SenseReading, Sensing, Vehicle, VehicleReading
+from agent.links.receive_checks import quaternion_wxyz
 from agent.neighbours import NeighbourTable
 from agent.shares import Shares
 from agent.state_pairing import StateSensePairing
@@ -35,12 +36,6 @@ TAKEOFF_TIMEOUT_S = 60.0   # external vehicles: arm and climb to the take-off al
 LANDING_TIMEOUT_S = 60.0   # ... and land and disarm after the run within this
 RARE_KEYS_EVERY = 4  # wall clock: liveliness and ops (stop, leader, partition) taken in at 1/4 of the loop rate
 LOOP_TIMES_KEPT = 200  # status reports the median and max loop time of the last this many ticks (10 s at 20 Hz)
-
-
-def _quaternion_wxyz(rotation_world_body: np.ndarray) -> tuple[float, float, float, float]:
-    from scipy.spatial.transform import Rotation  # only external vehicles report (tests/test_import_cost.py)
-    w, x, y, z = Rotation.from_matrix(rotation_world_body).as_quat(scalar_first=True).tolist()
-    return (w, x, y, z)
 
 
 def _median_of_sorted(values: list[float]) -> float:
@@ -436,7 +431,7 @@ class Agent:
 
     def _report_vehicle(self, tick: Tick, state: VehicleReading) -> None:
         """External vehicles: the autopilot's state in the swarm frame, for the world to measure from."""
-        w, x, y, z = _quaternion_wxyz(state.rotation_world_body)
+        w, x, y, z = quaternion_wxyz(state.rotation_world_body)
         msg = VehicleStateMsg(agent=self.config.agent_id, step=tick.step, time_s=float(tick.time_s),
                               position_m=tuple(map(float, state.position_m)),
                               velocity_world_mps=tuple(map(float, state.velocity_world_mps)),

@@ -4,7 +4,6 @@
 
 from __future__ import annotations
 
-import math
 import time
 from collections import deque
 from collections.abc import Callable
@@ -14,8 +13,9 @@ import numpy as np
 
 from agent.links.camera_calibration import CameraCalibration, load_calibration
 from agent.links.camera_source import CapturedFrame, FrameReader, encode_jpeg, open_frame_source
-from agent.links.readings import Measurement, SenseReading, SensingStats, Vehicle
-from agent.links.receive_checks import rotation_from_wxyz
+from agent.links.readings import SenseReading, SensingStats, Vehicle
+from agent.links.receive_checks import quaternion_wxyz, rotation_from_wxyz
+from agent.links.vision import finite_measurements
 from control.camera_model import CameraMount
 from perception.undistortion import FrameUndistorter
 from perception.vision_pipeline import VisionPipeline
@@ -154,13 +154,7 @@ class CameraSensing:
             self.pipeline_errors += 1
             self.last_error = f"{type(exc).__name__}: {exc}"
             return
-        measurements = []
-        for m in reading.measurements:
-            bearing = np.asarray(m.bearing_body, dtype=float)
-            if not (np.all(np.isfinite(bearing)) and math.isfinite(m.range_m) and m.range_m > 0):
-                continue  # perception never puts NaN into state
-            area_px2 = math.pi * self._marker_radius_m ** 2 * self.focal_px ** 2 / m.range_m ** 2  # IBVR eq. 4
-            measurements.append(Measurement(m.neighbour, bearing, float(m.range_m), area_px2))
+        measurements = finite_measurements(reading, self._marker_radius_m, self.focal_px)
         self.tracked = frozenset(x.neighbour for x in measurements)
         # hardware readings carry no sim step (-1): the agent pairs them with its newest state
         self._latest = SenseReading(-1, newest.captured_monotonic_s, tuple(measurements),
@@ -193,26 +187,6 @@ class CameraSensing:
     def close(self) -> None:
         for feed in self.feeds:
             feed.reader.close()
-
-
-def quaternion_wxyz(rotation: np.ndarray) -> tuple[float, float, float, float]:
-    """A rotation matrix as a unit quaternion (w, x, y, z), w >= 0 (Shepperd's method)."""
-    r = np.asarray(rotation, dtype=float)
-    trace = r[0, 0] + r[1, 1] + r[2, 2]
-    if trace > 0.0:
-        s = 2.0 * math.sqrt(1.0 + trace)
-        q = (0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s)
-    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
-        q = ((r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s)
-    elif r[1, 1] > r[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
-        q = ((r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s)
-    else:
-        s = 2.0 * math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
-        q = ((r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s)
-    sign = -1.0 if q[0] < 0 else 1.0
-    return tuple(float(sign * v) for v in q)
 
 
 def open_camera_sensing(ctx) -> CameraSensing:

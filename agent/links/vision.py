@@ -15,6 +15,20 @@ from perception.vision_pipeline import VisionPipeline
 from transport.messages import CameraMsg, RejectedMessage, decode_counted
 
 
+def finite_measurements(reading, marker_radius_m: float, focal_px: float) -> list[Measurement]:
+    """A perception reading's neighbours as Measurements, each with the on-axis image area its smoothed range implies
+    (IBVR eq. 4 inverted: foreshortening-free); a bearing or range that is not finite and positive is left out
+    (perception never puts NaN into state)."""
+    measurements = []
+    for m in reading.measurements:
+        bearing = np.asarray(m.bearing_body, dtype=float)
+        if not (np.all(np.isfinite(bearing)) and math.isfinite(m.range_m) and m.range_m > 0):
+            continue
+        area_px2 = math.pi * marker_radius_m ** 2 * focal_px ** 2 / m.range_m ** 2
+        measurements.append(Measurement(m.neighbour, bearing, float(m.range_m), area_px2))
+    return measurements
+
+
 class VisionSensing:
     """Neighbour measurements of agent i from its own camera frames (IBVR pipeline: detect, track, smooth range).
 
@@ -98,14 +112,7 @@ class VisionSensing:
             self.perception_errors += 1  # the frame is lost, the robot is not
             self.last_error = f"{type(exc).__name__}: {exc}"
             return
-        measurements = []
-        for m in reading.measurements:
-            bearing = np.asarray(m.bearing_body, dtype=float)
-            if not (np.all(np.isfinite(bearing)) and math.isfinite(m.range_m) and m.range_m > 0):
-                continue  # perception never puts NaN into state
-            # the on-axis image area the smoothed range implies (IBVR eq. 4 inverted): foreshortening-free
-            area_px2 = math.pi * self._marker_radius_m ** 2 * self.focal_px ** 2 / m.range_m ** 2
-            measurements.append(Measurement(m.neighbour, bearing, float(m.range_m), area_px2))
+        measurements = finite_measurements(reading, self._marker_radius_m, self.focal_px)
         self.tracked = frozenset(x.neighbour for x in measurements)
         self._latest = SenseReading(msg.step, msg.time_s, tuple(measurements), received_monotonic_s, self.focal_px)
         self.frames += 1

@@ -36,3 +36,13 @@ def test_each_check_passes_good_values_and_names_the_field_of_bad_ones(check, go
     check(good, field)
     with pytest.raises(RejectedMessage, match=field.replace(".", r"\.")):
         check(bad, field)
+
+
+def test_quaternion_wxyz_inverts_rotation_from_wxyz_over_random_rotations_and_keeps_w_non_negative():
+    from scipy.spatial.transform import Rotation
+    from agent.links.receive_checks import quaternion_wxyz, rotation_from_wxyz
+    for rotation in Rotation.random(500, random_state=3).as_matrix():
+        q = quaternion_wxyz(rotation)
+        assert q[0] >= 0.0 and abs(sum(v * v for v in q) - 1.0) < 1e-12
+        assert np.allclose(rotation_from_wxyz(q), rotation, atol=1e-9)
+    assert np.allclose(quaternion_wxyz(np.diag([1.0, -1.0, -1.0])), (0.0, 1.0, 0.0, 0.0))  # w = 0: the x branch
