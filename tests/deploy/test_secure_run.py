@@ -83,7 +83,7 @@ def _attack(endpoint: str, tls: TlsIdentity | None, stop: threading.Event, seen:
         listener.close()
 
 
-def _attacked_run(tmp_path, name, endpoint, tls, run_args):
+def _attacked_run(tmp_path, name, endpoint, tls, run_args, must_complete=True):
     path = tmp_path / f"{name}.toml"
     path.write_text(SCENARIO)
     out = tmp_path / name
@@ -101,7 +101,7 @@ def _attacked_run(tmp_path, name, endpoint, tls, run_args):
         if run.poll() is None:
             run.kill()
             run.wait(timeout=10)
-    assert run.returncode == 0, stderr[-2000:]
+    assert run.returncode == 0 or not must_complete, stderr[-2000:]
     assert sent.get("cmd", 0) > 200  # the attack ran (a forged command every 5 ms) ...
     return summary(out), seen, sent
 
@@ -145,8 +145,11 @@ def test_a_secure_run_is_not_steered_by_a_client_with_another_robots_certificate
 
 def test_the_same_attack_breaks_a_plain_run(tmp_path, router_process):
     endpoint = router_process()
-    s, seen, _ = _attacked_run(tmp_path, "plain", endpoint, None, [])
-    assert s["duration_sim_s"] < 0.8 * DURATION_S  # ops/stop ended it early, with exit 0
+    s, seen, _ = _attacked_run(tmp_path, "plain", endpoint, None, [], must_complete=False)
+    assert s["duration_sim_s"] < 0.8 * DURATION_S  # the forged ops/stop ended it early ...
+    # ... as a short completed run, or (when an agent process is seen ending before the world's final status) as a
+    # run whose agents left with exit code 0: either way the outsider stopped it
+    assert s["status"] == "completed" or (s["failure"]["exit_code"] == 0 and s["failure"]["what"].startswith("agents-"))
     assert seen  # vehicle 2's commands are anyone's to read
     assert s["refused_by_supervisor"]["truth"] >= 1  # defence in depth: the forged truth was not believed
 
