@@ -50,17 +50,20 @@ def _messages(path):
                 yield channel.topic, json.loads(message.data)
 
 
+VISION7_S = 15  # it converges in about 8 s (README); `converged` needs 2 s below the threshold at the end
+
+
 def test_vision7_closes_the_formation_on_camera_measurements(tmp_path):
     out = tmp_path / "vision7"
     result = zenflock("run", str(SCENARIOS / "vision7.toml"), "--out", str(out), "--quiet",
-                      "--set", "duration_s=20")
+                      "--set", f"duration_s={VISION7_S}")
     assert result.returncode == 0, result.stderr[-2000:]
     s = summary(out)
     assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 0.5  # below 2 deg is `converged`; README: 0.018
     assert s["alive_at_end"] == 7
     vision = s["vision"]
-    # 7 robots x 10 Hz x 20 s of exposures, all rendered, and perception kept up with nearly all of them
-    assert vision["camera_frames"] >= 0.95 * 7 * 10 * 20
+    # 7 robots x 10 Hz x VISION7_S of exposures, all rendered, and perception kept up with nearly all of them
+    assert vision["camera_frames"] >= 0.95 * 7 * 10 * VISION7_S
     assert vision["frames_skipped"] <= 0.05 * vision["camera_frames"]
     assert vision["perception_ms_per_frame_mean"] > 0
     check = assert_log_validates(out)  # every message valid against its channel's schema (jsonschema)
