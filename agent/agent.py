@@ -368,8 +368,9 @@ class Agent:
         if self._leader_velocity is not None:
             return Command(saturate_speed(leader_velocity(self._leader_velocity, cfg.dimension),
                                           cfg.max_speed_mps), False)
-        if self.sensing.status_reason:  # e.g. "camera stalled": the sensing link knows why nothing fresh comes
-            return Command(np.zeros(3), True, self.sensing.status_reason)
+        why = self.sensing.status_reason  # e.g. "camera stalled": the sensing link knows why nothing fresh comes
+        if why:
+            return Command(np.zeros(3), True, why)
         if sense is None or self._sense_age_s(tick, sense) > cfg.staleness_s:
             return Command(np.zeros(3), True, "no fresh measurements")
         stale = self.table.stale(tick.time_s, cfg.staleness_s)

@@ -49,6 +49,8 @@ class ExternalWorld:
         self.holding = np.ones(n, dtype=bool)
         self.reported_wall_s = np.full(n, -math.inf)
         self.reports = 0
+        self._fresh_key: bytes | None = None
+        self._measured_edges: list[tuple[int, int]] = []
         self.step_index = 0
         self._started = self._stop = False
         self._wakeup = asyncio.Event()
@@ -98,11 +100,20 @@ class ExternalWorld:
         """Which vehicles reported within STALE_S."""
         return time.monotonic() - self.reported_wall_s <= STALE_S
 
+    def _edges_between(self, fresh: np.ndarray) -> list[tuple[int, int]]:
+        """The graph's edges between fresh vehicles: the same list object while the fresh set stays the same, so
+        sim.sensing keeps its per-edge-list plan instead of making one every step."""
+        key = fresh.tobytes()
+        if key != self._fresh_key:
+            self._fresh_key = key
+            self._measured_edges = [(i, j) for i, j in self.edges if fresh[i] and fresh[j]]
+        return self._measured_edges
+
     def _publish(self, clock: bool = True) -> None:
         cfg, k = self.config, self.step_index
         t = k * cfg.control_period_s
         fresh = self.fresh()
-        edges = [(i, j) for i, j in self.edges if fresh[i] and fresh[j]]
+        edges = self._edges_between(fresh)
         rotations = Rotation.from_quat(self.quaternions_wxyz, scalar_first=True).as_matrix()
         rows = relative_measurement_rows(self.positions_m, rotations, edges, cfg.range_pairs,
                                          cfg.bearing_noise_rad, cfg.range_noise_rel, self.rng)
