@@ -216,7 +216,12 @@ class Agent:
         self.counters.dropped_partition = self.faults.counters.partitioned
 
     def _take_share(self, share: ShareMsg) -> None:
-        """A valid share of a neighbour: seen now, delivered to the loop through the fault layer."""
+        """A valid share of a neighbour: seen now, delivered to the loop through the fault layer (on the wall clock
+        with no fault injected on its link: taken now)."""
+        if not self.config.lockstep and self.faults.passes(share.agent):
+            self.table.take(share, self.clock.now_s())
+            self.counters.received += 1
+            return
         self.table.seen(share.agent, share.step)
         if self.config.lockstep:
             offer_s = share.time_s + self._dt_s  # used one step later

@@ -36,6 +36,19 @@ class NeighbourTable:
         if entry is not None and step > entry.seen_step:
             entry.seen_step = step
 
+    def take(self, share: ShareMsg, now_s: float) -> bool:
+        """`seen` and `update` at once, for a share delivered the moment it arrives (one look-up, not two)."""
+        entry = self.entries.get(share.agent)
+        if entry is None:
+            return False
+        if share.step > entry.seen_step:
+            entry.seen_step = share.step
+        if share.seq <= entry.last_seq:
+            entry.duplicates += 1
+            return False
+        entry.share, entry.received_s, entry.last_seq = share, now_s, share.seq
+        return True
+
     def update(self, share: ShareMsg, now_s: float) -> bool:
         """Store a delivered share; returns False for an unknown sender, a duplicate or an old one."""
         entry = self.entries.get(share.agent)

@@ -21,12 +21,14 @@ CONNECT_TIMEOUT_S = 30.0  # a simulated vehicle link must be up this soon after 
 EXTERNAL_CONNECT_TIMEOUT_S = 150.0
 
 
-def process_shares(transport: Transport, config: AgentConfig) -> Shares:
-    """The share traffic of a process whose first agent has `config`: in batches when the run batches, per key
-    otherwise."""
+def process_shares(transport: Transport, configs: Sequence[AgentConfig]) -> Shares:
+    """The share traffic of a process running the agents of `configs`: in batches when the run batches (shares
+    between the process's own agents stay in the process), per key otherwise."""
+    config = configs[0]
     keys = Keys(config.swarm)
     if config.batches:
-        return BatchShares(transport, keys, config.batches, agent_count=config.count, lockstep=config.lockstep)
+        return BatchShares(transport, keys, config.batches, agent_count=config.count, lockstep=config.lockstep,
+                           local=frozenset(c.agent_id for c in configs))
     return KeyShares(transport, keys, agent_count=config.count, lockstep=config.lockstep)
 
 
@@ -59,7 +61,7 @@ async def run_agents(configs: Sequence[AgentConfig], session: SessionConfig,
     transport = Transport(session, loop)
     agents: list[Agent] = []
     shared = SharedSources()
-    shares = shared.get("shares", lambda: process_shares(transport, configs[0]))
+    shares = shared.get("shares", lambda: process_shares(transport, configs))
     epoch_s = time.monotonic()  # wall-clock agents of one process tick together: one loop wake-up per tick
     try:
         for cfg in configs:

@@ -118,10 +118,15 @@ class BatchShares:
     each follower's `rejected`, as if each had decoded it; a batch that does not decode, in the first follower's
     counters). Published shares leave as one ShareBatchMsg per batch when the loop next runs its ready
     callbacks, after every agent woken in this loop iteration has acted.
+
+    `local`: on the wall clock, the agents of this process. Their shares reach the process's followers at the
+    next `poll()` as published (our own code made and checked them: no encode, decode or check on the way), and a
+    batch of local agents only is not subscribed to; a batch the process shares with others (hosts that split a
+    span) is, its local senders skipped. Lockstep runs take every share off the wire, as they always did.
     """
 
     def __init__(self, transport: Transport, keys: Keys, batches: tuple[tuple[int, int], ...], *,
-                 agent_count: int, lockstep: bool) -> None:
+                 agent_count: int, lockstep: bool, local: frozenset[int] = frozenset()) -> None:
         self._transport, self._keys = transport, keys
         self._batches = tuple(batches)
         self._agent_count = agent_count
@@ -132,6 +137,8 @@ class BatchShares:
         self._followers: dict[int, list[_BatchFollower]] = {}
         self._first_counters: Counters | None = None
         self._out: dict[tuple[int, int], PerIteration[ShareMsg]] = {}
+        self._local = frozenset() if lockstep else frozenset(local)
+        self._local_shares: list[ShareMsg] = []  # published here since the last poll, for local followers
 
     def _span_of(self, agent: int) -> tuple[int, int]:
         for first, last in self._batches:
@@ -155,14 +162,22 @@ class BatchShares:
         for j in neighbours:
             self._followers.setdefault(j, []).append(follower)
             span = self._span_of(j)
-            if span not in self._inboxes:
+            if span not in self._inboxes and not self._all_local(span):
                 key = self._keys.batch_share(*span)
                 self._inboxes[span] = (self._transport.subscribe(key, maxlen=16, wakeup=self) if self._lockstep
                                        else self._transport.poll(key, maxlen=16))
         return follower
 
+    def _all_local(self, span: tuple[int, int]) -> bool:
+        return all(a in self._local for a in range(span[0], span[1] + 1))
+
     def poll(self) -> None:
-        """Take in every batch that arrived (cheap when none did)."""
+        """Take in the local shares published since the last poll and every batch that arrived (cheap when none did)."""
+        if self._local_shares:
+            shares, self._local_shares = self._local_shares, []
+            for share in shares:
+                for f in self._followers.get(share.agent, ()):
+                    f.deliver(share)
         for span, inbox in self._inboxes.items():
             for item in inbox.drain():
                 self._take(span, item.payload)
@@ -178,10 +193,11 @@ class BatchShares:
         if batch is None:
             return
         first, last = span
+        local = self._local
         for share in batch.shares:
             followers = self._followers.get(share.agent)
-            if not followers:
-                continue  # a sender nobody here follows (or an id outside the batch: nobody follows it here)
+            if not followers or share.agent in local:
+                continue  # a sender nobody here follows (or an id outside the batch), or ours: delivered at publish
             try:
                 if not first <= share.agent <= last:
                     raise RejectedMessage(f"ShareBatchMsg.shares.agent: {share.agent} outside {first}-{last}")
@@ -204,6 +220,8 @@ class BatchShares:
             out = self._out[span] = PerIteration(lambda shares: publisher.put(encode(
                 ShareBatchMsg(first=first, last=last, shares=shares))), self._loop)
         out.add(share)
+        if share.agent in self._local and share.agent in self._followers:
+            self._local_shares.append(share)
 
     def flush(self) -> None:
         """Send what is queued now."""

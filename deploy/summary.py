@@ -54,6 +54,9 @@ class RunRecord:
     target: TargetRecord = field(default_factory=TargetRecord)      # [target]: truth, measurements, estimates
     closest_pair_m: float = math.inf  # the least vehicle distance over every physics step (when the world tracks it)
     closest_pairs: list[tuple[float, float]] = field(default_factory=list)  # (t, least distance since last truth)
+    # the live edges as an index array, for the alive set they were made for: made again only when it changes (a
+    # 500-robot run's 1,500 edges as a fresh list and array at every truth were most of the supervisor's CPU)
+    _live_edges_for: tuple[frozenset, np.ndarray] | None = None
 
     @property
     def keeps_shares(self) -> bool:
@@ -130,8 +133,11 @@ class RunRecord:
         self.times_s.append(truth.time_s)
         self.positions_m.append(positions)
         self.last_time_s = truth.time_s
-        edges = _live_edges(self.plan.edges, set(range(len(positions))) - self.killed)
-        if edges:
+        alive = frozenset(range(len(positions))) - self.killed
+        if self._live_edges_for is None or self._live_edges_for[0] != alive:
+            self._live_edges_for = (alive, np.array(_live_edges(self.plan.edges, alive), dtype=int).reshape(-1, 2))
+        edges = self._live_edges_for[1]
+        if len(edges):
             self.last_max_error_deg = float(bearing_errors(self.plan)(positions, self.plan.desired_m, edges).max())
 
 

@@ -116,6 +116,18 @@ class FaultLayer:
         self._pending: list[tuple[float, int, Any]] = []
         self._order = itertools.count()
         self._blocked: frozenset[int] = frozenset()
+        # no link into dst impaired: whatever is not partitioned off would be released at the offered time, untouched
+        self.transparent = self.default.is_clean and all(
+            imp.is_clean for (_, dst), imp in self.per_link.items() if dst == self.dst)
+
+    def passes(self, src: int) -> bool:
+        """Whether a message from src would leave `release` untouched at the time it is offered (no impairment on any
+        link into dst, src not partitioned off): then it counts as offered and the receiver takes it at once instead
+        of through offer() and release(). False: offer() it."""
+        if self.transparent and src not in self._blocked:
+            self.counters.offered += 1
+            return True
+        return False
 
     def _link(self, src: int) -> LinkImpairment:
         link = self._links.get(src)

@@ -5,14 +5,18 @@ Every link of `agent/links/` implements one of the two protocols; the agent neve
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
 
-@dataclass(frozen=True)
-class VehicleReading:
+# The readings are NamedTuples, as the plug-in contract's per-tick types are (agent/algorithm.py): immutable, and
+# several times cheaper to build than a frozen dataclass, which a process of 50 robots does a thousand times a second.
+
+
+class VehicleReading(NamedTuple):
     """Own state as an autopilot reports it, ENU world frame; `step` is the sim step (-1 on hardware).
 
     Position and velocity are 3 floats: an array, or the decoded tuple (the simulated vehicle's).
@@ -28,25 +32,23 @@ class VehicleReading:
     holding: bool
 
 
-@dataclass(frozen=True)
-class Measurement:
+class Measurement(NamedTuple):
     """One neighbour seen from this robot: unit bearing in the body frame (3 floats or an array), range in metres or NaN."""
 
     neighbour: int
     bearing_body: np.ndarray | tuple[float, float, float]
     range_m: float
-    apparent_area_px2: float = float("nan")  # vision: the marker's image area (IBVR eq. 4)
+    apparent_area_px2: float = math.nan  # vision: the marker's image area (IBVR eq. 4)
 
 
-@dataclass(frozen=True)
-class SenseReading:
+class SenseReading(NamedTuple):
     """Measurements of one instant: sim step and time of the source, and when they arrived (monotonic)."""
 
     step: int
     time_s: float
     measurements: tuple[Measurement, ...]
     received_monotonic_s: float = 0.0
-    focal_px: float = float("nan")  # vision: the camera's focal length, for areas
+    focal_px: float = math.nan  # vision: the camera's focal length, for areas
     target_k: int = -1              # [target]: the measurement iteration taken at this step (-1: none) ...
     target_position_m: tuple[float, ...] = ()  # ... and the target's measured world (x, y); () out of range
 

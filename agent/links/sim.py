@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from agent.links.readings import NO_SENSING_STATS, Measurement, SenseReading, SensingStats, VehicleReading
-from agent.links.receive_checks import check_unit_quaternion, check_unit_vectors, rotation_from_wxyz
+from agent.links.receive_checks import check_unit_quaternion, rotation_from_wxyz
 from transport.messages import CommandMsg, Counters, RejectedMessage, SenseMsg, VehicleStateMsg, decode_counted, encode
 
 LINK_TIMEOUT_S = 2.0  # no state for this long (wall time) = link lost
@@ -20,18 +20,17 @@ def check_state(msg: VehicleStateMsg) -> None:
     check_unit_quaternion(msg.quaternion_wxyz, "VehicleStateMsg.quaternion_wxyz")
 
 
-def check_sense(msg: SenseMsg) -> None:
-    """What a receiver checks in a vehicle's measurements beyond the schema: unit bearings."""
-    check_unit_vectors((m.bearing_body for m in msg.measurements), "SenseMsg.measurements.bearing_body",
-                       tolerance=SENSE_BEARING_TOLERANCE)
-
-
 def sense_reading(received_monotonic_s: float, msg: SenseMsg) -> SenseReading:
-    """A checked SenseMsg as the agent's reading: bearings normalised, kept as floats (no array per row)."""
+    """A SenseMsg as the agent's reading, checked beyond the schema in the same pass: each bearing's norm within
+    SENSE_BEARING_TOLERANCE of 1 (RejectedMessage naming the field otherwise), then normalised; kept as floats."""
+    low, high = (1.0 - SENSE_BEARING_TOLERANCE) ** 2, (1.0 + SENSE_BEARING_TOLERANCE) ** 2
     measurements = []
     for m in msg.measurements:
         x, y, z = m.bearing_body
-        n = math.sqrt(x * x + y * y + z * z)
+        squared = x * x + y * y + z * z
+        if not low <= squared <= high:  # NaN fails too
+            raise RejectedMessage(f"SenseMsg.measurements.bearing_body: norm {math.sqrt(squared):.3g} is not ~1")
+        n = math.sqrt(squared)
         measurements.append(Measurement(m.neighbour, (x / n, y / n, z / n), m.range_m))
     return SenseReading(msg.step, msg.time_s, tuple(measurements), received_monotonic_s,
                         target_k=msg.target_k, target_position_m=tuple(msg.target_position_m))
@@ -142,12 +141,14 @@ class GeometricSensing:
         for item in self._inbox.drain():
             msg = decode_counted(item.payload, SenseMsg, self._counters, agent_count=self._count, check=self._check)
             if msg is not None:
-                self._latest = sense_reading(item.received_monotonic_s, msg)
+                try:
+                    self._latest = sense_reading(item.received_monotonic_s, msg)
+                except RejectedMessage:
+                    self._counters.rejected += 1
 
     def _check(self, msg: SenseMsg) -> None:
         if msg.agent != self.index:
             raise RejectedMessage(f"SenseMsg.agent: {msg.agent} on agent {self.index}'s key")
-        check_sense(msg)
 
     def latest(self) -> SenseReading | None:
         return self._latest

@@ -7,9 +7,9 @@ from __future__ import annotations
 import asyncio
 
 from agent.links.readings import NO_SENSING_STATS, SenseReading, SensingStats
-from agent.links.sim import SimSetpoints, StateReadings, check_sense, check_state, sense_reading
+from agent.links.sim import SimSetpoints, StateReadings, check_state, sense_reading
 from transport.keys import Keys
-from transport.messages import (CommandBatchMsg, CommandMsg, Counters, RejectedMessage, SenseMsg, VehicleBatchMsg,
+from transport.messages import (CommandBatchMsg, CommandMsg, Counters, RejectedMessage, VehicleBatchMsg,
                                 VehicleStateMsg, decode_counted, encode, validate)
 from transport.per_iteration import PerIteration
 from transport.session import Transport
@@ -52,7 +52,7 @@ class VehicleBatch:
         self._counters: dict[int, Counters] = {}
         self._process_counters: Counters | None = None
         self.states: dict[int, tuple[float, VehicleStateMsg]] = {}  # agent -> (received monotonic s, newest state)
-        self.senses: dict[int, tuple[float, SenseMsg]] = {}
+        self.senses: dict[int, SenseReading] = {}  # agent -> its newest measurements, checked and converted
 
     def register(self, agent: int, counters: Counters, wakeup: asyncio.Event | None) -> None:
         """Agent `agent` of this process reads its vehicle through this batch."""
@@ -84,10 +84,12 @@ class VehicleBatch:
             batch = decode_counted(item.payload, VehicleBatchMsg, counters, agent_count=self._agent_count,
                                    check=check)
             if batch is not None:
-                self._take(item.received_monotonic_s, batch.states, self.states, check_state)
-                self._take(item.received_monotonic_s, batch.senses, self.senses, check_sense)
+                self._take(item.received_monotonic_s, batch.states, self.states, _checked_state)
+                self._take(item.received_monotonic_s, batch.senses, self.senses, sense_reading)
 
-    def _take(self, received_s: float, entries: list, newest: dict, check) -> None:
+    def _take(self, received_s: float, entries: list, newest: dict, take) -> None:
+        """Each entry of an agent of this process: `take(received_s, msg)` checks it (RejectedMessage: counted in
+        that agent's `rejected`) and makes what is kept as its newest."""
         mine = self._counters
         for msg in entries:
             counters = mine.get(msg.agent)
@@ -97,11 +99,9 @@ class VehicleBatch:
                 continue
             try:
                 validate(msg, agent_count=self._agent_count)  # nested messages: decode checked only the schema
-                check(msg)
+                newest[msg.agent] = take(received_s, msg)
             except RejectedMessage:
                 counters.rejected += 1
-                continue
-            newest[msg.agent] = (received_s, msg)
 
     # ---------------------------------------------------------------- agents -> world
     def send(self, msg: CommandMsg) -> None:
@@ -111,6 +111,11 @@ class VehicleBatch:
     def flush(self) -> None:
         """Send what is queued now (also at close, so a final hold or land is not lost)."""
         self._commands.flush()
+
+
+def _checked_state(received_s: float, msg: VehicleStateMsg) -> tuple[float, VehicleStateMsg]:
+    check_state(msg)
+    return received_s, msg
 
 
 def vehicle_batch(ctx) -> VehicleBatch:
@@ -157,14 +162,10 @@ class BatchedGeometricSensing:
         self.index = ctx.config.agent_id
         self._batch = vehicle_batch(ctx)
         self._batch.register(self.index, ctx.counters, ctx.wakeup)
-        self._taken: tuple | None = None
         self._latest: SenseReading | None = None
 
     def poll(self) -> None:
-        newest = self._batch.senses.get(self.index)
-        if newest is not None and newest is not self._taken:
-            self._taken = newest
-            self._latest = sense_reading(*newest)
+        self._latest = self._batch.senses.get(self.index, self._latest)
 
     def latest(self) -> SenseReading | None:
         return self._latest

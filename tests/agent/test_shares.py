@@ -107,3 +107,40 @@ def test_shares_per_key_reach_every_follower_once_decoded_and_a_forged_sender_is
             sender_t.close()
             receiver_t.close()
     asyncio.run(body())
+
+
+def test_shares_between_agents_of_one_process_stay_in_it_and_others_still_cross(loopback_router):
+    """Wall clock, batched: a share of a local agent reaches its local followers at the next poll without the wire
+    (what arrives on an all-local batch's key is not even subscribed to); a remote batch still crosses."""
+    async def body():
+        spans = ((0, 1), (2, 3))
+        local_t = Transport(SessionConfig(connect=(loopback_router,)))
+        remote_t = Transport(SessionConfig(connect=(loopback_router,)))
+        try:
+            shares = BatchShares(local_t, KEYS, spans, agent_count=4, lockstep=False, local=frozenset({0, 1}))
+            remote = BatchShares(remote_t, KEYS, spans, agent_count=4, lockstep=False, local=frozenset({2, 3}))
+            got = {0: [], 1: []}
+            counters = {0: Counters(), 1: Counters()}
+            shares.follow(0, (1, 2), got[0].append, counters[0], None)
+            shares.follow(1, (0,), got[1].append, counters[1], None)
+            remote.follow(2, (0,), lambda s: None, Counters(), None)  # declares nothing it needs: batch 0-1 only
+            assert await routed(local_t, remote_t)
+            shares.publish(share(0, 1))
+            shares.publish(share(1, 1))
+            assert got == {0: [], 1: []}  # not before the next poll: as if it had crossed the wire
+            # an outsider's batch on the local batch's key, naming a local agent: never taken
+            remote_t.put(KEYS.batch_share(0, 1), encode(ShareBatchMsg(first=0, last=1, shares=[share(1, 9)])))
+            remote.publish(share(2, 1))
+
+            def polled():
+                shares.poll()
+                return len(got[0]) == 2
+            assert await until(polled)
+            shares.poll()  # the forged batch left the same session before share 2's: it has arrived if taken
+            assert [(s.agent, s.seq) for s in got[0]] == [(1, 1), (2, 1)]
+            assert [(s.agent, s.seq) for s in got[1]] == [(0, 1)]
+            assert counters[0].decode_errors == counters[0].rejected == 0
+        finally:
+            local_t.close()
+            remote_t.close()
+    asyncio.run(body())

@@ -88,3 +88,13 @@ def test_a_clean_link_still_delivers_at_the_offered_time():
     layer.offer(1, "next-step", 0.10)
     assert layer.release(0.05) == []
     assert layer.release(0.10) == ["next-step"]
+
+
+def test_a_receiver_with_no_impaired_link_takes_messages_at_once_except_from_a_partitioned_source():
+    layer = FaultLayer(dst=1, per_link={(0, 2): Impairment(loss=0.5)})  # a link into another receiver
+    assert layer.transparent and layer.passes(0) and layer.counters.offered == 1
+    layer.set_blocked({0})
+    assert not layer.passes(0) and layer.passes(2)  # offer() then counts the blocked one
+    for impaired in (FaultLayer(dst=1, per_link={(0, 1): Impairment(latency_s=0.1)}),
+                     FaultLayer(dst=1, default=Impairment(loss=0.1))):
+        assert not impaired.transparent and not impaired.passes(0) and impaired.counters.offered == 0
