@@ -11,13 +11,15 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from control.formation_metrics import bearing_errors_deg, gauge_yaw_rad, alignment_scale, min_pairwise_distance_m
-from transport.messages import CameraMsg, OpsMsg, StatusMsg, TruthMsg, WorldStatusMsg
+from transport.messages import CameraMsg, DetectionsMsg, OpsMsg, StatusMsg, TruthMsg, WorldStatusMsg
 
 TIMELINE = "sim_time"
 ROBOT_RGB = (255, 0, 255)       # magenta, flat-shaded: a browser test counts these pixels
 HOLDING_RGB = (255, 160, 0)     # a robot that holds (its watchdog or a failsafe)
 DEAD_RGB = (110, 110, 110)
 GHOST_RGBA = (80, 170, 255, 110)
+DETECTION_RGB = (0, 255, 140)   # the outline of a marker the robot's perception used, on its camera frame
+ELLIPSE_POINTS = 33             # an outline's vertices (the first repeated last)
 TRAIL_RGBA = (255, 120, 255, 110)
 EDGE_ERROR_FULL_DEG = 30.0      # an edge this far off its desired bearing is drawn fully red
 TRAIL_PERIOD_S = 0.5            # a trail point every 0.5 s of sim time (a trail is re-sent whole each time)
@@ -49,6 +51,16 @@ def aligned_formation(positions_m: np.ndarray, desired_m: np.ndarray, edges, hea
     return positions_m.mean(axis=0) + alignment_scale(positions_m, centred) * centred
 
 
+def ellipse_outline_px(centre_px, axes_px, angle_deg: float) -> np.ndarray:
+    """(ELLIPSE_POINTS, 2) pixels of an ellipse of full axis lengths `axes_px`, the first turned `angle_deg` from
+    image x (OpenCV's fitEllipse convention, y down)."""
+    t = np.linspace(0.0, 2.0 * np.pi, ELLIPSE_POINTS)
+    a, b = 0.5 * float(axes_px[0]), 0.5 * float(axes_px[1])
+    c, s = np.cos(np.radians(angle_deg)), np.sin(np.radians(angle_deg))
+    x, y = a * np.cos(t), b * np.sin(t)
+    return np.column_stack([centre_px[0] + c * x - s * y, centre_px[1] + s * x + c * y])
+
+
 def blueprint(vision: bool) -> rrb.Blueprint:
     side = [rrb.TimeSeriesView(origin="/metrics", name="metrics"), rrb.TextLogView(origin="/events", name="events")]
     if vision:
@@ -69,6 +81,7 @@ class SwarmView:
     _trails: dict[int, deque] = field(default_factory=dict)
     _next_truth_s: float = -1.0
     _next_camera_s: dict[int, float] = field(default_factory=dict)
+    _drawn_frame: dict[int, tuple[int, float, tuple[str, ...]]] = field(default_factory=dict)  # agent: step, s, cameras
     _states: dict[int, str] = field(default_factory=dict)
     _estimates: dict[int, np.ndarray] = field(default_factory=dict)
     _next_world_s: float = -1.0
@@ -180,6 +193,34 @@ class SwarmView:
                 continue
             frame = pixels.reshape(image.height_px, image.width_px, 3)
             self.recording.log(f"/cameras/{msg.agent}/{image.name}", rr.Image(frame).compress(jpeg_quality=80))
+            self.recording.log(f"/cameras/{msg.agent}/{image.name}/detections", rr.Clear(recursive=False))
+        self._drawn_frame[msg.agent] = (msg.step, msg.time_s, tuple(image.name for image in msg.images))
+
+    def detections(self, msg: DetectionsMsg) -> None:
+        """The markers robot `msg.agent` used in a frame, outlined on that frame (same sim time) when the view drew
+        it; when the view draws no frames of that robot (a replay without recorded frames), sampled as frames are."""
+        drawn = self._drawn_frame.get(msg.agent)
+        if drawn is None:
+            if not self.wants_camera(msg.agent, msg.time_s):
+                return
+            self._next_camera_s[msg.agent] = msg.time_s + CAMERA_PERIOD_S
+            cameras, time_s = {row.camera for row in msg.detections}, msg.time_s
+        elif drawn[0] == msg.step:
+            cameras, time_s = set(drawn[2]), drawn[1]
+        else:
+            return
+        self._at(time_s)
+        for camera in sorted(cameras | {row.camera for row in msg.detections}):
+            rows = [row for row in msg.detections if row.camera == camera]
+            path = f"/cameras/{msg.agent}/{camera}/detections"
+            if not rows:
+                self.recording.log(path, rr.Clear(recursive=False))
+                continue
+            outlines = np.array([ellipse_outline_px(r.centre_px, r.axes_px, r.angle_deg) for r in rows])
+            labels = [f"{r.neighbour} {r.range_m:.2f} m" if r.range_m == r.range_m else str(r.neighbour)
+                      for r in rows]
+            self.recording.log(path, rr.LineStrips2D(outlines, colors=DETECTION_RGB, radii=1.0, labels=labels,
+                                                     show_labels=True, draw_order=10.0))
 
     def ops(self, msg: OpsMsg, time_s: float) -> None:
         if msg.verb == "stop" and self.stopped:

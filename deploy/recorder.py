@@ -13,16 +13,15 @@ from mcap.writer import Writer
 
 from deploy.foxglove_scene import FoxgloveScene, SceneSpec, foxglove_schema
 from transport.messages import (CameraMsg, ClockTick, CommandBatchMsg, CommandMsg, CompressedFrameMsg, DecodeError,
-                                Message, OpsMsg,
-                                RejectedMessage, SenseMsg, ShareBatchMsg, ShareMsg, StatusMsg, TruthMsg,
-                                VehicleBatchMsg, VehicleStateMsg, WorldStatusMsg, decode)
+                                DetectionsMsg, Message, OpsMsg, RejectedMessage, SenseMsg, ShareBatchMsg, ShareMsg,
+                                StatusMsg, TruthMsg, VehicleBatchMsg, VehicleStateMsg, WorldStatusMsg, decode)
 
 # last two key chunks (or last one) -> payload type
 _TYPES: dict[str, type[Message]] = {
     "world/clock": ClockTick, "world/truth": TruthMsg, "world/status": WorldStatusMsg,
     "state": VehicleStateMsg, "sense": SenseMsg, "cmd": CommandMsg, "share": ShareMsg, "status": StatusMsg,
     "camera": CameraMsg, "mavlink_cmd": CommandMsg, "reported": VehicleStateMsg,
-    "camera_jpeg": CompressedFrameMsg,
+    "camera_jpeg": CompressedFrameMsg, "detections": DetectionsMsg,
 }
 _BATCH_TYPES: dict[str, type[Message]] = {"state": VehicleBatchMsg, "cmd": CommandBatchMsg, "share": ShareBatchMsg}
 JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"  # what msgspec emits (prefixItems)

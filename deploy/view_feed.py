@@ -14,8 +14,8 @@ import msgspec
 from deploy.recorder import message_type
 from deploy.user_errors import RunError, UsageError
 from deploy.view_server import ViewerServer, grpc_url, private_home_env
-from transport.messages import (CameraMsg, DecodeError, OpsMsg, RejectedMessage, StatusMsg, TruthMsg,
-                                WorldStatusMsg, decode)
+from transport.messages import (CameraMsg, DecodeError, DetectionsMsg, OpsMsg, RejectedMessage, StatusMsg,
+                                TruthMsg, WorldStatusMsg, decode)
 
 POLL_S = 0.05  # how often the live view takes in the run's traffic (it samples at 10 Hz of sim time)
 VIEW_NICE = 10  # the view (and its server) yields the CPU to the world and the agents: a view must not cost the run
@@ -54,7 +54,8 @@ def _view(recording, scene: dict, edges):
 
 
 class LiveFeed:
-    """Takes in a run's truth, status, camera, ops and liveliness and hands them to the view (decoded, sampled)."""
+    """Takes in a run's truth, status, camera frames and detections, ops and liveliness and hands them to the view
+    (decoded, sampled)."""
 
     def __init__(self, view, keys, agent_count: int) -> None:
         self.view, self.keys, self.agent_count = view, keys, agent_count
@@ -76,6 +77,8 @@ class LiveFeed:
             elif parts[-1] == "camera":
                 if self.view.wants_camera(self.keys.index_in(key, "vehicle"), self.last_time_s):
                     self.view.camera(decode(payload, CameraMsg))  # decoded only when the view draws it
+            elif parts[-1] == "detections":
+                self.view.detections(decode(payload, DetectionsMsg, agent_count=self.agent_count))
             elif len(parts) >= 4 and parts[2] == "ops":
                 ops = decode(payload, OpsMsg)
                 self.view.ops(ops, self.last_time_s)
@@ -110,6 +113,7 @@ async def _feed_live(plan, session, run_dir: Path, grpc_port: int) -> None:
         wanted = [keys.world_truth(), keys.world_status(), f"{keys.prefix}/agent/*/status", f"{keys.prefix}/ops/**"]
         if scene["vision"]:
             wanted.append(f"{keys.prefix}/vehicle/*/camera")
+            wanted.append(f"{keys.prefix}/vehicle/*/detections")
         for key in wanted:
             inbox = t.poll(key, maxlen=10_000, inbox=inbox)
         alive = t.poll_liveliness(f"{keys.prefix}/agent/*", maxlen=10_000)
@@ -138,14 +142,18 @@ def run_live_view(plan, session, run_dir: Path, web_port: int, grpc_port: int) -
         server.close()
 
 
+_REPLAYED = (TruthMsg, StatusMsg, CameraMsg, DetectionsMsg, OpsMsg, WorldStatusMsg)
+
+
 def feed_from_mcap(view, log_path: Path) -> int:
-    """Every truth, status, camera and ops message of `log_path` into the view; returns how many were taken."""
+    """Every truth, status, camera, detections and ops message of `log_path` into the view; returns how many were
+    taken."""
     from mcap.reader import make_reader
     taken, last_time_s = 0, 0.0
     with open(log_path, "rb") as f:
         for _schema, channel, message in make_reader(f).iter_messages(log_time_order=True):
             kind = message_type(channel.topic)
-            if kind not in (TruthMsg, StatusMsg, CameraMsg, OpsMsg, WorldStatusMsg) or channel.message_encoding != "json":
+            if kind not in _REPLAYED or channel.message_encoding != "json":
                 continue
             try:
                 value = msgspec.json.decode(message.data, type=kind)
@@ -161,6 +169,8 @@ def feed_from_mcap(view, log_path: Path) -> int:
                 view.world_status(value)
             elif kind is CameraMsg:
                 view.camera(value)
+            elif kind is DetectionsMsg:
+                view.detections(value)
             else:
                 view.ops(value, last_time_s)
     return taken

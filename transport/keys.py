@@ -36,6 +36,11 @@ class Keys:
     def vehicle_camera_jpeg(self, i: int | str) -> str:
         return f"{self.prefix}/vehicle/{i}/camera_jpeg"
 
+    def vehicle_detections(self, i: int | str) -> str:
+        """Agent i -> the record and the view (vision): the markers its perception used in each frame
+        (DetectionsMsg)."""
+        return f"{self.prefix}/vehicle/{i}/detections"
+
     def vehicle_sense(self, i: int | str) -> str:
         return f"{self.prefix}/vehicle/{i}/sense"
 
@@ -109,7 +114,7 @@ class Keys:
         p = self.prefix
         # camera_jpeg: a camera link's frames, published only when its agent records them (--record-camera)
         vehicle = [f"{p}/vehicle/*/{kind}" for kind in ("state", "sense", "cmd", "mavlink_cmd", "reported",
-                                                        "camera_jpeg")]
+                                                        "camera_jpeg", "detections")]
         if cameras:
             vehicle = [f"{p}/vehicle/**"]
         return [f"{p}/world/**", *vehicle, f"{p}/batch/**", f"{p}/agent/**", f"{p}/ops/**"]

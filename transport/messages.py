@@ -106,6 +106,28 @@ class CameraMsg(Message, kw_only=True):
     images: list[CameraImage]
 
 
+class MarkerSeen(msgspec.Struct, kw_only=True, array_like=True):
+    """One neighbour's marker as perception matched it in one camera's frame: the fitted ellipse (pixels, full axis
+    lengths, angle of the first axis from image x in degrees) and the smoothed range the agent used."""
+
+    neighbour: AgentId
+    camera: Annotated[str, msgspec.Meta(max_length=64)]
+    centre_px: tuple[Real, Real]
+    axes_px: tuple[Real, Real]
+    angle_deg: Real
+    range_m: float = math.nan
+
+
+class DetectionsMsg(Message, kw_only=True):
+    """`vehicle/<i>/detections`: what agent i's perception used from its frame of `step` (the CameraMsg's step and
+    time_s), one row per neighbour matched; empty when it matched none."""
+
+    agent: AgentId
+    step: Step
+    time_s: Real
+    detections: Annotated[list[MarkerSeen], msgspec.Meta(max_length=1024)]
+
+
 class CompressedFrameMsg(Message, kw_only=True):
     """`vehicle/<i>/camera_jpeg`: one frame of robot i's own camera (the camera link), JPEG-compressed, stamped at
     capture (the agent's monotonic clock), with the attitude at capture; foxglove.CompressedImage's data and format.
@@ -347,7 +369,8 @@ def validate(message: Message, *, agent_count: int | None = None) -> None:
     agent = getattr(message, "agent", None)
     if agent_count is not None and isinstance(agent, int) and agent >= agent_count:
         raise RejectedMessage(f"{name}.agent: id {agent} outside [0, {agent_count})")
-    rows = getattr(message, "measurements", None) or getattr(message, "bearings", None) or ()
+    rows = (getattr(message, "measurements", None) or getattr(message, "bearings", None)
+            or getattr(message, "detections", None) or ())
     for k, row in enumerate(rows):
         if agent_count is not None and row.neighbour >= agent_count:
             raise RejectedMessage(f"{name}[{k}].neighbour: id {row.neighbour} outside [0, {agent_count})")

@@ -104,7 +104,7 @@ def access_control(keys: Keys, agent_spans: list[tuple[int, int]], routers: list
         ids = range(first, last + 1)
         publishes = [f"{p}/agent/{i}/{kind}" for i in ids for kind in ("share", "status")]
         publishes += [f"{p}/vehicle/{i}/{kind}" for i in ids
-                      for kind in ("cmd", "mavlink_cmd", "reported", "camera_jpeg")]  # camera_jpeg: own cameras
+                      for kind in ("cmd", "mavlink_cmd", "reported", "camera_jpeg", "detections")]  # camera_jpeg: own cameras
         publishes += [keys.batch_cmd(first, last), keys.batch_share(first, last)] if last > first else []
         reads = [f"{p}/agent/*/share", f"{p}/batch/*/share", f"{p}/ops/**", keys.world_clock()]
         reads += [f"{p}/vehicle/{i}/{kind}" for i in ids for kind in ("state", "sense", "camera")]

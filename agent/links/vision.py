@@ -12,7 +12,16 @@ from agent.links.readings import Measurement, SenseReading, SensingStats
 from agent.links.receive_checks import check_rotation, check_unit_quaternion, rotation_from_wxyz
 from control.camera_model import CameraMount, Intrinsics
 from perception.vision_pipeline import VisionPipeline
-from transport.messages import CameraMsg, RejectedMessage, decode_counted
+from transport.messages import CameraMsg, DetectionsMsg, MarkerSeen, RejectedMessage, decode_counted, encode
+
+
+def detections_used(reading, used: frozenset[int], agent: int, step: int) -> DetectionsMsg:
+    """The markers of a perception reading that became measurements (`used`), as the frame's DetectionsMsg."""
+    rows = [MarkerSeen(neighbour=m.neighbour, camera=m.camera, centre_px=tuple(map(float, d.ellipse_centre_px)),
+                       axes_px=tuple(map(float, d.ellipse_axes_px)), angle_deg=float(d.ellipse_angle_deg),
+                       range_m=float(m.range_m))
+            for m in reading.measurements if m.neighbour in used for d in (m.detection,)]
+    return DetectionsMsg(agent=agent, step=step, time_s=reading.time_s, detections=rows)
 
 
 def finite_measurements(reading, marker_radius_m: float, focal_px: float) -> list[Measurement]:
@@ -46,6 +55,7 @@ class VisionSensing:
         self._colours = {j: tuple(c) for j, c in enumerate(cfg.marker_colours) if j != self.index}
         self._marker_radius_m = cfg.marker_radius_m
         self._inbox = ctx.listen(ctx.keys.vehicle_camera(self.index), 2)
+        self._detections_out = ctx.transport.publisher(ctx.keys.vehicle_detections(self.index))
         self._pipeline: VisionPipeline | None = None
         self._calibration: tuple | None = None
         self._intrinsics: dict[str, Intrinsics] = {}
@@ -114,6 +124,7 @@ class VisionSensing:
             return
         measurements = finite_measurements(reading, self._marker_radius_m, self.focal_px)
         self.tracked = frozenset(x.neighbour for x in measurements)
+        self._detections_out.put(encode(detections_used(reading, self.tracked, self.index, msg.step)))
         self._latest = SenseReading(msg.step, msg.time_s, tuple(measurements), received_monotonic_s, self.focal_px)
         self.frames += 1
         self.perception_s += time.perf_counter() - started

@@ -29,7 +29,8 @@ def test_each_role_may_publish_only_its_own_keys():
         "router b": ["router-b"]}
     batched = _rights(acl, "agents 1-2")
     assert batched[("ingress", "put")] == {f"zf/s/agent/{i}/{k}" for i in (1, 2) for k in ("share", "status")} | {
-        f"zf/s/vehicle/{i}/{k}" for i in (1, 2) for k in ("cmd", "mavlink_cmd", "reported", "camera_jpeg")} | {
+        f"zf/s/vehicle/{i}/{k}" for i in (1, 2) for k in ("cmd", "mavlink_cmd", "reported", "camera_jpeg",
+                                                     "detections")} | {
         "zf/s/batch/1-2/cmd", "zf/s/batch/1-2/share"}
     assert batched[("ingress", "liveliness_token")] == {"zf/s/agent/1", "zf/s/agent/2"}
     assert "zf/s/vehicle/0/state" not in batched[("egress", "put")]  # nobody else's vehicle

@@ -51,7 +51,8 @@ def scene():
 @pytest.fixture
 def sensing():
     """Agent 1's vision link on a real router, and `feed(payload)`: the world's session puts one camera payload on
-    vehicle/1/camera and the link polls until it has handled it."""
+    vehicle/1/camera and the link polls until it has handled it; `detections`: what the world's session hears on
+    vehicle/1/detections."""
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     router = open_raw_session(router_config([endpoint]))
     loop = asyncio.new_event_loop()
@@ -62,6 +63,7 @@ def sensing():
     ctx = link_context(transport, 1, COUNT, counters=counters, swarm="vision", sensing="vision",
                        marker_colours=colours, marker_radius_m=RADIUS_M)
     vision = open_sensing("vision", ctx)
+    detections = world.subscribe("zf/vision/vehicle/1/detections")
     probe = transport.subscribe("zf/vision/probe")  # declared after the camera's: routed once this one is
     camera = world.publisher("zf/vision/vehicle/1/camera", reliable_block=True)  # a frame is never dropped on the way
 
@@ -82,7 +84,7 @@ def sensing():
         assert time.monotonic() < deadline, "the vision link's subscription never reached the router"
         world.put("zf/vision/probe", b"p")
         time.sleep(0.05)  # the probe's pace
-    yield vision, counters, feed
+    yield vision, counters, feed, detections
     world.close()
     transport.close()
     loop.close()
@@ -91,7 +93,7 @@ def sensing():
 
 def test_a_rendered_frame_gives_body_bearings_ranges_and_areas(scene, sensing):
     msg, truth = scene
-    vision, counters, _feed = sensing
+    vision, counters, _feed, _ = sensing
     _feed(encode(msg))
     reading = vision.latest()
     assert reading is not None and reading.step == 4 and counters.decode_errors + counters.rejected == 0
@@ -109,7 +111,7 @@ def test_a_rendered_frame_gives_body_bearings_ranges_and_areas(scene, sensing):
 
 def test_hostile_camera_payloads_are_counted_and_never_reach_state(scene, sensing):
     msg, _ = scene
-    vision, counters, _feed = sensing
+    vision, counters, _feed, _ = sensing
     rng = np.random.default_rng(5)
     image = msg.images[0]
 
@@ -150,7 +152,7 @@ def test_hostile_camera_payloads_are_counted_and_never_reach_state(scene, sensin
 
 def test_a_frame_perception_fails_on_is_counted_and_the_next_one_works(scene, sensing):
     msg, _ = scene
-    vision, _, _feed = sensing
+    vision, _, _feed, _ = sensing
     _feed(encode(msg))  # builds the pipeline
     real = vision._pipeline.step
 
@@ -163,3 +165,30 @@ def test_a_frame_perception_fails_on_is_counted_and_the_next_one_works(scene, se
     vision._pipeline.step = real
     _feed(encode(msg))
     assert vision.frames == 2 and vision.perception_errors == 1
+
+
+
+def test_each_processed_frame_publishes_the_markers_it_used_at_that_frames_step(scene, sensing):
+    from transport.messages import DetectionsMsg, decode
+    msg, truth = scene
+    vision, _, _feed, detections = sensing
+    deadline = time.monotonic() + 10.0
+    while not len(detections):  # the first frames may leave before the world's subscription is routed
+        assert time.monotonic() < deadline, "no DetectionsMsg reached the world's session"
+        _feed(encode(msg))
+        time.sleep(0.01)  # poll interval of the bounded wait above
+    heard = decode(detections.drain()[-1].payload, DetectionsMsg)
+    reading = vision.latest()
+    assert (heard.agent, heard.step, heard.time_s) == (1, msg.step, msg.time_s)
+    assert sorted(row.neighbour for row in heard.detections) == [0, 2, 3]
+    ranges = {m.neighbour: m.range_m for m in reading.measurements}
+    image = msg.images[0]
+    k = image.intrinsics_px
+    for row in heard.detections:
+        assert row.camera == "front" and row.range_m == pytest.approx(ranges[row.neighbour])  # the range it used
+        # the ellipse sits where the neighbour projects: camera frame = body (+x ahead) turned to x right, y down
+        rotation = np.asarray(image.mount_rotation_body_camera).reshape(3, 3)
+        in_camera = rotation.T @ (truth[row.neighbour] - truth[1] - np.asarray(image.mount_position_body_m))
+        u, v = k[0] * in_camera[0] / in_camera[2] + k[2], k[1] * in_camera[1] / in_camera[2] + k[3]
+        assert math.hypot(row.centre_px[0] - u, row.centre_px[1] - v) < 0.6 * max(row.axes_px) + 3.0
+        assert min(row.axes_px) > 2.0
