@@ -30,6 +30,7 @@ from transport.session import SessionConfig, Transport
 
 ROUTER = "router"
 ROLES = ("brain", "agent0", "agent1", "agent2", "world")  # spawn order: the world last, after its listeners
+VIEW = "view"  # --view: fed every leg, it ends after the last one
 SUPERVISOR = "supervisor"  # this process: it reads world states to time the push and the cut
 WIRE_COUNTERS = ("decode_errors", "rejected")  # malformed payloads each process counted and dropped
 
@@ -152,14 +153,30 @@ async def _run_leg(group: ProcessGroup, scenario: CarryScenario, source: str, ou
         raise RunError(f"carry processes failed: {failed} (logs in {out_dir})")
 
 
+async def _start_view(group: ProcessGroup, source: str, out_dir: Path, endpoint: str, keys: Keys,
+                      web_port: int) -> None:
+    """--view: the `view` process (deploy/carry_view_feed.py) serving a Rerun viewer on 127.0.0.1; its URL is printed
+    once the viewer listens."""
+    from deploy.view_server import viewer_url
+    grpc_port = free_tcp_port()
+    child = group.spawn(VIEW, ["carry-view", source, "--out", str(out_dir.resolve()), "--router", endpoint,
+                               "--swarm", keys.swarm, "--web-port", str(web_port), "--grpc-port", str(grpc_port)])
+    for port in (grpc_port, web_port):
+        if not await until_listening(f"tcp/127.0.0.1:{port}", child.popen):
+            raise RunError(f"the view did not start: {group.tail(VIEW, lines=1).strip()} (see {child.log_path})")
+    print(f"view: {viewer_url(web_port, grpc_port)}", flush=True)
+
+
 def run_carry_processes(name: str, out_dir: Path, duration_s: float | None = None, timeout_s: float = 900.0,
-                        swarm: str = "carry", endpoint: str | None = None) -> dict:
+                        swarm: str = "carry", endpoint: str | None = None, view_port: int | None = None) -> dict:
     """As run_carry, but every robot, the world and the brain are processes talking over a Zenoh router.
 
     This process (the supervisor) spawns the router (on endpoint, default a free loopback port), then world, brain
     and agent0..2 per leg through one deploy.processes.ProcessGroup (logs in out_dir), injects the scenario's push
     (ops/push) and data cut (ops/cut) at their carrying times, then merges the logs. Every child is reaped, also on
-    failure, SIGTERM or SIGINT. Raises RunError naming the processes that failed, ValueError for a bad swarm name.
+    failure, SIGTERM or SIGINT. With `view_port`, a `view` process serves a live 3-D view on 127.0.0.1:view_port
+    over every leg and writes out_dir/run.rrd. Raises RunError naming the processes that failed, ValueError for a bad
+    swarm name.
     """
     scenario = load_carry_scenario(name)
     keys = Keys(swarm)
@@ -179,6 +196,8 @@ def run_carry_processes(name: str, out_dir: Path, duration_s: float | None = Non
             router = group.spawn(ROUTER, ["router", "--listen", endpoint])
             if not await until_listening(endpoint, router.popen):
                 raise RunError(f"the carry run's router did not listen on {endpoint} (logs in {out_dir})")
+            if view_port is not None:
+                await _start_view(group, source, out_dir, endpoint, keys, view_port)
             for orientation in legs:
                 wall0 = time.perf_counter()
                 await _run_leg(group, scenario, source, out_dir, endpoint, keys, orientation, duration, timeout_s,
@@ -189,6 +208,7 @@ def run_carry_processes(name: str, out_dir: Path, duration_s: float | None = Non
                 arrays["sim_s"] = float(arrays["t"][-1]) + (arrays["setup_s"] or 0.0)
                 suffix = add_leg(metrics, leg_metrics(scenario, arrays), orientation)
                 write_carry_plots(out_dir, scenario, arrays, suffix)
+            group.terminate([VIEW], grace_s=10.0)  # SIGTERM: it takes in what is left and closes run.rrd
         except asyncio.CancelledError:
             raise RunError(f"interrupted: every process of the carry run was stopped (logs in {out_dir})") from None
         finally:

@@ -68,7 +68,7 @@ def _plan(scenario_path: Path, overrides: dict, router: Optional[str], common_na
 
 
 ROUTER_CONNECT_S = 3.0  # `--router`: how long a run tries to reach it before refusing to start
-RUN_OUTPUTS = ("summary.json", "resources.json", "log.mcap", "logs", "plots", "keys", "run.rrd",
+RUN_OUTPUTS = ("summary.json", "resources.json", "log.mcap", "logs", "plots", "keys", "run.rrd", "result.json",
                "scene.json")  # what a run writes into --out
 
 
@@ -251,6 +251,15 @@ def run(scenario: Path = typer.Argument(..., help="scenario TOML"),
                                                 help="--view: the web viewer's port (default a free one)")
         ) -> None:
     """Run a scenario: router, world and agents; writes summary.json, log.mcap and plots/."""
+    if _is_carry_scenario(scenario):  # a carrying scenario (carry-*.toml): `zenflock carry FILE --processes`
+        given = [flag for flag, value in (("--agents", agents), ("--seed", seed), ("--set", set_), ("--secure", secure),
+                                          ("--hosts", hosts), ("--netns", netns), ("--sitl", sitl)) if value]
+        if given:
+            raise UsageError(f"{scenario}: a carrying scenario takes none of {', '.join(given)} (zenflock carry)")
+        target = out or Path("runs") / scenario.stem
+        _prepare_out(target, force)
+        _carry(str(scenario), target, None, True, router, CARRY_SWARM, view, view_port)
+        return
     overrides = _overrides(agents, seed, set_)
     if secure:
         overrides["security.enabled"] = True
@@ -260,6 +269,16 @@ def run(scenario: Path = typer.Argument(..., help="scenario TOML"),
         from deploy.processes import free_tcp_port
         view_port = view_port or free_tcp_port()
     _run(scenario, out, overrides, router, quiet, force, hosts, netns, sitl, view_port)
+
+
+def _is_carry_scenario(path: Path) -> bool:
+    """Whether `path` is a carrying scenario (its [reference] table names a kind): they run as `zenflock carry`."""
+    import tomllib
+    try:
+        reference = tomllib.loads(path.read_text()).get("reference")
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return False  # load_scenario names the problem
+    return isinstance(reference, dict) and "kind" in reference
 
 
 @app.command("view")
@@ -584,19 +603,36 @@ def carry(name: str = typer.Argument(..., help=f"{' | '.join(CARRY_REPRODUCTIONS
           router: Optional[str] = typer.Option(None, "--router",
                                                help="--processes: the router's endpoint, for `zenflock push` "
                                                     "(default a free loopback port)"),
-          swarm: str = typer.Option(CARRY_SWARM, "--swarm", help="--processes: the swarm name (keys zf/<swarm>/)")
+          swarm: str = typer.Option(CARRY_SWARM, "--swarm", help="--processes: the swarm name (keys zf/<swarm>/)"),
+          view: bool = typer.Option(False, "--view", help="a live 3-D view (Rerun, [view] extra) served on "
+                                                          "127.0.0.1, prints its URL, writes run.rrd; implies "
+                                                          "--processes"),
+          view_port: Optional[int] = typer.Option(None, "--view-port", min=1, max=65535,
+                                                  help="--view: the web viewer's port (default a free one)")
           ) -> None:
     """The thesis' collaborative carrying: three mobile manipulators and a cascaded MPC brain (MuJoCo)."""
+    _carry(name, out, duration, processes, router, swarm, view, view_port)
+
+
+def _carry(name: str, out: Path, duration: Optional[float], processes: bool, router: Optional[str], swarm: str,
+           view: bool, view_port: Optional[int]) -> None:
     from deploy.carry_scenario import load_carry_scenario
     load_carry_scenario(name)  # an unknown name or a bad file is a one-line error before anything starts
     if duration is not None and not duration > 0:
         raise UsageError(f"--duration must be > 0: got {duration}")
+    if view_port is not None and not view:
+        raise UsageError("--view-port needs --view")
+    if view:  # the view is fed the processes' traffic
+        from deploy.processes import free_tcp_port
+        from deploy.view_server import rerun_cli
+        rerun_cli()  # without the [view] extra: one line, before anything starts
+        processes, view_port = True, view_port or free_tcp_port()
     if processes:
         _carry_keys(swarm)
         if router is not None:
             _session(router)  # a malformed endpoint is a one-line error too
         from deploy.carry_processes import run_carry_processes
-        result = run_carry_processes(name, out, duration, swarm=swarm, endpoint=router)
+        result = run_carry_processes(name, out, duration, swarm=swarm, endpoint=router, view_port=view_port)
     else:
         from deploy.carry_run import run_carry
         result = run_carry(name, out, duration)
@@ -619,6 +655,21 @@ def carry_role(role: str = typer.Argument(..., help="world | brain | agent0 | ag
     scenario, keys = load_carry_scenario(name), _carry_keys(swarm)
     _profiled(lambda: asyncio.run(run_role(role, scenario, router, keys, out, orientation, duration)),
               f"carry-{role}-{orientation}")
+
+
+@app.command("carry-view", hidden=True)
+def carry_view(name: str = typer.Argument(..., help="scenario name or .toml"),
+               out: Path = typer.Option(..., "--out", help="the run folder (run.rrd, logs/)"),
+               router: str = typer.Option(..., "--router"),
+               swarm: str = typer.Option(..., "--swarm"),
+               web_port: int = typer.Option(..., "--web-port"),
+               grpc_port: int = typer.Option(..., "--grpc-port")) -> None:
+    """The `view` process of `zenflock carry --view` (the run starts it)."""
+    from deploy.carry_scenario import load_carry_scenario
+    from deploy.carry_view_feed import run_carry_view
+    scenario = load_carry_scenario(name)
+    _carry_keys(swarm)
+    _profiled(lambda: run_carry_view(scenario, router, swarm, out, web_port, grpc_port), "view")
 
 
 @app.command()

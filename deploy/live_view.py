@@ -1,5 +1,6 @@
 """What a run looks like in Rerun: robots, trails, edges coloured by bearing error, the aligned desired formation, events,
-metrics and camera frames on a sim-time timeline. The one module that imports rerun (the [view] extra)."""
+metrics and camera frames with detections on a sim-time timeline. With deploy/carry_live_view.py, the only modules
+that import rerun (the [view] extra)."""
 
 from __future__ import annotations
 
@@ -248,11 +249,12 @@ class SwarmView:
         self.recording.log("/events", rr.TextLog(text, level=level))
 
 
-def open_recording(name: str, sinks: list, vision: bool) -> rr.RecordingStream:
-    """A recording of application `zenflock` streamed into `sinks` (a gRPC url and/or an .rrd path)."""
+def open_recording(name: str, sinks: list, vision: bool, layout: rrb.Blueprint | None = None) -> rr.RecordingStream:
+    """A recording of application `zenflock` streamed into `sinks` (a gRPC url and/or an .rrd path), laid out as
+    `layout` (default: the swarm's, with a camera panel when `vision`)."""
     recording = rr.RecordingStream("zenflock", recording_id=name, send_properties=False)
     made = [rr.GrpcSink(sink) if isinstance(sink, str) else rr.FileSink(str(sink)) for sink in sinks]
-    recording.set_sinks(*made, default_blueprint=blueprint(vision))
+    recording.set_sinks(*made, default_blueprint=layout or blueprint(vision))
     recording.send_recording_name(name)
     return recording
 

@@ -23,11 +23,14 @@ RRD_NAME = "run.rrd"
 SCENE_NAME = "scene.json"  # beside summary.json: the desired formation a replay draws its ghost from
 
 
-def _start_server(run_dir: Path, web_port: int, grpc_port: int) -> ViewerServer:
-    """The loopback viewer server, this process and it using a HOME in run_dir/logs/ (analytics disabled there)."""
+def start_viewer_server(run_dir: Path, web_port: int, grpc_port: int,
+                        recordings: tuple[Path, ...] = ()) -> ViewerServer:
+    """The loopback viewer server (holding `recordings`, .rrd files), this process and it using a HOME in
+    run_dir/logs/ (analytics disabled there)."""
     env = private_home_env(run_dir / "logs" / "rerun-home")
     os.environ.update({k: env[k] for k in ("HOME", "XDG_CONFIG_HOME", "XDG_DATA_HOME", "XDG_CACHE_HOME")})
-    server = ViewerServer.start(web_port, grpc_port, env, run_dir / "logs" / "rerun-server.log")
+    server = ViewerServer.start(web_port, grpc_port, env, run_dir / "logs" / "rerun-server.log",
+                                recordings=recordings)
     if not server.wait_listening():
         server.close()
         raise RunError(f"the Rerun viewer did not listen on 127.0.0.1:{web_port} and :{grpc_port} "
@@ -135,7 +138,7 @@ async def _feed_live(plan, session, run_dir: Path, grpc_port: int) -> None:
 def run_live_view(plan, session, run_dir: Path, web_port: int, grpc_port: int) -> None:
     """The `view` process of `zenflock run --view`: serve the viewer, feed it the run until the run stops."""
     os.nice(VIEW_NICE)  # before the server starts: it inherits it
-    server = _start_server(run_dir, web_port, grpc_port)
+    server = start_viewer_server(run_dir, web_port, grpc_port)
     try:
         asyncio.run(_feed_live(plan, session, run_dir, grpc_port))
     finally:
@@ -193,8 +196,11 @@ def replay_run(run_dir: Path, web_port: int, grpc_port: int, for_s: float | None
     log_path = run_dir / "log.mcap"
     if not run_dir.is_dir():
         raise UsageError(f"{run_dir}: not a folder (give a run folder, e.g. runs/bearing7)")
+    if not log_path.is_file() and (run_dir / RRD_NAME).is_file():  # a carrying run's view records run.rrd only
+        return _serve_recording(run_dir, web_port, grpc_port, for_s, say)
     if not log_path.is_file():
-        raise UsageError(f"{run_dir}: has no log.mcap (a run with world.record = false cannot be replayed)")
+        raise UsageError(f"{run_dir}: has no log.mcap (a run with world.record = false cannot be replayed) "
+                         f"nor {RRD_NAME}")
     try:
         summary = json.loads((run_dir / "summary.json").read_text())
     except (OSError, ValueError):
@@ -205,7 +211,7 @@ def replay_run(run_dir: Path, web_port: int, grpc_port: int, for_s: float | None
         scene = {}  # a run from before scene.json: no ghost
     rrd = run_dir / RRD_NAME
     write_rrd = not rrd.exists()
-    server = _start_server(run_dir, web_port, grpc_port)
+    server = start_viewer_server(run_dir, web_port, grpc_port)
     try:
         say(f"view: {server.url}", flush=True)
         from deploy.live_view import close_recording, open_recording
@@ -216,12 +222,30 @@ def replay_run(run_dir: Path, web_port: int, grpc_port: int, for_s: float | None
         _summary_events(view, summary)
         close_recording(recording)
         say(f"replayed {taken} messages of {log_path}" + (f"; wrote {rrd}" if write_rrd else ""), flush=True)
-        deadline = None if for_s is None else time.monotonic() + for_s
-        try:
-            while (deadline is None or time.monotonic() < deadline) and server.popen.poll() is None:
-                time.sleep(0.2 if deadline is None else max(0.0, min(0.2, deadline - time.monotonic())))
-        except KeyboardInterrupt:
-            pass
+        _serve(server, for_s)
     finally:
         server.close()
     return {"url": server.url, "messages": taken, "rrd_written": write_rrd}
+
+
+def _serve(server: ViewerServer, for_s: float | None) -> None:
+    """Until Ctrl-C, the server's end or `for_s` seconds."""
+    deadline = None if for_s is None else time.monotonic() + for_s
+    try:
+        while (deadline is None or time.monotonic() < deadline) and server.popen.poll() is None:
+            time.sleep(0.2 if deadline is None else max(0.0, min(0.2, deadline - time.monotonic())))
+    except KeyboardInterrupt:
+        pass
+
+
+def _serve_recording(run_dir: Path, web_port: int, grpc_port: int, for_s: float | None, say) -> dict:
+    """A run folder with run.rrd and no log.mcap (a carrying run with --view): the recording served as it is."""
+    rrd = run_dir / RRD_NAME
+    server = start_viewer_server(run_dir, web_port, grpc_port, recordings=(rrd.resolve(),))
+    try:
+        say(f"view: {server.url}", flush=True)
+        say(f"replayed {rrd} (no log.mcap)", flush=True)
+        _serve(server, for_s)
+    finally:
+        server.close()
+    return {"url": server.url, "messages": 0, "rrd_written": False}

@@ -74,12 +74,14 @@ class ViewerServer:
 
     @classmethod
     def start(cls, web_port: int, grpc_port: int, env: dict[str, str], log_path: Path,
-              memory_limit: str = "25%") -> "ViewerServer":
+              memory_limit: str = "25%", recordings: tuple[Path, ...] = ()) -> "ViewerServer":
+        """The server on loopback, already holding `recordings` (.rrd files) when given."""
         log_path.parent.mkdir(parents=True, exist_ok=True)
         with open(log_path, "ab") as log:
             popen = subprocess.Popen(
                 [str(rerun_cli()), "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
-                 "--web-viewer-port", str(web_port), "--server-memory-limit", memory_limit, "--threads", "1"],
+                 "--web-viewer-port", str(web_port), "--server-memory-limit", memory_limit, "--threads", "1",
+                 *map(str, recordings)],
                 env=env, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                 preexec_fn=_end_with_parent if sys.platform == "linux" else None)
         return cls(popen, web_port, grpc_port)

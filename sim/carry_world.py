@@ -83,6 +83,7 @@ class CarryTruth:
     grip_force_n: np.ndarray        # (3,)
     dropped: bool
     operator_contact: bool
+    operator_force_n: np.ndarray = field(default_factory=lambda: np.zeros(3))  # (3,) the hand's force on the object
 
 
 def _rpy_from_quat(q: np.ndarray) -> np.ndarray:
@@ -263,6 +264,9 @@ class CarryWorld:
     def truth(self) -> CarryTruth:
         q, v = self.data.qpos, self.data.qvel
         obj_quat = q[self._obj_q + 3:self._obj_q + 7]
+        contact = bool(self._hand_target is not None and self.time_s < self._hand_until_s)
+        # the force the hand applied over the last step(), while it still holds the object
+        hand_force = self.data.xfrc_applied[self._obj_body, :3].copy() if contact else np.zeros(3)
         return CarryTruth(
             time_s=self.time_s,
             base_poses=q[self._base_q].copy(),
@@ -274,7 +278,8 @@ class CarryWorld:
             grippers_closed=bool(self.data.eq_active.all()),
             grip_force_n=self._grip_force.copy(),
             dropped=self._dropped,
-            operator_contact=bool(self._hand_target is not None and self.time_s < self._hand_until_s),
+            operator_contact=contact,
+            operator_force_n=hand_force,
         )
 
     def ee_world(self) -> np.ndarray:

@@ -87,7 +87,8 @@ def carry_state(step: int, truth: CarryTruth, inputs: CarryWorldInputs, carry_ti
         step=step, time_s=truth.time_s, base_poses=poses.tolist(), base_stamps_s=stamps[:3].tolist(),
         object_position_m=truth.object_position_m.tolist(), object_rpy_rad=truth.object_rpy_rad.tolist(),
         object_stamp_s=float(stamps[3]), arm_ee_in_base_m=truth.arm_ee_in_base_m.tolist(),
-        grippers_closed=truth.grippers_closed, operator_contact=truth.operator_contact, carry_time_s=carry_time)
+        grippers_closed=truth.grippers_closed, operator_contact=truth.operator_contact, carry_time_s=carry_time,
+        operator_force_n=truth.operator_force_n.tolist())
 
 
 async def serve_carry_world(transport, keys: Keys, world: CarryWorld, *, inner_period_s: float = 0.01,

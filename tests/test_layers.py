@@ -31,8 +31,9 @@ OWNERS = {
     "cv2": ("perception/", "agent/links/vision.py", "agent/links/camera.py", "agent/links/camera_source.py",
             "agent/links/camera_calibration.py", "deploy/calibration.py", "deploy/dataset.py",
             "deploy/foxglove_scene.py", "deploy/bench/perception.py", "deploy/bench/camera_link.py"),
-    "rerun": ("deploy/live_view.py",),  # the [view] extra: a plain install runs everything else without it
-    "rerun_bindings": ("deploy/live_view.py",),
+    # the [view] extra: a plain install runs everything else without it
+    "rerun": ("deploy/live_view.py", "deploy/carry_live_view.py"),
+    "rerun_bindings": ("deploy/live_view.py", "deploy/carry_live_view.py"),
 }
 CONTROL_NEVER = {"asyncio", "zenoh", "mujoco", "cv2", "pymavlink"}  # control/ is pure maths
 

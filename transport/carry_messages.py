@@ -33,6 +33,7 @@ class CarryStateMsg(Message, kw_only=True):
     grippers_closed: bool
     operator_contact: bool
     carry_time_s: Real | None = None
+    operator_force_n: Vec3 = (0.0, 0.0, 0.0)  # the operator's hand on the object (world frame), while it pushes
 
 
 class ManipulatorCmdMsg(Message, kw_only=True):

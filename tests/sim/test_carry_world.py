@@ -80,8 +80,14 @@ def test_operator_push_pulls_the_object(at_vertices):
     world.push(0.05, 0.0, hold_s=0.5)
     world.step(5)
     assert world.truth().operator_contact
+    force = world.truth().operator_force_n  # the hand's spring: along the push, at most hand_force_max_n
+    assert force[0] > 1.0 and abs(force[1]) < 1e-3 * force[0] and force[2] == 0.0
+    assert np.linalg.norm(force) <= world.params.hand_force_max_n + 1e-9
+    from sim.carry_world_process import CarryWorldInputs, carry_state
+    assert carry_state(55, world.truth(), CarryWorldInputs(), None).operator_force_n == force.tolist()  # on the wire
     x0 = world.truth().object_position_m[0]
     world.step(100)
     assert world.truth().object_position_m[0] > x0 + 1e-3  # pulled against the (stiff) arm servos
     world.step(200)
     assert not world.truth().operator_contact
+    assert world.truth().operator_force_n.tolist() == [0.0, 0.0, 0.0]
