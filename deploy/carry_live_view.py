@@ -110,9 +110,10 @@ class CarryView:
                                                    colors=[HELD_RGB if msg.grippers_closed else OPEN_RGB]))
         force = np.asarray(msg.operator_force_n, dtype=float)
         if msg.operator_contact and np.any(force):
-            rim = obj - self.object_radius_m * force / np.linalg.norm(force)  # the arrow ends where the hand is
+            # the arrow ends where the hand is, on the object's side, drawn just above it so the arms hide none of it
+            rim = obj - self.object_radius_m * force / np.linalg.norm(force) + [0.0, 0.0, self.object_half_height_m]
             rec.log("/world/push", rr.Arrows3D(origins=[rim - PUSH_M_PER_N * force], vectors=[PUSH_M_PER_N * force],
-                                               colors=[PUSH_RGB], radii=0.01,
+                                               colors=[PUSH_RGB], radii=0.02,
                                                labels=[f"{np.linalg.norm(force):.0f} N"]))
         else:
             rec.log("/world/push", rr.Clear(recursive=False))

@@ -19,7 +19,7 @@ ROBOT_RGB = (255, 0, 255)       # magenta, flat-shaded: a browser test counts th
 HOLDING_RGB = (255, 160, 0)     # a robot that holds (its watchdog or a failsafe)
 DEAD_RGB = (110, 110, 110)
 GHOST_RGBA = (80, 170, 255, 110)
-DETECTION_RGB = (0, 255, 140)   # the outline of a marker the robot's perception used, on its camera frame
+DETECTION_RGB = (255, 60, 0)    # the outline of a marker the robot's perception used, on its camera frame
 ELLIPSE_POINTS = 33             # an outline's vertices (the first repeated last)
 TRAIL_RGBA = (255, 120, 255, 110)
 EDGE_ERROR_FULL_DEG = 30.0      # an edge this far off its desired bearing is drawn fully red
@@ -64,10 +64,12 @@ def ellipse_outline_px(centre_px, axes_px, angle_deg: float) -> np.ndarray:
 
 def blueprint(vision: bool) -> rrb.Blueprint:
     side = [rrb.TimeSeriesView(origin="/metrics", name="metrics"), rrb.TextLogView(origin="/events", name="events")]
-    if vision:
-        side.insert(0, rrb.Spatial2DView(origin="/cameras/0", name="camera of robot 0"))
-    return rrb.Blueprint(rrb.Horizontal(rrb.Spatial3DView(origin="/world", name="swarm"), rrb.Vertical(*side),
-                                        column_shares=[3, 2]), collapse_panels=True)
+    if vision:  # the camera panel the largest of the side: its detections' labels need the room
+        side.insert(0, rrb.Spatial2DView(origin="/cameras/0", name="camera of robot 0 with its detections"))
+    shares = [2, 1, 1] if vision else [1, 1]
+    return rrb.Blueprint(rrb.Horizontal(rrb.Spatial3DView(origin="/world", name="swarm"),
+                                        rrb.Vertical(*side, row_shares=shares), column_shares=[3, 2]),
+                         collapse_panels=True)
 
 
 @dataclass
@@ -218,7 +220,7 @@ class SwarmView:
                 self.recording.log(path, rr.Clear(recursive=False))
                 continue
             outlines = np.array([ellipse_outline_px(r.centre_px, r.axes_px, r.angle_deg) for r in rows])
-            labels = [f"{r.neighbour} {r.range_m:.2f} m" if r.range_m == r.range_m else str(r.neighbour)
+            labels = [f"{r.neighbour}: {r.range_m:.1f} m" if r.range_m == r.range_m else str(r.neighbour)
                       for r in rows]
             self.recording.log(path, rr.LineStrips2D(outlines, colors=DETECTION_RGB, radii=1.0, labels=labels,
                                                      show_labels=True, draw_order=10.0))

@@ -89,8 +89,8 @@ def test_one_world_state_draws_the_object_the_bases_their_grasp_points_and_the_p
     push = _logged(calls, "/world/push")
     vectors, origins = _column(push, "vectors"), _column(push, "origins")
     assert type(push).__name__ == "Arrows3D" and np.allclose(vectors, [[0.4, -0.1, 0.0]])  # 2 cm per newton
-    rim = np.array([0.1, 0.0, 0.45]) - 0.14 * np.array([20.0, -5.0, 0.0]) / np.hypot(20.0, 5.0)
-    assert np.allclose(origins + vectors, [rim])  # the arrow ends on the object's side, pushing it
+    rim = np.array([0.1, 0.0, 0.45 + 0.06]) - 0.14 * np.array([20.0, -5.0, 0.0]) / np.hypot(20.0, 5.0)
+    assert np.allclose(origins + vectors, [rim])  # the arrow ends on the object's side (at its top), pushing it
     # the formation's centre is the bases' mean (0, 0): 0.5 m from the reference, 0.1 m from the object
     assert float(_column(_logged(calls, "/metrics/tracking_error_m"), "scalars")[0]) == pytest.approx(0.5)
     assert float(_column(_logged(calls, "/metrics/displacement_m"), "scalars")[0]) == pytest.approx(0.1)

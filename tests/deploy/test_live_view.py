@@ -142,7 +142,7 @@ def test_a_robots_detections_are_outlined_on_the_camera_frame_they_came_from():
     view.detections(_detections(2, 50, 1.05, neighbours=(0, 3)))  # arrives later, drawn at its frame's time
     (time_s, _, strips), = [c for c in calls.logged if c[1] == path][1:]
     assert time_s == 1.0 and type(strips).__name__ == "LineStrips2D"
-    assert [str(x) for x in strips.labels.as_arrow_array().to_pylist()] == ["0 1.50 m", "3 1.50 m"]
+    assert [str(x) for x in strips.labels.as_arrow_array().to_pylist()] == ["0: 1.5 m", "3: 1.5 m"]
     outline = np.asarray(strips.strips.as_arrow_array().to_pylist()[0])
     assert np.allclose(outline.mean(axis=0), (2.0, 1.0), atol=0.1)  # centred on the ellipse
     assert np.allclose(np.ptp(outline, axis=0), (2.0, 1.0), atol=0.02)  # full axes 2 x 1 px
