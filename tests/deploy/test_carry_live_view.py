@@ -110,3 +110,27 @@ def test_a_second_leg_follows_the_first_on_the_timeline():
     assert [t for t, p, _ in calls.logged if p == "/world/object"] == pytest.approx([0.0, 30.0, 30.0])
     assert not any(p == "/metrics/tracking_error_m" and type(a).__name__ == "Scalars"
                    for _, p, a in calls.logged)  # no reference (the operator steers): no tracking error
+
+
+@pytest.mark.processes
+def test_zenflock_view_serves_a_carrying_runs_recording_and_run_refuses_what_a_carrying_run_takes_not(tmp_path):
+    carry_live_view = pytest.importorskip("deploy.carry_live_view", reason="the [view] extra is not installed")
+    from deploy.live_view import close_recording
+    from tests.deploy.conftest import zenflock
+    run_dir = tmp_path / "carry-push"
+    run_dir.mkdir()
+    recording = carry_live_view.open_carry_recording("carry-push", [run_dir / "run.rrd"])
+    view = carry_live_view.CarryView(recording, 0.14, 0.06, 0.22, 0.25)
+    view.start()
+    view.state(_state(0.0))
+    close_recording(recording)
+    result = zenflock("view", str(run_dir), "--for", "0", timeout_s=60)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith("view: http://127.0.0.1:") and f"replayed {run_dir / 'run.rrd'}" in result.stdout
+    result = zenflock("run", "scenarios/carry-push.toml", "--agents", "3", "--out", str(tmp_path / "out"),
+                      timeout_s=60)
+    assert result.returncode == 2 and result.stderr.strip() == (
+        "error: scenarios/carry-push.toml: a carrying scenario takes none of --agents (zenflock carry)")
+    result = zenflock("carry", "carry-push", "--view-port", "9999", "--out", str(tmp_path / "out"), timeout_s=60)
+    assert result.returncode == 2 and result.stderr.strip() == "error: --view-port needs --view"
+    assert not (tmp_path / "out").exists()

@@ -67,7 +67,7 @@ def test_vision7_closes_the_formation_on_camera_measurements(tmp_path):
     assert vision["frames_skipped"] <= 0.05 * vision["camera_frames"]
     assert vision["perception_ms_per_frame_mean"] > 0
     check = assert_log_validates(out)  # every message valid against its channel's schema (jsonschema)
-    assert_channels(check, "share", "cmd", "state", "truth", "clock", "status")
+    assert_channels(check, "share", "cmd", "state", "truth", "clock", "status", "detections")
     print(f"vision7: max bearing error {s['final_bearing_error_deg']['max']:.3f} deg, realtime factor "
           f"{s['realtime_factor']}, render {vision['render_ms_per_frame']} ms/frame, perception "
           f"{vision['perception_ms_per_frame_mean']} ms/frame")
