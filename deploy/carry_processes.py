@@ -158,7 +158,7 @@ async def _start_view(group: ProcessGroup, source: str, out_dir: Path, endpoint:
     """--view: the `view` process (deploy/carry_view_feed.py) serving a Rerun viewer on 127.0.0.1; its URL is printed
     once the viewer listens."""
     from deploy.view_server import viewer_url
-    grpc_port = free_tcp_port()
+    grpc_port = free_tcp_port(other_than=(web_port,))
     child = group.spawn(VIEW, ["carry-view", source, "--out", str(out_dir.resolve()), "--router", endpoint,
                                "--swarm", keys.swarm, "--web-port", str(web_port), "--grpc-port", str(grpc_port)])
     for port in (grpc_port, web_port):

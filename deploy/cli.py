@@ -253,12 +253,14 @@ def run(scenario: Path = typer.Argument(..., help="scenario TOML"),
     """Run a scenario: router, world and agents; writes summary.json, log.mcap and plots/."""
     if _is_carry_scenario(scenario):  # a carrying scenario (carry-*.toml): `zenflock carry FILE --processes`
         given = [flag for flag, value in (("--agents", agents), ("--seed", seed), ("--set", set_), ("--secure", secure),
-                                          ("--hosts", hosts), ("--netns", netns), ("--sitl", sitl)) if value]
+                                          ("--hosts", hosts), ("--netns", netns), ("--sitl", sitl),
+                                          ("--router", router)) if value]  # its router: zenflock carry --router
         if given:
             raise UsageError(f"{scenario}: a carrying scenario takes none of {', '.join(given)} (zenflock carry)")
-        target = out or Path("runs") / scenario.stem
+        from deploy.carry_scenario import load_carry_scenario
+        target = out or Path("runs") / load_carry_scenario(scenario).name  # a bad file: one line, nothing written
         _prepare_out(target, force)
-        _carry(str(scenario), target, None, True, router, CARRY_SWARM, view, view_port)
+        _carry(str(scenario), target, None, True, None, CARRY_SWARM, view, view_port)
         return
     overrides = _overrides(agents, seed, set_)
     if secure:
@@ -292,7 +294,8 @@ def view_run(run_dir: Path = typer.Argument(..., help="a run folder (with log.mc
     from deploy.view_server import rerun_cli
     from deploy.view_feed import replay_run
     rerun_cli()
-    replay_run(run_dir, port or free_tcp_port(), free_tcp_port(), for_s)
+    web_port = port or free_tcp_port()
+    replay_run(run_dir, web_port, free_tcp_port(other_than=(web_port,)), for_s)
 
 
 @app.command("live-view", hidden=True)

@@ -14,11 +14,15 @@ from pathlib import Path
 
 
 
-def free_tcp_port() -> int:
-    """A currently free TCP port on 127.0.0.1."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+def free_tcp_port(other_than: tuple[int, ...] = ()) -> int:
+    """A currently free TCP port on 127.0.0.1, none of `other_than` (ports picked but not yet bound: the kernel may
+    hand out a released port again, and a viewer given the same port twice did not start)."""
+    while True:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        if port not in other_than:
+            return port
 
 
 async def until_listening(endpoint: str, popen: subprocess.Popen, timeout_s: float = 60.0) -> bool:

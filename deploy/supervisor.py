@@ -428,7 +428,7 @@ class Supervisor:
         """The `view` process (deploy/view_feed.py): a Rerun viewer on 127.0.0.1 fed the run's traffic; its URL is
         printed once the web viewer listens."""
         from deploy.view_server import viewer_url
-        grpc_port, web_port = free_tcp_port(), self.opts.view_port
+        grpc_port, web_port = free_tcp_port(other_than=(self.opts.view_port,)), self.opts.view_port
         child = self.procs.spawn("view", ["live-view", *_child_args(self.opts, router), "--out",
                                           str(self.opts.out_dir.resolve()), "--web-port", str(web_port),
                                           "--grpc-port", str(grpc_port)])
