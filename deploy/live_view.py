@@ -1,5 +1,6 @@
 """What a run looks like in Rerun: robots, trails, edges coloured by bearing error, the aligned desired formation, events,
-metrics and camera frames on a sim-time timeline. The one module that imports rerun (the [view] extra)."""
+metrics and camera frames with detections on a sim-time timeline. With deploy/carry_live_view.py, the only modules
+that import rerun (the [view] extra)."""
 
 from __future__ import annotations
 
@@ -11,13 +12,15 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from control.formation_metrics import bearing_errors_deg, gauge_yaw_rad, alignment_scale, min_pairwise_distance_m
-from transport.messages import CameraMsg, OpsMsg, StatusMsg, TruthMsg, WorldStatusMsg
+from transport.messages import CameraMsg, DetectionsMsg, OpsMsg, StatusMsg, TruthMsg, WorldStatusMsg
 
 TIMELINE = "sim_time"
 ROBOT_RGB = (255, 0, 255)       # magenta, flat-shaded: a browser test counts these pixels
 HOLDING_RGB = (255, 160, 0)     # a robot that holds (its watchdog or a failsafe)
 DEAD_RGB = (110, 110, 110)
 GHOST_RGBA = (80, 170, 255, 110)
+DETECTION_RGB = (255, 60, 0)    # the outline of a marker the robot's perception used, on its camera frame
+ELLIPSE_POINTS = 33             # an outline's vertices (the first repeated last)
 TRAIL_RGBA = (255, 120, 255, 110)
 EDGE_ERROR_FULL_DEG = 30.0      # an edge this far off its desired bearing is drawn fully red
 TRAIL_PERIOD_S = 0.5            # a trail point every 0.5 s of sim time (a trail is re-sent whole each time)
@@ -49,12 +52,24 @@ def aligned_formation(positions_m: np.ndarray, desired_m: np.ndarray, edges, hea
     return positions_m.mean(axis=0) + alignment_scale(positions_m, centred) * centred
 
 
+def ellipse_outline_px(centre_px, axes_px, angle_deg: float) -> np.ndarray:
+    """(ELLIPSE_POINTS, 2) pixels of an ellipse of full axis lengths `axes_px`, the first turned `angle_deg` from
+    image x (OpenCV's fitEllipse convention, y down)."""
+    t = np.linspace(0.0, 2.0 * np.pi, ELLIPSE_POINTS)
+    a, b = 0.5 * float(axes_px[0]), 0.5 * float(axes_px[1])
+    c, s = np.cos(np.radians(angle_deg)), np.sin(np.radians(angle_deg))
+    x, y = a * np.cos(t), b * np.sin(t)
+    return np.column_stack([centre_px[0] + c * x - s * y, centre_px[1] + s * x + c * y])
+
+
 def blueprint(vision: bool) -> rrb.Blueprint:
     side = [rrb.TimeSeriesView(origin="/metrics", name="metrics"), rrb.TextLogView(origin="/events", name="events")]
-    if vision:
-        side.insert(0, rrb.Spatial2DView(origin="/cameras/0", name="camera of robot 0"))
-    return rrb.Blueprint(rrb.Horizontal(rrb.Spatial3DView(origin="/world", name="swarm"), rrb.Vertical(*side),
-                                        column_shares=[3, 2]), collapse_panels=True)
+    if vision:  # the camera panel the largest of the side: its detections' labels need the room
+        side.insert(0, rrb.Spatial2DView(origin="/cameras/0", name="camera of robot 0 with its detections"))
+    shares = [2, 1, 1] if vision else [1, 1]
+    return rrb.Blueprint(rrb.Horizontal(rrb.Spatial3DView(origin="/world", name="swarm"),
+                                        rrb.Vertical(*side, row_shares=shares), column_shares=[3, 2]),
+                         collapse_panels=True)
 
 
 @dataclass
@@ -69,6 +84,7 @@ class SwarmView:
     _trails: dict[int, deque] = field(default_factory=dict)
     _next_truth_s: float = -1.0
     _next_camera_s: dict[int, float] = field(default_factory=dict)
+    _drawn_frame: dict[int, tuple[int, float, tuple[str, ...]]] = field(default_factory=dict)  # agent: step, s, cameras
     _states: dict[int, str] = field(default_factory=dict)
     _estimates: dict[int, np.ndarray] = field(default_factory=dict)
     _next_world_s: float = -1.0
@@ -180,6 +196,34 @@ class SwarmView:
                 continue
             frame = pixels.reshape(image.height_px, image.width_px, 3)
             self.recording.log(f"/cameras/{msg.agent}/{image.name}", rr.Image(frame).compress(jpeg_quality=80))
+            self.recording.log(f"/cameras/{msg.agent}/{image.name}/detections", rr.Clear(recursive=False))
+        self._drawn_frame[msg.agent] = (msg.step, msg.time_s, tuple(image.name for image in msg.images))
+
+    def detections(self, msg: DetectionsMsg) -> None:
+        """The markers robot `msg.agent` used in a frame, outlined on that frame (same sim time) when the view drew
+        it; when the view draws no frames of that robot (a replay without recorded frames), sampled as frames are."""
+        drawn = self._drawn_frame.get(msg.agent)
+        if drawn is None:
+            if not self.wants_camera(msg.agent, msg.time_s):
+                return
+            self._next_camera_s[msg.agent] = msg.time_s + CAMERA_PERIOD_S
+            cameras, time_s = {row.camera for row in msg.detections}, msg.time_s
+        elif drawn[0] == msg.step:
+            cameras, time_s = set(drawn[2]), drawn[1]
+        else:
+            return
+        self._at(time_s)
+        for camera in sorted(cameras | {row.camera for row in msg.detections}):
+            rows = [row for row in msg.detections if row.camera == camera]
+            path = f"/cameras/{msg.agent}/{camera}/detections"
+            if not rows:
+                self.recording.log(path, rr.Clear(recursive=False))
+                continue
+            outlines = np.array([ellipse_outline_px(r.centre_px, r.axes_px, r.angle_deg) for r in rows])
+            labels = [f"{r.neighbour}: {r.range_m:.1f} m" if r.range_m == r.range_m else str(r.neighbour)
+                      for r in rows]
+            self.recording.log(path, rr.LineStrips2D(outlines, colors=DETECTION_RGB, radii=1.0, labels=labels,
+                                                     show_labels=True, draw_order=10.0))
 
     def ops(self, msg: OpsMsg, time_s: float) -> None:
         if msg.verb == "stop" and self.stopped:
@@ -207,11 +251,12 @@ class SwarmView:
         self.recording.log("/events", rr.TextLog(text, level=level))
 
 
-def open_recording(name: str, sinks: list, vision: bool) -> rr.RecordingStream:
-    """A recording of application `zenflock` streamed into `sinks` (a gRPC url and/or an .rrd path)."""
+def open_recording(name: str, sinks: list, vision: bool, layout: rrb.Blueprint | None = None) -> rr.RecordingStream:
+    """A recording of application `zenflock` streamed into `sinks` (a gRPC url and/or an .rrd path), laid out as
+    `layout` (default: the swarm's, with a camera panel when `vision`)."""
     recording = rr.RecordingStream("zenflock", recording_id=name, send_properties=False)
     made = [rr.GrpcSink(sink) if isinstance(sink, str) else rr.FileSink(str(sink)) for sink in sinks]
-    recording.set_sinks(*made, default_blueprint=blueprint(vision))
+    recording.set_sinks(*made, default_blueprint=layout or blueprint(vision))
     recording.send_recording_name(name)
     return recording
 

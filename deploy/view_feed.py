@@ -14,8 +14,8 @@ import msgspec
 from deploy.recorder import message_type
 from deploy.user_errors import RunError, UsageError
 from deploy.view_server import ViewerServer, grpc_url, private_home_env
-from transport.messages import (CameraMsg, DecodeError, OpsMsg, RejectedMessage, StatusMsg, TruthMsg,
-                                WorldStatusMsg, decode)
+from transport.messages import (CameraMsg, DecodeError, DetectionsMsg, OpsMsg, RejectedMessage, StatusMsg,
+                                TruthMsg, WorldStatusMsg, decode)
 
 POLL_S = 0.05  # how often the live view takes in the run's traffic (it samples at 10 Hz of sim time)
 VIEW_NICE = 10  # the view (and its server) yields the CPU to the world and the agents: a view must not cost the run
@@ -23,11 +23,14 @@ RRD_NAME = "run.rrd"
 SCENE_NAME = "scene.json"  # beside summary.json: the desired formation a replay draws its ghost from
 
 
-def _start_server(run_dir: Path, web_port: int, grpc_port: int) -> ViewerServer:
-    """The loopback viewer server, this process and it using a HOME in run_dir/logs/ (analytics disabled there)."""
+def start_viewer_server(run_dir: Path, web_port: int, grpc_port: int,
+                        recordings: tuple[Path, ...] = ()) -> ViewerServer:
+    """The loopback viewer server (holding `recordings`, .rrd files), this process and it using a HOME in
+    run_dir/logs/ (analytics disabled there)."""
     env = private_home_env(run_dir / "logs" / "rerun-home")
     os.environ.update({k: env[k] for k in ("HOME", "XDG_CONFIG_HOME", "XDG_DATA_HOME", "XDG_CACHE_HOME")})
-    server = ViewerServer.start(web_port, grpc_port, env, run_dir / "logs" / "rerun-server.log")
+    server = ViewerServer.start(web_port, grpc_port, env, run_dir / "logs" / "rerun-server.log",
+                                recordings=recordings)
     if not server.wait_listening():
         server.close()
         raise RunError(f"the Rerun viewer did not listen on 127.0.0.1:{web_port} and :{grpc_port} "
@@ -54,7 +57,8 @@ def _view(recording, scene: dict, edges):
 
 
 class LiveFeed:
-    """Takes in a run's truth, status, camera, ops and liveliness and hands them to the view (decoded, sampled)."""
+    """Takes in a run's truth, status, camera frames and detections, ops and liveliness and hands them to the view
+    (decoded, sampled)."""
 
     def __init__(self, view, keys, agent_count: int) -> None:
         self.view, self.keys, self.agent_count = view, keys, agent_count
@@ -76,6 +80,8 @@ class LiveFeed:
             elif parts[-1] == "camera":
                 if self.view.wants_camera(self.keys.index_in(key, "vehicle"), self.last_time_s):
                     self.view.camera(decode(payload, CameraMsg))  # decoded only when the view draws it
+            elif parts[-1] == "detections":
+                self.view.detections(decode(payload, DetectionsMsg, agent_count=self.agent_count))
             elif len(parts) >= 4 and parts[2] == "ops":
                 ops = decode(payload, OpsMsg)
                 self.view.ops(ops, self.last_time_s)
@@ -110,6 +116,7 @@ async def _feed_live(plan, session, run_dir: Path, grpc_port: int) -> None:
         wanted = [keys.world_truth(), keys.world_status(), f"{keys.prefix}/agent/*/status", f"{keys.prefix}/ops/**"]
         if scene["vision"]:
             wanted.append(f"{keys.prefix}/vehicle/*/camera")
+            wanted.append(f"{keys.prefix}/vehicle/*/detections")
         for key in wanted:
             inbox = t.poll(key, maxlen=10_000, inbox=inbox)
         alive = t.poll_liveliness(f"{keys.prefix}/agent/*", maxlen=10_000)
@@ -131,21 +138,25 @@ async def _feed_live(plan, session, run_dir: Path, grpc_port: int) -> None:
 def run_live_view(plan, session, run_dir: Path, web_port: int, grpc_port: int) -> None:
     """The `view` process of `zenflock run --view`: serve the viewer, feed it the run until the run stops."""
     os.nice(VIEW_NICE)  # before the server starts: it inherits it
-    server = _start_server(run_dir, web_port, grpc_port)
+    server = start_viewer_server(run_dir, web_port, grpc_port)
     try:
         asyncio.run(_feed_live(plan, session, run_dir, grpc_port))
     finally:
         server.close()
 
 
+_REPLAYED = (TruthMsg, StatusMsg, CameraMsg, DetectionsMsg, OpsMsg, WorldStatusMsg)
+
+
 def feed_from_mcap(view, log_path: Path) -> int:
-    """Every truth, status, camera and ops message of `log_path` into the view; returns how many were taken."""
+    """Every truth, status, camera, detections and ops message of `log_path` into the view; returns how many were
+    taken."""
     from mcap.reader import make_reader
     taken, last_time_s = 0, 0.0
     with open(log_path, "rb") as f:
         for _schema, channel, message in make_reader(f).iter_messages(log_time_order=True):
             kind = message_type(channel.topic)
-            if kind not in (TruthMsg, StatusMsg, CameraMsg, OpsMsg, WorldStatusMsg) or channel.message_encoding != "json":
+            if kind not in _REPLAYED or channel.message_encoding != "json":
                 continue
             try:
                 value = msgspec.json.decode(message.data, type=kind)
@@ -161,6 +172,8 @@ def feed_from_mcap(view, log_path: Path) -> int:
                 view.world_status(value)
             elif kind is CameraMsg:
                 view.camera(value)
+            elif kind is DetectionsMsg:
+                view.detections(value)
             else:
                 view.ops(value, last_time_s)
     return taken
@@ -183,8 +196,11 @@ def replay_run(run_dir: Path, web_port: int, grpc_port: int, for_s: float | None
     log_path = run_dir / "log.mcap"
     if not run_dir.is_dir():
         raise UsageError(f"{run_dir}: not a folder (give a run folder, e.g. runs/bearing7)")
+    if not log_path.is_file() and (run_dir / RRD_NAME).is_file():  # a carrying run's view records run.rrd only
+        return _serve_recording(run_dir, web_port, grpc_port, for_s, say)
     if not log_path.is_file():
-        raise UsageError(f"{run_dir}: has no log.mcap (a run with world.record = false cannot be replayed)")
+        raise UsageError(f"{run_dir}: has no log.mcap (a run with world.record = false cannot be replayed) "
+                         f"nor {RRD_NAME}")
     try:
         summary = json.loads((run_dir / "summary.json").read_text())
     except (OSError, ValueError):
@@ -195,7 +211,7 @@ def replay_run(run_dir: Path, web_port: int, grpc_port: int, for_s: float | None
         scene = {}  # a run from before scene.json: no ghost
     rrd = run_dir / RRD_NAME
     write_rrd = not rrd.exists()
-    server = _start_server(run_dir, web_port, grpc_port)
+    server = start_viewer_server(run_dir, web_port, grpc_port)
     try:
         say(f"view: {server.url}", flush=True)
         from deploy.live_view import close_recording, open_recording
@@ -206,12 +222,30 @@ def replay_run(run_dir: Path, web_port: int, grpc_port: int, for_s: float | None
         _summary_events(view, summary)
         close_recording(recording)
         say(f"replayed {taken} messages of {log_path}" + (f"; wrote {rrd}" if write_rrd else ""), flush=True)
-        deadline = None if for_s is None else time.monotonic() + for_s
-        try:
-            while (deadline is None or time.monotonic() < deadline) and server.popen.poll() is None:
-                time.sleep(0.2 if deadline is None else max(0.0, min(0.2, deadline - time.monotonic())))
-        except KeyboardInterrupt:
-            pass
+        _serve(server, for_s)
     finally:
         server.close()
     return {"url": server.url, "messages": taken, "rrd_written": write_rrd}
+
+
+def _serve(server: ViewerServer, for_s: float | None) -> None:
+    """Until Ctrl-C, the server's end or `for_s` seconds."""
+    deadline = None if for_s is None else time.monotonic() + for_s
+    try:
+        while (deadline is None or time.monotonic() < deadline) and server.popen.poll() is None:
+            time.sleep(0.2 if deadline is None else max(0.0, min(0.2, deadline - time.monotonic())))
+    except KeyboardInterrupt:
+        pass
+
+
+def _serve_recording(run_dir: Path, web_port: int, grpc_port: int, for_s: float | None, say) -> dict:
+    """A run folder with run.rrd and no log.mcap (a carrying run with --view): the recording served as it is."""
+    rrd = run_dir / RRD_NAME
+    server = start_viewer_server(run_dir, web_port, grpc_port, recordings=(rrd.resolve(),))
+    try:
+        say(f"view: {server.url}", flush=True)
+        say(f"replayed {rrd} (no log.mcap)", flush=True)
+        _serve(server, for_s)
+    finally:
+        server.close()
+    return {"url": server.url, "messages": 0, "rrd_written": False}
