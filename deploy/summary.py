@@ -57,6 +57,7 @@ class RunRecord:
     # the live edges as an index array, for the alive set they were made for: made again only when it changes (a
     # 500-robot run's 1,500 edges as a fresh list and array at every truth were most of the supervisor's CPU)
     _live_edges_for: tuple[frozenset, np.ndarray] | None = None
+    scheduling: dict[str, str] = field(default_factory=dict)  # world, routers: the CPU class each ran in
 
     @property
     def keeps_shares(self) -> bool:
@@ -410,7 +411,8 @@ def write_outputs(record: RunRecord, out_dir: Path) -> dict:
                  "cpu_core_fraction": _cpu_summary(record.cpu_s, plan_per_process(record)),
                  "rss_growth_percent": {k: round(v, 2) for k, v in rss_growth(record.rss_mb).items()},
                  "world_longest_step_gap_s": round(ws.longest_step_gap_s, 3) if ws else None,
-                 "startup_s": round(record.startup_s, 3), "wall_s": round(record.wall_s, 3)}
+                 "startup_s": round(record.startup_s, 3), "wall_s": round(record.wall_s, 3),
+                 "scheduling": dict(record.scheduling)}
 
     def attempt(name: str, write) -> bool:
         try:

@@ -18,6 +18,7 @@ from deploy.user_errors import RunError, RunFailed, RunInterrupted, one_line
 from deploy.recorder import Recorder
 from deploy.run_outcome import WORLD_STALL_LIMIT_S, RunWatch, RuntimeFailure, raise_unless_completed
 from deploy.run_progress import RunProgress, sample_resources
+from deploy.scheduling import enter_realtime_class, scheduling_of
 from deploy.summary import RunRecord, write_outputs
 from transport.bridge import pump_until
 from transport.keys import Keys
@@ -101,6 +102,16 @@ class Supervisor:
         self._external = plan.scenario.world.vehicles == "external"
 
     # ------------------------------------------------------------------ helpers
+    def _world_as_hardware(self) -> None:
+        """A realtime run's world loop plays the hardware: the realtime class for its main thread if the OS allows
+        it (deploy/scheduling.py; lockstep runs wait for every agent anyway). What the world and the routers ran in
+        goes to resources.json."""
+        for name, child in self.procs.children.items():
+            if name == "world" and self.plan.scenario.mode == "realtime":
+                self.record.scheduling[name] = enter_realtime_class(child.popen.pid)
+            elif name == "world" or name.startswith("router"):
+                self.record.scheduling[name] = scheduling_of(child.popen.pid)
+
     def _pump(self) -> None:
         for item in self._all_in.drain():
             if self.recorder is not None:
@@ -234,6 +245,7 @@ class Supervisor:
                 raise RunError(f"not every process was ready within {ready_timeout:.0f} s "
                                f"(agents missing: {missing[:20]}, world seen: {self.world_status is not None})")
             self.record.startup_s = time.monotonic() - wall0
+            self._world_as_hardware()
             self._started = True
             await self._supervise()
             graceful = True

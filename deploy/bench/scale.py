@@ -126,6 +126,7 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
         # count in each process's RSS, so these figures (RSS less mapped shared memory) are what a swarm adds
         "rss_mb_per_agent_excluding_shm": private["per_agent_mean"],
         "rss_mb_world_excluding_shm": private["world"],
+        "world_scheduling": summary["resources"].get("scheduling", {}).get("world"),
         "cpu_core_fraction_per_agent": summary["resources"]["cpu_core_fraction"]["per_agent_mean"],
         "cpu_core_fraction_world": summary["resources"]["cpu_core_fraction"]["world"],
         "cpu_cores_all_agents": summary["resources"]["cpu_core_fraction"]["all_agents"],
