@@ -97,10 +97,9 @@ def test_several_agents_per_process_in_realtime_batch_their_traffic_and_converge
     assert not any(k.endswith("/share") and "/agent/" in k for k in keys)  # no per-agent shares any more
     # the realtime world plays the hardware: its loop in the realtime class where the OS allows it, and the run says
     import json
-    import os
     scheduling = json.loads((out / "resources.json").read_text())["scheduling"]
     assert scheduling["router"] == "normal"
-    assert scheduling["world"] == "SCHED_RR 10" if os.geteuid() == 0 else "refused" in scheduling["world"]
+    assert scheduling["world"] == "SCHED_RR 10" or scheduling["world"].startswith("normal (SCHED_RR 10 refused: ")
 
 
 def test_kill_fault_removes_the_agent_and_the_rest_converge(tmp_path):
