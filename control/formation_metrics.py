@@ -89,13 +89,21 @@ def distance_errors_m(
 
 
 def min_pairwise_distance_m(positions_m: np.ndarray) -> float:
-    """R^{N x 3} -> R: smallest ||p_i - p_j|| over i != j (inf for fewer than two agents)."""
+    """R^{N x 3} -> R: smallest ||p_i - p_j|| over i != j (inf for fewer than two agents).
+
+    Each point's nearest other point from a k-d tree (scipy.spatial.cKDTree): O(N log N), where all N^2 pairs
+    cost a 500-robot run's summary ~10 s over its 1,200 truth samples.
+    """
     positions = np.asarray(positions_m, dtype=float)
     if positions.shape[0] < 2:
         return float("inf")
-    gap_m = np.linalg.norm(positions[:, None, :] - positions[None, :, :], axis=-1)
-    gap_m[np.diag_indices(positions.shape[0])] = np.inf
-    return float(np.min(gap_m))
+    if positions.shape[0] <= 32:  # a few robots: the pairs directly, cheaper than building a tree
+        gap_m = np.linalg.norm(positions[:, None, :] - positions[None, :, :], axis=-1)
+        gap_m[np.diag_indices(positions.shape[0])] = np.inf
+        return float(np.min(gap_m))
+    from scipy.spatial import cKDTree
+    distances, _ = cKDTree(positions).query(positions, k=2)
+    return float(np.min(distances[:, 1]))
 
 
 def formation_scale_m(positions_m: np.ndarray) -> float | np.ndarray:

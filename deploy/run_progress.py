@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -65,8 +66,10 @@ class RunProgress:
         if self.enabled:
             self._progress.stop()
 
-    def update(self, t: float, err: float) -> None:
+    def update(self, t: float, error_deg: Callable[[], float]) -> None:
+        """At most ten times a second: the run at sim time t, and its max bearing error (asked only then)."""
         if self.enabled and time.monotonic() - self._last > 0.1:
             self._last = time.monotonic()
+            err = error_deg()
             text = "-" if not np.isfinite(err) else f"{err:8.3f}°"
             self._progress.update(self._task, completed=min(t, self.duration_s), t=t, err=text)

@@ -27,7 +27,6 @@ class RunRecord:
     times_s: list[float] = field(default_factory=list)
     positions_m: list[np.ndarray] = field(default_factory=list)
     last_time_s: float = 0.0
-    last_max_error_deg: float = math.nan
     deaths: list[tuple[int, float]] = field(default_factory=list)
     rejoins: list[tuple[int, float]] = field(default_factory=list)
     faults_applied: list[dict] = field(default_factory=list)
@@ -57,6 +56,7 @@ class RunRecord:
     # the live edges as an index array, for the alive set they were made for: made again only when it changes (a
     # 500-robot run's 1,500 edges as a fresh list and array at every truth were most of the supervisor's CPU)
     _live_edges_for: tuple[frozenset, np.ndarray] | None = None
+    _max_error_for: tuple[float, float] = (math.nan, math.nan)  # (truth time, its max bearing error): when asked
     scheduling: dict[str, str] = field(default_factory=dict)  # world, routers: the CPU class each ran in
 
     @property
@@ -134,12 +134,25 @@ class RunRecord:
         self.times_s.append(truth.time_s)
         self.positions_m.append(positions)
         self.last_time_s = truth.time_s
+
+    @property
+    def last_max_error_deg(self) -> float:
+        """The max bearing error over the live edges at the newest truth sample (NaN before one or without edges),
+        computed when asked, once per sample: the progress bar asks ten times a second, the world sends 20 truths."""
+        if not self.positions_m:
+            return math.nan
+        time_s, error_deg = self._max_error_for
+        if time_s == self.last_time_s:
+            return error_deg
+        positions = self.positions_m[-1]
         alive = frozenset(range(len(positions))) - self.killed
         if self._live_edges_for is None or self._live_edges_for[0] != alive:
             self._live_edges_for = (alive, np.array(_live_edges(self.plan.edges, alive), dtype=int).reshape(-1, 2))
         edges = self._live_edges_for[1]
-        if len(edges):
-            self.last_max_error_deg = float(bearing_errors(self.plan)(positions, self.plan.desired_m, edges).max())
+        error_deg = (float(bearing_errors(self.plan)(positions, self.plan.desired_m, edges).max()) if len(edges)
+                     else math.nan)
+        self._max_error_for = (self.last_time_s, error_deg)
+        return error_deg
 
 
 def bearing_errors(plan):
@@ -232,6 +245,8 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
             "decode_errors": sum(c.decode_errors for c in counters) + (ws.decode_errors if ws else 0),
             "rejected": sum(c.rejected for c in counters) + (ws.rejected if ws else 0),
             "late_commands": ws.late_commands if ws else 0,
+            # vehicle batches a newer one replaced before an agent process read them (it was behind its clock)
+            "superseded": sum(c.superseded for c in counters),
         },
         "loop_deadline_miss_ratio": (sum(c.deadline_misses for c in counters) / ticks) if ticks else 0.0,
         "mode": s.mode,

@@ -192,7 +192,7 @@ class Supervisor:
             session = SessionConfig(connect=(router,), tls=opts.tls)
             self.record.router_tls = router.startswith("tls/")
             loop = asyncio.get_running_loop()
-            self.transport = Transport(session, loop)
+            self.transport = Transport(session, loop, separate_liveliness=True)
             t = self.transport
             # realtime: the traffic waits in Zenoh rings until the loop's next pass (every POLL_S), so no Zenoh
             # thread runs Python per sample; lockstep runs faster than the wall clock and is woken per sample
@@ -294,7 +294,7 @@ class Supervisor:
                 fault = faults.pop(0)
                 self._apply_fault(fault)
             self._end_timed_faults()
-            progress.update(self.record.last_time_s, self.record.last_max_error_deg)
+            progress.update(self.record.last_time_s, lambda: self.record.last_max_error_deg)
 
         def finished() -> bool:  # a world that ends without its final status is a failure (RunWatch)
             ws = self.world_status

@@ -404,7 +404,7 @@ class World:
 async def run_world(config: WorldConfig) -> WorldStatusMsg:
     """The world process body: own session, stop on SIGTERM/SIGINT, always close."""
     loop = asyncio.get_running_loop()
-    transport = Transport(config.session, loop)
+    transport = Transport(config.session, loop, separate_liveliness=True)
     world = None
     try:
         world = World(config, transport)

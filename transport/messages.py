@@ -232,6 +232,7 @@ class Counters(msgspec.Struct, kw_only=True):
     ticks: int = 0
     deadline_misses: int = 0
     plugin_errors: int = 0  # ticks on which the law or an estimator raised or returned something unusable
+    superseded: int = 0  # inputs a newer one replaced before the loop read them, not decoded (vehicle batches)
 
 
 class HoldSpan(msgspec.Struct, array_like=True):

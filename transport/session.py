@@ -117,10 +117,18 @@ class Transport:
     Create it inside the running event loop: subscribers deliver into `Inbox`es bound to that loop.
     """
 
-    def __init__(self, config: SessionConfig, loop: asyncio.AbstractEventLoop | None = None) -> None:
+    def __init__(self, config: SessionConfig, loop: asyncio.AbstractEventLoop | None = None, *,
+                 separate_liveliness: bool = False) -> None:
+        """`separate_liveliness`: watch liveliness through a second session of the same config. For a process that
+        takes in many samples while it watches many tokens (the supervisor: 500 robots' statuses, 1,000 a second):
+        with a liveliness subscriber on the session that receives them, Zenoh 1.10 matches every arriving sample
+        against the token resources too, and receiving cost 0.08 of a core instead of 0.01 (measured: 500 tokens,
+        1,000 samples/s of 450 B, one polled subscriber)."""
         self.config = config
         self._loop = loop or asyncio.get_running_loop()
         self._session = zenoh.open(config.to_zenoh())
+        self._separate_liveliness = separate_liveliness
+        self._liveliness_session: zenoh.Session | None = None
         self._owned = _Owned()
         self._closed = False
         self._fanouts: dict[str, list[Inbox]] = {}
@@ -222,7 +230,7 @@ class Transport:
                         b.push(Received(key, b"", time.monotonic(), kind))
 
             self._owned.handles.append(
-                self._session.liveliness().declare_subscriber(key_expr, on_sample, history=True))
+                self._watching_session().liveliness().declare_subscriber(key_expr, on_sample, history=True))
         boxes, alive = watch
         with self._liveliness_lock:
             for key in sorted(alive):
@@ -230,8 +238,16 @@ class Transport:
             boxes.append(box)
         return box
 
+    def _watching_session(self) -> zenoh.Session:
+        """The session liveliness subscribers are declared on (see `separate_liveliness`)."""
+        if not self._separate_liveliness:
+            return self._session
+        if self._liveliness_session is None:
+            self._liveliness_session = zenoh.open(self.config.to_zenoh())
+        return self._liveliness_session
+
     def close(self) -> None:
-        """Undeclare everything and close the session; safe to call twice, never raises."""
+        """Undeclare everything and close the session(s); safe to call twice, never raises."""
         if self._closed:
             return
         self._closed = True
@@ -241,10 +257,12 @@ class Transport:
             except Exception:  # noqa: BLE001 - a dead router must not stop shutdown
                 pass
         self._owned.handles.clear()
-        try:
-            self._session.close()
-        except Exception:  # noqa: BLE001
-            pass
+        for session in (self._session, self._liveliness_session):
+            try:
+                if session is not None:
+                    session.close()
+            except Exception:  # noqa: BLE001
+                pass
 
     def __enter__(self) -> "Transport":
         return self

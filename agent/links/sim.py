@@ -9,7 +9,8 @@ import numpy as np
 
 from agent.links.readings import NO_SENSING_STATS, Measurement, SenseReading, SensingStats, VehicleReading
 from agent.links.receive_checks import check_unit_quaternion, rotation_from_wxyz
-from transport.messages import CommandMsg, Counters, RejectedMessage, SenseMsg, VehicleStateMsg, decode_counted, encode
+from transport.messages import (MAX_ABS_VALUE, SCHEMA_VERSION, CommandMsg, Counters, RejectedMessage, SenseMsg,
+                                VehicleStateMsg, decode_counted, encode)
 
 LINK_TIMEOUT_S = 2.0  # no state for this long (wall time) = link lost
 SENSE_BEARING_TOLERANCE = 0.5  # a synthetic bearing is normalised on arrival; only a norm far from 1 is refused
@@ -20,18 +21,34 @@ def check_state(msg: VehicleStateMsg) -> None:
     check_unit_quaternion(msg.quaternion_wxyz, "VehicleStateMsg.quaternion_wxyz")
 
 
-def sense_reading(received_monotonic_s: float, msg: SenseMsg) -> SenseReading:
-    """A SenseMsg as the agent's reading, checked beyond the schema in the same pass: each bearing's norm within
-    SENSE_BEARING_TOLERANCE of 1 (RejectedMessage naming the field otherwise), then normalised; kept as floats."""
+_new_measurement = tuple.__new__  # Measurement(...) through its generated __new__ costs a Python frame per bearing
+UNIT_SQUARED_NORM_TOLERANCE = 1e-12  # a bearing this close to unit (the world's are, to rounding) is kept as sent
+
+
+def sense_reading(received_monotonic_s: float, msg: SenseMsg, agent_count: int | None = None) -> SenseReading:
+    """A SenseMsg as the agent's reading, checked beyond the schema in the same pass (RejectedMessage naming the
+    field otherwise): what transport.messages.validate checks of it (schema version, neighbour ids below
+    `agent_count`, ranges in [0, MAX_ABS_VALUE] or NaN), and each bearing's norm within SENSE_BEARING_TOLERANCE of 1,
+    normalised unless it is unit to rounding; kept as floats."""
+    if msg.v != SCHEMA_VERSION:
+        raise RejectedMessage(f"SenseMsg.v: schema version {msg.v}, expected {SCHEMA_VERSION}")
     low, high = (1.0 - SENSE_BEARING_TOLERANCE) ** 2, (1.0 + SENSE_BEARING_TOLERANCE) ** 2
+    count = math.inf if agent_count is None else agent_count
     measurements = []
-    for m in msg.measurements:
-        x, y, z = m.bearing_body
+    for k, m in enumerate(msg.measurements):
+        j, bearing, r = m.neighbour, m.bearing_body, m.range_m
+        if j >= count:
+            raise RejectedMessage(f"SenseMsg[{k}].neighbour: id {j} outside [0, {agent_count})")
+        if r == r and not 0.0 <= r <= MAX_ABS_VALUE:  # NaN means "not measured"
+            raise RejectedMessage(f"SenseMsg[{k}].range_m: {r} is not a range in [0, {MAX_ABS_VALUE}]")
+        x, y, z = bearing
         squared = x * x + y * y + z * z
         if not low <= squared <= high:  # NaN fails too
             raise RejectedMessage(f"SenseMsg.measurements.bearing_body: norm {math.sqrt(squared):.3g} is not ~1")
-        n = math.sqrt(squared)
-        measurements.append(Measurement(m.neighbour, (x / n, y / n, z / n), m.range_m))
+        if not -UNIT_SQUARED_NORM_TOLERANCE < squared - 1.0 < UNIT_SQUARED_NORM_TOLERANCE:
+            n = math.sqrt(squared)
+            bearing = (x / n, y / n, z / n)
+        measurements.append(_new_measurement(Measurement, (j, bearing, r, math.nan)))
     return SenseReading(msg.step, msg.time_s, tuple(measurements), received_monotonic_s,
                         target_k=msg.target_k, target_position_m=tuple(msg.target_position_m))
 
@@ -142,7 +159,7 @@ class GeometricSensing:
             msg = decode_counted(item.payload, SenseMsg, self._counters, agent_count=self._count, check=self._check)
             if msg is not None:
                 try:
-                    self._latest = sense_reading(item.received_monotonic_s, msg)
+                    self._latest = sense_reading(item.received_monotonic_s, msg, self._count)
                 except RejectedMessage:
                     self._counters.rejected += 1
 

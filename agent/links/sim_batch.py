@@ -9,8 +9,8 @@ import asyncio
 from agent.links.readings import NO_SENSING_STATS, SenseReading, SensingStats
 from agent.links.sim import SimSetpoints, StateReadings, check_state, sense_reading
 from transport.keys import Keys
-from transport.messages import (CommandBatchMsg, CommandMsg, Counters, RejectedMessage, VehicleBatchMsg,
-                                VehicleStateMsg, decode_counted, encode, validate)
+from transport.messages import (SCHEMA_VERSION, CommandBatchMsg, CommandMsg, Counters, RejectedMessage, SenseMsg,
+                                VehicleBatchMsg, VehicleStateMsg, decode_counted, encode)
 from transport.per_iteration import PerIteration
 from transport.session import Transport
 
@@ -29,10 +29,10 @@ class _WakeAll:
 class VehicleBatch:
     """The batch first..last, shared by the agents of this process whose vehicles lie in it (one per process).
 
-    `poll()` (the process's, once per round for all its agents) decodes each VehicleBatchMsg once and checks each
-    agent's entries (a bad entry is counted in that agent's `rejected` and dropped, the others still count); each
-    agent's BatchedSimVehicle and BatchedGeometricSensing then read their own entry. A batch that does not decode at
-    all is counted once, in the counters of the first agent registered. Setpoints are queued and leave as one
+    `poll()` (the process's, once per round for all its agents) decodes the newest VehicleBatchMsg once; each
+    agent's BatchedSimVehicle and BatchedGeometricSensing then read and check their own entry (a bad entry is
+    counted in that agent's `rejected` and dropped, the others still count). A batch that does not decode at all is
+    counted once, in the counters of the first agent registered; so are batches a newer one replaced (`superseded`). Setpoints are queued and leave as one
     CommandBatchMsg when the loop next runs its ready callbacks, i.e. after every agent woken in this loop iteration
     has acted.
     """
@@ -51,8 +51,9 @@ class VehicleBatch:
             CommandBatchMsg(first=first, last=last, commands=commands))))
         self._counters: dict[int, Counters] = {}
         self._process_counters: Counters | None = None
-        self.states: dict[int, tuple[float, VehicleStateMsg]] = {}  # agent -> (received monotonic s, newest state)
-        self.senses: dict[int, SenseReading] = {}  # agent -> its newest measurements, checked and converted
+        # agent -> (received monotonic s, its newest entry), as decoded: each agent's link checks what it reads
+        self.states: dict[int, tuple[float, VehicleStateMsg]] = {}
+        self.senses: dict[int, tuple[float, SenseMsg]] = {}
 
     def register(self, agent: int, counters: Counters, wakeup: asyncio.Event | None) -> None:
         """Agent `agent` of this process reads its vehicle through this batch."""
@@ -68,7 +69,12 @@ class VehicleBatch:
 
     # ---------------------------------------------------------------- world -> agents
     def poll(self) -> None:
-        """Take in what arrived (cheap when nothing did)."""
+        """Take in what arrived (cheap when nothing did): the newest batch that decodes and checks.
+
+        Batches that a newer one replaced before the loop got to them (a process behind its clock takes several in
+        one poll) are not decoded, only counted in the process's `superseded`: each agent reads its newest entry
+        anyway, and decoding every one of them is what kept an overloaded process behind.
+        """
         items = self._inbox.drain()
         if not items:
             return
@@ -80,28 +86,25 @@ class VehicleBatch:
                                       f"{span[0]}-{span[1]}'s key")
 
         counters = self._process_counters or Counters()
-        for item in items:  # every payload is checked and counted; the newest valid entries win
+        for n, item in enumerate(reversed(items)):  # a batch that fails is counted, and the one before it tried
             batch = decode_counted(item.payload, VehicleBatchMsg, counters, agent_count=self._agent_count,
                                    check=check)
             if batch is not None:
-                self._take(item.received_monotonic_s, batch.states, self.states, _checked_state)
-                self._take(item.received_monotonic_s, batch.senses, self.senses, sense_reading)
+                counters.superseded += len(items) - 1 - n
+                self._take(item.received_monotonic_s, batch.states, self.states)
+                self._take(item.received_monotonic_s, batch.senses, self.senses)
+                return
 
-    def _take(self, received_s: float, entries: list, newest: dict, take) -> None:
-        """Each entry of an agent of this process: `take(received_s, msg)` checks it (RejectedMessage: counted in
-        that agent's `rejected`) and makes what is kept as its newest."""
+    def _take(self, received_s: float, entries: list, newest: dict) -> None:
+        """Each entry of an agent of this process becomes its newest, unchecked: the agent's link checks it when it
+        reads it (once, however often it is read), and counts a bad one in that agent's `rejected`."""
         mine = self._counters
         for msg in entries:
-            counters = mine.get(msg.agent)
-            if counters is None:  # a vehicle of this batch whose agent runs elsewhere, or a bad id
-                if not self.first <= msg.agent <= self.last and self._process_counters is not None:
-                    self._process_counters.rejected += 1
-                continue
-            try:
-                validate(msg, agent_count=self._agent_count)  # nested messages: decode checked only the schema
-                newest[msg.agent] = take(received_s, msg)
-            except RejectedMessage:
-                counters.rejected += 1
+            agent = msg.agent
+            if agent in mine:
+                newest[agent] = (received_s, msg)
+            elif not self.first <= agent <= self.last and self._process_counters is not None:
+                self._process_counters.rejected += 1  # else a vehicle of this batch whose agent runs elsewhere
 
     # ---------------------------------------------------------------- agents -> world
     def send(self, msg: CommandMsg) -> None:
@@ -111,11 +114,6 @@ class VehicleBatch:
     def flush(self) -> None:
         """Send what is queued now (also at close, so a final hold or land is not lost)."""
         self._commands.flush()
-
-
-def _checked_state(received_s: float, msg: VehicleStateMsg) -> tuple[float, VehicleStateMsg]:
-    check_state(msg)
-    return received_s, msg
 
 
 def vehicle_batch(ctx) -> VehicleBatch:
@@ -139,11 +137,20 @@ class BatchedSimVehicle(SimSetpoints):
         self.readings = StateReadings()
 
     def poll(self) -> None:
-        """Read this vehicle's newest entry of the batch (which the process polls)."""
+        """Read this vehicle's newest entry of the batch (which the process polls), checked once: a bad one is
+        counted in `rejected` and the reading before it kept."""
         newest = self._batch.states.get(self.index)
         if newest is not None and newest is not self._taken:
             self._taken = newest
-            self.readings.take(*newest)
+            received_s, msg = newest
+            try:
+                if msg.v != SCHEMA_VERSION:
+                    raise RejectedMessage(f"VehicleStateMsg.v: schema version {msg.v}, expected {SCHEMA_VERSION}")
+                check_state(msg)
+            except RejectedMessage:
+                self.counters.rejected += 1
+                return
+            self.readings.take(received_s, msg)
 
     def _send(self, msg: CommandMsg) -> None:
         self._batch.send(msg)
@@ -159,13 +166,22 @@ class BatchedGeometricSensing:
     status_reason = ""
 
     def __init__(self, ctx) -> None:
-        self.index = ctx.config.agent_id
+        self.index, self._counters, self._count = ctx.config.agent_id, ctx.counters, ctx.config.count
         self._batch = vehicle_batch(ctx)
         self._batch.register(self.index, ctx.counters, ctx.wakeup)
         self._latest: SenseReading | None = None
+        self._taken: tuple | None = None  # the (received, message) last converted
 
     def poll(self) -> None:
-        self._latest = self._batch.senses.get(self.index, self._latest)
+        """Read this agent's newest measurements of the batch, checked and converted once (agent.links.sim.
+        sense_reading); a bad entry is counted in `rejected` and the reading before it kept."""
+        newest = self._batch.senses.get(self.index)
+        if newest is not None and newest is not self._taken:
+            self._taken = newest
+            try:
+                self._latest = sense_reading(newest[0], newest[1], self._count)
+            except RejectedMessage:
+                self._counters.rejected += 1
 
     def latest(self) -> SenseReading | None:
         return self._latest

@@ -3,7 +3,8 @@
 The references were written by the tree of commit 83e622d (before agent/links/ and the law plug-ins) with the
 commands below; on the machine that recorded them the new tree reproduces them bit for bit (==). Floats are
 compared to 1e-9 relative here so that a CPU whose BLAS or libm kernels round a last bit differently does not
-fail the check; every count, flag, edge and name must match exactly.
+fail the check; every count, flag, edge and name must match exactly. One key was added to them since:
+messages.superseded (vehicle batches an agent process skipped as replaced), 0 in lockstep.
 """
 
 import json

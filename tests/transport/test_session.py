@@ -58,10 +58,12 @@ def test_inbox_wait_times_out_empty():
     assert items == [] and waited >= 0.04  # it waited (no upper bound: wall time is the bench's business)
 
 
-def test_publish_subscribe_and_liveliness_through_router(router):
+@pytest.mark.parametrize("separate_liveliness", [False, True])
+def test_publish_subscribe_and_liveliness_through_router(router, separate_liveliness):
+    """The same with liveliness watched through a second session of the watcher (the supervisor's and world's)."""
     async def main():
         cfg = SessionConfig(connect=(router,))
-        a, b = Transport(cfg), Transport(cfg)
+        a, b = Transport(cfg), Transport(cfg, separate_liveliness=separate_liveliness)
         try:
             inbox = b.subscribe("zf/t/**")
             alive = b.watch_liveliness("zf/t/agent/*")

@@ -117,3 +117,52 @@ def test_setpoints_of_one_loop_iteration_leave_as_one_batch(endpoint):
             agents.close()
             world.close()
     asyncio.run(asyncio.wait_for(body(), 30))
+
+
+class _Inbox:
+    """An inbox holding what a process behind its clock finds at one poll."""
+
+    def __init__(self) -> None:
+        self.items = []
+
+    def drain(self):
+        items, self.items = self.items, []
+        return items
+
+
+class _Transport:
+    """Just what a VehicleBatch asks of a transport (a polled key in, a publisher out)."""
+
+    def __init__(self) -> None:
+        self.inbox = _Inbox()
+
+    def poll(self, key, maxlen):
+        return self.inbox
+
+    def publisher(self, key):
+        return None
+
+
+def test_a_process_behind_its_clock_decodes_only_the_newest_batch_and_counts_the_rest():
+    asyncio.run(_newest_batch_only())
+
+
+async def _newest_batch_only():
+    from agent.links.sim_batch import VehicleBatch
+    from transport.bridge import Received
+    transport = _Transport()
+    batch = VehicleBatch(transport, KEYS, 0, 3, agent_count=4, lockstep=False)
+    counters = Counters()
+    batch.register(0, counters, None)
+    older = VehicleBatchMsg(first=0, last=3, step=3, time_s=0.15, states=[state(0, step=3)], senses=[sense(0)])
+    newer = VehicleBatchMsg(first=0, last=3, step=4, time_s=0.2, states=[state(0, step=4)],
+                            senses=[sense(0, step=4)])
+    transport.inbox.items = [Received("k", b"\x93not a batch", 1.0), Received("k", encode(older), 1.0),
+                             Received("k", encode(newer), 1.1)]
+    batch.poll()
+    assert batch.states[0][1].step == 4 and batch.senses[0][1].step == 4
+    assert counters.superseded == 2 and counters.decode_errors == 0  # the two behind it were not decoded
+    # the newest does not decode: the one before it is taken, and the failure counted
+    transport.inbox.items = [Received("k", encode(older), 2.0), Received("k", b"\x93not a batch", 2.1)]
+    batch.poll()
+    assert batch.states[0] == (2.0, older.states[0]) and counters.decode_errors == 1 and counters.superseded == 2
