@@ -21,6 +21,7 @@ from agent.safety_filter import FollowTarget, SafetyFilter, qp_times_ms
 from control.saturation import saturate_speed
 
 MAX_REASON_CHARS = 200
+_new_tuple = tuple.__new__
 
 
 @dataclass
@@ -94,7 +95,8 @@ class ControlStage:
         live = table.live()
         live_set = table.live_set()
         graph = self._graph
-        measurements = tuple([Measurement(m.neighbour, b, m.range_m, m.apparent_area_px2)
+        new = _new_tuple  # the NamedTuples' generated __new__ costs a Python frame each, 12 a tick
+        measurements = tuple([new(Measurement, (m.neighbour, b, m.range_m, m.apparent_area_px2))
                               for m, b in zip(sense.measurements, world)
                               if m.neighbour in live_set and m.neighbour in graph])
         staleness_s = self.config.staleness_s
@@ -105,7 +107,7 @@ class ControlStage:
             age_s = time_s - entry.received_s
             share = entry.share
             if age_s <= staleness_s and share is not None:
-                shares[j] = Share(share.values, age_s, share.bearings)
+                shares[j] = new(Share, (share.values, age_s, share.bearings))
         target = (TargetMeasurement(sense.target_k, sense.target_position_m or None) if sense.target_k >= 0
                   else None)
         obs = Observation(time_s, state.step, state.position_m, state.velocity_world_mps,

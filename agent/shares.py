@@ -10,8 +10,8 @@ from typing import Protocol
 from agent.links.receive_checks import check_unit_vectors
 from transport.decode_cache import SharedDecodes
 from transport.keys import Keys
-from transport.messages import (Counters, RejectedMessage, ShareBatchMsg, ShareMsg, decode_counted, encode,
-                                validate)
+from transport.messages import (MAX_ABS_VALUE, SCHEMA_VERSION, Counters, RejectedMessage, ShareBatchMsg, ShareMsg,
+                                decode_counted, encode)
 from transport.per_iteration import PerIteration
 from transport.session import Transport
 
@@ -22,6 +22,30 @@ def check_share(share: ShareMsg) -> None:
     """What a receiver checks in a share beyond the schema: world bearings are unit vectors."""
     check_unit_vectors((b.bearing_world for b in share.bearings), "ShareMsg.bearings.bearing_world",
                        tolerance=SHARE_BEARING_TOLERANCE)
+
+
+_SHARE_LOW, _SHARE_HIGH = (1.0 - SHARE_BEARING_TOLERANCE) ** 2, (1.0 + SHARE_BEARING_TOLERANCE) ** 2
+
+
+def check_nested_share(share: ShareMsg, agent_count: int) -> None:
+    """validate() and check_share() of a share decoded inside a batch, in one pass over its bearings (a process
+    checks a hundred of them a tick): schema version, sender and neighbour ids below agent_count, ranges in
+    [0, MAX_ABS_VALUE] or NaN, unit world bearings. RejectedMessage naming the field, with the same texts."""
+    if share.v != SCHEMA_VERSION:
+        raise RejectedMessage(f"ShareMsg.v: schema version {share.v}, expected {SCHEMA_VERSION}")
+    if share.agent >= agent_count:
+        raise RejectedMessage(f"ShareMsg.agent: id {share.agent} outside [0, {agent_count})")
+    low, high = _SHARE_LOW, _SHARE_HIGH
+    for k, row in enumerate(share.bearings):
+        if row.neighbour >= agent_count:
+            raise RejectedMessage(f"ShareMsg[{k}].neighbour: id {row.neighbour} outside [0, {agent_count})")
+        r = row.range_m
+        if r == r and not (0.0 <= r <= MAX_ABS_VALUE):  # NaN means "not measured"
+            raise RejectedMessage(f"ShareMsg[{k}].range_m: {r} is not a range in [0, {MAX_ABS_VALUE}]")
+        x, y, z = row.bearing_world
+        squared = x * x + y * y + z * z
+        if not low <= squared <= high:  # NaN fails too
+            raise RejectedMessage(f"ShareMsg.bearings.bearing_world: norm {squared ** 0.5:.3g} is not ~1")
 
 
 class Following(Protocol):
@@ -201,8 +225,7 @@ class BatchShares:
             try:
                 if not first <= share.agent <= last:
                     raise RejectedMessage(f"ShareBatchMsg.shares.agent: {share.agent} outside {first}-{last}")
-                validate(share, agent_count=self._agent_count)  # nested: decoding checked only the schema
-                check_share(share)
+                check_nested_share(share, self._agent_count)  # nested: decoding checked only the schema
             except RejectedMessage:
                 for f in followers:
                     f.counters.rejected += 1

@@ -470,7 +470,7 @@ def check(scenario: Path = typer.Argument(...)) -> None:
 @app.command()
 def bench(name: str = typer.Argument(..., help="scale | transport | qp | formation | perception | faults | soak | mpc "
                                               "| flocking | vehicle | hosts | family (issue 15's quadrotor family: "
-                                              "the full sweep takes about 1 h, --quick about 10 min)"),
+                                              "the full sweep takes about 1 h, --quick about 10 min) | liveliness"),
           agents: Optional[int] = typer.Option(None, "--agents", min=1, help="default: scale 100, soak 20, faults 7"),
           per_process: int = typer.Option(1, "--per-process"),
           duration: Optional[float] = typer.Option(None, "--duration", min=0.5,

@@ -9,7 +9,7 @@ from pathlib import Path
 from deploy.user_errors import UsageError
 
 BENCHES = ("scale", "transport", "qp", "formation", "perception", "soak", "faults", "mpc", "flocking", "vehicle",
-           "hosts", "family")
+           "hosts", "family", "liveliness")
 
 
 @dataclass(frozen=True)

@@ -144,3 +144,32 @@ def test_shares_between_agents_of_one_process_stay_in_it_and_others_still_cross(
             local_t.close()
             remote_t.close()
     asyncio.run(body())
+
+
+def test_the_one_pass_check_of_a_batched_share_refuses_what_validate_and_check_share_refuse():
+    import math
+    from agent.shares import check_nested_share, check_share
+    from transport.messages import RejectedMessage, SharedBearing, ShareMsg, validate
+
+    def share(agent=1, neighbour=2, bearing=(0.6, 0.8, 0.0), range_m=math.nan, v=1):
+        return ShareMsg(v=v, agent=agent, step=3, seq=1, time_s=0.1, values={},
+                        bearings=[SharedBearing(neighbour=0, bearing_world=(1.0, 0.0, 0.0), range_m=1.0),
+                                  SharedBearing(neighbour=neighbour, bearing_world=bearing, range_m=range_m)])
+
+    def both(s):
+        verdicts = []
+        for check in (lambda: check_nested_share(s, 5), lambda: (validate(s, agent_count=5), check_share(s))):
+            try:
+                check()
+                verdicts.append("ok")
+            except RejectedMessage as exc:
+                verdicts.append(str(exc).split(":")[0])
+        return verdicts
+
+    cases = [share(), share(agent=5), share(neighbour=7), share(range_m=-1.0), share(range_m=2.0e6),
+             share(bearing=(0.6, 0.8, 0.1)), share(bearing=(math.nan, 0.0, 1.0)), share(v=2)]
+    verdicts = [both(s) for s in cases]
+    assert [a for a, _ in verdicts] == [b for _, b in verdicts]
+    assert [a for a, _ in verdicts] == ["ok", "ShareMsg.agent", "ShareMsg[1].neighbour", "ShareMsg[1].range_m",
+                                        "ShareMsg[1].range_m", "ShareMsg.bearings.bearing_world",
+                                        "ShareMsg.bearings.bearing_world", "ShareMsg.v"]
