@@ -15,6 +15,10 @@ from deploy.user_errors import RunFailed, RunInterrupted
 WORLD_STALL_LIMIT_S = 10.0   # no world step for this long (plus the lockstep deadline) of wall time: the world stalled
 WORLD_FINAL_GRACE_S = 1.0    # a world that exited has this long for its final status to arrive
 CHECK_EVERY_S = 0.1          # how often the children are polled (lockstep wakes the supervisor per sample)
+# an agent process that died while others live fails the run if they are still alive this long after: processes
+# killed together (a killall, the OOM killer, a lost host) end a few ms apart, and a check between two of them
+# named the first one instead of "all agents" (seen once in a clean clone's suite)
+AGENT_DEATH_GRACE_S = 0.5
 
 
 class RuntimeFailure(Exception):
@@ -55,6 +59,7 @@ class RunWatch:
         self.stall_limit_s = stall_limit_s
         self._next_check = 0.0
         self._world_gone_at: float | None = None
+        self._agent_died_at: float | None = None  # when a check first found an agent process dead, others alive
         self.router_seen_at = time.monotonic()  # the last check that found the router (or the world) alive
         self._last_progress = (None, time.monotonic())  # (world progress seen, when it was first seen)
 
@@ -82,7 +87,9 @@ class RunWatch:
             raise RuntimeFailure("all agents", f"every agent process ended ({died[0] if died else 'all'} {text})",
                                  code, sig)
         if died:
-            raise process_failure(died[0], children[died[0]], f"agent process {died[0]}")
+            self._agent_died_at = self._agent_died_at or now
+            if now - self._agent_died_at >= AGENT_DEATH_GRACE_S:
+                raise process_failure(died[0], children[died[0]], f"agent process {died[0]}")
         for name, c in children.items():  # helpers (MAVProxy) are part of the runtime too
             if name not in agents and name not in ("world", "router") and not c.alive:
                 raise process_failure(name, c, f"process {name}")

@@ -32,9 +32,9 @@ class VehicleBatch:
     `poll()` (the process's, once per round for all its agents) decodes the newest VehicleBatchMsg once; each
     agent's BatchedSimVehicle and BatchedGeometricSensing then read and check their own entry (a bad entry is
     counted in that agent's `rejected` and dropped, the others still count). A batch that does not decode at all is
-    counted once, in the counters of the first agent registered; so are batches a newer one replaced (`superseded`). Setpoints are queued and leave as one
-    CommandBatchMsg when the loop next runs its ready callbacks, i.e. after every agent woken in this loop iteration
-    has acted.
+    counted once, in the counters of the first agent registered; so are batches a newer one replaced (`superseded`).
+    Setpoints are queued and leave as one CommandBatchMsg when the loop next runs its ready callbacks, i.e. after
+    every agent woken in this loop iteration has acted.
     """
 
     def __init__(self, transport: Transport, keys: Keys, first: int, last: int, *, agent_count: int | None,
