@@ -94,6 +94,10 @@ class MavlinkEndpoint(TelemetrySenders):
         self._closed = False
         self.link_up = True  # False simulates a dead radio: the autopilot flies on, nothing in or out
 
+    def clock_s(self, now_s: float) -> float:
+        """The autopilot's clock (s since its boot: time_boot_ms / 1000 before rounding) at the world's `now_s`."""
+        return now_s - self._boot_s
+
     # ------------------------------------------------------------------ loop
     def poll(self, now_s: float) -> None:
         """Take in every pending packet, apply timeouts and targets, send what is due. Never blocks."""

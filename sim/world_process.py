@@ -260,6 +260,9 @@ class World:
         # rows (j, [bx, by, bz], range) are RelativeMeasurement's wire form (an array_like struct): no struct per edge
         sense_msgs = ([SenseMsg(agent=i, step=k, time_s=t, measurements=measured[i]) for i in range(cfg.count)]
                       if self.cameras is None else None)
+        if sense_msgs is not None:  # a simulated autopilot stamps the exposure on its clock, as its camera trigger would
+            for msg, endpoint in zip(sense_msgs, self.endpoints):
+                msg.vehicle_time_s = endpoint.clock_s(self.physics.time_s + self._prestart_s)
         target_truth = self._measure_target(k, positions, sense_msgs) if clock else {}
         if cfg.track_closest_pair:
             closest = p.take_closest_pair_m()

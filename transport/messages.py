@@ -70,6 +70,9 @@ class SenseMsg(Message, kw_only=True):
     # (x, y) of the target at it (empty: out of sensing range)
     target_k: Annotated[int, msgspec.Meta(ge=-1)] = -1
     target_position_m: Annotated[list[Real], msgspec.Meta(max_length=3)] = []
+    # the exposure on the clock of the robot's autopilot (s since its boot; -1: not known), as an autopilot-triggered
+    # camera's capture is stamped (MAVLink CAMERA_TRIGGER): the attitude of that instant rotates its bearings
+    vehicle_time_s: Real = -1.0
 
 
 MAX_IMAGE_SIDE_PX = 4096

@@ -27,6 +27,7 @@ from typing import Callable  # noqa: E402
 import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
+from agent.links.attitude_history import AttitudeHistory  # noqa: E402
 from agent.links.mavlink_commands import (OFFBOARD_PRESTREAM_S, PROFILES, AutopilotProfile, CallStep,  # noqa: E402
                                      CommandPlans, CommandStep, ConfirmModeStep, MavlinkCommandError, UntilStep,
                                      px4_custom_mode)
@@ -93,6 +94,7 @@ class MavlinkVehicle(TelemetryInput, CommandPlans):
         self._position_ned: np.ndarray | None = None
         self._velocity_ned = np.zeros(3)
         self._rotation: np.ndarray | None = None
+        self.attitudes = AttitudeHistory()  # ATTITUDE reports on the autopilot's clock, for attitude_at()
         self._boot_s = 0.0
         self._landed_state: int | None = None
         self._reading: VehicleReading | None = None
@@ -145,6 +147,9 @@ class MavlinkVehicle(TelemetryInput, CommandPlans):
         self._advance_plan(now)
         if self._stream is not None and now - self._last_stream_tx >= STREAM_PERIOD_S - 1e-6:
             self._send_setpoint(now)
+
+    def attitude_at(self, vehicle_time_s: float) -> np.ndarray | None:
+        return self.attitudes.at(vehicle_time_s)
 
     def latest_state(self) -> VehicleReading | None:
         return self._reading

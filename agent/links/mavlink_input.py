@@ -91,6 +91,10 @@ class TelemetryInput:
                 self.stats["non_finite"] += 1
                 return
             self._rotation = rotation_enu_flu(msg.roll, msg.pitch, msg.yaw)
+            rates = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)  # body FRD; FLU flips y and z
+            if all(math.isfinite(v) for v in rates):
+                self.attitudes.add(msg.time_boot_ms / 1000.0, self._rotation,
+                                   np.array((rates[0], -rates[1], -rates[2])))
         elif kind == "EXTENDED_SYS_STATE":
             self._landed_state = int(msg.landed_state)
         elif kind == "EKF_STATUS_REPORT":
@@ -146,6 +150,7 @@ class TelemetryInput:
                     self.url, last, boot_ms)
         self.estimate.reset()
         self._position_ned, self._rotation, self._reading = None, None, None
+        self.attitudes.clear()
         if self.streams.done:  # (not when its silence already had us asking again)
             self.streams.start(now)
         return True

@@ -24,7 +24,8 @@ mavlink = mavutil.mavlink
 # The messages the adapter flies on and places the vehicle with, at the rates it asks (Hz).
 STREAM_RATES_HZ = {
     mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 25.0,
-    mavlink.MAVLINK_MSG_ID_ATTITUDE: 25.0,
+    # ATTITUDE at twice the control rate: an attitude of each measurement's instant, or one close on each side of it
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: 50.0,
     mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
     mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 2.0,
     mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
@@ -34,7 +35,7 @@ STREAM_RATES_HZ = {
 # The fallback: ArduPilot's stream groups that carry the messages above (GCS_MAVLink's STREAM_*), at rates in Hz.
 DATA_STREAM_RATES_HZ = {
     mavlink.MAV_DATA_STREAM_POSITION: 25,        # LOCAL_POSITION_NED, GLOBAL_POSITION_INT
-    mavlink.MAV_DATA_STREAM_EXTRA1: 25,          # ATTITUDE
+    mavlink.MAV_DATA_STREAM_EXTRA1: 50,          # ATTITUDE
     mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: 2,  # SYS_STATUS
     mavlink.MAV_DATA_STREAM_EXTRA3: 2,           # EKF_STATUS_REPORT, EXTENDED_SYS_STATE
 }

@@ -50,7 +50,8 @@ def sense_reading(received_monotonic_s: float, msg: SenseMsg, agent_count: int |
             bearing = (x / n, y / n, z / n)
         measurements.append(_new_measurement(Measurement, (j, bearing, r, math.nan)))
     return SenseReading(msg.step, msg.time_s, tuple(measurements), received_monotonic_s,
-                        target_k=msg.target_k, target_position_m=tuple(msg.target_position_m))
+                        target_k=msg.target_k, target_position_m=tuple(msg.target_position_m),
+                        vehicle_time_s=msg.vehicle_time_s)
 
 
 class StateReadings:
@@ -85,6 +86,9 @@ class SimSetpoints:
 
     def latest_state(self) -> VehicleReading | None:
         return self.readings.state
+
+    def attitude_at(self, vehicle_time_s: float) -> np.ndarray | None:
+        return None  # state and measurements of the world come paired by step (agent.state_pairing)
 
     def link_ok(self, now_monotonic_s: float) -> bool:
         return now_monotonic_s - self.readings.last_rx_monotonic_s < LINK_TIMEOUT_S
