@@ -101,6 +101,8 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
         from deploy.view_server import rerun_cli
         rerun_cli()  # without the [view] extra: one line
         view_port = free_tcp_port()
+    from deploy.bench.machine_probe import cpu_ticks, load_average, python_probe_ms, steal_fraction
+    load, probe_ms, ticks = load_average(), python_probe_ms(), cpu_ticks()
     summary = run_scenario(plan, RunOptions(scenario_path=path, out_dir=out_dir, progress=False, agent_nice=nice, tls=tls,
                                             ready_timeout_s=60.0 + 1.0 * agents,
                                             finish_budget_s=10.0 * duration_s + 120.0,
@@ -139,6 +141,9 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
         "converged": summary["converged"],
         "time_to_converge_s": summary["time_to_converge_s"],
         "final_max_bearing_error_deg": summary["final_bearing_error_deg"]["max"],
+        "machine_probe_ms": probe_ms,  # deploy/bench/machine_probe.py: the machine's speed before the run,
+        "load_average_before": load,  # what else wanted its cores then,
+        "cpu_steal_fraction": steal_fraction(ticks, cpu_ticks()),  # ... and what other guests took during it
         "run_dir": str(out_dir),
     }
 

@@ -23,12 +23,18 @@ def test_three_quadrotors_over_mavlink_converge(tmp_path):
     assert s["messages"]["rejected"] == 0  # 29-145 before: telemetry that beat the first HEARTBEAT was counted
     assert (out / "logs" / "mavproxy-2.log").exists()  # agent 2's link went through a real MAVProxy
     # the record: every message valid against its schema (jsonschema), the setpoints each link sent its autopilot
-    check = assert_log_validates(out, keep=("mavlink_cmd",))
+    check = assert_log_validates(out, keep=("mavlink_cmd", "sense"))
     assert_channels(check, "share", "sense", "state", "mavlink_cmd")
     for i in range(3):
         commands = check.payloads[f"zf/{check.swarm}/vehicle/{i}/mavlink_cmd"]
         assert sum(c["mode"] == "velocity" for c in commands) > 100  # the 20 Hz loop's, of 12 s
         assert all(c["agent"] == i for c in commands)
+        # each measurement stamped on its autopilot's clock (boot + offset): the agent rotates it by the attitude
+        # of that instant (agent.links.attitude_history)
+        senses = [m for m in check.payloads[f"zf/{check.swarm}/vehicle/{i}/sense"] if m["step"] > 0]  # the run's
+        offsets = [m["vehicle_time_s"] - m["time_s"] for m in senses]
+        assert len(senses) > 100 and min(m["vehicle_time_s"] for m in senses) >= 0.0
+        assert max(offsets) - min(offsets) < 1e-6, (min(offsets), max(offsets))
     # realtime: publish_time is the sender's stamp on the log's (receipt) clock, never after receipt
     shares = [t for topic in check.topics_ending("share") for t in check.times_ns[topic]]
     assert all(publish <= log for log, publish in shares) and any(publish < log for log, publish in shares)
