@@ -18,6 +18,10 @@ from transport.security import TlsIdentity
 DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
 
 
+CONNECT_RETRY_INIT_MS = 250
+CONNECT_RETRY_MAX_MS = 1000
+
+
 @dataclass(frozen=True)
 class SessionConfig:
     """How a process joins the swarm: `client` of one router (default), `router`, or `peer`.
@@ -50,6 +54,11 @@ class SessionConfig:
         conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
         conf.insert_json5("transport/link/tx/lease", json.dumps(self.lease_ms))
+        # a lost link is retried every CONNECT_RETRY_MAX_MS at most (Zenoh's default backs off to 4 s: a host whose
+        # link came back after a 4 s cut rejoined 3.0 s after the restore, measured in tests/deploy/test_netns_hosts.py)
+        conf.insert_json5("connect/retry", json.dumps({"period_init_ms": CONNECT_RETRY_INIT_MS,
+                                                       "period_max_ms": CONNECT_RETRY_MAX_MS,
+                                                       "period_increase_factor": 2}))
         if self.mode == "client":
             # keep retrying the router instead of failing when it is a little late to start
             conf.insert_json5("connect/timeout_ms", json.dumps(10_000))
