@@ -444,7 +444,8 @@ class Agent:
                               velocity_world_mps=tuple(map(float, state.velocity_world_mps)),
                               quaternion_wxyz=(w, x, y, z), angular_velocity_body_rps=(0.0, 0.0, 0.0),
                               specific_force_body_mps2=(0.0, 0.0, 0.0), armed=bool(state.armed),
-                              landed=bool(state.landed), holding=self.mode is not Mode.RUNNING)
+                              landed=bool(state.landed), holding=self.mode is not Mode.RUNNING,
+                              vehicle_time_s=float(state.attitude_time_s))
         self._reported_out.put(encode(msg))
 
     def _share(self, tick: Tick, sense: SenseReading, world: list[tuple[float, float, float]],

@@ -48,6 +48,7 @@ class ExternalWorld:
         self.quaternions_wxyz = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
         self.holding = np.ones(n, dtype=bool)
         self.reported_wall_s = np.full(n, -math.inf)
+        self.reported_clock_s = [-1.0] * n  # each report's attitude instant on its autopilot's clock
         self.reports = 0
         self._fresh_key: bytes | None = None
         self._measured_edges: list[tuple[int, int]] = []
@@ -93,6 +94,7 @@ class ExternalWorld:
         self.quaternions_wxyz[i] = q
         self.holding[i] = msg.holding
         self.reported_wall_s[i] = time.monotonic()
+        self.reported_clock_s[i] = msg.vehicle_time_s
         self.reports += 1
 
     # ------------------------------------------------------------------ outputs
@@ -119,7 +121,9 @@ class ExternalWorld:
                                          cfg.bearing_noise_rad, cfg.range_noise_rel, self.rng)
         if self._started:
             for i, out in enumerate(self._sense_out):
-                out.put(encode(SenseMsg(agent=i, step=k, time_s=t, measurements=rows[i])))
+                # measured with the reported attitude: stamped with its instant, the agent rotates back with the same
+                out.put(encode(SenseMsg(agent=i, step=k, time_s=t, measurements=rows[i],
+                                        vehicle_time_s=self.reported_clock_s[i])))
             self.status.published += cfg.count
         self._truth_out.put(encode(TruthMsg(step=k, time_s=t, positions_m=self.positions_m.tolist(),
                                             velocities_world_mps=self.velocities_mps.tolist(),

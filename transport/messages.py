@@ -49,6 +49,9 @@ class VehicleStateMsg(Message, kw_only=True):
     armed: bool = True
     landed: bool = False
     holding: bool = False
+    # the attitude's instant on the vehicle's autopilot clock (s since its boot; -1: not known): an external world
+    # stamps what it measures from this report with it (SenseMsg.vehicle_time_s)
+    vehicle_time_s: Real = -1.0
 
 
 class RelativeMeasurement(msgspec.Struct, kw_only=True, array_like=True):

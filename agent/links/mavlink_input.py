@@ -91,6 +91,7 @@ class TelemetryInput:
                 self.stats["non_finite"] += 1
                 return
             self._rotation = rotation_enu_flu(msg.roll, msg.pitch, msg.yaw)
+            self._attitude_s = msg.time_boot_ms / 1000.0
             rates = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)  # body FRD; FLU flips y and z
             if all(math.isfinite(v) for v in rates):
                 self.attitudes.add(msg.time_boot_ms / 1000.0, self._rotation,
@@ -186,4 +187,5 @@ class TelemetryInput:
             landed = not self.armed
         holding = self.mode in self.profile.hold_modes or (self._stream is not None and self._stream[0] == "hold")
         self._reading = VehicleReading(-1, self._boot_s, ENU_TO_NED @ self._position_ned + self._origin_enu,
-                                       ENU_TO_NED @ self._velocity_ned, self._rotation, self.armed, landed, holding)
+                                       ENU_TO_NED @ self._velocity_ned, self._rotation, self.armed, landed, holding,
+                                       self._attitude_s)

@@ -30,6 +30,7 @@ class VehicleReading(NamedTuple):
     armed: bool
     landed: bool
     holding: bool
+    attitude_time_s: float = -1.0  # the attitude's instant on the autopilot's clock (MAVLink: its ATTITUDE's); -1 none
 
 
 class Measurement(NamedTuple):

@@ -33,12 +33,13 @@ def _world(endpoint):
     return loop, transport, ExternalWorld(config, transport)
 
 
-def _report(i: int, position, yaw: float, agent: int | None = None, quaternion=None) -> bytes:
+def _report(i: int, position, yaw: float, agent: int | None = None, quaternion=None,
+            vehicle_time_s: float = -1.0) -> bytes:
     q = quaternion if quaternion is not None else Rotation.from_euler("z", yaw).as_quat(scalar_first=True).tolist()
     return encode(VehicleStateMsg(agent=i if agent is None else agent, step=0, time_s=0.0,
                                   position_m=tuple(map(float, position)), velocity_world_mps=(0.1 * i, 0.0, 0.0),
                                   quaternion_wxyz=tuple(q), angular_velocity_body_rps=(0.0, 0.0, 0.0),
-                                  specific_force_body_mps2=(0.0, 0.0, 0.0)))
+                                  specific_force_body_mps2=(0.0, 0.0, 0.0), vehicle_time_s=vehicle_time_s))
 
 
 def _published(world):
@@ -129,3 +130,13 @@ def test_reports_reach_the_world_over_zenoh(loopback_router):
 def test_the_external_world_imports_no_mujoco():
     code = "import sys, sim.external_world; sys.exit(1 if 'mujoco' in sys.modules else 0)"
     assert subprocess.run([sys.executable, "-c", code], timeout=60).returncode == 0
+
+
+def test_a_sense_is_stamped_with_the_instant_of_the_reported_attitude_it_was_measured_with(world):
+    """The agent rotates its body bearings back with the attitude of that instant on its autopilot's clock
+    (agent.links.attitude_history), the very one the world measured them with; a report without one: -1."""
+    keys = Keys("ext")
+    for i, (p, yaw) in enumerate(zip(POSITIONS, YAWS)):
+        world._take_report(keys.vehicle_reported(i), _report(i, p, yaw, vehicle_time_s=(12.34 + i if i < 2 else -1.0)))
+    senses, _ = _published(world)
+    assert [senses[i].vehicle_time_s for i in range(3)] == [12.34, 13.34, -1.0]

@@ -61,6 +61,8 @@ def test_the_endpoints_clock_pairs_a_past_instant_with_its_true_attitude(flights
         vehicle.send_velocity(np.array([1.0 if k % 2 else -1.0, 0.5, 0.0]), 0.0, step=k, time_s=world.time_s)
         for _ in range(25):
             step_world()
+        # the reading says which instant its attitude is of (what an external vehicle's report carries)
+        assert 0.0 <= truth[-1][0] - vehicle.latest_state().attitude_time_s < 0.021
         for clock_s, rotation in truth[-10:]:
             errors.append(_angle_deg(vehicle.attitude_at(clock_s), rotation))
             newest_errors.append(_angle_deg(vehicle.latest_state().rotation_world_body, rotation))
