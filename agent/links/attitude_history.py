@@ -32,6 +32,11 @@ class AttitudeHistory:
     def clear(self) -> None:
         self._reports.clear()
 
+    @property
+    def newest_s(self) -> float:
+        """The newest report's instant (-1.0: none yet)."""
+        return self._reports[-1][0] if self._reports else -1.0
+
     def add(self, time_s: float, rotation_world_body: np.ndarray, body_rates_rps: np.ndarray) -> None:
         if self._reports and time_s <= self._reports[-1][0]:
             if time_s == self._reports[-1][0]:

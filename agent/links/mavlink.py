@@ -94,7 +94,6 @@ class MavlinkVehicle(TelemetryInput, CommandPlans):
         self._position_ned: np.ndarray | None = None
         self._velocity_ned = np.zeros(3)
         self._rotation: np.ndarray | None = None
-        self._attitude_s = -1.0  # the newest ATTITUDE's time_boot_ms, s
         self.attitudes = AttitudeHistory()  # ATTITUDE reports on the autopilot's clock, for attitude_at()
         self._boot_s = 0.0
         self._landed_state: int | None = None

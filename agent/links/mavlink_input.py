@@ -91,11 +91,8 @@ class TelemetryInput:
                 self.stats["non_finite"] += 1
                 return
             self._rotation = rotation_enu_flu(msg.roll, msg.pitch, msg.yaw)
-            self._attitude_s = msg.time_boot_ms / 1000.0
-            rates = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)  # body FRD; FLU flips y and z
-            if all(math.isfinite(v) for v in rates):
-                self.attitudes.add(msg.time_boot_ms / 1000.0, self._rotation,
-                                   np.array((rates[0], -rates[1], -rates[2])))
+            p, q, r = (v if math.isfinite(v) else 0.0 for v in (msg.rollspeed, msg.pitchspeed, msg.yawspeed))
+            self.attitudes.add(msg.time_boot_ms / 1000.0, self._rotation, np.array((p, -q, -r)))  # FRD -> FLU rates
         elif kind == "EXTENDED_SYS_STATE":
             self._landed_state = int(msg.landed_state)
         elif kind == "EKF_STATUS_REPORT":
@@ -188,4 +185,4 @@ class TelemetryInput:
         holding = self.mode in self.profile.hold_modes or (self._stream is not None and self._stream[0] == "hold")
         self._reading = VehicleReading(-1, self._boot_s, ENU_TO_NED @ self._position_ned + self._origin_enu,
                                        ENU_TO_NED @ self._velocity_ned, self._rotation, self.armed, landed, holding,
-                                       self._attitude_s)
+                                       self.attitudes.newest_s)

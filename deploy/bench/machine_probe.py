@@ -1,10 +1,10 @@
 """How fast the machine was when a benchmark ran: realtime figures of a 2-core VM swing with its neighbours.
 
-The same 500-agent run wanted 2.2-2.4 cores for its agents in one half hour and 1.2-1.3 in another (the same tree's
-work, measured per process from /proc): figures without the machine's state beside them cannot be compared. Two are
-printed with the benchmark's: the time of a fixed pure-Python workload (the kind an agent's tick is made of) and the
-load average just before the run, and the share of CPU time the hypervisor gave to other guests (steal, /proc/stat)
-during it.
+The same 500-agent command wanted 2.2-2.4 cores for its agents at one stop and took 1.2-1.3 at the next (trees a few
+commits apart; per process from /proc), and which part was the machine could not be told afterwards: figures without
+the machine's state beside them cannot be compared. Three are printed with the benchmark's: the time of a fixed
+pure-Python workload (the kind an agent's tick is made of) and the load average just before the run, and the share of
+CPU time the hypervisor gave to other guests (steal, /proc/stat) during it.
 """
 
 from __future__ import annotations
