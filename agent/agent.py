@@ -98,7 +98,7 @@ class Agent:
                                  if config.leader_velocity_mps is not None else None)
         self.stage = ControlStage(config)  # estimate and control: the plug-ins' own state lives there
         # the law's state and measurements from the same step (or, over MAVLink, the attitude of the measurement's instant)
-        self._pairing = StateSensePairing(getattr(vehicle, "attitude_at", None))
+        self._pairing = StateSensePairing(vehicle.attitude_at)
         self._final_deferred = config.takeoff_altitude_m > 0.0  # it lands first (land_vehicle)
         self._preparing = config.takeoff_altitude_m > 0.0  # starting until it has taken off
         self._reported_out = (transport.publisher(self.keys.vehicle_reported(config.agent_id))

@@ -261,8 +261,9 @@ class World:
         sense_msgs = ([SenseMsg(agent=i, step=k, time_s=t, measurements=measured[i]) for i in range(cfg.count)]
                       if self.cameras is None else None)
         if sense_msgs is not None:  # a simulated autopilot stamps the exposure on its clock, as its camera trigger would
+            autopilots_now_s = self._autopilots_now_s()
             for msg, endpoint in zip(sense_msgs, self.endpoints):
-                msg.vehicle_time_s = endpoint.clock_s(self.physics.time_s + self._prestart_s)
+                msg.vehicle_time_s = endpoint.clock_s(autopilots_now_s)
         target_truth = self._measure_target(k, positions, sense_msgs) if clock else {}
         if cfg.track_closest_pair:
             closest = p.take_closest_pair_m()
@@ -314,6 +315,10 @@ class World:
     async def _wait(self, predicate, timeout_s: float | None) -> bool:
         return await pump_until(self._pump, predicate, timeout_s, wakeup=self._wakeup, stopped=lambda: self._stop)
 
+    def _autopilots_now_s(self) -> float:
+        """The simulated autopilots' time: sim time, plus the wall time waited before the start (they kept booting)."""
+        return self.physics.time_s + self._prestart_s
+
     def _step_physics(self, duration_s: float) -> None:
         """Advance physics; MAVLink autopilots are served every 20 ms of sim time (telemetry at 25 Hz)."""
         if not self.endpoints:
@@ -326,8 +331,9 @@ class World:
         slices = max(1, int(round(duration_s / 0.02)))
         for k in range(slices):
             self.physics.step((steps // slices + (1 if k < steps % slices else 0)) / hz)
+            now_s = self._autopilots_now_s()
             for endpoint in self.endpoints:
-                endpoint.poll(self.physics.time_s + self._prestart_s)
+                endpoint.poll(now_s)
 
     def _note_step_gap(self) -> None:
         """Longest wall time between two steps, and the time of gaps longer than a step may take (stalls)."""
@@ -352,8 +358,9 @@ class World:
             self._publish(clock=False)  # state for readiness; no clock: nobody acts before the start
             # autopilots keep their heartbeat before the start; their clock = sim time + time waited
             self._prestart_s = time.monotonic() - self._wall0
+            now_s = self._autopilots_now_s()
             for endpoint in self.endpoints:
-                endpoint.poll(self.physics.time_s + self._prestart_s)
+                endpoint.poll(now_s)
             self._publish_status()
             await self._wait(lambda: self._started, 0.1)
         self._wall0 = time.monotonic()

@@ -29,6 +29,7 @@ class FakeVehicle:
     async def connect(self, timeout_s): ...
     def poll(self): ...
     def latest_state(self): return self.state
+    def attitude_at(self, vehicle_time_s): return None
     def link_ok(self, now): return self.link
     def send_velocity(self, v, yaw_rate, *, step, time_s): self.calls.append(("velocity", tuple(v)))
     def hold(self, *, step, time_s): self.calls.append(("hold",))
