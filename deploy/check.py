@@ -6,10 +6,10 @@ import math
 
 from control.graphs import neighbour_lists
 from control.rigidity import bearing_rigidity, distance_rigidity
-from deploy.camera_coverage import camera_coverage_warnings
-from deploy.capacity import check_memory
-from deploy.plan import check_plugins, make_plan
-from deploy.vehicle_lag import (MIN_PHASE_MARGIN_DEG, VELOCITY_LAGS, formation_loop_gain_per_s, lag_at_rate,
+from deploy.metrics.camera_coverage import camera_coverage_warnings
+from deploy.run.capacity import check_memory
+from deploy.run.plan import check_plugins, make_plan
+from deploy.metrics.vehicle_lag import (MIN_PHASE_MARGIN_DEG, VELOCITY_LAGS, formation_loop_gain_per_s, lag_at_rate,
                                 phase_margin_deg, phase_margin_warning)
 from deploy.scenario import Scenario
 from transport.session import SessionConfig
@@ -47,7 +47,7 @@ MAX_AGENTS_FOR_MARGIN = 50  # the linearisation costs 2 d N law evaluations and 
 
 def _check_phase_margin(scenario: Scenario, plan, echo) -> None:
     """The built-in formation laws: the phase margin of the formation's fastest mode around the vehicle's velocity
-    loop (deploy/vehicle_lag.py); a warning line below MIN_PHASE_MARGIN_DEG."""
+    loop (deploy/metrics/vehicle_lag.py); a warning line below MIN_PHASE_MARGIN_DEG."""
     control, n = scenario.control, scenario.agents.count
     if control.law not in ("bearing", "bearing_distance") or not plan.edges or n > MAX_AGENTS_FOR_MARGIN:
         return

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Callable
 from pathlib import Path
 
 from deploy.reproductions import ibvr, poster, poster_live, tron, tron_live
+from deploy.reproductions.result_json import json_safe
 
 REPRODUCTIONS: dict[str, Callable[[Path, int | None, bool], dict]] = {
     "tron-fig11a": tron.tron_fig11a,
@@ -26,19 +26,6 @@ REPRODUCTIONS: dict[str, Callable[[Path, int | None, bool], dict]] = {
 def list_reproductions() -> list[tuple[str, str]]:
     """(name, one-line description) of every reproduction, in a stable order."""
     return [(name, (function.__doc__ or "").strip().splitlines()[0]) for name, function in REPRODUCTIONS.items()]
-
-
-def json_safe(value):
-    """A result with NaN/inf as null and numpy scalars as Python numbers, ready for json.dumps."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {str(k): json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_safe(v) for v in value]
-    if hasattr(value, "item"):  # numpy scalars
-        return json_safe(value.item())
-    return value
 
 
 LIVE = {**{name: tron_live.run_live for name in tron_live.CASES},
@@ -113,3 +100,34 @@ def format_table(result: dict):
     for key in keys:
         table.add_row(key, *(_cell(column[key]) if key in column else "-" for column in columns), _cell(paper.get(key)))
     return table
+
+
+def reproduce_verb(name: str | None, out: Path | None, seeds: int | None, quick: bool, live: bool,
+                   list_only: bool) -> None:
+    """`zenflock reproduce`: list the reproductions, or run one (the carrying ones as processes) and print its table."""
+    from rich.console import Console
+    from deploy.carry.launch import CARRY_REPRODUCTIONS
+    from deploy.user_errors import UsageError
+    names = dict(list_reproductions())
+    names.update(CARRY_REPRODUCTIONS)
+    if list_only or name is None:
+        for n, text in names.items():
+            print(f"{n:20s} {text}")
+        return
+    if name not in names:
+        raise UsageError(f"unknown reproduction {name!r}; try: {', '.join(names)}")
+    folder = out or Path("runs") / "reproduce" / name
+    if name in CARRY_REPRODUCTIONS:  # real processes and MuJoCo, not the batch simulator: `zenflock carry --processes`
+        if quick:
+            raise UsageError(f"--quick is for the batch-simulator reproductions; for {name}: zenflock carry --duration")
+        if live:
+            raise UsageError(f"--live is for tron-rotation, tron-localization and poster-kcf: {name} runs as "
+                             "processes already")
+        from deploy.carry.processes import run_carry_processes
+        result = run_carry_processes(name, folder)
+    else:
+        try:
+            result = run_reproduction(name, folder, seeds, quick, live)
+        except ValueError as exc:  # --seeds 0, --live for a batch-only reproduction
+            raise UsageError(str(exc)) from None
+    Console().print(format_table(result))

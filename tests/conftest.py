@@ -14,7 +14,7 @@ if os.environ.pop("PYTHONDONTWRITEBYTECODE", None) is not None:
 
 import pytest
 
-from deploy.processes import free_tcp_port
+from deploy.run.processes import free_tcp_port
 from transport.router import router_config
 from transport.session import open_raw_session
 

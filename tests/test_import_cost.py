@@ -12,10 +12,10 @@ from tests.deploy.conftest import ROOT
 # libraries only some runs need: the centralized Kalman baseline (filterpy pulls in scipy.stats), the centralized
 # localization baseline (scipy.optimize), SO(3) log/random (scipy.spatial.transform); plots (matplotlib, at the end)
 HEAVY = ("filterpy", "scipy.stats", "scipy.optimize", "scipy.spatial", "matplotlib", "cv2", "casadi")
-# the entry module of each process `zenflock run` starts, as deploy/processes.py spawns it (python -m deploy.cli)
+# the entry module of each process `zenflock run` starts, as deploy/run/processes.py spawns it (python -m deploy.cli)
 ENTRY = {
     "agent": ["agent.process"],
-    "supervisor": ["deploy.supervisor", "deploy.plan", "deploy.capacity"],
+    "supervisor": ["deploy.run.supervisor", "deploy.run.plan", "deploy.run.capacity"],
     "world": ["sim.world_process"],
 }
 

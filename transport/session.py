@@ -55,7 +55,7 @@ class SessionConfig:
         conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
         conf.insert_json5("transport/link/tx/lease", json.dumps(self.lease_ms))
         # a lost link is retried every CONNECT_RETRY_MAX_MS at most (Zenoh's default backs off to 4 s: a host whose
-        # link came back after a 4 s cut rejoined 3.0 s after the restore, measured in tests/deploy/test_netns_hosts.py)
+        # link came back after a 4 s cut rejoined 3.0 s after the restore, measured in tests/deploy/hosts/test_netns_hosts.py)
         conf.insert_json5("connect/retry", json.dumps({"period_init_ms": CONNECT_RETRY_INIT_MS,
                                                        "period_max_ms": CONNECT_RETRY_MAX_MS,
                                                        "period_increase_factor": 2}))

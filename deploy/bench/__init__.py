@@ -5,6 +5,6 @@ calls; dispatch.py picks the module by name. As part of deploy/ this package may
 benches that measure the runtime (scale, soak, faults, transport) start real processes on 127.0.0.1.
 """
 
-from deploy.bench.dispatch import BENCHES, BenchOptions, run_bench
+from deploy.bench.dispatch import BENCHES, BenchOptions, print_figures, run_bench
 
-__all__ = ["BENCHES", "BenchOptions", "run_bench"]
+__all__ = ["BENCHES", "BenchOptions", "print_figures", "run_bench"]

@@ -12,7 +12,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from deploy.bench.perception import SceneParams, generate_scene_frames
+from deploy.bench.rendered_scenes import SceneParams, generate_scene_frames
 
 FRAMES = 60
 FPS = 30.0

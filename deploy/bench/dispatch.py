@@ -43,3 +43,28 @@ def run_bench(name: str, *, agents: int | None = None, per_process: int = 1, dur
                                    agent_nice=agent_nice, quick=quick, vehicle=vehicle, link=link,
                                    plot_path=plot_path, secure=secure, start=start, source=source, mode=mode,
                                    view=view))
+
+
+def print_figures(name: str, figures: dict, json_path: Path | None = None) -> None:
+    """A bench's figures as tables on the terminal (a list of rows becomes its own table), and as JSON at json_path."""
+    import json
+    from rich.console import Console
+    from rich.table import Table
+    table = Table(title=f"bench {name}")
+    table.add_column("figure")
+    table.add_column("value")
+    rows = {key: value for key, value in figures.items() if isinstance(value, list) and value
+            and all(isinstance(r, dict) for r in value)}  # a bench's own table (family: one row per member)
+    for key, value in rows.items():
+        rows_table = Table(title=f"bench {name}: {key}")
+        for column in value[0]:
+            rows_table.add_column(column)
+        for r in value:
+            rows_table.add_row(*(f"{v:.4g}" if isinstance(v, float) else str(v) for v in r.values()))
+        Console().print(rows_table)
+    for key, value in figures.items():
+        if key not in rows:
+            table.add_row(key, f"{value:.4g}" if isinstance(value, float) else str(value))
+    Console().print(table)
+    if json_path is not None:
+        json_path.write_text(json.dumps(figures, indent=2) + "\n")

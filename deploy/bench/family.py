@@ -2,7 +2,7 @@
 
 The acceptance: quadrotors — 3 to 7, 3-D, `bearing` and `bearing_distance`, complete and knn graphs, 0-0.5 deg
 bearing noise, direct and MAVLink links — converge below max(1 deg, 3x the noise) within 40 s and stay there, in at
-most twice the point vehicles' time. tests/deploy/test_quadrotor_family.py runs one member; this bench runs the rest:
+most twice the point vehicles' time. tests/deploy/run/test_quadrotor_family.py runs one member; this bench runs the rest:
 40 members (60 realtime runs of 40 s, about 1 h on 2 cores), --quick 5 of them (about 10 min).
 """
 
@@ -124,9 +124,9 @@ def family_members(*, quick: bool = False, mode: str = "realtime") -> list[Membe
 
 def _run(member: Member, vehicle: str, mode: str, duration_s: float, out_dir: Path) -> dict:
     """One run's summary (a failed run's summary as recorded; a run that never started: status and reason)."""
-    from deploy.plan import make_plan
+    from deploy.run.plan import make_plan
     from deploy.scenario import load_scenario
-    from deploy.supervisor import RunFailed, RunOptions, run_scenario
+    from deploy.run.supervisor import RunFailed, RunOptions, run_scenario
     from transport.session import SessionConfig
 
     o = member.overrides(vehicle=vehicle, mode=mode, duration_s=duration_s)

@@ -29,9 +29,9 @@ def bench_faults(seeds: int = 5, out_dir: Path | None = None, duration_s: float 
     """Each point is `seeds` lockstep runs through the real runtime; writes table.md, results.json, faults.png.
 
     `agents` overrides the scenario's 7; `quick`: the clean point and 60 % bursty loss only."""
-    from deploy.plan import make_plan
+    from deploy.run.plan import make_plan
     from deploy.scenario import load_scenario
-    from deploy.supervisor import RunOptions, run_scenario
+    from deploy.run.supervisor import RunOptions, run_scenario
     from transport.session import SessionConfig
 
     out_dir = out_dir or Path(tempfile.mkdtemp(prefix="zenflock-bench-faults-"))

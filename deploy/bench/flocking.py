@@ -18,9 +18,9 @@ SAFETY_TOLERANCE_M = 0.02  # the issue's bound: no pair closer than D_c - 0.02 m
 def bench_flocking(starts: int = 20, out_dir: Path | None = None, duration_s: float | None = None,
                    agents: int | None = None) -> dict:
     """`starts` lockstep runs of scenarios/flocking10.toml (seeds 0..starts-1: each a different random start)."""
-    from deploy.plan import make_plan
+    from deploy.run.plan import make_plan
     from deploy.scenario import load_scenario
-    from deploy.supervisor import RunOptions, run_scenario
+    from deploy.run.supervisor import RunOptions, run_scenario
     from transport.session import SessionConfig
 
     out_dir = out_dir or Path(tempfile.mkdtemp(prefix="zenflock-bench-flocking-"))

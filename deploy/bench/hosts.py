@@ -1,4 +1,4 @@
-"""`zenflock bench hosts` (root): two network-namespace hosts (deploy/netns_network.py), a router on each, linked:
+"""`zenflock bench hosts` (root): two network-namespace hosts (deploy/hosts/netns.py), a router on each, linked:
 round trips of a share within host a vs from host b to host a through both routers, measured in interleaved blocks
 of one run; and how long after host b's link comes back the others see its liveliness token again."""
 
@@ -17,9 +17,9 @@ import numpy as np
 from deploy.bench.dispatch import BenchOptions
 from deploy.bench.transport import START_TIMEOUT_S, _Child, interleaved_round_trips
 from deploy.bench.transport_paths import share_message
-from deploy.host_layout import Host
-from deploy.netns_network import NamespaceNetwork
-from deploy.processes import ProcessGroup, free_tcp_port
+from deploy.hosts.layout import Host
+from deploy.hosts.netns import NamespaceNetwork
+from deploy.run.processes import ProcessGroup, free_tcp_port
 from transport.messages import encode
 from transport.session import SessionConfig, open_raw_session
 
@@ -120,7 +120,7 @@ def bench_hosts(messages: int = 2000, warmup: int = 100, cuts: int = CUTS) -> di
 
 def run(options: BenchOptions) -> dict:
     """`zenflock bench hosts` (root): 2000 round trips per path, 3 link cuts of 3 s (--quick: 500, 1 cut)."""
-    from deploy.netns_network import netns_available
+    from deploy.hosts.netns import netns_available
     from deploy.user_errors import UsageError
     why = netns_available()
     if why:

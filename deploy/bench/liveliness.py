@@ -15,7 +15,7 @@ import multiprocessing as mp
 import time
 
 from deploy.bench.dispatch import BenchOptions
-from deploy.processes import free_tcp_port
+from deploy.run.processes import free_tcp_port
 
 TOKENS = 500
 RATE_HZ = 1000.0  # samples per second, spread over the tokens' status keys

@@ -75,9 +75,9 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
     `secure`: a secure run (keys in the run folder, mutual TLS, the router's access control).
     `view`: the run with its live view (`zenflock run --view`: a view process and a Rerun server fed the run).
     """
-    from deploy.plan import make_plan
+    from deploy.run.plan import make_plan
     from deploy.scenario import load_scenario
-    from deploy.supervisor import RunOptions, run_scenario
+    from deploy.run.supervisor import RunOptions, run_scenario
     from transport.session import SessionConfig
 
     out_dir = out_dir or Path(tempfile.mkdtemp(prefix="zenflock-bench-scale-"))
@@ -86,7 +86,7 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
     text = scale_scenario_text(agents, per_process, duration_s, start)
     tls = None
     if secure:
-        from deploy.security_keys import write_keys
+        from deploy.run.keys import write_keys
         from transport.security import OPERATOR_CN, TlsIdentity
         keys = (out_dir / "keys").resolve()
         write_keys(keys, agents, ["main"])
@@ -97,8 +97,8 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
     nice = SCALE_AGENT_NICE if agent_nice is None else agent_nice
     view_port = None
     if view:
-        from deploy.processes import free_tcp_port
-        from deploy.view_server import rerun_cli
+        from deploy.run.processes import free_tcp_port
+        from deploy.view.server import rerun_cli
         rerun_cli()  # without the [view] extra: one line
         view_port = free_tcp_port()
     from deploy.bench.machine_probe import cpu_ticks, load_average, python_probe_ms, steal_fraction

@@ -17,7 +17,7 @@ import numpy as np
 from deploy.bench.transport_children import PONG_TIMEOUT_S, REPLY_MARGIN_S, child_main
 from deploy.bench.dispatch import BenchOptions
 from deploy.bench.transport_paths import raw_payload, share_message
-from deploy.processes import free_tcp_port
+from deploy.run.processes import free_tcp_port
 from transport.messages import encode
 
 __all__ = ["bench_transport", "raw_payload", "run", "share_message"]
@@ -153,7 +153,7 @@ def bench_transport_secure(*, messages: int = 3000, warmup: int = 200) -> dict:
     a 100-agent run's default-deny access control checked on every message), two topologies up at once and
     measured in interleaved blocks, so the p50 ratio secure / plain is of one run."""
     import tempfile
-    from deploy.security_keys import write_keys
+    from deploy.run.keys import write_keys
     size = len(encode(share_message(1)))
     ctx = mp.get_context("spawn")
     token = f"{os.getpid()}-{time.monotonic_ns() % 1_000_000}"

@@ -48,7 +48,7 @@ def response_figures(traces: list[Trace], program: Program) -> dict:
             figures[f"{axis}_gain_{frequency_hz:g}hz"] = gain
             figures[f"{axis}_phase_deg_{frequency_hz:g}hz"] = phase_deg
             sines.append((frequency_hz, gain, phase_deg))
-        if len(sines) >= 2:  # the small-signal loop (what deploy/vehicle_lag.py stores per vehicle)
+        if len(sines) >= 2:  # the small-signal loop (what deploy/metrics/vehicle_lag.py stores per vehicle)
             tau_s, delay_s = lag_from_frequency_response(*zip(*sines))
             figures[f"{axis}_loop_time_constant_s"] = tau_s
             figures[f"{axis}_loop_delay_s"] = delay_s

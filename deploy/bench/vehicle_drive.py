@@ -135,8 +135,8 @@ def free_udp_port_base(count: int = 3, attempts: int = 50) -> int:
 def drive_world(vehicle: str, link: str, program: Program, rate_hz: float = 20.0,
                 out_dir: Path | None = None) -> list[Trace]:
     """Start a router and the world process, fly the program on the agents' own links, return one trace per axis."""
-    from deploy.plan import make_plan
-    from deploy.processes import ProcessGroup, free_tcp_port, until_listening
+    from deploy.run.plan import make_plan
+    from deploy.run.processes import ProcessGroup, free_tcp_port, until_listening
     from deploy.scenario import load_scenario
     from transport.session import SessionConfig
 
@@ -297,7 +297,7 @@ def drive_mavlink_lockstep(program: Program, rate_hz: float = 20.0, autopilot: s
     time.
     """
     from agent.links.mavlink import MavlinkVehicle
-    from deploy.plan import make_plan
+    from deploy.run.plan import make_plan
     from deploy.scenario import load_scenario
     from sim.mavlink_endpoint import MavlinkEndpoint
     from sim.world_process import build_physics

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from deploy.reproductions import poster
-from deploy.target_metrics import SETTLE_ITERATIONS
+from deploy.metrics.target import SETTLE_ITERATIONS
 
 RATE_HZ = 20.0
 ITERATIONS = max(poster.TABLE_ITERATIONS)
@@ -74,9 +74,9 @@ def live_metrics(summaries: list[dict]) -> dict:
 
 def run_live(out_dir: Path, quick: bool) -> dict:
     """Run the live case (1 seed with `quick`, else LIVE_SEEDS) in out_dir: {"metrics", "notes", "plots"}."""
-    from deploy.plan import check_plugins, make_plan, run_swarm
+    from deploy.run.plan import check_plugins, make_plan, run_swarm
     from deploy.scenario import load_scenario
-    from deploy.supervisor import RunOptions, run_scenario
+    from deploy.run.supervisor import RunOptions, run_scenario
     from transport.session import SessionConfig
 
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -130,9 +130,9 @@ def live_metrics(name: str, case: LiveCase, summary: dict) -> dict:
 
 def run_live(name: str, out_dir: Path, quick: bool) -> dict:
     """Run `name`'s live case in out_dir (scenario.toml, summary.json, plots/): {"metrics", "notes", "plots"}."""
-    from deploy.plan import check_plugins, make_plan, run_swarm
+    from deploy.run.plan import check_plugins, make_plan, run_swarm
     from deploy.scenario import load_scenario
-    from deploy.supervisor import RunOptions, run_scenario
+    from deploy.run.supervisor import RunOptions, run_scenario
     from transport.session import SessionConfig
 
     if name not in CASES:

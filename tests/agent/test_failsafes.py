@@ -12,7 +12,7 @@ from agent.links import SharedSources
 from agent.links.readings import NO_SENSING_STATS, Measurement, SenseReading, VehicleReading
 from agent.shares import KeyShares
 from transport.keys import Keys
-from deploy.processes import free_tcp_port
+from deploy.run.processes import free_tcp_port
 from transport.messages import Counters
 from transport.router import router_config
 from transport.session import SessionConfig, Transport, open_raw_session

@@ -10,7 +10,7 @@ from agent.agent import Agent
 from agent.config import AgentConfig
 from agent.links import LinkContext, SharedSources, open_sensing, open_vehicle
 from agent.shares import KeyShares
-from deploy.processes import free_tcp_port
+from deploy.run.processes import free_tcp_port
 from transport.bridge import Received
 from transport.keys import Keys
 from transport.messages import (SCHEMA_VERSION, ClockTick, CommandBatchMsg, CommandMsg, Counters, OpsMsg,

@@ -41,7 +41,7 @@ def bearing7_8s_run(tmp_path_factory) -> Path:
 @pytest.fixture
 def router_process():
     """A `zenflock router` on a free loopback port, terminated after the test."""
-    from deploy.processes import free_tcp_port, until_listening
+    from deploy.run.processes import free_tcp_port, until_listening
     procs = []
 
     def start(connect: str | None = None, extra: tuple[str, ...] = (), scheme: str = "tcp") -> str:

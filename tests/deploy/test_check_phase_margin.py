@@ -6,7 +6,7 @@ import pytest
 
 from deploy.check import check_scenario
 from deploy.scenario import load_scenario
-from deploy.vehicle_lag import VelocityLag, phase_margin_deg
+from deploy.metrics.vehicle_lag import VelocityLag, phase_margin_deg
 from tests.deploy.conftest import SCENARIOS
 
 

@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from deploy.check import check_scenario
-from deploy.plan import make_plan
+from deploy.run.plan import make_plan
 from deploy.scenario import ScenarioError, load_scenario
 from deploy.user_errors import UsageError
 from tests.deploy.conftest import ROOT, SCENARIOS

@@ -137,7 +137,7 @@ def test_an_out_folder_holding_a_run_is_refused_without_force(tmp_path, monkeypa
 def test_an_unreachable_router_is_one_line_before_anything_starts(tmp_path, monkeypatch, capsys):
     """A dead port: refused after at most ROUTER_CONNECT_S of trying (it was a traceback after 10 s, with the world
     and agents already spawned; here the guard would fail the test if anything were spawned)."""
-    from deploy.processes import free_tcp_port
+    from deploy.run.processes import free_tcp_port
     dead = f"tcp/127.0.0.1:{free_tcp_port()}"
     code, err = cli(monkeypatch, capsys, "run", str(SCENARIOS / "bearing7.toml"), "--quiet", "--router", dead,
                     "--out", str(tmp_path / "never"))

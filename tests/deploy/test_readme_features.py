@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from deploy.plan import make_plan
+from deploy.run.plan import make_plan
 from deploy.scenario import load_scenario
 from tests.deploy.conftest import SCENARIOS, summary, zenflock
 from transport.carry_messages import PushMsg

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from control.graphs import neighbour_lists
-from deploy.plan import make_plan
+from deploy.run.plan import make_plan
 from deploy.reproduce import format_table
 from deploy.reproductions import tron
 from deploy.reproductions.tron_live import CASES

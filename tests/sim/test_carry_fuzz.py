@@ -390,7 +390,7 @@ def test_serve_carry_world_counts_and_returns_them():
 
 
 def test_run_reports_each_process_counts(tmp_path):
-    from deploy.carry_processes import wire_counts
+    from deploy.carry.processes import wire_counts
 
     (tmp_path / "wire_world_None.json").write_text('{"decode_errors": 2, "rejected": 5}\n')
     (tmp_path / "wire_agent0_None.json").write_text('{"decode_errors": 0, "rejected": 1}\n')

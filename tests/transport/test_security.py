@@ -1,5 +1,5 @@
 """transport.security: the access control of a secure swarm, default deny, role by role (the routers enforce it:
-tests/deploy/test_secure_run.py puts an attacker in front of one)."""
+tests/deploy/run/test_secure_run.py puts an attacker in front of one)."""
 
 import pytest
 

@@ -5,7 +5,7 @@ import time
 
 import pytest
 
-from deploy.processes import free_tcp_port
+from deploy.run.processes import free_tcp_port
 from transport.bridge import Inbox, Received
 from transport.session import SessionConfig, Transport, open_raw_session
 from transport.router import router_config

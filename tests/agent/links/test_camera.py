@@ -22,7 +22,7 @@ FPS = 30.0
 @pytest.fixture(scope="module")
 def scenes():
     """24 rendered 320x240 scenes of 3 markers 1-6 m away (deploy/bench/perception.py's generator)."""
-    from deploy.bench.perception import SceneParams, generate_scene_frames
+    from deploy.bench.rendered_scenes import SceneParams, generate_scene_frames
     return list(generate_scene_frames(FRAMES, SceneParams(seed=3)))
 
 
@@ -97,9 +97,9 @@ def test_rendered_frames_through_an_mp4_give_the_raw_frames_detections(scenes, t
 
 
 def test_recorded_camera_frames_are_valid_log_messages_and_replay_to_the_same_detections(scenes, tmp_path):
-    """Recording: every frame JPEG in a CompressedFrameMsg, into the run's MCAP by deploy/recorder.py, valid against
+    """Recording: every frame JPEG in a CompressedFrameMsg, into the run's MCAP by deploy/run/recorder.py, valid against
     its channel's schema; `--camera log.mcap` replays them through the pipeline to the live detections."""
-    from deploy.recorder import Recorder
+    from deploy.run.recorder import Recorder
     from tests.deploy.mcap_schemas import assert_log_validates
 
     published: list[bytes] = []
@@ -365,7 +365,7 @@ def test_a_replay_takes_this_robots_frames_of_the_named_camera(tmp_path):
     """`--camera log.mcap` as agent 1: the frames agent 1 recorded, of the camera asked for (several cameras), in
     order, not agent 0's."""
     from agent.links.camera_source import encode_jpeg, open_frame_source
-    from deploy.recorder import Recorder
+    from deploy.run.recorder import Recorder
     from transport.messages import CompressedFrameMsg, encode
 
     recorder = Recorder(tmp_path / "log.mcap")

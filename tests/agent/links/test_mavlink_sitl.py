@@ -13,7 +13,7 @@ import pytest
 
 from agent.links.mavlink import MavlinkVehicle
 from agent.links.swarm_frame import EARTH_RADIUS_M
-from deploy.sitl import ARDUCOPTER_ENV, SitlInstance, arducopter_binary, free_instance
+from deploy.hosts.sitl import ARDUCOPTER_ENV, SitlInstance, arducopter_binary, free_instance
 from transport.messages import Counters
 
 pytestmark = [pytest.mark.processes, pytest.mark.slow]

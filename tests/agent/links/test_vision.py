@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from agent.links import open_sensing
-from deploy.processes import free_tcp_port
+from deploy.run.processes import free_tcp_port
 from sim.cameras import CameraRig
 from sim.physics import PhysicsWorld, VehicleSpec, WorldSpec
 from sim.world_config import marker_colour

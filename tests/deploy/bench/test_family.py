@@ -13,7 +13,7 @@ from control.graphs import edges_from_spec
 from control.rigidity import bearing_rigidity
 from deploy.bench import family
 from deploy.bench.family import DURATION_S, Member, desired_formation, family_members, member_row
-from deploy.plan import make_plan
+from deploy.run.plan import make_plan
 from deploy.scenario import load_scenario
 from deploy.user_errors import UsageError
 from transport.session import SessionConfig
