@@ -189,8 +189,10 @@ def bench(name: str = typer.Argument(..., help="scale | transport | qp | formati
           start: str = typer.Option("perturbed", "--start", help="scale: perturbed | random | both"),
           source: Optional[str] = typer.Option(None, "--source", help="perception: a video through the camera "
                                                                       "link (rendered: its own frames via mp4v)"),
-          mode: Optional[str] = typer.Option(None, "--mode", help="family: realtime (default) | lockstep (without "
-                                                                  "the MAVLink members)"),
+          repeat: int = typer.Option(1, "--repeat", min=1, max=20, help="scale: run it K times; figures min / "
+                                                                         "median / max (one run swings)"),
+          mode: Optional[str] = typer.Option(None, "--mode", help="family, scale: realtime (default) | lockstep "
+                                                                  "(family: without the MAVLink members)"),
           view: bool = typer.Option(False, "--view", help="scale: with the live view (run --view) fed the run"),
           json_path: Optional[Path] = typer.Option(None, "--json", help="also write the figures here")) -> None:
     """Benchmarks that print figures (and write them with --json)."""
@@ -198,7 +200,7 @@ def bench(name: str = typer.Argument(..., help="scale | transport | qp | formati
     plot = json_path.with_suffix(".png") if json_path is not None and name == "vehicle" else None
     figures = run_bench(name, agents=agents, per_process=per_process, duration_s=duration, agent_nice=agent_nice,
                         quick=quick, vehicle=vehicle, link=link, plot_path=plot, secure=secure, start=start,
-                        source=source, mode=mode, view=view)
+                        source=source, mode=mode, view=view, repeat=repeat)
     print_figures(name, figures, json_path)
 
 

@@ -27,14 +27,15 @@ class BenchOptions:
     secure: bool = False  # transport: plain vs secure router; scale: the agents on a secure run
     start: str = "perturbed"  # scale: perturbed | random | both
     source: str | None = None  # perception: a video file through the camera link ("rendered": its own frames)
-    mode: str | None = None  # family: realtime (None: the default) | lockstep
+    mode: str | None = None  # family, scale: realtime (None: the default) | lockstep
+    repeat: int = 1  # scale: runs of the same bench (figures: min / median / max)
     view: bool = False  # scale: with the live view (`run --view`) fed the run
 
 
 def run_bench(name: str, *, agents: int | None = None, per_process: int = 1, duration_s: float | None = None,
               agent_nice: int | None = None, quick: bool = False, vehicle: str = "quadrotor", link: str = "zenoh",
               plot_path: Path | None = None, secure: bool = False, start: str = "perturbed",
-              source: str | None = None, mode: str | None = None, view: bool = False) -> dict:
+              source: str | None = None, mode: str | None = None, view: bool = False, repeat: int = 1) -> dict:
     """The figures of bench `name` (deploy/bench/<name>.py's run); an unknown name is a UsageError listing BENCHES."""
     if name not in BENCHES:
         raise UsageError(f"unknown bench {name!r}; try: {', '.join(BENCHES)}")
@@ -42,7 +43,7 @@ def run_bench(name: str, *, agents: int | None = None, per_process: int = 1, dur
     return module.run(BenchOptions(agents=agents, per_process=per_process, duration_s=duration_s,
                                    agent_nice=agent_nice, quick=quick, vehicle=vehicle, link=link,
                                    plot_path=plot_path, secure=secure, start=start, source=source, mode=mode,
-                                   view=view))
+                                   view=view, repeat=repeat))
 
 
 def print_figures(name: str, figures: dict, json_path: Path | None = None) -> None:

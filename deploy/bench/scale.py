@@ -1,4 +1,5 @@
-"""`zenflock bench scale`: N point agents in realtime through the real runtime; realtime factor, misses, RSS, CPU."""
+"""`zenflock bench scale`: N point agents through the real runtime, realtime or lockstep; realtime factor, misses, CPU
+per agent tick, RSS."""
 
 from __future__ import annotations
 
@@ -33,11 +34,19 @@ def scale_formation(agents: int) -> list[list[float]]:
     return np.round(grid - grid.mean(axis=0), 4).tolist()
 
 
-def scale_scenario_text(agents: int, per_process: int, duration_s: float, start: str = "perturbed") -> str:
-    """The scale benchmark's scenario: point robots, realtime, geometric sensing, 20 Hz, a jittered grid on knn:6,
-    from the formation perturbed by up to PERTURBED_SPREAD_M or from a random start over the formation's extent."""
+MODES = ("realtime", "lockstep")
+RATE_HZ = 20.0  # the agents' control rate
+
+
+def scale_scenario_text(agents: int, per_process: int, duration_s: float, start: str = "perturbed",
+                        mode: str = "realtime") -> str:
+    """The scale benchmark's scenario: point robots, geometric sensing, 20 Hz, a jittered grid on knn:6, from the
+    formation perturbed by up to PERTURBED_SPREAD_M or from a random start over the formation's extent; realtime,
+    or lockstep (how many sim seconds a wall second buys)."""
     if start not in STARTS:
         raise ValueError(f"start must be one of {', '.join(STARTS)}: got {start!r}")
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {', '.join(MODES)}: got {mode!r}")
     import json
     extent = max(4.0, GRID_SPACING_M * agents ** 0.5)
     initial = ('initial = "perturbed"\ninitial_spread_m = ' + f"{PERTURBED_SPREAD_M}" if start == "perturbed"
@@ -46,7 +55,7 @@ def scale_scenario_text(agents: int, per_process: int, duration_s: float, start:
 seed = 1
 duration_s = {duration_s}
 dimension = 2
-mode = "realtime"
+mode = "{mode}"
 [agents]
 count = {agents}
 vehicle = "point"
@@ -60,7 +69,7 @@ points = {json.dumps(scale_formation(agents))}
 [control]
 law = "bearing"
 gain = 2.0
-rate_hz = 20.0
+rate_hz = {RATE_HZ}
 [world]
 physics_hz = 200.0
 record = false
@@ -68,8 +77,10 @@ record = false
 
 
 def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path | None = None,
-                agent_nice: int | None = None, secure: bool = False, start: str = "perturbed", view: bool = False) -> dict:
-    """Run N agents in realtime and report realtime factor, deadline misses and memory per agent.
+                agent_nice: int | None = None, secure: bool = False, start: str = "perturbed", view: bool = False,
+                mode: str = "realtime") -> dict:
+    """Run N agents and report realtime factor (lockstep: sim seconds per wall second), deadline misses, the agents'
+    CPU per agent tick and memory per agent.
 
     `agent_nice` (default SCALE_AGENT_NICE) lowers the agent processes' priority below the world's and the router's.
     `secure`: a secure run (keys in the run folder, mutual TLS, the router's access control).
@@ -83,7 +94,7 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
     out_dir = out_dir or Path(tempfile.mkdtemp(prefix="zenflock-bench-scale-"))
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "scenario.toml"
-    text = scale_scenario_text(agents, per_process, duration_s, start)
+    text = scale_scenario_text(agents, per_process, duration_s, start, mode)
     tls = None
     if secure:
         from deploy.run.keys import write_keys
@@ -108,6 +119,7 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
                                             finish_budget_s=10.0 * duration_s + 120.0,
                                             view_port=view_port))  # report a slow world, not fail
     rss = summary["resources"]["rss_mb"]
+    cores = summary["resources"]["cpu_core_fraction"]
     private = summary["resources"]["rss_mb_excluding_shared_memory"]
     return {
         "agents": agents,
@@ -117,7 +129,9 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
         "view": view,
         "processes": -(-agents // per_process) + 2,
         "duration_sim_s": summary["duration_sim_s"],
-        "realtime_factor": summary["realtime_factor"],
+        "mode": mode,
+        "realtime_factor": summary["realtime_factor"],  # lockstep: sim seconds per wall second
+        "cpu_us_per_agent_tick": cpu_us_per_agent_tick(cores["all_agents"], agents, summary["realtime_factor"]),
         "loop_deadline_miss_ratio": summary["loop_deadline_miss_ratio"],
         "late_commands": summary["messages"]["late_commands"],
         "messages_sent": summary["messages"]["sent"],
@@ -148,16 +162,48 @@ def bench_scale(agents: int, per_process: int, duration_s: float, out_dir: Path 
     }
 
 
+def cpu_us_per_agent_tick(agent_cores: float | None, agents: int, realtime_factor: float | None) -> float | None:
+    """The agents' CPU per agent tick, in µs: all agent processes' CPU (cores, over the run) over the ticks they took
+    per wall second (agents × RATE_HZ × sim seconds per wall second); every cost of an agent process counted."""
+    if not agent_cores or not realtime_factor or agents <= 0:
+        return None
+    return round(agent_cores * 1e6 / (agents * RATE_HZ * realtime_factor), 1)
+
+
+def spread(runs: list[dict]) -> dict:
+    """Figures of K runs of one bench: each number's min / median / max (`<key>_min`, ...) beside the runs' own list;
+    a figure that is not a number is kept when every run gives the same, else listed per run."""
+    import statistics
+    out: dict = {"repeat": len(runs)}
+    for key in runs[0]:
+        values = [r.get(key) for r in runs]
+        numbers = [v for v in values if isinstance(v, (int, float)) and not isinstance(v, bool)]
+        if len(numbers) == len(values):
+            out[f"{key}_min"], out[f"{key}_median"], out[f"{key}_max"] = (min(numbers), statistics.median(numbers),
+                                                                         max(numbers))
+        elif all(v == values[0] for v in values):
+            out[key] = values[0]
+        else:
+            out[key] = values
+    return out
+
+
 def run(options: BenchOptions) -> dict:
     """`zenflock bench scale`: --agents in realtime, --per-process agents to a process, for --duration seconds,
     from a perturbed start (--start random: a random one; both: one run of each, figures prefixed random_)."""
     if options.start not in (*STARTS, "both"):
         from deploy.user_errors import UsageError
         raise UsageError(f"--start must be perturbed, random or both: got {options.start!r}")
+    mode = options.mode or "realtime"
+    if mode not in MODES:
+        from deploy.user_errors import UsageError
+        raise UsageError(f"--mode must be realtime or lockstep: got {mode!r}")
 
     def one(start: str) -> dict:
-        return bench_scale(options.agents or 100, options.per_process, options.duration_s or 20.0,
-                           agent_nice=options.agent_nice, secure=options.secure, start=start, view=options.view)
+        runs = [bench_scale(options.agents or 100, options.per_process, options.duration_s or 20.0,
+                            agent_nice=options.agent_nice, secure=options.secure, start=start, view=options.view,
+                            mode=mode) for _ in range(options.repeat)]
+        return runs[0] if len(runs) == 1 else spread(runs)
     if options.start == "both":
         figures = one("perturbed")
         figures.update({f"random_{k}": v for k, v in one("random").items()})

@@ -278,6 +278,7 @@ class Supervisor:
                 if time.monotonic() - wall_start > 20:
                     raise RunError("the world did not start stepping within 20 s of ops/start")
 
+        sample_resources(self.procs, self.record)  # CPU from the clock's start to the end: a short run has two samples
         next_rss = [time.monotonic() + 2.0]
         self._wall_start = wall_start
         watch = self._watch = RunWatch(self.procs, lambda: {f"agents-{i}" for i in self.killed}, own_router=self.opts.router is None,
@@ -306,6 +307,7 @@ class Supervisor:
         if not done:
             raise RuntimeFailure("world stalled", f"the world did not finish within {budget:.0f} s")
         self.record.wall_s = time.monotonic() - wall_start
+        sample_resources(self.procs, self.record)
         await self._stop_agents(5.0 + (LANDING_TIMEOUT_S if self._external else 0.0))  # external: they land first
 
     async def _stop_agents(self, timeout_s: float) -> None:
