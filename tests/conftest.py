@@ -1,8 +1,6 @@
 """Fixtures every test package may use, and the rule that a test which starts a process says so."""
 
-import multiprocessing.util
 import os
-import subprocess
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering, before any test module imports mujoco
 # The suite starts ~1000 Python processes (each run: supervisor, router, world, agents). Under PYTHONDONTWRITEBYTECODE
@@ -19,7 +17,9 @@ from transport.router import router_config
 from transport.session import open_raw_session
 
 
-pytest_plugins = ["pytester"]  # tests/test_suite_rules.py runs small suites of its own
+# pytester: tests/test_suite_rules.py runs small suites of its own; process_guard: a test that starts a process
+# carries @pytest.mark.processes, so that `make test-fast` (-m "not processes") stays fast
+pytest_plugins = ["pytester", "tests.process_guard"]
 
 
 def pytest_configure(config):
@@ -27,20 +27,6 @@ def pytest_configure(config):
     if not config.pluginmanager.hasplugin("timeout"):
         raise pytest.UsageError("pytest-timeout is not installed, so no test would be bounded in time: "
                                 "pip install -e '.[test]'")
-
-
-@pytest.fixture(autouse=True)
-def _processes_are_marked(request, monkeypatch):
-    """A test that starts a process (subprocess or multiprocessing) must carry @pytest.mark.processes, so that
-    `make test-fast` (-m "not processes") stays fast: an unmarked one fails the moment it tries."""
-    if request.node.get_closest_marker("processes") is not None:
-        return
-
-    def refuse(*args, **kwargs):
-        raise RuntimeError(f"{request.node.nodeid} starts a process: mark it @pytest.mark.processes")
-
-    monkeypatch.setattr(subprocess.Popen, "_execute_child", refuse)
-    monkeypatch.setattr(multiprocessing.util, "spawnv_passfds", refuse)
 
 
 @pytest.fixture

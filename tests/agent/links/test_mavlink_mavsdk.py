@@ -19,6 +19,9 @@ from tests.agent.links.test_mavlink import RED, STEP_S, free_udp_port  # noqa: E
 
 WAIT_S = 20.0  # wall seconds, each await below (a loaded 2-core machine)
 
+# MAVSDK's timeouts are wall-clock, so the world is paced in real time (it cannot be lockstep): a run of seconds
+pytestmark = pytest.mark.slow
+
 
 async def first(generator, what: str):
     """The generator's first item within WAIT_S; a TimeoutError naming `what` otherwise."""
