@@ -222,6 +222,7 @@ def _command(vehicle, trace: Trace, program: Program, time_s: float, step: int, 
     trace.command_mps.append(value)
 
 
+TELEMETRY_PERIOD_S = 0.04  # the endpoints' LOCAL_POSITION_NED at 25 Hz, as the bench asks
 ENGAGE_S = 1.5  # MAVLink: zero setpoints stream this long first, so every autopilot is in GUIDED when the program starts
 
 
@@ -229,7 +230,8 @@ async def _fly_mavlink_realtime(plan, program: Program, rate_hz: float) -> list[
     """Realtime over MAVLink: setpoints at the agent's rate on wall time; telemetry stamped with the autopilot's clock.
 
     A setpoint's sim time is the autopilot clock at the moment it was sent: the newest telemetry stamp plus the wall
-    time since it arrived (the boot clock runs with the world's sim time, ahead by the time waited before the start).
+    time since it arrived, at most one telemetry period (the boot clock runs with the world's sim time, ahead by the
+    time waited before the start).
     """
     from agent.links.mavlink import MavlinkVehicle
     from transport.keys import Keys
@@ -258,7 +260,10 @@ async def _fly_mavlink_realtime(plan, program: Program, rate_hz: float) -> list[
                         anchor = (state.time_s, now)
                     _record(trace, state.time_s, state.velocity_world_mps)
             if now >= next_tick and anchor is not None:
-                sim_s = anchor[0] + (now - anchor[1])
+                # no further than one telemetry period: a world starved of CPU does not step meanwhile, so its
+                # clock stands where its last report was (unbounded, setpoints were stamped up to 0.4 s after the
+                # world applied them on a loaded machine: the response led its setpoint)
+                sim_s = anchor[0] + min(now - anchor[1], TELEMETRY_PERIOD_S)
                 if program_start_s is None:
                     program_start_s = sim_s + ENGAGE_S
                 program_time_s = sim_s - program_start_s
