@@ -54,6 +54,8 @@ def _common_metrics(s: CarryScenario, a: dict) -> dict:
         "box_dropped": bool(a["dropped"] or (len(z_err) and z_err.max() > DROP_TOLERANCE_M)),
         "max_box_height_error_m": float(z_err.max()) if len(z_err) else None,
         "setup_time_s": a["setup_s"],
+        # how far the formation centre went while carrying (an operator's push moves it by about the push)
+        "formation_moved_xy_m": ((a["pose_f"][tr][-1, :2] - a["pose_f"][tr][0, :2]).tolist() if tr.any() else None),
         "realtime_factor": a["sim_s"] / a["wall_s"],
     }
     return metrics
