@@ -59,16 +59,19 @@ class Unruly(Law):
 '''
 
 
-def _finite_everywhere(value, where: str) -> None:
-    """Every number in a decoded JSON message is finite (msgspec writes NaN as null: a null number fails too)."""
+def _finite_everywhere(value, where: str, null_ok: bool) -> None:
+    """Every number in a decoded JSON message is finite; msgspec writes NaN as null, which only a share's range_m
+    may be (NaN: not measured), so elsewhere a null fails too."""
     if isinstance(value, dict):
         for k, v in value.items():
-            _finite_everywhere(v, f"{where}.{k}")
+            _finite_everywhere(v, f"{where}.{k}", null_ok)
     elif isinstance(value, list):
         for k, v in enumerate(value):
-            _finite_everywhere(v, f"{where}[{k}]")
+            _finite_everywhere(v, f"{where}[{k}]", null_ok)
     elif isinstance(value, float):
         assert math.isfinite(value), where
+    else:
+        assert value is not None or null_ok, where
 
 
 def test_nan_and_oversized_plugin_values_hold_the_robot_and_never_reach_the_wire(tmp_path):
@@ -78,6 +81,15 @@ def test_nan_and_oversized_plugin_values_hold_the_robot_and_never_reach_the_wire
     out = tmp_path / "run"
     result = zenflock("run", str(path), "--out", str(out), "--quiet")
     assert result.returncode == 0, result.stderr[-2000:]
+    checked = 0
+    for suffix in ("/cmd", "/share", "/state", "/world/truth", "/status"):
+        for topic, _, encoding, data in channel_messages(out, suffix):
+            if encoding == "json":
+                text = data.decode()
+                assert "NaN" not in text and "Infinity" not in text, (topic, text[:300])
+                _finite_everywhere(json.loads(text), topic, null_ok=suffix in ("/share", "/status"))
+                checked += 1
+    assert checked > 1000  # commands, shares, states and truth of 4 s of 4 robots were all read
     s = summary(out)
     assert s["alive_at_end"] == 4
     assert s["plugin_errors"] >= 3 * 50  # robots 1, 2 and 3, every tick after 1 s (3 s at 20 Hz, 60 each)
@@ -90,12 +102,3 @@ def test_nan_and_oversized_plugin_values_hold_the_robot_and_never_reach_the_wire
     assert moved[0] == pytest.approx(0.2 * 2.7, abs=0.05)  # the good robot drifts on
     assert np.all(np.abs(moved[1:]) < 0.01), moved  # each bad one is held
     assert np.all(np.isfinite(positions))
-    checked = 0
-    for suffix in ("/cmd", "/share", "/state", "/world/truth", "/status"):
-        for topic, _, encoding, data in channel_messages(out, suffix):
-            if encoding == "json":
-                text = data.decode()
-                assert "NaN" not in text and "Infinity" not in text, (topic, text[:300])
-                _finite_everywhere(json.loads(text), topic)
-                checked += 1
-    assert checked > 1000  # commands, shares, states and truth of 4 s of 4 robots were all read
