@@ -24,15 +24,17 @@ class ProcessGuard:
         self.item: pytest.Item | None = None  # the test whose setup, call or teardown is under way
         self.fixtures: list[pytest.FixtureDef] = []  # the fixtures being set up, innermost last
         self.starters: set[int] = set()  # id() of each FixtureDef that started a process
-        self._patches = pytest.MonkeyPatch()
+        self._patches: list[pytest.MonkeyPatch] = []  # one per session (an in-process run nests one)
 
     def install(self) -> None:
+        patches = pytest.MonkeyPatch()
         for owner, name in _STARTERS:
             if hasattr(owner, name):
-                self._patches.setattr(owner, name, self._guarded(getattr(owner, name), f"{name}"))
+                patches.setattr(owner, name, self._guarded(getattr(owner, name), name))
+        self._patches.append(patches)
 
     def uninstall(self) -> None:
-        self._patches.undo()
+        self._patches.pop().undo()
 
     def _guarded(self, start, name: str):
         @functools.wraps(start)
@@ -69,11 +71,11 @@ def pytest_sessionfinish(session: pytest.Session) -> None:
 
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item: pytest.Item, nextitem):
-    _GUARD.item = item
+    outer, _GUARD.item = _GUARD.item, item  # outer: a test running this suite in-process (pytester's inline run)
     try:
         yield
     finally:
-        _GUARD.item = None
+        _GUARD.item = outer
 
 
 @pytest.hookimpl(tryfirst=True)
