@@ -74,6 +74,9 @@ class Observation(NamedTuple):
 
     `measurements` are the live graph neighbours measured now; `shares` maps each live neighbour whose share is fresh
     (younger than control.staleness_s) to it; `estimates` holds what earlier estimator stages added (name -> value).
+    `nearby` is what proximity sensing saw now: every robot within sensing.proximity_radius_m, graph neighbour or not,
+    live or not, as rows with `neighbour`, `bearing_body` (unit, body frame: rotation_world_body turns it into the
+    law's frame, whatever an estimator made that frame) and `range_m`; what safety acts on. Empty without it.
     """
 
     time_s: float
@@ -86,6 +89,7 @@ class Observation(NamedTuple):
     focal_px: float = math.nan  # vision: the camera's focal length in pixels
     estimates: Mapping[str, Any] = _NOTHING
     target: TargetMeasurement | None = None  # [target]: taken at this tick, else None
+    nearby: Sequence[Any] = ()  # proximity sensing's rows (agent.links.readings.Measurement)
 
     def replace(self, **changes: Any) -> "Observation":
         """A copy with some fields changed (an estimator's result for the next stage)."""

@@ -111,7 +111,8 @@ class ControlStage:
         target = (TargetMeasurement(sense.target_k, sense.target_position_m or None) if sense.target_k >= 0
                   else None)
         obs = Observation(time_s, state.step, state.position_m, state.velocity_world_mps,
-                          state.rotation_world_body, measurements, shares, sense.focal_px, target=target)
+                          state.rotation_world_body, measurements, shares, sense.focal_px, target=target,
+                          nearby=sense.proximity)
         for estimator in self.estimators:
             try:
                 estimated = estimator.estimate(obs)

@@ -8,13 +8,16 @@ import math
 import numpy as np
 
 from agent.algorithm import Law, Observation
+from agent.safety_filter import barrier_positions_m
 
 
 class FlockingLaw(Law):
     """v_i = argmin v^T v + delta^2 s.t. sum_j (p_ij - p*_ij)^T v >= k_p ||sum_j (p_ij - p*_ij)||^2 - delta and
-    p_ij^T v <= k_c (||p_ij||^2 - D_c^2) for every measured neighbour; p_ij = range x world bearing (measured now),
-    p*_ij from the desired formation. params: gain (k_p, [control] gain), cbf_gain (k_c), safety_distance_m (D_c),
-    range_neighbours (every graph neighbour: the law needs ranges, sensing.range_edges = "all")."""
+    p_ij^T v <= k_c (||p_ij||^2 - D_c^2) for every robot proximity sensing sees, graph neighbour or not, and every
+    ranged graph neighbour it does not (agent.safety_filter.barrier_positions_m); the sum runs over the graph
+    neighbours, p_ij = range x world bearing (measured now), p*_ij from the desired formation. params: gain (k_p,
+    [control] gain), cbf_gain (k_c), safety_distance_m (D_c), range_neighbours (every graph neighbour: the sum needs
+    their ranges, sensing.range_edges = "all")."""
 
     def setup(self) -> None:
         p = self.params
@@ -39,5 +42,6 @@ class FlockingLaw(Law):
         if not relative:
             return (0.0, 0.0, 0.0)
         relative = np.array(relative)
-        v = self.solver.solve((relative - np.array(offsets)).sum(axis=0), relative)
+        # sync on the formation graph; barrier rows on every robot proximity sensing sees (and the graph's rest)
+        v = self.solver.solve((relative - np.array(offsets)).sum(axis=0), barrier_positions_m(obs))
         return float(v[0]), float(v[1]), float(v[2])

@@ -30,10 +30,27 @@ class FollowTarget:
         return out
 
 
+def barrier_positions_m(obs: Observation) -> np.ndarray:
+    """(M, 3) relative positions p_ij = range x bearing, in the law's frame, of every robot the barrier keeps clear
+    of: each robot proximity sensing saw (obs.nearby, R_wb b_body r: graph neighbour or not), and each ranged graph
+    measurement of a robot it did not see (beyond its radius, or no proximity sensing at all, as with vision)."""
+    rows = [(m.bearing_body, m.range_m) for m in obs.nearby]
+    seen = {m.neighbour for m in obs.nearby}
+    if rows:
+        rotation = np.asarray(obs.rotation_world_body, dtype=float)
+        bearings = np.array([b for b, _ in rows], dtype=float).reshape(-1, 3)
+        proximity = (bearings * np.array([r for _, r in rows])[:, None]) @ rotation.T
+    else:
+        proximity = np.zeros((0, 3))
+    graph = [np.asarray(m.bearing_world, dtype=float) * m.range_m for m in obs.measurements
+             if m.neighbour not in seen and math.isfinite(m.range_m)]
+    return np.vstack([proximity, np.array(graph).reshape(-1, 3)]) if graph else proximity
+
+
 class SafetyFilter:
     """The poster's zeroing CBF p_ij^T v <= k_c (||p_ij||^2 - D_c^2) around any velocity (Ames et al. 2017's safety
-    filter: the closest safe velocity), over every measured neighbour with a range, p_ij = range x bearing in the
-    law's frame; a warm-started OSQP problem (control.pose_sync_solver.SafetyFilterSolver)."""
+    filter: the closest safe velocity), over every robot proximity sensing sees and every ranged graph neighbour
+    (barrier_positions_m); a warm-started OSQP problem (control.pose_sync_solver.SafetyFilterSolver)."""
 
     def __init__(self, config: AgentConfig) -> None:
         from control.cbf_flocking import SafetyParams  # OSQP and scipy.sparse: only robots that filter pay for them
@@ -44,9 +61,7 @@ class SafetyFilter:
                                                       safety_distance_m=config.safety_distance_m))
 
     def filter(self, velocity: np.ndarray, obs: Observation) -> np.ndarray:
-        nearby = [np.asarray(m.bearing_world, dtype=float) * m.range_m for m in obs.measurements
-                  if math.isfinite(m.range_m)]
-        return self.solver.filter(velocity, np.array(nearby).reshape(-1, 3))
+        return self.solver.filter(velocity, barrier_positions_m(obs))
 
 
 def qp_times_ms(solvers) -> tuple[float, float, int]:

@@ -1,7 +1,8 @@
 """The poster's barrier QPs as warm-started OSQP problems, one per agent: the translational pose-sync QP with
 zeroing-CBF rows (control/cbf_flocking.py) and the CBF safety filter around any nominal velocity. Each has a fixed
-sparsity pattern (one barrier row per possible neighbour, unused rows switched off with infinite bounds) updated in
-place each tick, so OSQP's factorisation is set up once and each solve starts from the previous solution."""
+sparsity pattern (one barrier row per possible nearby robot, unused rows switched off with infinite bounds) updated in
+place each tick, so OSQP's factorisation is set up once (again when more robots come near than it has rows for) and
+each solve starts from the previous solution."""
 
 from __future__ import annotations
 
@@ -24,26 +25,35 @@ class _BarrierQP:
     def __init__(self, capacity: int, hessian_diag: list[float], tail_pattern: np.ndarray, safety: SafetyParams) -> None:
         if capacity < 0:
             raise ValueError(f"capacity must be >= 0: got {capacity}")
-        self.capacity, self.safety = capacity, safety
-        width = len(hessian_diag)
-        pattern = np.zeros((capacity + len(tail_pattern), width))
+        self.safety = safety
+        self._hessian_diag, self._tail_pattern = list(hessian_diag), np.asarray(tail_pattern, dtype=float)
+        self.setups = 0
+        self._setup(capacity)
+        self.solves = 0
+        self.solve_times_s: collections.deque[float] = collections.deque(maxlen=SOLVE_TIMES_KEPT)
+
+    def _setup(self, capacity: int) -> None:
+        """OSQP's problem with `capacity` barrier rows (set up again, cold, when a tick brings more)."""
+        self.capacity = capacity
+        width = len(self._hessian_diag)
+        pattern = np.zeros((capacity + len(self._tail_pattern), width))
         pattern[:capacity, :3] = 1.0
-        pattern[capacity:] = tail_pattern
+        pattern[capacity:] = self._tail_pattern
         self._rows = len(pattern)
         self._a = sparse.csc_matrix(pattern)
         self._entry_rows = self._a.indices.copy()
         self._entry_cols = np.repeat(np.arange(width), np.diff(self._a.indptr))
         self._solver = osqp.OSQP()
-        self._solver.setup(P=sparse.csc_matrix(np.diag(hessian_diag)), q=np.zeros(width), A=self._a,
+        self._solver.setup(P=sparse.csc_matrix(np.diag(self._hessian_diag)), q=np.zeros(width), A=self._a,
                            l=np.full(self._rows, -np.inf), u=np.full(self._rows, np.inf), **OSQP_SETTINGS)
-        self.solves = 0
-        self.solve_times_s: collections.deque[float] = collections.deque(maxlen=SOLVE_TIMES_KEPT)
+        self.setups += 1
 
     def _barrier(self, nearby_positions_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(dense A, lower, upper) with the barrier rows of the nearby p_ij filled in, and G."""
+        """(dense A, lower, upper) with the barrier rows of the nearby p_ij filled in, and G. More nearby robots than
+        rows (proximity sensing sees whoever comes close): the problem grows to twice the rows, or as many as needed."""
         g, h = barrier_constraints(nearby_positions_m, self.safety)
         if len(g) > self.capacity:
-            raise ValueError(f"{len(g)} nearby neighbours, capacity {self.capacity}")
+            self._setup(max(len(g), 2 * self.capacity))
         dense = np.zeros((self._rows, self._a.shape[1]))
         dense[:len(g), :3] = g
         upper, lower = np.full(self._rows, np.inf), np.full(self._rows, -np.inf)
@@ -67,7 +77,7 @@ class PoseSyncSolver(_BarrierQP):
     """min_{v, delta >= 0} v^T v + rho delta^2 s.t. p_ij^T v <= k_c (||p_ij||^2 - D_c^2) (nearby j),
     s^T v >= k_p ||s||^2 - delta, s = sum_j (p_ij - p*_ij) (poster; Ibuki 2020): pose_sync_qp's translational part.
 
-    capacity: the most barrier rows a tick can bring.
+    capacity: the barrier rows set up at first (more are added when a tick brings more nearby robots).
     """
 
     def __init__(self, capacity: int, position_gain: float, safety: SafetyParams, slack_weight: float = 1.0) -> None:

@@ -133,6 +133,9 @@ class SensingSection(_Section):
     bearing_noise_deg: float = Field(0.0, ge=0, le=90)
     range_noise_rel: float = Field(0.0, ge=0, le=1)
     range_edges: Union[Literal["all"], list[list[AgentId]]] = []
+    proximity_radius_m: float = Field(3.0, ge=0, le=1000, description="geometric: every robot within this range is "
+                                      "sensed (bearing + range, the noise above), graph neighbour or not, for safety "
+                                      "(control.safety = cbf, law flocking); 0: none")
     camera_hz: float = Field(10.0, gt=0, le=1000, description="vision: exposures per second per vehicle")
     fov_deg: float = Field(100.0, gt=0, lt=170, description="vision: horizontal field of view of each camera")
     width: int = Field(320, ge=16, le=4096)
@@ -164,7 +167,8 @@ class ControlSection(_Section):
     staleness_s: float = Field(1.0, gt=0, le=MAX_DURATION_S)
     safety: Literal["none", "cbf"] = Field(
         "none", description="cbf: every velocity the law (or follow) gives passes the zeroing-CBF safety filter "
-                            "p_ij^T v <= cbf_gain (|p_ij|^2 - safety_distance_m^2) on the measured neighbours")
+                            "p_ij^T v <= cbf_gain (|p_ij|^2 - safety_distance_m^2) on every robot within "
+                            "sensing.proximity_radius_m")
     safety_distance_m: float = Field(0.5, gt=0, le=100, description="D_c of the barrier (law flocking and safety cbf)")
     cbf_gain: float = Field(1.0, gt=0, le=MAX_GAIN, description="k_c of the barrier, 1/(m s)")
     follow: Literal["none", "target"] = Field(

@@ -17,6 +17,7 @@ import time
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from sim.proximity import proximity_rows
 from sim.sensing import relative_measurement_rows
 from sim.world_config import WorldConfig
 from transport.bridge import pump_until, wait_event
@@ -40,6 +41,7 @@ class ExternalWorld:
         self.keys = Keys(config.swarm)
         self.transport = transport
         self.rng = np.random.default_rng([config.seed, 0xB0D1])
+        self._proximity_rng = np.random.default_rng([config.seed, 0xB0D1, 2])  # the graph sensing's draws unchanged
         self.edges = [(i, j) for i, nbrs in enumerate(config.neighbours) for j in nbrs]
         self.status = WorldStatusMsg(step=0, time_s=0.0, wall_s=0.0, realtime_factor=0.0)
         n = config.count
@@ -119,10 +121,13 @@ class ExternalWorld:
         rotations = Rotation.from_quat(self.quaternions_wxyz, scalar_first=True).as_matrix()
         rows = relative_measurement_rows(self.positions_m, rotations, edges, cfg.range_pairs,
                                          cfg.bearing_noise_rad, cfg.range_noise_rel, self.rng)
+        # proximity from every vehicle's latest report, fresh or not: a barrier errs towards keeping clear
+        nearby = proximity_rows(self.positions_m, rotations, cfg.proximity_radius_m, cfg.bearing_noise_rad,
+                                cfg.range_noise_rel, self._proximity_rng)
         if self._started:
             for i, out in enumerate(self._sense_out):
                 # measured with the reported attitude: stamped with its instant, the agent rotates back with the same
-                out.put(encode(SenseMsg(agent=i, step=k, time_s=t, measurements=rows[i],
+                out.put(encode(SenseMsg(agent=i, step=k, time_s=t, measurements=rows[i], proximity=nearby[i],
                                         vehicle_time_s=self.reported_clock_s[i])))
             self.status.published += cfg.count
         self._truth_out.put(encode(TruthMsg(step=k, time_s=t, positions_m=self.positions_m.tolist(),

@@ -20,6 +20,7 @@ class WorldConfig:
     initial_positions_m: tuple[tuple[float, float, float], ...]
     neighbours: tuple[tuple[int, ...], ...]        # per agent: whom it measures
     range_pairs: frozenset[tuple[int, int]] = frozenset()
+    proximity_radius_m: float = 0.0                # every vehicle this close is in a sense's proximity list; 0: none
     control_period_s: float = 0.05
     physics_hz: float = 500.0
     duration_s: float = 30.0
@@ -57,6 +58,8 @@ class WorldConfig:
             raise ValueError("external vehicles need realtime, geometric sensing and the shared frame")
         if self.frame not in ("shared", "local"):
             raise ValueError(f"frame must be shared or local: got {self.frame!r}")
+        if not 0.0 <= self.proximity_radius_m < float("inf"):
+            raise ValueError(f"proximity_radius_m must be finite and >= 0: got {self.proximity_radius_m}")
         if self.camera_every_steps < 1:
             raise ValueError(f"camera_every_steps must be >= 1: got {self.camera_every_steps}")
         if self.initial_yaws_rad and len(self.initial_yaws_rad) != self.count:

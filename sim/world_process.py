@@ -10,6 +10,7 @@ import numpy as np
 
 from sim.local_frames import LocalFrames
 from sim.physics import PhysicsWorld, VehicleSpec, WorldSpec
+from sim.proximity import proximity_rows
 from sim.sensing import relative_measurement_rows
 from sim.target import Target
 from sim.world_config import WorldConfig, marker_colour
@@ -54,6 +55,9 @@ class World:
         # the announcements before the start (as many as wall time allows) draw their noise apart, so a seeded
         # lockstep run's measurement noise is the same every time
         self._announce_rng = np.random.default_rng([config.seed, 0xB0D1, 1])
+        # proximity draws from generators of its own: the graph measurements' noise is what it was without it
+        self._proximity_rng = np.random.default_rng([config.seed, 0xB0D1, 2])
+        self._announce_proximity_rng = np.random.default_rng([config.seed, 0xB0D1, 3])
         self.edges = [(i, j) for i, nbrs in enumerate(config.neighbours) for j in nbrs]
         # frame = local: each vehicle reports, and takes setpoints, in its own odometry frame; truth stays world
         self.local_frames = (LocalFrames.seeded(config.count, config.local_offset_m, config.seed, config.dimension)
@@ -233,11 +237,14 @@ class World:
         cfg, p, k, t = self.config, self.physics, self.step_index, self.physics.time_s
         positions = p.positions_m()
         rotations = p.rotations_world_body()
-        measured = []
+        measured, nearby = [], []
         if self.cameras is None:
             measured = relative_measurement_rows(positions, rotations, self.edges, cfg.range_pairs,
                                                  cfg.bearing_noise_rad, cfg.range_noise_rel,
                                                  self.rng if self._started else self._announce_rng)
+            nearby = proximity_rows(positions, rotations, cfg.proximity_radius_m, cfg.bearing_noise_rad,
+                                    cfg.range_noise_rel,
+                                    self._proximity_rng if self._started else self._announce_proximity_rng)
         elif clock:  # exposures belong to the run: none before the start
             exposed = self.cameras.publish_due(k, t)
             if self._started:
@@ -258,8 +265,8 @@ class World:
                                       specific_force_body_mps2=force, armed=armed, landed=landed, holding=holding)
                       for i, (position, velocity, quat, angular, force, armed, landed, holding) in enumerate(rows)]
         # rows (j, [bx, by, bz], range) are RelativeMeasurement's wire form (an array_like struct): no struct per edge
-        sense_msgs = ([SenseMsg(agent=i, step=k, time_s=t, measurements=measured[i]) for i in range(cfg.count)]
-                      if self.cameras is None else None)
+        sense_msgs = ([SenseMsg(agent=i, step=k, time_s=t, measurements=measured[i], proximity=nearby[i])
+                       for i in range(cfg.count)] if self.cameras is None else None)
         if sense_msgs is not None:  # a simulated autopilot stamps the exposure on its clock, as its camera trigger would
             autopilots_now_s = self._autopilots_now_s()
             for msg, endpoint in zip(sense_msgs, self.endpoints):

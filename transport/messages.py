@@ -62,13 +62,25 @@ class RelativeMeasurement(msgspec.Struct, kw_only=True, array_like=True):
     range_m: float = math.nan
 
 
+class SensedRobot(msgspec.Struct, kw_only=True, array_like=True):
+    """One robot the proximity sensor sees (formation neighbour or not): unit bearing in the observer's body frame and
+    range. Its fields are unbounded here on purpose: the receiver checks each entry and drops (and counts) a bad
+    one alone (agent.links.sim.sense_reading), so one bad entry does not cost the robot its whole sense."""
+
+    neighbour: int
+    bearing_body: tuple[float, float, float]
+    range_m: float
+
+
 class SenseMsg(Message, kw_only=True):
-    """`vehicle/<i>/sense`: synthetic relative measurements for agent i (geometric sensing)."""
+    """`vehicle/<i>/sense`: synthetic relative measurements for agent i (geometric sensing): along the formation
+    graph's edges (`measurements`), and of every robot within sensing.proximity_radius_m (`proximity`)."""
 
     agent: AgentId
     step: Step
     time_s: Real
     measurements: list[RelativeMeasurement]
+    proximity: Annotated[list[SensedRobot], msgspec.Meta(max_length=MAX_AGENT_ID)] = []
     # [target]: the measurement iteration k taken at this step (-1: none) and this robot's noisy world-frame
     # (x, y) of the target at it (empty: out of sensing range)
     target_k: Annotated[int, msgspec.Meta(ge=-1)] = -1

@@ -53,6 +53,10 @@ class SenseReading(NamedTuple):
     target_k: int = -1              # [target]: the measurement iteration taken at this step (-1: none) ...
     target_position_m: tuple[float, ...] = ()  # ... and the target's measured world (x, y); () out of range
     vehicle_time_s: float = -1.0  # the instant on the autopilot's clock (SenseMsg.vehicle_time_s; -1: not known)
+    # proximity sensing: every robot within sensing.proximity_radius_m (graph neighbour or not), body-frame bearing and
+    # range; what safety acts on. Entries that failed their check are left out and counted in rejected_entries.
+    proximity: tuple[Measurement, ...] = ()
+    rejected_entries: int = 0
 
 
 @dataclass(frozen=True)

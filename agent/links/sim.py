@@ -29,7 +29,8 @@ def sense_reading(received_monotonic_s: float, msg: SenseMsg, agent_count: int |
     """A SenseMsg as the agent's reading, checked beyond the schema in the same pass (RejectedMessage naming the
     field otherwise): what transport.messages.validate checks of it (schema version, neighbour ids below
     `agent_count`, ranges in [0, MAX_ABS_VALUE] or NaN), and each bearing's norm within SENSE_BEARING_TOLERANCE of 1,
-    normalised unless it is unit to rounding; kept as floats."""
+    normalised unless it is unit to rounding; kept as floats. A bad proximity entry is dropped alone
+    (proximity_entries) and counted in the reading's rejected_entries."""
     if msg.v != SCHEMA_VERSION:
         raise RejectedMessage(f"SenseMsg.v: schema version {msg.v}, expected {SCHEMA_VERSION}")
     low, high = (1.0 - SENSE_BEARING_TOLERANCE) ** 2, (1.0 + SENSE_BEARING_TOLERANCE) ** 2
@@ -49,9 +50,28 @@ def sense_reading(received_monotonic_s: float, msg: SenseMsg, agent_count: int |
             n = math.sqrt(squared)
             bearing = (x / n, y / n, z / n)
         measurements.append(_new_measurement(Measurement, (j, bearing, r, math.nan)))
+    proximity, rejected = proximity_entries(msg, count, low, high) if msg.proximity else ((), 0)
     return SenseReading(msg.step, msg.time_s, tuple(measurements), received_monotonic_s,
                         target_k=msg.target_k, target_position_m=tuple(msg.target_position_m),
-                        vehicle_time_s=msg.vehicle_time_s)
+                        vehicle_time_s=msg.vehicle_time_s, proximity=proximity, rejected_entries=rejected)
+
+
+def proximity_entries(msg: SenseMsg, count: float, low: float, high: float) -> tuple[tuple[Measurement, ...], int]:
+    """The sense's proximity list as Measurements, and how many entries were dropped: an entry whose id is not
+    another robot's in [0, count), whose range is not in (0, MAX_ABS_VALUE] or whose bearing's squared norm is
+    outside [low, high] (NaN fails every test) is left out alone; the rest of the sense stands."""
+    kept, rejected, me = [], 0, msg.agent
+    for entry in msg.proximity:
+        j, (x, y, z), r = entry.neighbour, entry.bearing_body, entry.range_m
+        squared = x * x + y * y + z * z
+        if not (0 <= j < count and j != me and 0.0 < r <= MAX_ABS_VALUE and low <= squared <= high):
+            rejected += 1
+            continue
+        if not -UNIT_SQUARED_NORM_TOLERANCE < squared - 1.0 < UNIT_SQUARED_NORM_TOLERANCE:
+            n = math.sqrt(squared)
+            x, y, z = x / n, y / n, z / n
+        kept.append(_new_measurement(Measurement, (j, (x, y, z), r, math.nan)))
+    return tuple(kept), rejected
 
 
 class StateReadings:
@@ -164,6 +184,7 @@ class GeometricSensing:
             if msg is not None:
                 try:
                     self._latest = sense_reading(item.received_monotonic_s, msg, self._count)
+                    self._counters.rejected += self._latest.rejected_entries
                 except RejectedMessage:
                     self._counters.rejected += 1
 

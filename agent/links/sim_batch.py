@@ -180,6 +180,7 @@ class BatchedGeometricSensing:
             self._taken = newest
             try:
                 self._latest = sense_reading(newest[0], newest[1], self._count)
+                self._counters.rejected += self._latest.rejected_entries
             except RejectedMessage:
                 self._counters.rejected += 1
 

@@ -84,6 +84,35 @@ def _impairment(section) -> Impairment:
                       duplicate=section.duplicate)
 
 
+def barrier_reach_m(max_speed_mps: float, cbf_gain: float, safety_distance_m: float) -> float:
+    """The distance at which a robot at max speed first meets the zeroing-CBF row p^T v <= k_c (|p|^2 - D_c^2) of a
+    robot ahead: the root of v |p| = k_c (|p|^2 - D_c^2), (v + sqrt(v^2 + 4 k_c^2 D_c^2)) / (2 k_c)."""
+    v, k, d = max_speed_mps, cbf_gain, safety_distance_m
+    return (v + math.sqrt(v * v + 4.0 * k * k * d * d)) / (2.0 * k)
+
+
+def _check_safety_sensing(s: Scenario, every_edge_ranged: bool) -> None:
+    """What control.safety = cbf and the flocking law need sensed: the flocking sum a range to every graph neighbour;
+    the barrier proximity sensing (geometric) out beyond where it acts, or, seeing by camera, every robot a neighbour."""
+    flocking, cbf = s.control.law == "flocking", s.control.safety == "cbf"
+    if not (flocking or cbf):
+        return
+    what = "control.law = flocking" if flocking else "control.safety = cbf"
+    if flocking and not every_edge_ranged:
+        raise ScenarioError(f"{what} needs a range to every graph neighbour (its sync sum): "
+                            "set sensing.range_edges = \"all\"")
+    if s.sensing.mode == "vision":  # no proximity list: the barrier has the graph's measurements only
+        if not (s.graph.edges == "complete" and every_edge_ranged):
+            raise ScenarioError(f"{what} with sensing.mode = vision keeps clear of graph neighbours only: "
+                                "set graph.edges = \"complete\" and sensing.range_edges = \"all\"")
+        return
+    c = s.control
+    reach = barrier_reach_m(c.max_speed_mps, c.cbf_gain, c.safety_distance_m)
+    if s.sensing.proximity_radius_m < reach:
+        raise ScenarioError(f"{what} needs sensing.proximity_radius_m >= {reach:.2f} m (where its barrier acts at "
+                            f"control.max_speed_mps): got {s.sensing.proximity_radius_m:g}")
+
+
 def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None = None) -> RunPlan:
     """Everything derived from a scenario; raises ScenarioError naming the key on inconsistencies."""
     s = scenario
@@ -109,9 +138,7 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
                 raise ScenarioError(f"sensing.range_edges: {list(e)} is not an edge of the graph")
             pairs.append(pair)
         range_pairs = frozenset(pairs)
-    if (s.control.safety == "cbf" or s.control.law == "flocking") and range_pairs != edge_set:
-        what = "control.safety = cbf" if s.control.safety == "cbf" else "control.law = flocking"
-        raise ScenarioError(f"{what} needs a range to every graph neighbour: set sensing.range_edges = \"all\"")
+    _check_safety_sensing(s, range_pairs == edge_set)
     if s.control.law == "bearing_distance" and not range_pairs:
         raise ScenarioError("control.law: bearing_distance needs sensing.range_edges")
     if isinstance(s.agents.initial, list):
@@ -152,6 +179,7 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
     world = WorldConfig(
         swarm=swarm, vehicle=s.agents.vehicle, initial_positions_m=tuple(map(tuple, initial.tolist())),
         neighbours=tuple(tuple(nb) for nb in neighbours), range_pairs=range_pairs,
+        proximity_radius_m=s.sensing.proximity_radius_m if not vision else 0.0,
         control_period_s=1.0 / s.control.rate_hz, physics_hz=s.world.physics_hz, duration_s=s.duration_s,
         lockstep=lockstep, bearing_noise_rad=math.radians(s.sensing.bearing_noise_deg),
         range_noise_rel=s.sensing.range_noise_rel, seed=s.seed,

@@ -23,13 +23,14 @@ POSITIONS = np.array([[0.0, 0.0, 3.0], [4.0, 1.0, 2.5], [1.0, 5.0, 4.0]])
 YAWS = (0.0, 0.7, -2.0)
 
 
-def _world(endpoint):
+def _world(endpoint, **fields):
     loop = asyncio.new_event_loop()
     session = SessionConfig(connect=(endpoint,))
     transport = Transport(session, loop)
     config = WorldConfig(swarm="ext", vehicle="quadrotor", lockstep=False, vehicles="external", seed=5,
                          initial_positions_m=tuple(map(tuple, POSITIONS.tolist())),
-                         neighbours=((1, 2), (0, 2), (0, 1)), range_pairs=frozenset({(0, 1)}), session=session)
+                         neighbours=((1, 2), (0, 2), (0, 1)), range_pairs=frozenset({(0, 1)}), session=session,
+                         **fields)
     return loop, transport, ExternalWorld(config, transport)
 
 
@@ -60,6 +61,25 @@ def world(loopback_router):
     yield w
     transport.close()
     loop.close()
+
+
+def test_proximity_lists_every_vehicle_within_the_radius_in_the_body_frame(loopback_router):
+    loop, transport, world = _world(loopback_router, proximity_radius_m=4.5)  # 0-1 are 4.15 m apart, the rest 5.2
+    try:
+        world._started = True
+        keys = Keys("ext")
+        for i, (p, yaw) in enumerate(zip(POSITIONS, YAWS)):
+            world._take_report(keys.vehicle_reported(i), _report(i, p, yaw))
+        senses, _ = _published(world)
+        assert [[m.neighbour for m in senses[i].proximity] for i in range(3)] == [[1], [0], []]
+        m = senses[1].proximity[0]
+        d = POSITIONS[0] - POSITIONS[1]
+        body_from_world = Rotation.from_euler("z", YAWS[1]).as_matrix().T
+        assert np.allclose(m.bearing_body, body_from_world @ d / np.linalg.norm(d), atol=1e-9)
+        assert m.range_m == pytest.approx(np.linalg.norm(d))
+    finally:
+        transport.close()
+        loop.close()
 
 
 def test_bearings_are_measured_from_the_reported_poses_in_each_body_frame(world):
