@@ -67,6 +67,14 @@ FILE_CASES = {
     "inf formation point": (f"[formation]\nshape = 'points'\npoints = {SEVEN_POINTS.replace('[1, 0]', '[inf, 0]')}\n",
                             "formation.points.1.0", "finite"),
     "triple range edge": ("[sensing]\nrange_edges = [[0, 1, 2]]\n", "sensing.range_edges", "pair"),
+    "negative proximity radius": ("[sensing]\nproximity_radius_m = -1\n", "sensing.proximity_radius_m"),
+    "cbf without proximity": ("[sensing]\nproximity_radius_m = 0\n[control]\nsafety = 'cbf'\n",
+                              "control.safety = cbf", "sensing.proximity_radius_m >= 1.21 m", "got 0"),
+    "cbf proximity short of its reach": ("[sensing]\nproximity_radius_m = 3\n[control]\nsafety = 'cbf'\n"
+                                         "max_speed_mps = 5\n", "sensing.proximity_radius_m >= 5.05 m"),
+    "flocking without ranges": ("[control]\nlaw = 'flocking'\n", "control.law = flocking", "sensing.range_edges"),
+    "cbf by camera on a ring": ("[graph]\nedges = 'ring'\n[sensing]\nmode = 'vision'\nrange_edges = 'all'\n"
+                                "[control]\nsafety = 'cbf'\n", "sensing.mode = vision", "graph.edges"),
     "inf fault time": ("[[faults]]\nat_s = inf\nkind = 'kill'\n", "faults.0.at_s", "finite"),
     "inf latency": ("[network]\nlatency_ms = inf\n", "network.latency_ms", "finite"),
     "nan plug-in param": ("[control]\nparams = {k = nan}\n", "control.params", "finite"),
