@@ -66,11 +66,10 @@ def test_crossing_robots_that_are_not_graph_neighbours_meet_when_the_barrier_see
     assert blind["min_pairwise_distance_physics_m"] < blind["safety_distance_m"] - TOLERANCE_M
 
 
-@pytest.mark.parametrize("graph", ["knn:4"])
-def test_flocking_on_a_knn_graph_keeps_robots_that_are_not_neighbours_apart(tmp_path, graph):
+def test_flocking_on_a_knn_graph_keeps_robots_that_are_not_neighbours_apart(tmp_path):
     """Issue 30's case: 8 robots, D_c = 0.6 m, knn:4 from a random start; graph-only rows let two robots that are
     not neighbours meet (measured 0.024 m at seed 1), proximity rows keep them D_c apart."""
-    case = ("agents.count=8", f'graph.edges="{graph}"', "control.safety_distance_m=0.6", "duration_s=6",
+    case = ("agents.count=8", 'graph.edges="knn:4"', "control.safety_distance_m=0.6", "duration_s=6",
             "world.record=false")
     safe = _run(tmp_path, "flocking10.toml", "knn", *case)
     assert safe["status"] == "completed" and safe["alive_at_end"] == 8
