@@ -113,6 +113,13 @@ def _check_safety_sensing(s: Scenario, every_edge_ranged: bool) -> None:
                             f"control.max_speed_mps): got {s.sensing.proximity_radius_m:g}")
 
 
+def _proximity_read(s: Scenario) -> bool:
+    """Whether anything reads the proximity list (the barrier, or a plug-in law or estimator that may): only then does
+    the world measure it and put it in every sense (1000 robots: tens of ms a step)."""
+    plugin = ":" in s.control.law or bool(s.estimation.plugins)
+    return s.sensing.mode == "geometric" and (s.control.safety == "cbf" or s.control.law == "flocking" or plugin)
+
+
 def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None = None) -> RunPlan:
     """Everything derived from a scenario; raises ScenarioError naming the key on inconsistencies."""
     s = scenario
@@ -179,7 +186,7 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
     world = WorldConfig(
         swarm=swarm, vehicle=s.agents.vehicle, initial_positions_m=tuple(map(tuple, initial.tolist())),
         neighbours=tuple(tuple(nb) for nb in neighbours), range_pairs=range_pairs,
-        proximity_radius_m=s.sensing.proximity_radius_m if not vision else 0.0,
+        proximity_radius_m=s.sensing.proximity_radius_m if _proximity_read(s) else 0.0,
         control_period_s=1.0 / s.control.rate_hz, physics_hz=s.world.physics_hz, duration_s=s.duration_s,
         lockstep=lockstep, bearing_noise_rad=math.radians(s.sensing.bearing_noise_deg),
         range_noise_rel=s.sensing.range_noise_rel, seed=s.seed,
