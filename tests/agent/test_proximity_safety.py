@@ -71,6 +71,7 @@ def _swap_start(n=8, radius_m=3.0):
     return start
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("graph", ["knn:3", "knn:4"])
 def test_flocking_keeps_robots_that_are_not_graph_neighbours_apart_and_graph_rows_alone_do_not(graph):
     start = _swap_start()

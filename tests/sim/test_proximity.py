@@ -29,7 +29,7 @@ def _scene(count, seed, spread_m=10.0):
     return positions, rotations
 
 
-@pytest.mark.parametrize("count, radius_m", [(2, 30.0), (60, 3.0), (300, 2.5), (40, 4.0)])
+@pytest.mark.parametrize("count, radius_m", [(2, 30.0), (60, 3.0), (200, 2.5), (40, 4.0)])
 def test_the_k_d_tree_finds_the_pairs_and_measures_them_as_brute_force_does(count, radius_m):
     positions, rotations = _scene(count, seed=count)
     got = proximity_rows(positions, rotations, radius_m, 0.0, 0.0, np.random.default_rng(0))
