@@ -1,4 +1,4 @@
-"""Proximity sensing from truth: body-frame bearing and range to every vehicle within a radius, formation graph or not."""
+"""Proximity sensing from truth: body-frame bearing and range to every vehicle within a radius, graph or not."""
 
 from __future__ import annotations
 

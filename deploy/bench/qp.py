@@ -1,5 +1,4 @@
-"""`zenflock bench qp`: wall time per call of the OSQP pose-synchronisation QP and safety filter for K neighbours, set up
-afresh each call and as an agent runs them (warm-started, one tick after another)."""
+"""`zenflock bench qp`: wall time per call of the OSQP pose-sync QP and the safety filter: K neighbours, cold, warm."""
 
 from __future__ import annotations
 

@@ -93,7 +93,7 @@ def barrier_reach_m(max_speed_mps: float, cbf_gain: float, safety_distance_m: fl
 
 def _check_safety_sensing(s: Scenario, every_edge_ranged: bool) -> None:
     """What control.safety = cbf and the flocking law need sensed: the flocking sum a range to every graph neighbour;
-    the barrier proximity sensing (geometric) out beyond where it acts, or, seeing by camera, every robot a neighbour."""
+    the barrier proximity sensing (geometric) out beyond where it acts, or (by camera) every robot a neighbour."""
     flocking, cbf = s.control.law == "flocking", s.control.safety == "cbf"
     if not (flocking or cbf):
         return

@@ -14,7 +14,8 @@ from deploy.run.processes import free_tcp_port
 from transport.bridge import Received
 from transport.keys import Keys
 from transport.messages import (SCHEMA_VERSION, ClockTick, CommandBatchMsg, CommandMsg, Counters, OpsMsg,
-                                RelativeMeasurement, SenseMsg, SharedBearing, ShareMsg, VehicleStateMsg, encode)
+                                RelativeMeasurement, SensedRobot, SenseMsg, SharedBearing, ShareMsg, VehicleStateMsg,
+                                encode)
 from transport.router import router_config
 from transport.session import SessionConfig, Transport, open_raw_session
 
@@ -126,10 +127,15 @@ def test_vehicle_state_and_sense(agent_parts):
 
     def good_sense(k):
         return SenseMsg(agent=1, step=k, time_s=0.05 * k,
-                        measurements=[RelativeMeasurement(neighbour=0, bearing_body=(0.0, 1.0, 0.0))])
+                        measurements=[RelativeMeasurement(neighbour=0, bearing_body=(0.0, 1.0, 0.0))],
+                        proximity=[SensedRobot(neighbour=0, bearing_body=(0.0, 1.0, 0.0), range_m=1.0)])
 
     def bad_sense(k, rng):
-        choice = k % 3
+        choice = k % 4
+        if choice == 3:  # one bad proximity entry: dropped and counted alone, the rest of the sense taken
+            return SenseMsg(agent=1, step=k, time_s=0.0, measurements=[
+                RelativeMeasurement(neighbour=0, bearing_body=(1.0, 0.0, 0.0))], proximity=[
+                SensedRobot(neighbour=0, bearing_body=(1.0, 0.0, 0.0), range_m=float(rng.choice(BAD_FLOATS)))])
         if choice == 0:
             return SenseMsg(agent=1, step=k, time_s=0.0, measurements=[
                 RelativeMeasurement(neighbour=0, bearing_body=(0.0, 0.0, 0.0))])
@@ -151,6 +157,7 @@ def test_vehicle_state_and_sense(agent_parts):
     state, sense = vehicle.latest_state(), sensing.latest()
     assert np.all(np.isfinite(state.position_m)) and np.all(np.isfinite(state.rotation_world_body))
     assert all(np.all(np.isfinite(m.bearing_body)) for m in sense.measurements)
+    assert all(np.all(np.isfinite(m.bearing_body)) and math.isfinite(m.range_m) for m in sense.proximity)
 
 
 @pytest.mark.slow
