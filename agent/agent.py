@@ -224,11 +224,10 @@ class Agent:
             self.counters.received += 1
             return
         self.table.seen(share.agent, share.step)
-        if self.config.lockstep:
-            offer_s = share.time_s + self._dt_s  # used one step later
+        if self.config.lockstep:  # sent at its step's time, delayed from then, used at the next step at the earliest
+            self.faults.offer(share.agent, share, share.time_s, earliest_s=share.time_s + self._dt_s)
         else:
-            offer_s = self.clock.now_s()
-        self.faults.offer(share.agent, share, offer_s)
+            self.faults.offer(share.agent, share, self.clock.now_s())
 
     def _take_ops(self, key: str, payload: bytes) -> None:
         ops = decode_counted(payload, OpsMsg, self.counters)

@@ -95,6 +95,7 @@ class AgentConfig:
     target_process_noise: float = 10.0   # [target] process_noise: Q = q I2
     target_period_s: float = 0.05        # time between the target's measurement iterations (B = dt I)
     target_prior_m2: float = 10.0        # P(0) = this I2, x_bar(0) = 0
+    target_late_iterations: int = 10     # kcf: a neighbour's row this many iterations late is still fused
     safety: str = "none"                 # none | cbf (the zeroing-CBF safety filter on every velocity)
     safety_distance_m: float = 0.5       # D_c (flocking and safety cbf)
     cbf_gain: float = 1.0                # k_c

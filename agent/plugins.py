@@ -98,7 +98,8 @@ def make_estimators(config: AgentConfig) -> list[Estimator]:
         builtin.append(_make(TargetConsensus, config, {
             "consensus": config.target == "kcf", "consensus_gain": config.consensus_gain,
             "noise_m": config.target_noise_m, "process_noise": config.target_process_noise,
-            "period_s": config.target_period_s, "prior_m2": config.target_prior_m2}, "estimation.target"))
+            "period_s": config.target_period_s, "prior_m2": config.target_prior_m2,
+            "late_iterations": config.target_late_iterations}, "estimation.target"))
     if config.rotation == "consensus":  # the law's frame: the common one turned to the team's formation heading
         heading = _make(FormationHeading, config, {"gain": config.rotation_gain, "period_s": config.period_s},
                         "estimation.rotation")

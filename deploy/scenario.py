@@ -219,6 +219,10 @@ class EstimationSection(_Section):
                             "shared measurements, poster; Olfati-Saber 2007) | local_kf (own measurements only)")
     consensus_gain: float = Field(0.3, ge=0, le=100, description="kcf: eps of the consensus term")
     target_prior_m2: float = Field(10.0, gt=0, le=1e6, description="kcf / local_kf: P(0) = this I2 at x_bar(0) = 0")
+    target_late_iterations: int = Field(
+        10, ge=0, le=1000, description="kcf: a neighbour's information for an iteration fused up to this many "
+                                       "iterations ago is fused into it and the filter re-run to the newest "
+                                       "(control.kcf_delayed); older is counted too old; 0: late information dropped")
 
     @field_validator("plugins")
     @classmethod

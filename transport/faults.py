@@ -74,12 +74,15 @@ class LinkImpairment:
             return self._bad
         return imp.loss > 0 and self._rng.random() < imp.loss
 
-    def release_time(self, now_s: float) -> float:
+    def release_time(self, now_s: float, earliest_s: float | None = None) -> float:
+        """When a message sent at now_s is delivered: now_s + latency (+ jitter), not before earliest_s."""
         imp = self.impairment
         delay = imp.latency_s
         if imp.jitter_s > 0:
             delay = max(0.0, delay + self._rng.uniform(-imp.jitter_s, imp.jitter_s))
         release = now_s + delay
+        if earliest_s is not None:
+            release = max(release, earliest_s)
         if not imp.reorder:
             release = max(release, self._last_release_s)
             self._last_release_s = release
@@ -141,22 +144,26 @@ class FaultLayer:
         """Sources cut off from this receiver (a partition) until set again."""
         self._blocked = frozenset(sources)
 
-    def offer(self, src: int, item: Any, now_s: float) -> None:
+    def offer(self, src: int, item: Any, now_s: float, earliest_s: float | None = None) -> None:
+        """A message from src sent (or received) at now_s: dropped, or queued for release at now_s + its delay,
+        and never before earliest_s (lockstep: the receiver's next step, where a message of this step is used
+        first; a latency shorter than a step then delays nothing, as on the wall clock)."""
         self.counters.offered += 1
         if src in self._blocked:
             self.counters.partitioned += 1
             return
         link = self._link(src)
-        if link.clean:  # no draws: delivery at the offered time (lockstep offers "next step")
-            heapq.heappush(self._pending, (now_s, next(self._order), item))
+        if link.clean:  # no draws: delivery at the offered time (lockstep: its next step)
+            heapq.heappush(self._pending, (now_s if earliest_s is None else max(now_s, earliest_s),
+                                           next(self._order), item))
             return
         if link.lost():
             self.counters.dropped_injected += 1
             return
-        heapq.heappush(self._pending, (link.release_time(now_s), next(self._order), item))
+        heapq.heappush(self._pending, (link.release_time(now_s, earliest_s), next(self._order), item))
         if link.duplicated():
             self.counters.duplicated += 1
-            heapq.heappush(self._pending, (link.release_time(now_s), next(self._order), item))
+            heapq.heappush(self._pending, (link.release_time(now_s, earliest_s), next(self._order), item))
 
     def release(self, now_s: float) -> list[Any]:
         """Items whose delivery time has come, in delivery order."""

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agent.target_tracking import ESTIMATE_SHARE, INFO_SHARE, LOCAL_SHARE, PREVIOUS_INFO_SHARE
+from agent.target_tracking import ESTIMATE_SHARE, FINAL_SHARE, FUSION_SHARE, INFO_SHARE, LOCAL_SHARE, info_rows
 from control.kalman_consensus import LinearModel, centralized_filter
 
 SETTLE_ITERATIONS = 20  # the RMSEs leave out the first iterations (the prior's transient), as a settled figure
@@ -22,9 +22,11 @@ class TargetRecord:
 
     truth_m: dict[int, np.ndarray] = field(default_factory=dict)
     information: dict[int, dict[int, np.ndarray]] = field(default_factory=dict)  # k -> agent -> u_i
-    estimates_m: dict[int, dict[int, np.ndarray]] = field(default_factory=dict)  # agent -> k -> x_hat_i
+    estimates_m: dict[int, dict[int, np.ndarray]] = field(default_factory=dict)  # agent -> k -> x_hat_i at fusion
+    final_m: dict[int, dict[int, np.ndarray]] = field(default_factory=dict)      # agent -> k -> x_hat_i, window closed
     local_m: dict[int, dict[int, np.ndarray]] = field(default_factory=dict)      # agent -> k -> x_hat_i (no consensus)
     centroid_error_m: dict[int, tuple[float, float]] = field(default_factory=dict)  # k -> (t, |centroid - x(k)|)
+    fusion: dict[int, tuple[int, ...]] = field(default_factory=dict)  # agent -> its latest (on time, late, too old, malformed)
 
     def add_centroid(self, k: int, time_s: float, positions_m: np.ndarray) -> None:
         """control.follow = target: how far the formation's centroid (x, y of every vehicle) is from the target."""
@@ -37,11 +39,13 @@ class TargetRecord:
             self.truth_m[k] = np.asarray(target_m[:2], dtype=float)
 
     def add_share(self, agent: int, values) -> None:
-        for name in (INFO_SHARE, PREVIOUS_INFO_SHARE):
-            row = values.get(name)
-            if row is not None and len(row) == 9 and any(row[3:7]):  # U_i = 0: out of range, nothing measured
-                self.information.setdefault(int(row[0]), {})[agent] = np.asarray(row[1:3], dtype=float)
-        for name, into in ((ESTIMATE_SHARE, self.estimates_m), (LOCAL_SHARE, self.local_m)):
+        for k, u, big_u, _ in info_rows(values.get(INFO_SHARE)):
+            if big_u.any():  # U_i = 0: out of range, nothing measured
+                self.information.setdefault(k, {})[agent] = u
+        counts = values.get(FUSION_SHARE)
+        if counts is not None and len(counts) == 4:
+            self.fusion[agent] = tuple(int(c) for c in counts)
+        for name, into in ((ESTIMATE_SHARE, self.estimates_m), (LOCAL_SHARE, self.local_m), (FINAL_SHARE, self.final_m)):
             row = values.get(name)
             if row is not None and len(row) == 3:
                 into.setdefault(agent, {})[int(row[0])] = np.asarray(row[1:], dtype=float)
@@ -94,16 +98,24 @@ def centralized_errors_m(target: TargetRecord, noise_m: float, process_noise: fl
 
 
 def target_summary(record) -> tuple[dict | None, dict]:
-    """(the target keys of the `estimation` block, or None without an estimated target; arrays for the plot)."""
+    """(the target keys of the `estimation` block, or None without an estimated target; arrays for the plot).
+
+    target_rmse_m: each agent's x_hat_i(k) as final, once k left its filter's window with every neighbour's
+    information for k that came within it (agent.target_tracking); target_rmse_at_fusion_m: as fused at k's own
+    tick, what the control used then (equal with no late information)."""
     s = record.plan.scenario
     target = record.target
     if s.target is None or s.estimation.target == "none" or not target.estimates_m:
         return None, {}
     agents = sorted(target.estimates_m)
-    per_agent = {i: {k: float(np.linalg.norm(x - target.truth_m[k])) for k, x in target.estimates_m[i].items()
-                     if k in target.truth_m} for i in agents}
-    local = {i: {k: float(np.linalg.norm(x - target.truth_m[k])) for k, x in target.local_m.get(i, {}).items()
-                 if k in target.truth_m} for i in agents}
+
+    def errors(estimates: dict[int, np.ndarray]) -> dict[int, float]:
+        return {k: float(np.linalg.norm(x - target.truth_m[k])) for k, x in estimates.items() if k in target.truth_m}
+
+    at_fusion = {i: errors(target.estimates_m[i]) for i in agents}
+    # x_hat_i(k) once k left the filter's window (its late information in); a run shorter than the window: at fusion
+    per_agent = {i: errors(target.final_m[i]) if target.final_m.get(i) else at_fusion[i] for i in agents}
+    local = {i: errors(target.local_m.get(i, {})) for i in agents}
     period_s = max(1, int(round(s.control.rate_hz / s.target.rate_hz))) / s.control.rate_hz
     central = centralized_errors_m(target, s.target.measurement_noise_m, s.target.process_noise, period_s,
                                    s.estimation.target_prior_m2)
@@ -112,14 +124,20 @@ def target_summary(record) -> tuple[dict | None, dict]:
     block = {
         "target_filter": s.estimation.target,
         "target_agents": agents,
-        "target_iterations": max((max(e, default=-1) + 1 for e in per_agent.values()), default=0),
+        "target_iterations": max((max(e, default=-1) + 1 for e in at_fusion.values()), default=0),
         "target_rmse_from_iteration": SETTLE_ITERATIONS,
         "target_rmse_m": rmse,
+        "target_rmse_at_fusion_m": [_rmse(at_fusion[i]) for i in agents],
         "local_kf_rmse_m": [_rmse(local[i]) for i in agents],
         "target_filter_restarts": [_restarts(per_agent[i]) for i in agents],  # a killed robot's filter started again
         "centralized_rmse_m": central_rmse,
         "target_rmse_over_centralized": [r / central_rmse if r is not None and central_rmse else None for r in rmse],
     }
+    if s.estimation.target == "kcf":  # each neighbour's iteration as the agent took it (agent.target_tracking)
+        counts = [target.fusion.get(i, (0, 0, 0, 0)) for i in agents]
+        block["target_late_iterations"] = s.estimation.target_late_iterations
+        for at, name in enumerate(("on_time", "late", "too_old", "malformed")):
+            block[f"target_fused_{name}" if at < 2 else f"target_{name}"] = [c[at] for c in counts]
     if s.control.follow == "target":
         block.update(_tracking(target, s.duration_s))
         tracking = block["formation_tracking_rmse_m"]

@@ -221,7 +221,8 @@ def _target_filter(s) -> dict:
     return {"target": s.estimation.target, "consensus_gain": s.estimation.consensus_gain,
             "target_noise_m": s.target.measurement_noise_m, "target_process_noise": s.target.process_noise,
             "target_period_s": _target_every_steps(s) / s.control.rate_hz,
-            "target_prior_m2": s.estimation.target_prior_m2}
+            "target_prior_m2": s.estimation.target_prior_m2,
+            "target_late_iterations": s.estimation.target_late_iterations}
 
 
 def check_plugins(plan: RunPlan) -> None:

@@ -98,3 +98,18 @@ def test_a_receiver_with_no_impaired_link_takes_messages_at_once_except_from_a_p
     for impaired in (FaultLayer(dst=1, per_link={(0, 1): Impairment(latency_s=0.1)}),
                      FaultLayer(dst=1, default=Impairment(loss=0.1))):
         assert not impaired.transparent and not impaired.passes(0) and impaired.counters.offered == 0
+
+
+def test_lockstep_latency_counts_from_the_send_and_a_latency_under_a_step_delays_nothing():
+    """A share of step k (sent at t_k) is used at step k + 1 at the earliest; its latency runs from t_k, so 20 ms
+    (under one 50 ms step) still makes step k + 1 and 120 ms makes step k + 3 (t_k + 150 ms), as on the wall clock."""
+    dt = 0.05
+    for latency_s, due_step in ((0.0, 1), (0.02, 1), (0.05, 1), (0.12, 3)):
+        layer = FaultLayer(0, Impairment(latency_s=latency_s))
+        layer.offer(1, "share of step 0", 0.0, earliest_s=dt)
+        steps = [k for k in range(6) if layer.release(k * dt)]
+        assert steps == [due_step], latency_s
+    # the model it replaces, latency added after the step boundary, loses the step a 20 ms share was meant for
+    old = FaultLayer(0, Impairment(latency_s=0.02))
+    old.offer(1, "share of step 0", 0.0 + dt)
+    assert [k for k in range(6) if old.release(k * dt)] == [2]
