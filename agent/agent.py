@@ -83,6 +83,9 @@ class Agent:
                                               else WallClock(config.rate_hz, epoch_monotonic_s))
         self._dt_s = config.period_s  # lockstep: the world's step, as its clock ticks say
         self._stop = asyncio.Event()
+        self.killed = False  # ops/fault kill (one agent of a batched process): gone without a word
+        self._thawed = asyncio.Event()  # cleared while frozen (ops/fault freeze ... thaw)
+        self._thawed.set()
         self._tick_sleep: asyncio.Future | None = None
         self._seq = 0
         self._loop_ms: collections.deque[float] = collections.deque(maxlen=LOOP_TIMES_KEPT)
@@ -158,6 +161,33 @@ class Agent:
         finally:
             running.cancel()
             self.hold_reason = ""
+
+    # ---------------------------------------------------------------- faults on one agent of a process
+    def kill(self) -> None:
+        """Die as a killed process would (agent.agent_faults): no more commands, shares or statuses, the liveliness
+        token dropped (the world and the supervisor see it go), nothing taken in; the process and its other agents
+        go on."""
+        self.killed = True
+        self.transport.drop_liveliness_token(self.keys.agent_alive(self.config.agent_id))
+        self.shares.unfollow(self._following)
+        for inbox in (self._clock_in, self._alive_in, self._ops_in):
+            if inbox is not None:
+                inbox.close()
+        self._thawed.set()
+        self.stop()
+
+    def freeze(self) -> None:
+        """Stop responding, as a stopped (SIGSTOP) process: no ticks, commands, shares or statuses until `thaw()`;
+        the liveliness token stays and what arrives meanwhile waits (bounded) as it would in a frozen process."""
+        self._thawed.clear()
+
+    def thaw(self) -> None:
+        self._thawed.set()
+        self._wakeup.set()
+
+    @property
+    def frozen(self) -> bool:
+        return not self._thawed.is_set()
 
     def stop(self) -> None:
         self._stop.set()
@@ -255,6 +285,9 @@ class Agent:
         """Until `stop()`: wait for a tick, sense, estimate, control, actuate, share, report."""
         try:
             while not self._stop.is_set():
+                if not self._thawed.is_set():
+                    await self._thawed.wait()
+                    continue
                 tick = await self._next_tick()
                 if tick is None:
                     break
@@ -268,13 +301,14 @@ class Agent:
         stopped (then call `finish()`)."""
         if self._stop.is_set():
             return False
-        self._run_tick(self._take_wall_tick(poll_shared=False))
+        if self._thawed.is_set():
+            self._run_tick(self._take_wall_tick(poll_shared=False))
         return True
 
     def finish(self) -> None:
         """Stopped: take in what is left and publish the final status (once; after landing, for a vehicle that
         lands at the end: `land_vehicle`)."""
-        if self.mode is Mode.STOPPED or self._final_deferred:
+        if self.mode is Mode.STOPPED or self._final_deferred or self.killed:
             return
         self.mode = Mode.STOPPED
         self._pump()
@@ -458,6 +492,8 @@ class Agent:
 
     # ---------------------------------------------------------------- reporting
     def _publish_status(self, tick: Tick, final: bool = False) -> None:
+        if self.killed:
+            return  # a killed agent says nothing more
         if self.mode is Mode.STARTING and not self._preparing and self.vehicle.latest_state() is not None:
             self.mode = Mode.READY
         ms = sorted(self._loop_ms) or [0.0]  # a few hundred floats: cheaper in Python than through an array

@@ -7,6 +7,7 @@ import time
 from collections.abc import Sequence
 
 from agent.agent import Agent
+from agent.agent_faults import ProcessAgents
 from agent.config import AgentConfig
 from agent.links import LinkContext, SharedSources, open_sensing, open_vehicle
 from agent.shares import BatchShares, KeyShares, Shares
@@ -32,54 +33,55 @@ def process_shares(transport: Transport, configs: Sequence[AgentConfig]) -> Shar
     return KeyShares(transport, keys, agent_count=config.count, lockstep=config.lockstep)
 
 
-async def tick_together(agents: Sequence[Agent], shared: SharedSources) -> None:
-    """Wall-clock agents of one process (one epoch, one rate) ticked in turn on one loop timer per tick,
-    instead of a task, a future and a timer per agent. A stopped agent drops out at its next tick.
+def _agent_maker(transport: Transport, shared: SharedSources, shares: Shares, epoch_s: float):
+    """config -> an Agent with its own counters, wake-up event and the links its config names (a restarted agent
+    gets a fresh one of each)."""
+    def make(cfg: AgentConfig) -> Agent:
+        counters, wakeup = Counters(), asyncio.Event()
+        ctx = LinkContext(transport, cfg, counters, wakeup if cfg.lockstep else None, shared)
+        vehicle = ctx.vehicle = open_vehicle(cfg.vehicle_link, ctx)
+        sensing = open_sensing(cfg.sensing_link, ctx)
+        return Agent(cfg, transport, vehicle, sensing, shares=shares, shared=shared, wakeup=wakeup,
+                     counters=counters, epoch_monotonic_s=epoch_s)
+    return make
 
-    The sources they share (vehicle batches, the share traffic) are polled once per tick, before the agents.
-    """
-    active = list(agents)
-    try:
-        while active:
-            delay_s = active[0].clock.delay_to_next_s()
-            if delay_s > 0.0:
-                await asyncio.sleep(delay_s)
-            shared.poll()
-            active = [a for a in active if a.wall_tick()]
-    finally:
-        for a in agents:
-            a.finish()
+
+async def _connect(agent: Agent) -> None:
+    """A real autopilot link must be up before the loop starts; it reports what it waits for while it connects
+    (and takes off). A simulated vehicle is there at once."""
+    if agent.config.vehicle_link == "mavlink":
+        await agent.connect_vehicle(EXTERNAL_CONNECT_TIMEOUT_S)
+    else:
+        await agent.vehicle.connect(CONNECT_TIMEOUT_S)
 
 
 async def run_agents(configs: Sequence[AgentConfig], session: SessionConfig,
                      stop: asyncio.Event | None = None) -> list[Agent]:
     """Run agents sharing one session until each stops (ops/stop, SIGTERM/SIGINT, or `stop`); each agent's links
-    are the ones its config names (AgentConfig.vehicle_link, sensing_link)."""
+    are the ones its config names (AgentConfig.vehicle_link, sensing_link). One agent of several may be killed,
+    frozen and restarted by ops/fault (agent.agent_faults); the process waits for a killed one's restart until
+    ops/stop. Returns the agents as they ended (a restarted one in place of the one killed)."""
     if not configs:
         raise ValueError("run_agents needs at least one agent config")
     loop = asyncio.get_running_loop()
     transport = Transport(session, loop)
-    agents: list[Agent] = []
     shared = SharedSources()
     shares = shared.get("shares", lambda: process_shares(transport, configs))
     epoch_s = time.monotonic()  # wall-clock agents of one process tick together: one loop wake-up per tick
+    make = _agent_maker(transport, shared, shares, epoch_s)
+    made: list[Agent] = []
+    group: ProcessAgents | None = None
     try:
         for cfg in configs:
-            counters, wakeup = Counters(), asyncio.Event()
-            ctx = LinkContext(transport, cfg, counters, wakeup if cfg.lockstep else None, shared)
-            vehicle = ctx.vehicle = open_vehicle(cfg.vehicle_link, ctx)
-            sensing = open_sensing(cfg.sensing_link, ctx)
-            agents.append(Agent(cfg, transport, vehicle, sensing, shares=shares, shared=shared, wakeup=wakeup,
-                                counters=counters, epoch_monotonic_s=epoch_s))
-
-        for a in agents:  # a real autopilot link must be up before the loop starts
-            if a.config.vehicle_link == "mavlink":  # reports what it waits for while it connects (and takes off)
-                await a.connect_vehicle(EXTERNAL_CONNECT_TIMEOUT_S)
-            else:  # a simulated vehicle is there at once
-                await a.vehicle.connect(CONNECT_TIMEOUT_S)
+            made.append(make(cfg))
+        for a in made:
+            await _connect(a)
+        group = ProcessAgents(made, transport, make, _connect)
 
         def stop_all(*_: object) -> None:
-            for a in agents:
+            group.stopping = True
+            group.changed.set()
+            for a in group.agents.values():
                 a.stop()
 
         watcher = None
@@ -88,22 +90,23 @@ async def run_agents(configs: Sequence[AgentConfig], session: SessionConfig,
                 await stop.wait()
                 stop_all()
             watcher = asyncio.create_task(watch())
+        listener = asyncio.create_task(group.listen())
         process_started(stop_all, loop)
-        if len(agents) > 1 and all(not a.config.lockstep for a in agents) and \
-                len({a.config.rate_hz for a in agents}) == 1:
-            await tick_together(agents, shared)
+        if len(made) > 1 and all(not a.config.lockstep for a in made) and len({a.config.rate_hz for a in made}) == 1:
+            await group.tick_together(shared)
         else:
-            await asyncio.gather(*(a.run() for a in agents))
+            await group.run_each()
+        listener.cancel()
         if watcher is not None:
             watcher.cancel()
-        for a in agents:  # external vehicles land after the run; their final status follows
+        for a in group.running():  # external vehicles land after the run; their final status follows
             if a.config.takeoff_altitude_m > 0.0:
                 await a.land_vehicle()
         await asyncio.sleep(0.05)  # let the final status messages leave
     finally:
-        for a in agents:
+        for a in (list(group.agents.values()) if group is not None else made):
             a.vehicle.close()
             a.sensing.close()
         shares.flush()
         transport.close()
-    return agents
+    return list(group.agents.values()) if group is not None else made

@@ -62,6 +62,7 @@ class Shares(Protocol):
 
     def follow(self, agent_id: int, neighbours: Sequence[int], deliver: Callable[[ShareMsg], None],
                counters: Counters, wakeup: asyncio.Event | None) -> Following: ...
+    def unfollow(self, following: Following) -> None: ...
     def publish(self, share: ShareMsg) -> None: ...
     def poll(self) -> None: ...
     def flush(self) -> None: ...
@@ -103,6 +104,13 @@ class KeyShares:
         self._out[agent_id] = t.publisher(self._keys.agent_share(agent_id))
         return follower
 
+    def unfollow(self, following: Following) -> None:
+        """The agent that follows is gone (killed): nothing more is delivered to it, its inbox takes nothing."""
+        if following in self._followers:
+            self._followers.remove(following)
+            if following.inbox is not None:
+                following.inbox.close()
+
     def poll(self) -> None:
         for f in self._followers:
             if f.inbox is None:
@@ -127,11 +135,12 @@ class KeyShares:
 
 
 class _BatchFollower:
-    __slots__ = ("deliver", "counters")
+    __slots__ = ("deliver", "counters", "wakeup")
     dropped_overflow = 0  # a batch inbox is the process's, not one agent's
 
-    def __init__(self, deliver: Callable[[ShareMsg], None], counters: Counters) -> None:
-        self.deliver, self.counters = deliver, counters
+    def __init__(self, deliver: Callable[[ShareMsg], None], counters: Counters,
+                 wakeup: asyncio.Event | None = None) -> None:
+        self.deliver, self.counters, self.wakeup = deliver, counters, wakeup
 
 
 class BatchShares:
@@ -182,7 +191,7 @@ class BatchShares:
             self._first_counters = counters
         if wakeup is not None:
             self._wakeups.append(wakeup)
-        follower = _BatchFollower(deliver, counters)
+        follower = _BatchFollower(deliver, counters, wakeup)
         for j in neighbours:
             self._followers.setdefault(j, []).append(follower)
             span = self._span_of(j)
@@ -191,6 +200,15 @@ class BatchShares:
                 self._inboxes[span] = (self._transport.subscribe(key, maxlen=16, wakeup=self) if self._lockstep
                                        else self._transport.poll(key, maxlen=16))
         return follower
+
+    def unfollow(self, following: Following) -> None:
+        """The agent that follows is gone (killed): nothing more is delivered to it or wakes it. The batch
+        subscriptions stay (the process's other agents, or the agent restarted, read them)."""
+        for followers in self._followers.values():
+            if following in followers:
+                followers.remove(following)
+        if following.wakeup in self._wakeups:
+            self._wakeups.remove(following.wakeup)
 
     def _all_local(self, span: tuple[int, int]) -> bool:
         return all(a in self._local for a in range(span[0], span[1] + 1))

@@ -285,7 +285,8 @@ class LeaderSection(_Section):
 
 class FaultEntry(_Section):
     """kill (SIGKILL) | freeze (SIGSTOP for for_s, then SIGCONT) | restart (a killed agent comes back
-    with fresh state) | partition (groups cut from each other for for_s) | hide (vision: agent's marker
+    with fresh state): on the agent's process with agents.per_process = 1, on that one agent of its process
+    (ops/fault, agent.agent_faults) with more | partition (groups cut from each other for for_s) | hide (vision: agent's marker
     vanishes from every camera for for_s) | link_down (`zenflock run --hosts --netns`: host `host`'s network
     interface down for for_s, then up again)."""
 
@@ -384,8 +385,6 @@ class Scenario(_Section):
                 raise ValueError(f"faults[{k}].agent = {f.agent} but agents.count = {n}")
             if any(not 0 <= i < n for g in f.groups for i in g):
                 raise ValueError(f"faults[{k}].groups: agent id out of range for agents.count = {n}")
-            if f.kind in ("kill", "freeze", "restart") and self.agents.per_process != 1:
-                raise ValueError(f"faults[{k}]: {f.kind} acts on a process: needs agents.per_process = 1")
         if self.agents.link == "mavlink":
             if self.agents.vehicle != "quadrotor":
                 raise ValueError("agents.link = mavlink needs agents.vehicle = quadrotor")

@@ -48,6 +48,14 @@ class Inbox:
         self._sources: list = []  # polled subscriptions (transport.polled), pumped by drain()
         self.dropped_overflow = 0
         self.pushed = 0
+        self.closed = False
+
+    def close(self) -> None:
+        """Its reader is gone (one agent of a process killed): drop what is queued and everything pushed from now on.
+        The subscription that feeds it stays for the other inboxes of its key (a flag: Zenoh threads push)."""
+        with self._lock:
+            self.closed = True
+            self._items.clear()
 
     @property
     def maxlen(self) -> int:
@@ -61,6 +69,8 @@ class Inbox:
     def push(self, item: Received) -> None:
         """Called from any thread."""
         with self._lock:
+            if self.closed:
+                return
             if len(self._items) == self._items.maxlen:
                 self.dropped_overflow += 1
             self._items.append(item)

@@ -144,6 +144,7 @@ class Transport:
         self._polled: dict[str, PolledSubscription] = {}
         self._liveliness: dict[str, tuple[list[Inbox], set[str]]] = {}
         self._liveliness_lock = threading.Lock()
+        self._tokens: dict[str, object] = {}  # liveliness key -> its token, for drop_liveliness_token
 
     def publisher(self, key: str, *, reliable_block: bool = False) -> Publisher:
         congestion = zenoh.CongestionControl.BLOCK if reliable_block else zenoh.CongestionControl.DROP
@@ -210,8 +211,18 @@ class Transport:
         self._owned.handles.append(self._session.declare_subscriber(key_expr, on_sample))
 
     def liveliness_token(self, key: str) -> None:
-        """Hold a liveliness token on `key` until close() (or the process dies)."""
-        self._owned.handles.append(self._session.liveliness().declare_token(key))
+        """Hold a liveliness token on `key` until close(), drop_liveliness_token(key) or the process dies."""
+        handle = self._session.liveliness().declare_token(key)
+        self._owned.handles.append(handle)
+        self._tokens[key] = handle
+
+    def drop_liveliness_token(self, key: str) -> None:
+        """Undeclare the token on `key` (one agent of a process killed: watchers see it go); no-op without one."""
+        handle = self._tokens.pop(key, None)
+        if handle is None:
+            return
+        self._owned.handles.remove(handle)
+        handle.undeclare()
 
     def watch_liveliness(self, key_expr: str, *, maxlen: int = 1024, wakeup: asyncio.Event | None = None,
                          inbox: Inbox | None = None) -> Inbox:

@@ -59,8 +59,9 @@ class VehicleBatch:
         """Agent `agent` of this process reads its vehicle through this batch."""
         if not self.first <= agent <= self.last:
             raise ValueError(f"agent {agent} is not in vehicle batch {self.first}-{self.last}")
-        if agent in self._counters:
+        if self._counters.get(agent) is counters:
             return  # its vehicle and its sensing both read through this batch
+        # new counters for a registered agent: it was restarted in this process (agent.agent_faults), fresh
         self._counters[agent] = counters
         if self._process_counters is None:
             self._process_counters = counters

@@ -161,9 +161,15 @@ class Supervisor:
         return await pump_until(pump, predicate, timeout_s, wakeup=self._wakeup,
                                 max_sleep_s=POLL_S if self._polled else 0.2)
 
+    def _killed_processes(self) -> set[str]:
+        """The agent processes a [[faults]] kill ended (one agent of a process of several dies alone: none)."""
+        if self.plan.scenario.agents.per_process > 1:
+            return set()
+        return {f"agents-{i}" for i in self.killed}
+
     def _check_children(self) -> None:
         for name, child in self.procs.children.items():
-            if not child.alive and name not in {f"agents-{i}" for i in self.killed}:
+            if not child.alive and name not in self._killed_processes():
                 if name.startswith("agents-") and self._started:
                     continue  # an agent process may end on its own once stopped
                 last = self.procs.tail(name, lines=1).strip()
@@ -211,6 +217,7 @@ class Supervisor:
             self._ops_start = t.publisher(self.keys.ops("start"))
             self._ops_stop = t.publisher(self.keys.ops("stop"))
             self._ops_partition = t.publisher(self.keys.ops("partition"))
+            self._ops_fault = t.publisher(self.keys.ops("fault"))  # kill, freeze, restart one agent of a process
             self._ops_hide = {verb: t.publisher(self.keys.ops(verb)) for verb in ("hide", "show")}
             self._pending_faults: list = []
             self._router = router
@@ -280,7 +287,7 @@ class Supervisor:
 
         next_rss = [time.monotonic() + 2.0]
         self._wall_start = wall_start
-        watch = self._watch = RunWatch(self.procs, lambda: {f"agents-{i}" for i in self.killed}, own_router=self.opts.router is None,
+        watch = self._watch = RunWatch(self.procs, self._killed_processes, own_router=self.opts.router is None,
                          stall_limit_s=WORLD_STALL_LIMIT_S + (s.world.lockstep_deadline_s if s.mode == "lockstep" else 0))
 
         def on_tick() -> None:
@@ -347,12 +354,21 @@ class Supervisor:
                 "--no-state", "--default-modules=", "--streamrate=-1"], module="MAVProxy.mavproxy", in_log_dir=True)
 
     def _apply_fault(self, fault) -> None:
-        """Process faults by signal, partitions by `ops/partition`; each one noted in the summary."""
+        """Process faults by signal (on one agent of a process of several: by `ops/fault`), partitions by
+        `ops/partition`; each one noted in the summary."""
         name = f"agents-{fault.agent}"
         now = self.record.last_time_s
-        if fault.kind in ("kill", "freeze", "restart") and name not in self.procs.children:
-            raise RunError(f"faults: agent {fault.agent} does not run in its own process (agents.per_process > 1)")
-        if fault.kind == "kill":
+        if fault.kind in ("kill", "freeze", "restart") and self.plan.scenario.agents.per_process > 1:
+            self._ops_fault.put(encode(OpsMsg(verb=fault.kind, agents=[fault.agent])))
+            if fault.kind == "freeze":
+                self._pending_faults.append((now + fault.for_s, "thaw", fault))
+            elif fault.kind == "kill":
+                self.killed.add(fault.agent)
+                self.record.killed.add(fault.agent)
+            else:
+                self.killed.discard(fault.agent)
+                self.record.killed.discard(fault.agent)
+        elif fault.kind == "kill":
             self.procs.kill(name)
             self.killed.add(fault.agent)
             self.record.killed.add(fault.agent)
@@ -388,7 +404,9 @@ class Supervisor:
         for item in due:
             self._pending_faults.remove(item)
             _, action, fault = item
-            if action == "thaw":
+            if action == "thaw" and self.plan.scenario.agents.per_process > 1:
+                self._ops_fault.put(encode(OpsMsg(verb="thaw", agents=[fault.agent])))
+            elif action == "thaw":
                 child = self.procs.children.get(f"agents-{fault.agent}")
                 if child is not None and child.alive:
                     child.popen.send_signal(signal.SIGCONT)

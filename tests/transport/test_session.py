@@ -88,6 +88,34 @@ def test_publish_subscribe_and_liveliness_through_router(router, separate_liveli
     asyncio.run(asyncio.wait_for(main(), 20))
 
 
+def test_one_token_of_a_session_dropped_and_one_inbox_closed_leave_the_others_alone(router):
+    """One agent of a process killed: its liveliness token goes (a watcher hears the delete) while the process's
+    other token stays; its inbox takes nothing more while another inbox of the same key still does."""
+    async def main():
+        cfg = SessionConfig(connect=(router,))
+        a, b = Transport(cfg), Transport(cfg)
+        try:
+            alive = b.watch_liveliness("zf/t/agent/*")
+            a.liveliness_token("zf/t/agent/1")
+            a.liveliness_token("zf/t/agent/2")
+            assert await wait_for(lambda: len(alive) >= 2)
+            alive.drain()
+            a.drop_liveliness_token("zf/t/agent/1")
+            a.drop_liveliness_token("zf/t/agent/9")  # none: nothing happens
+            assert await wait_for(lambda: len(alive) > 0)
+            await asyncio.sleep(0.2)  # a wrong second delete would come now
+            assert [(x.key, x.kind) for x in alive.drain()] == [("zf/t/agent/1", "delete")]
+            dead, other = b.subscribe("zf/t/x"), b.subscribe("zf/t/x")
+            dead.close()
+            pub = a.publisher("zf/t/x")
+            assert await routed(lambda: pub.put(b"probe"), other)
+            assert len(dead) == 0 and dead.pushed == 0
+        finally:
+            a.close()
+            b.close()
+    asyncio.run(asyncio.wait_for(main(), 20))
+
+
 def test_a_full_inbox_never_blocks_the_publisher_own_key(router):
     """Publishing on a key we subscribe to, with a stalled loop, must neither block nor grow memory."""
     async def main():
