@@ -223,6 +223,10 @@ class EstimationSection(_Section):
                             "shared measurements, poster; Olfati-Saber 2007) | local_kf (own measurements only)")
     consensus_gain: float = Field(0.3, ge=0, le=100, description="kcf: eps of the consensus term")
     target_prior_m2: float = Field(10.0, gt=0, le=1e6, description="kcf / local_kf: P(0) = this I2 at x_bar(0) = 0")
+    target_late_iterations: int = Field(
+        10, ge=0, le=1000, description="kcf: a neighbour's information for an iteration fused up to this many "
+                                       "iterations ago is fused into it and the filter re-run to the newest "
+                                       "(control.kcf_delayed); older is counted too old; 0: late information dropped")
 
     @field_validator("plugins")
     @classmethod
@@ -285,7 +289,8 @@ class LeaderSection(_Section):
 
 class FaultEntry(_Section):
     """kill (SIGKILL) | freeze (SIGSTOP for for_s, then SIGCONT) | restart (a killed agent comes back
-    with fresh state) | partition (groups cut from each other for for_s) | hide (vision: agent's marker
+    with fresh state): on the agent's process with agents.per_process = 1, on that one agent of its process
+    (ops/fault, agent.agent_faults) with more | partition (groups cut from each other for for_s) | hide (vision: agent's marker
     vanishes from every camera for for_s) | link_down (`zenflock run --hosts --netns`: host `host`'s network
     interface down for for_s, then up again)."""
 
@@ -384,8 +389,6 @@ class Scenario(_Section):
                 raise ValueError(f"faults[{k}].agent = {f.agent} but agents.count = {n}")
             if any(not 0 <= i < n for g in f.groups for i in g):
                 raise ValueError(f"faults[{k}].groups: agent id out of range for agents.count = {n}")
-            if f.kind in ("kill", "freeze", "restart") and self.agents.per_process != 1:
-                raise ValueError(f"faults[{k}]: {f.kind} acts on a process: needs agents.per_process = 1")
         if self.agents.link == "mavlink":
             if self.agents.vehicle != "quadrotor":
                 raise ValueError("agents.link = mavlink needs agents.vehicle = quadrotor")
