@@ -71,6 +71,7 @@ class AgentConfig:
     marker_offset_body_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # camera link: where markers sit on bodies
     mavlink_url: str = ""                # e.g. udpin:127.0.0.1:14550 (we listen, the autopilot sends)
     autopilot: str = "ardupilot"         # ardupilot | px4
+    mavlink_signing_key: str = ""        # a mavlink-signing.key file (`zenflock keys`): sign the link; "": unsigned
     # world.vehicles = external: the swarm frame's origin (lat, lon deg, alt m AMSL) that HOME_POSITION places the
     # autopilot in; the agent takes off to takeoff_altitude_m (swarm z) before the run, reports its vehicle's state
     # on vehicle/<i>/reported for the world to measure from, and lands after it

@@ -46,6 +46,9 @@ def run(scenario: Path = typer.Argument(..., help="scenario TOML"),
         netns: bool = typer.Option(False, "--netns", help="--hosts: each host its own network namespace (root)"),
         sitl: Optional[Path] = typer.Option(None, "--sitl", help="ARDUCOPTER binary: one SITL copter per agent "
                                                                  "(world.vehicles = external), landed and reaped after"),
+        px4: Optional[Path] = typer.Option(None, "--px4", help="PX4_BUILD folder (build/px4_sitl_default): one PX4 "
+                                                               "SIH copter per agent flying px4 (agents.autopilot "
+                                                               "/ autopilots), landed and reaped after"),
         view: bool = typer.Option(False, "--view", help="a live 3-D view (Rerun, [view] extra) served on 127.0.0.1; "
                                                         "prints its URL, writes run.rrd"),
         view_port: Optional[int] = typer.Option(None, "--view-port", min=1, max=65535,
@@ -54,7 +57,7 @@ def run(scenario: Path = typer.Argument(..., help="scenario TOML"),
     """Run a scenario: router, world and agents; writes summary.json, log.mcap and plots/."""
     if is_carry_scenario(scenario):  # a carrying scenario (carry-*.toml): `zenflock carry FILE --processes`
         given = [flag for flag, value in (("--agents", agents), ("--seed", seed), ("--set", set_), ("--secure", secure),
-                                          ("--hosts", hosts), ("--netns", netns), ("--sitl", sitl),
+                                          ("--hosts", hosts), ("--netns", netns), ("--sitl", sitl), ("--px4", px4),
                                           ("--router", router)) if value]  # its router: zenflock carry --router
         from deploy.carry.launch import launch_carry_file_as_run
         launch_carry_file_as_run(scenario, out, force, view, view_port, given)
@@ -62,7 +65,7 @@ def run(scenario: Path = typer.Argument(..., help="scenario TOML"),
     overrides = overrides_from_flags(agents, seed, set_)
     if secure:
         overrides["security.enabled"] = True
-    launch_run(scenario, out, overrides, router, quiet, force, hosts, netns, sitl, _view_port(view, view_port))
+    launch_run(scenario, out, overrides, router, quiet, force, hosts, netns, sitl, _view_port(view, view_port), px4)
 
 
 @app.command("view")

@@ -70,6 +70,19 @@ class AgentsSection(_Section):
     mavproxy: list[AgentId] = Field([], description="agents whose MAVLink link goes through a MAVProxy router")
     mavlink_urls: list[str] = Field([], description="world.vehicles = external: each agent's autopilot, a pymavlink "
                                                     "URL (tcp:127.0.0.1:5760, udpin:...); zenflock run --sitl sets them")
+    autopilots: list[Literal["ardupilot", "px4"]] = Field(
+        [], description="each agent's autopilot (a mixed swarm, e.g. --sitl with --px4); default: agents.autopilot "
+                        "for every agent")
+    mavlink_signing: bool = Field(False, description="MAVLink 2 signing on every agent's link: the swarm's key is "
+                                                     "given to each autopilot (SETUP_SIGNING), then every packet is "
+                                                     "signed and unsigned ones are refused; ArduPilot only")
+    mavlink_signing_key: str | None = Field(None, description="agents.mavlink_signing: a `zenflock keys` "
+                                                              "mavlink-signing.key file; default: the security.keys "
+                                                              "folder's, else a new key in the run folder")
+
+    def autopilot_of(self, agent: int) -> str:
+        """Agent `agent`'s autopilot: agents.autopilots[agent], else agents.autopilot."""
+        return self.autopilots[agent] if self.autopilots else self.autopilot
 
     @field_validator("initial")
     @classmethod
@@ -398,6 +411,15 @@ class Scenario(_Section):
             if self.estimation.frame == "local":
                 raise ValueError("world.vehicles = external needs estimation.frame = shared (the autopilots report "
                                  "in the swarm frame)")
+        if self.agents.autopilots and len(self.agents.autopilots) != n:
+            raise ValueError(f"agents.autopilots has {len(self.agents.autopilots)} entries for agents.count = {n}")
+        if self.agents.mavlink_signing:
+            if self.agents.link != "mavlink":
+                raise ValueError("agents.mavlink_signing needs agents.link = mavlink")
+            px4 = [i for i in range(n) if self.agents.autopilot_of(i) == "px4"]
+            if px4:
+                raise ValueError(f"agents.mavlink_signing: PX4 does not check MAVLink 2 signatures (it ignores "
+                                 f"SETUP_SIGNING), agents {px4} fly PX4; sign ArduPilot swarms only")
         if self.agents.mavlink_urls and len(self.agents.mavlink_urls) != n:
             raise ValueError(f"agents.mavlink_urls has {len(self.agents.mavlink_urls)} URLs for agents.count = {n}")
         for i in self.agents.static:

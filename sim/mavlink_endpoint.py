@@ -26,6 +26,7 @@ from sim.autopilot_params import (MAV_PARAM_TYPE_REAL32, autopilot_params, groun
 from sim.autopilot_modes import (ARDU_GUIDED, ARDU_LAND, ARDU_LOITER, ARDU_MODES, ARDU_STABILIZE,  # noqa: E402
                                  AUTOPILOTS, PX4_AUTO_LAND, PX4_AUTO_LOITER, PX4_MODES, PX4_OFFBOARD, px4_custom_mode)
 from sim.mavlink_peers import Peers  # noqa: E402
+from sim.mavlink_signing import EndpointSigning  # noqa: E402
 from sim.mavlink_telemetry import (ENU_TO_NED, ID, GeodeticOrigin, MessageSchedule, TelemetrySenders,  # noqa: E402
                                    euler_ned_frd_rad)  # noqa: F401 - re-exported: the frames' conversion lives there
 from sim.physics import PhysicsWorld  # noqa: E402
@@ -68,9 +69,11 @@ class MavlinkEndpoint(TelemetrySenders):
         self._peers = Peers(url)
         self._mav = mavlink.MAVLink(self._peers, srcSystem=self.system_id, srcComponent=self.component_id)
         self._parsers: dict = {}  # peer -> its own parser (a TCP stream may split a frame)
+        self.signing = EndpointSigning()  # ArduPilot: the key a SETUP_SIGNING gave, on every peer
         self.params = autopilot_params(autopilot, self.system_id)
         # ArduPilot streams only what is asked; PX4 streams its default set unasked (MAVSDK relies on it)
-        self.schedule = MessageSchedule(not self._px4 if streams_on_request is None else streams_on_request)
+        self.schedule = MessageSchedule(not self._px4 if streams_on_request is None else streams_on_request,
+                                        unknown=("EKF_STATUS_REPORT",) if self._px4 else ())  # ArduPilot's dialect
         self.origin = origin
         state = physics.vehicle_state(index)
         airborne = state.armed and not state.landed
@@ -112,6 +115,7 @@ class MavlinkEndpoint(TelemetrySenders):
             if parser is None:
                 parser = self._parsers[peer] = mavlink.MAVLink(None)
                 parser.robust_parsing = True
+                self.signing.apply(parser)
             for msg in parser.parse_buffer(data) or ():
                 self._handle(msg)
         self._boot_steps()
@@ -162,7 +166,10 @@ class MavlinkEndpoint(TelemetrySenders):
     def _handle(self, msg) -> None:
         kind = msg.get_type()
         if kind == "BAD_DATA":
-            self.counters["bad_data"] += 1
+            if getattr(msg, "reason", "") == "Invalid signature":
+                self.counters["unsigned_refused"] += 1  # signing on: dropped without an answer, as ArduPilot does
+            else:
+                self.counters["bad_data"] += 1
             return
         if kind.startswith("UNKNOWN_"):
             self.counters["unknown"] += 1
@@ -204,6 +211,19 @@ class MavlinkEndpoint(TelemetrySenders):
         if name in self.params and math.isfinite(msg.param_value):  # unknown names are ignored, as ArduPilot does
             self.params[name] = float(msg.param_value)
             self._send_param(name, list(self.params).index(name))
+
+    def _on_setup_signing(self, msg) -> None:
+        if self._px4:
+            self.counters["ignored"] += 1  # PX4 has no MAVLink 2 signing
+            return
+        if self._state().armed:
+            self._statustext(mavlink.MAV_SEVERITY_WARNING, "ERROR: Won't setup signing when armed")
+            return
+        self.counters["signing_keys"] += 1
+        self.signing.take(msg.secret_key, int(msg.initial_timestamp))
+        self.signing.apply(self._mav, outgoing=True)
+        for parser in self._parsers.values():
+            self.signing.apply(parser)
 
     def _on_set_mode(self, msg) -> None:
         result = self._request_mode(int(msg.custom_mode))
@@ -276,6 +296,7 @@ class MavlinkEndpoint(TelemetrySenders):
         "PARAM_REQUEST_LIST": _on_param_request_list,
         "PARAM_REQUEST_READ": _on_param_request_read,
         "PARAM_SET": _on_param_set,
+        "SETUP_SIGNING": _on_setup_signing,
     }
 
     # ------------------------------------------------------------------ commands
@@ -297,10 +318,11 @@ class MavlinkEndpoint(TelemetrySenders):
         if arm == 1.0:
             if self.mode in (ARDU_LAND, PX4_AUTO_LAND):
                 return mavlink.MAV_RESULT_DENIED
-            if not state.armed and not self.estimate_ok:
+            if not state.armed and not self.estimate_ok:  # PX4: "not yet" (measured on PX4 SITL, issue 33)
+                self.counters["arm_refused"] += 1
                 self._statustext(mavlink.MAV_SEVERITY_CRITICAL, "Preflight Fail: No valid position estimate"
                                  if self._px4 else "Arm: Need Position Estimate")
-                return mavlink.MAV_RESULT_FAILED
+                return mavlink.MAV_RESULT_TEMPORARILY_REJECTED if self._px4 else mavlink.MAV_RESULT_FAILED
             if not state.armed:
                 self.physics.arm(self.index)
                 self._armed_on_ground_s = self._now_s if state.landed else None

@@ -83,7 +83,8 @@ class GeodeticOrigin:
 class MessageSchedule:
     """Per-message send periods; `due(now_s)` says which messages to send now (each once per period)."""
 
-    def __init__(self, streams_on_request: bool) -> None:
+    def __init__(self, streams_on_request: bool, unknown: tuple[str, ...] = ()) -> None:
+        self.unknown = unknown  # messages this firmware has no stream for (PX4: EKF_STATUS_REPORT)
         self.period_s: dict[int, float] = {ID["HEARTBEAT"]: 1.0}
         if not streams_on_request:
             self.period_s.update({m: 1.0 / hz for m, hz in DEFAULT_RATES_HZ.items()})
@@ -93,8 +94,8 @@ class MessageSchedule:
     def set_interval(self, message_id: int, interval_us: float) -> int:
         """SET_MESSAGE_INTERVAL: -1 stops it, 0 the default rate, > 0 that period (µs). A MAV_RESULT."""
         name = NAMES.get(message_id)
-        if name is None or name in ONCE_ONLY or name == "HEARTBEAT":
-            return mavlink.MAV_RESULT_FAILED  # what ArduPilot answers for a message it cannot stream
+        if name is None or name in ONCE_ONLY or name == "HEARTBEAT" or name in self.unknown:
+            return mavlink.MAV_RESULT_FAILED  # what ArduPilot and PX4 answer for a message they cannot stream
         self._set_period(message_id, interval_us)
         return mavlink.MAV_RESULT_ACCEPTED
 
@@ -156,8 +157,8 @@ class TelemetrySenders:
         self.counters["sent"] += 1
 
     def _send_local_position(self) -> None:
-        if not self.estimate_ok:
-            return  # ArduPilot sends LOCAL_POSITION_NED only once the EKF has an origin
+        if not self.estimate_ok and not self._px4:
+            return  # ArduPilot sends LOCAL_POSITION_NED only once the EKF has an origin; PX4 from boot, valid or not
         state = self._state()
         x, y, z = ENU_TO_NED @ state.position_m
         vx, vy, vz = ENU_TO_NED @ state.velocity_world_mps
@@ -183,9 +184,15 @@ class TelemetrySenders:
         self.counters["sent"] += 1
 
     def _send_sys_status(self) -> None:
-        health = SENSORS | (mavlink.MAV_SYS_STATUS_PREARM_CHECK if self.estimate_ok else 0)
-        self._mav.sys_status_send(SENSORS | mavlink.MAV_SYS_STATUS_PREARM_CHECK,
-                                  SENSORS | mavlink.MAV_SYS_STATUS_PREARM_CHECK, health,
+        """PREARM_CHECK healthy once the vehicle can arm; PX4 never marks it present, and reports the position
+        estimate (XY_POSITION_CONTROL) and GPS unhealthy until it has one, as PX4 SITL does."""
+        prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+        sensors = SENSORS | (mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL if self._px4 else 0)
+        health = sensors | (prearm if self.estimate_ok else 0)
+        if self._px4 and not self.estimate_ok:
+            health &= ~(mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | mavlink.MAV_SYS_STATUS_SENSOR_GPS)
+        present = sensors if self._px4 else sensors | prearm
+        self._mav.sys_status_send(present, present | prearm, health,
                                   100, 12600, 1000, 100, 0, 0, 0, 0, 0, 0)  # 0.1 % load, 12.6 V, 10 A, 100 %
         self.counters["sent"] += 1
 

@@ -25,8 +25,8 @@ OWNERS = {
     "zenoh": ("transport/",),
     "mujoco": ("sim/",),
     "pymavlink": ("agent/links/mavlink.py", "agent/links/mavlink_commands.py", "agent/links/mavlink_streams.py",
-                  "agent/links/mavlink_input.py",
-                  "sim/mavlink_endpoint.py", "sim/mavlink_telemetry.py"),
+                  "agent/links/mavlink_input.py", "agent/links/mavlink_signing.py",
+                  "sim/mavlink_endpoint.py", "sim/mavlink_telemetry.py", "sim/mavlink_signing.py"),
     # OpenCV: perception, the links that see (the world's frames, the robot's own cameras) and what calibrates,
     # renders datasets, compresses the log's camera images or benches perception
     "cv2": ("perception/", "agent/links/vision.py", "agent/links/camera.py", "agent/links/camera_source.py",

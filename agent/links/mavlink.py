@@ -1,6 +1,6 @@
 """The MAVLink link: a robot's Vehicle on a real (or simulated) autopilot over MAVLink 2, ArduPilot GUIDED or PX4 OFFBOARD.
 
-pymavlink is imported only here and in agent/links/mavlink_commands.py (command plans, mode profiles),
+pymavlink is imported only here and in agent/links/mavlink_commands.py (command plans, mode profiles), mavlink_signing.py,
 mavlink_input.py (what comes in) and mavlink_streams.py (what it asks for) on the robot's side, and in
 sim/mavlink_endpoint.py and sim/mavlink_telemetry.py for the world's simulated autopilots. `swarm_origin` places the
 autopilot's local frame in one swarm ENU frame (agent/links/swarm_frame.py) from its HOME_POSITION.
@@ -22,6 +22,7 @@ import logging  # noqa: E402
 import math  # noqa: E402
 import time  # noqa: E402
 from collections import Counter, deque  # noqa: E402
+from pathlib import Path  # noqa: E402
 from typing import Callable  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -33,6 +34,7 @@ from agent.links.mavlink_commands import (OFFBOARD_PRESTREAM_S, PROFILES, Autopi
                                      px4_custom_mode)
 from agent.links.mavlink_input import (ENU_TO_NED, FLU_TO_FRD, SOURCE_SYSTEM, TelemetryInput,  # noqa: E402,F401
                                       rotation_enu_flu)  # (FLU_TO_FRD, rotation_enu_flu: re-exported)
+from agent.links.mavlink_signing import LinkSigning, read_signing_key  # noqa: E402
 from agent.links.mavlink_streams import PositionEstimate, StreamRequests  # noqa: E402
 from agent.links.readings import VehicleReading  # noqa: E402
 from transport.messages import CommandMsg, Counters, encode  # noqa: E402
@@ -68,9 +70,13 @@ class MavlinkVehicle(TelemetryInput, CommandPlans):
                  clock: Callable[[], float] = time.monotonic,
                  offboard_prestream_s: float = OFFBOARD_PRESTREAM_S, agent_id: int = 0,
                  copy_commands: Callable[[CommandMsg], None] | None = None,
-                 swarm_origin: tuple[float, float, float] | None = None) -> None:
+                 swarm_origin: tuple[float, float, float] | None = None,
+                 signing_key: bytes | None = None) -> None:
         if autopilot not in PROFILES:
             raise ValueError(f"autopilot must be one of {tuple(PROFILES)}: got {autopilot!r}")
+        if signing_key is not None and not PROFILES[autopilot].signing:
+            raise ValueError(f"MAVLink 2 signing: the {autopilot} firmware does not check signatures (it ignores "
+                             "SETUP_SIGNING); a signed link needs autopilot = ardupilot")
         if system_id is not None and not 1 <= system_id <= 255:
             raise ValueError(f"system_id must be in 1..255: got {system_id}")
         if not offboard_prestream_s >= 0.0:
@@ -89,6 +95,8 @@ class MavlinkVehicle(TelemetryInput, CommandPlans):
         self._conn = mavutil.mavlink_connection(url, source_system=SOURCE_SYSTEM, source_component=SOURCE_COMPONENT)
         self._mav = self._conn.mav
         self._mav.robust_parsing = True
+        # MAVLink 2 signing (agents.mavlink_signing): the swarm's key, handed to the autopilot by SETUP_SIGNING
+        self.signing = None if signing_key is None else LinkSigning(self._mav, signing_key, self._send_setup_signing)
         self._last_heartbeat_rx = -math.inf
         self._next_heartbeat_tx = -math.inf
         self._position_ned: np.ndarray | None = None
@@ -110,10 +118,11 @@ class MavlinkVehicle(TelemetryInput, CommandPlans):
         self._copy_commands = copy_commands
         self._stamp = (0, 0.0)  # (step, time_s) of the agent's last setpoint: copies of later commands carry it
         self.streams = StreamRequests(self._send_stream_command, self._send_data_stream)
-        self.estimate = PositionEstimate()
+        self.estimate = PositionEstimate(needs_prearm_check=self.profile.prearm_from_sys_status)
         self._last_boot_ms: int | None = None
         self.global_position: tuple[float, float, float] | None = None  # GLOBAL_POSITION_INT: lat, lon (deg), alt (m)
         self.home: tuple[float, float, float] | None = None  # HOME_POSITION: lat, lon (deg), alt (m AMSL)
+        self._home_local_enu: np.ndarray | None = None  # HOME_POSITION's x, y, z: home in the local frame (ENU)
         # positions in one swarm ENU frame around `swarm_origin` (lat, lon deg, alt m AMSL) once HOME_POSITION places
         # this autopilot's local origin in it; None: the local frame is the swarm's (the simulated endpoints)
         self.swarm_origin = swarm_origin
@@ -142,6 +151,8 @@ class MavlinkVehicle(TelemetryInput, CommandPlans):
             self.counters.sent += 1
         if self.system_id is None:
             return
+        if self.signing is not None:
+            self.signing.poll(now, self.armed)
         self.streams.poll(now, self.link_ok(now))
         self._auto_engage(now)
         self._advance_plan(now)
@@ -194,8 +205,8 @@ class MavlinkVehicle(TelemetryInput, CommandPlans):
         if reading is not None and reading.armed and not reading.landed:  # airborne: fly to the altitude
             self._hold_at(np.array([reading.position_m[0], reading.position_m[1], self._above_home(altitude_m)]))
             return
-        if self.profile.prestream:  # PX4: stream, OFFBOARD, arm, then a position target climbs
-            steps = [*self._engage_steps(), self._await_estimate(), self._arm_command(True),
+        if self.profile.prestream:  # PX4: armable, stream, OFFBOARD, armable there, arm, a position target climbs
+            steps = [self._await_estimate(), *self._engage_steps(), self._await_estimate(), self._arm_command(True),
                      CallStep(lambda: self._climb_to(altitude_m))]
         else:  # ArduPilot: GUIDED, arm, no setpoints (they would cancel it), NAV_TAKEOFF
             self._clear_stream()
@@ -205,8 +216,10 @@ class MavlinkVehicle(TelemetryInput, CommandPlans):
         self._start_plan("takeoff", steps)
 
     def _await_estimate(self) -> UntilStep:
-        """ArduPilot refuses to arm ("Arm: Need Position Estimate") before the EKF has a position: wait for it."""
-        return UntilStep(lambda: self.estimate.ready, "position estimate")
+        """ArduPilot refuses to arm ("Arm: Need Position Estimate") before the EKF has a position, PX4 before its
+        arming checks pass (SYS_STATUS PREARM_CHECK): wait for it (status_reason says what is missing)."""
+        return UntilStep(lambda: self.estimate.ready and (self.signing is None or self.signing.confirmed),
+                         "position estimate")
 
     def land(self) -> None:
         """Land where the vehicle is (MAV_CMD_NAV_LAND); stops the setpoint stream and any pending plan."""
@@ -246,14 +259,17 @@ class MavlinkVehicle(TelemetryInput, CommandPlans):
             reason = "waiting for ATTITUDE"
         elif self._origin_enu is None:
             reason = "waiting for HOME_POSITION (to place the vehicle in the swarm frame)"
+        elif self.signing is not None and not self.signing.confirmed:
+            reason = self.signing.waiting_reason()
         else:
             reason = self.estimate.waiting_reason()
         text = self.estimate.prearm_text
         return f"{reason}; {text}" if reason and text else reason or text
 
     def ready(self) -> bool:
-        """Link up, a full state, and a position estimate the autopilot will arm on."""
-        return self.link_ok(self._clock()) and self._reading is not None and self.estimate.ready
+        """Link up, a full state, a position estimate the autopilot will arm on, and (signing on) a signed link."""
+        return (self.link_ok(self._clock()) and self._reading is not None and self.estimate.ready
+                and (self.signing is None or self.signing.confirmed))
 
     async def connect(self, timeout_s: float = 10.0) -> VehicleReading:
         """Poll until the autopilot's HEARTBEAT, a full state and a position estimate have arrived (telemetry is
@@ -341,8 +357,10 @@ class MavlinkVehicle(TelemetryInput, CommandPlans):
         return self._origin_enu if self._origin_enu is not None else np.zeros(3)
 
     def _above_home(self, altitude_m: float) -> float:
-        """The swarm-frame height of `altitude_m` above this autopilot's home (its local origin)."""
-        return altitude_m + float(self._local_origin()[2])
+        """The swarm-frame height of `altitude_m` above this autopilot's home: HOME_POSITION's point in the local
+        frame once it has come (PX4's local origin is where its EKF started, not home), else the local origin."""
+        home_up = float(self._home_local_enu[2]) if self._home_local_enu is not None else 0.0
+        return altitude_m + home_up + float(self._local_origin()[2])
 
     def _climb_to(self, altitude_m: float) -> None:
         r = self._reading
@@ -351,6 +369,10 @@ class MavlinkVehicle(TelemetryInput, CommandPlans):
 
     def _send_stream_command(self, command: int, params: tuple[float, ...]) -> None:
         self._mav.command_long_send(self.system_id, self.component_id, command, 0, *(list(params) + [0.0] * 7)[:7])
+        self.counters.sent += 1
+
+    def _send_setup_signing(self, key: bytes, timestamp: int) -> None:
+        self._mav.setup_signing_send(self.system_id, self.component_id, list(key), timestamp)
         self.counters.sent += 1
 
     def _send_data_stream(self, stream: int, rate_hz: int) -> None:
@@ -377,6 +399,8 @@ def open_vehicle(ctx) -> MavlinkVehicle:
     of each command on `vehicle/<i>/mavlink_cmd` for the run's record; placed in the swarm frame around the config's
     swarm origin when it has one (external vehicles)."""
     copies = ctx.transport.publisher(ctx.keys.vehicle_mavlink_cmd(ctx.config.agent_id))
+    key_file = ctx.config.mavlink_signing_key
     return MavlinkVehicle(ctx.config.mavlink_url, ctx.config.autopilot, ctx.counters, agent_id=ctx.config.agent_id,
                           copy_commands=lambda command: copies.put(encode(command)),
-                          swarm_origin=ctx.config.swarm_origin)
+                          swarm_origin=ctx.config.swarm_origin,
+                          signing_key=read_signing_key(Path(key_file)) if key_file else None)

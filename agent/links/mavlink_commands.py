@@ -39,12 +39,16 @@ class AutopilotProfile:
     set_mode_params: tuple[float, float]  # DO_SET_MODE param2, param3 for it
     hold_modes: tuple[int, ...]  # custom modes that hold position
     prestream: bool  # setpoints must stream before the mode switch
+    prearm_from_sys_status: bool = False  # armable only with SYS_STATUS's PREARM_CHECK health bit (PX4)
+    signing: bool = True  # the firmware checks MAVLink 2 signatures once given a key (SETUP_SIGNING)
 
 
 PROFILES = {
     "ardupilot": AutopilotProfile("ardupilot", 4, (4.0, 0.0), (5, 17), False),  # GUIDED; LOITER, BRAKE
+    # OFFBOARD; LOITER, POSCTL. PX4's mavlink module (main, 2026-03) has no MAVLink 2 signing: it ignores SETUP_SIGNING
     "px4": AutopilotProfile("px4", px4_custom_mode(6), (6.0, 0.0),
-                            (px4_custom_mode(4, 3), px4_custom_mode(3)), True),  # OFFBOARD; LOITER, POSCTL
+                            (px4_custom_mode(4, 3), px4_custom_mode(3)), True, prearm_from_sys_status=True,
+                            signing=False),
 }
 COMMAND_NAMES = {mavlink.MAV_CMD_COMPONENT_ARM_DISARM: "MAV_CMD_COMPONENT_ARM_DISARM",
                  mavlink.MAV_CMD_NAV_TAKEOFF: "MAV_CMD_NAV_TAKEOFF", mavlink.MAV_CMD_NAV_LAND: "MAV_CMD_NAV_LAND",
@@ -64,6 +68,7 @@ class CommandStep:
     command: int
     params: tuple[float, ...]
     retry_denied: bool = False
+    retry_temporarily_rejected: bool = False  # PX4 arming: its checks may lag the SYS_STATUS we waited for
     attempts: int = 0
     next_send_s: float = -math.inf
     ack_deadline_s: float = math.inf
@@ -123,10 +128,10 @@ class CommandPlans:
                            (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), p2, p3, 0, 0, 0, 0),
                            retry_denied=self.profile.prestream)
 
-    @staticmethod
-    def _arm_command(arm: bool, force: bool = False) -> CommandStep:
+    def _arm_command(self, arm: bool, force: bool = False) -> CommandStep:
         return CommandStep(mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
-                           (1.0 if arm else 0.0, FORCE_DISARM_MAGIC if force else 0.0, 0, 0, 0, 0, 0))
+                           (1.0 if arm else 0.0, FORCE_DISARM_MAGIC if force else 0.0, 0, 0, 0, 0, 0),
+                           retry_temporarily_rejected=arm and self.profile.prearm_from_sys_status)
 
     def _start_plan(self, name: str, steps: list) -> None:
         """Run `steps` from the next poll, cancelling a different plan still under way."""
@@ -172,7 +177,7 @@ class CommandPlans:
                 if now - self._stream_since < step.seconds:
                     return
             elif not step.done:
-                if step.denied_deadline_s is None and step.retry_denied:
+                if step.denied_deadline_s is None and (step.retry_denied or step.retry_temporarily_rejected):
                     step.denied_deadline_s = now + DENIED_RETRY_WINDOW_S
                 if now >= step.next_send_s:
                     self._send_command(step, now)
@@ -205,6 +210,10 @@ class CommandPlans:
         elif (step.retry_denied and result in (mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
               and now < step.denied_deadline_s):
             self.stats["denied_retries"] += 1  # PX4 wants more streamed setpoints: keep streaming, ask again
+            step.attempts, step.next_send_s, step.ack_deadline_s = 0, now + DENIED_RETRY_PERIOD_S, math.inf
+        elif (step.retry_temporarily_rejected and result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+              and now < step.denied_deadline_s):
+            self.stats["arm_retries"] += 1  # PX4: "not yet"; its reason comes as a STATUSTEXT (status_reason)
             step.attempts, step.next_send_s, step.ack_deadline_s = 0, now + DENIED_RETRY_PERIOD_S, math.inf
         else:
             text = self.estimate.prearm_text if step.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM else ""

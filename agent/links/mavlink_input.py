@@ -52,6 +52,9 @@ class TelemetryInput:
     def _handle(self, msg, now: float) -> None:
         kind = msg.get_type()
         if kind == "BAD_DATA":
+            if getattr(msg, "reason", "") == "Invalid signature":
+                self.stats["signature_refused"] += 1  # signing on: unsigned or wrongly signed, dropped (not ours)
+                return
             if _console_text(msg):  # ArduPilot's SERIAL0 is its console too: boot text ("Init ArduCopter ...")
                 self.stats["console_text"] += 1
                 return
@@ -71,6 +74,8 @@ class TelemetryInput:
         if source != self.system_id:
             self.stats["other_system"] += 1  # a ground station, a router, another vehicle sharing the link
             return
+        if self.signing is not None:
+            self.signing.on_message(msg, True)
         if kind in ("LOCAL_POSITION_NED", "ATTITUDE") and not self._fresh_boot_time(msg, now):
             return
         if kind == "HEARTBEAT":
@@ -101,11 +106,17 @@ class TelemetryInput:
             self.global_position = (msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
         elif kind == "HOME_POSITION":
             self.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+            home_local_enu = ENU_TO_NED @ np.array([msg.x, msg.y, msg.z])
+            if not np.all(np.isfinite(home_local_enu)):
+                self.counters.rejected += 1
+                self.stats["non_finite"] += 1
+                return
+            self._home_local_enu = home_local_enu  # PX4: not its local origin (that is where its EKF began)
             if self.swarm_origin is not None:
-                self._origin_enu = local_origin_in_swarm_enu(self.home, ENU_TO_NED @ np.array([msg.x, msg.y, msg.z]),
-                                                             self.swarm_origin)
+                self._origin_enu = local_origin_in_swarm_enu(self.home, home_local_enu, self.swarm_origin)
         elif kind == "SYS_STATUS":
-            pass
+            self.estimate.on_sys_status(int(msg.onboard_control_sensors_enabled),
+                                        int(msg.onboard_control_sensors_health))
         elif kind == "COMMAND_ACK":
             if getattr(msg, "target_system", 0) in (0, SOURCE_SYSTEM):
                 if msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:

@@ -3,7 +3,8 @@
 ArduPilot streams nothing but HEARTBEAT until a ground station asks (measured on ArduCopter SITL, issue 16): the
 adapter sends MAV_CMD_SET_MESSAGE_INTERVAL for each message it needs, one at a time (a COMMAND_ACK does not say
 which message it answers), and falls back to REQUEST_DATA_STREAM when the autopilot refuses or never answers.
-It asks again after a reboot (the autopilot forgets) and after a link loss. `PositionEstimate` reads
+A FAILED answer means "no such stream here" (PX4 for EKF_STATUS_REPORT, measured on PX4 SITL): that message is
+skipped, the others still asked. It asks again after a reboot (the autopilot forgets) and after a link loss. `PositionEstimate` reads
 EKF_STATUS_REPORT (ArduPilot arms in GUIDED only with flag 0x10, an absolute horizontal position) and STATUSTEXT
 prearm failures, for the adapter's status reason.
 """
@@ -45,6 +46,11 @@ DATA_STREAM_RESEND_S = 2.0  # REQUEST_DATA_STREAM has no ACK: sent again while A
 SILENT_RESTART_S = 2.0  # ATTITUDE asked for but silent this long while HEARTBEATs come: ask again (a quick reboot)
 REBOOT_BACKSTEP_S = 1.0  # time_boot_ms that goes back this far means the autopilot restarted
 EKF_POS_HORIZ_ABS = 0x10  # EKF_STATUS_FLAGS: ArduPilot's "Need Position Estimate" until set
+PREARM_CHECK = mavlink.MAV_SYS_STATUS_PREARM_CHECK  # SYS_STATUS health: PX4 sets it when it can arm in its mode
+SENSOR_NAMES = {bit: entry.name.removeprefix("MAV_SYS_STATUS_").removeprefix("SENSOR_").lower()
+                for bit, entry in mavlink.enums["MAV_SYS_STATUS_SENSOR"].items()
+                if bit != PREARM_CHECK and entry.name.startswith("MAV_SYS_STATUS_")}
+PREARM_PREFIXES = ("PreArm:", "Arm:", "Preflight Fail", "Arming denied")  # ArduPilot's, then PX4's refusals
 
 
 class StreamRequests:
@@ -68,6 +74,7 @@ class StreamRequests:
         self._started_s = -math.inf
         self.requests = 0  # times start() ran: the first HEARTBEAT, then each reboot / link loss
         self.accepted = 0  # SET_MESSAGE_INTERVAL requests the autopilot accepted
+        self.refused: list[int] = []  # message ids it answered FAILED for (it has no such stream)
         self.silent_restarts = 0
 
     @property
@@ -78,6 +85,7 @@ class StreamRequests:
         self.requests += 1
         self._started_s = now_s
         self._pending = list(STREAM_RATES_HZ)
+        self.refused = []
         self._attempts, self._ack_deadline_s = 0, -math.inf  # send the first at the next poll
         self._attitude_seen = False
         if self.fallback:
@@ -105,12 +113,15 @@ class StreamRequests:
     def on_ack(self, result: int, now_s: float) -> None:
         if not self._pending or self._attempts == 0:
             return  # a late answer to a request already retried or given up
-        if result == mavlink.MAV_RESULT_ACCEPTED:
-            self.accepted += 1
+        if result in (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_FAILED):
+            if result == mavlink.MAV_RESULT_ACCEPTED:
+                self.accepted += 1
+            else:  # "cannot stream that one": PX4 for EKF_STATUS_REPORT (ArduPilot's dialect); ask for the next
+                self.refused.append(self._pending[0])
             self._pending.pop(0)
             self._attempts, self._ack_deadline_s = 0, -math.inf
         elif result != mavlink.MAV_RESULT_IN_PROGRESS:
-            self._fall_back(now_s)  # UNSUPPORTED, DENIED, FAILED: ask the old way, for every group at once
+            self._fall_back(now_s)  # UNSUPPORTED, DENIED: ask the old way, for every group at once
 
     def on_message(self, kind: str, now_s: float) -> None:
         if kind == "ATTITUDE":
@@ -123,29 +134,51 @@ class StreamRequests:
 
 @dataclass
 class PositionEstimate:
-    """Whether the autopilot has a position to fly on, and the last prearm refusal it gave (STATUSTEXT)."""
+    """Whether the autopilot has a position to fly on (and, PX4, passes its arming checks), and the last prearm
+    refusal it gave (STATUSTEXT).
+
+    PX4 streams LOCAL_POSITION_NED from boot, valid or not, and sends no EKF_STATUS_REPORT: what says it can arm is
+    SYS_STATUS's PREARM_CHECK health bit (PX4 sets it when its arming checks pass for the mode it is in; measured on
+    PX4 SITL, issue 33: arming before it is refused TEMPORARILY_REJECTED). `needs_prearm_check` (the PX4 profile)
+    makes `ready` wait for it; the sensors SYS_STATUS reports enabled but unhealthy say what PX4 still waits for.
+    """
 
     ekf_flags: int | None = None  # EKF_STATUS_REPORT.flags; None before the first (PX4 and older endpoints send none)
     local_position: bool = False  # LOCAL_POSITION_NED has come (ArduPilot sends it once the EKF has an origin)
-    prearm_text: str = ""  # the last "PreArm: ..." / "Arm: ..." STATUSTEXT, until the vehicle arms
+    prearm_text: str = ""  # the last "PreArm: ..." / "Arm: ..." / "Preflight Fail: ..." STATUSTEXT, until armed
+    needs_prearm_check: bool = False
+    prearm_check: bool | None = None  # SYS_STATUS PREARM_CHECK health; None before the first SYS_STATUS
+    unhealthy: tuple[str, ...] = ()  # SYS_STATUS sensors enabled but not healthy, by name
 
     @property
     def ready(self) -> bool:
+        if self.needs_prearm_check and not self.prearm_check:
+            return False
         if self.ekf_flags is not None:
             return bool(self.ekf_flags & EKF_POS_HORIZ_ABS) and self.local_position
         return self.local_position
 
+    def on_sys_status(self, enabled: int, health: int) -> None:
+        self.prearm_check = bool(health & PREARM_CHECK)
+        self.unhealthy = tuple(name for bit, name in SENSOR_NAMES.items() if enabled & bit and not health & bit)
+
     def reset(self) -> None:
         """The autopilot restarted: nothing it said before holds."""
         self.ekf_flags, self.local_position, self.prearm_text = None, False, ""
+        self.prearm_check, self.unhealthy = None, ()
 
     def waiting_reason(self) -> str:
         if self.ready:
             return ""
         if not self.local_position:
             return "waiting for a position estimate (no LOCAL_POSITION_NED yet)"
+        if self.needs_prearm_check and not self.prearm_check:
+            if self.prearm_check is None:
+                return "waiting for the autopilot's arming checks (no SYS_STATUS yet)"
+            unhealthy = f"; unhealthy: {', '.join(self.unhealthy)}" if self.unhealthy else ""
+            return f"waiting for the autopilot's arming checks (SYS_STATUS prearm check not passed{unhealthy})"
         return f"waiting for a position estimate (EKF flags 0x{self.ekf_flags:04x}, need 0x{EKF_POS_HORIZ_ABS:02x})"
 
 
 def is_prearm_text(text: str) -> bool:
-    return text.startswith(("PreArm:", "Arm:"))
+    return text.startswith(PREARM_PREFIXES)

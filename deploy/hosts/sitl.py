@@ -85,8 +85,11 @@ class SitlInstance:
 
     @classmethod
     def start(cls, binary: Path, workdir: Path, *, instance: int, system_id: int | None = None,
-              home: tuple[float, float, float, float] | None = None, speedup: float = 1.0) -> "SitlInstance":
-        """`arducopter --model + --speedup S --defaults copter.parm -I N [--sysid ID] [--home lat,lon,alt,yaw]`."""
+              home: tuple[float, float, float, float] | None = None, speedup: float = 1.0,
+              serials: tuple[str, ...] = ()) -> "SitlInstance":
+        """`arducopter --model + --speedup S --defaults copter.parm -I N [--sysid ID] [--home lat,lon,alt,yaw]
+        [--serial0 A --serial1 B ...]` (`serials`: SITL's device strings, e.g. ("none", "tcp:2"): SERIAL0 off, SERIAL1
+        a TCP server on 5762 + 10 N)."""
         workdir.mkdir(parents=True, exist_ok=True)
         command = [str(binary), "--model", "+", "--speedup", f"{speedup:g}", "--defaults", str(copter_defaults(binary)),
                    "-I", str(instance)]
@@ -94,6 +97,8 @@ class SitlInstance:
             command += ["--sysid", str(system_id)]
         if home is not None:
             command += ["--home", ",".join(f"{v:.8g}" for v in home)]
+        for k, device in enumerate(serials):
+            command += [f"--serial{k}", device]
         with open(workdir / "arducopter.log", "w") as log:
             process = subprocess.Popen(command, cwd=workdir, stdin=subprocess.DEVNULL, stdout=log,
                                        stderr=subprocess.STDOUT, start_new_session=True)

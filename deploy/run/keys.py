@@ -1,5 +1,6 @@
 """`zenflock keys`: a swarm's certificate authority and one certificate per process role (transport.security), with
-the `cryptography` package: DIR/ca.pem, DIR/<cn>.pem and DIR/<cn>.key, private keys readable by their owner only."""
+the `cryptography` package: DIR/ca.pem, DIR/<cn>.pem and DIR/<cn>.key, and the swarm's MAVLink 2 signing key
+DIR/mavlink-signing.key (32 random bytes as hex); private keys readable by their owner only."""
 
 from __future__ import annotations
 
@@ -26,6 +27,18 @@ def _private_file(path: Path, data: bytes) -> None:
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     with os.fdopen(fd, "wb") as f:
         f.write(data)
+
+
+SIGNING_KEY_FILE = "mavlink-signing.key"
+
+
+def write_signing_key(out: Path) -> Path:
+    """A new MAVLink 2 signing key for the swarm (agents.mavlink_signing): out/mavlink-signing.key, mode 0600."""
+    import secrets
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / SIGNING_KEY_FILE
+    _private_file(path, (secrets.token_bytes(32).hex() + "\n").encode())
+    return path
 
 
 def write_keys(out: Path, agents: int, routers: list[str] = ("main",)) -> list[str]:
@@ -72,6 +85,7 @@ def write_keys(out: Path, agents: int, routers: list[str] = ("main",)) -> list[s
         _private_file(out / f"{cn}.key", key.private_bytes(serialization.Encoding.PEM,
                                                            serialization.PrivateFormat.PKCS8,
                                                            serialization.NoEncryption()))
+    write_signing_key(out)
     return names
 
 
@@ -87,4 +101,4 @@ def keys_verb(out: Path, agents: int, routers: str) -> None:
         names = write_keys(out, agents, [r.strip() for r in routers.split(",") if r.strip()])
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    print(f"{len(names)} certificates and ca.pem in {out} (private keys mode 0600)")
+    print(f"{len(names)} certificates, ca.pem and {SIGNING_KEY_FILE} in {out} (private keys mode 0600)")

@@ -37,7 +37,7 @@ def prepare_out(out: Path, force: bool) -> None:
 
 def launch_run(scenario_path: Path, out: Optional[Path], overrides: dict, router: Optional[str], quiet: bool,
                force: bool = False, hosts_path: Optional[Path] = None, netns: bool = False,
-               sitl: Optional[Path] = None, view_port: Optional[int] = None) -> dict:
+               sitl: Optional[Path] = None, view_port: Optional[int] = None, px4: Optional[Path] = None) -> dict:
     """A whole run of `scenario_path`: refused with one line before anything starts, else its summary (printed)."""
     if hosts_path is not None and router is not None:
         raise UsageError("--hosts starts a router per host: give --hosts or --router, not both")
@@ -51,13 +51,19 @@ def launch_run(scenario_path: Path, out: Optional[Path], overrides: dict, router
     # the children load the scenario themselves: the run's swarm id reaches them as an override
     overrides = {**overrides, "swarm": run_swarm(scenario)}
     sitl_swarm = None
-    if sitl is not None:  # one ArduCopter SITL per agent: their URLs reach every process as an override
-        sitl_swarm = sitl_swarm_for_run(sitl, scenario)
+    if sitl is not None or px4 is not None:  # one SITL per agent: their URLs reach every process as an override
+        sitl_swarm = sitl_swarm_for_run(sitl, scenario, px4)
         overrides["agents.mavlink_urls"] = sitl_swarm.urls
     elif scenario.world.vehicles == "external" and not scenario.agents.mavlink_urls:
         raise UsageError("agents.mavlink_urls: world.vehicles = external needs one MAVLink URL per agent "
-                         "(or --sitl ARDUCOPTER, which starts an ArduCopter SITL per agent)")
+                         "(or --sitl ARDUCOPTER / --px4 PX4_BUILD, which start a SITL per agent)")
     out = out or Path("runs") / scenario.name
+    new_signing_key = scenario.agents.mavlink_signing and not scenario.agents.mavlink_signing_key
+    if new_signing_key:  # the swarm's key: the keys folder's (`zenflock keys`), else a new one in the run folder
+        from deploy.run.keys import SIGNING_KEY_FILE
+        folder = Path(scenario.security.keys) if scenario.security.keys else out / "keys"
+        overrides = {**overrides, "agents.mavlink_signing_key": str((folder / SIGNING_KEY_FILE).resolve())}
+        new_signing_key = not (folder / SIGNING_KEY_FILE).is_file()
     made_keys = scenario.security.enabled and not scenario.security.keys
     if made_keys:  # a secure run without a keys folder: new keys in the run folder, made below
         overrides = {**overrides, "security.keys": str((out / "keys").resolve())}
@@ -84,6 +90,15 @@ def launch_run(scenario_path: Path, out: Optional[Path], overrides: dict, router
     if made_keys:
         from deploy.run.keys import write_keys
         write_keys(out / "keys", scenario.agents.count, [h.name for h in hosts] if hosts else ["main"])
+    elif new_signing_key:
+        from deploy.run.keys import write_signing_key
+        write_signing_key(Path(scenario.agents.mavlink_signing_key).parent)
+    if scenario.agents.mavlink_signing:
+        from agent.links.mavlink_signing import read_signing_key
+        try:
+            read_signing_key(Path(scenario.agents.mavlink_signing_key))
+        except ValueError as exc:
+            raise UsageError(f"agents.mavlink_signing_key: {exc}") from None
     options = RunOptions(scenario_path=scenario_path, out_dir=out, router=router, overrides=overrides,
                          progress=not quiet, tls=tls, hosts=hosts, sitl=sitl_swarm, view_port=view_port)
     if netns:

@@ -1,0 +1,112 @@
+"""The unmodified adapter against PX4's own firmware: one PX4 SITL with its built-in SIH quadrotor (ZENFLOCK_PX4, the
+build folder), no hand-sent messages. Connect (PX4's arming checks passed), arm on the first attempt, take off to
+2 m above home, 5 s of 0.5 m/s east, land, disarm, reap. The distance flown is measured on SIH's ground truth
+(HIL_STATE_QUATERNION, asked for on the same link), not only on PX4's own estimate. Real time: about 40 s."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+
+import numpy as np
+import pytest
+
+from agent.links.mavlink import MavlinkVehicle, mavlink
+from agent.links.swarm_frame import enu_from_geodetic
+from deploy.hosts.px4_sitl import PX4_ENV, Px4Instance, free_instance, px4_build_dir
+from transport.messages import Counters
+
+pytestmark = [pytest.mark.processes, pytest.mark.slow]
+
+VELOCITY_ENU_MPS = np.array([0.5, 0.0, 0.0])  # east
+VELOCITY_S = 5.0
+SETPOINT_PERIOD_S = 0.05  # the agent's 20 Hz loop
+TRUTH_INTERVAL_US = 20000.0  # HIL_STATE_QUATERNION at 50 Hz
+HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home
+
+
+class TruthRecordingVehicle(MavlinkVehicle):
+    """The adapter as it is, plus SIH's ground truth (HIL_STATE_QUATERNION: lat, lon, alt) kept for the test."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.truth: tuple[float, float, float] | None = None
+
+    def _handle(self, msg, now: float) -> None:
+        if msg.get_type() == "HIL_STATE_QUATERNION":
+            self.truth = (msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
+            return
+        super()._handle(msg, now)
+
+
+@pytest.fixture
+def px4(tmp_path):
+    build = px4_build_dir()
+    if build is None:
+        pytest.skip(f"{PX4_ENV} is unset: it names a locally built PX4 SITL build folder (build/px4_sitl_default)")
+    instance = Px4Instance.start(build, tmp_path / "px4", instance=free_instance(), home=HOME)
+    yield instance
+    instance.stop()
+
+
+def test_adapter_flies_px4_sih_east_leg_arms_first_time_lands(px4, caplog):
+    caplog.set_level(logging.INFO, logger="agent.links.mavlink")
+    times: dict[str, float] = {}
+    start = time.monotonic()
+
+    async def fly() -> dict:
+        vehicle = TruthRecordingVehicle(px4.url, "px4", Counters())
+        try:
+            reasons = []
+            connecting = asyncio.ensure_future(vehicle.connect(timeout_s=90.0))
+            while not connecting.done():
+                reasons.append(vehicle.status_reason)
+                await asyncio.sleep(0.2)
+            await connecting
+            times["connected_s"] = time.monotonic() - start
+            vehicle._send_stream_command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                         (float(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION), TRUTH_INTERVAL_US))
+            await vehicle.arm_and_takeoff(2.0, timeout_s=60.0)
+            times["at_2m_s"] = time.monotonic() - start
+            await asyncio.sleep(1.0)  # the hold settles
+            for _ in range(100):
+                vehicle.poll()
+                await asyncio.sleep(0.01)
+            before = (vehicle.latest_state().position_m.copy(), vehicle.truth)
+            step = 0
+            leg_start = time.monotonic()
+            while (t := time.monotonic() - leg_start) < VELOCITY_S:
+                vehicle.send_velocity(VELOCITY_ENU_MPS, 0.0, step=step, time_s=t)
+                vehicle.poll()
+                step += 1
+                await asyncio.sleep(SETPOINT_PERIOD_S)
+            vehicle.hold(step=step, time_s=VELOCITY_S)
+            for _ in range(200):  # 2 s: stopped and held
+                vehicle.poll()
+                await asyncio.sleep(0.01)
+            after = (vehicle.latest_state().position_m.copy(), vehicle.truth)
+            reading = await vehicle.land_and_disarm(timeout_s=60.0)
+            times["landed_s"] = time.monotonic() - start
+            return {"before": before, "after": after, "landed": reading.landed, "armed": vehicle.armed,
+                    "errors": list(vehicle.errors), "arm_retries": vehicle.stats["arm_retries"],
+                    "reasons": reasons, "rejected": vehicle.counters.rejected}
+        finally:
+            vehicle.close()
+
+    flown = asyncio.run(fly())
+    assert px4.process.poll() is None, px4.log_tail()
+    (estimate_0, truth_0), (estimate_1, truth_1) = flown["before"], flown["after"]
+    assert truth_0 is not None and truth_1 is not None, "no HIL_STATE_QUATERNION from SIH"
+    moved_truth = enu_from_geodetic(truth_1, truth_0)
+    moved_estimate = estimate_1 - estimate_0
+    waited_for = sorted({r for r in flown["reasons"] if r})
+    print(f"PX4 SIH: {times}; moved (truth ENU) {moved_truth.round(2).tolist()} m, "
+          f"(estimate) {moved_estimate.round(2).tolist()} m; arm retries {flown['arm_retries']}; "
+          f"waited for {waited_for[-3:]}")
+    assert flown["errors"] == [] and flown["arm_retries"] == 0  # armed on the first attempt
+    assert 2.2 <= moved_truth[0] <= 2.8, moved_truth
+    assert abs(moved_truth[1]) < 0.3 and abs(moved_truth[2]) < 0.3, moved_truth
+    assert np.allclose(moved_estimate, moved_truth, atol=0.3), (moved_estimate, moved_truth)
+    assert flown["landed"] and not flown["armed"] and flown["rejected"] == 0
+    assert px4.stop() is not None and px4.process.poll() is not None  # reaped
