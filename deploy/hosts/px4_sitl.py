@@ -24,7 +24,8 @@ SIH_QUADX_AUTOSTART = "10040"
 OFFBOARD_LOCAL_BASE_PORT = 14580  # PX4 listens here (+N)
 OFFBOARD_REMOTE_BASE_PORT = 14540  # PX4 sends here (+N): the adapter's port
 GCS_LOCAL_BASE_PORT = 18570  # PX4's ground-station link (+N), which sends to 14550
-MAX_INSTANCE = 40
+OTHER_LOCAL_BASE_PORTS = (14280, 13030, 19450)  # its payload, gimbal and SIH display links (+N)
+MAX_INSTANCE = 10  # PX4's rc sends every instance above 9 to one offboard port (14549): 0..9 only
 STOP_TIMEOUT_S = 5.0
 
 
@@ -97,8 +98,8 @@ def _udp_free(port: int) -> bool:
 def free_instance(first: int = 0) -> int:
     """The first PX4 instance number from `first` whose lock nobody holds and whose UDP ports are free."""
     for instance in range(first, MAX_INSTANCE):
-        ports = (OFFBOARD_LOCAL_BASE_PORT + instance, OFFBOARD_REMOTE_BASE_PORT + instance,
-                 GCS_LOCAL_BASE_PORT + instance)
+        ports = [base + instance for base in (OFFBOARD_LOCAL_BASE_PORT, OFFBOARD_REMOTE_BASE_PORT,
+                                              GCS_LOCAL_BASE_PORT, *OTHER_LOCAL_BASE_PORTS)]
         if not _lock_held(instance) and all(_udp_free(p) for p in ports):
             return instance
     raise RuntimeError(f"no free PX4 SITL instance in {first}..{MAX_INSTANCE - 1}")

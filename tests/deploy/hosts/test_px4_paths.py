@@ -38,7 +38,7 @@ def test_build_folder_from_the_environment_and_what_is_wrong_with_a_bad_one(tmp_
 
 def test_a_held_lock_is_skipped_and_a_stale_one_removed(monkeypatch, tmp_path):
     monkeypatch.setattr(tempfile, "gettempdir", lambda: str(tmp_path))
-    first = free_instance(30)
+    first = free_instance(5)
     held = tmp_path / f"px4_lock-{first}"
     stale = tmp_path / f"px4_lock-{first + 1}"
     stale.write_text("")
