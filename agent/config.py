@@ -60,7 +60,7 @@ class AgentConfig:
     link_impairments: dict[tuple[int, int], Impairment] = field(default_factory=dict)
     seed: int = 0
     status_hz: float = 2.0
-    lockstep_wait_s: float = 0.5         # wall-time bound on waiting for a step's inputs (< the world's deadline)
+    lockstep_wait_s: float = 5.0         # wall-time bound on waiting for a step's inputs (>= the world's deadline)
     session: SessionConfig = field(default_factory=SessionConfig)
     # (first, last) of every agent process of the run when processes hold several agents: the world serves
     # their vehicles, and they publish their shares, over batch/<first>-<last>/* (one message per process)

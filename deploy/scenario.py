@@ -303,7 +303,10 @@ class FaultEntry(_Section):
 
 class WorldSection(_Section):
     physics_hz: float = Field(500.0, ge=200, le=10_000)
-    lockstep_deadline_s: float = Field(1.0, gt=0, le=3600)
+    # wall time the world waits for each live agent's command of a step (agents wait as long for their inputs); a
+    # dead agent leaves at once (liveliness) and a frozen one within its 2 s lease, so a long deadline costs nothing
+    # until a live process really is that late: then the run is counted as not reproducible
+    lockstep_deadline_s: float = Field(5.0, gt=0, le=3600)
     record: bool = True
     record_cameras: bool = Field(False, description="vision: also log every camera frame (large)")
     vehicles: Literal["simulated", "external"] = Field(

@@ -27,7 +27,7 @@ class WorldConfig:
     bearing_noise_rad: float = 0.0
     range_noise_rel: float = 0.0
     seed: int = 0
-    lockstep_deadline_s: float = 1.0               # wall time to wait for a step's commands
+    lockstep_deadline_s: float = 5.0               # wall time to wait for a step's commands
     watchdog_s: float = WATCHDOG_S
     marker_radius_m: float = 0.1
     session: SessionConfig = field(default_factory=SessionConfig)

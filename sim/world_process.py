@@ -372,8 +372,9 @@ class World:
             if cfg.lockstep:
                 self._publish()
                 k = self.step_index
-                await self._wait(lambda: all(self._commanded_step[i] >= k for i in self.alive),
-                                 cfg.lockstep_deadline_s)
+                if not await self._wait(lambda: all(self._commanded_step[i] >= k for i in self.alive),
+                                        cfg.lockstep_deadline_s) and not self._stop:  # deadline passed: step without them
+                    self.status.commands_missed += sum(int(self._commanded_step[i] < k) for i in self.alive)
                 self._watchdog()
                 self.physics.step(cfg.control_period_s)
                 self.step_index += 1

@@ -396,6 +396,7 @@ class WorldStatusMsg(Message, kw_only=True):
     published: int = 0
     commands: int = 0
     late_commands: int = 0
+    commands_missed: int = 0           # lockstep: a live agent's command not in when the deadline passed (per step)
     decode_errors: int = 0
     rejected: int = 0
     watchdog_holds: int = 0

@@ -184,7 +184,7 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
             gain=s.control.gain, distance_gain=s.control.distance_gain,
             rate_hz=s.control.rate_hz, max_speed_mps=s.control.max_speed_mps, dimension=d, lockstep=lockstep,
             staleness_s=s.control.staleness_s, leader_velocity_mps=leader_v, impairment=default_imp,
-            link_impairments=links, seed=s.seed, lockstep_wait_s=0.5 * s.world.lockstep_deadline_s,
+            link_impairments=links, seed=s.seed, lockstep_wait_s=s.world.lockstep_deadline_s,
             session=session, vehicle_link=vehicle_link, sensing_link=sensing_link, batches=tuple(spans),
             mavlink_url=agent_urls[i] if agent_urls else "", autopilot=mav.autopilot, sensing=s.sensing.mode,
             sense_every_steps=camera_every if vision else 1, sense_phase=i % camera_every if vision else 0,

@@ -14,6 +14,7 @@ import numpy as np
 from control.formation_metrics import (bearing_errors_deg, bearing_errors_up_to_yaw_deg, distance_errors_m,
                                       min_pairwise_distance_m)
 from deploy.metrics.target import TargetRecord
+from deploy.run.reproducibility import pace, reproducibility
 from transport.messages import ShareBatchMsg, ShareMsg, StatusMsg, TruthMsg, WorldStatusMsg, decode
 
 CONVERGE_HOLD_S = 2.0  # converged = max bearing error below the threshold for this long, to the end
@@ -245,6 +246,7 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
             "decode_errors": sum(c.decode_errors for c in counters) + (ws.decode_errors if ws else 0),
             "rejected": sum(c.rejected for c in counters) + (ws.rejected if ws else 0),
             "late_commands": ws.late_commands if ws else 0,
+            "commands_missed": ws.commands_missed if ws else 0,  # lockstep: stepped without them (deadline)
             # vehicle batches a newer one replaced before an agent process read them (it was behind its clock)
             "superseded": sum(c.superseded for c in counters),
         },
@@ -262,6 +264,9 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
         "world_stall_s": round(ws.stall_s, 3) if ws else 0.0,
         "live_graph": _live_graph(plan, alive_idx, edges),
     }
+    summary.update(reproducibility(summary, deadline_misses=sum(c.deadline_misses for c in counters),
+                                   lockstep_deadline_s=s.world.lockstep_deadline_s))
+    summary.update(pace(summary, world_steps=ws.step if ws else 0))
     if s.security.enabled:  # plain runs keep their keys
         summary["security"] = {"enabled": True, "keys": s.security.keys, "router_tls": record.router_tls}
     outages = _link_outages(record)

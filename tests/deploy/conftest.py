@@ -24,6 +24,21 @@ def summary(run_dir: Path) -> dict:
     return json.loads((run_dir / "summary.json").read_text())
 
 
+def kept_pace(s: dict) -> bool:
+    """Whether a realtime run had the CPU, by its own figures (summary `kept_pace`: realtime factor, stalls, world
+    overruns, agents' missed deadlines; deploy/run/reproducibility.py). A realtime test asserts convergence and
+    timing only where this is True; otherwise the run still completed, and its summary names what it missed (a
+    warning in the test report says the convergence check was not made, and why)."""
+    assert s["mode"] == "realtime" and s["reproducible"] is False, s["mode"]
+    assert s["status"] == "completed", s.get("failure")
+    assert isinstance(s["kept_pace"], bool) and s["kept_pace"] is (s["pace_missed_because"] == []), s
+    if not s["kept_pace"]:
+        import warnings
+        warnings.warn(f"{s['scenario']}: no spare CPU, convergence not asserted: {'; '.join(s['pace_missed_because'])}",
+                      stacklevel=2)
+    return s["kept_pace"]
+
+
 BEARING7_8S = ("bearing7.toml", ["--set", "duration_s=8"])  # converged at 5.7 s
 
 

@@ -6,6 +6,7 @@ guard of tests/conftest.py fails a test that tries), so each must be refused bef
 
 import json
 import os
+import socket
 import sys
 
 import pytest
@@ -93,7 +94,11 @@ def test_a_directory_and_an_unreadable_path_are_one_line(tmp_path, monkeypatch, 
     assert_one_error_line(*cli(monkeypatch, capsys, "check", str(tmp_path)), "directory")
     inside_a_file = scenario(tmp_path, BEARING7) / "inner.toml"
     assert_one_error_line(*cli(monkeypatch, capsys, "check", str(inside_a_file)), "cannot read")
-    if os.geteuid() != 0:  # root reads a file whatever its mode
+    # a path nobody can read, root included (root reads a file whatever its mode): a Unix socket (open: ENXIO)
+    with socket.socket(socket.AF_UNIX) as sock:
+        sock.bind(str(tmp_path / "socket.toml"))
+        assert_one_error_line(*cli(monkeypatch, capsys, "check", str(tmp_path / "socket.toml")), "cannot read")
+    if os.geteuid() != 0:  # and a mode-0 file, for whoever is not root
         locked = scenario(tmp_path, BEARING7, "locked.toml")
         locked.chmod(0)
         assert_one_error_line(*cli(monkeypatch, capsys, "check", str(locked)), "cannot read")
@@ -167,13 +172,11 @@ def test_two_runs_on_one_router_at_once_converge_as_when_alone(tmp_path, router_
     alone ends (the lockstep reference summary of bearing7, 8 s)."""
     import subprocess
     from tests.deploy.conftest import ROOT
-    from tests.deploy.test_reference_summaries import REFERENCE, TIMING_KEYS, _differences
+    from tests.deploy.test_reference_summaries import REFERENCE, reproduction_differences
     endpoint = router_process()
     runs = [subprocess.Popen([sys.executable, "-m", "deploy.cli", "run", str(SCENARIOS / "bearing7.toml"),
                               "--out", str(tmp_path / f"run{k}"), "--quiet", "--router", endpoint,
-                              # a generous lockstep wait: on a loaded machine a share late past the default 0.5 s
-                              # would change the run's numbers as cross-talk does
-                              "--set", "duration_s=8", "--set", "world.lockstep_deadline_s=10"], cwd=ROOT, stdout=subprocess.DEVNULL,
+                              "--set", "duration_s=8"], cwd=ROOT, stdout=subprocess.DEVNULL,
                              stderr=subprocess.PIPE, text=True) for k in range(2)]
     try:
         errors = [run.communicate(timeout=240)[1] for run in runs]
@@ -185,5 +188,5 @@ def test_two_runs_on_one_router_at_once_converge_as_when_alone(tmp_path, router_
     expected = json.loads((REFERENCE / "bearing7-8s.summary.json").read_text())
     for k, run in enumerate(runs):
         assert run.returncode == 0, errors[k][-2000:]
-        got = {key: v for key, v in summary(tmp_path / f"run{k}").items() if key not in TIMING_KEYS}
-        assert (diffs := _differences(expected, got)) == [], diffs  # final errors, message counts (no late command), to the last bit
+        # final errors, message counts, to the last bit (and nothing late: reproducible)
+        assert (diffs := reproduction_differences(expected, summary(tmp_path / f"run{k}"))) == [], diffs

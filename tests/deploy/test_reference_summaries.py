@@ -4,7 +4,9 @@ The references were written by the tree of commit 83e622d (before agent/links/ a
 commands below; on the machine that recorded them the new tree reproduces them bit for bit (==). Floats are
 compared to 1e-9 relative here so that a CPU whose BLAS or libm kernels round a last bit differently does not
 fail the check; every count, flag, edge and name must match exactly. One key was added to them since:
-messages.superseded (vehicle batches an agent process skipped as replaced), 0 in lockstep.
+messages.superseded (vehicle batches an agent process skipped as replaced), 0 in lockstep. Wall-time counters
+(late commands, deadline misses, stalls, the realtime factor) are left out of the comparison: the run says instead
+whether it was reproducible, and each must be.
 """
 
 import json
@@ -18,7 +20,26 @@ from tests.deploy.conftest import BEARING7_8S, SCENARIOS, summary, zenflock
 pytestmark = pytest.mark.processes
 
 REFERENCE = Path(__file__).parent / "reference"
-TIMING_KEYS = {"wall_s", "realtime_factor"}
+# wall-time counters: how the machine ran the run, not what the run did (compared apart: the run says whether it was
+# reproducible, and a lockstep run on any load must be); the keys of this tree the references predate go too
+TIMING_KEYS = {"wall_s", "realtime_factor", "loop_deadline_miss_ratio", "world_stall_s", "world_step_overruns",
+               "reproducible", "not_reproducible_because", "kept_pace", "pace_missed_because"}
+TIMING_MESSAGE_KEYS = {"late_commands", "commands_missed"}
+
+
+def behaviour(s: dict, also_drop: frozenset[str] = frozenset()) -> dict:
+    """A summary without its wall-time counters (and `also_drop`'s keys)."""
+    out = {k: v for k, v in s.items() if k not in TIMING_KEYS | also_drop}
+    out["messages"] = {k: v for k, v in s["messages"].items() if k not in TIMING_MESSAGE_KEYS}
+    return out
+
+
+def reproduction_differences(expected: dict, s: dict, also_drop: frozenset[str] = frozenset()) -> list[str]:
+    """Why summary `s` is not a reproduction of `expected`: its own word that it is not reproducible (late or missed
+    commands, missed inputs), else every behaviour key that differs."""
+    if s["reproducible"] is not True or s["messages"]["late_commands"] or s["messages"]["commands_missed"]:
+        return [f"not reproducible: {s['not_reproducible_because']}"]
+    return _differences(behaviour(expected, also_drop), behaviour(s, also_drop))
 
 CASES = {
     "bearing7-8s": BEARING7_8S,  # run once a session by the bearing7_8s_run fixture
@@ -54,9 +75,11 @@ def test_lockstep_summary_matches_the_reference(tmp_path, request, name):
         out = tmp_path / name
         result = zenflock("run", str(SCENARIOS / scenario), "--out", str(out), "--quiet", *extra)
         assert result.returncode == 0, result.stderr[-2000:]
-    got = {k: v for k, v in summary(out).items() if k not in TIMING_KEYS}
+    s = summary(out)
+    # nothing was late (the world had every command in time and every agent its inputs), so the run is the reference
+    assert s["not_reproducible_because"] == []
     expected = json.loads((REFERENCE / f"{name}.summary.json").read_text())
-    assert _differences(expected, got) == []
+    assert reproduction_differences(expected, s) == []
 
 
 def test_the_comparison_can_fail():
@@ -67,3 +90,9 @@ def test_the_comparison_can_fail():
     changed["final_bearing_error_deg"]["max"] *= 1 + 1e-6
     assert len(_differences(expected, changed)) == 2
     assert _differences(expected, expected) == []
+    # a wall-time counter is not behaviour: a run with a late command differs from the reference only in them
+    late = json.loads(json.dumps(expected))
+    late["messages"]["late_commands"], late["loop_deadline_miss_ratio"] = 3, 0.01
+    assert _differences(behaviour(expected), behaviour(late)) == [] and len(_differences(expected, late)) == 2
+    late.update(reproducible=False, not_reproducible_because=["3 commands came after their step (lost)"])
+    assert reproduction_differences(expected, late) == ["not reproducible: ['3 commands came after their step (lost)']"]

@@ -238,13 +238,17 @@ def test_lockstep_runs_are_bit_for_bit_reproducible():
 
 
 @pytest.mark.parametrize("kind,count", [("point", 100), ("quadrotor", 7)])
-def test_throughput_is_printed(kind, count, capsys):
+def test_throughput_is_printed_for_the_steps_really_taken(kind, count, capsys):
     vehicles = tuple((kind, (float(i % 10), float(i // 10), 2.0)) for i in range(count))
     world = _world(*vehicles)
     world.step(0.02)
     start_s = time.perf_counter()
     world.step(1.0)
     elapsed_s = time.perf_counter() - start_s
+    # the figure is for 500 physics steps: MuJoCo's clock moved by exactly 510 of its timesteps (10 + 500)
+    assert world.step_count == 510
+    assert math.isclose(world.time_s, 510 * world.model.opt.timestep, rel_tol=0, abs_tol=1e-9)
+    assert elapsed_s > 0.0
     with capsys.disabled():
         print(f"\n{count} {kind} vehicles at 500 Hz: {500 / elapsed_s:.0f} physics steps/s ({1.0 / elapsed_s:.1f}x real time)")
 

@@ -2,6 +2,7 @@
 
 import json
 import math
+from pathlib import Path
 
 import pytest
 
@@ -21,6 +22,16 @@ def test_bench_scale_small_writes_flat_json(tmp_path):
     assert all(math.isfinite(figures[k]) and figures[k] > 0 for k in ("realtime_factor", "rss_mb_per_agent"))
     # whether the formation formed, from which start, on which graph (issue 15: convergence at scale is a figure)
     assert figures["start"] == "perturbed" and figures["graph_bearing_rigid"] is True
-    assert figures["formation"].endswith("knn:3") and isinstance(figures["converged"], bool)
+    assert figures["formation"].endswith("knn:3")
+    # `converged` is the run's own verdict on its errors: below the threshold (1 deg) for the last 2 s or more
+    s = json.loads((Path(figures["run_dir"]) / "summary.json").read_text())
+    assert figures["converged"] is s["converged"] and figures["final_max_bearing_error_deg"] == s[
+        "final_bearing_error_deg"]["max"] and figures["realtime_factor"] == s["realtime_factor"]
+    ttc = figures["time_to_converge_s"]
+    assert figures["converged"] is (ttc is not None and s["status"] == "completed")
+    if ttc is not None:
+        assert ttc <= figures["duration_sim_s"] - 2.0 + 1e-9 and figures["final_max_bearing_error_deg"] < 1.0
+    else:  # not converged: the run says whether it had the CPU (kept_pace) and, when not, why
+        assert s["kept_pace"] is not None and (s["kept_pace"] or s["pace_missed_because"])
     refused = zenflock("bench", "scale", "--agents", "4", "--start", "sideways")
     assert refused.returncode == 2 and "--start must be" in refused.stderr

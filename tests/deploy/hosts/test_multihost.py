@@ -10,7 +10,7 @@ from deploy.run.plan import make_plan
 from deploy.scenario import load_scenario
 from deploy.run.supervisor import RunOptions, Supervisor
 from tests.deploy.conftest import SCENARIOS, summary
-from tests.deploy.test_reference_summaries import TIMING_KEYS, _differences
+from tests.deploy.test_reference_summaries import reproduction_differences
 from transport.session import SessionConfig
 
 pytestmark = pytest.mark.processes
@@ -30,10 +30,8 @@ def test_two_linked_routers_converge_like_one(tmp_path, router_process, bearing7
     # the whole summary, every float with ==, apart from the wall-clock figures. The single-router run is the
     # session's `zenflock run bearing7.toml --set duration_s=8` (its own router; the reference summary's run too)
     single = summary(bearing7_8s_run)
-    machine = TIMING_KEYS | {"resources"}  # wall time, RSS and CPU of this machine's processes
-    split, alone = ({k: v for k, v in s.items() if k not in machine} for s in (two_hosts, single))
-    assert split == alone, _differences(alone, split)
-    assert two_hosts["messages"]["late_commands"] == 0
+    assert single["reproducible"] is True  # (its wall-time counters apart, as are RSS and CPU: `resources`)
+    assert reproduction_differences(single, two_hosts, frozenset({"resources"})) == []
     log_b = (Path(tmp_path) / "two-hosts" / "logs" / "agents-5.log").read_text()
     assert "error" not in log_b.lower()
 
@@ -61,5 +59,4 @@ def test_a_secure_swarm_over_two_linked_routers_converges_like_one(tmp_path, rou
     assert split["converged"] is True and split["alive_at_end"] == 7
     expected = json.loads((REFERENCE / "bearing7-8s.summary.json").read_text())
     assert split["security"]["enabled"] is True and split["security"]["router_tls"] is True
-    got = {k: v for k, v in split.items() if k not in TIMING_KEYS | {"resources", "security"}}
-    assert _differences(expected, got) == []
+    assert reproduction_differences(expected, split, frozenset({"resources", "security"})) == []

@@ -21,7 +21,7 @@ def test_random_bytes_on_every_subscribed_key_are_counted_and_harmless(tmp_path,
     out = tmp_path / "fuzzed"
     run = subprocess.Popen([sys.executable, "-m", "deploy.cli", "run", str(SCENARIOS / "bearing7.toml"), "--out",
                             str(out), "--quiet", "--router", endpoint, "--set", "duration_s=12",
-                            "--set", "world.lockstep_deadline_s=2.0", "--set", f"agents.per_process={per_process}",
+                            "--set", f"agents.per_process={per_process}",
                             "--set", 'swarm="bearing7"'],  # pinned: the hostile peer writes under zf/bearing7/
                            cwd=ROOT,
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

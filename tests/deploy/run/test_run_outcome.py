@@ -209,9 +209,14 @@ def test_a_full_disk_fails_the_run_quickly_and_leaves_no_process(tmp_path):
         assert "Traceback" not in stderr and len(error_lines(stderr)) == 1, stderr
         assert "could not write" in stderr
         assert_all_reaped(procs)
-        if (disk / "run" / "summary.json").exists():  # when the disk still took it, it says which write failed
+        # summary.json is attempted first (small): when the disk still took it, it says which write failed; when
+        # not, the run's one line says no summary was written (either way the run tells which)
+        if (disk / "run" / "summary.json").exists():
             s = summary(disk / "run")
-            assert s["status"] == "failed" and s["failure"]["what"].startswith("write ")
+            assert s["status"] == "failed" and s["failure"]["what"].startswith("write "), s
+            assert f"summary in {disk / 'run' / 'summary.json'}" in stderr, stderr
+        else:
+            assert "no summary written" in stderr and "summary.json" in stderr, stderr
     finally:
         if mounted:
             unmount(disk)
@@ -225,7 +230,8 @@ def test_a_clean_run_completes_with_no_deaths(tmp_path):
     s = summary(out)
     assert s["status"] == "completed" and "failure" not in s
     assert s["deaths_seen"] == []  # the agents' shutdown at the end is not a death
-    assert s["world_step_overruns"] == 0 and s["world_stall_s"] == 0.0
+    # lockstep: nothing late however busy the machine (overruns are a realtime world's count)
+    assert s["reproducible"] is True and s["world_step_overruns"] == 0
 
 
 def test_a_stopped_world_shows_its_stall_in_a_realtime_summary(tmp_path):

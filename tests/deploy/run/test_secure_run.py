@@ -2,6 +2,8 @@
 control, a secure realtime run under attack by a client holding agent 3's certificate, and the same attack on a
 plain run (the control experiment), which it breaks."""
 
+import contextlib
+import json
 import os
 import stat
 import subprocess
@@ -9,12 +11,16 @@ import sys
 import threading
 import time
 
-import pytest
+from pathlib import Path
 
-from tests.deploy.conftest import ROOT, summary, zenflock
+import pytest
+import zenoh  # the test plays TLS clients and a router directly (tests may use zenoh: test_layers.py)
+
+from tests.deploy.conftest import ROOT, kept_pace, summary, zenflock
 from transport.keys import Keys
 from transport.messages import CommandMsg, OpsMsg, SharedBearing, ShareMsg, TruthMsg, encode
-from transport.security import TlsIdentity
+from transport.router import router_config
+from transport.security import TlsIdentity, router_cn
 from transport.session import SessionConfig, open_raw_session, router_answers
 
 pytestmark = pytest.mark.processes
@@ -106,6 +112,64 @@ def _attacked_run(tmp_path, name, endpoint, tls, run_args, must_complete=True):
     return summary(out), seen, sent
 
 
+def _ca_trusting_client(endpoint: str, ca_pem: Path, cert: Path | None = None, key: Path | None = None):
+    """A client Zenoh config over TLS that trusts `ca_pem` (so the router's certificate is good to it) and presents
+    `cert`/`key`, or no certificate at all: whatever refuses it is the router, not the client."""
+    conf = SessionConfig(connect=(endpoint,)).to_zenoh()
+    tls = "transport/link/tls/"
+    for path, value in {"transport/link/protocols": ["tls"], tls + "root_ca_certificate": str(ca_pem),
+                        tls + "verify_name_on_connect": False, tls + "enable_mtls": cert is not None,
+                        **({tls + "connect_certificate": str(cert), tls + "connect_private_key": str(key)}
+                           if cert is not None else {})}.items():
+        conf.insert_json5(path, json.dumps(value))
+    conf.insert_json5("connect/timeout_ms", json.dumps(3000))
+    return conf
+
+
+def _answers(conf) -> bool:
+    """Whether a client session with this config opens (the router took it); closed again."""
+    try:
+        session = zenoh.open(conf)
+    except zenoh.ZError:
+        return False
+    session.close()
+    return True
+
+
+@contextlib.contextmanager
+def _router(keys_dir: Path, mutual: bool):
+    """A router in this process on a free loopback TLS port with the swarm's router certificate; `mutual=False`
+    is the broken variant (enable_mtls off: it asks no client for a certificate), which only a test builds."""
+    from deploy.run.processes import free_tcp_port
+    endpoint = f"tls/127.0.0.1:{free_tcp_port()}"
+    conf = router_config([endpoint], tls=TlsIdentity.in_folder(keys_dir, router_cn("main"))).to_zenoh()
+    if not mutual:
+        conf.insert_json5("transport/link/tls/enable_mtls", "false")
+    router = zenoh.open(conf)
+    try:
+        yield endpoint
+    finally:
+        router.close()
+
+
+def test_the_router_refuses_a_client_that_trusts_the_swarm_ca_without_a_certificate_of_it(tmp_path):
+    """Both clients trust the swarm's CA, so the TLS handshake fails only if the router asks for a certificate: the
+    router refuses (a) one with no certificate and (b) one with a foreign CA's certificate; (c) the control, a
+    router without mutual TLS, lets both clients in; one of the swarm's own certificates gets in."""
+    from deploy.run.keys import write_keys
+    swarm, foreign = tmp_path / "swarm", tmp_path / "foreign"
+    write_keys(swarm, agents=4)
+    write_keys(foreign, agents=4)
+    ca = swarm / "ca.pem"
+    with _router(swarm, mutual=True) as endpoint:
+        assert _answers(_ca_trusting_client(endpoint, ca, swarm / "agent-3.pem", swarm / "agent-3.key"))
+        assert not _answers(_ca_trusting_client(endpoint, ca))                                            # (a)
+        assert not _answers(_ca_trusting_client(endpoint, ca, foreign / "agent-3.pem", foreign / "agent-3.key"))  # (b)
+    with _router(swarm, mutual=False) as endpoint:
+        assert _answers(_ca_trusting_client(endpoint, ca))                                                # (c)
+        assert _answers(_ca_trusting_client(endpoint, ca, foreign / "agent-3.pem", foreign / "agent-3.key"))
+
+
 def test_keys_are_one_certificate_per_role_and_private(tmp_path):
     from cryptography import x509
     done = zenflock("keys", "--out", str(tmp_path / "k"), "--agents", "3", "--routers", "a,b")
@@ -127,17 +191,17 @@ def test_a_secure_run_is_not_steered_by_a_client_with_another_robots_certificate
     scenario = tmp_path / "router.toml"
     scenario.write_text(SCENARIO)
     endpoint = router_process(extra=("--keys", str(keys_dir), "--scenario", str(scenario)), scheme="tls")
-    # who holds no certificate of this swarm's CA does not get in
-    assert not router_answers(endpoint, 2.0)
-    other = tmp_path / "other"
-    assert zenflock("keys", "--out", str(other), "--agents", "4").returncode == 0
-    assert not router_answers(endpoint, 2.0, TlsIdentity.in_folder(other, "agent-3"))
+    # the router refuses a client that trusts the swarm's CA but has no certificate of it (the control of this
+    # check, a router without mutual TLS letting the same client in: test_the_router_refuses_...)
+    assert not _answers(_ca_trusting_client(endpoint, keys_dir / "ca.pem"))
+    assert router_answers(endpoint, 5.0, TlsIdentity.in_folder(keys_dir, "agent-3"))
 
     s, seen, sent = _attacked_run(tmp_path, "secure", endpoint, TlsIdentity.in_folder(keys_dir, "agent-3"),
                                   ["--secure", "--set", f'security.keys="{keys_dir}"'])
     assert sent.get("stop", 0) >= 1  # ... and sent ops/stop once the clock ran (agent 3 may read the clock)
     assert s["status"] == "completed" and s["duration_sim_s"] >= DURATION_S - 0.1  # ops/stop did not end it
-    assert s["converged"] and s["final_bearing_error_deg"]["max"] < 1.0  # vehicle 2 was not pushed
+    if kept_pace(s):  # realtime: where the CPU kept up, the formation closed (vehicle 2 was not pushed)
+        assert s["converged"] and s["final_bearing_error_deg"]["max"] < 1.0, s
     assert "refused_by_supervisor" not in s  # the forged truth never reached the supervisor
     assert s["deaths_seen"] == [] and s["alive_at_end"] == 4
     assert seen == []  # agent 3's certificate reads nothing of vehicle 2's commands

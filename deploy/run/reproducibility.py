@@ -1,0 +1,52 @@
+"""What a run's own timing figures say: whether it can be reproduced bit for bit, and whether it kept its pace."""
+
+from __future__ import annotations
+
+# a realtime run kept its pace when the world kept up with the wall clock and the agents met their deadlines; the
+# realtime tests assert convergence only on such runs (with no spare CPU they assert what holds under any load)
+PACE_MIN_REALTIME_FACTOR = 0.95
+PACE_MAX_DEADLINE_MISS_RATIO = 0.05
+PACE_MAX_STEP_OVERRUN_RATIO = 0.02
+
+
+def reproducibility(summary: dict, *, deadline_misses: int, lockstep_deadline_s: float) -> dict:
+    """`reproducible` (a seeded lockstep run in which nothing was late: the same summary every time) and, when not,
+    `not_reproducible_because`: the late commands, missed commands and missed inputs that did happen."""
+    because: list[str] = []
+    if summary["mode"] != "lockstep":
+        because.append("realtime: the world steps on the wall clock")
+    else:
+        m = summary["messages"]
+        if m["commands_missed"]:
+            because.append(f"the world stepped without {m['commands_missed']} commands of live agents "
+                           f"(world.lockstep_deadline_s = {lockstep_deadline_s} s passed)")
+        if m["late_commands"]:
+            because.append(f"{m['late_commands']} commands came after their step (lost)")
+        if deadline_misses:
+            because.append(f"agents acted {deadline_misses} times without all their inputs "
+                           f"(waited world.lockstep_deadline_s) or skipped steps")
+        kinds = sorted({f["kind"] for f in summary["faults_applied"]})
+        if kinds:  # seeded link impairments are the agents' own; scheduled faults come from the supervisor
+            because.append(f"scheduled faults ({', '.join(kinds)}) are applied when the supervisor sees their "
+                           f"time, not at a fixed step")
+    return {"reproducible": not because, "not_reproducible_because": because}
+
+
+def pace(summary: dict, *, world_steps: int) -> dict:
+    """Realtime: `kept_pace` and, when not, `pace_missed_because` (the figures that say the run lacked the CPU).
+    Lockstep keeps no pace: None."""
+    if summary["mode"] == "lockstep":
+        return {"kept_pace": None, "pace_missed_because": []}
+    because: list[str] = []
+    factor = summary["realtime_factor"]
+    if factor is None or factor < PACE_MIN_REALTIME_FACTOR:
+        because.append(f"realtime factor {factor} < {PACE_MIN_REALTIME_FACTOR}")
+    if summary["world_stall_s"] > 0:
+        because.append(f"the world stalled for {summary['world_stall_s']} s")
+    overruns = summary["world_step_overruns"]
+    if overruns > PACE_MAX_STEP_OVERRUN_RATIO * max(world_steps, 1):
+        because.append(f"{overruns} of {world_steps} world steps began over a period late")
+    miss = summary["loop_deadline_miss_ratio"]
+    if miss > PACE_MAX_DEADLINE_MISS_RATIO:
+        because.append(f"agents missed {miss:.1%} of their loop deadlines (> {PACE_MAX_DEADLINE_MISS_RATIO:.0%})")
+    return {"kept_pace": not because, "pace_missed_because": because}
