@@ -86,6 +86,8 @@ class Agent:
         self.killed = False  # ops/fault kill (one agent of a batched process): gone without a word
         self._thawed = asyncio.Event()  # cleared while frozen (ops/fault freeze ... thaw)
         self._thawed.set()
+        self._lease_timer: asyncio.TimerHandle | None = None  # frozen: when its liveliness lease runs out
+        self._token_dropped = False
         self._tick_sleep: asyncio.Future | None = None
         self._seq = 0
         self._loop_ms: collections.deque[float] = collections.deque(maxlen=LOOP_TIMES_KEPT)
@@ -168,6 +170,8 @@ class Agent:
         token dropped (the world and the supervisor see it go), nothing taken in; the process and its other agents
         go on."""
         self.killed = True
+        if self._lease_timer is not None:
+            self._lease_timer.cancel()
         self.transport.drop_liveliness_token(self.keys.agent_alive(self.config.agent_id))
         self.shares.unfollow(self._following)
         for inbox in (self._clock_in, self._alive_in, self._ops_in):
@@ -178,10 +182,27 @@ class Agent:
 
     def freeze(self) -> None:
         """Stop responding, as a stopped (SIGSTOP) process: no ticks, commands, shares or statuses until `thaw()`;
-        the liveliness token stays and what arrives meanwhile waits (bounded) as it would in a frozen process."""
+        what arrives meanwhile waits (bounded) as it would in a frozen process. Its liveliness token goes when the
+        session's lease (SessionConfig.lease_ms, wall time) runs out, as the router drops a stopped process's, and
+        comes back at `thaw()` (the supervisor sees a death and a rejoin, as for a stopped process)."""
+        if self.frozen or self.killed:
+            return
         self._thawed.clear()
+        self._lease_timer = asyncio.get_running_loop().call_later(self.transport.config.lease_ms / 1000.0,
+                                                                 self._lease_ran_out)
+
+    def _lease_ran_out(self) -> None:
+        if self.frozen and not self.killed:
+            self.transport.drop_liveliness_token(self.keys.agent_alive(self.config.agent_id))
+            self._token_dropped = True
 
     def thaw(self) -> None:
+        if self._lease_timer is not None:
+            self._lease_timer.cancel()
+            self._lease_timer = None
+        if self._token_dropped and not self.killed:
+            self.transport.liveliness_token(self.keys.agent_alive(self.config.agent_id))
+        self._token_dropped = False
         self._thawed.set()
         self._wakeup.set()
 

@@ -48,17 +48,23 @@ def test_a_killed_agent_of_a_batched_process_dies_alone_and_the_other_19_converg
 
 
 def test_a_frozen_agent_of_a_batched_process_is_silent_then_goes_on_and_a_restarted_one_starts_fresh(tmp_path):
-    faults = [{"at_s": 2.0, "kind": "freeze", "agent": 12, "for_s": 0.5},
+    faults = [{"at_s": 2.0, "kind": "freeze", "agent": 12, "for_s": 2.0},
               {"at_s": 2.0, "kind": "kill", "agent": 4}, {"at_s": 3.0, "kind": "restart", "agent": 4}]
-    # a frozen agent holds the lockstep world up to its deadline each step, as a stopped process does
-    s, statuses, _ = _run(tmp_path, "freeze-restart", faults, extra="lockstep_deadline_s = 0.2\n")
+    # a frozen agent holds the lockstep world up to its deadline (0.2 s wall) each step, as a stopped process does,
+    # until its liveliness lease (2 s wall) runs out: well before its 2 s of sim time (40 steps) are over
+    s, statuses, _ = _run(tmp_path, "freeze-restart", faults, duration_s=9.0, extra="lockstep_deadline_s = 0.2\n")
     assert s["status"] == "completed" and s["alive_at_end"] == 20 and s["converged"] is True
-    assert [(f["kind"], f["agent"]) for f in s["faults_applied"]] == [("freeze", 12), ("kill", 4), ("thaw", 12),
-                                                                      ("restart", 4)]
-    assert [d["agent"] for d in s["deaths_seen"]] == [4] and [r["agent"] for r in s["rejoins_seen"]] == [4]
+    assert [(f["kind"], f["agent"]) for f in s["faults_applied"]] == [("freeze", 12), ("kill", 4), ("restart", 4),
+                                                                      ("thaw", 12)]
+    # the frozen one: its lease ran out (a death) and it came back at the thaw (a rejoin), as a stopped process
+    assert sorted(d["agent"] for d in s["deaths_seen"]) == [4, 12]
+    assert sorted(r["agent"] for r in s["rejoins_seen"]) == [4, 12]
     frozen = sorted(p["time_s"] for p in statuses[12] if p["time_s"] > 0)
     gaps = [b - a for a, b in zip(frozen, frozen[1:])]
-    assert max(gaps) >= 0.45 and any(p["final"] for p in statuses[12])  # silent for its freeze, then on to the end
+    assert max(gaps) >= 1.9 and any(p["final"] for p in statuses[12])  # silent for its freeze, then on to the end
+    ticks_before = [p["counters"]["ticks"] for p in statuses[12] if 0 < p["time_s"] < 2.0 and p["step"] > 0]
+    ticks_after = [p["counters"]["ticks"] for p in statuses[12] if p["time_s"] >= 4.0 and p["step"] > 0]
+    assert ticks_before[-1] < ticks_after[0] < 80 - 30  # its own state goes on, without the ~40 ticks it slept
     assert s["loop_deadline_miss_ratio"] > 0  # the steps it missed
     restarted = [p for p in statuses[4] if p["time_s"] >= 3.0 and p["step"] > 0]
     assert restarted and restarted[0]["counters"]["ticks"] < 10  # fresh: its counters from zero ...
