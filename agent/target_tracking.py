@@ -12,7 +12,8 @@ from control.kcf_delayed import LATE, ON_TIME, TOO_OLD, DelayedKcfNode
 INFO_SHARE = "target_info"             # rows [k, u (2), U (4, row-major), x_bar (2)], newest first: neighbours fuse them
 SHARED_ITERATIONS = 3                  # ... of the last this many iterations: a share lost or late, the next carries them
 ESTIMATE_SHARE = "target_estimate"     # [k, x_hat (2)]: the recording's per-agent estimate of iteration k, at its fusion
-FINAL_SHARE = "target_final"           # [k, x_hat (2)] of iteration k once it left the window, with its late rows in
+FINAL_SHARE = "target_final"           # rows [k, x_hat (2)] of iterations that left the window, their late rows in
+MAX_FINAL_ROWS = 21                    # ... at most this many a share (63 floats: a share value holds 64)
 LOCAL_SHARE = "target_local"           # [k, x_hat (2)] of the no-consensus filter on the same measurements
 FUSION_SHARE = "target_fusion"         # [on time, late, too old, malformed]: neighbours' iterations, counted once each
 STATE = 2                              # the poster's planar target: x = (x, y), A = I, H_i = I
@@ -134,9 +135,9 @@ class TargetConsensus(Estimator):
         if self._reported is not None:
             out[ESTIMATE_SHARE] = [float(self.estimated_k), *self._reported.tolist()]
             out[LOCAL_SHARE] = [float(self.estimated_k), *self._local_estimate.tolist()]
-        if self._node.closed is not None:
-            k, x_hat = self._node.closed
-            out[FINAL_SHARE] = [float(k), *x_hat.tolist()]
+        if self._node.closed:  # usually one a tick; an iteration that came in late adds one
+            rows, self._node.closed = self._node.closed[-MAX_FINAL_ROWS:], []
+            out[FINAL_SHARE] = [x for k, x_hat in rows for x in (float(k), *x_hat.tolist())]
         if self._consensus:
             f = self.fusion
             out[FUSION_SHARE] = [float(f[ON_TIME]), float(f[LATE]), float(f[TOO_OLD]), float(f["malformed"])]

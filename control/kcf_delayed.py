@@ -27,6 +27,7 @@ class _Iteration:
     prior_cov: np.ndarray
     neighbours: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
     late: set[int] = field(default_factory=set)  # neighbours whose information came after k was fused
+    skipped: bool = False  # an iteration this node never measured (its tick missed): neighbours' information only
     estimate: np.ndarray | None = None
 
 
@@ -66,7 +67,7 @@ class DelayedKcfNode:
         self._early: dict[int, dict[int, tuple]] = {}  # k not opened yet -> j -> what j sent of it
         self._changed_from: int | None = None  # the oldest fused iteration late information changed
         self._dropped: set[tuple[int, int]] = set()  # (j, k) found too old: later copies are duplicates
-        self.closed: tuple[int, np.ndarray] | None = None  # the newest iteration that left the window: (k, x_hat)
+        self.closed: list[tuple[int, np.ndarray]] = []  # (k, x_hat) of the iterations that left the window: take them
 
     # ------------------------------------------------------------------ iterations
     def open(self, k: int, u: np.ndarray, big_u: np.ndarray) -> np.ndarray:
@@ -83,8 +84,9 @@ class DelayedKcfNode:
 
     def offer(self, j: int, k: int, u: np.ndarray, big_u: np.ndarray, prior_j: np.ndarray) -> str:
         """What neighbour j sent of its iteration k: ON_TIME (k not fused yet), LATE (fused, within the window: k's
-        sums take it and `repropagate()` re-runs from k), TOO_OLD (dropped), DUPLICATE (j's k is held already) or
-        EARLY (k not opened here yet: kept for `open`)."""
+        sums take it and `repropagate()` re-runs from k; or an iteration inside the window this node never measured,
+        its tick missed: inserted with the neighbours' information only), TOO_OLD (dropped), DUPLICATE (j's k is
+        held already) or EARLY (k not opened here yet: kept for `open`)."""
         if (j, k) in self._dropped:
             return DUPLICATE
         it = self._find(k)
@@ -99,18 +101,32 @@ class DelayedKcfNode:
                         return EARLY
                 early[j] = (u, big_u, prior_j)
                 return EARLY
-            return self._drop(j, k)  # left the window (or an iteration this node never had)
+            before = [x for x in self._iterations if x.k < k]
+            if self.window == 0 or not before or before[-1].estimate is None:
+                return self._drop(j, k)  # left the window
+            # an iteration this node skipped (a late tick took the newer measurement): it enters the chain with
+            # the neighbours' information alone, re-run from its predecessor (two prediction steps, not one)
+            zeros = np.zeros_like(self.mean)
+            it = _Iteration(k, zeros, np.zeros_like(self.cov), zeros, self.cov.copy(), skipped=True)
+            self._iterations.insert(len(before), it)
+            it.neighbours[j] = (u, big_u, prior_j)
+            it.late.add(j)
+            self._changed(before[-1].k)
+            return LATE
         if j in it.neighbours:
             return DUPLICATE
-        if it.estimate is None:
+        if it.estimate is None and not it.skipped:
             it.neighbours[j] = (u, big_u, prior_j)
             return ON_TIME
         if self.window == 0:
             return self._drop(j, k)
         it.neighbours[j] = (u, big_u, prior_j)
         it.late.add(j)
-        self._changed_from = k if self._changed_from is None else min(self._changed_from, k)
+        self._changed(k)
         return LATE
+
+    def _changed(self, k: int) -> None:
+        self._changed_from = k if self._changed_from is None else min(self._changed_from, k)
 
     def _drop(self, j: int, k: int) -> str:
         """TOO_OLD, once per (j, k): the copies of it later shares repeat are DUPLICATE."""
@@ -143,7 +159,7 @@ class DelayedKcfNode:
                 continue
             if index and it.k > start:
                 it.prior_mean, it.prior_cov = self.mean.copy(), self.cov.copy()
-            if it.estimate is None:  # the newest, not fused yet: it waits with the new prior
+            if it.estimate is None and it is self._iterations[-1]:  # the newest, not fused yet: it waits
                 break
             self._step(it)
             rerun += 1
@@ -182,10 +198,9 @@ class DelayedKcfNode:
         """Keep the last `window` fused iterations (at least the newest) and the unfused one after them; the
         newest one dropped is `closed`, its x_hat_i(k) final: every neighbour's information that came in the
         window is in it (the filtered estimate of x(k) given the measurements of k and before, not a smoother)."""
-        fused = [index for index, it in enumerate(self._iterations) if it.estimate is not None]
+        fused = [index for index, it in enumerate(self._iterations) if it.estimate is not None or it.skipped]
         keep = max(self.window, 1)
         if len(fused) > keep:
             cut = fused[-keep]
-            last = self._iterations[cut - 1]
-            self.closed = (last.k, last.estimate)
+            self.closed += [(it.k, it.estimate) for it in self._iterations[:cut] if it.estimate is not None]
             del self._iterations[:cut]

@@ -45,7 +45,11 @@ class TargetRecord:
         counts = values.get(FUSION_SHARE)
         if counts is not None and len(counts) == 4:
             self.fusion[agent] = tuple(int(c) for c in counts)
-        for name, into in ((ESTIMATE_SHARE, self.estimates_m), (LOCAL_SHARE, self.local_m), (FINAL_SHARE, self.final_m)):
+        final = values.get(FINAL_SHARE)
+        if final is not None and len(final) % 3 == 0:
+            for at in range(0, len(final), 3):
+                self.final_m.setdefault(agent, {})[int(final[at])] = np.asarray(final[at + 1:at + 3], dtype=float)
+        for name, into in ((ESTIMATE_SHARE, self.estimates_m), (LOCAL_SHARE, self.local_m)):
             row = values.get(name)
             if row is not None and len(row) == 3:
                 into.setdefault(agent, {})[int(row[0])] = np.asarray(row[1:], dtype=float)

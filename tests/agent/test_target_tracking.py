@@ -101,9 +101,9 @@ def test_rows_three_ticks_late_are_fused_into_their_iterations_and_the_informati
     finals = {}
     for row in exact_shares:
         for i, values in enumerate(row):
-            if "target_final" in values:
-                k, *x_hat = values["target_final"]
-                finals.setdefault(i, {})[int(k)] = x_hat
+            row = values.get("target_final", [])
+            for at in range(0, len(row), 3):
+                finals.setdefault(i, {})[int(row[at])] = row[at + 1:at + 3]
     assert sorted(finals[1]) == list(range(iterations - PARAMS["late_iterations"]))  # the last 10 stay open
     for i in range(3):
         np.testing.assert_allclose([finals[i][k] for k in sorted(finals[i])], on_time[:len(finals[i]), i], atol=1e-9)
