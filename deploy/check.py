@@ -8,7 +8,7 @@ from control.graphs import neighbour_lists
 from control.rigidity import bearing_rigidity, distance_rigidity
 from deploy.metrics.camera_coverage import camera_coverage_warnings
 from deploy.run.capacity import check_memory
-from deploy.run.plan import check_plugins, make_plan
+from deploy.run.plan import barrier_reach_m, check_plugins, make_plan
 from deploy.metrics.vehicle_lag import (MIN_PHASE_MARGIN_DEG, VELOCITY_LAGS, formation_loop_gain_per_s, lag_at_rate,
                                 phase_margin_deg, phase_margin_warning)
 from deploy.scenario import Scenario
@@ -38,8 +38,22 @@ def check_scenario(scenario: Scenario, echo=print) -> bool:
         echo("  warning: bearing_distance law without range edges")
     if scenario.sensing.mode == "vision":
         _check_cameras(scenario, plan, echo)
+    _check_safety(scenario, plan, echo)
     _check_phase_margin(scenario, plan, echo)
     return bearing.rigid
+
+
+def _check_safety(scenario: Scenario, plan, echo) -> None:
+    """control.safety = cbf and the flocking law: whom the barrier acts on (make_plan has refused what cannot work)."""
+    c = scenario.control
+    if c.safety != "cbf" and c.law != "flocking":
+        return
+    if plan.world.proximity_radius_m > 0:
+        reach = barrier_reach_m(c.max_speed_mps, c.cbf_gain, c.safety_distance_m)
+        echo(f"safety: D_c {c.safety_distance_m:g} m on every robot within {plan.world.proximity_radius_m:g} m "
+             f"(proximity sensing; the barrier acts from {reach:.2f} m at {c.max_speed_mps:g} m/s)")
+    else:
+        echo(f"safety: D_c {c.safety_distance_m:g} m on the graph neighbours (no proximity sensing: vision)")
 
 
 MAX_AGENTS_FOR_MARGIN = 50  # the linearisation costs 2 d N law evaluations and an eigen-decomposition of d N x d N

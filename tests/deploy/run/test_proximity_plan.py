@@ -27,3 +27,15 @@ def test_the_radius_must_reach_where_the_barrier_acts():
     with pytest.raises(ScenarioError, match=r"sensing.proximity_radius_m >= 1.21 m"):
         _world("crossing.toml", **{"sensing.proximity_radius_m": 1.2})
     assert _world("crossing.toml", **{"sensing.proximity_radius_m": 1.21}).proximity_radius_m == 1.21
+
+
+def test_check_says_whom_the_barrier_acts_on():
+    from deploy.check import check_scenario
+
+    lines = []
+    check_scenario(load_scenario(SCENARIOS / "crossing.toml", {}), echo=lines.append)
+    assert "safety: D_c 0.5 m on every robot within 3 m (proximity sensing; the barrier acts from 1.21 m at 1 m/s)" \
+        in lines
+    lines.clear()
+    check_scenario(load_scenario(SCENARIOS / "bearing7.toml", {}), echo=lines.append)
+    assert not [line for line in lines if line.startswith("safety")]
