@@ -226,6 +226,14 @@ TELEMETRY_PERIOD_S = 0.04  # the endpoints' LOCAL_POSITION_NED at 25 Hz, as the 
 ENGAGE_S = 1.5  # MAVLink: zero setpoints stream this long first, so every autopilot is in GUIDED when the program starts
 
 
+def setpoint_sim_time_s(stamp_s: float, stamp_wall_s: float, now_wall_s: float) -> float:
+    """A setpoint's time on the world's clock: the newest telemetry stamp plus the wall time since it arrived, no
+    further than one telemetry period. A world starved of CPU does not step meanwhile, so its clock stands where its
+    last report was (unbounded, setpoints were stamped up to 0.4 s after the world applied them on a loaded machine,
+    and the response led its setpoint)."""
+    return stamp_s + min(max(now_wall_s - stamp_wall_s, 0.0), TELEMETRY_PERIOD_S)
+
+
 async def _fly_mavlink_realtime(plan, program: Program, rate_hz: float) -> list[Trace]:
     """Realtime over MAVLink: setpoints at the agent's rate on wall time; telemetry stamped with the autopilot's clock.
 
@@ -260,10 +268,7 @@ async def _fly_mavlink_realtime(plan, program: Program, rate_hz: float) -> list[
                         anchor = (state.time_s, now)
                     _record(trace, state.time_s, state.velocity_world_mps)
             if now >= next_tick and anchor is not None:
-                # no further than one telemetry period: a world starved of CPU does not step meanwhile, so its
-                # clock stands where its last report was (unbounded, setpoints were stamped up to 0.4 s after the
-                # world applied them on a loaded machine: the response led its setpoint)
-                sim_s = anchor[0] + min(now - anchor[1], TELEMETRY_PERIOD_S)
+                sim_s = setpoint_sim_time_s(anchor[0], anchor[1], now)
                 if program_start_s is None:
                     program_start_s = sim_s + ENGAGE_S
                 program_time_s = sim_s - program_start_s

@@ -10,9 +10,8 @@ import pytest
 
 from tests.deploy.conftest import zenflock
 
-pytestmark = pytest.mark.processes
 
-
+@pytest.mark.processes
 def test_bench_vehicle_over_mavlink_in_realtime_follows_the_step(tmp_path):
     out = tmp_path / "vehicle.json"
     result = zenflock("bench", "vehicle", "--link", "mavlink", "--quick", "--json", str(out), timeout_s=300)
@@ -29,3 +28,12 @@ def test_bench_vehicle_over_mavlink_in_realtime_follows_the_step(tmp_path):
         assert settling is not None and settling <= 1.5, (axis, figures)  # acceptance 1.0 (lockstep), here looser
         assert 0.7 <= figures[f"{axis}_gain_1hz"] <= 1.3, (axis, figures)
         assert -90.0 <= figures[f"{axis}_phase_deg_1hz"] <= 0.0, (axis, figures)  # a lag, never a lead
+
+
+def test_a_setpoint_is_stamped_no_later_than_one_telemetry_period_after_the_newest_report():
+    """The world stands still while it is starved of CPU: 0.5 s without a report puts a setpoint at the last report's
+    time plus one telemetry period, not 0.5 s ahead of the world (which made the response lead its setpoint)."""
+    from deploy.bench.vehicle_drive import TELEMETRY_PERIOD_S, setpoint_sim_time_s
+    assert setpoint_sim_time_s(10.0, 100.0, 100.01) == pytest.approx(10.01)  # between reports: the wall time since
+    assert setpoint_sim_time_s(10.0, 100.0, 100.5) == pytest.approx(10.0 + TELEMETRY_PERIOD_S)
+    assert setpoint_sim_time_s(10.0, 100.0, 99.9) == 10.0  # a report stamped after now (clock reads apart)
