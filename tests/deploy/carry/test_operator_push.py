@@ -65,6 +65,7 @@ def test_zenflock_push_from_another_process_moves_the_formation_by_the_push(tmp_
     m = json.loads((out / "result.json").read_text())["metrics"]
     assert m["box_dropped"] is False
     moved_x, moved_y = m["formation_moved_xy_m"]
-    # the formation follows the box until the displacement is near zero (thesis 5.9): 5 cm along x, none across
-    assert moved_x == pytest.approx(PUSH_DX_M, abs=0.015), m
+    # the formation follows the box until its displacement is near zero (thesis 5.9): most of the 5 cm along x (measured
+    # 0.039 m; the displacement left is within the ~1 cm the follower stops at), none across; without the push 0.0001 m
+    assert 0.5 * PUSH_DX_M <= moved_x <= 1.3 * PUSH_DX_M, m
     assert abs(moved_y) < 0.01, m
