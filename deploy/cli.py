@@ -46,6 +46,9 @@ def run(scenario: Path = typer.Argument(..., help="scenario TOML"),
         netns: bool = typer.Option(False, "--netns", help="--hosts: each host its own network namespace (root)"),
         sitl: Optional[Path] = typer.Option(None, "--sitl", help="ARDUCOPTER binary: one SITL copter per agent "
                                                                  "(world.vehicles = external), landed and reaped after"),
+        px4: Optional[Path] = typer.Option(None, "--px4", help="PX4_BUILD folder (build/px4_sitl_default): one PX4 "
+                                                               "SIH copter per agent flying px4 (agents.autopilot "
+                                                               "/ autopilots), landed and reaped after"),
         view: bool = typer.Option(False, "--view", help="a live 3-D view (Rerun, [view] extra) served on 127.0.0.1; "
                                                         "prints its URL, writes run.rrd"),
         view_port: Optional[int] = typer.Option(None, "--view-port", min=1, max=65535,
@@ -54,7 +57,7 @@ def run(scenario: Path = typer.Argument(..., help="scenario TOML"),
     """Run a scenario: router, world and agents; writes summary.json, log.mcap and plots/."""
     if is_carry_scenario(scenario):  # a carrying scenario (carry-*.toml): `zenflock carry FILE --processes`
         given = [flag for flag, value in (("--agents", agents), ("--seed", seed), ("--set", set_), ("--secure", secure),
-                                          ("--hosts", hosts), ("--netns", netns), ("--sitl", sitl),
+                                          ("--hosts", hosts), ("--netns", netns), ("--sitl", sitl), ("--px4", px4),
                                           ("--router", router)) if value]  # its router: zenflock carry --router
         from deploy.carry.launch import launch_carry_file_as_run
         launch_carry_file_as_run(scenario, out, force, view, view_port, given)
@@ -62,7 +65,7 @@ def run(scenario: Path = typer.Argument(..., help="scenario TOML"),
     overrides = overrides_from_flags(agents, seed, set_)
     if secure:
         overrides["security.enabled"] = True
-    launch_run(scenario, out, overrides, router, quiet, force, hosts, netns, sitl, _view_port(view, view_port))
+    launch_run(scenario, out, overrides, router, quiet, force, hosts, netns, sitl, _view_port(view, view_port), px4)
 
 
 @app.command("view")
@@ -189,8 +192,10 @@ def bench(name: str = typer.Argument(..., help="scale | transport | qp | formati
           start: str = typer.Option("perturbed", "--start", help="scale: perturbed | random | both"),
           source: Optional[str] = typer.Option(None, "--source", help="perception: a video through the camera "
                                                                       "link (rendered: its own frames via mp4v)"),
-          mode: Optional[str] = typer.Option(None, "--mode", help="family: realtime (default) | lockstep (without "
-                                                                  "the MAVLink members)"),
+          repeat: int = typer.Option(1, "--repeat", min=1, max=20, help="scale: run it K times; figures min / "
+                                                                         "median / max (one run swings)"),
+          mode: Optional[str] = typer.Option(None, "--mode", help="family, scale: realtime (default) | lockstep "
+                                                                  "(family: without the MAVLink members)"),
           view: bool = typer.Option(False, "--view", help="scale: with the live view (run --view) fed the run"),
           json_path: Optional[Path] = typer.Option(None, "--json", help="also write the figures here")) -> None:
     """Benchmarks that print figures (and write them with --json)."""
@@ -198,7 +203,7 @@ def bench(name: str = typer.Argument(..., help="scale | transport | qp | formati
     plot = json_path.with_suffix(".png") if json_path is not None and name == "vehicle" else None
     figures = run_bench(name, agents=agents, per_process=per_process, duration_s=duration, agent_nice=agent_nice,
                         quick=quick, vehicle=vehicle, link=link, plot_path=plot, secure=secure, start=start,
-                        source=source, mode=mode, view=view)
+                        source=source, mode=mode, view=view, repeat=repeat)
     print_figures(name, figures, json_path)
 
 
