@@ -5,6 +5,9 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 export MUJOCO_GL ?= egl
+# Debian's ROS 1 for the ROS link (agents.link = "ros"), the world's ROS robots and their tests
+ROS_DEBS := python3-rospy python3-rosmaster python3-rostopic python3-rosbag python3-geometry-msgs \
+	python3-nav-msgs python3-sensor-msgs
 
 .PHONY: demo test test-fast venv clean
 
@@ -26,6 +29,12 @@ $(STAMP): pyproject.toml
 		echo "chromium is missing; installing it with apt-get"; \
 		{ apt-get update -qq && apt-get install -y -qq chromium; } || \
 		echo "warning: chromium could not be installed: the live view's browser test will skip (install it yourself)"; }
+	@dpkg -s $(ROS_DEBS) >/dev/null 2>&1 || { \
+		echo "ROS 1 is missing; installing Debian's packages with apt-get"; \
+		{ apt-get update -qq && apt-get install -y -qq $(ROS_DEBS); } || \
+		echo "warning: ROS 1 could not be installed: the ROS link's tests will skip (apt-get install $(ROS_DEBS))"; }
+	@# only the ROS modules reach the venv (a folder of links named by a .pth file), never the rest of dist-packages
+	@$(PY) -m deploy.hosts.ros_venv || echo "warning: the venv cannot import rospy: the ROS link's tests will skip"
 	@touch $(STAMP)
 
 demo: $(STAMP)

@@ -65,12 +65,19 @@ class AgentConfig:
     # (first, last) of every agent process of the run when processes hold several agents: the world serves
     # their vehicles, and they publish their shares, over batch/<first>-<last>/* (one message per process)
     batches: tuple[tuple[int, int], ...] = ()
-    vehicle_link: str = "sim"            # agent.links.VEHICLE_LINKS: sim | sim_batch | mavlink
+    vehicle_link: str = "sim"            # agent.links.VEHICLE_LINKS: sim | sim_batch | mavlink | ros
     sensing_link: str = "geometric"      # agent.links.SENSING_LINKS: geometric | geometric_batch | vision | camera
     cameras: tuple[CameraLinkSpec, ...] = ()  # sensing_link camera: the robot's own cameras
     marker_offset_body_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # camera link: where markers sit on bodies
     mavlink_url: str = ""                # e.g. udpin:127.0.0.1:14550 (we listen, the autopilot sends)
     autopilot: str = "ardupilot"         # ardupilot | px4
+    # vehicle_link ros: the robot's namespace (<ns>/cmd_vel, <ns>/odom) and the ROS master; its base kind says how a
+    # law's velocity becomes a Twist (omni: body frame; unicycle: (v, omega) by the look-ahead rule)
+    ros_namespace: str = ""              # "" = /robot_<agent_id>
+    ros_master_uri: str = ""             # http://127.0.0.1:11311/
+    ground_kind: str = ""                # omni | unicycle ("" = not a ground base)
+    ground_lookahead_m: float = 0.05     # unicycle: l of control.ground_drive.unicycle_twist
+    ground_max_yaw_rate_rps: float = 2.0
     # world.vehicles = external: the swarm frame's origin (lat, lon deg, alt m AMSL) that HOME_POSITION places the
     # autopilot in; the agent takes off to takeoff_altitude_m (swarm z) before the run, reports its vehicle's state
     # on vehicle/<i>/reported for the world to measure from, and lands after it

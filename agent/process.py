@@ -73,7 +73,7 @@ async def run_agents(configs: Sequence[AgentConfig], session: SessionConfig,
                                 counters=counters, epoch_monotonic_s=epoch_s))
 
         for a in agents:  # a real autopilot link must be up before the loop starts
-            if a.config.vehicle_link == "mavlink":  # reports what it waits for while it connects (and takes off)
+            if a.config.vehicle_link in ("mavlink", "ros"):  # reports what it waits for while it connects
                 await a.connect_vehicle(EXTERNAL_CONNECT_TIMEOUT_S)
             else:  # a simulated vehicle is there at once
                 await a.vehicle.connect(CONNECT_TIMEOUT_S)

@@ -39,6 +39,8 @@ MAX_DELAY_MS = 60_000.0        # injected latency and jitter: at most a minute
 MAX_SEED = 2**32 - 1           # seeds are 0 .. 2**32-1 (numpy's SeedSequence takes non-negative ints)
 NAME_RE = r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$"  # one safe path component: runs/<name> never leaves runs/
 SWARM_RE = r"^[A-Za-z0-9_-]{1,80}$"              # a Zenoh key chunk: zf/<swarm>/...
+ROS_NAMESPACE_RE = r"^/[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*$"  # a global ROS graph name: /nexus1
+ROS_MASTER_RE = r"^(auto|http://[A-Za-z0-9.-]+:[0-9]{1,5}/?)$"
 
 Coordinate = Annotated[float, Field(ge=-MAX_COORDINATE_M, le=MAX_COORDINATE_M)]
 Speed = Annotated[float, Field(ge=-MAX_SPEED_MPS, le=MAX_SPEED_MPS)]
@@ -52,24 +54,34 @@ class _Section(BaseModel):
 
 class AgentsSection(_Section):
     count: int = Field(7, ge=1, le=10_000)
-    vehicle: Literal["point", "quadrotor"] = "point"
+    vehicle: Literal["point", "quadrotor", "omni", "unicycle"] = Field(
+        "point", description="omni: a holonomic ground base | unicycle: a differential-drive base (2-D only)")
     initial: Union[Literal["random", "perturbed"], list[list[Coordinate]]] = Field(
         "random", description="random in a box of side initial_spread_m | perturbed: the formation with every "
                               "coordinate moved by up to +-initial_spread_m | [[x, y, z], ...] (m, within "
                               "+-10000)")
     initial_spread_m: float = Field(4.0, gt=0, le=MAX_COORDINATE_M, description="m, (0, 10000]")
-    initial_yaw: Literal["auto", "zero", "face_neighbours"] = Field(
-        "auto", description="auto: face the graph neighbours with one forward camera, else 0")
+    initial_yaw: Literal["auto", "zero", "face_neighbours", "random"] = Field(
+        "auto", description="auto: face the graph neighbours with one forward camera, else 0 | random: seeded, "
+                            "uniform in +-180 deg")
     static: list[AgentId] = Field([], description="agents that stay where they are (no law), e.g. IBVR's targets")
     altitude_m: float = Field(2.0, ge=-MAX_COORDINATE_M, le=MAX_COORDINATE_M,
                               description="quadrotor spawn height of the formation centre (ENU z)")
     per_process: int = Field(1, ge=1, le=1000, description="agents sharing one process and session")
-    link: Literal["zenoh", "mavlink"] = "zenoh"
+    link: Literal["zenoh", "mavlink", "ros"] = Field(
+        "zenoh", description="ros: each agent drives its ground base through a ROS 1 master (cmd_vel, odom)")
     autopilot: Literal["ardupilot", "px4"] = "ardupilot"
     mavlink_port_base: int = Field(14550, ge=1024, le=65000)
     mavproxy: list[AgentId] = Field([], description="agents whose MAVLink link goes through a MAVProxy router")
     mavlink_urls: list[str] = Field([], description="world.vehicles = external: each agent's autopilot, a pymavlink "
                                                     "URL (tcp:127.0.0.1:5760, udpin:...); zenflock run --sitl sets them")
+    ros_namespaces: list[Annotated[str, Field(pattern=ROS_NAMESPACE_RE)]] = Field(
+        [], description="link = ros: each agent's robot namespace (<ns>/cmd_vel, <ns>/odom); default /robot_<i>")
+    ground_max_speed_mps: float = Field(1.0, gt=0, le=MAX_SPEED_MPS, description="omni / unicycle: the base's "
+                                                                                  "speed limit, m/s")
+    ground_max_yaw_rate_rps: float = Field(2.0, gt=0, le=100, description="omni / unicycle: yaw-rate limit, rad/s")
+    ground_lookahead_m: float = Field(0.05, gt=0, le=10, description="unicycle: l of the look-ahead point p + l h "
+                                      "whose velocity the law sets (v = h^T u, omega = h_perp^T u / l)")
 
     @field_validator("initial")
     @classmethod
@@ -313,6 +325,9 @@ class WorldSection(_Section):
         [-35.363262, 149.165237, 584.0], min_length=3, max_length=3,
         description="external: the swarm frame's origin [lat deg, lon deg, alt m AMSL]; each autopilot's "
                     "HOME_POSITION places its local frame in that one")
+    serve: Literal["zenoh", "ros"] = Field(
+        "zenoh", description="ros: every simulated ground robot is served as a ROS robot (<ns>/cmd_vel in, <ns>/odom "
+                             "out, camera frames on <ns>/usb_cam/image_raw in vision mode) through [ros] master")
     track_closest_pair: bool | None = Field(
         None, description="the truth carries the least vehicle distance over every physics step (summary "
                           "min_pairwise_distance_physics_m); default: on with control.law = flocking or safety = cbf")
@@ -323,6 +338,11 @@ class WorldSection(_Section):
         if not (-89.0 <= v[0] <= 89.0 and -180.0 <= v[1] <= 180.0 and -500.0 <= v[2] <= 9000.0):
             raise ValueError(f"must be [lat deg in -89..89, lon deg in -180..180, alt m in -500..9000]: got {v}")
         return v
+
+
+class RosSection(_Section):
+    master: str = Field("auto", pattern=ROS_MASTER_RE, description="auto: zenflock run starts rosmaster on a free "
+                        "127.0.0.1 port for the run and stops it | http://HOST:PORT/: an existing master")
 
 
 class SecuritySection(_Section):
@@ -350,6 +370,7 @@ class Scenario(_Section):
     leader: LeaderSection | None = None
     target: TargetSection | None = None
     security: SecuritySection = SecuritySection()
+    ros: RosSection = RosSection()
     faults: list[FaultEntry] = []
     world: WorldSection = WorldSection()
     _folder: Path | None = PrivateAttr(None)  # where the file was read from: plug-ins import from there too
@@ -389,6 +410,7 @@ class Scenario(_Section):
                 raise ValueError("agents.link = mavlink needs mode = realtime (autopilots keep wall time)")
             if self.agents.per_process != 1:
                 raise ValueError("agents.link = mavlink needs agents.per_process = 1 (one autopilot link each)")
+        self._ros_checks()
         if self.world.vehicles == "external":
             if self.agents.link != "mavlink":
                 raise ValueError("world.vehicles = external needs agents.link = mavlink (autopilots fly them)")
@@ -439,6 +461,32 @@ class Scenario(_Section):
                 if max(e) >= n:
                     raise ValueError(f"{key}: {e} names an agent outside 0..{n - 1} (agents.count = {n})")
         return self
+
+
+    def _ros_checks(self) -> None:
+        """agents.link = ros, world.serve = ros and the ground vehicles: what goes with what."""
+        n, a = self.agents.count, self.agents
+        ground = a.vehicle in ("omni", "unicycle")
+        if ground and self.dimension != 2:
+            raise ValueError(f"agents.vehicle = {a.vehicle} needs dimension = 2 (a ground base)")
+        if a.link == "ros":
+            if not ground:
+                raise ValueError("agents.link = ros needs agents.vehicle = omni or unicycle (a ROS mobile base)")
+            if self.mode != "realtime":
+                raise ValueError("agents.link = ros needs mode = realtime (ROS keeps wall time)")
+            if a.per_process != 1:
+                raise ValueError("agents.link = ros needs agents.per_process = 1 (one ROS node per process)")
+            if self.world.serve != "ros":
+                raise ValueError("agents.link = ros needs world.serve = ros (the world serves the robots over ROS)")
+        if self.world.serve == "ros" and a.link != "ros":
+            raise ValueError("world.serve = ros needs agents.link = ros (the agents drive the robots over ROS)")
+        if self.world.serve == "ros" and self.world.vehicles == "external":
+            raise ValueError("world.serve = ros serves simulated robots: not with world.vehicles = external")
+        if a.ros_namespaces:
+            if len(a.ros_namespaces) != n:
+                raise ValueError(f"agents.ros_namespaces has {len(a.ros_namespaces)} names for agents.count = {n}")
+            if len(set(a.ros_namespaces)) != n:
+                raise ValueError("agents.ros_namespaces: every robot needs its own namespace")
 
 
 def _is_union_tag(part) -> bool:

@@ -9,6 +9,8 @@ from typing import Literal, overload
 import mujoco
 import numpy as np
 
+from control.ground_drive import GROUND_KINDS, GroundLimits
+from sim.ground_bases import GroundBases
 from sim.mjcf_builder import STANDARD_GRAVITY_MPS2, FloorParams, SurroundingsParams
 from sim.physics_views import PointBinding, QuadrotorBinding, VehicleRows
 from sim.point_autopilot import PointAutopilot
@@ -36,6 +38,7 @@ class PhysicsWorld:
         guidance_params: GuidanceParams = GuidanceParams(),
         floor_params: FloorParams = FloorParams(),
         surroundings_params: SurroundingsParams = SurroundingsParams(),
+        ground_limits: GroundLimits = GroundLimits(),
     ) -> None:
         self.spec = spec
         self.count = len(spec.vehicles)
@@ -59,7 +62,7 @@ class PhysicsWorld:
         self.marker_offsets_body_m = np.array([b.marker_offset_body_m for b in ordered]).reshape(-1, 3)
 
         kinds = [vehicle.kind for vehicle in sorted(spec.vehicles, key=lambda vehicle: vehicle.index)]
-        point_indices = np.array([i for i, kind in enumerate(kinds) if kind == "point"], dtype=np.int64)
+        point_indices = np.array([i for i, kind in enumerate(kinds) if kind != "quadrotor"], dtype=np.int64)
         quad_indices = np.array([i for i, kind in enumerate(kinds) if kind == "quadrotor"], dtype=np.int64)
         points = [builders[int(index)] for index in point_indices]
         quads = [builders[int(index)] for index in quad_indices]
@@ -75,14 +78,23 @@ class PhysicsWorld:
         self.quadrotor_autopilot = QuadrotorAutopilot(
             len(quads), quadrotor_params, self.timestep_s, quadrotor_gains, guidance_params, self.gravity_mps2
         )
+        # ground bases (omni, unicycle) are point bodies whose controls the ground drive writes at every physics step
+        ground_rows = [row for row, index in enumerate(point_indices) if kinds[index] in GROUND_KINDS]
+        self.ground = GroundBases([kinds[point_indices[row]] for row in ground_rows], ground_limits)
+        self._ground_rows = np.array(ground_rows, dtype=np.int64)
+        self._ground_slot = {int(point_indices[row]): slot for slot, row in enumerate(ground_rows)}
         mujoco.mj_forward(self.model, self.data)
         self._velocity_before_last_step_mps = self.velocities_mps()
         self._spawn(point_params.rest_height_m, quadrotor_params.rest_height_m)
 
     def _spawn(self, point_rest_height_m: float, quadrotor_rest_height_m: float) -> None:
-        """Airborne vehicles spawn armed and holding; vehicles at ground level spawn landed (quadrotors disarmed)."""
+        """Airborne vehicles spawn armed and holding; vehicles at ground level spawn landed (quadrotors disarmed);
+        ground bases spawn standing still on their wheels (armed, not landed)."""
         for row, index in enumerate(self._points.indices):
             position_m, yaw_rad = self._pose(index)
+            if int(index) in self._ground_slot:  # its guidance only idles (zero velocity): the ground drive drives
+                self.point_autopilot.guidance.command_velocity(row, np.zeros(3), 0.0)
+                continue
             self.point_autopilot.landed[row] = position_m[2] <= point_rest_height_m + GROUND_SPAWN_TOLERANCE_M
             self.point_autopilot.guidance.hold(row, position_m, yaw_rad)
         for row, index in enumerate(self._quadrotors.indices):
@@ -134,7 +146,10 @@ class PhysicsWorld:
                 f"velocity_world_mps must be 3 finite numbers and yaw_rate_rps finite: got {velocity_world_mps}, {yaw_rate_rps}"
             )
         is_quad, row = self._rows.lookup(index)
-        if is_quad:
+        slot = self._ground_slot.get(int(index))
+        if slot is not None:
+            self.ground.command_world(slot, velocity[:2], float(yaw_rate_rps))
+        elif is_quad:
             self.quadrotor_autopilot.command_velocity(row, velocity, float(yaw_rate_rps))
         else:
             self.point_autopilot.guidance.command_velocity(row, velocity, float(yaw_rate_rps))
@@ -179,6 +194,12 @@ class PhysicsWorld:
         if len(reversed_unique) < count:
             keep = count - 1 - reversed_first
             indices, velocities, yaw_rates = indices[keep], velocities[keep], yaw_rates[keep]
+        if self._ground_slot:
+            ground = np.array([int(i) in self._ground_slot for i in indices.tolist()], dtype=bool)
+            if ground.any():
+                slots = [self._ground_slot[int(i)] for i in indices[ground].tolist()]
+                self.ground.command_world(slots, velocities[ground, :2], yaw_rates[ground])
+                indices, velocities, yaw_rates = indices[~ground], velocities[~ground], yaw_rates[~ground]
         quad = self._rows.is_quadrotor[indices]
         rows = self._rows.group_rows[indices]
         if not quad.any():  # all point vehicles: the common case, without the masks
@@ -195,8 +216,21 @@ class PhysicsWorld:
         autopilot.landed[rows[armed]] = False
         autopilot.guidance.command_velocities(rows[armed], velocities[armed], yaw_rates[armed])
 
+    def set_body_twist(self, index: int, forward_mps: float, lateral_mps: float, yaw_rate_rps: float) -> None:
+        """A ground base's body twist (a ROS robot's cmd_vel), held until the next command; the base's limits apply
+        and a unicycle drops the lateral part. A ValueError for a vehicle that is not a ground base."""
+        slot = self._ground_slot.get(int(index))
+        if slot is None:
+            raise ValueError(f"vehicle {index} is not a ground base (omni or unicycle): it takes no body twist")
+        self.ground.command_body(slot, float(forward_mps), float(lateral_mps), float(yaw_rate_rps))
+
     def hold(self, index: int) -> None:
-        """Hold the current position and yaw (ignored by a quadrotor that is disarmed or on the ground)."""
+        """Hold the current position and yaw (ignored by a quadrotor that is disarmed or on the ground; a ground base
+        stands still)."""
+        slot = self._ground_slot.get(int(index))
+        if slot is not None:
+            self.ground.stop(slot)
+            return
         is_quad, row = self._rows.lookup(index)
         position_m, yaw_rad = self._pose(index)
         if is_quad:
@@ -223,6 +257,8 @@ class PhysicsWorld:
         """Arm if needed, climb to `altitude_m` (world z) over the current position, then hold there."""
         if not (math.isfinite(altitude_m) and altitude_m > 0.0):
             raise ValueError(f"altitude_m must be a finite height above the floor (> 0): got {altitude_m}")
+        if int(index) in self._ground_slot:
+            return  # a ground base stays on the ground
         is_quad, row = self._rows.lookup(index)
         position_m, yaw_rad = self._pose(index)
         if is_quad:
@@ -233,7 +269,11 @@ class PhysicsWorld:
             self.point_autopilot.landed[row] = False
 
     def land(self, index: int) -> None:
-        """Descend over the current position; on the ground the vehicle reports landed and disarms."""
+        """Descend over the current position; on the ground the vehicle reports landed and disarms (a ground base
+        stands still)."""
+        if int(index) in self._ground_slot:
+            self.ground.stop(self._ground_slot[int(index)])
+            return
         is_quad, row = self._rows.lookup(index)
         position_m, yaw_rad = self._pose(index)
         if is_quad:
@@ -269,6 +309,10 @@ class PhysicsWorld:
                 data.ctrl[tracking.actuator_ids] = autopilot.velocity_controls(
                     tracking.origin_m + joint_positions[:, :3], joint_positions[:, 3], rows=tracking.rows
                 )
+            if len(self.ground):  # at every physics step: a unicycle's velocity turns with its heading
+                rows = self._ground_rows
+                yaws = data.qpos[points.qpos_addresses[rows, 3]]
+                data.ctrl[points.actuator_ids[rows]] = self.ground.controls(yaws)
         if len(quadrotors.indices):
             data.ctrl[quadrotors.motor_ids] = self.quadrotor_autopilot.motor_thrusts_n(
                 data.xpos[quadrotors.body_ids],

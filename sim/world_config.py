@@ -5,6 +5,7 @@ from __future__ import annotations
 import colorsys
 from dataclasses import dataclass, field
 
+from control.ground_drive import GroundLimits
 from sim.target import TargetSpec
 from transport.session import SessionConfig
 
@@ -16,7 +17,7 @@ class WorldConfig:
     """Everything the world needs, built by deploy/ from a scenario. Positions ENU metres."""
 
     swarm: str
-    vehicle: str                                   # point | quadrotor
+    vehicle: str                                   # point | quadrotor | omni | unicycle
     initial_positions_m: tuple[tuple[float, float, float], ...]
     neighbours: tuple[tuple[int, ...], ...]        # per agent: whom it measures
     range_pairs: frozenset[tuple[int, int]] = frozenset()
@@ -47,6 +48,9 @@ class WorldConfig:
     track_closest_pair: bool = False               # flocking / safety cbf: the truth carries the closest pair per step
     target: TargetSpec | None = None               # [target]: the moving object every robot in range measures
     vehicles: str = "simulated"                    # simulated (MuJoCo) | external (sim.external_world: autopilots)
+    ground_limits: GroundLimits = field(default_factory=GroundLimits)  # omni / unicycle bases' drive limits
+    ros_namespaces: tuple[str, ...] = ()           # serve = ros: vehicle i is a ROS robot under this namespace
+    ros_master_uri: str = ""                       # ... registered with this master
 
     def __post_init__(self) -> None:
         if self.sensing not in ("geometric", "vision"):
@@ -55,6 +59,8 @@ class WorldConfig:
             raise ValueError(f"vehicles must be simulated or external: got {self.vehicles!r}")
         if self.vehicles == "external" and (self.lockstep or self.sensing != "geometric" or self.frame != "shared"):
             raise ValueError("external vehicles need realtime, geometric sensing and the shared frame")
+        if self.ros_namespaces and len(self.ros_namespaces) != self.count:
+            raise ValueError(f"ros_namespaces has {len(self.ros_namespaces)} names for {self.count} vehicles")
         if self.frame not in ("shared", "local"):
             raise ValueError(f"frame must be shared or local: got {self.frame!r}")
         if self.camera_every_steps < 1:

@@ -38,7 +38,8 @@ def build_physics(config: WorldConfig) -> PhysicsWorld:
                                   cameras_per_vehicle=config.cameras, camera_fov_deg=config.camera_fovy_deg,
                                   camera_width=config.camera_width_px, camera_height=config.camera_height_px,
                                   target_marker_radius_m=config.target.marker_radius_m if rendered_target else 0.0,
-                                  target_marker_height_m=sum(heights) / len(heights) if rendered_target else 0.0))
+                                  target_marker_height_m=sum(heights) / len(heights) if rendered_target else 0.0),
+                        ground_limits=config.ground_limits)
 
 
 class World:
@@ -103,6 +104,12 @@ class World:
             self.endpoints = [MavlinkEndpoint(self.physics, i, url, config.autopilot)
                               for i, url in enumerate(config.mavlink_endpoints)]
             self._holding[:] = True  # the autopilot's own timeouts replace the world's watchdog
+        self.ros = None  # serve = ros: these vehicles take cmd_vel and give odom over ROS, not Zenoh
+        if config.ros_namespaces:
+            from sim.ros_robots import RosRobots
+            self.ros = RosRobots(self.physics, config.ros_namespaces, config.ros_master_uri, self.local_frames,
+                                 camera=config.sensing == "vision")
+            self._holding[:] = True  # each robot's cmd_vel timeout replaces the world's watchdog
         self.cameras = None
         if config.sensing == "vision":
             from sim.camera_publisher import CameraPublisher
@@ -220,7 +227,7 @@ class World:
 
     def _watchdog(self) -> None:
         """Hold every vehicle whose command stream has been silent for watchdog_s of sim time."""
-        if self.endpoints:
+        if self.endpoints or self.ros is not None:
             return
         now = self.physics.time_s
         for i in np.nonzero((now - self._last_cmd_s > self.config.watchdog_s) & ~self._holding)[0]:
@@ -264,6 +271,10 @@ class World:
             autopilots_now_s = self._autopilots_now_s()
             for msg, endpoint in zip(sense_msgs, self.endpoints):
                 msg.vehicle_time_s = endpoint.clock_s(autopilots_now_s)
+        if self.ros is not None:  # a ROS robot's odometry of this instant, and its stamp on the measurements of it
+            stamp_s = self.ros.publish_odometry(self._autopilots_now_s())
+            for msg in sense_msgs or ():
+                msg.vehicle_time_s = stamp_s
         target_truth = self._measure_target(k, positions, sense_msgs) if clock else {}
         if cfg.track_closest_pair:
             closest = p.take_closest_pair_m()
@@ -321,6 +332,9 @@ class World:
 
     def _step_physics(self, duration_s: float) -> None:
         """Advance physics; MAVLink autopilots are served every 20 ms of sim time (telemetry at 25 Hz)."""
+        if self.ros is not None:  # each robot's newest cmd_vel drives it through the step
+            self.status.commands += self.ros.apply(time.monotonic())
+            self._holding[:] = self.ros.holding
         if not self.endpoints:
             self.physics.step(duration_s)
             return
@@ -408,6 +422,8 @@ class World:
             self.cameras.close()
         for endpoint in self.endpoints:
             endpoint.close()
+        if self.ros is not None:
+            self.ros.close()
         self.physics.close()
 
 

@@ -10,7 +10,7 @@ import numpy as np
 from sim.mjcf_builder import FloorParams, MjcfModel, ModelOptions, SurroundingsParams
 from sim.vehicles import MAX_CAMERAS_PER_VEHICLE, PointParams, PointVehicleBuilder, QuadrotorBuilder, QuadrotorParams
 
-VEHICLE_KINDS = ("point", "quadrotor")
+VEHICLE_KINDS = ("point", "quadrotor", "omni", "unicycle")  # omni, unicycle: ground bases on a point body
 MIN_PHYSICS_HZ = 200.0
 # A vehicle spawned this close above its standing height starts on the ground, disarmed.
 GROUND_SPAWN_TOLERANCE_M = 0.05
@@ -22,7 +22,7 @@ MIN_OFFSCREEN_HEIGHT_PX = 480
 @dataclass(frozen=True)
 class VehicleSpec:
     index: int
-    kind: str  # "point" | "quadrotor"
+    kind: str  # "point" | "quadrotor" | "omni" | "unicycle"
     initial_position_m: tuple[float, float, float]
     marker_rgba: tuple[float, float, float, float]
     marker_radius_m: float = 0.1
@@ -122,16 +122,17 @@ def assemble_mjcf(
     spread_m = float(np.linalg.norm(positions_m[:, :2] - centre_xy_m, axis=1).max()) if len(positions_m) else 0.0
     mjcf.add_surroundings((float(centre_xy_m[0]), float(centre_xy_m[1])), spread_m, surroundings_params)
     builders: dict[int, PointVehicleBuilder | QuadrotorBuilder] = {}
-    # Points first, then quadrotors, each in index order, so each kind's joints and actuators are contiguous.
-    for vehicle in sorted(spec.vehicles, key=lambda v: (v.kind != "point", v.index)):
-        builder_class = PointVehicleBuilder if vehicle.kind == "point" else QuadrotorBuilder
+    # Point bodies (points and ground bases) first, then quadrotors, each in index order, so each kind's joints and
+    # actuators are contiguous.
+    for vehicle in sorted(spec.vehicles, key=lambda v: (v.kind == "quadrotor", v.index)):
+        builder_class = QuadrotorBuilder if vehicle.kind == "quadrotor" else PointVehicleBuilder
         builders[vehicle.index] = builder_class(
             f"vehicle{vehicle.index}",
             vehicle.initial_position_m,
             vehicle.marker_rgba,
             vehicle.marker_radius_m,
             spec.camera_fov_deg,
-            point_params if vehicle.kind == "point" else quadrotor_params,
+            quadrotor_params if vehicle.kind == "quadrotor" else point_params,
             camera_count=spec.cameras_per_vehicle,
             initial_yaw_rad=vehicle.initial_yaw_rad,
         )

@@ -32,6 +32,13 @@ OWNERS = {
     "cv2": ("perception/", "agent/links/vision.py", "agent/links/camera.py", "agent/links/camera_source.py",
             "agent/links/camera_calibration.py", "deploy/calibration.py", "deploy/dataset.py",
             "deploy/view/foxglove_scene.py", "deploy/bench/perception.py", "deploy/bench/camera_link.py"),
+    # ROS 1 (Debian's): the ROS link on the robot's side, the world's ROS robots; the tests and deploy's master start
+    # use Debian's programs (rosmaster, rostopic, rosbag), not the modules
+    "rospy": ("agent/links/ros.py", "agent/links/ros_node.py", "agent/links/ros_camera.py", "sim/ros_robots.py"),
+    "rosbag": (), "rostopic": (), "rosgraph": (), "rosmaster": (),
+    "geometry_msgs": ("agent/links/ros.py", "sim/ros_robots.py"),
+    "nav_msgs": ("agent/links/ros.py", "sim/ros_robots.py"),
+    "sensor_msgs": ("agent/links/ros_camera.py", "sim/ros_robots.py"),
     # the [view] extra: a plain install runs everything else without it
     "rerun": ("deploy/view/live_view.py", "deploy/view/carry_live_view.py"),
     "rerun_bindings": ("deploy/view/live_view.py", "deploy/view/carry_live_view.py"),

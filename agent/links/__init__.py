@@ -1,5 +1,6 @@
 """A robot's links to its hardware, one module per link, picked by name: `sim` (a vehicle of the MuJoCo world, per
-robot), `sim_batch` (the same, batched for a process of many agents), `mavlink` (an autopilot); sensing `geometric`,
+robot), `sim_batch` (the same, batched for a process of many agents), `mavlink` (an autopilot), `ros` (a ROS 1 mobile
+base: cmd_vel and odom); sensing `geometric`,
 `geometric_batch` (the world's synthetic measurements), `vision` (the world's rendered frames through perception/) and
 `camera` (the robot's own cameras: devices, streams, video files, recordings).
 
@@ -29,6 +30,7 @@ VEHICLE_LINKS = {
     "sim": "agent.links.sim:SimVehicle",
     "sim_batch": "agent.links.sim_batch:BatchedSimVehicle",
     "mavlink": "agent.links.mavlink:open_vehicle",
+    "ros": "agent.links.ros:open_vehicle",
 }
 SENSING_LINKS = {
     "geometric": "agent.links.sim:GeometricSensing",

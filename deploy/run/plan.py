@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
 
 from agent.config import AgentConfig
 from control.formation_shapes import formation_points
+from control.ground_drive import GroundLimits
 from control.graphs import edges_from_spec, neighbour_lists
 from deploy.scenario import Scenario, ScenarioError
 from sim.target import TargetSpec
@@ -127,14 +129,20 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
         initial[:, 2] += s.agents.altitude_m
         if np.any(initial[:, 2] < 0.3):
             raise ScenarioError("agents.altitude_m: quadrotors would start below 0.3 m; raise it")
-    if d == 2 and s.agents.vehicle == "point" and isinstance(s.agents.initial, list):
-        initial[:, 2] = 0.0
+    ground = s.agents.vehicle in ("omni", "unicycle")
+    if ground or (d == 2 and s.agents.vehicle == "point" and isinstance(s.agents.initial, list)):
+        initial[:, 2] = 0.0  # a ground base stands on the floor
     neighbours = neighbour_lists(edges, n)
     vision = s.sensing.mode == "vision"
     camera_every = max(1, int(round(s.control.rate_hz / s.sensing.camera_hz)))
     face = s.agents.initial_yaw == "face_neighbours" or (
         s.agents.initial_yaw == "auto" and vision and s.sensing.cameras == 1)
     yaws = tuple(facing_yaw(initial, i, neighbours[i]) if face else 0.0 for i in range(n))
+    if s.agents.initial_yaw == "random":  # its own stream: the other seeded draws of a run stay what they were
+        yaws = tuple(np.random.default_rng([s.seed, 0x7A3]).uniform(-math.pi, math.pi, n).tolist())
+    ros = s.agents.link == "ros"
+    namespaces = tuple(s.agents.ros_namespaces) or tuple(f"/robot_{i}" for i in range(n))
+    master = s.ros.master if s.ros.master != "auto" else os.environ.get("ROS_MASTER_URI", "")
     swarm = swarm or s.swarm or name_as_swarm(s.name)
     lockstep = s.mode == "lockstep"
     default_imp = _impairment(s.network)
@@ -161,12 +169,13 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
         camera_fovy_deg=vertical_fov_deg(s.sensing.fov_deg, s.sensing.width, s.sensing.height),
         camera_width_px=s.sensing.width, camera_height_px=s.sensing.height, initial_yaws_rad=yaws,
         vehicle_batches=tuple(spans), frame=s.estimation.frame, local_offset_m=s.estimation.local_offset_m,
-        dimension=d, target=_target_spec(s),
+        dimension=d, target=_target_spec(s), ground_limits=_ground_limits(s),
+        ros_namespaces=namespaces if s.world.serve == "ros" else (), ros_master_uri=master,
         vehicles=s.world.vehicles, track_closest_pair=(s.world.track_closest_pair if s.world.track_closest_pair is not None
                             else s.control.safety == "cbf" or s.control.law == "flocking"))
     desired_t = tuple(map(tuple, desired.tolist()))
     plugin_paths = (str(s.folder),) if s.folder is not None else ()
-    vehicle_link = "mavlink" if mav.link == "mavlink" else "sim_batch" if spans else "sim"
+    vehicle_link = mav.link if mav.link in ("mavlink", "ros") else "sim_batch" if spans else "sim"
     sensing_link = "vision" if vision else "geometric_batch" if spans else "geometric"
     agents = []
     for i in range(n):
@@ -196,8 +205,17 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
             safety_distance_m=s.control.safety_distance_m, cbf_gain=s.control.cbf_gain, follow=s.control.follow,
             follow_gain=s.control.follow_gain, swarm_origin=tuple(s.world.origin) if external else None,
             takeoff_altitude_m=float(initial[i, 2]) if external else 0.0, report_vehicle=external,
+            ros_namespace=namespaces[i] if ros else "", ros_master_uri=master if ros else "",
+            ground_kind=s.agents.vehicle if ground else "", ground_lookahead_m=s.agents.ground_lookahead_m,
+            ground_max_yaw_rate_rps=s.agents.ground_max_yaw_rate_rps,
             **_target_filter(s)))
     return RunPlan(s, swarm, desired, initial, edges, range_pairs, world, tuple(agents))
+
+
+def _ground_limits(s) -> GroundLimits:
+    a = s.agents
+    return GroundLimits(max_speed_mps=a.ground_max_speed_mps, max_yaw_rate_rps=a.ground_max_yaw_rate_rps,
+                        lookahead_m=a.ground_lookahead_m)
 
 
 def _target_every_steps(s) -> int:

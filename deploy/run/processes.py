@@ -124,6 +124,17 @@ class ProcessGroup:
         child = self.children[name] = Child(name, popen, log_path)
         return child
 
+    def spawn_program(self, name: str, argv: list[str], env: dict[str, str]) -> Child:
+        """A program that is not ours (Debian's rosmaster) with `env` on top of the children's, its output in
+        logs/<name>.log; reaped with the others."""
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        log_path = self.log_dir / f"{name}.log"
+        with open(log_path, "ab") as log:
+            popen = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                     env={**child_env(), **env})
+        child = self.children[name] = Child(name, popen, log_path)
+        return child
+
     def kill(self, name: str) -> None:
         child = self.children.get(name)
         if child is not None and child.alive:

@@ -14,6 +14,7 @@ from agent.process import EXTERNAL_CONNECT_TIMEOUT_S
 from deploy.view.foxglove_scene import SceneSpec
 from deploy.run.plan import RunPlan, agent_spans
 from deploy.run.processes import ProcessGroup, free_tcp_port, until_listening
+from deploy.run.ros_master import start_master
 from deploy.user_errors import RunError, RunFailed, RunInterrupted, one_line
 from deploy.run.recorder import Recorder
 from deploy.run.outcome import WORLD_STALL_LIMIT_S, RunWatch, RuntimeFailure, raise_unless_completed
@@ -218,6 +219,7 @@ class Supervisor:
                 self.recorder = Recorder(opts.out_dir / "log.mcap", lockstep=plan.scenario.mode == "lockstep",
                                          scene=SceneSpec.of_plan(plan))  # + foxglove.* 3-D channels
             self._spawn_mavproxies()
+            await self._start_ros_master()
             if opts.sitl is not None:  # the autopilots first: each SITL boots while the processes import
                 opts.sitl.start(plan.initial_m, tuple(plan.scenario.world.origin))
             if opts.view_port is not None:
@@ -334,6 +336,16 @@ class Supervisor:
         summary = write_outputs(record, out)
         raise_unless_completed(record, summary, out)
         return summary
+
+    async def _start_ros_master(self) -> None:
+        """world.serve = ros with [ros] master = auto: a rosmaster of the run's own (its URI reaches every child as
+        --set ros.master, and ros_master.txt in the run folder says it to tools such as rostopic and rosbag)."""
+        s = self.plan.scenario
+        if s.world.serve != "ros" or s.ros.master != "auto":
+            return
+        uri = await start_master(self.procs)
+        self.opts.overrides = {**self.opts.overrides, "ros.master": uri}
+        (self.opts.out_dir / "ros_master.txt").write_text(uri + "\n")
 
     def _spawn_mavproxies(self) -> None:
         """A real MAVProxy router between the simulated autopilot and the agent, for agents.mavproxy."""
