@@ -76,7 +76,7 @@ class AgentConfig:
     ros_namespace: str = ""              # "" = /robot_<agent_id>
     ros_master_uri: str = ""             # http://127.0.0.1:11311/
     ground_kind: str = ""                # omni | unicycle ("" = not a ground base)
-    ground_lookahead_m: float = 0.05     # unicycle: l of control.ground_drive.unicycle_twist
+    ground_lookahead_m: float = 0.2      # unicycle: l of control.ground_drive.unicycle_twist
     ground_max_yaw_rate_rps: float = 2.0
     # world.vehicles = external: the swarm frame's origin (lat, lon deg, alt m AMSL) that HOME_POSITION places the
     # autopilot in; the agent takes off to takeoff_altitude_m (swarm z) before the run, reports its vehicle's state

@@ -16,7 +16,7 @@ class GroundLimits:
 
     max_speed_mps: float = 1.0          # |v| of the base (omni: of the planar velocity; unicycle: forward speed)
     max_yaw_rate_rps: float = 2.0       # |omega|
-    lookahead_m: float = 0.05           # unicycle: the controlled point p' = p + l h(theta)
+    lookahead_m: float = 0.2            # unicycle: the controlled point p' = p + l h(theta)
 
     def __post_init__(self) -> None:
         for name, value in self.__dict__.items():

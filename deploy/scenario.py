@@ -80,7 +80,7 @@ class AgentsSection(_Section):
     ground_max_speed_mps: float = Field(1.0, gt=0, le=MAX_SPEED_MPS, description="omni / unicycle: the base's "
                                                                                   "speed limit, m/s")
     ground_max_yaw_rate_rps: float = Field(2.0, gt=0, le=100, description="omni / unicycle: yaw-rate limit, rad/s")
-    ground_lookahead_m: float = Field(0.05, gt=0, le=10, description="unicycle: l of the look-ahead point p + l h "
+    ground_lookahead_m: float = Field(0.2, gt=0, le=10, description="unicycle: l of the look-ahead point p + l h "
                                       "whose velocity the law sets (v = h^T u, omega = h_perp^T u / l)")
 
     @field_validator("initial")

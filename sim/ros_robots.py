@@ -33,7 +33,10 @@ CAMERA_INFO_TOPIC = "usb_cam/camera_info"
 
 
 def start_node(name: str, master_uri: str) -> None:
-    """This process's ROS node on loopback with `master_uri` (rospy's signal handlers off: the world has its own)."""
+    """This process's ROS node on loopback with `master_uri` (rospy's signal handlers off: the world has its own); a
+    process that has its node already keeps it (rospy allows one per process)."""
+    if rospy.core.is_initialized():
+        return
     if not master_uri:
         raise ValueError("world.serve = ros: no master URI ([ros] master, or ROS_MASTER_URI)")
     os.environ["ROS_MASTER_URI"] = master_uri
@@ -146,6 +149,6 @@ class RosRobots:
         self.counters["images"] += 1
 
     def close(self) -> None:
+        """Unregister every topic (the node ends with the process)."""
         for handle in [*self._odom, *self._cmd, *self._images, *self._infos]:
             handle.unregister()
-        rospy.signal_shutdown("world closed")

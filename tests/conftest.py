@@ -50,3 +50,31 @@ def loopback_router():
     router = open_raw_session(router_config([endpoint]))
     yield endpoint
     router.close()
+
+
+@pytest.fixture(scope="session")
+def ros_master():
+    """Debian's rosmaster on a free loopback port for the session (rospy has one node per process, bound to one master
+    for good): yields its URI; stopped after the session."""
+    import asyncio
+    import shutil
+
+    from deploy.run.processes import until_listening
+    from tests.ros_tools import missing_ros, tool_env
+    why = missing_ros()
+    if why:
+        pytest.skip(why)
+    port = free_tcp_port()
+    uri = f"http://127.0.0.1:{port}/"
+    proc = subprocess.Popen([shutil.which("rosmaster"), "--core", "-p", str(port)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, env=tool_env(uri))
+    try:
+        assert asyncio.run(until_listening(f"tcp/127.0.0.1:{port}", proc, timeout_s=60.0)), "rosmaster not listening"
+        yield uri
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=10)

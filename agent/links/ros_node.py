@@ -15,6 +15,8 @@ def ros_node(name: str, master_uri: str) -> str:
     first node (a process has one) and return its name. ROS_IP and ROS_HOSTNAME are loopback: nothing listens
     elsewhere. rospy's signal handlers stay off (the process's own shut it down)."""
     global _node
+    if _node is None and rospy.core.is_initialized():  # a node made elsewhere in this process (a test's world)
+        _node = rospy.get_name()
     if _node is None:
         if not master_uri:
             raise ValueError("ros: no master URI (scenario [ros] master, or ROS_MASTER_URI)")
