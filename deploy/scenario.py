@@ -478,6 +478,8 @@ class Scenario(_Section):
                 raise ValueError("agents.link = ros needs agents.per_process = 1 (one ROS node per process)")
             if self.world.serve != "ros":
                 raise ValueError("agents.link = ros needs world.serve = ros (the world serves the robots over ROS)")
+        if self.world.serve == "ros" and self.sensing.mode == "vision" and self.sensing.cameras != 1:
+            raise ValueError("world.serve = ros in vision mode serves one camera per robot: sensing.cameras = 1")
         if self.world.serve == "ros" and a.link != "ros":
             raise ValueError("world.serve = ros needs agents.link = ros (the agents drive the robots over ROS)")
         if self.world.serve == "ros" and self.world.vehicles == "external":

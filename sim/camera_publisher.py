@@ -47,6 +47,9 @@ class CameraPublisher:
         self.marker_offset_body_m = tuple(float(v) for v in physics.marker_offsets_body_m[0]) if config.count else (0.0,) * 3
         self.frames = 0
         self.render_s = 0.0
+        # serve = ros: each vehicle's forward camera also goes out as its ROS camera (sim/ros_robots.py): called with
+        # (vehicle, RGB frame, K 3x3, sim time s)
+        self.ros_images = None
 
     def publish_due(self, step: int, time_s: float, everyone: bool = False) -> int:
         """Expose and publish every vehicle due at `step` (all of them when `everyone`); returns how many."""
@@ -68,12 +71,19 @@ class CameraPublisher:
                                       intrinsics_px=intrinsics, mount_position_body_m=position,
                                       mount_rotation_body_camera=rotation,
                                       rgb=np.ascontiguousarray(frame.image).tobytes()))
+        if self.ros_images is not None and frames:
+            self.ros_images(vehicle, frames[0].image, self.forward_intrinsics(vehicle), time_s)
         quaternion = self.physics.vehicle_state(vehicle).quaternion_wxyz
         if self.local_frames is not None:
             quaternion = self.local_frames.quaternion_in_odometry(vehicle, quaternion)
         self._out[vehicle].put(encode(CameraMsg(
             agent=vehicle, step=step, time_s=time_s, quaternion_wxyz=tuple(float(c) for c in quaternion),
             marker_offset_body_m=self.marker_offset_body_m, images=images)))
+
+    def forward_intrinsics(self, vehicle: int) -> np.ndarray:
+        """K (3x3, px) of vehicle's forward camera (camera 0)."""
+        fx, fy, cx, cy = self._mounts[vehicle][0][1]
+        return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
 
     def hide(self, vehicle: int, hidden: bool) -> None:
         """Make vehicle's marker transparent (hidden) or restore its colour."""

@@ -66,7 +66,8 @@ class RosRobots:
         self._images = self._infos = []
         if camera:
             self._images = [rospy.Publisher(f"{ns}/{CAMERA_TOPIC}", Image, queue_size=2) for ns in self.namespaces]
-            self._infos = [rospy.Publisher(f"{ns}/{CAMERA_INFO_TOPIC}", CameraInfo, queue_size=2)
+            # latched, as a driver's that is up before anyone asks: a late subscriber gets the last one at once
+            self._infos = [rospy.Publisher(f"{ns}/{CAMERA_INFO_TOPIC}", CameraInfo, queue_size=2, latch=True)
                            for ns in self.namespaces]
         self._last_stamp_s = 0.0
 
@@ -133,20 +134,27 @@ class RosRobots:
         stamped `clock_s` on the world's clock."""
         if not self._images:
             return
-        stamp = rospy.Time.from_sec(max(0.0, clock_s))
-        frame_id = f"{self.namespaces[i].lstrip('/')}/camera"
         height, width = rgb.shape[:2]
         image = Image(height=height, width=width, encoding="rgb8", is_bigendian=0, step=3 * width,
                       data=np.ascontiguousarray(rgb, dtype=np.uint8).tobytes())
-        image.header.stamp, image.header.frame_id = stamp, frame_id
-        k = np.asarray(intrinsics, dtype=float).reshape(3, 3)
-        info = CameraInfo(height=height, width=width, distortion_model="plumb_bob", D=[0.0] * 5,
-                          K=k.ravel().tolist(), R=np.eye(3).ravel().tolist(),
-                          P=np.hstack([k, np.zeros((3, 1))]).ravel().tolist())
-        info.header.stamp, info.header.frame_id = stamp, frame_id
-        self._infos[i].publish(info)
+        image.header.stamp = rospy.Time.from_sec(max(0.0, clock_s))
+        image.header.frame_id = f"{self.namespaces[i].lstrip('/')}/camera"
+        self.publish_camera_info(i, intrinsics, width, height, clock_s)
         self._images[i].publish(image)
         self.counters["images"] += 1
+
+    def publish_camera_info(self, i: int, intrinsics: np.ndarray, width_px: int, height_px: int,
+                            clock_s: float) -> None:
+        """Vehicle i's CameraInfo (pinhole K, no distortion: the rendered camera's), latched for late subscribers."""
+        if not self._infos:
+            return
+        k = np.asarray(intrinsics, dtype=float).reshape(3, 3)
+        info = CameraInfo(height=height_px, width=width_px, distortion_model="plumb_bob", D=[0.0] * 5,
+                          K=k.ravel().tolist(), R=np.eye(3).ravel().tolist(),
+                          P=np.hstack([k, np.zeros((3, 1))]).ravel().tolist())
+        info.header.stamp = rospy.Time.from_sec(max(0.0, clock_s))
+        info.header.frame_id = f"{self.namespaces[i].lstrip('/')}/camera"
+        self._infos[i].publish(info)
 
     def close(self) -> None:
         """Unregister every topic (the node ends with the process)."""

@@ -114,6 +114,11 @@ class World:
         if config.sensing == "vision":
             from sim.camera_publisher import CameraPublisher
             self.cameras = CameraPublisher(self.physics, config, transport, self.keys, self.local_frames)
+            if self.ros is not None:  # each robot's camera also as usb_cam publishes it, its camera_info up at once
+                self.cameras.ros_images = self.ros.publish_image
+                for i in range(config.count):
+                    self.ros.publish_camera_info(i, self.cameras.forward_intrinsics(i), config.camera_width_px,
+                                                 config.camera_height_px, 0.0)
             if self.target is not None:
                 self.physics.move_target(*self.target.position_m[:2])
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agent.links.camera_calibration import CameraCalibration, load_calibration
-from agent.links.camera_source import CapturedFrame, FrameReader, encode_jpeg, open_frame_source
+from agent.links.camera_source import ROS_SCHEME, CapturedFrame, FrameReader, encode_jpeg, open_frame_source
 from agent.links.readings import SenseReading, SensingStats, Vehicle
 from agent.links.receive_checks import quaternion_wxyz, rotation_from_wxyz
 from agent.links.vision import finite_measurements
@@ -189,6 +189,18 @@ class CameraSensing:
             feed.reader.close()
 
 
+CAMERA_INFO_WAIT_S = 30.0  # a ROS camera without a calibration file: its first CameraInfo must come this soon
+
+
+def _calibration(spec, cfg) -> CameraCalibration:
+    """The camera's calibration file, or for a ROS camera without one its camera_info (agent/links/ros_camera.py)."""
+    if spec.calibration or not spec.source.startswith(ROS_SCHEME):
+        return load_calibration(spec.calibration)
+    from agent.links.ros_camera import calibration_from_camera_info
+    return calibration_from_camera_info(spec.source, CAMERA_INFO_WAIT_S, f"zenflock_agent_{cfg.agent_id}",
+                                        cfg.ros_master_uri)
+
+
 def open_camera_sensing(ctx) -> CameraSensing:
     """The camera link of the agent of `ctx` (LinkContext): one FrameReader per AgentConfig.cameras entry."""
     cfg = ctx.config
@@ -196,10 +208,11 @@ def open_camera_sensing(ctx) -> CameraSensing:
         raise ValueError("sensing link camera needs AgentConfig.cameras (zenflock agent --camera SOURCE)")
     feeds = []
     for spec in cfg.cameras:
-        calibration = load_calibration(spec.calibration)
+        calibration = _calibration(spec, cfg)
         # a recording's frames are this robot's; of the camera of the same name when the robot has several
         camera = spec.name if len(cfg.cameras) > 1 else None
-        reader = FrameReader(lambda source=spec.source, camera=camera: open_frame_source(source, cfg.agent_id, camera),
+        reader = FrameReader(lambda source=spec.source, camera=camera: open_frame_source(source, cfg.agent_id, camera,
+                                                                                           cfg.ros_master_uri),
                              name=spec.name, size_px=(calibration.width_px, calibration.height_px), pace=spec.pace,
                              record=spec.record)
         mount = CameraMount(spec.mount_position_body_m, np.asarray(spec.mount_rotation_body_camera).reshape(3, 3))

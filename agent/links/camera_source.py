@@ -1,5 +1,5 @@
 """Frames from a robot's own camera: anything cv2.VideoCapture opens (a V4L2 device, a GStreamer or RTSP URL, a
-video file) or a recording's camera-link frames (an MCAP), read on a thread of their own, stamped at capture, the
+video file), a ROS image topic (ros:/TOPIC) or a recording's camera-link frames (an MCAP), read on a thread of their own, stamped at capture, the
 newest kept and older ones dropped (and counted)."""
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ def encode_jpeg(rgb: np.ndarray) -> bytes | None:
     ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), JPEG_PARAMS)
     return jpeg.tobytes() if ok else None
 MCAP_SUFFIX = ".mcap"
+ROS_SCHEME = "ros:"  # a ROS 1 image topic: ros:/nexus1/usb_cam/image_raw
 CAMERA_FRAME_TOPIC_SUFFIX = "/camera_jpeg"  # transport.keys.Keys.vehicle_camera_jpeg
 
 
@@ -134,8 +135,13 @@ def describe_frame(frame) -> str:
     return type(frame).__name__
 
 
-def open_frame_source(spec: str, agent: int | None = None, camera: str | None = None) -> FrameSource:
-    """A recording (.mcap) or anything cv2.VideoCapture opens; OSError when it cannot be opened."""
+def open_frame_source(spec: str, agent: int | None = None, camera: str | None = None,
+                      ros_master_uri: str = "") -> FrameSource:
+    """A recording (.mcap), a ROS image topic (ros:/TOPIC: agent/links/ros_camera.py) or anything cv2.VideoCapture
+    opens; OSError when it cannot be opened."""
+    if spec.startswith(ROS_SCHEME):
+        from agent.links.ros_camera import RosImageSource  # rospy only for a ROS camera
+        return RosImageSource(spec, f"zenflock_agent_{agent or 0}", ros_master_uri)
     if spec.endswith(MCAP_SUFFIX):
         if not Path(spec).is_file():
             raise OSError(f"no recording {spec!r}")

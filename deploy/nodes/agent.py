@@ -67,10 +67,11 @@ def agent_configs(flags: AgentFlags) -> list:
         from deploy.nodes.camera_flags import camera_specs, with_cameras
         if len(configs) != 1:
             raise UsageError("--camera is one robot's: give --id, not several --ids")
-        if not flags.calibration:
-            raise UsageError("--camera needs --calibration FILE (zenflock calibrate writes one)")
+        if not flags.calibration and not all(source.startswith("ros:") for source in flags.camera):
+            raise UsageError("--camera needs --calibration FILE (zenflock calibrate writes one; a ROS camera, "
+                             "ros:/TOPIC, may use its camera_info instead)")
         scenario = load_scenario(flags.scenario, overrides_from_flags(None, None, flags.sets))
-        specs = camera_specs(flags.camera, flags.calibration, flags.mount or [], scenario,
+        specs = camera_specs(flags.camera, flags.calibration or [], flags.mount or [], scenario,
                              record=flags.record_camera, pace=flags.camera_pace)
         configs = [with_cameras(configs[0], specs)]
     elif flags.calibration or flags.mount or flags.record_camera:

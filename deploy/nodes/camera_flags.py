@@ -30,6 +30,10 @@ def parse_mount(text: str) -> tuple[tuple[float, float, float], tuple[float, ...
 
 def _check_source(source: str) -> None:
     """A file must be there; a device index, a URL (rtsp://...) or a GStreamer pipeline ('!') is OpenCV's to open."""
+    if source.startswith("ros:"):  # a ROS image topic: agent/links/ros_camera.py
+        if not source.startswith("ros:/") or source.endswith("/"):
+            raise UsageError(f"--camera {source}: a ROS camera is ros:/TOPIC, e.g. ros:/nexus1/usb_cam/image_raw")
+        return
     if source.isdigit() or "://" in source or "!" in source or source.startswith("/dev/"):
         return
     if not Path(source).is_file():
@@ -42,6 +46,8 @@ def camera_specs(sources: list[str], calibrations: list[str], mounts: list[str],
     the scenario's sensing.camera_mounts in order, else forward at the body origin."""
     if pace not in PACES:
         raise UsageError(f"--camera-pace must be realtime or every_frame: got {pace!r}")
+    if not calibrations and all(source.startswith("ros:") for source in sources):
+        calibrations = [""]  # every camera a ROS topic: each one's camera_info is its calibration
     if len(calibrations) not in (1, len(sources)):
         raise UsageError(f"--calibration: give one for all cameras or one per --camera ({len(sources)}): got "
                          f"{len(calibrations)}")
@@ -53,7 +59,8 @@ def camera_specs(sources: list[str], calibrations: list[str], mounts: list[str],
         _check_source(source)
         calibration = calibrations[k if len(calibrations) > 1 else 0]
         try:
-            load_calibration(calibration)  # refused here in one line, not in the agent's link after start-up
+            if calibration or not source.startswith("ros:"):  # a ROS camera without a file: its camera_info
+                load_calibration(calibration)  # refused here in one line, not in the agent's link after start-up
         except CalibrationError as exc:
             raise UsageError(f"--calibration {exc}") from None
         name = f"cam{k}"

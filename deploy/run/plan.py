@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from agent.config import AgentConfig
+from agent.config import AgentConfig, CameraLinkSpec
 from control.formation_shapes import formation_points
 from control.ground_drive import GroundLimits
 from control.graphs import edges_from_spec, neighbour_lists
@@ -177,6 +177,9 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
     plugin_paths = (str(s.folder),) if s.folder is not None else ()
     vehicle_link = mav.link if mav.link in ("mavlink", "ros") else "sim_batch" if spans else "sim"
     sensing_link = "vision" if vision else "geometric_batch" if spans else "geometric"
+    ros_camera = {}
+    if vision and s.world.serve == "ros":  # each robot sees through its ROS camera, as usb_cam publishes it
+        sensing_link, ros_camera = "camera", _ros_camera(s)
     agents = []
     for i in range(n):
         leader_v = None
@@ -208,8 +211,24 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
             ros_namespace=namespaces[i] if ros else "", ros_master_uri=master if ros else "",
             ground_kind=s.agents.vehicle if ground else "", ground_lookahead_m=s.agents.ground_lookahead_m,
             ground_max_yaw_rate_rps=s.agents.ground_max_yaw_rate_rps,
+            **({"cameras": (replace(ros_camera["camera"], source=f"ros:{namespaces[i]}/{ROS_CAMERA_TOPIC}"),),
+                "marker_offset_body_m": ros_camera["marker_offset_body_m"]} if ros_camera else {}),
             **_target_filter(s)))
     return RunPlan(s, swarm, desired, initial, edges, range_pairs, world, tuple(agents))
+
+
+ROS_CAMERA_TOPIC = "usb_cam/image_raw"  # sim.ros_robots.CAMERA_TOPIC: where the world's ROS robots show their camera
+
+
+def _ros_camera(s) -> dict:
+    """vision with world.serve = ros: the camera link's camera (its calibration the topic's camera_info) where the
+    world's forward camera sits on a point body, and where the markers sit (sim.vehicles)."""
+    from sim.vehicles import PointParams, camera_position_body_m
+    body = PointParams()
+    camera = CameraLinkSpec(source="", calibration="", name="cam0",
+                            mount_position_body_m=camera_position_body_m(0.0, body.body_half_size_m,
+                                                                         body.camera_forward_m))
+    return {"camera": camera, "marker_offset_body_m": (0.0, 0.0, body.body_half_size_m[2] + s.sensing.marker_radius_m)}
 
 
 def _ground_limits(s) -> GroundLimits:
