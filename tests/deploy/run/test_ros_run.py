@@ -105,3 +105,15 @@ def _master_gone(master: str) -> bool:
     port = int(master.rstrip("/").rsplit(":", 1)[1])
     with socket.socket() as s:
         return s.connect_ex(("127.0.0.1", port)) != 0
+
+
+def test_ibvr_hold_on_omni_bases_over_ros_seeing_through_image_raw(tmp_path):
+    """IBVR's two-robot distance holding (eq. 13) with both robots ROS omni bases: cmd_vel and odom over the master,
+    each agent's camera its robot's usb_cam/image_raw (calibration from camera_info); within 2 % of the 2 m."""
+    from tests.deploy.conftest import zenflock
+    out = tmp_path / "ibvr"
+    done = zenflock("run", str(SCENARIOS / "ibvr-hold-ros.toml"), "--out", str(out), "--quiet", timeout_s=400)
+    assert done.returncode == 0, done.stderr[-2000:]
+    s = summary(out)
+    assert s["status"] == "completed" and s["converged"], s.get("final_distance_error_rel")
+    assert s["final_distance_error_rel"]["max"] < 0.02
