@@ -12,7 +12,7 @@ import numpy as np
 from control.ground_drive import GROUND_KINDS, GroundLimits
 from sim.ground_bases import GroundBases
 from sim.mjcf_builder import STANDARD_GRAVITY_MPS2, FloorParams, SurroundingsParams
-from sim.physics_views import PointBinding, QuadrotorBinding, VehicleRows
+from sim.physics_views import PointBinding, QuadrotorBinding, VehicleRows, checked_velocity_batch
 from sim.point_autopilot import PointAutopilot
 from sim.quadrotor_autopilot import FlightMode, GuidanceParams, QuadrotorAutopilot, QuadrotorGains
 from sim.vehicles import PointParams, QuadrotorParams
@@ -163,37 +163,10 @@ class PhysicsWorld:
         The same as calling set_velocity_command for each in order (a repeated index: its last command wins).
         Everything is checked before anything is applied.
         """
-        indices = np.asarray(indices)
-        velocities = np.asarray(velocities_world_mps, dtype=float)
-        yaw_rates = np.asarray(yaw_rates_rps, dtype=float)
-        if indices.ndim != 1 or not (indices.dtype.kind in "iu" or indices.size == 0):
-            raise ValueError(
-                f"indices must be a 1-D array of integers: got dtype {indices.dtype}, shape {indices.shape}"
-            )
-        count = indices.shape[0]
-        if velocities.shape != (count, 3):
-            raise ValueError(
-                f"velocities_world_mps must have shape ({count}, 3) for {count} indices: got {velocities.shape}"
-            )
-        if yaw_rates.shape != (count,):
-            raise ValueError(f"yaw_rates_rps must have shape ({count},) for {count} indices: got {yaw_rates.shape}")
-        if count == 0:
+        checked = checked_velocity_batch(indices, velocities_world_mps, yaw_rates_rps, self.count)
+        if checked is None:
             return
-        indices = indices.astype(np.int64, copy=False)
-        outside = (indices < 0) | (indices >= self.count)
-        if outside.any():
-            raise ValueError(f"vehicle indices must be in 0..{self.count - 1}: got {indices[outside].tolist()}")
-        bad = ~(np.isfinite(velocities).all(axis=1) & np.isfinite(yaw_rates))
-        if bad.any():
-            raise ValueError(
-                f"velocities_world_mps and yaw_rates_rps must be finite: got {velocities[bad].tolist()}, "
-                f"{yaw_rates[bad].tolist()} for vehicles {indices[bad].tolist()}"
-            )
-        # The last command per vehicle, as applying them one by one would leave it.
-        reversed_unique, reversed_first = np.unique(indices[::-1], return_index=True)
-        if len(reversed_unique) < count:
-            keep = count - 1 - reversed_first
-            indices, velocities, yaw_rates = indices[keep], velocities[keep], yaw_rates[keep]
+        indices, velocities, yaw_rates = checked
         if self._ground_slot:
             ground = np.array([int(i) in self._ground_slot for i in indices.tolist()], dtype=bool)
             if ground.any():

@@ -155,3 +155,42 @@ class VehicleRows:
         if not 0 <= int(index) < count:
             raise ValueError(f"vehicle index must be in 0..{count - 1}: got {index}")
         return self.is_quadrotor_list[int(index)], self.group_rows_list[int(index)]
+
+
+def checked_velocity_batch(indices, velocities_world_mps, yaw_rates_rps,
+                           count_vehicles: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """PhysicsWorld.set_velocity_commands' arguments checked (a ValueError naming what is wrong) and reduced to the
+    last command per vehicle, as applying them one by one would leave it: (indices int64, (K, 3), (K,)), or None
+    when there is none."""
+    indices = np.asarray(indices)
+    velocities = np.asarray(velocities_world_mps, dtype=float)
+    yaw_rates = np.asarray(yaw_rates_rps, dtype=float)
+    if indices.ndim != 1 or not (indices.dtype.kind in "iu" or indices.size == 0):
+        raise ValueError(
+            f"indices must be a 1-D array of integers: got dtype {indices.dtype}, shape {indices.shape}"
+        )
+    count = indices.shape[0]
+    if velocities.shape != (count, 3):
+        raise ValueError(
+            f"velocities_world_mps must have shape ({count}, 3) for {count} indices: got {velocities.shape}"
+        )
+    if yaw_rates.shape != (count,):
+        raise ValueError(f"yaw_rates_rps must have shape ({count},) for {count} indices: got {yaw_rates.shape}")
+    if count == 0:
+        return None
+    indices = indices.astype(np.int64, copy=False)
+    outside = (indices < 0) | (indices >= count_vehicles)
+    if outside.any():
+        raise ValueError(f"vehicle indices must be in 0..{count_vehicles - 1}: got {indices[outside].tolist()}")
+    bad = ~(np.isfinite(velocities).all(axis=1) & np.isfinite(yaw_rates))
+    if bad.any():
+        raise ValueError(
+            f"velocities_world_mps and yaw_rates_rps must be finite: got {velocities[bad].tolist()}, "
+            f"{yaw_rates[bad].tolist()} for vehicles {indices[bad].tolist()}"
+        )
+    # The last command per vehicle, as applying them one by one would leave it.
+    reversed_unique, reversed_first = np.unique(indices[::-1], return_index=True)
+    if len(reversed_unique) < count:
+        keep = count - 1 - reversed_first
+        indices, velocities, yaw_rates = indices[keep], velocities[keep], yaw_rates[keep]
+    return indices, velocities, yaw_rates

@@ -30,6 +30,7 @@ OWNERS = {
     # OpenCV: perception, the links that see (the world's frames, the robot's own cameras) and what calibrates,
     # renders datasets, compresses the log's camera images or benches perception
     "cv2": ("perception/", "agent/links/vision.py", "agent/links/camera.py", "agent/links/camera_source.py",
+            "agent/links/ros_camera.py",
             "agent/links/camera_calibration.py", "deploy/calibration.py", "deploy/dataset.py",
             "deploy/view/foxglove_scene.py", "deploy/bench/perception.py", "deploy/bench/camera_link.py"),
     # ROS 1 (Debian's): the ROS link on the robot's side, the world's ROS robots; the tests and deploy's master start
