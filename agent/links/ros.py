@@ -11,6 +11,7 @@ the agent's loop. Malformed odometry (non-finite, not a unit quaternion) is coun
 
 from __future__ import annotations
 
+import asyncio
 import math
 import threading
 import time
@@ -82,7 +83,6 @@ class RosVehicle:
 
     async def connect(self, timeout_s: float) -> None:
         """Wait (polling) until the first odom has come, at most `timeout_s`; a TimeoutError naming the topic."""
-        import asyncio
         deadline = time.monotonic() + timeout_s
         while self._reading is None:
             self.poll()

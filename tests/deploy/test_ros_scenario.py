@@ -68,3 +68,15 @@ def test_vision_over_ros_sees_through_each_robots_ros_camera():
     assert a.cameras[0].mount_position_body_m[0] > 0.0  # the camera sits forward on the body, as the world's
     with pytest.raises(ScenarioError, match="sensing.cameras = 1"):
         parse_scenario(_with(data, sensing={"mode": "vision", "cameras": 2}))
+
+
+def test_a_ros_camera_flag_needs_no_calibration_file_and_a_bad_topic_is_one_line():
+    from deploy.nodes.camera_flags import camera_specs
+    from deploy.user_errors import UsageError
+    scenario = parse_scenario(ROS)
+    (spec,) = camera_specs(["ros:/nexus1/usb_cam/image_raw"], [], [], scenario, record=False, pace="realtime")
+    assert (spec.source, spec.calibration) == ("ros:/nexus1/usb_cam/image_raw", "")  # its camera_info
+    with pytest.raises(UsageError, match="a ROS camera is ros:/TOPIC"):
+        camera_specs(["ros:nexus1/image_raw"], [], [], scenario, record=False, pace="realtime")
+    with pytest.raises(UsageError, match="--calibration"):  # other sources still need a file
+        camera_specs(["ros:/a/image_raw", "0"], [], [], scenario, record=False, pace="realtime")

@@ -82,6 +82,7 @@ def test_hold_and_land_stop_a_ground_base_and_takeoff_leaves_it_on_the_ground():
     assert np.linalg.norm(world.velocities_mps()[0]) < 1e-3 and world.positions_m()[0, 2] == pytest.approx(0.0)
 
 
+@pytest.mark.slow
 def test_ground_bases_beside_points_and_quadrotors_in_one_batch():
     spec = WorldSpec(tuple(VehicleSpec(i, kind, (2.0 * i, 0.0, 1.0 if kind == "quadrotor" else 0.0),
                                        (1.0, 0.0, 0.0, 1.0))
