@@ -21,6 +21,7 @@ class WorldConfig:
     initial_positions_m: tuple[tuple[float, float, float], ...]
     neighbours: tuple[tuple[int, ...], ...]        # per agent: whom it measures
     range_pairs: frozenset[tuple[int, int]] = frozenset()
+    proximity_radius_m: float = 0.0                # every vehicle this close is in a sense's proximity list; 0: none
     control_period_s: float = 0.05
     physics_hz: float = 500.0
     duration_s: float = 30.0
@@ -28,7 +29,7 @@ class WorldConfig:
     bearing_noise_rad: float = 0.0
     range_noise_rel: float = 0.0
     seed: int = 0
-    lockstep_deadline_s: float = 1.0               # wall time to wait for a step's commands
+    lockstep_deadline_s: float = 5.0               # wall time to wait for a step's commands
     watchdog_s: float = WATCHDOG_S
     marker_radius_m: float = 0.1
     session: SessionConfig = field(default_factory=SessionConfig)
@@ -63,6 +64,8 @@ class WorldConfig:
             raise ValueError(f"ros_namespaces has {len(self.ros_namespaces)} names for {self.count} vehicles")
         if self.frame not in ("shared", "local"):
             raise ValueError(f"frame must be shared or local: got {self.frame!r}")
+        if not 0.0 <= self.proximity_radius_m < float("inf"):
+            raise ValueError(f"proximity_radius_m must be finite and >= 0: got {self.proximity_radius_m}")
         if self.camera_every_steps < 1:
             raise ValueError(f"camera_every_steps must be >= 1: got {self.camera_every_steps}")
         if self.initial_yaws_rad and len(self.initial_yaws_rad) != self.count:
