@@ -44,6 +44,7 @@ def ros_master():
     for good): yields its URI; stopped after the session."""
     import asyncio
     import shutil
+    import subprocess
 
     from deploy.run.processes import until_listening
     from tests.ros_tools import missing_ros, tool_env
