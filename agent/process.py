@@ -48,8 +48,8 @@ def _agent_maker(transport: Transport, shared: SharedSources, shares: Shares, ep
 
 async def _connect(agent: Agent) -> None:
     """A real autopilot link must be up before the loop starts; it reports what it waits for while it connects
-    (and takes off). A simulated vehicle is there at once."""
-    if agent.config.vehicle_link == "mavlink":
+    (and takes off); so does a ROS base, until its first odometry. A simulated vehicle is there at once."""
+    if agent.config.vehicle_link in ("mavlink", "ros"):
         await agent.connect_vehicle(EXTERNAL_CONNECT_TIMEOUT_S)
     else:
         await agent.vehicle.connect(CONNECT_TIMEOUT_S)
