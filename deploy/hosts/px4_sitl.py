@@ -68,6 +68,10 @@ def _lock_held(instance: int) -> bool:
     """Whether a running PX4 holds instance N's lock file; a stale lock file and socket are removed."""
     path = _lock_path(instance)
     if not path.exists():
+        try:
+            _sock_path(instance).unlink()  # nobody runs instance N: a socket file left by a killed PX4
+        except OSError:
+            pass
         return False
     try:
         with open(path, "r+") as f:

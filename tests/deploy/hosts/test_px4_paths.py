@@ -38,7 +38,7 @@ def test_build_folder_from_the_environment_and_what_is_wrong_with_a_bad_one(tmp_
 
 def test_a_held_lock_is_skipped_and_a_stale_one_removed(monkeypatch, tmp_path):
     monkeypatch.setattr(tempfile, "gettempdir", lambda: str(tmp_path))
-    first = free_instance(5)
+    first = free_instance(4)
     held = tmp_path / f"px4_lock-{first}"
     stale = tmp_path / f"px4_lock-{first + 1}"
     stale.write_text("")
@@ -47,6 +47,8 @@ def test_a_held_lock_is_skipped_and_a_stale_one_removed(monkeypatch, tmp_path):
         fcntl.flock(f, fcntl.LOCK_EX)  # a running PX4 holds it (flock is per open file: a second open is refused)
         assert free_instance(first) == first + 1
     assert not stale.exists() and not (tmp_path / f"px4-sock-{first + 1}").exists()
+    (tmp_path / f"px4-sock-{first + 2}").write_text("")  # a socket without its lock: left by a killed PX4
+    assert free_instance(first + 2) == first + 2 and not (tmp_path / f"px4-sock-{first + 2}").exists()
 
 
 def test_a_mixed_swarm_needs_both_firmwares_and_gets_one_instance_each(tmp_path, monkeypatch):
