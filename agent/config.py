@@ -60,7 +60,7 @@ class AgentConfig:
     link_impairments: dict[tuple[int, int], Impairment] = field(default_factory=dict)
     seed: int = 0
     status_hz: float = 2.0
-    lockstep_wait_s: float = 0.5         # wall-time bound on waiting for a step's inputs (< the world's deadline)
+    lockstep_wait_s: float = 5.0         # wall-time bound on waiting for a step's inputs (>= the world's deadline)
     session: SessionConfig = field(default_factory=SessionConfig)
     # (first, last) of every agent process of the run when processes hold several agents: the world serves
     # their vehicles, and they publish their shares, over batch/<first>-<last>/* (one message per process)
@@ -96,6 +96,7 @@ class AgentConfig:
     target_process_noise: float = 10.0   # [target] process_noise: Q = q I2
     target_period_s: float = 0.05        # time between the target's measurement iterations (B = dt I)
     target_prior_m2: float = 10.0        # P(0) = this I2, x_bar(0) = 0
+    target_late_iterations: int = 10     # kcf: a neighbour's row this many iterations late is still fused
     safety: str = "none"                 # none | cbf (the zeroing-CBF safety filter on every velocity)
     safety_distance_m: float = 0.5       # D_c (flocking and safety cbf)
     cbf_gain: float = 1.0                # k_c

@@ -146,6 +146,9 @@ class SensingSection(_Section):
     bearing_noise_deg: float = Field(0.0, ge=0, le=90)
     range_noise_rel: float = Field(0.0, ge=0, le=1)
     range_edges: Union[Literal["all"], list[list[AgentId]]] = []
+    proximity_radius_m: float = Field(3.0, ge=0, le=1000, description="geometric: every robot within this range is "
+                                      "sensed (bearing + range, the noise above), graph neighbour or not, for safety "
+                                      "(control.safety = cbf, law flocking); 0: none")
     camera_hz: float = Field(10.0, gt=0, le=1000, description="vision: exposures per second per vehicle")
     fov_deg: float = Field(100.0, gt=0, lt=170, description="vision: horizontal field of view of each camera")
     width: int = Field(320, ge=16, le=4096)
@@ -177,7 +180,8 @@ class ControlSection(_Section):
     staleness_s: float = Field(1.0, gt=0, le=MAX_DURATION_S)
     safety: Literal["none", "cbf"] = Field(
         "none", description="cbf: every velocity the law (or follow) gives passes the zeroing-CBF safety filter "
-                            "p_ij^T v <= cbf_gain (|p_ij|^2 - safety_distance_m^2) on the measured neighbours")
+                            "p_ij^T v <= cbf_gain (|p_ij|^2 - safety_distance_m^2) on every robot within "
+                            "sensing.proximity_radius_m")
     safety_distance_m: float = Field(0.5, gt=0, le=100, description="D_c of the barrier (law flocking and safety cbf)")
     cbf_gain: float = Field(1.0, gt=0, le=MAX_GAIN, description="k_c of the barrier, 1/(m s)")
     follow: Literal["none", "target"] = Field(
@@ -232,6 +236,10 @@ class EstimationSection(_Section):
                             "shared measurements, poster; Olfati-Saber 2007) | local_kf (own measurements only)")
     consensus_gain: float = Field(0.3, ge=0, le=100, description="kcf: eps of the consensus term")
     target_prior_m2: float = Field(10.0, gt=0, le=1e6, description="kcf / local_kf: P(0) = this I2 at x_bar(0) = 0")
+    target_late_iterations: int = Field(
+        10, ge=0, le=1000, description="kcf: a neighbour's information for an iteration fused up to this many "
+                                       "iterations ago is fused into it and the filter re-run to the newest "
+                                       "(control.kcf_delayed); older is counted too old; 0: late information dropped")
 
     @field_validator("plugins")
     @classmethod
@@ -294,7 +302,8 @@ class LeaderSection(_Section):
 
 class FaultEntry(_Section):
     """kill (SIGKILL) | freeze (SIGSTOP for for_s, then SIGCONT) | restart (a killed agent comes back
-    with fresh state) | partition (groups cut from each other for for_s) | hide (vision: agent's marker
+    with fresh state): on the agent's process with agents.per_process = 1, on that one agent of its process
+    (ops/fault, agent.agent_faults) with more | partition (groups cut from each other for for_s) | hide (vision: agent's marker
     vanishes from every camera for for_s) | link_down (`zenflock run --hosts --netns`: host `host`'s network
     interface down for for_s, then up again)."""
 
@@ -316,7 +325,10 @@ class FaultEntry(_Section):
 
 class WorldSection(_Section):
     physics_hz: float = Field(500.0, ge=200, le=10_000)
-    lockstep_deadline_s: float = Field(1.0, gt=0, le=3600)
+    # wall time the world waits for each live agent's command of a step (agents wait as long for their inputs); a
+    # dead agent leaves at once (liveliness) and a frozen one within its 2 s lease, so a long deadline costs nothing
+    # until a live process really is that late: then the run is counted as not reproducible
+    lockstep_deadline_s: float = Field(5.0, gt=0, le=3600)
     record: bool = True
     record_cameras: bool = Field(False, description="vision: also log every camera frame (large)")
     vehicles: Literal["simulated", "external"] = Field(
@@ -393,8 +405,6 @@ class Scenario(_Section):
                 raise ValueError(f"faults[{k}].agent = {f.agent} but agents.count = {n}")
             if any(not 0 <= i < n for g in f.groups for i in g):
                 raise ValueError(f"faults[{k}].groups: agent id out of range for agents.count = {n}")
-            if f.kind in ("kill", "freeze", "restart") and self.agents.per_process != 1:
-                raise ValueError(f"faults[{k}]: {f.kind} acts on a process: needs agents.per_process = 1")
         if self.agents.link == "mavlink":
             if self.agents.vehicle != "quadrotor":
                 raise ValueError("agents.link = mavlink needs agents.vehicle = quadrotor")
