@@ -437,10 +437,11 @@ class Agent:
         return spans
 
     def _report_vehicle(self, tick: Tick, state: VehicleReading) -> None:
-        """External vehicles: the autopilot's state in the swarm frame, for the world to measure from."""
+        """External vehicles: the autopilot's state in the swarm frame (a reading in the vehicle's own frame moved by
+        its home's place), for the world to measure from, as motion capture would."""
         w, x, y, z = quaternion_wxyz(state.rotation_world_body)
         msg = VehicleStateMsg(agent=self.config.agent_id, step=tick.step, time_s=float(tick.time_s),
-                              position_m=tuple(map(float, state.position_m)),
+                              position_m=tuple(float(x) + o for x, o in zip(state.position_m, state.frame_origin_m)),
                               velocity_world_mps=tuple(map(float, state.velocity_world_mps)),
                               quaternion_wxyz=(w, x, y, z), angular_velocity_body_rps=(0.0, 0.0, 0.0),
                               specific_force_body_mps2=(0.0, 0.0, 0.0), armed=bool(state.armed),

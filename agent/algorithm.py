@@ -63,10 +63,15 @@ class Share(NamedTuple):
 
 
 class TargetMeasurement(NamedTuple):
-    """[target]: measurement iteration k and the target's measured world (x, y) in metres, or None out of range."""
+    """[target]: measurement iteration k and what the robot measured of the target then: a unit bearing in its body
+    frame and a range (() and NaN: not seen), and where that puts the target in the frame the robot estimates in,
+    (x, y, z) metres (None: not seen, or not placed yet: agent.target_placement places it after the rotation and
+    position estimators, with the robot's own attitude and position)."""
 
     iteration: int
     position_m: tuple[float, ...] | None
+    bearing_body: tuple[float, ...] = ()
+    range_m: float = math.nan
 
 
 class Observation(NamedTuple):

@@ -76,6 +76,7 @@ class AgentConfig:
     # on vehicle/<i>/reported for the world to measure from, and lands after it
     swarm_origin: tuple[float, float, float] | None = None
     takeoff_altitude_m: float = 0.0      # 0: the vehicle is flying already (the simulated endpoints)
+    local_frame: bool = False            # external, estimation.frame = local: the autopilot's own frame, home as origin
     report_vehicle: bool = False
     sensing: str = "geometric"           # geometric (the world's vehicle/<i>/sense) | vision (own camera frames)
     sense_every_steps: int = 1           # vision: the camera exposes every this many control steps ...
@@ -95,6 +96,7 @@ class AgentConfig:
     target_process_noise: float = 10.0   # [target] process_noise: Q = q I2
     target_period_s: float = 0.05        # time between the target's measurement iterations (B = dt I)
     target_prior_m2: float = 10.0        # P(0) = this I2, x_bar(0) = 0
+    target_marker_radius_m: float = 0.0  # vision: the target's sphere, found in the camera frames (0: not looked for)
     safety: str = "none"                 # none | cbf (the zeroing-CBF safety filter on every velocity)
     safety_distance_m: float = 0.5       # D_c (flocking and safety cbf)
     cbf_gain: float = 1.0                # k_c

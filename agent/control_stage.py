@@ -108,8 +108,8 @@ class ControlStage:
             share = entry.share
             if age_s <= staleness_s and share is not None:
                 shares[j] = new(Share, (share.values, age_s, share.bearings))
-        target = (TargetMeasurement(sense.target_k, sense.target_position_m or None) if sense.target_k >= 0
-                  else None)
+        target = (TargetMeasurement(sense.target_k, None, sense.target_bearing_body, sense.target_range_m)
+                  if sense.target_k >= 0 else None)
         obs = Observation(time_s, state.step, state.position_m, state.velocity_world_mps,
                           state.rotation_world_body, measurements, shares, sense.focal_px, target=target)
         for estimator in self.estimators:

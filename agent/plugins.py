@@ -13,6 +13,7 @@ from agent.laws import BUILTIN_LAWS
 from agent.formation_heading import FormationHeading
 from agent.localization import BearingLocalization
 from agent.rotation_consensus import RotationConsensus
+from agent.target_placement import TargetPlacement
 from agent.target_tracking import TargetConsensus
 
 
@@ -82,7 +83,7 @@ def make_law(config: AgentConfig) -> Law:
 def make_estimators(config: AgentConfig) -> list[Estimator]:
     """This agent's estimators, in order: the built-in rotation consensus first when [estimation] rotation =
     "consensus" (so every later stage sees the common frame), the built-in localization when [estimation] position
-    is not "none", then the plug-ins, each with [estimation.params]."""
+    is not "none", the target's placement and filter when [estimation] target is not "none", then the plug-ins, each with [estimation.params]."""
     classes = [plugin_class(spec, Estimator, config.plugin_paths, where=f"estimation.plugins[{k}]")
                for k, spec in enumerate(config.estimators)]
     builtin = []
@@ -94,7 +95,8 @@ def make_estimators(config: AgentConfig) -> list[Estimator]:
         builtin.append(_make(BearingLocalization, config, {"gain": config.position_gain, "period_s": config.period_s,
                                                            "ranges": config.position == "bearing_distance"},
                              "estimation.position"))
-    if config.target != "none":
+    if config.target != "none":  # the measurement placed with the estimates above, then fused
+        builtin.append(_make(TargetPlacement, config, {}, "estimation.target"))
         builtin.append(_make(TargetConsensus, config, {
             "consensus": config.target == "kcf", "consensus_gain": config.consensus_gain,
             "noise_m": config.target_noise_m, "process_noise": config.target_process_noise,

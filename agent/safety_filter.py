@@ -25,8 +25,12 @@ class FollowTarget:
         target = obs.estimates.get("target_m")
         out = np.zeros(3)
         if target is not None:
-            out[:2] = self.gain * (np.asarray(target[:2], dtype=float) + self.offset_m
-                                   - np.asarray(obs.position_m[:2], dtype=float))
+            target_xy = np.asarray(target[:2], dtype=float)
+            heading_rad = obs.estimates.get("formation_heading_rad")
+            if heading_rad is not None:  # rotation = consensus: the estimate is in the common frame, the law's
+                c, s = math.cos(heading_rad), math.sin(heading_rad)  # frame is that turned by the heading psi_i
+                target_xy = np.array([c * target_xy[0] + s * target_xy[1], -s * target_xy[0] + c * target_xy[1]])
+            out[:2] = self.gain * (target_xy + self.offset_m - np.asarray(obs.position_m[:2], dtype=float))
         return out
 
 

@@ -38,8 +38,55 @@ def check_scenario(scenario: Scenario, echo=print) -> bool:
         echo("  warning: bearing_distance law without range edges")
     if scenario.sensing.mode == "vision":
         _check_cameras(scenario, plan, echo)
+    _describe_estimation(scenario, plan, echo)
     _check_phase_margin(scenario, plan, echo)
     return bearing.rigid
+
+
+_WHAT_ESTIMATORS_DO = {
+    "RotationConsensus": "R_i in a common frame from mutual bearings (Tron eq. 13, 15)",
+    "BearingLocalization": "T_i in the common frame (Tron eq. 16-17, lambda >= 1)",
+    "FormationHeading": "the formation's heading by consensus (the common frame's gauge)",
+    "TargetPlacement": "the target's body-frame bearing and range placed at p_i + R_i r b with the estimates above",
+    "TargetConsensus": "the target's position (Kalman consensus filter, Olfati-Saber 2007)",
+}
+
+
+def _describe_estimation(scenario: Scenario, plan, echo) -> None:
+    """What each robot measures with, in which frame, and the estimators it runs, in their order."""
+    from agent.plugins import make_estimators
+
+    s, config = scenario, plan.agents[0]
+    if s.world.vehicles == "external":
+        source = "the world measures from the autopilots' reported states (motion capture)"
+    elif s.sensing.mode == "vision":
+        source = "each robot's rendered cameras, through perception"
+    else:
+        source = "the world's synthetic bearings (geometric)"
+    stamped = " stamped on each autopilot's clock" if s.agents.link == "mavlink" else ""
+    frame = ("local: each robot's own odometry (no common frame given)" if s.estimation.frame == "local"
+             else "shared: every robot reports in the world frame")
+    echo(f"sensing: {source}{stamped}; vehicle link {s.agents.link}; frame {frame}")
+    attitude = ("rotation consensus R_i" if s.estimation.rotation == "consensus" else
+                "the autopilot's attitude at each measurement's instant" if s.agents.link == "mavlink"
+                else "the vehicle's attitude")
+    echo(f"  bearings to the common frame with {attitude}")
+    estimators = make_estimators(config)
+    for k, estimator in enumerate(estimators):
+        name = type(estimator).__name__
+        if name == "BearingLocalization" and s.estimation.position == "bearing_distance":
+            what = "T_i in the common frame with the ranges (Tron eq. 22)"
+        else:
+            what = _WHAT_ESTIMATORS_DO.get(name, f"plug-in {type(estimator).__module__}")
+        if name == "TargetConsensus" and s.estimation.target == "local_kf":
+            what = "the target's position (own measurements only, no consensus)"
+        echo(f"  estimator {k + 1}: {name}: {what}")
+    if not estimators:
+        echo("  estimators: none (the law runs on the measured bearings and the vehicle's own state)")
+    if s.target is not None and s.estimation.target != "none":
+        found = ("found in the camera frames (the black sphere, range from its apparent size)"
+                 if s.sensing.mode == "vision" else "a body-frame bearing and range with [target] noise")
+        echo(f"  target: measured relative to each robot, {found}")
 
 
 MAX_AGENTS_FOR_MARGIN = 50  # the linearisation costs 2 d N law evaluations and an eigen-decomposition of d N x d N

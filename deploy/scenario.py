@@ -203,7 +203,9 @@ class EstimationSection(_Section):
     params: dict[str, Any] = Field({}, description="the estimators' `params` (agent.algorithm.Estimator)")
     frame: Literal["shared", "local"] = Field(
         "shared", description="local: the world reports each vehicle in its own odometry frame (seeded yaw in "
-                              "+-180 deg, origin up to local_offset_m away; roll and pitch true)")
+                              "+-180 deg, origin up to local_offset_m away; roll and pitch true); with "
+                              "world.vehicles = external, each autopilot's own frame (north-aligned, its home the "
+                              "origin)")
     local_offset_m: float = Field(5.0, ge=0, le=1000, description="local: largest odometry origin offset")
     rotation: Literal["vehicle", "consensus"] = Field(
         "vehicle", description="consensus: bearings rotated with a rotation estimated by Tron eq. 13/15 from "
@@ -241,9 +243,13 @@ class TargetSection(_Section):
     radius_m: float = Field(5.0, gt=0, le=1e4)
     speed_mps: float = Field(0.5, ge=0, le=100)
     sensing_range_m: float = Field(1000.0, gt=0, le=1e6)
-    measurement_noise_m: float = Field(3.1623, gt=0, le=1e3, description="sigma per axis (R = sigma^2 I2)")
+    measurement_noise_m: float = Field(3.1623, gt=0, le=1e3, description="sigma per axis (R = sigma^2 I2): each "
+                                       "robot measures the target relative to itself, a body-frame bearing and range "
+                                       "to the target moved by N(0, sigma^2 I2); vision: the filter's R only (the "
+                                       "cameras' errors are their own)")
     process_noise: float = Field(10.0, ge=0, le=1e6, description="q of Q = q I2, m^2/s (q dt I2 per iteration)")
-    rate_hz: float = Field(20.0, gt=0, le=1000, description="measurements per second, at most control.rate_hz")
+    rate_hz: float = Field(20.0, gt=0, le=1000, description="measurements per second, at most control.rate_hz; "
+                           "vision: not used (the target is found in each robot's exposure of sensing.camera_hz)")
     marker_radius_m: float = Field(0.25, gt=0, le=10, description="vision: the black sphere the cameras see")
 
 
@@ -395,9 +401,6 @@ class Scenario(_Section):
             if self.agents.mavproxy:
                 raise ValueError("agents.mavproxy: not with world.vehicles = external (the agents reach their "
                                  "autopilots at agents.mavlink_urls)")
-            if self.estimation.frame == "local":
-                raise ValueError("world.vehicles = external needs estimation.frame = shared (the autopilots report "
-                                 "in the swarm frame)")
         if self.agents.mavlink_urls and len(self.agents.mavlink_urls) != n:
             raise ValueError(f"agents.mavlink_urls has {len(self.agents.mavlink_urls)} URLs for agents.count = {n}")
         for i in self.agents.static:
@@ -409,8 +412,9 @@ class Scenario(_Section):
         if vision and self.sensing.camera_hz > self.control.rate_hz:
             raise ValueError(f"sensing.camera_hz = {self.sensing.camera_hz} exceeds control.rate_hz = "
                              f"{self.control.rate_hz}")
-        if vision and self.agents.link == "mavlink":
-            raise ValueError("sensing.mode = vision needs agents.link = zenoh (the world renders the cameras)")
+        if self.target is not None and self.world.vehicles == "external":
+            raise ValueError("[target] with world.vehicles = external: the external world simulates no target (a "
+                             "real one would be a body of the motion-capture system, which it does not read)")
         if vision and self.agents.per_process != 1:
             raise ValueError("sensing.mode = vision needs agents.per_process = 1 (perception is per process)")
         if any(f.kind == "hide" for f in self.faults) and not vision:
@@ -426,11 +430,17 @@ class Scenario(_Section):
             raise ValueError(f"target.rate_hz = {self.target.rate_hz} exceeds control.rate_hz = {self.control.rate_hz}")
         if self.control.follow == "target" and self.estimation.target == "none":
             raise ValueError("control.follow = target needs estimation.target = kcf or local_kf (its own estimate)")
-        if self.target is not None and self.estimation.frame == "local":
-            raise ValueError("[target] needs estimation.frame = shared (the target is measured in the world frame)")
-        if self.estimation.target != "none" and self.sensing.mode == "vision":
-            raise ValueError("estimation.target needs sensing.mode = geometric: in vision mode the [target] is rendered "
-                             "(a black sphere) but not yet measured from the images")
+        if self.estimation.target != "none" and self.estimation.frame == "local":
+            # the target is measured relative to each robot (body-frame bearing and range) and placed with its own
+            # estimates: in local frames only a common frame, rotation and position, puts every robot's in one place
+            if self.estimation.rotation != "consensus":
+                raise ValueError("estimation.target with estimation.frame = local needs estimation.rotation = "
+                                 "consensus: each robot's odometry yaw is its own, so their target measurements "
+                                 "would not agree on a direction")
+            if self.estimation.position == "none":
+                raise ValueError("estimation.target with estimation.frame = local needs estimation.position = bearing "
+                                 "or bearing_distance: each robot's odometry origin is its own, so their target "
+                                 "measurements would not agree on a place")
         for k, link in enumerate(self.network.links):
             if link.src >= n or link.dst >= n:
                 raise ValueError(f"network.links[{k}]: agent id out of range for agents.count = {n}")

@@ -118,12 +118,16 @@ class MarkerDetector:
 
     identities: tuple[MarkerIdentity, ...]
     params: DetectionParams = field(default_factory=DetectionParams)
+    # where candidate blobs come from: `windows(frame, min_area_px)` yielding (mask, origin, identity index), as
+    # ColourBlobs' (the default, by hue); perception/target_sphere.py's DarkBlobs finds an unpainted black sphere
+    blobs: object = None
 
     def __post_init__(self) -> None:
         self.identities = tuple(self.identities)
         params = self.params
-        self._colours = ColourBlobs(tuple(identity.hue_deg for identity in self.identities), params.hue_tolerance_deg,
-                                    params.min_saturation, params.min_value)
+        self._colours = self.blobs if self.blobs is not None else ColourBlobs(
+            tuple(identity.hue_deg for identity in self.identities), params.hue_tolerance_deg, params.min_saturation,
+            params.min_value)
         self._rng = np.random.default_rng(params.seed)
         self._solid_angles = PixelSolidAngles()
 

@@ -48,16 +48,21 @@ class CameraPublisher:
         self.frames = 0
         self.render_s = 0.0
 
-    def publish_due(self, step: int, time_s: float, everyone: bool = False) -> int:
-        """Expose and publish every vehicle due at `step` (all of them when `everyone`); returns how many."""
+    def publish_due(self, step: int, time_s: float, vehicle_clocks_s: list[float] | None = None, target_k: int = -1,
+                    everyone: bool = False) -> int:
+        """Expose and publish every vehicle due at `step` (all of them when `everyone`); returns how many.
+
+        vehicle_clocks_s: each vehicle's autopilot clock now (simulated MAVLink autopilots), stamped on its frame as
+        an autopilot-triggered camera's capture is; target_k: the [target] iteration the exposures belong to."""
         published = 0
         for i in range(self.config.count):
             if everyone or self.config.exposes(i, step):
-                self.publish(i, step, time_s)
+                self.publish(i, step, time_s, vehicle_clocks_s[i] if vehicle_clocks_s is not None else -1.0, target_k)
                 published += 1
         return published
 
-    def publish(self, vehicle: int, step: int, time_s: float) -> None:
+    def publish(self, vehicle: int, step: int, time_s: float, vehicle_time_s: float = -1.0,
+                target_k: int = -1) -> None:
         started = time.perf_counter()
         frames = self.rig.render_vehicle(vehicle)
         self.render_s += time.perf_counter() - started
@@ -73,7 +78,8 @@ class CameraPublisher:
             quaternion = self.local_frames.quaternion_in_odometry(vehicle, quaternion)
         self._out[vehicle].put(encode(CameraMsg(
             agent=vehicle, step=step, time_s=time_s, quaternion_wxyz=tuple(float(c) for c in quaternion),
-            marker_offset_body_m=self.marker_offset_body_m, images=images)))
+            marker_offset_body_m=self.marker_offset_body_m, images=images, vehicle_time_s=vehicle_time_s,
+            target_k=target_k)))
 
     def hide(self, vehicle: int, hidden: bool) -> None:
         """Make vehicle's marker transparent (hidden) or restore its colour."""

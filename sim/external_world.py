@@ -2,7 +2,8 @@
 SITL, or real drones under motion capture) that each agent flies over MAVLink. Each agent reports its vehicle's state in
 the swarm frame on `vehicle/<i>/reported`; from the latest reports this world measures bearings and ranges as a
 motion-capture or UWB system would, and publishes `vehicle/<i>/sense`, `world/truth`, the clock and its status, on the
-wall clock. It imports no MuJoCo: a lab machine flying real drones needs none.
+wall clock. It imports no MuJoCo (a lab machine flying real drones needs none) unless its robots see with cameras:
+then sim/external_scene.py poses the vehicles in a MuJoCo scene and renders each robot's cameras from there.
 
 A vehicle that has not reported yet (or whose report is older than STALE_S) is neither measured nor a measurer: its
 neighbours see fewer measurements and their failsafes judge that, as with a robot out of a mocap volume.
@@ -64,6 +65,10 @@ class ExternalWorld:
         self._clock_out = t.publisher(k.world_clock())
         self._status_out = t.publisher(k.world_status())
         self._wall0 = time.monotonic()
+        self.scene = None  # vision: the vehicles posed in a MuJoCo scene, each robot's cameras rendered there
+        if config.sensing == "vision":
+            from sim.external_scene import ExternalScene  # MuJoCo only for a world that renders
+            self.scene = ExternalScene(config, transport, self.keys)
 
     # ------------------------------------------------------------------ inputs
     def _pump(self) -> None:
@@ -115,11 +120,17 @@ class ExternalWorld:
         cfg, k = self.config, self.step_index
         t = k * cfg.control_period_s
         fresh = self.fresh()
-        edges = self._edges_between(fresh)
-        rotations = Rotation.from_quat(self.quaternions_wxyz, scalar_first=True).as_matrix()
-        rows = relative_measurement_rows(self.positions_m, rotations, edges, cfg.range_pairs,
-                                         cfg.bearing_noise_rad, cfg.range_noise_rel, self.rng)
-        if self._started:
+        if self.scene is not None:
+            if self._started and clock:  # the cameras, each rendered from its robot's reported pose
+                self.scene.pose(self.positions_m, self.quaternions_wxyz)
+                self.status.published += self.scene.publish_due(k, t, self.reported_clock_s, fresh)
+                self.status.camera_frames = self.scene.cameras.frames
+                self.status.render_ms_per_frame = self.scene.cameras.render_ms_per_frame
+        elif self._started:
+            edges = self._edges_between(fresh)
+            rotations = Rotation.from_quat(self.quaternions_wxyz, scalar_first=True).as_matrix()
+            rows = relative_measurement_rows(self.positions_m, rotations, edges, cfg.range_pairs,
+                                             cfg.bearing_noise_rad, cfg.range_noise_rel, self.rng)
             for i, out in enumerate(self._sense_out):
                 # measured with the reported attitude: stamped with its instant, the agent rotates back with the same
                 out.put(encode(SenseMsg(agent=i, step=k, time_s=t, measurements=rows[i],
@@ -182,6 +193,7 @@ async def run_external_world(config: WorldConfig) -> WorldStatusMsg:
     """The world process body for external vehicles: own session, stop on SIGTERM/SIGINT, always close."""
     loop = asyncio.get_running_loop()
     transport = Transport(config.session, loop)
+    world = None
     try:
         world = ExternalWorld(config, transport)
         process_started(world.request_stop, loop)
@@ -189,4 +201,6 @@ async def run_external_world(config: WorldConfig) -> WorldStatusMsg:
         await asyncio.sleep(0.1)  # let the final messages leave
         return status
     finally:
+        if world is not None and world.scene is not None:
+            world.scene.close()
         transport.close()

@@ -77,3 +77,23 @@ class Target:
             in_range = math.hypot(p[0] - self.position_m[0], p[1] - self.position_m[1]) <= s.sensing_range_m
             out.append((self.position_m + noise).tolist() if in_range else [])
         return out
+
+    def measure_relative(self, positions_m: np.ndarray, rotations_world_body: np.ndarray,
+                         height_m: float) -> list[tuple[list[float], float]]:
+        """Per vehicle: the target as it measures it, a unit bearing in its body frame and a range, or ([], nan) out
+        of sensing_range_m. The measured point is the target (x, y, height_m) with N(0, sigma^2 I2) added to x and y
+        (the draws of `measure`): a robot that puts it back with its true pose, p_i + R_wb range bearing, has
+        exactly the world-frame measurement `measure` gives; one that has only its own estimates has their errors."""
+        out = []
+        rotations = np.asarray(rotations_world_body, dtype=float)
+        for p, rotation, xy in zip(np.asarray(positions_m, dtype=float), rotations, self.measure(positions_m)):
+            if not xy:
+                out.append(([], math.nan))
+                continue
+            offset_body = rotation.T @ (np.array([xy[0], xy[1], height_m]) - p)
+            range_m = float(np.linalg.norm(offset_body))
+            if not range_m > 0.0:  # the robot is on the measured point: no bearing
+                out.append(([], math.nan))
+                continue
+            out.append(((offset_body / range_m).tolist(), range_m))
+        return out

@@ -53,8 +53,9 @@ class WorldConfig:
             raise ValueError(f"sensing must be geometric or vision: got {self.sensing!r}")
         if self.vehicles not in ("simulated", "external"):
             raise ValueError(f"vehicles must be simulated or external: got {self.vehicles!r}")
-        if self.vehicles == "external" and (self.lockstep or self.sensing != "geometric" or self.frame != "shared"):
-            raise ValueError("external vehicles need realtime, geometric sensing and the shared frame")
+        if self.vehicles == "external" and (self.lockstep or self.frame != "shared" or self.target is not None):
+            raise ValueError("external vehicles need realtime and the shared frame (the world measures in the swarm "
+                             "frame), and no simulated target")
         if self.frame not in ("shared", "local"):
             raise ValueError(f"frame must be shared or local: got {self.frame!r}")
         if self.camera_every_steps < 1:

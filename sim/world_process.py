@@ -33,12 +33,17 @@ def build_physics(config: WorldConfig) -> PhysicsWorld:
                     initial_yaw_rad=float(yaws[i]))
         for i, p in enumerate(config.initial_positions_m))
     rendered_target = config.target is not None and config.sensing == "vision"
-    heights = [p[2] for p in config.initial_positions_m]
     return PhysicsWorld(WorldSpec(vehicles=vehicles, physics_hz=config.physics_hz,
                                   cameras_per_vehicle=config.cameras, camera_fov_deg=config.camera_fovy_deg,
                                   camera_width=config.camera_width_px, camera_height=config.camera_height_px,
                                   target_marker_radius_m=config.target.marker_radius_m if rendered_target else 0.0,
-                                  target_marker_height_m=sum(heights) / len(heights) if rendered_target else 0.0))
+                                  target_marker_height_m=target_height_m(config) if rendered_target else 0.0))
+
+
+def target_height_m(config: WorldConfig) -> float:
+    """The planar target's height (ENU z): the vehicles' mean start height, where their cameras look."""
+    heights = [p[2] for p in config.initial_positions_m]
+    return sum(heights) / len(heights)
 
 
 class World:
@@ -60,6 +65,7 @@ class World:
                              if config.frame == "local" else None)
         self.target = (Target(config.target, config.control_period_s, config.seed)
                        if config.target is not None else None)
+        self.target_height_m = target_height_m(config)
         self.step_index = 0
         self.status = WorldStatusMsg(step=0, time_s=0.0, wall_s=0.0, realtime_factor=0.0)
         self._wakeup = asyncio.Event()
@@ -234,12 +240,14 @@ class World:
         positions = p.positions_m()
         rotations = p.rotations_world_body()
         measured = []
+        measured_target = self._advance_target(k) if clock else None  # before the exposures: they see it there
         if self.cameras is None:
             measured = relative_measurement_rows(positions, rotations, self.edges, cfg.range_pairs,
                                                  cfg.bearing_noise_rad, cfg.range_noise_rel,
                                                  self.rng if self._started else self._announce_rng)
         elif clock:  # exposures belong to the run: none before the start
-            exposed = self.cameras.publish_due(k, t)
+            exposed = self.cameras.publish_due(k, t, self._camera_clocks_s(),
+                                               self.target.iteration if self.target is not None else -1)
             if self._started:
                 self.status.published += exposed
         # one conversion of every vehicle's state to Python floats, then one message per vehicle (or per batch): a
@@ -264,7 +272,12 @@ class World:
             autopilots_now_s = self._autopilots_now_s()
             for msg, endpoint in zip(sense_msgs, self.endpoints):
                 msg.vehicle_time_s = endpoint.clock_s(autopilots_now_s)
-        target_truth = self._measure_target(k, positions, sense_msgs) if clock else {}
+        if measured_target is not None and sense_msgs is not None:
+            for msg, (bearing, range_m) in zip(sense_msgs, self.target.measure_relative(positions, rotations,
+                                                                                         self.target_height_m)):
+                msg.target_k, msg.target_bearing_body, msg.target_range_m = measured_target, bearing, range_m
+        target_truth = ({"target_m": self.target.position_m.tolist(), "target_k": self.target.iteration}
+                        if clock and self.target is not None else {})
         if cfg.track_closest_pair:
             closest = p.take_closest_pair_m()
             if math.isfinite(closest):
@@ -286,20 +299,26 @@ class World:
             per_vehicle = 2 if self.cameras is None else 1
             self.status.published += per_vehicle * len(self._unbatched) + len(self.batches) + 1 + clock
 
-    def _measure_target(self, k: int, positions: np.ndarray, sense_msgs: list[SenseMsg] | None) -> dict:
-        """[target]: at a measurement step of the run, move the target and put each robot's measurement of it in its
-        sense; the truth's target fields (only the recording and the supervisor see where the target really is)."""
-        if self.target is None:
-            return {}
+    def _advance_target(self, k: int) -> int | None:
+        """[target]: at a measurement step of the run, move the target there (vision: the cameras see it where it now
+        is); the iteration measured at this step, else None. Only the recording and the supervisor see where the
+        target really is (the truth's target fields)."""
+        if self.target is None or not self._started:
+            return None
         iteration = self.target.iteration_at(k)
-        if self._started and iteration is not None and iteration > self.target.iteration:
-            self.target.advance_to(iteration)
-            if self.cameras is not None:  # vision: the cameras see it where it now is
-                self.physics.move_target(*self.target.position_m[:2])
-            if sense_msgs is not None:
-                for msg, measured in zip(sense_msgs, self.target.measure(positions)):
-                    msg.target_k, msg.target_position_m = iteration, measured
-        return {"target_m": self.target.position_m.tolist(), "target_k": self.target.iteration}
+        if iteration is None or iteration <= self.target.iteration:
+            return None
+        self.target.advance_to(iteration)
+        if self.cameras is not None:
+            self.physics.move_target(*self.target.position_m[:2])
+        return iteration
+
+    def _camera_clocks_s(self) -> list[float] | None:
+        """Vision over MAVLink: each vehicle's autopilot clock now, to stamp its exposures with (None: no autopilots)."""
+        if not self.endpoints:
+            return None
+        now_s = self._autopilots_now_s()
+        return [endpoint.clock_s(now_s) for endpoint in self.endpoints]
 
     def _publish_status(self, final: bool = False) -> None:
         wall = time.monotonic() - self._wall0

@@ -69,10 +69,11 @@ class SenseMsg(Message, kw_only=True):
     step: Step
     time_s: Real
     measurements: list[RelativeMeasurement]
-    # [target]: the measurement iteration k taken at this step (-1: none) and this robot's noisy world-frame
-    # (x, y) of the target at it (empty: out of sensing range)
+    # [target]: the measurement iteration k taken at this step (-1: none) and this robot's noisy measurement of the
+    # target at it, relative: a unit bearing in its body frame and a range (empty and NaN: out of sensing range)
     target_k: Annotated[int, msgspec.Meta(ge=-1)] = -1
-    target_position_m: Annotated[list[Real], msgspec.Meta(max_length=3)] = []
+    target_bearing_body: Annotated[list[Real], msgspec.Meta(max_length=3)] = []
+    target_range_m: float = math.nan
     # the exposure on the clock of the robot's autopilot (s since its boot; -1: not known), as an autopilot-triggered
     # camera's capture is stamped (MAVLink CAMERA_TRIGGER): the attitude of that instant rotates its bearings
     vehicle_time_s: Real = -1.0
@@ -110,6 +111,11 @@ class CameraMsg(Message, kw_only=True):
     quaternion_wxyz: Quat
     marker_offset_body_m: Vec3
     images: list[CameraImage]
+    # the exposure on the clock of the vehicle's autopilot (s since its boot; -1: not known), as SenseMsg's: over
+    # MAVLink the agent rotates what it sees with the attitude its autopilot reported for that instant
+    vehicle_time_s: Real = -1.0
+    # [target]: the measurement iteration the exposure belongs to (-1: none); the target is found in the images
+    target_k: Annotated[int, msgspec.Meta(ge=-1)] = -1
 
 
 class MarkerSeen(msgspec.Struct, kw_only=True, array_like=True):

@@ -68,7 +68,7 @@ class MavlinkVehicle(TelemetryInput, CommandPlans):
                  clock: Callable[[], float] = time.monotonic,
                  offboard_prestream_s: float = OFFBOARD_PRESTREAM_S, agent_id: int = 0,
                  copy_commands: Callable[[CommandMsg], None] | None = None,
-                 swarm_origin: tuple[float, float, float] | None = None) -> None:
+                 swarm_origin: tuple[float, float, float] | None = None, local_frame: bool = False) -> None:
         if autopilot not in PROFILES:
             raise ValueError(f"autopilot must be one of {tuple(PROFILES)}: got {autopilot!r}")
         if system_id is not None and not 1 <= system_id <= 255:
@@ -117,6 +117,10 @@ class MavlinkVehicle(TelemetryInput, CommandPlans):
         # positions in one swarm ENU frame around `swarm_origin` (lat, lon deg, alt m AMSL) once HOME_POSITION places
         # this autopilot's local origin in it; None: the local frame is the swarm's (the simulated endpoints)
         self.swarm_origin = swarm_origin
+        # local_frame (with a swarm origin): positions in the autopilot's own frame around its home instead, the
+        # home's place in the swarm frame beside them (VehicleReading.frame_origin_m)
+        self.local_frame = local_frame and swarm_origin is not None
+        self._frame_origin = (0.0, 0.0, 0.0)
         self._origin_enu: np.ndarray | None = None if swarm_origin is not None else np.zeros(3)
 
     # ------------------------------------------------------------------ Vehicle
@@ -379,4 +383,4 @@ def open_vehicle(ctx) -> MavlinkVehicle:
     copies = ctx.transport.publisher(ctx.keys.vehicle_mavlink_cmd(ctx.config.agent_id))
     return MavlinkVehicle(ctx.config.mavlink_url, ctx.config.autopilot, ctx.counters, agent_id=ctx.config.agent_id,
                           copy_commands=lambda command: copies.put(encode(command)),
-                          swarm_origin=ctx.config.swarm_origin)
+                          swarm_origin=ctx.config.swarm_origin, local_frame=ctx.config.local_frame)

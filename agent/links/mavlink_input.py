@@ -102,8 +102,12 @@ class TelemetryInput:
         elif kind == "HOME_POSITION":
             self.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
             if self.swarm_origin is not None:
-                self._origin_enu = local_origin_in_swarm_enu(self.home, ENU_TO_NED @ np.array([msg.x, msg.y, msg.z]),
-                                                             self.swarm_origin)
+                home_local_enu = ENU_TO_NED @ np.array([msg.x, msg.y, msg.z])
+                in_swarm = local_origin_in_swarm_enu(self.home, home_local_enu, self.swarm_origin)
+                if self.local_frame:  # the reading in the autopilot's own frame, its home the origin
+                    self._origin_enu, self._frame_origin = -home_local_enu, tuple((in_swarm + home_local_enu).tolist())
+                else:
+                    self._origin_enu = in_swarm
         elif kind == "SYS_STATUS":
             pass
         elif kind == "COMMAND_ACK":
@@ -185,4 +189,4 @@ class TelemetryInput:
         holding = self.mode in self.profile.hold_modes or (self._stream is not None and self._stream[0] == "hold")
         self._reading = VehicleReading(-1, self._boot_s, ENU_TO_NED @ self._position_ned + self._origin_enu,
                                        ENU_TO_NED @ self._velocity_ned, self._rotation, self.armed, landed, holding,
-                                       self.attitudes.newest_s)
+                                       self.attitudes.newest_s, self._frame_origin)

@@ -31,6 +31,9 @@ class VehicleReading(NamedTuple):
     landed: bool
     holding: bool
     attitude_time_s: float = -1.0  # the attitude's instant on the autopilot's clock (MAVLink: its ATTITUDE's); -1 none
+    # where this reading's frame has its origin in the swarm frame (external vehicles in local frames: the vehicle's
+    # home), for the motion-capture stand-in the agent reports; (0, 0, 0): the reading is in the swarm frame
+    frame_origin_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 class Measurement(NamedTuple):
@@ -51,7 +54,8 @@ class SenseReading(NamedTuple):
     received_monotonic_s: float = 0.0
     focal_px: float = math.nan  # vision: the camera's focal length, for areas
     target_k: int = -1              # [target]: the measurement iteration taken at this step (-1: none) ...
-    target_position_m: tuple[float, ...] = ()  # ... and the target's measured world (x, y); () out of range
+    target_bearing_body: tuple[float, ...] = ()  # ... the target's unit bearing in the body frame (() not seen) ...
+    target_range_m: float = math.nan             # ... and its range, m
     vehicle_time_s: float = -1.0  # the instant on the autopilot's clock (SenseMsg.vehicle_time_s; -1: not known)
 
 

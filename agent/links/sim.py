@@ -49,9 +49,26 @@ def sense_reading(received_monotonic_s: float, msg: SenseMsg, agent_count: int |
             n = math.sqrt(squared)
             bearing = (x / n, y / n, z / n)
         measurements.append(_new_measurement(Measurement, (j, bearing, r, math.nan)))
+    bearing, range_m = target_relative(msg.target_bearing_body, msg.target_range_m, "SenseMsg")
     return SenseReading(msg.step, msg.time_s, tuple(measurements), received_monotonic_s,
-                        target_k=msg.target_k, target_position_m=tuple(msg.target_position_m),
+                        target_k=msg.target_k, target_bearing_body=bearing, target_range_m=range_m,
                         vehicle_time_s=msg.vehicle_time_s)
+
+
+def target_relative(bearing_body, range_m: float, what: str) -> tuple[tuple[float, ...], float]:
+    """A [target] measurement's unit bearing and range as a reading holds them ((), nan: none), checked
+    (RejectedMessage naming the field): 3 components of norm ~1 (normalised) with a range in (0, MAX_ABS_VALUE]."""
+    if not bearing_body:
+        return (), math.nan
+    if len(bearing_body) != 3:
+        raise RejectedMessage(f"{what}.target_bearing_body: {len(bearing_body)} components, expected 3 or none")
+    x, y, z = bearing_body
+    norm = math.sqrt(x * x + y * y + z * z)
+    if not abs(norm - 1.0) <= SENSE_BEARING_TOLERANCE:
+        raise RejectedMessage(f"{what}.target_bearing_body: norm {norm:.3g} is not ~1")
+    if not 0.0 < range_m <= MAX_ABS_VALUE:  # NaN fails too
+        raise RejectedMessage(f"{what}.target_range_m: {range_m} is not a range in (0, {MAX_ABS_VALUE}]")
+    return (x / norm, y / norm, z / norm), float(range_m)
 
 
 class StateReadings:

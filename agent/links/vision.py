@@ -59,6 +59,9 @@ class VisionSensing:
         self._pipeline: VisionPipeline | None = None
         self._calibration: tuple | None = None
         self._intrinsics: dict[str, Intrinsics] = {}
+        self._target_radius_m = cfg.target_marker_radius_m  # [target]: its sphere is looked for in every frame
+        self._target_finder = None
+        self._vehicle = ctx.vehicle  # over MAVLink: the autopilot's attitude of each exposure's instant
         self._latest: SenseReading | None = None
         self.tracked: frozenset[int] = frozenset()
         self.frames = 0
@@ -109,6 +112,18 @@ class VisionSensing:
         self.focal_px = float(msg.images[0].intrinsics_px[0])
         self._pipeline = VisionPipeline(self._colours, self._marker_radius_m,
                                         marker_offset_body_m=msg.marker_offset_body_m, mounts=mounts)
+        if self._target_radius_m > 0.0:
+            from perception.target_sphere import TargetSphereFinder
+            self._target_finder = TargetSphereFinder(self._target_radius_m, mounts=mounts)
+
+    def _attitude(self, msg: CameraMsg) -> np.ndarray:
+        """R_world_body at the exposure: the autopilot's, for the instant its clock stamped (MAVLink), else the one
+        the frame came with (the simulated vehicle's)."""
+        if msg.vehicle_time_s >= 0.0 and self._vehicle is not None:
+            rotation = self._vehicle.attitude_at(msg.vehicle_time_s)
+            if rotation is not None:
+                return rotation
+        return rotation_from_wxyz(msg.quaternion_wxyz)
 
     def _process(self, received_monotonic_s: float, msg: CameraMsg) -> None:
         started = time.perf_counter()
@@ -116,8 +131,9 @@ class VisionSensing:
         frames = {i.name: np.frombuffer(i.rgb, dtype=np.uint8).reshape(i.height_px, i.width_px, 3)
                   for i in msg.images}
         try:
-            reading = self._pipeline.step(frames, self._intrinsics, msg.time_s,
-                                          rotation_from_wxyz(msg.quaternion_wxyz))
+            reading = self._pipeline.step(frames, self._intrinsics, msg.time_s, self._attitude(msg))
+            seen = (self._target_finder.find(frames, self._intrinsics)
+                    if self._target_finder is not None and msg.target_k >= 0 else None)
         except Exception as exc:  # noqa: BLE001 - e.g. a degenerate ellipse fit: one bad frame must not stop a robot
             self.perception_errors += 1  # the frame is lost, the robot is not
             self.last_error = f"{type(exc).__name__}: {exc}"
@@ -125,7 +141,14 @@ class VisionSensing:
         measurements = finite_measurements(reading, self._marker_radius_m, self.focal_px)
         self.tracked = frozenset(x.neighbour for x in measurements)
         self._detections_out.put(encode(detections_used(reading, self.tracked, self.index, msg.step)))
-        self._latest = SenseReading(msg.step, msg.time_s, tuple(measurements), received_monotonic_s, self.focal_px)
+        target = {}
+        if msg.target_k >= 0:  # the target's iteration, seen in this exposure or not
+            target["target_k"] = msg.target_k
+            if seen is not None and np.all(np.isfinite(seen.bearing_body)) and seen.range_m > 0:
+                target["target_bearing_body"] = tuple(float(v) for v in seen.bearing_body)
+                target["target_range_m"] = seen.range_m
+        self._latest = SenseReading(msg.step, msg.time_s, tuple(measurements), received_monotonic_s, self.focal_px,
+                                    vehicle_time_s=msg.vehicle_time_s, **target)
         self.frames += 1
         self.perception_s += time.perf_counter() - started
 

@@ -18,7 +18,7 @@ def true_rotations(plan) -> np.ndarray:
     """(N, 3, 3): each agent's true R_i, the world frame -> its odometry frame (Tron's convention, eq. 2)."""
     s = plan.scenario
     n = s.agents.count
-    if s.estimation.frame != "local":
+    if s.estimation.frame != "local" or s.world.vehicles == "external":  # autopilots' frames: north-aligned, own home
         return np.repeat(np.eye(3)[None], n, axis=0)
     frames = LocalFrames.seeded(n, s.estimation.local_offset_m, s.seed, s.dimension)
     return np.swapaxes(frames.rotations_world_odometry(), -1, -2)

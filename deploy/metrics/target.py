@@ -73,6 +73,14 @@ def _rmse(errors: dict[int, float]) -> float | None:
     return float(np.sqrt(np.mean(np.square(settled)))) if settled else None
 
 
+def target_period_s(scenario) -> float:
+    """The time between the target's measurement iterations: [target] rate_hz's, or in vision mode the camera's
+    (the target is measured in each robot's exposure of the camera period)."""
+    rate_hz = scenario.control.rate_hz
+    hz = scenario.sensing.camera_hz if scenario.sensing.mode == "vision" else scenario.target.rate_hz
+    return max(1, int(round(rate_hz / hz))) / rate_hz
+
+
 def centralized_errors_m(target: TargetRecord, noise_m: float, process_noise: float, period_s: float,
                          prior_m2: float) -> dict[int, float]:
     """k -> |x_hat(k) - x(k)| of the centralized KF (filterpy) fusing, each iteration, every measurement received."""
@@ -93,18 +101,84 @@ def centralized_errors_m(target: TargetRecord, noise_m: float, process_noise: fl
     return errors
 
 
+GAUGE_STEP_S = 0.25  # frame = local: the common frame's placement in the world is fitted again this often
+
+
+def rigid_gauge(estimated_m: np.ndarray, truth_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(R, t) of the rigid motion x -> R x + t taking the estimated positions (N, 3) closest to the true ones in least
+    squares (Umeyama without scale): where the team's common frame lies in the world."""
+    estimated, truth = np.asarray(estimated_m, dtype=float), np.asarray(truth_m, dtype=float)
+    e_mean, t_mean = estimated.mean(axis=0), truth.mean(axis=0)
+    u, _, vt = np.linalg.svd((truth - t_mean).T @ (estimated - e_mean))
+    rotation = u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
+    return rotation, t_mean - rotation @ e_mean
+
+
+def common_frame_gauges(record) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """frame = local: [(t, R, t_vec)], every GAUGE_STEP_S, of the common frame in the world, fitted on the agents'
+    latest reported positions T_i (StatusMsg.estimated_position_m) against their true positions at those reports."""
+    from deploy.metrics.estimation import _truth_at  # the truth sample of an instant, as the estimation block takes
+
+    latest: dict[int, tuple[float, np.ndarray]] = {}
+    gauges, next_s = [], -np.inf
+    for time_s, agent, _, position in sorted(record.estimates, key=lambda row: row[0]):
+        if len(position) != 3:
+            continue
+        latest[agent] = (time_s, np.asarray(position, dtype=float))
+        if time_s < next_s or len(latest) < 3:
+            continue
+        truth = [_truth_at(record, t) for t, _ in latest.values()]
+        if any(x is None for x in truth):
+            continue
+        agents = list(latest)
+        gauge = rigid_gauge(np.array([latest[i][1] for i in agents]), np.array([x[i] for x, i in zip(truth, agents)]))
+        gauges.append((time_s, *gauge))
+        next_s = time_s + GAUGE_STEP_S
+    return gauges
+
+
+def _in_world(target: TargetRecord, gauges, period_s: float, noise_m: float) -> TargetRecord:
+    """The record with every estimate and measurement of the common frame carried to the world by the gauge of its
+    iteration's time (the latest fitted before it; the first one before any): frame = local."""
+    times = np.array([g[0] for g in gauges])
+
+    def carry(k: int, xy: np.ndarray) -> np.ndarray:
+        _, rotation, offset = gauges[max(0, int(np.searchsorted(times, k * period_s, side="right")) - 1)]
+        return (rotation @ np.array([xy[0], xy[1], 0.0]) + offset)[:2]  # a planar target: the height is the offset's
+
+    def carried(rows: dict[int, dict[int, np.ndarray]]) -> dict:
+        return {a: {k: carry(k, x) for k, x in per.items()} for a, per in rows.items()}
+
+    r = noise_m ** 2  # u_i = R^-1 z_i, R = sigma^2 I: z_i = r u_i carries as a point, R (isotropic) stays R
+    return TargetRecord(truth_m=target.truth_m, centroid_error_m=target.centroid_error_m,
+                        estimates_m=carried(target.estimates_m), local_m=carried(target.local_m),
+                        information={k: {a: carry(k, r * u) / r for a, u in per.items()}
+                                     for k, per in target.information.items()})
+
+
 def target_summary(record) -> tuple[dict | None, dict]:
-    """(the target keys of the `estimation` block, or None without an estimated target; arrays for the plot)."""
+    """(the target keys of the `estimation` block, or None without an estimated target; arrays for the plot).
+
+    frame = local: the robots estimate the target in their common frame, which lies somewhere in the world (the
+    gauge of rotation consensus and localization); the estimates and the measurements the centralized filter fuses
+    are carried to the world with the rigid motion that fits the team's estimated positions to the true ones. The
+    formation's tracking error (its true centroid against the true target) needs no gauge."""
     s = record.plan.scenario
     target = record.target
     if s.target is None or s.estimation.target == "none" or not target.estimates_m:
         return None, {}
+    period_s = target_period_s(s)
+    gauged = False
+    if s.estimation.frame == "local":
+        gauges = common_frame_gauges(record)
+        if gauges:
+            target = _in_world(target, gauges, period_s, s.target.measurement_noise_m)
+            gauged = True
     agents = sorted(target.estimates_m)
     per_agent = {i: {k: float(np.linalg.norm(x - target.truth_m[k])) for k, x in target.estimates_m[i].items()
                      if k in target.truth_m} for i in agents}
     local = {i: {k: float(np.linalg.norm(x - target.truth_m[k])) for k, x in target.local_m.get(i, {}).items()
                  if k in target.truth_m} for i in agents}
-    period_s = max(1, int(round(s.control.rate_hz / s.target.rate_hz))) / s.control.rate_hz
     central = centralized_errors_m(target, s.target.measurement_noise_m, s.target.process_noise, period_s,
                                    s.estimation.target_prior_m2)
     rmse = [_rmse(per_agent[i]) for i in agents]
@@ -119,6 +193,7 @@ def target_summary(record) -> tuple[dict | None, dict]:
         "target_filter_restarts": [_restarts(per_agent[i]) for i in agents],  # a killed robot's filter started again
         "centralized_rmse_m": central_rmse,
         "target_rmse_over_centralized": [r / central_rmse if r is not None and central_rmse else None for r in rmse],
+        "target_frame": "common frame, carried to the world by the estimated positions' gauge" if gauged else "world",
     }
     if s.control.follow == "target":
         block.update(_tracking(target, s.duration_s))

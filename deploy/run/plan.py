@@ -160,7 +160,7 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
         camera_every_steps=camera_every, cameras=s.sensing.cameras,
         camera_fovy_deg=vertical_fov_deg(s.sensing.fov_deg, s.sensing.width, s.sensing.height),
         camera_width_px=s.sensing.width, camera_height_px=s.sensing.height, initial_yaws_rad=yaws,
-        vehicle_batches=tuple(spans), frame=s.estimation.frame, local_offset_m=s.estimation.local_offset_m,
+        vehicle_batches=tuple(spans), frame="shared" if external else s.estimation.frame, local_offset_m=s.estimation.local_offset_m,
         dimension=d, target=_target_spec(s),
         vehicles=s.world.vehicles, track_closest_pair=(s.world.track_closest_pair if s.world.track_closest_pair is not None
                             else s.control.safety == "cbf" or s.control.law == "flocking"))
@@ -196,12 +196,16 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
             safety_distance_m=s.control.safety_distance_m, cbf_gain=s.control.cbf_gain, follow=s.control.follow,
             follow_gain=s.control.follow_gain, swarm_origin=tuple(s.world.origin) if external else None,
             takeoff_altitude_m=float(initial[i, 2]) if external else 0.0, report_vehicle=external,
+            local_frame=external and s.estimation.frame == "local",
             **_target_filter(s)))
     return RunPlan(s, swarm, desired, initial, edges, range_pairs, world, tuple(agents))
 
 
 def _target_every_steps(s) -> int:
-    return max(1, int(round(s.control.rate_hz / s.target.rate_hz)))
+    """Control steps between the target's measurement iterations: [target] rate_hz's; in vision mode the camera
+    period's (every robot finds the target in its one exposure of each period)."""
+    hz = s.sensing.camera_hz if s.sensing.mode == "vision" else s.target.rate_hz
+    return max(1, int(round(s.control.rate_hz / hz)))
 
 
 def _target_spec(s) -> TargetSpec | None:
@@ -221,7 +225,8 @@ def _target_filter(s) -> dict:
     return {"target": s.estimation.target, "consensus_gain": s.estimation.consensus_gain,
             "target_noise_m": s.target.measurement_noise_m, "target_process_noise": s.target.process_noise,
             "target_period_s": _target_every_steps(s) / s.control.rate_hz,
-            "target_prior_m2": s.estimation.target_prior_m2}
+            "target_prior_m2": s.estimation.target_prior_m2,
+            "target_marker_radius_m": s.target.marker_radius_m if s.sensing.mode == "vision" else 0.0}
 
 
 def check_plugins(plan: RunPlan) -> None:

@@ -128,3 +128,28 @@ def test_home_position_places_an_autopilot_in_the_swarm_frame_and_it_flies_there
     # held where it is, not at the swarm origin 11 m away (the takeoff is done within 0.1 m of 2 m: the climb's
     # last centimetres may still come)
     assert np.linalg.norm(flight.truth().position_m - held) < 0.15
+
+
+def test_in_a_local_frame_an_autopilot_reports_around_its_home_and_says_where_that_is(flight_of):
+    """estimation.frame = local with external vehicles: the same autopilot 10 m north, 5 m east, 1.5 m up reports
+    positions in its own frame (home the origin: what its odometry says), and the home's place in the swarm frame
+    beside them, for the motion-capture stand-in; it still takes off above its own home and holds where it is."""
+    swarm = GeodeticOrigin()
+    north_m, east_m, up_m = 10.0, 5.0, 1.5
+    lat, lon, _ = swarm.to_global(north_m, east_m, 0.0)
+    flight = flight_of(origin=GeodeticOrigin(lat, lon, swarm.altitude_m + up_m), estimate_delay_s=0.5)
+    flight.vehicle.close()
+    flight.vehicle = MavlinkVehicle(f"udpin:127.0.0.1:{flight.vehicle_port}", "ardupilot", flight.counters,
+                                    clock=lambda: flight.world.time_s, local_frame=True,
+                                    swarm_origin=(swarm.latitude_deg, swarm.longitude_deg, swarm.altitude_m))
+    vehicle = flight.vehicle
+    reading = asyncio.run(flight.fly(vehicle.connect(timeout_s=5.0)))
+    assert reading.position_m == pytest.approx(flight.truth().position_m, abs=0.02)  # its own frame
+    assert reading.frame_origin_m == pytest.approx((east_m, north_m, up_m), abs=0.02)  # its home, in the swarm's
+    reading = asyncio.run(flight.fly(vehicle.arm_and_takeoff(2.0, timeout_s=20.0)))
+    assert flight.truth().position_m[2] == pytest.approx(2.0, abs=0.1)
+    assert reading.position_m[2] == pytest.approx(2.0, abs=0.1)
+    vehicle.hold(step=0, time_s=flight.now_s)
+    held = flight.truth().position_m.copy()
+    flight.run(2.0)
+    assert np.linalg.norm(flight.truth().position_m - held) < 0.15

@@ -45,10 +45,14 @@ def test_external_vehicles_refuse_what_they_cannot_fly():
     path = ROOT / "scenarios/sitl3.toml"
     for override, words in (({"agents.link": "zenoh"}, "world.vehicles = external needs agents.link = mavlink"),
                             ({"agents.mavlink_urls": URLS[:2]}, "agents.mavlink_urls has 2 URLs for agents.count = 3"),
-                            ({"world.origin": [95.0, 0.0, 0.0]}, "world.origin"),
-                            ({"estimation.frame": "local"}, "needs estimation.frame = shared")):
+                            ({"world.origin": [95.0, 0.0, 0.0]}, "world.origin")):
         with pytest.raises(ScenarioError, match=words.replace(".", r"\.")):
             load_scenario(path, override)
+    # local frames are each autopilot's own (its home the origin): the agents are told so, the world is not
+    plan = make_plan(load_scenario(path, {"estimation.frame": "local", "estimation.rotation": "consensus",
+                                          "estimation.position": "bearing", "agents.mavlink_urls": URLS}),
+                     SessionConfig())
+    assert all(a.local_frame and a.swarm_origin is not None for a in plan.agents)
 
 
 def test_run_refuses_sitl_for_simulated_vehicles_and_external_without_urls(tmp_path):

@@ -53,7 +53,7 @@ def test_kcf_live_tracks_within_the_poster_bounds_of_the_centralized_filter(tmp_
     # the measurements are recorded, valid against their schema (one process: in batch/<first>-<last>/state)
     check = assert_log_validates(tmp_path / "kcf-clean", keep=("state",))
     sensed = [s for payloads in check.payloads.values() for p in payloads for s in p.get("senses", ())]
-    assert any(p["target_k"] >= 0 and len(p["target_position_m"]) == 2 for p in sensed)
+    assert any(p["target_k"] >= 0 and len(p["target_bearing_body"]) == 3 and p["target_range_m"] > 0 for p in sensed)
     assert (tmp_path / "kcf-clean" / "plots" / "target_rmse.png").stat().st_size > 0
 
     # realtime, one process per robot: a restarted process joins while the clock runs (lockstep outruns its start)
