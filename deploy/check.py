@@ -57,15 +57,18 @@ def _describe_estimation(scenario: Scenario, plan, echo) -> None:
     from agent.plugins import make_estimators
 
     s, config = scenario, plan.agents[0]
-    if s.world.vehicles == "external":
+    if s.world.vehicles == "external" and s.sensing.mode == "vision":
+        source = "each robot's cameras, rendered by the world from its reported pose, through perception"
+    elif s.world.vehicles == "external":
         source = "the world measures from the autopilots' reported states (motion capture)"
     elif s.sensing.mode == "vision":
         source = "each robot's rendered cameras, through perception"
     else:
         source = "the world's synthetic bearings (geometric)"
     stamped = " stamped on each autopilot's clock" if s.agents.link == "mavlink" else ""
-    frame = ("local: each robot's own odometry (no common frame given)" if s.estimation.frame == "local"
-             else "shared: every robot reports in the world frame")
+    frame = ("shared: every robot reports in the world frame" if s.estimation.frame == "shared" else
+             "local: each autopilot's own frame (its home the origin)" if s.world.vehicles == "external" else
+             "local: each robot's own odometry (no common frame given)")
     echo(f"sensing: {source}{stamped}; vehicle link {s.agents.link}; frame {frame}")
     attitude = ("rotation consensus R_i" if s.estimation.rotation == "consensus" else
                 "the autopilot's attitude at each measurement's instant" if s.agents.link == "mavlink"

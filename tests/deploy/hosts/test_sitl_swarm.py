@@ -48,3 +48,24 @@ def test_three_sitl_copters_fly_the_formation_land_and_are_reaped(tmp_path):
     assert summary["messages"]["rejected"] == 0
     assert all((out / "logs" / f"sitl-{i}.log").is_file() for i in range(3))  # kept; their folders are gone
     assert set(_arducopters(binary)) <= before  # every instance reaped
+
+
+def test_three_sitl_copters_close_the_formation_on_camera_frames_and_land(tmp_path):
+    """scenarios/sitl3-vision.toml: the world renders each copter's cameras from its reported pose; the agents find
+    their neighbours in the frames and rotate the bearings with their autopilot's attitude of each exposure."""
+    binary = arducopter_binary()
+    if binary is None:
+        pytest.skip(f"{ARDUCOPTER_ENV} is unset: it names a locally built ArduCopter SITL binary")
+    before = set(_arducopters(binary))
+    out = tmp_path / "run"
+    done = subprocess.run([sys.executable, "-m", "deploy.cli", "run", str(ROOT / "scenarios/sitl3-vision.toml"),
+                           "--sitl", str(binary), "--out", str(out), "--quiet"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    print({k: summary[k] for k in ("time_to_converge_s", "final_bearing_error_deg", "messages", "external_vehicles")})
+    assert summary["status"] == "completed" and summary["converged"]
+    assert summary["final_bearing_error_deg"]["max"] < 2.0
+    assert summary["external_vehicles"] == {"landed": [0, 1, 2], "not_landed": {}}
+    assert summary["messages"]["rejected"] == 0
+    assert set(_arducopters(binary)) <= before
