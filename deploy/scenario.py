@@ -39,6 +39,8 @@ MAX_DELAY_MS = 60_000.0        # injected latency and jitter: at most a minute
 MAX_SEED = 2**32 - 1           # seeds are 0 .. 2**32-1 (numpy's SeedSequence takes non-negative ints)
 NAME_RE = r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$"  # one safe path component: runs/<name> never leaves runs/
 SWARM_RE = r"^[A-Za-z0-9_-]{1,80}$"              # a Zenoh key chunk: zf/<swarm>/...
+ROS_NAMESPACE_RE = r"^/[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*$"  # a global ROS graph name: /nexus1
+ROS_MASTER_RE = r"^(auto|http://[A-Za-z0-9.-]+:[0-9]{1,5}/?)$"
 
 Coordinate = Annotated[float, Field(ge=-MAX_COORDINATE_M, le=MAX_COORDINATE_M)]
 Speed = Annotated[float, Field(ge=-MAX_SPEED_MPS, le=MAX_SPEED_MPS)]
@@ -52,24 +54,47 @@ class _Section(BaseModel):
 
 class AgentsSection(_Section):
     count: int = Field(7, ge=1, le=10_000)
-    vehicle: Literal["point", "quadrotor"] = "point"
+    vehicle: Literal["point", "quadrotor", "omni", "unicycle"] = Field(
+        "point", description="omni: a holonomic ground base | unicycle: a differential-drive base (2-D only)")
     initial: Union[Literal["random", "perturbed"], list[list[Coordinate]]] = Field(
         "random", description="random in a box of side initial_spread_m | perturbed: the formation with every "
                               "coordinate moved by up to +-initial_spread_m | [[x, y, z], ...] (m, within "
                               "+-10000)")
     initial_spread_m: float = Field(4.0, gt=0, le=MAX_COORDINATE_M, description="m, (0, 10000]")
-    initial_yaw: Literal["auto", "zero", "face_neighbours"] = Field(
-        "auto", description="auto: face the graph neighbours with one forward camera, else 0")
+    initial_yaw: Literal["auto", "zero", "face_neighbours", "random"] = Field(
+        "auto", description="auto: face the graph neighbours with one forward camera, else 0 | random: seeded, "
+                            "uniform in +-180 deg")
     static: list[AgentId] = Field([], description="agents that stay where they are (no law), e.g. IBVR's targets")
     altitude_m: float = Field(2.0, ge=-MAX_COORDINATE_M, le=MAX_COORDINATE_M,
                               description="quadrotor spawn height of the formation centre (ENU z)")
     per_process: int = Field(1, ge=1, le=1000, description="agents sharing one process and session")
-    link: Literal["zenoh", "mavlink"] = "zenoh"
+    link: Literal["zenoh", "mavlink", "ros"] = Field(
+        "zenoh", description="ros: each agent drives its ground base through a ROS 1 master (cmd_vel, odom)")
     autopilot: Literal["ardupilot", "px4"] = "ardupilot"
     mavlink_port_base: int = Field(14550, ge=1024, le=65000)
     mavproxy: list[AgentId] = Field([], description="agents whose MAVLink link goes through a MAVProxy router")
     mavlink_urls: list[str] = Field([], description="world.vehicles = external: each agent's autopilot, a pymavlink "
                                                     "URL (tcp:127.0.0.1:5760, udpin:...); zenflock run --sitl sets them")
+    ros_namespaces: list[Annotated[str, Field(pattern=ROS_NAMESPACE_RE)]] = Field(
+        [], description="link = ros: each agent's robot namespace (<ns>/cmd_vel, <ns>/odom); default /robot_<i>")
+    ground_max_speed_mps: float = Field(1.0, gt=0, le=MAX_SPEED_MPS, description="omni / unicycle: the base's "
+                                                                                  "speed limit, m/s")
+    ground_max_yaw_rate_rps: float = Field(2.0, gt=0, le=100, description="omni / unicycle: yaw-rate limit, rad/s")
+    ground_lookahead_m: float = Field(0.2, gt=0, le=10, description="unicycle: l of the look-ahead point p + l h "
+                                      "whose velocity the law sets (v = h^T u, omega = h_perp^T u / l)")
+    autopilots: list[Literal["ardupilot", "px4"]] = Field(
+        [], description="each agent's autopilot (a mixed swarm, e.g. --sitl with --px4); default: agents.autopilot "
+                        "for every agent")
+    mavlink_signing: bool = Field(False, description="MAVLink 2 signing on every agent's link: the swarm's key is "
+                                                     "given to each autopilot (SETUP_SIGNING), then every packet is "
+                                                     "signed and unsigned ones are refused; ArduPilot only")
+    mavlink_signing_key: str | None = Field(None, description="agents.mavlink_signing: a `zenflock keys` "
+                                                              "mavlink-signing.key file; default: the security.keys "
+                                                              "folder's, else a new key in the run folder")
+
+    def autopilot_of(self, agent: int) -> str:
+        """Agent `agent`'s autopilot: agents.autopilots[agent], else agents.autopilot."""
+        return self.autopilots[agent] if self.autopilots else self.autopilot
 
     @field_validator("initial")
     @classmethod
@@ -133,6 +158,9 @@ class SensingSection(_Section):
     bearing_noise_deg: float = Field(0.0, ge=0, le=90)
     range_noise_rel: float = Field(0.0, ge=0, le=1)
     range_edges: Union[Literal["all"], list[list[AgentId]]] = []
+    proximity_radius_m: float = Field(3.0, ge=0, le=1000, description="geometric: every robot within this range is "
+                                      "sensed (bearing + range, the noise above), graph neighbour or not, for safety "
+                                      "(control.safety = cbf, law flocking); 0: none")
     camera_hz: float = Field(10.0, gt=0, le=1000, description="vision: exposures per second per vehicle")
     fov_deg: float = Field(100.0, gt=0, lt=170, description="vision: horizontal field of view of each camera")
     width: int = Field(320, ge=16, le=4096)
@@ -164,7 +192,8 @@ class ControlSection(_Section):
     staleness_s: float = Field(1.0, gt=0, le=MAX_DURATION_S)
     safety: Literal["none", "cbf"] = Field(
         "none", description="cbf: every velocity the law (or follow) gives passes the zeroing-CBF safety filter "
-                            "p_ij^T v <= cbf_gain (|p_ij|^2 - safety_distance_m^2) on the measured neighbours")
+                            "p_ij^T v <= cbf_gain (|p_ij|^2 - safety_distance_m^2) on every robot within "
+                            "sensing.proximity_radius_m")
     safety_distance_m: float = Field(0.5, gt=0, le=100, description="D_c of the barrier (law flocking and safety cbf)")
     cbf_gain: float = Field(1.0, gt=0, le=MAX_GAIN, description="k_c of the barrier, 1/(m s)")
     follow: Literal["none", "target"] = Field(
@@ -221,6 +250,10 @@ class EstimationSection(_Section):
                             "shared measurements, poster; Olfati-Saber 2007) | local_kf (own measurements only)")
     consensus_gain: float = Field(0.3, ge=0, le=100, description="kcf: eps of the consensus term")
     target_prior_m2: float = Field(10.0, gt=0, le=1e6, description="kcf / local_kf: P(0) = this I2 at x_bar(0) = 0")
+    target_late_iterations: int = Field(
+        10, ge=0, le=1000, description="kcf: a neighbour's information for an iteration fused up to this many "
+                                       "iterations ago is fused into it and the filter re-run to the newest "
+                                       "(control.kcf_delayed); older is counted too old; 0: late information dropped")
 
     @field_validator("plugins")
     @classmethod
@@ -287,7 +320,8 @@ class LeaderSection(_Section):
 
 class FaultEntry(_Section):
     """kill (SIGKILL) | freeze (SIGSTOP for for_s, then SIGCONT) | restart (a killed agent comes back
-    with fresh state) | partition (groups cut from each other for for_s) | hide (vision: agent's marker
+    with fresh state): on the agent's process with agents.per_process = 1, on that one agent of its process
+    (ops/fault, agent.agent_faults) with more | partition (groups cut from each other for for_s) | hide (vision: agent's marker
     vanishes from every camera for for_s) | link_down (`zenflock run --hosts --netns`: host `host`'s network
     interface down for for_s, then up again)."""
 
@@ -309,7 +343,10 @@ class FaultEntry(_Section):
 
 class WorldSection(_Section):
     physics_hz: float = Field(500.0, ge=200, le=10_000)
-    lockstep_deadline_s: float = Field(1.0, gt=0, le=3600)
+    # wall time the world waits for each live agent's command of a step (agents wait as long for their inputs); a
+    # dead agent leaves at once (liveliness) and a frozen one within its 2 s lease, so a long deadline costs nothing
+    # until a live process really is that late: then the run is counted as not reproducible
+    lockstep_deadline_s: float = Field(5.0, gt=0, le=3600)
     record: bool = True
     record_cameras: bool = Field(False, description="vision: also log every camera frame (large)")
     vehicles: Literal["simulated", "external"] = Field(
@@ -319,6 +356,9 @@ class WorldSection(_Section):
         [-35.363262, 149.165237, 584.0], min_length=3, max_length=3,
         description="external: the swarm frame's origin [lat deg, lon deg, alt m AMSL]; each autopilot's "
                     "HOME_POSITION places its local frame in that one")
+    serve: Literal["zenoh", "ros"] = Field(
+        "zenoh", description="ros: every simulated ground robot is served as a ROS robot (<ns>/cmd_vel in, <ns>/odom "
+                             "out, camera frames on <ns>/usb_cam/image_raw in vision mode) through [ros] master")
     track_closest_pair: bool | None = Field(
         None, description="the truth carries the least vehicle distance over every physics step (summary "
                           "min_pairwise_distance_physics_m); default: on with control.law = flocking or safety = cbf")
@@ -329,6 +369,11 @@ class WorldSection(_Section):
         if not (-89.0 <= v[0] <= 89.0 and -180.0 <= v[1] <= 180.0 and -500.0 <= v[2] <= 9000.0):
             raise ValueError(f"must be [lat deg in -89..89, lon deg in -180..180, alt m in -500..9000]: got {v}")
         return v
+
+
+class RosSection(_Section):
+    master: str = Field("auto", pattern=ROS_MASTER_RE, description="auto: zenflock run starts rosmaster on a free "
+                        "127.0.0.1 port for the run and stops it | http://HOST:PORT/: an existing master")
 
 
 class SecuritySection(_Section):
@@ -356,6 +401,7 @@ class Scenario(_Section):
     leader: LeaderSection | None = None
     target: TargetSection | None = None
     security: SecuritySection = SecuritySection()
+    ros: RosSection = RosSection()
     faults: list[FaultEntry] = []
     world: WorldSection = WorldSection()
     _folder: Path | None = PrivateAttr(None)  # where the file was read from: plug-ins import from there too
@@ -386,8 +432,6 @@ class Scenario(_Section):
                 raise ValueError(f"faults[{k}].agent = {f.agent} but agents.count = {n}")
             if any(not 0 <= i < n for g in f.groups for i in g):
                 raise ValueError(f"faults[{k}].groups: agent id out of range for agents.count = {n}")
-            if f.kind in ("kill", "freeze", "restart") and self.agents.per_process != 1:
-                raise ValueError(f"faults[{k}]: {f.kind} acts on a process: needs agents.per_process = 1")
         if self.agents.link == "mavlink":
             if self.agents.vehicle != "quadrotor":
                 raise ValueError("agents.link = mavlink needs agents.vehicle = quadrotor")
@@ -395,12 +439,22 @@ class Scenario(_Section):
                 raise ValueError("agents.link = mavlink needs mode = realtime (autopilots keep wall time)")
             if self.agents.per_process != 1:
                 raise ValueError("agents.link = mavlink needs agents.per_process = 1 (one autopilot link each)")
+        self._ros_checks()
         if self.world.vehicles == "external":
             if self.agents.link != "mavlink":
                 raise ValueError("world.vehicles = external needs agents.link = mavlink (autopilots fly them)")
             if self.agents.mavproxy:
                 raise ValueError("agents.mavproxy: not with world.vehicles = external (the agents reach their "
                                  "autopilots at agents.mavlink_urls)")
+        if self.agents.autopilots and len(self.agents.autopilots) != n:
+            raise ValueError(f"agents.autopilots has {len(self.agents.autopilots)} entries for agents.count = {n}")
+        if self.agents.mavlink_signing:
+            if self.agents.link != "mavlink":
+                raise ValueError("agents.mavlink_signing needs agents.link = mavlink")
+            px4 = [i for i in range(n) if self.agents.autopilot_of(i) == "px4"]
+            if px4:
+                raise ValueError(f"agents.mavlink_signing: PX4 does not check MAVLink 2 signatures (it ignores "
+                                 f"SETUP_SIGNING), agents {px4} fly PX4; sign ArduPilot swarms only")
         if self.agents.mavlink_urls and len(self.agents.mavlink_urls) != n:
             raise ValueError(f"agents.mavlink_urls has {len(self.agents.mavlink_urls)} URLs for agents.count = {n}")
         for i in self.agents.static:
@@ -449,6 +503,34 @@ class Scenario(_Section):
                 if max(e) >= n:
                     raise ValueError(f"{key}: {e} names an agent outside 0..{n - 1} (agents.count = {n})")
         return self
+
+
+    def _ros_checks(self) -> None:
+        """agents.link = ros, world.serve = ros and the ground vehicles: what goes with what."""
+        n, a = self.agents.count, self.agents
+        ground = a.vehicle in ("omni", "unicycle")
+        if ground and self.dimension != 2:
+            raise ValueError(f"agents.vehicle = {a.vehicle} needs dimension = 2 (a ground base)")
+        if a.link == "ros":
+            if not ground:
+                raise ValueError("agents.link = ros needs agents.vehicle = omni or unicycle (a ROS mobile base)")
+            if self.mode != "realtime":
+                raise ValueError("agents.link = ros needs mode = realtime (ROS keeps wall time)")
+            if a.per_process != 1:
+                raise ValueError("agents.link = ros needs agents.per_process = 1 (one ROS node per process)")
+            if self.world.serve != "ros":
+                raise ValueError("agents.link = ros needs world.serve = ros (the world serves the robots over ROS)")
+        if self.world.serve == "ros" and self.sensing.mode == "vision" and self.sensing.cameras != 1:
+            raise ValueError("world.serve = ros in vision mode serves one camera per robot: sensing.cameras = 1")
+        if self.world.serve == "ros" and a.link != "ros":
+            raise ValueError("world.serve = ros needs agents.link = ros (the agents drive the robots over ROS)")
+        if self.world.serve == "ros" and self.world.vehicles == "external":
+            raise ValueError("world.serve = ros serves simulated robots: not with world.vehicles = external")
+        if a.ros_namespaces:
+            if len(a.ros_namespaces) != n:
+                raise ValueError(f"agents.ros_namespaces has {len(a.ros_namespaces)} names for agents.count = {n}")
+            if len(set(a.ros_namespaces)) != n:
+                raise ValueError("agents.ros_namespaces: every robot needs its own namespace")
 
 
 def _is_union_tag(part) -> bool:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import colorsys
 from dataclasses import dataclass, field
 
+from control.ground_drive import GroundLimits
 from sim.target import TargetSpec
 from transport.session import SessionConfig
 
@@ -16,10 +17,11 @@ class WorldConfig:
     """Everything the world needs, built by deploy/ from a scenario. Positions ENU metres."""
 
     swarm: str
-    vehicle: str                                   # point | quadrotor
+    vehicle: str                                   # point | quadrotor | omni | unicycle
     initial_positions_m: tuple[tuple[float, float, float], ...]
     neighbours: tuple[tuple[int, ...], ...]        # per agent: whom it measures
     range_pairs: frozenset[tuple[int, int]] = frozenset()
+    proximity_radius_m: float = 0.0                # every vehicle this close is in a sense's proximity list; 0: none
     control_period_s: float = 0.05
     physics_hz: float = 500.0
     duration_s: float = 30.0
@@ -27,7 +29,7 @@ class WorldConfig:
     bearing_noise_rad: float = 0.0
     range_noise_rel: float = 0.0
     seed: int = 0
-    lockstep_deadline_s: float = 1.0               # wall time to wait for a step's commands
+    lockstep_deadline_s: float = 5.0               # wall time to wait for a step's commands
     watchdog_s: float = WATCHDOG_S
     marker_radius_m: float = 0.1
     session: SessionConfig = field(default_factory=SessionConfig)
@@ -47,6 +49,9 @@ class WorldConfig:
     track_closest_pair: bool = False               # flocking / safety cbf: the truth carries the closest pair per step
     target: TargetSpec | None = None               # [target]: the moving object every robot in range measures
     vehicles: str = "simulated"                    # simulated (MuJoCo) | external (sim.external_world: autopilots)
+    ground_limits: GroundLimits = field(default_factory=GroundLimits)  # omni / unicycle bases' drive limits
+    ros_namespaces: tuple[str, ...] = ()           # serve = ros: vehicle i is a ROS robot under this namespace
+    ros_master_uri: str = ""                       # ... registered with this master
 
     def __post_init__(self) -> None:
         if self.sensing not in ("geometric", "vision"):
@@ -56,8 +61,12 @@ class WorldConfig:
         if self.vehicles == "external" and (self.lockstep or self.frame != "shared" or self.target is not None):
             raise ValueError("external vehicles need realtime and the shared frame (the world measures in the swarm "
                              "frame), and no simulated target")
+        if self.ros_namespaces and len(self.ros_namespaces) != self.count:
+            raise ValueError(f"ros_namespaces has {len(self.ros_namespaces)} names for {self.count} vehicles")
         if self.frame not in ("shared", "local"):
             raise ValueError(f"frame must be shared or local: got {self.frame!r}")
+        if not 0.0 <= self.proximity_radius_m < float("inf"):
+            raise ValueError(f"proximity_radius_m must be finite and >= 0: got {self.proximity_radius_m}")
         if self.camera_every_steps < 1:
             raise ValueError(f"camera_every_steps must be >= 1: got {self.camera_every_steps}")
         if self.initial_yaws_rad and len(self.initial_yaws_rad) != self.count:

@@ -10,6 +10,7 @@ import numpy as np
 
 from sim.local_frames import LocalFrames
 from sim.physics import PhysicsWorld, VehicleSpec, WorldSpec
+from sim.proximity import proximity_rows
 from sim.sensing import relative_measurement_rows
 from sim.target import Target
 from sim.world_config import WorldConfig, marker_colour
@@ -37,7 +38,8 @@ def build_physics(config: WorldConfig) -> PhysicsWorld:
                                   cameras_per_vehicle=config.cameras, camera_fov_deg=config.camera_fovy_deg,
                                   camera_width=config.camera_width_px, camera_height=config.camera_height_px,
                                   target_marker_radius_m=config.target.marker_radius_m if rendered_target else 0.0,
-                                  target_marker_height_m=target_height_m(config) if rendered_target else 0.0))
+                                  target_marker_height_m=target_height_m(config) if rendered_target else 0.0),
+                        ground_limits=config.ground_limits)
 
 
 def target_height_m(config: WorldConfig) -> float:
@@ -59,6 +61,9 @@ class World:
         # the announcements before the start (as many as wall time allows) draw their noise apart, so a seeded
         # lockstep run's measurement noise is the same every time
         self._announce_rng = np.random.default_rng([config.seed, 0xB0D1, 1])
+        # proximity draws from generators of its own: the graph measurements' noise is what it was without it
+        self._proximity_rng = np.random.default_rng([config.seed, 0xB0D1, 2])
+        self._announce_proximity_rng = np.random.default_rng([config.seed, 0xB0D1, 3])
         self.edges = [(i, j) for i, nbrs in enumerate(config.neighbours) for j in nbrs]
         # frame = local: each vehicle reports, and takes setpoints, in its own odometry frame; truth stays world
         self.local_frames = (LocalFrames.seeded(config.count, config.local_offset_m, config.seed, config.dimension)
@@ -109,10 +114,21 @@ class World:
             self.endpoints = [MavlinkEndpoint(self.physics, i, url, config.autopilot)
                               for i, url in enumerate(config.mavlink_endpoints)]
             self._holding[:] = True  # the autopilot's own timeouts replace the world's watchdog
+        self.ros = None  # serve = ros: these vehicles take cmd_vel and give odom over ROS, not Zenoh
+        if config.ros_namespaces:
+            from sim.ros_robots import RosRobots
+            self.ros = RosRobots(self.physics, config.ros_namespaces, config.ros_master_uri, self.local_frames,
+                                 camera=config.sensing == "vision")
+            self._holding[:] = True  # each robot's cmd_vel timeout replaces the world's watchdog
         self.cameras = None
         if config.sensing == "vision":
             from sim.camera_publisher import CameraPublisher
             self.cameras = CameraPublisher(self.physics, config, transport, self.keys, self.local_frames)
+            if self.ros is not None:  # each robot's camera also as usb_cam publishes it, its camera_info up at once
+                self.cameras.ros_images = self.ros.publish_image
+                for i in range(config.count):
+                    self.ros.publish_camera_info(i, self.cameras.forward_intrinsics(i), config.camera_width_px,
+                                                 config.camera_height_px, 0.0)
             if self.target is not None:
                 self.physics.move_target(*self.target.position_m[:2])
 
@@ -226,7 +242,7 @@ class World:
 
     def _watchdog(self) -> None:
         """Hold every vehicle whose command stream has been silent for watchdog_s of sim time."""
-        if self.endpoints:
+        if self.endpoints or self.ros is not None:
             return
         now = self.physics.time_s
         for i in np.nonzero((now - self._last_cmd_s > self.config.watchdog_s) & ~self._holding)[0]:
@@ -239,12 +255,15 @@ class World:
         cfg, p, k, t = self.config, self.physics, self.step_index, self.physics.time_s
         positions = p.positions_m()
         rotations = p.rotations_world_body()
-        measured = []
+        measured, nearby = [], []
         measured_target = self._advance_target(k) if clock else None  # before the exposures: they see it there
         if self.cameras is None:
             measured = relative_measurement_rows(positions, rotations, self.edges, cfg.range_pairs,
                                                  cfg.bearing_noise_rad, cfg.range_noise_rel,
                                                  self.rng if self._started else self._announce_rng)
+            nearby = proximity_rows(positions, rotations, cfg.proximity_radius_m, cfg.bearing_noise_rad,
+                                    cfg.range_noise_rel,
+                                    self._proximity_rng if self._started else self._announce_proximity_rng)
         elif clock:  # exposures belong to the run: none before the start
             exposed = self.cameras.publish_due(k, t, self._camera_clocks_s(),
                                                self.target.iteration if self.target is not None else -1)
@@ -266,12 +285,16 @@ class World:
                                       specific_force_body_mps2=force, armed=armed, landed=landed, holding=holding)
                       for i, (position, velocity, quat, angular, force, armed, landed, holding) in enumerate(rows)]
         # rows (j, [bx, by, bz], range) are RelativeMeasurement's wire form (an array_like struct): no struct per edge
-        sense_msgs = ([SenseMsg(agent=i, step=k, time_s=t, measurements=measured[i]) for i in range(cfg.count)]
-                      if self.cameras is None else None)
+        sense_msgs = ([SenseMsg(agent=i, step=k, time_s=t, measurements=measured[i], proximity=nearby[i])
+                       for i in range(cfg.count)] if self.cameras is None else None)
         if sense_msgs is not None:  # a simulated autopilot stamps the exposure on its clock, as its camera trigger would
             autopilots_now_s = self._autopilots_now_s()
             for msg, endpoint in zip(sense_msgs, self.endpoints):
                 msg.vehicle_time_s = endpoint.clock_s(autopilots_now_s)
+        if self.ros is not None:  # a ROS robot's odometry of this instant, and its stamp on the measurements of it
+            stamp_s = self.ros.publish_odometry(self._autopilots_now_s())
+            for msg in sense_msgs or ():
+                msg.vehicle_time_s = stamp_s
         if measured_target is not None and sense_msgs is not None:
             for msg, (bearing, range_m) in zip(sense_msgs, self.target.measure_relative(positions, rotations,
                                                                                          self.target_height_m)):
@@ -340,6 +363,9 @@ class World:
 
     def _step_physics(self, duration_s: float) -> None:
         """Advance physics; MAVLink autopilots are served every 20 ms of sim time (telemetry at 25 Hz)."""
+        if self.ros is not None:  # each robot's newest cmd_vel drives it through the step
+            self.status.commands += self.ros.apply(time.monotonic())
+            self._holding[:] = self.ros.holding
         if not self.endpoints:
             self.physics.step(duration_s)
             return
@@ -391,8 +417,9 @@ class World:
             if cfg.lockstep:
                 self._publish()
                 k = self.step_index
-                await self._wait(lambda: all(self._commanded_step[i] >= k for i in self.alive),
-                                 cfg.lockstep_deadline_s)
+                if not await self._wait(lambda: all(self._commanded_step[i] >= k for i in self.alive),
+                                        cfg.lockstep_deadline_s) and not self._stop:  # deadline passed: step without them
+                    self.status.commands_missed += sum(int(self._commanded_step[i] < k) for i in self.alive)
                 self._watchdog()
                 self.physics.step(cfg.control_period_s)
                 self.step_index += 1
@@ -427,6 +454,8 @@ class World:
             self.cameras.close()
         for endpoint in self.endpoints:
             endpoint.close()
+        if self.ros is not None:
+            self.ros.close()
         self.physics.close()
 
 

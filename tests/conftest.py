@@ -1,8 +1,6 @@
 """Fixtures every test package may use, and the rule that a test which starts a process says so."""
 
-import multiprocessing.util
 import os
-import subprocess
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering, before any test module imports mujoco
 # The suite starts ~1000 Python processes (each run: supervisor, router, world, agents). Under PYTHONDONTWRITEBYTECODE
@@ -19,7 +17,9 @@ from transport.router import router_config
 from transport.session import open_raw_session
 
 
-pytest_plugins = ["pytester"]  # tests/test_suite_rules.py runs small suites of its own
+# pytester: tests/test_suite_rules.py runs small suites of its own; process_guard: a test that starts a process
+# carries @pytest.mark.processes, so that `make test-fast` (-m "not processes") stays fast
+pytest_plugins = ["pytester", "tests.process_guard"]
 
 
 def pytest_configure(config):
@@ -29,20 +29,6 @@ def pytest_configure(config):
                                 "pip install -e '.[test]'")
 
 
-@pytest.fixture(autouse=True)
-def _processes_are_marked(request, monkeypatch):
-    """A test that starts a process (subprocess or multiprocessing) must carry @pytest.mark.processes, so that
-    `make test-fast` (-m "not processes") stays fast: an unmarked one fails the moment it tries."""
-    if request.node.get_closest_marker("processes") is not None:
-        return
-
-    def refuse(*args, **kwargs):
-        raise RuntimeError(f"{request.node.nodeid} starts a process: mark it @pytest.mark.processes")
-
-    monkeypatch.setattr(subprocess.Popen, "_execute_child", refuse)
-    monkeypatch.setattr(multiprocessing.util, "spawnv_passfds", refuse)
-
-
 @pytest.fixture
 def loopback_router():
     """A Zenoh router session on a free 127.0.0.1 port, closed after the test: yields its endpoint."""
@@ -50,3 +36,32 @@ def loopback_router():
     router = open_raw_session(router_config([endpoint]))
     yield endpoint
     router.close()
+
+
+@pytest.fixture(scope="session")
+def ros_master():
+    """Debian's rosmaster on a free loopback port for the session (rospy has one node per process, bound to one master
+    for good): yields its URI; stopped after the session."""
+    import asyncio
+    import shutil
+    import subprocess
+
+    from deploy.run.processes import until_listening
+    from tests.ros_tools import missing_ros, tool_env
+    why = missing_ros()
+    if why:
+        pytest.skip(why)
+    port = free_tcp_port()
+    uri = f"http://127.0.0.1:{port}/"
+    proc = subprocess.Popen([shutil.which("rosmaster"), "--core", "-p", str(port)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, env=tool_env(uri))
+    try:
+        assert asyncio.run(until_listening(f"tcp/127.0.0.1:{port}", proc, timeout_s=60.0)), "rosmaster not listening"
+        yield uri
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=10)

@@ -57,6 +57,10 @@ class SenseReading(NamedTuple):
     target_bearing_body: tuple[float, ...] = ()  # ... the target's unit bearing in the body frame (() not seen) ...
     target_range_m: float = math.nan             # ... and its range, m
     vehicle_time_s: float = -1.0  # the instant on the autopilot's clock (SenseMsg.vehicle_time_s; -1: not known)
+    # proximity sensing: every robot within sensing.proximity_radius_m (graph neighbour or not), body-frame bearing and
+    # range; what safety acts on. Entries that failed their check are left out and counted in rejected_entries.
+    proximity: tuple[Measurement, ...] = ()
+    rejected_entries: int = 0
 
 
 @dataclass(frozen=True)

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+import os
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from agent.config import AgentConfig
+from agent.config import AgentConfig, CameraLinkSpec
 from control.formation_shapes import formation_points
+from control.ground_drive import GroundLimits
 from control.graphs import edges_from_spec, neighbour_lists
 from deploy.scenario import Scenario, ScenarioError
 from sim.target import TargetSpec
@@ -84,6 +86,42 @@ def _impairment(section) -> Impairment:
                       duplicate=section.duplicate)
 
 
+def barrier_reach_m(max_speed_mps: float, cbf_gain: float, safety_distance_m: float) -> float:
+    """The distance at which a robot at max speed first meets the zeroing-CBF row p^T v <= k_c (|p|^2 - D_c^2) of a
+    robot ahead: the root of v |p| = k_c (|p|^2 - D_c^2), (v + sqrt(v^2 + 4 k_c^2 D_c^2)) / (2 k_c)."""
+    v, k, d = max_speed_mps, cbf_gain, safety_distance_m
+    return (v + math.sqrt(v * v + 4.0 * k * k * d * d)) / (2.0 * k)
+
+
+def _check_safety_sensing(s: Scenario, every_edge_ranged: bool) -> None:
+    """What control.safety = cbf and the flocking law need sensed: the flocking sum a range to every graph neighbour;
+    the barrier proximity sensing (geometric) out beyond where it acts, or (by camera) every robot a neighbour."""
+    flocking, cbf = s.control.law == "flocking", s.control.safety == "cbf"
+    if not (flocking or cbf):
+        return
+    what = "control.law = flocking" if flocking else "control.safety = cbf"
+    if flocking and not every_edge_ranged:
+        raise ScenarioError(f"{what} needs a range to every graph neighbour (its sync sum): "
+                            "set sensing.range_edges = \"all\"")
+    if s.sensing.mode == "vision":  # no proximity list: the barrier has the graph's measurements only
+        if not (s.graph.edges == "complete" and every_edge_ranged):
+            raise ScenarioError(f"{what} with sensing.mode = vision keeps clear of graph neighbours only: "
+                                "set graph.edges = \"complete\" and sensing.range_edges = \"all\"")
+        return
+    c = s.control
+    reach = barrier_reach_m(c.max_speed_mps, c.cbf_gain, c.safety_distance_m)
+    if s.sensing.proximity_radius_m < reach:
+        raise ScenarioError(f"{what} needs sensing.proximity_radius_m >= {reach:.2f} m (where its barrier acts at "
+                            f"control.max_speed_mps): got {s.sensing.proximity_radius_m:g}")
+
+
+def _proximity_read(s: Scenario) -> bool:
+    """Whether anything reads the proximity list (the barrier, or a plug-in law or estimator that may): only then does
+    the world measure it and put it in every sense (1000 robots: tens of ms a step)."""
+    plugin = ":" in s.control.law or bool(s.estimation.plugins)
+    return s.sensing.mode == "geometric" and (s.control.safety == "cbf" or s.control.law == "flocking" or plugin)
+
+
 def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None = None) -> RunPlan:
     """Everything derived from a scenario; raises ScenarioError naming the key on inconsistencies."""
     s = scenario
@@ -109,9 +147,7 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
                 raise ScenarioError(f"sensing.range_edges: {list(e)} is not an edge of the graph")
             pairs.append(pair)
         range_pairs = frozenset(pairs)
-    if (s.control.safety == "cbf" or s.control.law == "flocking") and range_pairs != edge_set:
-        what = "control.safety = cbf" if s.control.safety == "cbf" else "control.law = flocking"
-        raise ScenarioError(f"{what} needs a range to every graph neighbour: set sensing.range_edges = \"all\"")
+    _check_safety_sensing(s, range_pairs == edge_set)
     if s.control.law == "bearing_distance" and not range_pairs:
         raise ScenarioError("control.law: bearing_distance needs sensing.range_edges")
     if isinstance(s.agents.initial, list):
@@ -127,14 +163,20 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
         initial[:, 2] += s.agents.altitude_m
         if np.any(initial[:, 2] < 0.3):
             raise ScenarioError("agents.altitude_m: quadrotors would start below 0.3 m; raise it")
-    if d == 2 and s.agents.vehicle == "point" and isinstance(s.agents.initial, list):
-        initial[:, 2] = 0.0
+    ground = s.agents.vehicle in ("omni", "unicycle")
+    if ground or (d == 2 and s.agents.vehicle == "point" and isinstance(s.agents.initial, list)):
+        initial[:, 2] = 0.0  # a ground base stands on the floor
     neighbours = neighbour_lists(edges, n)
     vision = s.sensing.mode == "vision"
     camera_every = max(1, int(round(s.control.rate_hz / s.sensing.camera_hz)))
     face = s.agents.initial_yaw == "face_neighbours" or (
         s.agents.initial_yaw == "auto" and vision and s.sensing.cameras == 1)
     yaws = tuple(facing_yaw(initial, i, neighbours[i]) if face else 0.0 for i in range(n))
+    if s.agents.initial_yaw == "random":  # its own stream: the other seeded draws of a run stay what they were
+        yaws = tuple(np.random.default_rng([s.seed, 0x7A3]).uniform(-math.pi, math.pi, n).tolist())
+    ros = s.agents.link == "ros"
+    namespaces = tuple(s.agents.ros_namespaces) or tuple(f"/robot_{i}" for i in range(n))
+    master = s.ros.master if s.ros.master != "auto" else os.environ.get("ROS_MASTER_URI", "")
     swarm = swarm or s.swarm or name_as_swarm(s.name)
     lockstep = s.mode == "lockstep"
     default_imp = _impairment(s.network)
@@ -152,6 +194,7 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
     world = WorldConfig(
         swarm=swarm, vehicle=s.agents.vehicle, initial_positions_m=tuple(map(tuple, initial.tolist())),
         neighbours=tuple(tuple(nb) for nb in neighbours), range_pairs=range_pairs,
+        proximity_radius_m=s.sensing.proximity_radius_m if _proximity_read(s) else 0.0,
         control_period_s=1.0 / s.control.rate_hz, physics_hz=s.world.physics_hz, duration_s=s.duration_s,
         lockstep=lockstep, bearing_noise_rad=math.radians(s.sensing.bearing_noise_deg),
         range_noise_rel=s.sensing.range_noise_rel, seed=s.seed,
@@ -160,14 +203,18 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
         camera_every_steps=camera_every, cameras=s.sensing.cameras,
         camera_fovy_deg=vertical_fov_deg(s.sensing.fov_deg, s.sensing.width, s.sensing.height),
         camera_width_px=s.sensing.width, camera_height_px=s.sensing.height, initial_yaws_rad=yaws,
-        vehicle_batches=tuple(spans), frame="shared" if external else s.estimation.frame, local_offset_m=s.estimation.local_offset_m,
-        dimension=d, target=_target_spec(s),
+        vehicle_batches=tuple(spans), frame="shared" if external else s.estimation.frame,
+        local_offset_m=s.estimation.local_offset_m, dimension=d, target=_target_spec(s), ground_limits=_ground_limits(s),
+        ros_namespaces=namespaces if s.world.serve == "ros" else (), ros_master_uri=master,
         vehicles=s.world.vehicles, track_closest_pair=(s.world.track_closest_pair if s.world.track_closest_pair is not None
                             else s.control.safety == "cbf" or s.control.law == "flocking"))
     desired_t = tuple(map(tuple, desired.tolist()))
     plugin_paths = (str(s.folder),) if s.folder is not None else ()
-    vehicle_link = "mavlink" if mav.link == "mavlink" else "sim_batch" if spans else "sim"
+    vehicle_link = mav.link if mav.link in ("mavlink", "ros") else "sim_batch" if spans else "sim"
     sensing_link = "vision" if vision else "geometric_batch" if spans else "geometric"
+    ros_camera = {}
+    if vision and s.world.serve == "ros":  # each robot sees through its ROS camera, as usb_cam publishes it
+        sensing_link, ros_camera = "camera", _ros_camera(s)
     agents = []
     for i in range(n):
         leader_v = None
@@ -184,9 +231,10 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
             gain=s.control.gain, distance_gain=s.control.distance_gain,
             rate_hz=s.control.rate_hz, max_speed_mps=s.control.max_speed_mps, dimension=d, lockstep=lockstep,
             staleness_s=s.control.staleness_s, leader_velocity_mps=leader_v, impairment=default_imp,
-            link_impairments=links, seed=s.seed, lockstep_wait_s=0.5 * s.world.lockstep_deadline_s,
+            link_impairments=links, seed=s.seed, lockstep_wait_s=s.world.lockstep_deadline_s,
             session=session, vehicle_link=vehicle_link, sensing_link=sensing_link, batches=tuple(spans),
-            mavlink_url=agent_urls[i] if agent_urls else "", autopilot=mav.autopilot, sensing=s.sensing.mode,
+            mavlink_url=agent_urls[i] if agent_urls else "", autopilot=mav.autopilot_of(i), sensing=s.sensing.mode,
+            mavlink_signing_key=(mav.mavlink_signing_key or "") if mav.mavlink_signing else "",
             sense_every_steps=camera_every if vision else 1, sense_phase=i % camera_every if vision else 0,
             steer_yaw=vision and s.sensing.cameras == 1, marker_radius_m=s.sensing.marker_radius_m,
             marker_colours=tuple(marker_colour(j, n)[:3] for j in range(n)) if vision else (),
@@ -197,8 +245,33 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
             follow_gain=s.control.follow_gain, swarm_origin=tuple(s.world.origin) if external else None,
             takeoff_altitude_m=float(initial[i, 2]) if external else 0.0, report_vehicle=external,
             local_frame=external and s.estimation.frame == "local",
+            ros_namespace=namespaces[i] if ros else "", ros_master_uri=master if ros else "",
+            ground_kind=s.agents.vehicle if ground else "", ground_lookahead_m=s.agents.ground_lookahead_m,
+            ground_max_yaw_rate_rps=s.agents.ground_max_yaw_rate_rps,
+            **({"cameras": (replace(ros_camera["camera"], source=f"ros:{namespaces[i]}/{ROS_CAMERA_TOPIC}"),),
+                "marker_offset_body_m": ros_camera["marker_offset_body_m"]} if ros_camera else {}),
             **_target_filter(s)))
     return RunPlan(s, swarm, desired, initial, edges, range_pairs, world, tuple(agents))
+
+
+ROS_CAMERA_TOPIC = "usb_cam/image_raw"  # sim.ros_robots.CAMERA_TOPIC: where the world's ROS robots show their camera
+
+
+def _ros_camera(s) -> dict:
+    """vision with world.serve = ros: the camera link's camera (its calibration the topic's camera_info) where the
+    world's forward camera sits on a point body, and where the markers sit (sim.vehicles)."""
+    from sim.vehicles import PointParams, camera_position_body_m
+    body = PointParams()
+    camera = CameraLinkSpec(source="", calibration="", name="cam0",
+                            mount_position_body_m=camera_position_body_m(0.0, body.body_half_size_m,
+                                                                         body.camera_forward_m))
+    return {"camera": camera, "marker_offset_body_m": (0.0, 0.0, body.body_half_size_m[2] + s.sensing.marker_radius_m)}
+
+
+def _ground_limits(s) -> GroundLimits:
+    a = s.agents
+    return GroundLimits(max_speed_mps=a.ground_max_speed_mps, max_yaw_rate_rps=a.ground_max_yaw_rate_rps,
+                        lookahead_m=a.ground_lookahead_m)
 
 
 def _target_every_steps(s) -> int:
@@ -226,6 +299,7 @@ def _target_filter(s) -> dict:
             "target_noise_m": s.target.measurement_noise_m, "target_process_noise": s.target.process_noise,
             "target_period_s": _target_every_steps(s) / s.control.rate_hz,
             "target_prior_m2": s.estimation.target_prior_m2,
+            "target_late_iterations": s.estimation.target_late_iterations,
             "target_marker_radius_m": s.target.marker_radius_m if s.sensing.mode == "vision" else 0.0}
 
 
