@@ -70,7 +70,7 @@ class MavlinkVehicle(TelemetryInput, CommandPlans):
                  clock: Callable[[], float] = time.monotonic,
                  offboard_prestream_s: float = OFFBOARD_PRESTREAM_S, agent_id: int = 0,
                  copy_commands: Callable[[CommandMsg], None] | None = None,
-                 swarm_origin: tuple[float, float, float] | None = None,
+                 swarm_origin: tuple[float, float, float] | None = None, local_frame: bool = False,
                  signing_key: bytes | None = None) -> None:
         if autopilot not in PROFILES:
             raise ValueError(f"autopilot must be one of {tuple(PROFILES)}: got {autopilot!r}")
@@ -126,6 +126,10 @@ class MavlinkVehicle(TelemetryInput, CommandPlans):
         # positions in one swarm ENU frame around `swarm_origin` (lat, lon deg, alt m AMSL) once HOME_POSITION places
         # this autopilot's local origin in it; None: the local frame is the swarm's (the simulated endpoints)
         self.swarm_origin = swarm_origin
+        # local_frame (with a swarm origin): positions in the autopilot's own frame around its home instead, the
+        # home's place in the swarm frame beside them (VehicleReading.frame_origin_m)
+        self.local_frame = local_frame and swarm_origin is not None
+        self._frame_origin = (0.0, 0.0, 0.0)
         self._origin_enu: np.ndarray | None = None if swarm_origin is not None else np.zeros(3)
 
     # ------------------------------------------------------------------ Vehicle
@@ -402,5 +406,5 @@ def open_vehicle(ctx) -> MavlinkVehicle:
     key_file = ctx.config.mavlink_signing_key
     return MavlinkVehicle(ctx.config.mavlink_url, ctx.config.autopilot, ctx.counters, agent_id=ctx.config.agent_id,
                           copy_commands=lambda command: copies.put(encode(command)),
-                          swarm_origin=ctx.config.swarm_origin,
+                          swarm_origin=ctx.config.swarm_origin, local_frame=ctx.config.local_frame,
                           signing_key=read_signing_key(Path(key_file)) if key_file else None)
