@@ -5,8 +5,9 @@ from __future__ import annotations
 # a realtime run kept its pace when the world kept up with the wall clock and the agents met their deadlines; the
 # realtime tests assert convergence only on such runs (with no spare CPU they assert what holds under any load)
 PACE_MIN_REALTIME_FACTOR = 0.95
-PACE_MAX_DEADLINE_MISS_RATIO = 0.05
-PACE_MAX_STEP_OVERRUN_RATIO = 0.02
+PACE_MAX_DEADLINE_MISS_RATIO = 0.02   # of the agents' ticks
+PACE_MAX_SUPERSEDED_RATIO = 0.02      # vehicle batches replaced unread, per agent tick
+PACE_MAX_STEP_OVERRUN_RATIO = 0.02    # of the world's steps
 
 
 def reproducibility(summary: dict, *, deadline_misses: int, lockstep_deadline_s: float) -> dict:
@@ -32,7 +33,7 @@ def reproducibility(summary: dict, *, deadline_misses: int, lockstep_deadline_s:
     return {"reproducible": not because, "not_reproducible_because": because}
 
 
-def pace(summary: dict, *, world_steps: int) -> dict:
+def pace(summary: dict, *, world_steps: int, agent_ticks: int) -> dict:
     """Realtime: `kept_pace` and, when not, `pace_missed_because` (the figures that say the run lacked the CPU).
     Lockstep keeps no pace: None."""
     if summary["mode"] == "lockstep":
@@ -49,4 +50,10 @@ def pace(summary: dict, *, world_steps: int) -> dict:
     miss = summary["loop_deadline_miss_ratio"]
     if miss > PACE_MAX_DEADLINE_MISS_RATIO:
         because.append(f"agents missed {miss:.1%} of their loop deadlines (> {PACE_MAX_DEADLINE_MISS_RATIO:.0%})")
+    superseded = summary["messages"]["superseded"]
+    if superseded > PACE_MAX_SUPERSEDED_RATIO * max(agent_ticks, 1):
+        because.append(f"agent processes fell behind their clocks: {superseded} vehicle batches replaced unread "
+                       f"in {agent_ticks} ticks")
+    if summary["watchdog_holds"] and not summary["faults_applied"]:  # no fault to explain a late command
+        because.append(f"the world held vehicles {summary['watchdog_holds']} times for want of a fresh command")
     return {"kept_pace": not because, "pace_missed_because": because}

@@ -112,15 +112,20 @@ def test_a_cut_host_holds_the_others_see_it_go_and_everyone_rejoins(tmp_path):
     (outage,) = s["link_outages"]
     assert outage["host"] == "c" and outage["agents"] == [5, 6]
     lease_s, staleness_s = 2.0, 1.0  # SessionConfig.lease_ms, control.staleness_s
-    # the cut side held: its agents' own clocks, compared with the supervisor's sim time (a tick and a poll apart)
-    assert outage["all_held_after_s"] is not None and outage["all_held_after_s"] <= staleness_s + 1.0
-    assert outage["all_seen_gone_after_s"] is not None and outage["all_seen_gone_after_s"] <= lease_s + 1.0
+    # the cut side held, the others saw it go and come back (under any load) ...
+    assert None not in (outage["all_held_after_s"], outage["all_seen_gone_after_s"], outage["all_back_after_s"])
+    paced = kept_pace(s)
+    # ... within these bounds where the run had the CPU: the cut side's own clocks, compared with the supervisor's
+    # sim time (a tick and a poll apart)
+    if paced:
+        assert outage["all_held_after_s"] <= staleness_s + 1.0, outage
+        assert outage["all_seen_gone_after_s"] <= lease_s + 1.0, outage
     print(f"cut host: held after {outage['all_held_after_s']:.2f} s, seen gone after {outage['all_seen_gone_after_s']:.2f} s,"
           f" back {outage['all_back_after_s']:.2f} s after the restore")
     # back within 3 s: Zenoh retries a lost link every 1 s at most (transport.session.CONNECT_RETRY_MAX_MS; its
     # default backs off to 4 s, and a clean clone's run came back 3.0 s after the restore)
-    assert outage["all_back_after_s"] is not None and outage["all_back_after_s"] <= 3.0
     assert s["status"] == "completed" and s["alive_at_end"] == 7
-    if kept_pace(s):  # realtime: the formation closes again after the cut where the CPU keeps up
+    if paced:  # and the formation closed again after the cut
+        assert outage["all_back_after_s"] <= 3.0, outage
         assert s["final_bearing_error_deg"]["max"] < 1.0, s
     assert _namespaces() == set(n for n in _namespaces() if not OURS.match(n))  # nothing of ours is left
