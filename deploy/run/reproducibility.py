@@ -8,6 +8,7 @@ PACE_MIN_REALTIME_FACTOR = 0.95
 PACE_MAX_DEADLINE_MISS_RATIO = 0.02   # of the agents' ticks
 PACE_MAX_SUPERSEDED_RATIO = 0.02      # vehicle batches replaced unread, per agent tick
 PACE_MAX_STEP_OVERRUN_RATIO = 0.02    # of the world's steps
+PACE_MIN_TICK_RATIO = 0.9             # agent ticks run (a late tick skips the periods it missed) over those due
 
 
 def reproducibility(summary: dict, *, deadline_misses: int, lockstep_deadline_s: float) -> dict:
@@ -33,9 +34,10 @@ def reproducibility(summary: dict, *, deadline_misses: int, lockstep_deadline_s:
     return {"reproducible": not because, "not_reproducible_because": because}
 
 
-def pace(summary: dict, *, world_steps: int, agent_ticks: int) -> dict:
+def pace(summary: dict, *, world_steps: int, agent_ticks: int, ticks_due: float | None = None) -> dict:
     """Realtime: `kept_pace` and, when not, `pace_missed_because` (the figures that say the run lacked the CPU).
-    Lockstep keeps no pace: None."""
+    `ticks_due`: the agents' loop ticks the run's duration holds (None where faults change who runs). Lockstep keeps
+    no pace: None."""
     if summary["mode"] == "lockstep":
         return {"kept_pace": None, "pace_missed_because": []}
     because: list[str] = []
@@ -50,6 +52,8 @@ def pace(summary: dict, *, world_steps: int, agent_ticks: int) -> dict:
     miss = summary["loop_deadline_miss_ratio"]
     if miss > PACE_MAX_DEADLINE_MISS_RATIO:
         because.append(f"agents missed {miss:.1%} of their loop deadlines (> {PACE_MAX_DEADLINE_MISS_RATIO:.0%})")
+    if ticks_due and agent_ticks < PACE_MIN_TICK_RATIO * ticks_due:  # none reported at all counts as none run
+        because.append(f"agents ran {agent_ticks} of the {ticks_due:.0f} loop ticks due")
     superseded = summary["messages"]["superseded"]
     if superseded > PACE_MAX_SUPERSEDED_RATIO * max(agent_ticks, 1):
         because.append(f"agent processes fell behind their clocks: {superseded} vehicle batches replaced unread "

@@ -36,9 +36,14 @@ def test_a_realtime_run_kept_its_pace_unless_one_of_its_figures_says_otherwise()
                            ({"loop_deadline_miss_ratio": 0.121}, "12.1% of their loop deadlines"),
                            ({"superseded": 236}, "236 vehicle batches replaced unread"),
                            ({"watchdog_holds": 8}, "held vehicles 8 times")):
-        got = pace(_summary("realtime", **changes), world_steps=300, agent_ticks=2100)
+        got = pace(_summary("realtime", **changes), world_steps=300, agent_ticks=2100, ticks_due=2100)
         assert got["kept_pace"] is False and len(got["pace_missed_because"]) == 1 and words in got[
             "pace_missed_because"][0], got
+    # agents whose loops ran too few ticks (or reported none: a MAVLink run that did not converge said 0 misses)
+    for ticks in (0, 1800):
+        got = pace(_summary("realtime"), world_steps=300, agent_ticks=ticks, ticks_due=2100)
+        assert got["kept_pace"] is False and f"agents ran {ticks} of the 2100 loop ticks due" in got[
+            "pace_missed_because"], got
     # below every bound, and a hold a fault explains (a killed agent's vehicle), still kept its pace
     within = _summary("realtime", realtime_factor=0.97, world_step_overruns=6, loop_deadline_miss_ratio=0.02,
                       superseded=42, watchdog_holds=1, faults_applied=[{"kind": "kill"}])
