@@ -12,12 +12,13 @@ from __future__ import annotations
 
 import fcntl
 import os
-import signal
 import socket
 import subprocess
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+
+from deploy.hosts.firmware_process import STOP_TIMEOUT_S, log_tail, start_logged, stop_group
 
 PX4_ENV = "ZENFLOCK_PX4"
 SIH_QUADX_AUTOSTART = "10040"
@@ -26,7 +27,6 @@ OFFBOARD_REMOTE_BASE_PORT = 14540  # PX4 sends here (+N): the adapter's port
 GCS_LOCAL_BASE_PORT = 18570  # PX4's ground-station link (+N), which sends to 14550
 OTHER_LOCAL_BASE_PORTS = (14280, 13030, 19450)  # its payload, gimbal and SIH display links (+N)
 MAX_INSTANCE = 10  # PX4's rc sends every instance above 9 to one offboard port (14549): 0..9 only
-STOP_TIMEOUT_S = 5.0
 
 
 def px4_build_dir() -> Path | None:
@@ -136,25 +136,13 @@ class Px4Instance:
         if home is not None:
             env.update(PX4_HOME_LAT=f"{home[0]:.9f}", PX4_HOME_LON=f"{home[1]:.9f}", PX4_HOME_ALT=f"{home[2]:.3f}")
         command = [str(build_dir / "bin" / "px4"), "-d", "-i", str(instance), str(build_dir / "etc")]
-        with open(workdir / "px4.log", "w") as log:
-            process = subprocess.Popen(command, cwd=workdir, env=env, stdin=subprocess.DEVNULL, stdout=log,
-                                       stderr=subprocess.STDOUT, start_new_session=True)
-        return cls(process, instance, workdir)
+        return cls(start_logged(command, workdir, "px4.log", env), instance, workdir)
 
     def log_tail(self, chars: int = 2000) -> str:
-        try:
-            return (self.workdir / "px4.log").read_text(errors="replace")[-chars:]
-        except OSError:
-            return ""
+        return log_tail(self.workdir / "px4.log", chars)
 
     def stop(self) -> int:
         """SIGTERM, then SIGKILL after STOP_TIMEOUT_S; the exit code. Its lock and socket files go with it."""
-        if self.process.poll() is None:
-            os.killpg(self.process.pid, signal.SIGTERM)
-            try:
-                self.process.wait(timeout=STOP_TIMEOUT_S)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.process.pid, signal.SIGKILL)
-                self.process.wait(timeout=STOP_TIMEOUT_S)
+        code = stop_group(self.process, STOP_TIMEOUT_S)
         _lock_held(self.instance)  # removes the files a killed PX4 left
-        return self.process.returncode
+        return code

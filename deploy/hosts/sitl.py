@@ -10,11 +10,12 @@ port on every interface; the project connects to it on 127.0.0.1 only.
 from __future__ import annotations
 
 import os
-import signal
 import socket
 import subprocess
 from dataclasses import dataclass
 from pathlib import Path
+
+from deploy.hosts.firmware_process import STOP_TIMEOUT_S, log_tail, start_logged, stop_group
 
 ARDUCOPTER_ENV = "ZENFLOCK_ARDUCOPTER"
 DEFAULTS_ENV = "ZENFLOCK_ARDUCOPTER_DEFAULTS"
@@ -22,7 +23,6 @@ DEFAULTS_IN_TREE = Path("Tools/autotest/default_params/copter.parm")
 SERIAL0_BASE_PORT = 5760
 PORTS_PER_INSTANCE = 10
 MAX_INSTANCE = 50
-STOP_TIMEOUT_S = 5.0
 
 
 def arducopter_binary() -> Path | None:
@@ -99,24 +99,11 @@ class SitlInstance:
             command += ["--home", ",".join(f"{v:.8g}" for v in home)]
         for k, device in enumerate(serials):
             command += [f"--serial{k}", device]
-        with open(workdir / "arducopter.log", "w") as log:
-            process = subprocess.Popen(command, cwd=workdir, stdin=subprocess.DEVNULL, stdout=log,
-                                       stderr=subprocess.STDOUT, start_new_session=True)
-        return cls(process, instance, workdir)
+        return cls(start_logged(command, workdir, "arducopter.log"), instance, workdir)
 
     def log_tail(self, chars: int = 2000) -> str:
-        try:
-            return (self.workdir / "arducopter.log").read_text(errors="replace")[-chars:]
-        except OSError:
-            return ""
+        return log_tail(self.workdir / "arducopter.log", chars)
 
     def stop(self) -> int:
         """SIGTERM, then SIGKILL after STOP_TIMEOUT_S; the exit code."""
-        if self.process.poll() is None:
-            os.killpg(self.process.pid, signal.SIGTERM)
-            try:
-                self.process.wait(timeout=STOP_TIMEOUT_S)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.process.pid, signal.SIGKILL)
-                self.process.wait(timeout=STOP_TIMEOUT_S)
-        return self.process.returncode
+        return stop_group(self.process, STOP_TIMEOUT_S)
