@@ -1,5 +1,6 @@
 """Hosts as Linux network namespaces (root only): one namespace per host, each joined by a veth pair to a bridge in
-a namespace of its own, addresses in 10.231.0.0/24 inside those namespaces only, and one more veth from this
+a namespace of its own, addresses in a 10.231.N.0/24 no interface of this namespace uses (another run's, or one a
+killed run left behind) inside those namespaces only, and one more veth from this
 (the operator's) namespace so the supervisor reaches the first host's router. Everything made is removed on exit,
 whatever happened. Nothing is sent anywhere else: the bridge has no uplink."""
 
@@ -13,8 +14,23 @@ from dataclasses import replace
 from deploy.hosts.layout import Host
 from deploy.user_errors import UsageError
 
-SUBNET = "10.231.0"
-OPERATOR_ADDRESS = f"{SUBNET}.1"
+SUBNET_PREFIX = "10.231"  # the hosts' subnets: 10.231.N.0/24, the first N that no interface here uses
+
+
+def free_subnet(addresses_in_use: list[str]) -> str:
+    """The first 10.231.N (N = 0..255) that none of `addresses_in_use` (this namespace's IPv4 addresses) is in."""
+    taken = {a.split(".")[2] for a in addresses_in_use if a.startswith(SUBNET_PREFIX + ".") and a.count(".") == 3}
+    for n in range(256):
+        if str(n) not in taken:
+            return f"{SUBNET_PREFIX}.{n}"
+    raise UsageError(f"--netns: every {SUBNET_PREFIX}.N.0/24 is in use here (stale zf* namespaces: ip netns list)")
+
+
+def _addresses_here() -> list[str]:
+    """This namespace's IPv4 addresses (`ip -o -4 addr`)."""
+    done = subprocess.run(["ip", "-o", "-4", "addr"], capture_output=True, text=True, timeout=10)
+    return [field.split("/")[0] for line in done.stdout.splitlines() for k, field in enumerate(line.split())
+            if k > 0 and line.split()[k - 1] == "inet"]
 
 
 def _ip(*args: str) -> None:
@@ -44,6 +60,7 @@ class NamespaceNetwork:
         self.bridge_ns = f"zf{self.tag}br"
         self._made_ns: list[str] = []
         self._root_link: str | None = None
+        self.subnet = ""  # 10.231.N, picked when the network is made
 
     def link(self, k: int) -> str:
         """The host-side veth of host k (in its namespace): `zenflock`'s link_down takes this one down."""
@@ -57,6 +74,7 @@ class NamespaceNetwork:
             raise
 
     def _make(self) -> list[Host]:
+        self.subnet = free_subnet(_addresses_here())
         _ip("netns", "add", self.bridge_ns)
         self._made_ns.append(self.bridge_ns)
         _ip("-n", self.bridge_ns, "link", "add", "zfbr", "type", "bridge")
@@ -66,12 +84,12 @@ class NamespaceNetwork:
             ns = f"zf{self.tag}{host.name}"
             _ip("netns", "add", ns)
             self._made_ns.append(ns)
-            address = f"{SUBNET}.{k + 2}"
+            address = f"{self.subnet}.{k + 2}"
             self._veth(self.link(k), ns, address)
             _ip("-n", ns, "link", "set", "lo", "up")
             out.append(replace(host, netns=ns, address=address))
         self._root_link = f"zf{self.tag}op"
-        self._veth(self._root_link, None, OPERATOR_ADDRESS)
+        self._veth(self._root_link, None, f"{self.subnet}.1")
         return out
 
     def _veth(self, name: str, ns: str | None, address: str) -> None:

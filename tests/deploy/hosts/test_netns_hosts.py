@@ -39,6 +39,12 @@ def _namespaces() -> set[str]:
     return {line.split()[0] for line in listed.splitlines() if line.strip()}
 
 
+def _operator_links() -> set[str]:
+    """The operator-side veths of namespace runs in this namespace (a killed run's may be left: not ours to judge)."""
+    listed = subprocess.run(["ip", "-o", "link"], capture_output=True, text=True, timeout=10).stdout
+    return set(re.findall(r"\bzf[0-9a-f]{6}op\b", listed))
+
+
 def _listening(ns: str) -> set[str]:
     out = subprocess.run(["ip", "netns", "exec", ns, "ss", "-ltnH"], capture_output=True, text=True, timeout=10).stdout
     return {line.split()[3] for line in out.splitlines() if line.strip()}
@@ -49,7 +55,7 @@ def test_bearing7_over_three_namespace_hosts_matches_one_host(tmp_path, secure):
     """Secure: mutual TLS between the routers (router-a, -b, -c certificates) and each router's access control."""
     hosts = tmp_path / "hosts.toml"
     hosts.write_text(HOSTS)
-    before = _namespaces()
+    before, links_before = _namespaces(), _operator_links()
     out = tmp_path / "ns"
     run = subprocess.Popen([sys.executable, "-m", "deploy.cli", "run", str(SCENARIOS / "bearing7.toml"), "--hosts",
                             str(hosts), "--netns", "--set", "duration_s=8", "--out", str(out), "--quiet",
@@ -79,11 +85,11 @@ def test_bearing7_over_three_namespace_hosts_matches_one_host(tmp_path, secure):
     for host, found in hosts_seen.items():
         assert found, f"host {host}: nothing listened"
         addresses = {a.rsplit(":", 1)[0] for a in found}
-        assert addresses <= {"127.0.0.1", f"10.231.0.{'abc'.index(host) + 2}"}, (host, found)
+        assert len(addresses - {"127.0.0.1"}) == 1, (host, found)
+        assert re.fullmatch(rf"10\.231\.\d+\.{'abc'.index(host) + 2}", (addresses - {"127.0.0.1"}).pop()), found
         assert len({a.rsplit(":", 1)[1] for a in found}) == 1
     assert _namespaces() == before  # every namespace made is gone
-    links = subprocess.run(["ip", "-o", "link"], capture_output=True, text=True, timeout=10).stdout
-    assert not re.search(r"\bzf[0-9a-f]{6}op", links)
+    assert _operator_links() == links_before  # and its operator link
 
 
 CUT = """
@@ -104,6 +110,7 @@ def test_a_cut_host_holds_the_others_see_it_go_and_everyone_rejoins(tmp_path):
     text = (SCENARIOS / "bearing7.toml").read_text().replace('mode = "lockstep"', 'mode = "realtime"')
     scenario.write_text(text + CUT)
     out = tmp_path / "cut"
+    before = _namespaces()
     done = subprocess.run([sys.executable, "-m", "deploy.cli", "run", str(scenario), "--hosts", str(hosts), "--netns",
                            "--set", "duration_s=18", "--set", "world.record=false", "--out", str(out), "--quiet"],
                           cwd=ROOT, capture_output=True, text=True, timeout=150)
@@ -128,4 +135,4 @@ def test_a_cut_host_holds_the_others_see_it_go_and_everyone_rejoins(tmp_path):
     if paced:  # and the formation closed again after the cut
         assert outage["all_back_after_s"] <= 3.0, outage
         assert s["final_bearing_error_deg"]["max"] < 1.0, s
-    assert _namespaces() == set(n for n in _namespaces() if not OURS.match(n))  # nothing of ours is left
+    assert not any(OURS.match(n) for n in _namespaces() - before)  # nothing this run made is left
