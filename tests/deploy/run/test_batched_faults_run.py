@@ -42,7 +42,8 @@ def test_a_killed_agent_of_a_batched_process_dies_alone_and_the_other_19_converg
     assert s["watchdog_holds"] >= 1  # nobody commands its vehicle any more
     assert 3 not in s["live_graph"]["agents"] and len(s["live_graph"]["agents"]) == 19
     # its last word was before the kill (in the log's order: no readiness report, no final status after it)
-    assert 1.5 < statuses[3][-1]["time_s"] <= 2.1 and not any(p["final"] for p in statuses[3])
+    # (statuses are paced by wall time: a fast lockstep run may publish none between readiness and the kill)
+    assert statuses[3] and statuses[3][-1]["time_s"] <= 2.1 and not any(p["final"] for p in statuses[3])
     assert all(any(p["final"] for p in statuses[i]) for i in range(20) if i != 3)  # its process went on
     assert sorted(p.name for p in (out / "logs").glob("agents-*.log")) == ["agents-0.log", "agents-10.log"]
 
@@ -64,9 +65,13 @@ def test_a_frozen_agent_of_a_batched_process_is_silent_then_goes_on_and_a_restar
     assert max(gaps) >= 1.9 and any(p["final"] for p in statuses[12])  # silent for its freeze, then on to the end
     ticks_before = [p["counters"]["ticks"] for p in statuses[12] if 0 < p["time_s"] < 2.0 and p["step"] > 0]
     ticks_after = [p["counters"]["ticks"] for p in statuses[12] if p["time_s"] >= 4.0 and p["step"] > 0]
-    assert ticks_before[-1] < ticks_after[0] < 80 - 30  # its own state goes on, without the ~40 ticks it slept
+    # its own state goes on, without the ~40 ticks it slept (statuses are paced by wall time: a fast lockstep run
+    # may have published none of agent 12's before the freeze)
+    assert (ticks_before or [0])[-1] < ticks_after[0] < 80 - 30
     assert s["loop_deadline_miss_ratio"] > 0  # the steps it missed
     restarted = [p for p in statuses[4] if p["time_s"] >= 3.0 and p["step"] > 0]
-    assert restarted and restarted[0]["counters"]["ticks"] < 10  # fresh: its counters from zero ...
+    # fresh: its counters from zero at the restart (3 s), not the ~20 a second since 0 s it would have had ...
+    assert restarted and restarted[0]["counters"]["ticks"] <= 20 * (restarted[0]["time_s"] - 3.0) + 5
     before = [p for p in statuses[4] if 0 < p["time_s"] < 2.0]
-    assert before[-1]["counters"]["ticks"] > 20 and any(p["final"] for p in statuses[4])  # ... and on to the end
+    # (one from before the kill, when the wall-paced statuses caught one, shows the old count)
+    assert all(p["counters"]["ticks"] >= 20 * p["time_s"] - 5 for p in before) and any(p["final"] for p in statuses[4])
