@@ -176,7 +176,9 @@ def test_keys_are_one_certificate_per_role_and_private(tmp_path):
     assert done.returncode == 0, done.stderr
     names = {p.name for p in (tmp_path / "k").iterdir()}
     cns = ["agent-0", "agent-1", "agent-2", "world", "operator", "router-a", "router-b"]
-    assert names == {"ca.pem"} | {f"{cn}.{ext}" for cn in cns for ext in ("pem", "key")}
+    # and the swarm's MAVLink 2 signing key (agents.mavlink_signing), private too
+    assert names == {"ca.pem", "mavlink-signing.key"} | {f"{cn}.{ext}" for cn in cns for ext in ("pem", "key")}
+    assert stat.S_IMODE(os.stat(tmp_path / "k" / "mavlink-signing.key").st_mode) == 0o600
     for cn in cns:
         assert stat.S_IMODE(os.stat(tmp_path / "k" / f"{cn}.key").st_mode) == 0o600
         cert = x509.load_pem_x509_certificate((tmp_path / "k" / f"{cn}.pem").read_bytes())
