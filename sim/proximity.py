@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from sim.sensing import MIN_BEARING_DISTANCE_M, perturb_bearings
 
@@ -17,6 +16,7 @@ def proximity_pairs(positions_m: np.ndarray, radius_m: float) -> tuple[np.ndarra
     if radius_m <= 0.0 or len(positions) < 2:
         empty = np.zeros(0, dtype=np.int64)
         return empty, empty
+    from scipy.spatial import cKDTree  # here: a run that senses no proximity never pays its import (test_import_cost)
     pairs = cKDTree(positions).query_pairs(radius_m, output_type="ndarray").astype(np.int64).reshape(-1, 2)
     observers = np.concatenate([pairs[:, 0], pairs[:, 1]])
     targets = np.concatenate([pairs[:, 1], pairs[:, 0]])

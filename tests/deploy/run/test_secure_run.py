@@ -213,9 +213,12 @@ def test_the_same_attack_breaks_a_plain_run(tmp_path, router_process):
     endpoint = router_process()
     s, seen, _ = _attacked_run(tmp_path, "plain", endpoint, None, [], must_complete=False)
     assert s["duration_sim_s"] < 0.8 * DURATION_S  # the forged ops/stop ended it early ...
-    # ... as a short completed run, or (when an agent process is seen ending before the world's final status) as a
-    # run whose agents left with exit code 0: either way the outsider stopped it
-    assert s["status"] == "completed" or (s["failure"]["exit_code"] == 0 and s["failure"]["what"].startswith("agents-"))
+    # ... as a short completed run, or (when agent processes are seen ending before the world's final status) as a
+    # run whose agents left with exit code 0, one ('agents-<i>') or all together ('all agents'): either way the
+    # outsider stopped it
+    assert s["status"] == "completed" or (s["failure"]["exit_code"] == 0
+                                          and (s["failure"]["what"].startswith("agents-")
+                                               or s["failure"]["what"] == "all agents"))
     assert seen  # vehicle 2's commands are anyone's to read
     assert s["refused_by_supervisor"]["truth"] >= 1  # defence in depth: the forged truth was not believed
 
