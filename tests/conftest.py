@@ -15,6 +15,7 @@ import pytest
 from deploy.run.processes import free_tcp_port
 from transport.router import router_config
 from transport.session import open_raw_session
+from tests.reaping import terminate_and_reap
 
 
 # pytester: tests/test_suite_rules.py runs small suites of its own; process_guard: a test that starts a process
@@ -59,9 +60,4 @@ def ros_master():
         assert asyncio.run(until_listening(f"tcp/127.0.0.1:{port}", proc, timeout_s=60.0)), "rosmaster not listening"
         yield uri
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=10)
+        terminate_and_reap(proc, 10)

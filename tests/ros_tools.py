@@ -11,6 +11,8 @@ import subprocess
 
 import pytest
 
+from tests.reaping import terminate_and_reap
+
 ROS_TOOLS = ("rosmaster", "rostopic", "rosbag")
 
 
@@ -47,9 +49,4 @@ def rostopic_pub(topic: str, kind: str, yaml_message: str, master: str, rate_hz:
     try:
         yield proc
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=10)
+        terminate_and_reap(proc, 10)

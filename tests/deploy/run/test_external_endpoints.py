@@ -14,6 +14,7 @@ import pytest
 from deploy.run.processes import free_tcp_port
 from tests.deploy.conftest import ROOT, summary, zenflock
 from tests.deploy.run.run_log import channel_messages, truth_positions
+from tests.reaping import terminate_and_reap
 
 pytestmark = pytest.mark.processes
 
@@ -87,12 +88,7 @@ def test_a_run_flies_simulated_autopilots_as_external_vehicles(tmp_path):
         result = zenflock("run", str(path), "--out", str(out), "--quiet", timeout_s=300)
         assert result.returncode == 0, result.stderr[-2000:]
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=10)
+        terminate_and_reap(proc, 20)
     s = summary(out)
     assert s["alive_at_end"] == 3 and s["converged"] is True, s.get("final_bearing_error_deg")
     assert s["external_vehicles"]["landed"] == [0, 1, 2], s["external_vehicles"]
