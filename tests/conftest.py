@@ -42,12 +42,12 @@ def loopback_router():
 @pytest.fixture(scope="session")
 def ros_master():
     """Debian's rosmaster on a free loopback port for the session (rospy has one node per process, bound to one master
-    for good): yields its URI; stopped after the session."""
+    for good): yields its URI; stopped after the session, and by the kernel if pytest is killed."""
     import asyncio
     import shutil
     import subprocess
 
-    from deploy.run.processes import until_listening
+    from deploy.run.processes import term_with_parent, until_listening
     from tests.ros_tools import missing_ros, tool_env
     why = missing_ros()
     if why:
@@ -55,7 +55,7 @@ def ros_master():
     port = free_tcp_port()
     uri = f"http://127.0.0.1:{port}/"
     proc = subprocess.Popen([shutil.which("rosmaster"), "--core", "-p", str(port)], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, env=tool_env(uri))
+                            stderr=subprocess.DEVNULL, env=tool_env(uri), preexec_fn=term_with_parent)
     try:
         assert asyncio.run(until_listening(f"tcp/127.0.0.1:{port}", proc, timeout_s=60.0)), "rosmaster not listening"
         yield uri

@@ -1,5 +1,6 @@
 """A firmware process (ArduCopter or PX4 SITL) in its own session and working folder: started with its output in a
-log there, its log's tail read for errors, stopped with its whole process group (SIGTERM, then SIGKILL)."""
+log there (ended by the kernel if the process that started it dies), its log's tail read for errors, stopped with its
+whole process group (SIGTERM, then SIGKILL)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ import os
 import signal
 import subprocess
 from pathlib import Path
+
+from deploy.run.processes import term_with_parent
 
 STOP_TIMEOUT_S = 5.0  # how long a firmware process may take to exit after SIGTERM, and after SIGKILL
 
@@ -16,7 +19,8 @@ def start_logged(command: list[str], workdir: Path, log_name: str, env: dict[str
     """`command` run in `workdir`, a session (process group) of its own, stdout and stderr into workdir/log_name."""
     with open(workdir / log_name, "w") as log:
         return subprocess.Popen(command, cwd=workdir, env=env, stdin=subprocess.DEVNULL, stdout=log,
-                                stderr=subprocess.STDOUT, start_new_session=True)
+                                stderr=subprocess.STDOUT, start_new_session=True,
+                                preexec_fn=term_with_parent)
 
 
 def log_tail(path: Path, chars: int = 2000) -> str:

@@ -41,6 +41,16 @@ async def until_listening(endpoint: str, popen: subprocess.Popen, timeout_s: flo
     return False
 
 
+def term_with_parent() -> None:
+    """A `preexec_fn` for a program we start (a firmware, a server, a rosmaster): the kernel sends it SIGTERM when the
+    thread that started it dies (Linux's PR_SET_PDEATHSIG), so a SIGKILLed parent leaves no orphan; elsewhere nothing."""
+    if sys.platform != "linux":
+        return
+    import ctypes
+    PR_SET_PDEATHSIG = 1
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
 PARENT_PID_ENV = "ZENFLOCK_PARENT_PID"
 
 

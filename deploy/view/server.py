@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import os
 import subprocess
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import quote
 
+from deploy.run.processes import term_with_parent
 from deploy.user_errors import UsageError
 
 
@@ -38,15 +38,6 @@ def private_home_env(home: Path) -> dict[str, str]:
     subprocess.run([str(rerun_cli()), "analytics", "disable"], env=env, stdout=subprocess.DEVNULL,
                    stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL, timeout=30, check=True)
     return env
-
-
-def _end_with_parent() -> None:
-    """In the server's child, before exec: SIGTERM it when the process that started it dies (Linux), so a view
-    process that is killed leaves no server behind."""
-    import ctypes
-    import signal
-    PR_SET_PDEATHSIG = 1
-    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 def viewer_url(web_port: int, grpc_port: int) -> str:
@@ -83,7 +74,7 @@ class ViewerServer:
                  "--web-viewer-port", str(web_port), "--server-memory-limit", memory_limit, "--threads", "1",
                  *map(str, recordings)],
                 env=env, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                preexec_fn=_end_with_parent if sys.platform == "linux" else None)
+                preexec_fn=term_with_parent)
         return cls(popen, web_port, grpc_port)
 
     def wait_listening(self, timeout_s: float = 30.0) -> bool:

@@ -3,6 +3,8 @@
 import asyncio
 import socket
 
+import pytest
+
 from deploy.run.processes import free_tcp_port, until_listening
 
 
@@ -50,3 +52,40 @@ def test_a_free_port_is_none_of_the_ports_already_picked(monkeypatch):
     monkeypatch.setattr(processes.socket, "socket", Socket)
     assert free_tcp_port() == 5000
     assert free_tcp_port(other_than=(5000,)) == 5001
+
+
+LAUNCHER = """
+import subprocess, sys
+from deploy.run.processes import term_with_parent
+child = subprocess.Popen(["sleep", "60"], preexec_fn=term_with_parent if sys.argv[1] == "on" else None)
+print(child.pid, flush=True)
+sys.stdin.read()
+"""
+
+
+def orphan_after_sigkilled_launcher(mode: str) -> bool:
+    """A launcher starts `sleep 60` (with term_with_parent or not) and is SIGKILLed: whether the sleep outlives it by
+    5 s (the orphan is killed after)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    launcher = subprocess.Popen([sys.executable, "-c", LAUNCHER, mode], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                text=True)
+    child = int(launcher.stdout.readline())
+    launcher.kill()
+    launcher.wait(timeout=10)
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline:
+        if not os.path.exists(f"/proc/{child}") or open(f"/proc/{child}/stat").read().split()[2] == "Z":
+            return False
+        time.sleep(0.05)  # poll interval of this bounded wait
+    os.kill(child, signal.SIGKILL)
+    return True
+
+
+@pytest.mark.processes
+def test_a_program_started_with_term_with_parent_dies_with_its_killed_launcher():
+    assert not orphan_after_sigkilled_launcher("on")
+    assert orphan_after_sigkilled_launcher("off")  # the control: without it the program runs on as an orphan
