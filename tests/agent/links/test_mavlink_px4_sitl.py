@@ -3,13 +3,15 @@ build folder), no hand-sent messages. Connect (PX4's arming checks passed), arm 
 2 m above home, 5 s of 0.5 m/s east, hold, land, disarm, reap. The distance flown is measured on SIH's ground truth
 (HIL_STATE_QUATERNION, asked for on the same link) as well as on PX4's own estimate. Real time: 40-60 s each (PX4 SIH passes its heading check 5-90 s after boot).
 
-Measured (issue 33, PX4 main 02e73e3b, 2 cores under load average 40-60): the adapter streams what PX4 asks (OFFBOARD
-held all leg, velocity-only type mask 0x0DC7 in LOCAL_NED, the same 0.5 m/s east in every setpoint, 20-25 Hz); PX4's
-own velocity estimate (LOCAL_POSITION_NED vx, vy) follows it at 0.4-0.55 m/s, but SIH's ground truth moves at
-0.2-0.35 m/s and sinks 0.1 m/s while PX4 estimates level. Legs on the truth: (1.65, -0.39, 0.00), (1.24, 1.37, 0.66),
-(-0.32, 0.47, -0.35) m ENU, PX4's estimate of the same legs within 0.1-0.7 m of them: PX4's estimate, not the
-command, is off, differently each boot. So the distance is an expected failure here, kept to measure it, and the
-first test asserts only what the adapter controls."""
+Measured (issue 33, PX4 main 02e73e3b): the adapter streams what PX4 asks (OFFBOARD held all leg, velocity-only type
+mask 0x0DC7 in LOCAL_NED, the same 0.5 m/s east in every setpoint, 20-25 Hz). The legs on the truth still vary from
+boot to boot, from -1.3 to 2.4 m east and up to 1.7 m sideways, at load 1.6 as at load 40-60. PX4's own log (ulog,
+read with pyulog) says why: after take-off its EKF2 learns an accelerometer bias that SIH does not simulate (-0.40 m/s2
+on x, its EKF2_ABL_LIM limit, by 30 s), so its tilt runs 2-3 deg off the truth and its velocity up to 0.73 m/s off
+(std 0.30), while the GNSS velocity it fuses is within 0.08 m/s of the truth, SIH's accelerometer within 1.8 deg and
+6 % of the truth's specific force, PX4's clock 98 % of the wall clock and the lockstep IMU interval exactly 4 ms.
+PX4 steers its own estimate onto the command; the estimate, not the command, is off. So the distance is an expected
+failure here, kept to measure it, and the first test asserts only what the adapter controls."""
 
 from __future__ import annotations
 
@@ -126,8 +128,10 @@ def test_adapter_flies_px4_sih_arms_first_time_holds_offboard_through_the_leg_an
     assert px4.stop() is not None and px4.process.poll() is not None  # reaped
 
 
-@pytest.mark.xfail(reason="PX4 SIH's velocity estimate runs 0.2-0.3 m/s off its ground truth (measured, issue 33): "
-                          "0.5 m/s east for 5 s moved the truth -0.3 to 1.7 m east, 0.4-1.4 m sideways", strict=False)
+@pytest.mark.xfail(reason="PX4 SIH's EKF2 learns an accelerometer bias SIH does not have (to its 0.4 m/s2 limit) "
+                          "after take-off, so its velocity estimate runs up to 0.7 m/s off the truth (measured, issue "
+                          "33): 0.5 m/s east for 5 s moved the truth -1.3 to 2.4 m east, up to 1.7 m sideways",
+                   strict=False)
 def test_px4_sih_east_leg_covers_the_commanded_distance_on_the_ground_truth(px4):
     flown = _fly_east_leg(px4)
     moved = flown["moved_truth"]
