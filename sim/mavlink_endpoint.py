@@ -51,7 +51,10 @@ class MavlinkEndpoint(TelemetrySenders):
     def __init__(self, physics: PhysicsWorld, index: int, url: str, autopilot: str,
                  system_id: int | None = None, *, streams_on_request: bool | None = None,
                  ready_delay_s: float = READY_DELAY_S, estimate_delay_s: float = ESTIMATE_DELAY_S,
-                 origin: GeodeticOrigin = GeodeticOrigin()) -> None:
+                 origin: GeodeticOrigin = GeodeticOrigin(),
+                 home_shift_in_flight: tuple[float, float] | None = None) -> None:
+        """`home_shift_in_flight` (s after arming, m up): PX4 moves its home's altitude in flight (measured on SIH:
+        -0.84 to +0.49 m within 20 s of take-off), HOME_POSITION's local z and altitude together."""
         if autopilot not in AUTOPILOTS:
             raise ValueError(f"autopilot must be one of {AUTOPILOTS}: got {autopilot!r}")
         if not 0 <= index < physics.count:
@@ -94,6 +97,8 @@ class MavlinkEndpoint(TelemetrySenders):
         self._target_position_enu = np.zeros(3)
         self._last_setpoint_s = -math.inf
         self._armed_on_ground_s: float | None = None
+        self._home_shift_in_flight = home_shift_in_flight
+        self._armed_at_s: float | None = None
         self._closed = False
         self.link_up = True  # False simulates a dead radio: the autopilot flies on, nothing in or out
 
@@ -326,6 +331,7 @@ class MavlinkEndpoint(TelemetrySenders):
             if not state.armed:
                 self.physics.arm(self.index)
                 self._armed_on_ground_s = self._now_s if state.landed else None
+                self._armed_at_s = self._now_s
             return mavlink.MAV_RESULT_ACCEPTED
         if arm == 0.0:
             if state.armed and not state.landed and force != FORCE_DISARM_MAGIC:
@@ -382,6 +388,10 @@ class MavlinkEndpoint(TelemetrySenders):
         if self._home_ned is None and self.estimate_ok:
             x, y, _ = ENU_TO_NED @ self._state().position_m
             self._home_ned = np.array([x, y, 0.0])  # home on the ground below where the estimate began
+        if (self._home_shift_in_flight is not None and self._armed_at_s is not None and self._home_ned is not None
+                and self._now_s - self._armed_at_s >= self._home_shift_in_flight[0]):
+            self._home_ned = self._home_ned - np.array([0.0, 0.0, self._home_shift_in_flight[1]])  # NED: up is -z
+            self._home_shift_in_flight = None
 
     def _apply_timeouts(self) -> None:
         now, state = self._now_s, self._state()

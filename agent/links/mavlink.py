@@ -123,6 +123,9 @@ class MavlinkVehicle(TelemetryInput, CommandPlans):
         self.global_position: tuple[float, float, float] | None = None  # GLOBAL_POSITION_INT: lat, lon (deg), alt (m)
         self.home: tuple[float, float, float] | None = None  # HOME_POSITION: lat, lon (deg), alt (m AMSL)
         self._home_local_enu: np.ndarray | None = None  # HOME_POSITION's x, y, z: home in the local frame (ENU)
+        # the home's height that a take-off climbs from, kept from the first armed look on: PX4 moves its home's
+        # altitude in flight (measured on SIH: -0.84 to +0.49 m in 20 s), so a live one would move the target
+        self._takeoff_home_up: float | None = None
         # positions in one swarm ENU frame around `swarm_origin` (lat, lon deg, alt m AMSL) once HOME_POSITION places
         # this autopilot's local origin in it; None: the local frame is the swarm's (the simulated endpoints)
         self.swarm_origin = swarm_origin
@@ -205,6 +208,7 @@ class MavlinkVehicle(TelemetryInput, CommandPlans):
             raise ValueError(f"altitude_m must be a finite height above home (> 0): got {altitude_m}")
         self._copy("takeoff", altitude_m=float(altitude_m))
         self._engage = True
+        self._takeoff_home_up = None
         reading = self._reading
         if reading is not None and reading.armed and not reading.landed:  # airborne: fly to the altitude
             self._hold_at(np.array([reading.position_m[0], reading.position_m[1], self._above_home(altitude_m)]))
@@ -362,8 +366,15 @@ class MavlinkVehicle(TelemetryInput, CommandPlans):
 
     def _above_home(self, altitude_m: float) -> float:
         """The swarm-frame height of `altitude_m` above this autopilot's home: HOME_POSITION's point in the local
-        frame once it has come (PX4's local origin is where its EKF started, not home), else the local origin."""
-        home_up = float(self._home_local_enu[2]) if self._home_local_enu is not None else 0.0
+        frame once it has come (PX4's local origin is where its EKF started, not home), else the local origin. From
+        the first look while armed after a take-off command, the home's height then (PX4 sets its home when it arms,
+        then moves its altitude in flight)."""
+        if self._takeoff_home_up is not None:
+            home_up = self._takeoff_home_up
+        else:
+            home_up = float(self._home_local_enu[2]) if self._home_local_enu is not None else 0.0
+            if self._home_local_enu is not None and self._reading is not None and self._reading.armed:
+                self._takeoff_home_up = home_up
         return altitude_m + home_up + float(self._local_origin()[2])
 
     def _climb_to(self, altitude_m: float) -> None:

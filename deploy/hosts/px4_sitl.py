@@ -141,6 +141,10 @@ class Px4Instance:
     def log_tail(self, chars: int = 2000) -> str:
         return log_tail(self.workdir / "px4.log", chars)
 
+    def flight_logs(self) -> list[Path]:
+        """PX4's own flight logs of this instance (ULog, `log/<date>/*.ulg` in its working folder)."""
+        return sorted((self.workdir / "log").glob("*/*.ulg"))
+
     def stop(self) -> int:
         """SIGTERM, then SIGKILL after STOP_TIMEOUT_S; the exit code. Its lock and socket files go with it."""
         code = stop_group(self.process, STOP_TIMEOUT_S)

@@ -104,6 +104,10 @@ class SitlInstance:
     def log_tail(self, chars: int = 2000) -> str:
         return log_tail(self.workdir / "arducopter.log", chars)
 
+    def flight_logs(self) -> list[Path]:
+        """ArduPilot's own flight logs of this instance (DataFlash, `logs/*.BIN` in its working folder)."""
+        return sorted((self.workdir / "logs").glob("*.BIN"))
+
     def stop(self) -> int:
         """SIGTERM, then SIGKILL after STOP_TIMEOUT_S; the exit code."""
         return stop_group(self.process, STOP_TIMEOUT_S)

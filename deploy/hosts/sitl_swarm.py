@@ -6,7 +6,8 @@ Each agent flies the firmware its autopilot names (agents.autopilots, else agent
 is its start position's ground point in the swarm frame around `world.origin` (so its HOME_POSITION places it where
 the scenario starts it), each in its own temporary working folder. The agents connect, wait until their autopilot
 can arm, take off to their start heights and fly; after the run they land, and every instance is reaped (SIGTERM,
-then SIGKILL) with its log kept in the run's logs folder as sitl-<i>.log.
+then SIGKILL) with its console log kept in the run's logs folder as sitl-<i>.log and its own flight logs (PX4's
+ULog, ArduPilot's DataFlash .BIN) in logs/sitl-<i>/.
 
 A signed ArduCopter (agents.mavlink_signing) is flown on SERIAL1 (TCP 5762 + 10 N) with SERIAL0 switched off:
 ArduPilot accepts unsigned packets on SERIAL0 whatever its key ("USB, assumed secure").
@@ -82,7 +83,8 @@ class SitlSwarm:
         return [(i, s.log_tail(800)) for i, s in enumerate(self.running) if s.process.poll() is not None]
 
     def stop(self, logs_dir: Path | None = None) -> None:
-        """Reap every instance and remove its working directory, keeping its log as logs/sitl-<i>.log."""
+        """Reap every instance and remove its working directory, keeping its console log as logs/sitl-<i>.log and
+        its firmware's flight logs in logs/sitl-<i>/."""
         for i, instance in enumerate(self.running):
             instance.stop()
             if logs_dir is not None:
@@ -91,6 +93,9 @@ class SitlSwarm:
                     if log.is_file():
                         logs_dir.mkdir(parents=True, exist_ok=True)
                         shutil.copyfile(log, logs_dir / f"sitl-{i}.log")
+                for flight_log in instance.flight_logs():
+                    (logs_dir / f"sitl-{i}").mkdir(parents=True, exist_ok=True)
+                    shutil.copyfile(flight_log, logs_dir / f"sitl-{i}" / flight_log.name)
         self.running = []
         if self._root is not None:
             shutil.rmtree(self._root, ignore_errors=True)

@@ -52,6 +52,8 @@ def _run(tmp_path, scenario: str, flags: list[str], binaries: list[Path], count:
     assert summary["external_vehicles"] == {"landed": list(range(count)), "not_landed": {}}
     assert summary["messages"]["rejected"] == 0
     assert all((out / "logs" / f"sitl-{i}.log").is_file() for i in range(count))  # kept; their folders are gone
+    assert all({p.suffix for p in (out / "logs" / f"sitl-{i}").glob("*")} & {".ulg", ".BIN"}
+               for i in range(count))  # each firmware's own flight logs (PX4's ULog, ArduPilot's DataFlash)
     for b in binaries:
         assert set(_running(b)) <= before[b]  # every instance reaped
     return summary

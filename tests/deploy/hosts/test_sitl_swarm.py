@@ -49,6 +49,7 @@ def test_three_sitl_copters_fly_the_formation_land_and_are_reaped(tmp_path):
     assert summary["external_vehicles"] == {"landed": [0, 1, 2], "not_landed": {}}
     assert summary["messages"]["rejected"] == 0
     assert all((out / "logs" / f"sitl-{i}.log").is_file() for i in range(3))  # kept; their folders are gone
+    assert all(list((out / "logs" / f"sitl-{i}").glob("*.BIN")) for i in range(3))  # the firmware's own
     assert set(_arducopters(binary)) <= before  # every instance reaped
 
 
