@@ -29,7 +29,6 @@ from transport.process_start import process_started
 from transport.session import Transport
 
 STALE_S = 0.5          # a report older than this (wall) is not measured from: the vehicle is out of the volume
-MAX_CATCH_UP_S = 0.25  # as the simulated world: a stall moves the schedule on instead of bursting through it
 
 
 class ExternalWorld:
@@ -157,6 +156,20 @@ class ExternalWorld:
         self._status_out.put(encode(s))
 
     # ------------------------------------------------------------------ loop
+    def _skip_to(self, wall_step: int, steps_total: int) -> None:
+        """The vehicles fly on the wall clock whether the world keeps up or not: a world more than a step behind
+        (rendering cameras on a busy machine) drops the steps it had no time for, as a camera drops frames, so its
+        time stays the wall's; the steps and the exposures due in them are counted, not measured."""
+        last = min(wall_step, steps_total) - 1  # the step before the one due now
+        if last <= self.step_index:
+            return
+        skipped = range(self.step_index + 1, last + 1)
+        self.status.steps_skipped += len(skipped)
+        if self.scene is not None:
+            self.status.camera_frames_skipped += sum(self.config.exposes(i, k) for k in skipped
+                                                     for i in range(self.config.count))
+        self.step_index = last
+
     def request_stop(self) -> None:
         self._stop = True
         self._wakeup.set()
@@ -176,15 +189,13 @@ class ExternalWorld:
         next_status = 0.0
         while not self._stop and self.step_index < steps_total:
             self._pump()
+            self._skip_to(int((time.monotonic() - schedule0) / cfg.control_period_s), steps_total)
             self.step_index += 1
             self._publish()
             delay = schedule0 + self.step_index * cfg.control_period_s - time.monotonic()
             if delay < -cfg.control_period_s:
                 self.status.step_overruns += 1
-            if delay < -MAX_CATCH_UP_S:
-                schedule0 -= delay
-                delay = 0.0
-            await wait_event(self._stop_event, delay)
+            await wait_event(self._stop_event, max(delay, 0.0))
             if time.monotonic() >= next_status:
                 next_status = time.monotonic() + 0.5
                 self._publish_status()

@@ -423,5 +423,7 @@ class WorldStatusMsg(Message, kw_only=True):
     stall_s: Real = 0.0                # wall time of the gaps between steps longer than a step may take (+0.5 s)
     camera_frames: int = 0             # vision mode: images rendered
     render_ms_per_frame: Real = 0.0
+    steps_skipped: int = 0             # external vehicles: wall-clock steps the world had no time for (not measured)
+    camera_frames_skipped: int = 0     # external vehicles: camera exposures due in those steps (not rendered)
     hidden: list[AgentId] = []         # vision: vehicles whose marker is hidden from every camera (fault)
     final: bool = False

@@ -51,6 +51,10 @@ def pace(summary: dict, *, world_steps: int, agent_ticks: int, ticks_due: float 
     overruns = summary["world_step_overruns"]
     if overruns > PACE_MAX_STEP_OVERRUN_RATIO * max(world_steps, 1):
         because.append(f"{overruns} of {world_steps} world steps began over a period late")
+    skipped = summary.get("world_steps_skipped", 0)
+    if skipped > PACE_MAX_STEP_OVERRUN_RATIO * max(world_steps, 1):
+        because.append(f"the world dropped {skipped} of {world_steps} steps to keep the wall clock "
+                       f"(external vehicles fly on)")
     miss = summary["loop_deadline_miss_ratio"]
     if miss > PACE_MAX_DEADLINE_MISS_RATIO:
         because.append(f"agents missed {miss:.1%} of their loop deadlines (> {PACE_MAX_DEADLINE_MISS_RATIO:.0%})")

@@ -262,6 +262,7 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
         "watchdog_holds": ws.watchdog_holds if ws else 0,
         "world_step_overruns": ws.step_overruns if ws else 0,
         "world_stall_s": round(ws.stall_s, 3) if ws else 0.0,
+        "world_steps_skipped": ws.steps_skipped if ws else 0,
         "live_graph": _live_graph(plan, alive_idx, edges),
     }
     summary.update(reproducibility(summary, deadline_misses=sum(c.deadline_misses for c in counters),
@@ -297,6 +298,7 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
             "render_ms_per_frame": round(ws.render_ms_per_frame, 3) if ws else None,
             "perception_ms_per_frame_mean": round(float(np.mean(perception)), 3) if perception else None,
             "frames_skipped": sum(st.frames_skipped for st in record.statuses.values()),
+            "world_frames_skipped": ws.camera_frames_skipped if ws else 0,  # external vehicles: not rendered in time
             "perception_errors": sum(st.perception_errors for st in record.statuses.values()),
         }
     qp = _qp_times(record)

@@ -23,6 +23,7 @@ REFERENCE = Path(__file__).parent / "reference"
 # wall-time counters: how the machine ran the run, not what the run did (compared apart: the run says whether it was
 # reproducible, and a lockstep run on any load must be); the keys of this tree the references predate go too
 TIMING_KEYS = {"wall_s", "realtime_factor", "loop_deadline_miss_ratio", "world_stall_s", "world_step_overruns",
+               "world_steps_skipped",
                "reproducible", "not_reproducible_because", "kept_pace", "pace_missed_because"}
 # superseded: vehicle batches a process behind its clock took several of at once (before the start, a busy machine's
 # slow imports; in a step, only with a command missed, which the run's word already reports)

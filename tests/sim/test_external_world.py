@@ -160,3 +160,39 @@ def test_a_sense_is_stamped_with_the_instant_of_the_reported_attitude_it_was_mea
         world._take_report(keys.vehicle_reported(i), _report(i, p, yaw, vehicle_time_s=(12.34 + i if i < 2 else -1.0)))
     senses, _ = _published(world)
     assert [senses[i].vehicle_time_s for i in range(3)] == [12.34, 13.34, -1.0]
+
+
+
+def test_a_world_behind_the_wall_clock_drops_the_steps_it_had_no_time_for(loopback_router):
+    """The autopilots fly on the wall clock: a world that spent 0.4 s on one step (cameras on a busy machine) goes on
+    at the wall's step, counting the steps it dropped, instead of running late."""
+    loop, transport, world = _world(loopback_router, duration_s=1.0)
+    try:
+        world._started = True
+        publish, slow = world._publish, [True]
+
+        def publish_slowly(clock: bool = True) -> None:
+            publish(clock)
+            if clock and world.step_index == 3 and slow:
+                slow.clear()
+                time.sleep(0.4)
+        world._publish = publish_slowly
+        status = loop.run_until_complete(world.run())
+    finally:
+        transport.close()
+        loop.close()
+    assert status.step == 20 and status.time_s == pytest.approx(1.0) and status.final  # the whole second
+    assert status.steps_skipped >= 6  # 0.4 s is 8 steps of 0.05 s; the world wakes at step 3's time (0.10-0.15 s)
+    assert status.camera_frames_skipped == 0  # no cameras
+
+
+def test_the_exposures_of_dropped_steps_are_counted(world):
+    world.scene = object()  # as if its robots saw with cameras (3 vehicles, each exposing every 2nd step)
+    world.step_index = 4
+    world._skip_to(15, steps_total=600)  # steps 5..14 dropped, 15 is due now
+    assert world.step_index == 14 and world.status.steps_skipped == 10
+    assert world.status.camera_frames_skipped == 15
+    world._skip_to(15, steps_total=600)  # on time: nothing dropped
+    world._skip_to(700, steps_total=600)  # never past the end
+    assert world.step_index == 599 and world.status.steps_skipped == 10 + 585
+    world.scene = None

@@ -33,6 +33,7 @@ def test_a_realtime_run_kept_its_pace_unless_one_of_its_figures_says_otherwise()
     for changes, words in (({"realtime_factor": 0.8}, "realtime factor 0.8"),
                            ({"world_stall_s": 2.5}, "stalled for 2.5 s"),
                            ({"world_step_overruns": 7}, "7 of 300 world steps"),
+                           ({"world_steps_skipped": 7}, "dropped 7 of 300 steps"),
                            ({"loop_deadline_miss_ratio": 0.121}, "12.1% of their loop deadlines"),
                            ({"superseded": 236}, "236 vehicle batches replaced unread"),
                            ({"watchdog_holds": 8}, "held vehicles 8 times")):
