@@ -45,6 +45,11 @@ class FloorParams:
     rgb1: tuple[float, float, float] = (0.32, 0.34, 0.38)
     rgb2: tuple[float, float, float] = (0.62, 0.63, 0.66)
     texture_px: int = 512
+    # MuJoCo draws a plane as a grid of quads this far apart (the plane's third size; at most 200 a side from the
+    # centre): rendering-only. At 0.1 m the 120 m floor was 400 x 400 quads and, seen from a quadrotor's 2 m, cost
+    # 10-14 ms of llvmpipe CPU per 320x240 frame; at 1 m 4-5 ms (issue 31). Only the floor's grey pixels change (the
+    # checker's edge marks move by a pixel here and there): no pixel of marker colour does (tests/sim/test_floor_grid.py)
+    render_grid_m: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -152,7 +157,7 @@ class MjcfModel:
             "geom",
             name="floor",
             type="plane",
-            size=format_values((params.half_size_m, params.half_size_m, 0.1)),
+            size=format_values((params.half_size_m, params.half_size_m, params.render_grid_m)),
             material="floor",
             contype="1",
             conaffinity="1",
