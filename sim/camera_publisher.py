@@ -55,14 +55,24 @@ class CameraPublisher:
                     everyone: bool = False) -> int:
         """Expose and publish every vehicle due at `step` (all of them when `everyone`); returns how many.
 
-        vehicle_clocks_s: each vehicle's autopilot clock now (simulated MAVLink autopilots), stamped on its frame as
-        an autopilot-triggered camera's capture is; target_k: the [target] iteration the exposures belong to."""
-        published = 0
-        for i in range(self.config.count):
-            if everyone or self.config.exposes(i, step):
-                self.publish(i, step, time_s, vehicle_clocks_s[i] if vehicle_clocks_s is not None else -1.0, target_k)
-                published += 1
-        return published
+        Every camera due is drawn in one pass (CameraRig.render_many). vehicle_clocks_s: each vehicle's autopilot
+        clock now (simulated MAVLink autopilots), stamped on its frame as an autopilot-triggered camera's capture is;
+        target_k: the [target] iteration the exposures belong to."""
+        due = [i for i in range(self.config.count) if everyone or self.config.exposes(i, step)]
+        if not due:
+            return 0
+        started = time.perf_counter()
+        cameras = [(i, k) for i in due for k in range(self.rig.camera_count(i))]
+        frames = self.rig.render_many(cameras)
+        self.render_s += time.perf_counter() - started
+        self.frames += len(frames)
+        by_vehicle: dict[int, list] = {i: [] for i in due}
+        for (i, _), frame in zip(cameras, frames):
+            by_vehicle[i].append(frame)
+        for i in due:
+            self._send(i, by_vehicle[i], step, time_s, vehicle_clocks_s[i] if vehicle_clocks_s is not None else -1.0,
+                       target_k)
+        return len(due)
 
     def publish(self, vehicle: int, step: int, time_s: float, vehicle_time_s: float = -1.0,
                 target_k: int = -1) -> None:
@@ -70,6 +80,11 @@ class CameraPublisher:
         frames = self.rig.render_vehicle(vehicle)
         self.render_s += time.perf_counter() - started
         self.frames += len(frames)
+        self._send(vehicle, frames, step, time_s, vehicle_time_s, target_k)
+
+    def _send(self, vehicle: int, frames: list, step: int, time_s: float, vehicle_time_s: float,
+              target_k: int) -> None:
+        """One CameraMsg of vehicle's frames (every camera of one exposure)."""
         images = []
         for frame, (name, intrinsics, position, rotation) in zip(frames, self._mounts[vehicle]):
             images.append(CameraImage(name=name, width_px=frame.image.shape[1], height_px=frame.image.shape[0],

@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 
 from control.camera_model import MUJOCO_TO_CV, CameraMount, Intrinsics
+from sim.camera_atlas import CameraAtlas
 from sim.physics import PhysicsWorld
 
 
@@ -60,6 +61,7 @@ class CameraRig:
         )
         self._renderer: mujoco.Renderer | None = mujoco.Renderer(model, self.height_px, self.width_px)
         self._segmentation_renderer: mujoco.Renderer | None = None  # made on first use
+        self._atlas: CameraAtlas | None = None  # render_many's framebuffer, made on first use
 
     def camera_count(self, vehicle: int) -> int:
         """How many cameras vehicle `vehicle` carries."""
@@ -90,7 +92,23 @@ class CameraRig:
         world = self.world
         cam = self._camera_id(vehicle, camera)
         self._renderer.update_scene(world.data, camera=cam)
-        image = self._renderer.render()
+        return self._frame(vehicle, camera, self._renderer.render())
+
+    def render_many(self, cameras: list[tuple[int, int]]) -> list[CameraFrame]:
+        """Each (vehicle, camera) at the world's current state, drawn side by side and read back together
+        (sim/camera_atlas.py): the first is `render`'s frame exactly, the others the same to one level in a few pixels (up to 0.12 % of them, measured)."""
+        if self._renderer is None:
+            raise RuntimeError("CameraRig is closed")
+        if len(cameras) <= 1:
+            return [self.render(vehicle, camera) for vehicle, camera in cameras]
+        ids = [self._camera_id(vehicle, camera) for vehicle, camera in cameras]
+        if self._atlas is None:
+            self._atlas = CameraAtlas(self.world.model, self.width_px, self.height_px)
+        images = self._atlas.render(self.world.data, ids)
+        return [self._frame(vehicle, camera, image) for (vehicle, camera), image in zip(cameras, images)]
+
+    def _frame(self, vehicle: int, camera: int, image: np.ndarray) -> CameraFrame:
+        world = self.world
         position, rotation = self.camera_pose_world(vehicle, camera)
         return CameraFrame(
             vehicle=vehicle,
@@ -132,12 +150,13 @@ class CameraRig:
         return CameraMount(tuple(float(v) for v in offset), rotation_world_body.T @ rotation)
 
     def close(self) -> None:
-        """Release both renderers (colour and segmentation); rendering afterwards raises RuntimeError."""
-        for renderer in (self._renderer, self._segmentation_renderer):
+        """Release every renderer (colour, segmentation, atlas); rendering afterwards raises RuntimeError."""
+        for renderer in (self._renderer, self._segmentation_renderer, self._atlas):
             if renderer is not None:
                 renderer.close()
         self._renderer = None
         self._segmentation_renderer = None
+        self._atlas = None
 
     def __enter__(self) -> "CameraRig":
         return self
