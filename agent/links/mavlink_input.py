@@ -49,6 +49,12 @@ def _console_text(msg) -> bool:
 class TelemetryInput:
     """A mixin of MavlinkVehicle: `_handle(msg, now)` for each message; it sets up everything it uses."""
 
+    def _frame_follows_home(self) -> bool:
+        """In its own frame (local_frame), whether the frame's origin moves to a new HOME_POSITION: until armed with
+        a home known. PX4 sets its home when it arms, then moves its altitude in flight (issue 33), which would move
+        every reported height with it."""
+        return not (self.armed and self._frame_origin is not None)
+
     def _handle(self, msg, now: float) -> None:
         kind = msg.get_type()
         if kind == "BAD_DATA":
@@ -115,7 +121,9 @@ class TelemetryInput:
             if self.swarm_origin is not None:
                 in_swarm = local_origin_in_swarm_enu(self.home, home_local_enu, self.swarm_origin)
                 if self.local_frame:  # the reading in the autopilot's own frame, its home the origin
-                    self._origin_enu, self._frame_origin = -home_local_enu, tuple((in_swarm + home_local_enu).tolist())
+                    if self._frame_follows_home():
+                        self._origin_enu = -home_local_enu
+                        self._frame_origin = tuple((in_swarm + home_local_enu).tolist())
                 else:
                     self._origin_enu = in_swarm
         elif kind == "SYS_STATUS":

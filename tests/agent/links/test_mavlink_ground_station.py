@@ -153,3 +153,37 @@ def test_in_a_local_frame_an_autopilot_reports_around_its_home_and_says_where_th
     held = flight.truth().position_m.copy()
     flight.run(2.0)
     assert np.linalg.norm(flight.truth().position_m - held) < 0.15
+
+
+class FrameFollowsEveryHome(MavlinkVehicle):
+    """The adapter before: its own frame's origin moved to every HOME_POSITION, in flight too."""
+
+    def _frame_follows_home(self) -> bool:
+        return True
+
+
+def _px4_in_its_own_frame(flight_of, vehicle_class=MavlinkVehicle):
+    """A PX4 reporting in its own frame that moves its home 0.5 m up 1 s after arming (as PX4 SITL does): after the
+    take-off and the shift, the reading's height and the vehicle's (home on the ground at z = 0)."""
+    swarm = GeodeticOrigin()
+    flight = flight_of("px4", origin=swarm, estimate_delay_s=0.5, home_shift_in_flight=(1.0, 0.5))
+    flight.vehicle.close()
+    flight.vehicle = vehicle_class(f"udpin:127.0.0.1:{flight.vehicle_port}", "px4", flight.counters,
+                                   clock=lambda: flight.world.time_s, local_frame=True,
+                                   swarm_origin=(swarm.latitude_deg, swarm.longitude_deg, swarm.altitude_m))
+    asyncio.run(flight.fly(flight.vehicle.connect(timeout_s=5.0)))
+    asyncio.run(flight.fly(flight.vehicle.arm_and_takeoff(2.0, timeout_s=10.0)))
+    flight.run(3.0)  # the home has moved by now
+    return flight.vehicle.latest_state().position_m[2], flight.truth().position_m[2]
+
+
+@pytest.mark.slow
+def test_in_its_own_frame_px4s_heights_stay_above_the_home_it_armed_at_though_px4_moves_it(flight_of):
+    reported, truth = _px4_in_its_own_frame(flight_of)
+    assert truth == pytest.approx(2.0, abs=0.1) and reported == pytest.approx(truth, abs=0.1)
+
+
+@pytest.mark.slow
+def test_control_a_frame_that_follows_px4s_moving_home_reports_every_height_half_a_metre_off(flight_of):
+    reported, truth = _px4_in_its_own_frame(flight_of, FrameFollowsEveryHome)
+    assert reported == pytest.approx(truth - 0.5, abs=0.1)
