@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import threading
 import time
 
 import mujoco
 import numpy as np
 
+from sim.camera_render_thread import CameraRenderThread
 from sim.cameras import CameraRig
 from sim.local_frames import LocalFrames
 from sim.physics import PhysicsWorld
@@ -20,7 +22,10 @@ class CameraPublisher:
     """Renders vehicle i's cameras at its exposure steps (staggered over vehicles) and publishes one CameraMsg.
 
     `hide(i, True)` makes vehicle i's marker invisible to every camera (a fault: the neighbour leaves every view).
-    Close it to release the renderer.
+    publish_due renders a step's exposures before it returns (lockstep: before the step's clock tick). After
+    render_on_thread() (the world's realtime loop) they are drawn on a CameraRenderThread from a copy of the state at
+    the exposure step while the world steps on; exposures due while it still draws the previous step's are counted in
+    `exposures_dropped`, not rendered. Close it to release the renderers.
     """
 
     def __init__(self, physics: PhysicsWorld, config: WorldConfig, transport: Transport, keys: Keys,
@@ -47,20 +52,27 @@ class CameraPublisher:
         self.marker_offset_body_m = tuple(float(v) for v in physics.marker_offsets_body_m[0]) if config.count else (0.0,) * 3
         self.frames = 0
         self.render_s = 0.0
+        self.exposures_dropped = 0  # realtime: vehicle exposures due while the render thread was busy (not rendered)
+        self._render_thread: CameraRenderThread | None = None  # render_on_thread() makes it
+        self._counts = threading.Lock()  # frames and render_s, added to by the render thread
         # serve = ros: each vehicle's forward camera also goes out as its ROS camera (sim/ros_robots.py): called with
         # (vehicle, RGB frame, K 3x3, sim time s)
         self.ros_images = None
 
     def publish_due(self, step: int, time_s: float, vehicle_clocks_s: list[float] | None = None, target_k: int = -1,
-                    everyone: bool = False) -> int:
+                    everyone: bool = False, wait_s: float = 0.0) -> int:
         """Expose and publish every vehicle due at `step` (all of them when `everyone`); returns how many.
 
         Every camera due is drawn in one pass (CameraRig.render_many). vehicle_clocks_s: each vehicle's autopilot
         clock now (simulated MAVLink autopilots), stamped on its frame as an autopilot-triggered camera's capture is;
-        target_k: the [target] iteration the exposures belong to."""
+        target_k: the [target] iteration the exposures belong to. Threaded: the state is copied and drawn on the render
+        thread; while it still draws the previous step's, wait up to wait_s (the world's slack before its next step)
+        for it, then count the exposures as dropped."""
         due = [i for i in range(self.config.count) if everyone or self.config.exposes(i, step)]
         if not due:
             return 0
+        if self._render_thread is not None and self.ros_images is None:  # ROS images stay on the main thread
+            return self._submit(due, step, time_s, vehicle_clocks_s, target_k, wait_s)
         started = time.perf_counter()
         cameras = [(i, k) for i in due for k in range(self.rig.camera_count(i))]
         frames = self.rig.render_many(cameras)
@@ -74,6 +86,44 @@ class CameraPublisher:
                        target_k)
         return len(due)
 
+    def _submit(self, due: list[int], step: int, time_s: float, vehicle_clocks_s: list[float] | None,
+                target_k: int, wait_s: float) -> int:
+        """Hand the due exposures to the render thread (the state copied now); 0, counted as dropped, while it is
+        still busy after wait_s."""
+        if wait_s > 0.0 and self._render_thread.busy:
+            self._render_thread.wait_idle(wait_s)
+        cameras = [(i, k) for i in due for k in range(self.rig.camera_count(i))]
+        stamps = [(i, step, time_s, vehicle_clocks_s[i] if vehicle_clocks_s is not None else -1.0, target_k,
+                   self._attitude(i)) for i in due]
+        ids = [int(self.rig.camera_ids_by_vehicle[i][k]) for i, k in cameras]
+        if not self._render_thread.submit(self.physics.data, ids, (cameras, stamps)):
+            self.exposures_dropped += len(due)
+            return 0
+        return len(due)
+
+    def render_on_thread(self) -> None:
+        """From now on draw the exposures on a render thread (made now, before the run: its GL context takes ~0.5 s)."""
+        if self._render_thread is None:
+            self._render_thread = CameraRenderThread(self.physics, self.rig.width_px, self.rig.height_px,
+                                                     self._deliver)
+
+    def _deliver(self, payload: tuple, images: list[np.ndarray], render_s: float) -> None:
+        """On the render thread: one CameraMsg per exposed vehicle, stamped with its exposure step's values."""
+        cameras, stamps = payload
+        with self._counts:
+            self.render_s += render_s
+            self.frames += len(images)
+        by_vehicle: dict[int, list] = {i: [] for i, *_ in stamps}
+        for (i, _), image in zip(cameras, images):
+            by_vehicle[i].append(image)
+        for i, step, time_s, vehicle_time_s, target_k, quaternion in stamps:
+            self._put(i, by_vehicle[i], step, time_s, vehicle_time_s, target_k, quaternion)
+
+    def wait_rendered(self) -> None:
+        """Realtime: wait until the exposures in flight are published (no-op when none are)."""
+        if self._render_thread is not None and not self._render_thread.wait_idle():
+            raise RuntimeError("the camera render thread did not finish its step")
+
     def publish(self, vehicle: int, step: int, time_s: float, vehicle_time_s: float = -1.0,
                 target_k: int = -1) -> None:
         started = time.perf_counter()
@@ -85,19 +135,28 @@ class CameraPublisher:
     def _send(self, vehicle: int, frames: list, step: int, time_s: float, vehicle_time_s: float,
               target_k: int) -> None:
         """One CameraMsg of vehicle's frames (every camera of one exposure)."""
-        images = []
-        for frame, (name, intrinsics, position, rotation) in zip(frames, self._mounts[vehicle]):
-            images.append(CameraImage(name=name, width_px=frame.image.shape[1], height_px=frame.image.shape[0],
-                                      intrinsics_px=intrinsics, mount_position_body_m=position,
-                                      mount_rotation_body_camera=rotation,
-                                      rgb=np.ascontiguousarray(frame.image).tobytes()))
         if self.ros_images is not None and frames:
             self.ros_images(vehicle, frames[0].image, self.forward_intrinsics(vehicle), time_s)
+        self._put(vehicle, [frame.image for frame in frames], step, time_s, vehicle_time_s, target_k,
+                  self._attitude(vehicle))
+
+    def _attitude(self, vehicle: int) -> tuple[float, ...]:
+        """Vehicle's attitude now (wxyz), in its odometry frame under frame = local: what its IMU reports."""
         quaternion = self.physics.vehicle_state(vehicle).quaternion_wxyz
         if self.local_frames is not None:
             quaternion = self.local_frames.quaternion_in_odometry(vehicle, quaternion)
+        return tuple(float(c) for c in quaternion)
+
+    def _put(self, vehicle: int, frames: list[np.ndarray], step: int, time_s: float, vehicle_time_s: float,
+             target_k: int, quaternion: tuple[float, ...]) -> None:
+        images = []
+        for image, (name, intrinsics, position, rotation) in zip(frames, self._mounts[vehicle]):
+            images.append(CameraImage(name=name, width_px=image.shape[1], height_px=image.shape[0],
+                                      intrinsics_px=intrinsics, mount_position_body_m=position,
+                                      mount_rotation_body_camera=rotation,
+                                      rgb=np.ascontiguousarray(image).tobytes()))
         self._out[vehicle].put(encode(CameraMsg(
-            agent=vehicle, step=step, time_s=time_s, quaternion_wxyz=tuple(float(c) for c in quaternion),
+            agent=vehicle, step=step, time_s=time_s, quaternion_wxyz=quaternion,
             marker_offset_body_m=self.marker_offset_body_m, images=images, vehicle_time_s=vehicle_time_s,
             target_k=target_k)))
 
@@ -108,12 +167,19 @@ class CameraPublisher:
 
     def hide(self, vehicle: int, hidden: bool) -> None:
         """Make vehicle's marker transparent (hidden) or restore its colour."""
+        self.wait_rendered()  # the render thread reads the model's colours: never change them under it
         geom = self._marker_geoms[vehicle]
         self.physics.model.geom_rgba[geom, 3] = 0.0 if hidden else self._marker_alpha[vehicle]
 
     @property
     def render_ms_per_frame(self) -> float:
-        return 1e3 * self.render_s / self.frames if self.frames else 0.0
+        """Wall ms per frame drawn (on the render thread in realtime: GIL waits beside physics included)."""
+        with self._counts:
+            return 1e3 * self.render_s / self.frames if self.frames else 0.0
 
     def close(self) -> None:
+        """Finish and close the render thread (its renderers released in it), then the main thread's renderers."""
+        if self._render_thread is not None:
+            render_thread, self._render_thread = self._render_thread, None
+            render_thread.close()
         self.rig.close()

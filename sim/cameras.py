@@ -102,10 +102,23 @@ class CameraRig:
         if len(cameras) <= 1:
             return [self.render(vehicle, camera) for vehicle, camera in cameras]
         ids = [self._camera_id(vehicle, camera) for vehicle, camera in cameras]
+        images = self.images_at(self.world.data, ids)
+        return [self._frame(vehicle, camera, image) for (vehicle, camera), image in zip(cameras, images)]
+
+    def images_at(self, data: mujoco.MjData, camera_ids: list[int]) -> list[np.ndarray]:
+        """(H, W, 3) uint8 RGB of each MuJoCo camera id at `data`'s state (the world's, or a copy of it), as
+        render_many draws them: one camera with the colour renderer, several side by side in the atlas."""
+        if self._renderer is None:
+            raise RuntimeError("CameraRig is closed")
+        if len(camera_ids) <= 1:
+            images = []
+            for camera_id in camera_ids:
+                self._renderer.update_scene(data, camera=int(camera_id))
+                images.append(self._renderer.render())
+            return images
         if self._atlas is None:
             self._atlas = CameraAtlas(self.world.model, self.width_px, self.height_px)
-        images = self._atlas.render(self.world.data, ids)
-        return [self._frame(vehicle, camera, image) for (vehicle, camera), image in zip(cameras, images)]
+        return self._atlas.render(data, camera_ids)
 
     def _frame(self, vehicle: int, camera: int, image: np.ndarray) -> CameraFrame:
         world = self.world

@@ -108,6 +108,7 @@ class World:
         self._stop = False
         self._wall0 = time.monotonic()
         self._prestart_s = 0.0
+        self._next_step_due = 0.0  # realtime: when the next step is due (monotonic s); a busy render thread has till then
         self.endpoints = []  # simulated autopilots: these vehicles take setpoints over MAVLink, not Zenoh
         if config.mavlink_endpoints:
             from sim.mavlink_endpoint import MavlinkEndpoint
@@ -266,7 +267,8 @@ class World:
                                     self._proximity_rng if self._started else self._announce_proximity_rng)
         elif clock:  # exposures belong to the run: none before the start
             exposed = self.cameras.publish_due(k, t, self._camera_clocks_s(),
-                                               self.target.iteration if self.target is not None else -1)
+                                               self.target.iteration if self.target is not None else -1,
+                                               wait_s=max(0.0, self._next_step_due - time.monotonic()))
             if self._started:
                 self.status.published += exposed
         # one conversion of every vehicle's state to Python floats, then one message per vehicle (or per batch): a
@@ -349,8 +351,11 @@ class World:
         self.status.realtime_factor = self.physics.time_s / wall if wall > 0 else 0.0
         self.status.final = final
         if self.cameras is not None:
+            if final:  # realtime: the last step's exposures, still being drawn, are in the final counts
+                self.cameras.wait_rendered()
             self.status.camera_frames = self.cameras.frames
             self.status.render_ms_per_frame = self.cameras.render_ms_per_frame
+            self.status.camera_exposures_dropped = self.cameras.exposures_dropped
         self._status_out.put(encode(self.status))
 
     # ------------------------------------------------------------------ loops
@@ -399,6 +404,8 @@ class World:
         """Announce the initial state until ops/start, then step until duration_s."""
         cfg = self.config
         steps_total = int(round(cfg.duration_s / cfg.control_period_s))
+        if self.cameras is not None and not cfg.lockstep:  # physics steps on while a thread draws the exposures
+            self.cameras.render_on_thread()
         while not self._started and not self._stop:
             self._publish(clock=False)  # state for readiness; no clock: nobody acts before the start
             # autopilots keep their heartbeat before the start; their clock = sim time + time waited
@@ -430,8 +437,9 @@ class World:
                 self._step_physics(cfg.control_period_s)
                 self.step_index += 1
                 self._note_step_gap()
+                self._next_step_due = schedule0 + self.step_index * cfg.control_period_s
                 self._publish()
-                target = schedule0 + self.step_index * cfg.control_period_s
+                target = self._next_step_due
                 delay = target - time.monotonic()
                 if delay < -cfg.control_period_s:
                     self.status.step_overruns += 1

@@ -425,5 +425,6 @@ class WorldStatusMsg(Message, kw_only=True):
     render_ms_per_frame: Real = 0.0
     steps_skipped: int = 0             # external vehicles: wall-clock steps the world had no time for (not measured)
     camera_frames_skipped: int = 0     # external vehicles: camera exposures due in those steps (not rendered)
+    camera_exposures_dropped: int = 0  # realtime vision: exposures due while the render thread drew the last (not rendered)
     hidden: list[AgentId] = []         # vision: vehicles whose marker is hidden from every camera (fault)
     final: bool = False

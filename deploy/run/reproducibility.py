@@ -10,6 +10,7 @@ PACE_MAX_AGENT_MISS_RATIO = 0.10      # of any one agent's ticks (a starved host
 PACE_MAX_SUPERSEDED_RATIO = 0.02      # vehicle batches replaced unread, per agent tick
 PACE_MAX_STEP_OVERRUN_RATIO = 0.02    # of the world's steps
 PACE_MIN_TICK_RATIO = 0.9             # agent ticks run (a late tick skips the periods it missed) over those due
+PACE_MAX_EXPOSURES_DROPPED_RATIO = 0.02  # vision: camera exposures due while the world's render thread was busy
 
 
 def reproducibility(summary: dict, *, deadline_misses: int, lockstep_deadline_s: float) -> dict:
@@ -36,10 +37,11 @@ def reproducibility(summary: dict, *, deadline_misses: int, lockstep_deadline_s:
 
 
 def pace(summary: dict, *, world_steps: int, agent_ticks: int, ticks_due: float | None = None,
-         agent_miss_ratios: dict[int, float] | None = None) -> dict:
+         agent_miss_ratios: dict[int, float] | None = None, exposures: tuple[int, int] = (0, 0)) -> dict:
     """Realtime: `kept_pace` and, when not, `pace_missed_because` (the figures that say the run lacked the CPU).
     `ticks_due`: the agents' loop ticks the run's duration holds (None where faults change who runs);
-    `agent_miss_ratios`: each agent's own share of late ticks. Lockstep keeps no pace: None."""
+    `agent_miss_ratios`: each agent's own share of late ticks; `exposures`: vision's (rendered, dropped) vehicle
+    exposures. Lockstep keeps no pace: None."""
     if summary["mode"] == "lockstep":
         return {"kept_pace": None, "pace_missed_because": []}
     because: list[str] = []
@@ -63,6 +65,10 @@ def pace(summary: dict, *, world_steps: int, agent_ticks: int, ticks_due: float 
         worst = max(agent_miss_ratios[i] for i in starved)
         because.append(f"agents {starved[:10]} each missed over {PACE_MAX_AGENT_MISS_RATIO:.0%} of their loop "
                        f"deadlines (worst {worst:.1%})")
+    rendered, dropped = exposures
+    if dropped > PACE_MAX_EXPOSURES_DROPPED_RATIO * max(rendered + dropped, 1):
+        because.append(f"the world's render thread was busy for {dropped} of {rendered + dropped} camera exposures "
+                       f"(dropped)")
     if ticks_due and agent_ticks < PACE_MIN_TICK_RATIO * ticks_due:  # none reported at all counts as none run
         because.append(f"agents ran {agent_ticks} of the {ticks_due:.0f} loop ticks due")
     superseded = summary["messages"]["superseded"]

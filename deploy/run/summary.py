@@ -270,8 +270,10 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
     ticks_due = None if record.faults_applied else s.agents.count * s.control.rate_hz * sim_s
     miss_ratios = {i: st.counters.deadline_misses / st.counters.ticks for i, st in record.statuses.items()
                    if st.counters.ticks}
+    exposures = ((ws.camera_frames // max(s.sensing.cameras, 1), ws.camera_exposures_dropped)
+                 if ws and s.sensing.mode == "vision" else (0, 0))
     summary.update(pace(summary, world_steps=ws.step if ws else 0, agent_ticks=ticks, ticks_due=ticks_due,
-                        agent_miss_ratios=miss_ratios))
+                        agent_miss_ratios=miss_ratios, exposures=exposures))
     if s.security.enabled:  # plain runs keep their keys
         summary["security"] = {"enabled": True, "keys": s.security.keys, "router_tls": record.router_tls}
     outages = _link_outages(record)
@@ -299,6 +301,7 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
             "perception_ms_per_frame_mean": round(float(np.mean(perception)), 3) if perception else None,
             "frames_skipped": sum(st.frames_skipped for st in record.statuses.values()),
             "world_frames_skipped": ws.camera_frames_skipped if ws else 0,  # external vehicles: not rendered in time
+            "world_exposures_dropped": ws.camera_exposures_dropped if ws else 0,  # realtime: render thread busy
             "perception_errors": sum(st.perception_errors for st in record.statuses.values()),
         }
     qp = _qp_times(record)

@@ -72,3 +72,11 @@ def test_one_starved_agent_is_not_hidden_by_the_whole_runs_totals():
     got = pace(_summary("realtime"), world_steps=300, agent_ticks=2100, agent_miss_ratios={**ratios, 5: 0.3})
     assert got["kept_pace"] is False and got["pace_missed_because"] == [
         "agents [5] each missed over 10% of their loop deadlines (worst 30.0%)"]
+
+
+def test_a_vision_run_whose_render_thread_dropped_exposures_did_not_keep_pace():
+    """Realtime vision: exposures due while the world's render thread still drew the previous step's are dropped
+    (sim/camera_render_thread.py); over 2 % of them means the run lacked the CPU. The control: 2 % passes."""
+    got = pace(_summary("realtime"), world_steps=300, agent_ticks=2100, exposures=(2000, 100))
+    assert got["kept_pace"] is False and "busy for 100 of 2100 camera exposures" in got["pace_missed_because"][0]
+    assert pace(_summary("realtime"), world_steps=300, agent_ticks=2100, exposures=(2058, 42))["kept_pace"] is True
