@@ -6,10 +6,11 @@ build folder), no hand-sent messages. Connect (PX4's arming checks passed), arm 
 Measured (issue 33, PX4 main 02e73e3b): the adapter streams what PX4 asks (OFFBOARD held all leg, velocity-only type
 mask 0x0DC7 in LOCAL_NED, the same 0.5 m/s east in every setpoint, 20-25 Hz). The legs on the truth still vary from
 boot to boot, from -1.3 to 2.4 m east and up to 1.7 m sideways, at load 1.6 as at load 40-60. PX4's own log (ulog,
-read with pyulog) says why: after take-off its EKF2 learns an accelerometer bias that SIH does not simulate (-0.40 m/s2
-on x, its EKF2_ABL_LIM limit, by 30 s), so its tilt runs 2-3 deg off the truth and its velocity up to 0.73 m/s off
-(std 0.30), while the GNSS velocity it fuses is within 0.08 m/s of the truth, SIH's accelerometer within 1.8 deg and
-6 % of the truth's specific force, PX4's clock 98 % of the wall clock and the lockstep IMU interval exactly 4 ms.
+read with pyulog) says where: after take-off its EKF2's state leaves the truth, with an accelerometer bias SIH does not
+simulate (-0.40 m/s2 on x, its EKF2_ABL_LIM limit, by 30 s; with bias learning off the legs are no better), its tilt
+2-3 deg off and its velocity up to 0.73 m/s off (std 0.30); in its own position hold the truth wanders 2.2 m.
+Meanwhile the GNSS velocity it fuses is within 0.08 m/s of the truth, SIH's accelerometer within 1.8 deg and 6 % of
+the truth's specific force, PX4's clock 98 % of the wall clock and the lockstep IMU interval exactly 4 ms.
 PX4 steers its own estimate onto the command; the estimate, not the command, is off. So the distance is an expected
 failure here, kept to measure it, and the first test asserts only what the adapter controls."""
 
@@ -128,9 +129,9 @@ def test_adapter_flies_px4_sih_arms_first_time_holds_offboard_through_the_leg_an
     assert px4.stop() is not None and px4.process.poll() is not None  # reaped
 
 
-@pytest.mark.xfail(reason="PX4 SIH's EKF2 learns an accelerometer bias SIH does not have (to its 0.4 m/s2 limit) "
-                          "after take-off, so its velocity estimate runs up to 0.7 m/s off the truth (measured, issue "
-                          "33): 0.5 m/s east for 5 s moved the truth -1.3 to 2.4 m east, up to 1.7 m sideways",
+@pytest.mark.xfail(reason="PX4 SIH's EKF2 estimate leaves its ground truth after take-off (velocity up to 0.7 m/s "
+                          "off, tilt 2-3 deg; its own position hold wanders 2.2 m), measured in issue 33: 0.5 m/s "
+                          "east for 5 s moved the truth -1.3 to 2.4 m east, up to 1.7 m sideways",
                    strict=False)
 def test_px4_sih_east_leg_covers_the_commanded_distance_on_the_ground_truth(px4):
     flown = _fly_east_leg(px4)
