@@ -13,6 +13,7 @@ import numpy as np
 
 from agent.algorithm import Observation
 from agent.clock import SimClock, Tick, WallClock
+from agent.clock_ticks import ClockTicks
 from agent.config import AgentConfig
 from agent.control_stage import Command, ControlStage
 from agent.links import SharedSources
@@ -26,7 +27,7 @@ from control.saturation import saturate_speed
 from transport.bridge import pump_until
 from transport.faults import FaultLayer
 from transport.keys import Keys
-from transport.messages import (ClockTick, Counters, HoldSpan, OpsMsg, SharedBearing, ShareMsg, StatusMsg,
+from transport.messages import (Counters, HoldSpan, OpsMsg, SharedBearing, ShareMsg, StatusMsg,
                                 VehicleStateMsg, decode_counted, encode)
 from transport.session import Transport
 
@@ -129,8 +130,11 @@ class Agent:
         t, k, cfg = self.transport, self.keys, self.config
         # a lockstep agent waits for its inputs and is woken by each; a wall-clock agent drains them at its ticks
         w = self._wakeup if cfg.lockstep else None
-        self._clock_in = t.subscribe(k.world_clock(), maxlen=16, wakeup=w) if cfg.lockstep else None
-        self._following = self.shares.follow(cfg.agent_id, cfg.neighbours, self._take_share, self.counters, w)
+        # the process's agents read one subscription to world/clock (agent.clock_ticks)
+        self._clock_in = (self._shared.kept("clock_ticks", lambda: ClockTicks(t, k)).reader(w) if cfg.lockstep
+                          else None)
+        self._following = self.shares.follow(cfg.agent_id, cfg.neighbours, self._take_share, self.counters, w,
+                                             deliver_many=self._take_shares if cfg.lockstep else None)
         alive, ops = f"{k.prefix}/agent/*", k.ops("**")
         if cfg.lockstep:
             self._alive_in = t.watch_liveliness(alive, maxlen=256, wakeup=w)
@@ -265,9 +269,8 @@ class Agent:
     def pump_clock(self) -> None:
         """Lockstep: take in the world's clock ticks (all a process waiting for the next step needs to look at)."""
         if self._clock_in is not None:
-            for item in self._clock_in.drain():
-                tick = decode_counted(item.payload, ClockTick, self.counters)
-                if tick is not None and isinstance(self.clock, SimClock):
+            for tick in self._clock_in.take(self.counters):
+                if isinstance(self.clock, SimClock):
                     self.clock.feed(tick.step, tick.time_s)
                     self._dt_s = tick.dt_s
 
@@ -297,6 +300,13 @@ class Agent:
             self.faults.offer(share.agent, share, share.time_s, earliest_s=share.time_s + self._dt_s)
         else:
             self.faults.offer(share.agent, share, self.clock.now_s())
+
+    def _take_shares(self, shares: list[ShareMsg]) -> None:
+        """Lockstep: `_take_share` of each valid share, in order, in one call (seen, then offered to the fault layer
+        as each at its step's time, never used before the next step)."""
+        self.table.seen_all(shares)
+        dt_s = self._dt_s
+        self.faults.offer_all([(share.agent, share, share.time_s, share.time_s + dt_s) for share in shares])
 
     def _take_ops(self, key: str, payload: bytes) -> None:
         ops = decode_counted(payload, OpsMsg, self.counters)
@@ -450,9 +460,7 @@ class Agent:
         if self.counters.ticks == 1:
             for entry in self.table.entries.values():  # a neighbour is not stale before we start
                 entry.received_s = tick.time_s
-        for share in self.faults.release(tick.time_s):
-            self.table.update(share, tick.time_s)
-            self.counters.received += 1
+        self.counters.received += self.table.update_all(self.faults.release(tick.time_s), tick.time_s)
         state, sense = self.vehicle.latest_state(), self.sensing.latest()
         # `received` counts what the loop takes in (one new state, one new sense, each share the link delivered):
         # counted here rather than on arrival so a seeded lockstep run reports the same numbers every time

@@ -4,6 +4,8 @@ bearing+distance (eq. 23) formation laws and IBVR's apparent-area law (eq. 13), 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from types import MappingProxyType
 
 import numpy as np
 
@@ -51,6 +53,7 @@ class BearingLaw(FormationLaw):
         self._planar = self.dimension == 2
         # the desired bearing as eq. 20's kernel takes it (unit, z dropped in 2-D)
         self._desired_unit = {j: unit_row(b, self._planar) for j, b in self.desired_bearing.items()}
+        self._desired_units_view = MappingProxyType(self._desired_unit)
 
     @property
     def gain(self) -> float:
@@ -63,6 +66,11 @@ class BearingLaw(FormationLaw):
     def desired_unit(self, neighbour: int) -> tuple[float, float, float] | None:
         """t*_ij as eq. 20's kernel takes it (unit, z dropped in 2-D), None when it has none."""
         return self._desired_unit[neighbour]
+
+    @property
+    def desired_units(self) -> Mapping[int, tuple[float, float, float] | None]:
+        """`desired_unit` of every neighbour, read-only (the batch law reads a hundred rows a step)."""
+        return self._desired_units_view
 
     def velocity(self, obs: Observation) -> tuple[float, float, float]:
         """Tron eq. 20 in floats on rows built here (the public function checks its inputs; these need no check)."""

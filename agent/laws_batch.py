@@ -40,17 +40,35 @@ def batch_commands(stages: Sequence[ControlStage], observations: Sequence[Observ
 
 
 def _velocities(laws: Sequence, observations: Sequence[Observation], gain: float, planar: bool) -> np.ndarray:
-    """Tron eq. 20 for each (law, observation), the rows of all of them padded to the most measured."""
+    """Tron eq. 20 for each (law, observation), the rows of all of them padded to the most measured.
+
+    Each neighbour's bearing to me is looked up in an index of its share's rows made once per share for all the
+    agents that read it (BearingLaw.mutual_bearings searches the rows per measurement: the same first match)."""
     width = max(len(obs.measurements) for obs in observations)
     measured: list = []
     desired: list = []
     mutual: list = []
+    index: dict[int, dict] = {}  # id(a share's rows) -> {neighbour: its first bearing}: the shares outlive the call
+    nan3 = _NAN3
     for law, obs in zip(laws, observations):
         rows = obs.measurements
-        measured += [m.bearing_world for m in rows]
-        desired += [law.desired_unit(m.neighbour) or _NAN3 for m in rows]
-        mutual += [b or _NAN3 for b in law.mutual_bearings(obs)]
-        pad = [_NAN3] * (width - len(rows))
+        me, shares, units = law.agent_id, obs.shares, law.desired_units
+        for m in rows:
+            j = m.neighbour
+            measured.append(m.bearing_world)
+            desired.append(units[j] or nan3)
+            share = shares.get(j)
+            if share is None:
+                mutual.append(nan3)
+                continue
+            shared = share.bearings
+            found = index.get(id(shared))
+            if found is None:
+                found = index[id(shared)] = {}
+                for row in shared:
+                    found.setdefault(row.neighbour, row.bearing_world)
+            mutual.append(found.get(me) or nan3)
+        pad = [nan3] * (width - len(rows))
         measured += pad
         desired += pad
         mutual += pad

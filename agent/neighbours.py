@@ -60,6 +60,28 @@ class NeighbourTable:
         entry.share, entry.received_s, entry.last_seq = share, now_s, share.seq
         return True
 
+    def update_all(self, shares: list[ShareMsg], now_s: float) -> int:
+        """`update(share, now_s)` for each share in order, in one call (a lockstep agent releases a few a tick);
+        returns how many each update was asked about (every one, as `received` counts them)."""
+        entries = self.entries
+        for share in shares:
+            entry = entries.get(share.agent)
+            if entry is None:
+                continue
+            if share.seq <= entry.last_seq:
+                entry.duplicates += 1
+                continue
+            entry.share, entry.received_s, entry.last_seq = share, now_s, share.seq
+        return len(shares)
+
+    def seen_all(self, shares: list[ShareMsg]) -> None:
+        """`seen(share.agent, share.step)` for each share, in one call."""
+        entries = self.entries
+        for share in shares:
+            entry = entries.get(share.agent)
+            if entry is not None and share.step > entry.seen_step:
+                entry.seen_step = share.step
+
     def set_alive(self, j: int, alive: bool, now_s: float | None = None) -> None:
         """Liveliness of j; a neighbour that comes back (restarted) starts with a fresh entry."""
         entry = self.entries.get(j)

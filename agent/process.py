@@ -96,7 +96,7 @@ async def run_agents(configs: Sequence[AgentConfig], session: SessionConfig,
                 stop_all()
             watcher = asyncio.create_task(watch())
         listener = asyncio.create_task(group.listen())
-        process_started(stop_all, loop)
+        process_started(stop_all, loop, lockstep=all(c.lockstep for c in configs))
         if len(made) > 1 and all(not a.config.lockstep for a in made) and len({a.config.rate_hz for a in made}) == 1:
             await group.tick_together(shared)
         elif process_wakeup is not None:

@@ -58,10 +58,12 @@ class Following(Protocol):
 class Shares(Protocol):
     """The process's share traffic, whichever way it travels. Each agent `follow()`s its neighbours, its
     `deliver(share)` called with each valid share inside `poll()`; `publish()` sends its own share. A bad share is
-    counted in each follower's decode_errors or rejected, and dropped."""
+    counted in each follower's decode_errors or rejected, and dropped. With `deliver_many`, a way may hand a follower
+    several valid shares in one call instead (in the order `deliver` would have been called with them)."""
 
     def follow(self, agent_id: int, neighbours: Sequence[int], deliver: Callable[[ShareMsg], None],
-               counters: Counters, wakeup: asyncio.Event | None) -> Following: ...
+               counters: Counters, wakeup: asyncio.Event | None,
+               deliver_many: Callable[[list[ShareMsg]], None] | None = None) -> Following: ...
     def unfollow(self, following: Following) -> None: ...
     def publish(self, share: ShareMsg) -> None: ...
     def poll(self) -> None: ...
@@ -93,7 +95,8 @@ class KeyShares:
         self._out: dict[int, object] = {}
 
     def follow(self, agent_id: int, neighbours: Sequence[int], deliver: Callable[[ShareMsg], None],
-               counters: Counters, wakeup: asyncio.Event | None) -> Following:
+               counters: Counters, wakeup: asyncio.Event | None,
+               deliver_many: Callable[[list[ShareMsg]], None] | None = None) -> Following:
         t, maxlen, inbox = self._transport, 64 * max(1, len(neighbours)), None
         for j in neighbours:
             key = self._keys.agent_share(j)
@@ -135,12 +138,15 @@ class KeyShares:
 
 
 class _BatchFollower:
-    __slots__ = ("deliver", "counters", "wakeup")
+    __slots__ = ("deliver", "counters", "wakeup", "deliver_many", "taken")
     dropped_overflow = 0  # a batch inbox is the process's, not one agent's
 
     def __init__(self, deliver: Callable[[ShareMsg], None], counters: Counters,
-                 wakeup: asyncio.Event | None = None) -> None:
+                 wakeup: asyncio.Event | None = None,
+                 deliver_many: Callable[[list[ShareMsg]], None] | None = None) -> None:
         self.deliver, self.counters, self.wakeup = deliver, counters, wakeup
+        self.deliver_many = deliver_many
+        self.taken: list[ShareMsg] = []  # the valid shares of the batch being taken in, for deliver_many
 
 
 class BatchShares:
@@ -152,10 +158,12 @@ class BatchShares:
     counters). Published shares leave as one ShareBatchMsg per batch when the loop next runs its ready
     callbacks, after every agent woken in this loop iteration has acted.
 
-    `local`: on the wall clock, the agents of this process. Their shares reach the process's followers at the
-    next `poll()` as published (our own code made and checked them: no encode, decode or check on the way), and a
-    batch of local agents only is not subscribed to; a batch the process shares with others (hosts that split a
-    span) is, its local senders skipped. Lockstep runs take every share off the wire, as they always did.
+    `local`: the agents of this process. Their shares reach the process's followers at the next `poll()` as
+    published (our own code made and checked them: no encode, decode or check on the way), and a batch of local
+    agents only is not subscribed to; a batch the process shares with others (hosts that split a span) is, its
+    local senders skipped. In lockstep too (issue 35: decoding its own batch was a tenth of a lockstep process's
+    time): what an agent takes from a share is released by sim time, not by when the share came, so a run is the
+    same bit for bit whichever way a share arrived.
     """
 
     def __init__(self, transport: Transport, keys: Keys, batches: tuple[tuple[int, int], ...], *,
@@ -170,7 +178,7 @@ class BatchShares:
         self._followers: dict[int, list[_BatchFollower]] = {}
         self._first_counters: Counters | None = None
         self._out: dict[tuple[int, int], PerIteration[ShareMsg]] = {}
-        self._local = frozenset() if lockstep else frozenset(local)
+        self._local = frozenset(local)
         self._local_shares: list[ShareMsg] = []  # published here since the last poll, for local followers
 
     def _span_of(self, agent: int) -> tuple[int, int]:
@@ -185,13 +193,17 @@ class BatchShares:
             event.set()
 
     def follow(self, agent_id: int, neighbours: Sequence[int], deliver: Callable[[ShareMsg], None],
-               counters: Counters, wakeup: asyncio.Event | None) -> Following:
-        """`deliver(share)` is called with each valid share of these neighbours (on the loop, inside `poll()`)."""
+               counters: Counters, wakeup: asyncio.Event | None,
+               deliver_many: Callable[[list[ShareMsg]], None] | None = None) -> Following:
+        """`deliver(share)` is called with each valid share of these neighbours (on the loop, inside `poll()`); with
+        `deliver_many`, that is called instead once per arriving batch with the valid shares of it this follower
+        follows, in batch order (measured, issue 35: one call per share and follower was a lockstep process's
+        largest cost)."""
         if self._first_counters is None:
             self._first_counters = counters
         if wakeup is not None:
             self._wakeups.append(wakeup)
-        follower = _BatchFollower(deliver, counters, wakeup)
+        follower = _BatchFollower(deliver, counters, wakeup, deliver_many)
         for j in neighbours:
             self._followers.setdefault(j, []).append(follower)
             span = self._span_of(j)
@@ -217,9 +229,7 @@ class BatchShares:
         """Take in the local shares published since the last poll and every batch that arrived (cheap when none did)."""
         if self._local_shares:
             shares, self._local_shares = self._local_shares, []
-            for share in shares:
-                for f in self._followers.get(share.agent, ()):
-                    f.deliver(share)
+            self._hand_out(shares)
         for span, inbox in self._inboxes.items():
             for item in inbox.drain():
                 self._take(span, item.payload)
@@ -236,6 +246,7 @@ class BatchShares:
             return
         first, last = span
         local = self._local
+        valid: list[ShareMsg] = []
         for share in batch.shares:
             followers = self._followers.get(share.agent)
             if not followers or share.agent in local:
@@ -248,8 +259,24 @@ class BatchShares:
                 for f in followers:
                     f.counters.rejected += 1
                 continue
-            for f in followers:
-                f.deliver(share)
+            valid.append(share)
+        self._hand_out(valid)
+
+    def _hand_out(self, shares: list[ShareMsg]) -> None:
+        """Each valid share to the agents that follow its sender: `deliver(share)` for each, in order, or one
+        `deliver_many` call per follower with its shares in that order."""
+        gathering: list[_BatchFollower] = []  # followers with deliver_many that these shares gave one
+        for share in shares:
+            for f in self._followers.get(share.agent, ()):
+                if f.deliver_many is None:
+                    f.deliver(share)
+                else:
+                    if not f.taken:
+                        gathering.append(f)
+                    f.taken.append(share)
+        for f in gathering:
+            taken, f.taken = f.taken, []
+            f.deliver_many(taken)
 
     def publish(self, share: ShareMsg) -> None:
         """Queue agent `share.agent`'s share; this loop iteration's shares of one batch leave together."""

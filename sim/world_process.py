@@ -466,7 +466,7 @@ async def run_world(config: WorldConfig) -> WorldStatusMsg:
     world = None
     try:
         world = World(config, transport)
-        process_started(world.request_stop, loop)
+        process_started(world.request_stop, loop, lockstep=config.lockstep)
         status = await world.run()
         await asyncio.sleep(0.1)  # let the final messages leave
         return status

@@ -92,6 +92,9 @@ class Inbox:
 
     def drain(self) -> list[Received]:
         """Everything queued now, oldest first (loop thread, never blocks)."""
+        if not self._items and not self._sources:  # a woken inbox with nothing in it: the common case, lock-free
+            self._event.clear()  # (an item pushed meanwhile still wakes the loop: its _wake runs after this)
+            return []
         for source in self._sources:
             source.pump()
         with self._lock:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import heapq
 import itertools
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -164,6 +165,20 @@ class FaultLayer:
         if link.duplicated():
             self.counters.duplicated += 1
             heapq.heappush(self._pending, (link.release_time(now_s, earliest_s), next(self._order), item))
+
+    def offer_all(self, offers: Iterable[tuple[int, Any, float, float | None]]) -> None:
+        """`offer(src, item, now_s, earliest_s)` for each (src, item, now_s, earliest_s) in order; a clean link's
+        queued inline (a lockstep process offers each agent a hundred shares a step: the call per share was the cost).
+        The same queue, counters and release order as one offer() each."""
+        pending, order, blocked, links, counters = self._pending, self._order, self._blocked, self._links, self.counters
+        push = heapq.heappush
+        for src, item, now_s, earliest_s in offers:
+            link = links.get(src)
+            if link is None or not link.clean or src in blocked:
+                self.offer(src, item, now_s, earliest_s)
+                continue
+            counters.offered += 1
+            push(pending, (now_s if earliest_s is None else max(now_s, earliest_s), next(order), item))
 
     def release(self, now_s: float) -> list[Any]:
         """Items whose delivery time has come, in delivery order."""

@@ -47,6 +47,14 @@ class SharedSources:
 
     def __init__(self) -> None:
         self._sources: dict[Hashable, Any] = {}
+        self._kept: dict[Hashable, Any] = {}
+
+    def kept(self, key: Hashable, make: Callable[[], Any]) -> Any:
+        """What the process's agents share that is not polled (a decode memo), made by `make()` the first time."""
+        kept = self._kept.get(key)
+        if kept is None:
+            kept = self._kept[key] = make()
+        return kept
 
     def get(self, key: Hashable, make: Callable[[], Any]) -> Any:
         """The source under `key`, made by `make()` the first time (it must have `poll()`)."""

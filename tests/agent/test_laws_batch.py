@@ -63,3 +63,34 @@ def test_laws_without_a_batch_form_keep_the_per_agent_path():
     stage = ControlStage(agent_config(0, 3, law="bearing_distance"))
     with pytest.raises(ValueError, match="no batch form"):
         batch_commands([stage], [_observation(np.random.default_rng(0), 0, 3)])
+
+
+def test_the_batch_reads_a_neighbours_first_bearing_to_me_from_rows_every_reader_shares():
+    """Each neighbour's rows are one list that all its followers read (as a decoded share's are), holding a bearing
+    to several agents and, here, two to agent 0: the batch takes the first, as BearingLaw.mutual_bearings does;
+    control: the rows with the two swapped give agent 0 another command."""
+    count = 4
+    stages = [ControlStage(agent_config(i, count, lockstep=True, dimension=3, gain=1.0, max_speed_mps=50.0))
+              for i in range(count)]
+    rng = np.random.default_rng(7)
+
+    def unit():
+        b = rng.normal(size=3)
+        return tuple((b / np.linalg.norm(b)).tolist())
+    rows = {j: [_Row(i, unit()) for i in range(count) if i != j] for j in range(count)}
+    rows[1].append(_Row(0, unit()))  # a second bearing to agent 0, after the first
+
+    def observations(rows):
+        return [Observation(1.0, 20, (0.0,) * 3, (0.0,) * 3, np.eye(3),
+                            tuple(Measurement(j, unit(), math.nan) for j in range(count) if j != i),
+                            {j: Share({}, 0.0, rows[j]) for j in range(count) if j != i}) for i in range(count)]
+    rng_state = rng.bit_generator.state
+    obs = observations(rows)
+    batched = batch_commands(stages, obs)
+    for stage, o, command in zip(stages, obs, batched):
+        assert np.array_equal(command.velocity_world_mps, stage.command(o, list(o.shares)).velocity_world_mps)
+    swapped = dict(rows)
+    swapped[1] = [rows[1][-1], *rows[1][1:-1], rows[1][0]]  # agent 0's two bearings from 1 swapped
+    rng.bit_generator.state = rng_state  # the same measurements
+    other = batch_commands(stages, observations(swapped))
+    assert not np.array_equal(other[0].velocity_world_mps, batched[0].velocity_world_mps)

@@ -173,3 +173,45 @@ def test_the_one_pass_check_of_a_batched_share_refuses_what_validate_and_check_s
     assert [a for a, _ in verdicts] == ["ok", "ShareMsg.agent", "ShareMsg[1].neighbour", "ShareMsg[1].range_m",
                                         "ShareMsg[1].range_m", "ShareMsg.bearings.bearing_world",
                                         "ShareMsg.bearings.bearing_world", "ShareMsg.v"]
+
+
+def test_lockstep_batches_hand_each_follower_its_shares_in_one_call_in_the_order_one_call_each_gives(loopback_router):
+    """Lockstep, batched, a follower with deliver_many: one call per arriving batch (and one for the local shares)
+    with the valid shares it follows, in the order `deliver` alone is called with them; local shares stay in the
+    process in lockstep too. Control: the follower without deliver_many, on the same traffic."""
+    async def body():
+        spans = ((0, 1), (2, 3))
+        local_t = Transport(SessionConfig(connect=(loopback_router,)))
+        remote_t = Transport(SessionConfig(connect=(loopback_router,)))
+        try:
+            shares = BatchShares(local_t, KEYS, spans, agent_count=4, lockstep=True, local=frozenset({0, 1}))
+            remote = BatchShares(remote_t, KEYS, spans, agent_count=4, lockstep=True, local=frozenset({2, 3}))
+            calls: list[list[tuple[int, int]]] = []
+            one_each: list[tuple[int, int]] = []
+            counters = {0: Counters(), 1: Counters()}
+            shares.follow(0, (1, 2, 3), lambda s: calls.append([("deliver", s.agent)]), counters[0], asyncio.Event(),
+                          deliver_many=lambda many: calls.append([(s.agent, s.seq) for s in many]))
+            shares.follow(1, (0, 2, 3), lambda s: one_each.append((s.agent, s.seq)), counters[1], asyncio.Event())
+            remote.follow(2, (0,), lambda s: None, Counters(), asyncio.Event())
+            assert await routed(local_t, remote_t)
+            shares.publish(share(0, 1))
+            shares.publish(share(1, 1))
+            # an outsider's batch on the local batch's key: never taken (its own batch is not taken off the wire)
+            remote_t.put(KEYS.batch_share(0, 1), encode(ShareBatchMsg(first=0, last=1, shares=[share(1, 9)])))
+            remote.publish(share(2, 1))
+            remote.publish(share(3, 1, bearing=(0.0, 0.5, 0.0)))  # not a unit vector: rejected by each follower
+            remote.publish(share(3, 2))  # the same loop iteration: the same batch, after it
+
+            def polled():
+                shares.poll()
+                return len(calls) == 2
+            assert await until(polled)
+            assert calls == [[(1, 1)], [(2, 1), (3, 2)]]  # the local shares, then the remote batch
+            assert one_each == [(0, 1), (2, 1), (3, 2)]  # the control: what deliver alone is called with
+            assert counters[0].rejected == counters[1].rejected == 1
+            shares.poll()  # the outsider's batch left its session before the remote batch: it has arrived if taken
+            assert len(calls) == 2 and len(one_each) == 3
+        finally:
+            local_t.close()
+            remote_t.close()
+    asyncio.run(body())

@@ -113,3 +113,28 @@ def test_lockstep_latency_counts_from_the_send_and_a_latency_under_a_step_delays
     old = FaultLayer(0, Impairment(latency_s=0.02))
     old.offer(1, "share of step 0", 0.0 + dt)
     assert [k for k in range(6) if old.release(k * dt)] == [2]
+
+
+def test_offer_all_queues_and_counts_as_one_offer_each():
+    """A lockstep agent offers a batch's shares in one call: the same release order and times, counters and draws as
+    offer() of each, over clean, impaired (loss, latency, duplication) and partitioned links."""
+    impaired = {(2, 0): Impairment(loss=0.3, latency_s=0.07, duplicate=0.2)}
+
+    one_each, at_once = FaultLayer(0, per_link=impaired, seed=3), FaultLayer(0, per_link=impaired, seed=3)
+    released_each, released_at_once = [], []
+    for k in range(200):
+        now_s = 0.05 * k
+        if k in (50, 150):  # source 3 partitioned off for steps 50-149, after its link was in use
+            for layer in (one_each, at_once):
+                layer.set_blocked({3} if k == 50 else set())
+        offers = [(src, (src, k), now_s, now_s + 0.05) for src in (1, 2, 3, 1)]
+        for src, item, t, earliest in offers:
+            one_each.offer(src, item, t, earliest)
+        at_once.offer_all(offers)
+        released_each += one_each.release(now_s)
+        released_at_once += at_once.release(now_s)
+    assert released_at_once == released_each
+    assert at_once.counters == one_each.counters
+    assert one_each.counters.partitioned == 100 and one_each.counters.dropped_injected > 0
+    assert any(src == 2 for src, _ in released_each) and one_each.counters.duplicated > 0
+    assert not any(src == 3 and 50 <= k < 150 for src, k in released_at_once)  # partitioned on the inline path too

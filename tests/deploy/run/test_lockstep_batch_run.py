@@ -24,14 +24,16 @@ def commands_by_agent_step(run_dir: Path) -> dict[tuple[int, int], tuple]:
     return out
 
 
-def test_seven_agents_in_one_lockstep_process_command_what_seven_processes_do(tmp_path, bearing7_8s_run):
-    """bearing7 (lockstep, 8 s) with all seven agents in one process, against the session's run of one agent per
-    process: every agent's setpoint at every step, and the summary (final errors, counts, convergence), equal."""
-    out = tmp_path / "one-process"
+@pytest.mark.parametrize("per_process", [7, 4])
+def test_seven_agents_in_one_lockstep_process_command_what_seven_processes_do(tmp_path, bearing7_8s_run, per_process):
+    """bearing7 (lockstep, 8 s) with all seven agents in one process (or in two, 4 + 3: shares between a process's
+    own agents stay in it, the others cross in batches), against the session's run of one agent per process: every
+    agent's setpoint at every step, and the summary (final errors, counts, convergence), equal."""
+    out = tmp_path / "batched"
     done = zenflock("run", str(SCENARIOS / "bearing7.toml"), "--out", str(out), "--quiet",
-                    "--set", "duration_s=8", "--set", "agents.per_process=7")
+                    "--set", "duration_s=8", "--set", f"agents.per_process={per_process}")
     assert done.returncode == 0, done.stderr[-2000:]
-    assert len(list((out / "logs").glob("agents-*.log"))) == 1  # one process of seven: the batch path ran
+    assert len(list((out / "logs").glob("agents-*.log"))) == -(-7 // per_process)  # the batch path ran
     single, batched = summary(bearing7_8s_run), summary(out)
     assert single["reproducible"] is True and batched["reproducible"] is True, batched["not_reproducible_because"]
     alone, together = commands_by_agent_step(bearing7_8s_run), commands_by_agent_step(out)
