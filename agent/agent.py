@@ -98,6 +98,9 @@ class Agent:
         self.killed = False  # ops/fault kill (one agent of a batched process): gone without a word
         self._thawed = asyncio.Event()  # cleared while frozen (ops/fault freeze ... thaw)
         self._thawed.set()
+        # the two as plain flags beside their events: a lockstep process asks each agent for them several times a step
+        self.frozen = False
+        self.stopping = False
         self._lease_timer: asyncio.TimerHandle | None = None  # frozen: when its liveliness lease runs out
         self._token_dropped = False
         self._tick_sleep: asyncio.Future | None = None
@@ -196,6 +199,7 @@ class Agent:
             if inbox is not None:
                 inbox.close()
         self._thawed.set()
+        self.frozen = False
         self.stop()
 
     def freeze(self) -> None:
@@ -206,6 +210,7 @@ class Agent:
         if self.frozen or self.killed:
             return
         self._thawed.clear()
+        self.frozen = True
         self._lease_timer = asyncio.get_running_loop().call_later(self.transport.config.lease_ms / 1000.0,
                                                                  self._lease_ran_out)
 
@@ -222,13 +227,11 @@ class Agent:
             self.transport.liveliness_token(self.keys.agent_alive(self.config.agent_id))
         self._token_dropped = False
         self._thawed.set()
+        self.frozen = False
         self._wakeup.set()
 
-    @property
-    def frozen(self) -> bool:
-        return not self._thawed.is_set()
-
     def stop(self) -> None:
+        self.stopping = True
         self._stop.set()
         self._wakeup.set()
         if self._tick_sleep is not None and not self._tick_sleep.done():
@@ -382,10 +385,6 @@ class Agent:
             self._publish_status(tick)
 
     # ---------------------------------------------------------------- a lockstep process's one wait (agent.lockstep_batch)
-    @property
-    def stopping(self) -> bool:
-        return self._stop.is_set()
-
     def begin_lockstep_tick(self, tick: Tick, inputs_ready: bool) -> tuple[StepInputs, Command | None]:
         """The first half of `tick`, taken by the process for all its agents after one wait for the whole batch's
         inputs (a tick that skipped steps, or whose inputs did not all come within lockstep_wait_s, is a deadline
