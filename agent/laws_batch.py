@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from itertools import chain
 
 import numpy as np
 
@@ -73,5 +74,10 @@ def _velocities(laws: Sequence, observations: Sequence[Observation], gain: float
         desired += pad
         mutual += pad
     shape = (len(observations), width, 3)
-    return bearing_velocity_batch(np.array(measured).reshape(shape), np.array(desired).reshape(shape),
-                                  np.array(mutual).reshape(shape), gain, planar)
+    return bearing_velocity_batch(_array(measured, shape), _array(desired, shape), _array(mutual, shape), gain, planar)
+
+
+def _array(rows: list, shape: tuple[int, int, int]) -> np.ndarray:
+    """Rows of 3 floats as an array of `shape`, the same floats (flattened first: np.array of 350 tuples took twice
+    as long as np.fromiter of their 1,050 floats)."""
+    return np.fromiter(chain.from_iterable(rows), float, shape[0] * shape[1] * 3).reshape(shape)
