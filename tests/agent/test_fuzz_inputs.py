@@ -177,7 +177,7 @@ def test_clock_and_ops(agent_parts):
         for start in range(0, N, 16):
             for p in payloads[start:start + 16]:
                 if kind == "clock":
-                    agent._clock_in.push(Received(keys.world_clock(), p, 0.0))
+                    agent._clock_in._ticks._inbox.push(Received(keys.world_clock(), p, 0.0))  # the process's
                 else:
                     agent._ops_in.push(Received(keys.ops("x"), p, 0.0))
             agent._pump()
