@@ -166,8 +166,8 @@ class ExternalWorld:
         skipped = range(self.step_index + 1, last + 1)
         self.status.steps_skipped += len(skipped)
         if self.scene is not None:
-            self.status.camera_frames_skipped += sum(self.config.exposes(i, k) for k in skipped
-                                                     for i in range(self.config.count))
+            self.status.camera_exposures_dropped += sum(self.config.exposes(i, k) for k in skipped
+                                                        for i in range(self.config.count))
         self.step_index = last
 
     def request_stop(self) -> None:

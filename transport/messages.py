@@ -424,7 +424,8 @@ class WorldStatusMsg(Message, kw_only=True):
     camera_frames: int = 0             # vision mode: images rendered
     render_ms_per_frame: Real = 0.0
     steps_skipped: int = 0             # external vehicles: wall-clock steps the world had no time for (not measured)
-    camera_frames_skipped: int = 0     # external vehicles: camera exposures due in those steps (not rendered)
-    camera_exposures_dropped: int = 0  # realtime vision: exposures due while the render thread drew the last (not rendered)
+    # realtime vision: exposures due that the world had no time to draw (not rendered): while its render thread drew
+    # the last, or in the steps a world of external vehicles dropped
+    camera_exposures_dropped: int = 0
     hidden: list[AgentId] = []         # vision: vehicles whose marker is hidden from every camera (fault)
     final: bool = False

@@ -300,8 +300,7 @@ def compute_summary(record: RunRecord) -> tuple[dict, dict]:
             "render_ms_per_frame": round(ws.render_ms_per_frame, 3) if ws else None,
             "perception_ms_per_frame_mean": round(float(np.mean(perception)), 3) if perception else None,
             "frames_skipped": sum(st.frames_skipped for st in record.statuses.values()),
-            "world_frames_skipped": ws.camera_frames_skipped if ws else 0,  # external vehicles: not rendered in time
-            "world_exposures_dropped": ws.camera_exposures_dropped if ws else 0,  # realtime: render thread busy
+            "world_exposures_dropped": ws.camera_exposures_dropped if ws else 0,  # realtime: no time to draw them
             "perception_errors": sum(st.perception_errors for st in record.statuses.values()),
         }
     qp = _qp_times(record)

@@ -183,7 +183,7 @@ def test_a_world_behind_the_wall_clock_drops_the_steps_it_had_no_time_for(loopba
         loop.close()
     assert status.step == 20 and status.time_s == pytest.approx(1.0) and status.final  # the whole second
     assert status.steps_skipped >= 6  # 0.4 s is 8 steps of 0.05 s; the world wakes at step 3's time (0.10-0.15 s)
-    assert status.camera_frames_skipped == 0  # no cameras
+    assert status.camera_exposures_dropped == 0  # no cameras
 
 
 def test_the_exposures_of_dropped_steps_are_counted(world):
@@ -191,7 +191,7 @@ def test_the_exposures_of_dropped_steps_are_counted(world):
     world.step_index = 4
     world._skip_to(15, steps_total=600)  # steps 5..14 dropped, 15 is due now
     assert world.step_index == 14 and world.status.steps_skipped == 10
-    assert world.status.camera_frames_skipped == 15
+    assert world.status.camera_exposures_dropped == 15
     world._skip_to(15, steps_total=600)  # on time: nothing dropped
     world._skip_to(700, steps_total=600)  # never past the end
     assert world.step_index == 599 and world.status.steps_skipped == 10 + 585
