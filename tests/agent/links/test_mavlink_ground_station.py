@@ -172,7 +172,8 @@ def _px4_in_its_own_frame(flight_of, vehicle_class=MavlinkVehicle):
                                    clock=lambda: flight.world.time_s, local_frame=True,
                                    swarm_origin=(swarm.latitude_deg, swarm.longitude_deg, swarm.altitude_m))
     asyncio.run(flight.fly(flight.vehicle.connect(timeout_s=5.0)))
-    asyncio.run(flight.fly(flight.vehicle.arm_and_takeoff(2.0, timeout_s=10.0)))
+    # a bound in sim time, which runs ahead of the loopback messages on a busy machine (10 s failed beside a hog)
+    asyncio.run(flight.fly(flight.vehicle.arm_and_takeoff(2.0, timeout_s=60.0)))
     flight.run(3.0)  # the home has moved by now
     return flight.vehicle.latest_state().position_m[2], flight.truth().position_m[2]
 
