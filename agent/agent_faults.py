@@ -73,6 +73,7 @@ class ProcessAgents:
             agent = self.agents.get(i)
             if agent is None:
                 continue  # an agent of another process
+            self.changed.set()  # news for a process stepping its agents together (agent.array_team hands over)
             if ops.verb == "kill" and not agent.killed:
                 agent.kill()
                 self.changed.set()

@@ -94,6 +94,11 @@ class ClockReader:
     def dropped_overflow(self) -> int:
         return self._ticks.dropped_overflow + self._behind
 
+    def catch_up(self) -> None:
+        """The ticks so far were taken for this reader by another (agent.array_team's): it reads from now on."""
+        self._ticks.pump()
+        self._read = self._ticks.taken
+
     def close(self) -> None:
         """The agent is gone (killed): it reads nothing more and is woken no more."""
         self.closed = True

@@ -65,6 +65,8 @@ class AgentConfig:
     # (first, last) of every agent process of the run when processes hold several agents: the world serves
     # their vehicles, and they publish their shares, over batch/<first>-<last>/* (one message per process)
     batches: tuple[tuple[int, int], ...] = ()
+    # a lockstep process of plain bearing-law agents steps them as arrays (agent.array_team); False: each agent's path
+    array_ticks: bool = True
     vehicle_link: str = "sim"            # agent.links.VEHICLE_LINKS: sim | sim_batch | mavlink | ros
     sensing_link: str = "geometric"      # agent.links.SENSING_LINKS: geometric | geometric_batch | vision | camera
     cameras: tuple[CameraLinkSpec, ...] = ()  # sensing_link camera: the robot's own cameras

@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import asyncio
+import logging
 import time
 
 from agent.agent import Agent
 from agent.agent_faults import ProcessAgents
+from agent.array_team import ArrayTeam, array_team_eligible
 from agent.clock import SimClock
 from agent.laws_batch import batch_commands
 from transport.bridge import pump_until, wait_event
+
+log = logging.getLogger(__name__)
 
 IDLE_WAIT_S = 0.05  # every agent frozen (or killed, awaiting its restart): look again this often, or when woken
 
@@ -28,6 +32,16 @@ async def tick_lockstep_together(group: ProcessAgents, shared, wakeup: asyncio.E
     A frozen agent sits out until thawed, a killed one until restarted; the loop ends when every agent has stopped and
     none waits for its restart.
     """
+    agents = group.running()
+    if not group.changed.is_set() and array_team_eligible(agents, agents[0].shares if agents else None):
+        team = ArrayTeam(group, shared, wakeup, agents[0].shares)
+        span = f"{agents[0].config.agent_id}-{agents[-1].config.agent_id}"
+        log.info("agents %s step as arrays (agent.array_team)", span)
+        try:
+            await team.run()  # until something sets one agent apart, or the run stops
+        finally:
+            team.hand_over()
+            log.info("agents %s: each agent's own path from step %d on: %s", span, team.steps, team.why)
     try:
         while True:
             group.changed.clear()

@@ -180,6 +180,7 @@ class BatchShares:
         self._out: dict[tuple[int, int], PerIteration[ShareMsg]] = {}
         self._local = frozenset(local)
         self._local_shares: list[ShareMsg] = []  # published here since the last poll, for local followers
+        self._diverted: Callable[[list[ShareMsg]], None] | None = None  # divert(): one sink instead of followers
 
     def _span_of(self, agent: int) -> tuple[int, int]:
         for first, last in self._batches:
@@ -264,7 +265,11 @@ class BatchShares:
 
     def _hand_out(self, shares: list[ShareMsg]) -> None:
         """Each valid share to the agents that follow its sender: `deliver(share)` for each, in order, or one
-        `deliver_many` call per follower with its shares in that order."""
+        `deliver_many` call per follower with its shares in that order (or all of them to the sink, when diverted)."""
+        if self._diverted is not None:
+            if shares:
+                self._diverted(shares)
+            return
         gathering: list[_BatchFollower] = []  # followers with deliver_many that these shares gave one
         for share in shares:
             for f in self._followers.get(share.agent, ()):
@@ -290,6 +295,12 @@ class BatchShares:
         out.add(share)
         if share.agent in self._local and share.agent in self._followers:
             self._local_shares.append(share)
+
+    def divert(self, sink: Callable[[list[ShareMsg]], None] | None) -> None:
+        """Hand the valid shares that followers here follow to `sink(shares)`, in the order `_hand_out` would give
+        them, instead of to each follower (agent.array_team holds one table for the process); None: to the followers
+        again. Rejected shares are still counted in each follower's counters."""
+        self._diverted = sink
 
     def flush(self) -> None:
         """Send what is queued now."""

@@ -66,6 +66,8 @@ class AgentsSection(_Section):
     altitude_m: float = Field(2.0, ge=-MAX_COORDINATE_M, le=MAX_COORDINATE_M,
                               description="quadrotor spawn height of the formation centre (ENU z)")
     per_process: int = Field(1, ge=1, le=1000, description="agents sharing one process and session")
+    array_ticks: bool = Field(True, description="lockstep, per_process > 1, plain bearing law: a process steps its "
+                                                "agents as arrays; false: each agent's own path (the reference)")
     link: Literal["zenoh", "mavlink", "ros"] = Field(
         "zenoh", description="ros: each agent drives its ground base through a ROS 1 master (cmd_vel, odom)")
     autopilot: Literal["ardupilot", "px4"] = "ardupilot"

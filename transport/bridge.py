@@ -103,6 +103,13 @@ class Inbox:
         self._event.clear()
         return items
 
+    def peek(self) -> list[Received]:
+        """What `drain()` would return now, left queued (loop thread)."""
+        for source in self._sources:
+            source.pump()
+        with self._lock:
+            return list(self._items)
+
     async def wait(self, timeout_s: float | None = None) -> list[Received]:
         """Wait until something is queued (or timeout), then drain."""
         if not self._items:

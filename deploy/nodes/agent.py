@@ -85,6 +85,9 @@ def run_agent_process(flags: AgentFlags) -> None:
     from deploy.run.processes import run_child
     from transport.session import use_compact_runtime
     configs = agent_configs(flags)
+    import logging
+    logging.basicConfig(format="%(levelname)s %(name)s: %(message)s")
+    logging.getLogger("agent.lockstep_batch").setLevel(logging.INFO)  # which path stepped the agents, and why
     use_compact_runtime()
     if flags.nice:
         import os

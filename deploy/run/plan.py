@@ -233,6 +233,7 @@ def make_plan(scenario: Scenario, session: SessionConfig, *, swarm: str | None =
             staleness_s=s.control.staleness_s, leader_velocity_mps=leader_v, impairment=default_imp,
             link_impairments=links, seed=s.seed, lockstep_wait_s=s.world.lockstep_deadline_s,
             session=session, vehicle_link=vehicle_link, sensing_link=sensing_link, batches=tuple(spans),
+            array_ticks=s.agents.array_ticks,
             mavlink_url=agent_urls[i] if agent_urls else "", autopilot=mav.autopilot_of(i), sensing=s.sensing.mode,
             mavlink_signing_key=(mav.mavlink_signing_key or "") if mav.mavlink_signing else "",
             sense_every_steps=camera_every if vision else 1, sense_phase=i % camera_every if vision else 0,
