@@ -8,7 +8,7 @@ import time
 
 from agent.agent import Agent
 from agent.agent_faults import ProcessAgents
-from agent.array_team import ArrayTeam, array_team_eligible
+from agent.array_team import LockstepArrayTeam, array_team_eligible
 from agent.clock import SimClock
 from agent.laws_batch import batch_commands
 from transport.bridge import pump_until, wait_event
@@ -33,8 +33,8 @@ async def tick_lockstep_together(group: ProcessAgents, shared, wakeup: asyncio.E
     none waits for its restart.
     """
     agents = group.running()
-    if not group.changed.is_set() and array_team_eligible(agents, agents[0].shares if agents else None):
-        team = ArrayTeam(group, shared, wakeup, agents[0].shares)
+    if agents and not group.changed.is_set() and array_team_eligible(agents, agents[0].shares, lockstep=True):
+        team = LockstepArrayTeam(group, shared, wakeup, agents[0].shares)
         span = f"{agents[0].config.agent_id}-{agents[-1].config.agent_id}"
         log.info("agents %s step as arrays (agent.array_team)", span)
         try:

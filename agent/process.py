@@ -8,6 +8,7 @@ from collections.abc import Sequence
 
 from agent.agent import Agent
 from agent.agent_faults import ProcessAgents
+from agent.array_team_wall import tick_wall_team
 from agent.config import AgentConfig
 from agent.lockstep_batch import tick_lockstep_together
 from agent.links import LinkContext, SharedSources, open_sensing, open_vehicle
@@ -98,7 +99,7 @@ async def run_agents(configs: Sequence[AgentConfig], session: SessionConfig,
         listener = asyncio.create_task(group.listen())
         process_started(stop_all, loop, lockstep=all(c.lockstep for c in configs))
         if len(made) > 1 and all(not a.config.lockstep for a in made) and len({a.config.rate_hz for a in made}) == 1:
-            await group.tick_together(shared)
+            await tick_wall_team(group, shared)
         elif process_wakeup is not None:
             await tick_lockstep_together(group, shared, process_wakeup)
         else:

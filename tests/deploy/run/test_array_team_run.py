@@ -60,3 +60,26 @@ def test_array_team_is_not_used_where_an_agent_needs_its_own_path(tmp_path):
     out = tmp_path / "impaired"
     _run(out, "network.loss=0.1")
     assert "step as arrays" not in _paths(out)
+
+
+def test_wall_clock_array_team_ticks_until_a_fault_then_each_agent_goes_on_its_own_path(tmp_path):
+    """20 agents in 2 realtime processes of 10 (the bench's grid on knn:6): each process ticks its agents as arrays
+    on the wall clock (agent.array_team_wall) until agent 3 is killed; its process hands over to each agent's own
+    path, which goes on: 19 alive at the end, 3's death seen, and every other agent ticked and shared to the end.
+    The other process ticks as arrays until the stop."""
+    from deploy.bench.scale import scale_scenario_text
+    from tests.deploy.conftest import kept_pace
+    path = tmp_path / "wall.toml"
+    path.write_text(scale_scenario_text(20, 10, 6.0))
+    out = tmp_path / "wall"
+    done = zenflock("run", str(path), "--out", str(out), "--quiet", "--set",
+                    'faults=[{"at_s": 2.0, "kind": "kill", "agent": 3}]', timeout_s=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    s = summary(out)
+    logs = {p.name: p.read_text() for p in (out / "logs").glob("agents-*.log")}
+    assert all("tick as arrays on the wall clock" in text for text in logs.values()), logs
+    assert "own path from tick" in logs["agents-0.log"] and "ops/stop or ops/fault" in logs["agents-0.log"]
+    assert s["status"] == "completed" and s["alive_at_end"] == 19
+    assert [d["agent"] for d in s["deaths_seen"]] == [3]
+    if kept_pace(s):
+        assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 1.0
