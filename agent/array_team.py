@@ -96,6 +96,7 @@ class ArrayTeam:
         self._good_state: list = [None] * len(agents)  # the newest (received, VehicleStateMsg) that checked
         self._good_sense: list = [None] * len(agents)
         self._rotations: dict[tuple, tuple] = {}  # quaternion -> the rotation's 9 entries, row-major
+        self._rare = [(a, a._ops_in._items, a._alive_in._items) for a in agents]  # each agent's ops, liveliness
         self._ticked = False
         self.steps = 0  # ticks the team took
         self._limit = int(os.environ.get(HAND_OVER_AFTER_ENV, "0") or 0)
@@ -121,8 +122,8 @@ class ArrayTeam:
     def _rare_inputs_harmless(self) -> bool:
         """Liveliness and ops waiting for each agent: taken in when they change nothing the team does (a neighbour
         already alive, ops/start, another agent's ops, a fault the process handles); else False, left queued."""
-        for a in self.agents:
-            if not (len(a._ops_in) or len(a._alive_in)):
+        for a, ops_queued, alive_queued in self._rare:
+            if not (ops_queued or alive_queued):
                 continue
             me, entries = a.config.agent_id, a.table.entries
             for item in a._alive_in.peek():
@@ -223,13 +224,16 @@ class ArrayTeam:
         t, step, senses = tick.time_s, tick.step, self._batch.senses
         self._ticked = True
         self.steps += 1
-        velocities, world_rows = limited.tolist(), world.tolist()
-        neighbour_ids, range_list = neighbours.tolist(), ranges.tolist()
-        send, publish = self._batch.send, self._shares.publish
+        velocities = limited.tolist()
+        bearings = [SharedBearing(neighbour=n, bearing_world=w, range_m=r)
+                    for n, w, r in zip(neighbours.tolist(), map(tuple, world.tolist()), ranges.tolist())]
+        commands: list[CommandMsg] = []
+        shares: list[ShareMsg] = []
         made = self._made = {}
         for r in failed:
             self.agents[r].stage.errors += 1
         start, loop_s = 0, (time.perf_counter() - started) / len(self.agents)
+        loop_ms, status_now = loop_s * 1e3, (t + 1e-9 if self.lockstep else time.monotonic())
         for r, a in enumerate(self.agents):
             counters, i, state, sense, reason = a.counters, self._ids[r], state_msgs[r], sense_msgs[r], reasons[r]
             counters.ticks += 1
@@ -247,22 +251,24 @@ class ArrayTeam:
             if reason or a.mode is not Mode.RUNNING or a._link_lost_since is not None:
                 a._actuate(tick, Command(np.array(velocities[r]) if not reason else np.zeros(3), bool(reason), reason))
             else:  # Agent._actuate of a velocity, running already
-                x, y, z = velocities[r]
-                send(CommandMsg(agent=i, step=step, time_s=t, mode="velocity", velocity_world_mps=(x, y, z),
-                                yaw_rate_rps=0.0))
+                commands.append(CommandMsg(agent=i, step=step, time_s=t, mode="velocity",
+                                           velocity_world_mps=tuple(velocities[r]), yaw_rate_rps=0.0))
                 counters.sent += 1
             end = start + counts[r]
             if sense is not None:
-                bearings = [SharedBearing(neighbour=neighbour_ids[k], bearing_world=tuple(world_rows[k]),
-                                          range_m=range_list[k]) for k in range(start, end)]
                 a._seq += 1
-                share = ShareMsg(agent=i, step=step, seq=a._seq, time_s=t, bearings=bearings, values={})
+                share = ShareMsg(agent=i, step=step, seq=a._seq, time_s=t, bearings=bearings[start:end], values={})
                 made[id(share)] = (neighbours[start:end], world[start:end])
-                publish(share)
+                shares.append(share)
                 counters.sent += 1
                 self._good_sense[r] = sense_entry
             start = end
-            a._after_tick(tick, loop_s)
+            if status_now >= a._next_status_s:  # Agent._after_tick: the loop time, and the status when one is due
+                a._after_tick(tick, loop_s)
+            else:
+                a._loop_ms.append(loop_ms)
+        self._batch.send_all(commands)
+        self._shares.publish_all(shares)
 
     # ---------------------------------------------------------------- back to each agent's own path
     def hand_over(self) -> None:

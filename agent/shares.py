@@ -296,6 +296,11 @@ class BatchShares:
         if share.agent in self._local and share.agent in self._followers:
             self._local_shares.append(share)
 
+    def publish_all(self, shares: list[ShareMsg]) -> None:
+        """`publish` of each, in order."""
+        for share in shares:
+            self.publish(share)
+
     def divert(self, sink: Callable[[list[ShareMsg]], None] | None) -> None:
         """Hand the valid shares that followers here follow to `sink(shares)`, in the order `_hand_out` would give
         them, instead of to each follower (agent.array_team holds one table for the process); None: to the followers

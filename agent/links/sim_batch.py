@@ -112,6 +112,11 @@ class VehicleBatch:
         """Queue one setpoint; the process's setpoints of this loop iteration leave together."""
         self._commands.add(msg)
 
+    def send_all(self, msgs: list[CommandMsg]) -> None:
+        """`send` of each, in order."""
+        for msg in msgs:
+            self._commands.add(msg)
+
     def flush(self) -> None:
         """Send what is queued now (also at close, so a final hold or land is not lost)."""
         self._commands.flush()
