@@ -160,7 +160,8 @@ class ArrayTeam:
                 try:
                     if msg.v != SCHEMA_VERSION:
                         raise RejectedMessage("VehicleStateMsg.v")
-                    check_state(msg)
+                    if msg.quaternion_wxyz not in self._rotations:  # check_state checks only the attitude
+                        check_state(msg)
                 except RejectedMessage:
                     return self._none(f"agent {i}: a vehicle state its link rejects")
                 self._good_state[r] = state

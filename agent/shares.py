@@ -297,9 +297,19 @@ class BatchShares:
             self._local_shares.append(share)
 
     def publish_all(self, shares: list[ShareMsg]) -> None:
-        """`publish` of each, in order."""
-        for share in shares:
-            self.publish(share)
+        """`publish` of each, in order (a process's agents, of one batch, in one call)."""
+        if not shares:
+            return
+        span = self._span_of(shares[0].agent)
+        if not all(span[0] <= share.agent <= span[1] for share in shares):
+            for share in shares:
+                self.publish(share)
+            return
+        self.publish(shares[0])
+        out, local, followed = self._out[span], self._local, self._followers
+        for share in shares[1:]:
+            out.add(share)
+        self._local_shares.extend(s for s in shares[1:] if s.agent in local and s.agent in followed)
 
     def divert(self, sink: Callable[[list[ShareMsg]], None] | None) -> None:
         """Hand the valid shares that followers here follow to `sink(shares)`, in the order `_hand_out` would give
