@@ -9,7 +9,7 @@ from itertools import chain
 import numpy as np
 
 from agent.algorithm import checked_velocity
-from agent.control_stage import _failure
+from agent.control_stage import failure_reason
 from agent.links.sim import SENSE_BEARING_TOLERANCE, UNIT_SQUARED_NORM_TOLERANCE
 from control.bearing_formation_batch import bearing_velocity_batch, saturate_speeds_batch
 from transport.messages import MAX_ABS_VALUE
@@ -133,6 +133,6 @@ def law_velocities(owners: np.ndarray, n: int, world: np.ndarray, desired: np.nd
             try:
                 checked_velocity(tuple(velocities[r].tolist()), law_name)
             except Exception as exc:  # noqa: BLE001 - the text the agent's own path holds with
-                reasons[r] = _failure(law_name, exc)
+                reasons[r] = failure_reason(law_name, exc)
                 failed.append(r)
     return saturate_speeds_batch(velocities, max_speed_mps), failed

@@ -35,7 +35,7 @@ class Command:
     yaw_rate_rps: float = 0.0  # vision: centre steering, also while halted (to find a lost neighbour again)
 
 
-def _failure(who: str, exc: Exception) -> str:
+def failure_reason(who: str, exc: Exception) -> str:
     text = f"{who} raised {type(exc).__name__}: {exc}"
     return text if len(text) <= MAX_REASON_CHARS else text[:MAX_REASON_CHARS - 3] + "..."
 
@@ -127,7 +127,7 @@ class ControlStage:
                     raise ValueError(f"estimate() returned {type(estimated).__name__}, expected an Observation")
             except Exception as exc:  # noqa: BLE001 - a failing plug-in holds the robot, never kills it
                 self.errors += 1
-                return obs, _failure(type(estimator).__name__, exc)
+                return obs, failure_reason(type(estimator).__name__, exc)
             obs = estimated
         return obs, ""
 
@@ -156,7 +156,7 @@ class ControlStage:
                 v = self._safety.filter(np.asarray(v, dtype=float), obs)
         except Exception as exc:  # noqa: BLE001 - a failing law holds the robot with the reason, never kills it
             self.errors += 1
-            return Command(np.zeros(3), True, _failure(self._law_name, exc), yaw_rate)
+            return Command(np.zeros(3), True, failure_reason(self._law_name, exc), yaw_rate)
         if self._common_frame is not None:
             v = self._odometry_from_law() @ np.asarray(v, dtype=float)
         return Command(saturate_speed(v, self.config.max_speed_mps), False, "", yaw_rate)
@@ -195,6 +195,6 @@ class ControlStage:
                     raise ValueError(f"share() names {sorted(clash)} already shared by an earlier stage")
             except Exception as exc:  # noqa: BLE001 - a failing plug-in holds the robot, never kills it
                 self.errors += 1
-                return {}, _failure(name, exc)
+                return {}, failure_reason(name, exc)
             values.update(own)
         return values, ""
