@@ -28,8 +28,8 @@ class WallArrayTeam(ArrayTeam):
 
     def __init__(self, group: ProcessAgents, shared, shares: BatchShares) -> None:
         super().__init__(group, shared, shares)
-        first = self.agents[0].clock
-        self._clock = WallClock(1.0 / first.period_s, first._t0)
+        first = self.agents[0]
+        self._clock = WallClock(first.config.rate_hz, first.clock._t0)  # the agents' epoch: their deadlines
         self._clock._k = max(a.clock._k for a in self.agents)
         self._newest: dict[int, ShareMsg] = {}  # sender -> its share taken since the last tick
         self._delivered = np.zeros(self._count + 1, dtype=np.int64)  # shares taken since the last tick, by sender
