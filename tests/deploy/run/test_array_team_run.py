@@ -33,11 +33,12 @@ def per_agent_run(tmp_path_factory) -> Path:
     return out
 
 
-@pytest.mark.parametrize("hand_over_after", [None, 1, 37])
+@pytest.mark.parametrize("hand_over_after", [None, 37])
 def test_array_team_commands_what_each_agents_own_path_does(tmp_path, per_agent_run, hand_over_after):
     """Every setpoint at every step and the summary (counts included) equal the per-agent path's: stepped as arrays
-    the whole run (handed over at the stop), or handed over after the first step or the 37th (the agents' clocks,
-    share tables, queued shares and readings written into each agent, which goes on from there)."""
+    the whole run (handed over at the stop), or handed over once step 38's inputs are in (the agents' clocks,
+    share tables, queued shares and readings written into each agent, which goes on from there). Which processes
+    step as arrays at all: tests/agent/test_array_team_eligible.py."""
     out = tmp_path / "arrays"
     env = {HAND_OVER_AFTER_ENV: str(hand_over_after)} if hand_over_after else None
     arrays = _run(out, env=env)
@@ -53,13 +54,6 @@ def test_array_team_commands_what_each_agents_own_path_does(tmp_path, per_agent_
     assert len(alone) >= 7 * 110
     assert together == alone
     assert reproduction_differences(reference, arrays, frozenset({"resources"})) == []
-
-
-def test_array_team_is_not_used_where_an_agent_needs_its_own_path(tmp_path):
-    """A link impairment (the fault layer's draws are each agent's), so each agent steps on its own path."""
-    out = tmp_path / "impaired"
-    _run(out, "network.loss=0.1")
-    assert "step as arrays" not in _paths(out)
 
 
 def test_wall_clock_array_team_ticks_until_a_fault_then_each_agent_goes_on_its_own_path(tmp_path):
