@@ -14,7 +14,7 @@ pytestmark = pytest.mark.processes
 
 
 def _run(out: Path, *sets: str, env: dict | None = None) -> dict:
-    done = zenflock("run", str(SCENARIOS / "bearing7.toml"), "--out", str(out), "--quiet", "--set", "duration_s=6",
+    done = zenflock("run", str(SCENARIOS / "bearing7.toml"), "--out", str(out), "--quiet", "--set", "duration_s=8",
                     "--set", "agents.per_process=4", *(a for s in sets for a in ("--set", s)), env=env)
     assert done.returncode == 0, done.stderr[-2000:]
     return summary(out)
@@ -24,36 +24,34 @@ def _paths(out: Path) -> str:
     return "".join(p.read_text() for p in sorted((out / "logs").glob("agents-*.log")))
 
 
-@pytest.fixture(scope="module")
-def per_agent_run(tmp_path_factory) -> Path:
-    """bearing7 in two lockstep processes (4 + 3) on each agent's own path: the reference."""
-    out = tmp_path_factory.mktemp("array-team") / "per-agent"
-    _run(out, "agents.array_ticks=false")
-    assert "step as arrays" not in _paths(out)
-    return out
-
-
-@pytest.mark.parametrize("hand_over_after", [None, 37])
-def test_array_team_commands_what_each_agents_own_path_does(tmp_path, per_agent_run, hand_over_after):
-    """Every setpoint at every step and the summary (counts included) equal the per-agent path's: stepped as arrays
-    the whole run (handed over at the stop), or handed over once step 38's inputs are in (the agents' clocks,
-    share tables, queued shares and readings written into each agent, which goes on from there). Which processes
-    step as arrays at all: tests/agent/test_array_team_eligible.py."""
-    out = tmp_path / "arrays"
-    env = {HAND_OVER_AFTER_ENV: str(hand_over_after)} if hand_over_after else None
-    arrays = _run(out, env=env)
-    logs = _paths(out)
-    assert logs.count("step as arrays") == 2, logs
-    if hand_over_after:
-        assert logs.count(f"own path from step {hand_over_after} on") == 2, logs
-    else:
-        assert logs.count("own path from step 120 on: ops/stop") == 2, logs  # 6 s at 20 Hz
-    reference = summary(per_agent_run)
-    assert arrays["reproducible"] is True, arrays["not_reproducible_because"]
-    alone, together = commands_by_agent_step(per_agent_run), commands_by_agent_step(out)
-    assert len(alone) >= 7 * 110
+def _same_run(run: Path, reference: Path) -> None:
+    """Every agent's setpoint at every step, and the summary (counts included) but for process resources and what
+    went on the wire in batches (`messages.sent`), equal."""
+    alone, together = commands_by_agent_step(reference), commands_by_agent_step(run)
+    assert len(alone) > 7 * 150  # 8 s at 20 Hz for each of 7 agents, about
     assert together == alone
-    assert reproduction_differences(reference, arrays, frozenset({"resources"})) == []
+    differences = reproduction_differences(summary(reference), summary(run), frozenset({"resources"}))
+    assert [d for d in differences if not d.startswith(".messages.sent:")] == []
+
+
+@pytest.mark.parametrize("array_ticks, hand_over_after", [(False, None), (True, 37)])
+def test_a_process_commands_what_one_agent_per_process_does_on_each_path_and_across_the_hand_over(
+        tmp_path, bearing7_8s_run, array_ticks, hand_over_after):
+    """bearing7 in two lockstep processes (4 + 3) against one agent per process: on each agent's own path
+    (`agents.array_ticks = false`), and stepped as arrays until step 38's inputs are in, then handed over (the
+    agents' clocks, share tables, queued shares and newest readings written into each agent, which goes on from
+    there). The whole run on the array path: tests/deploy/run/test_lockstep_batch_run.py; which processes step as
+    arrays at all: tests/agent/test_array_team_eligible.py."""
+    out = tmp_path / "run"
+    env = {HAND_OVER_AFTER_ENV: str(hand_over_after)} if hand_over_after else None
+    s = _run(out, f"agents.array_ticks={str(array_ticks).lower()}", env=env)
+    assert s["reproducible"] is True, s["not_reproducible_because"]
+    logs = _paths(out)
+    if array_ticks:
+        assert logs.count("step as arrays") == 2 and logs.count(f"own path from step {hand_over_after} on") == 2, logs
+    else:
+        assert "step as arrays" not in logs, logs
+    _same_run(out, bearing7_8s_run)
 
 
 def test_wall_clock_array_team_ticks_until_a_fault_then_each_agent_goes_on_its_own_path(tmp_path):

@@ -33,7 +33,11 @@ def test_seven_agents_in_one_lockstep_process_command_what_seven_processes_do(tm
     done = zenflock("run", str(SCENARIOS / "bearing7.toml"), "--out", str(out), "--quiet",
                     "--set", "duration_s=8", "--set", f"agents.per_process={per_process}")
     assert done.returncode == 0, done.stderr[-2000:]
-    assert len(list((out / "logs").glob("agents-*.log"))) == -(-7 // per_process)  # the batch path ran
+    logs = list((out / "logs").glob("agents-*.log"))
+    assert len(logs) == -(-7 // per_process)  # the batch path ran
+    # ... stepped as arrays (agent.array_team) until the stop
+    assert all("step as arrays" in p.read_text() and "own path from step 160 on: ops/stop" in p.read_text()
+               for p in logs), [p.read_text() for p in logs]
     single, batched = summary(bearing7_8s_run), summary(out)
     assert single["reproducible"] is True and batched["reproducible"] is True, batched["not_reproducible_because"]
     alone, together = commands_by_agent_step(bearing7_8s_run), commands_by_agent_step(out)
