@@ -91,6 +91,7 @@ class ArrayTeam:
         self._seen_step = np.full(count + 1, -1, dtype=np.int64)
         self._seen_step[count] = _NEVER
         self._last_seq = [-1] * (count + 1)
+        self._alive = np.ones(count + 1, dtype=bool)  # by liveliness (the padding neighbour always)
         self._share: list[ShareMsg | None] = [None] * (count + 1)
         self._made: dict[int, tuple] = {}  # id(a share made here at the last tick) -> (its neighbours, world rows)
         self._good_state: list = [None] * len(agents)  # the newest (received, VehicleStateMsg) that checked
@@ -115,22 +116,19 @@ class ArrayTeam:
             return "ops/stop or ops/fault"
         if self._limit and self.steps == self._limit:
             return f"{HAND_OVER_AFTER_ENV}={self._limit}"
-        if not self._rare_inputs_harmless():
-            return "liveliness or ops that change an agent"
+        if not self._take_rare_inputs():
+            return "ops that change an agent"
         return ""
 
-    def _rare_inputs_harmless(self) -> bool:
-        """Liveliness and ops waiting for each agent: taken in when they change nothing the team does (a neighbour
-        already alive, ops/start, another agent's ops, a fault the process handles); else False, left queued."""
+    def _take_rare_inputs(self) -> bool:
+        """Liveliness and ops waiting for each agent, taken in (Agent._pump_rare) when no ops among them changes an
+        agent (ops/start, another agent's ops and the faults the process handles do not): a neighbour gone or back
+        changes the team's table as each agent's own (NeighbourTable.set_alive). False: left queued, to hand over."""
+        taken = False
         for a, ops_queued, alive_queued in self._rare:
             if not (ops_queued or alive_queued):
                 continue
-            me, entries = a.config.agent_id, a.table.entries
-            for item in a._alive_in.peek():
-                j = a.keys.index_in(item.key, "agent")
-                entry = entries.get(j) if j is not None and j != me else None
-                if entry is not None and (item.kind != "put" or not entry.alive):
-                    return False
+            me = a.config.agent_id
             for item in a._ops_in.peek():
                 try:
                     ops = decode(item.payload, OpsMsg)
@@ -139,7 +137,28 @@ class ArrayTeam:
                 if not (ops.verb == "start" or ops.verb in FAULT_VERBS or (ops.agents and me not in ops.agents)):
                     return False
             a._pump_rare()
+            taken = True
+        if taken:
+            self._take_liveliness()
         return True
+
+    def _take_liveliness(self) -> None:
+        """Each followed sender alive as its followers' tables say: gone, its share forgotten; back, a fresh entry
+        (not stale from now, NeighbourTable.set_alive)."""
+        tables = {}
+        for a in self.agents:
+            for j in a.table.ids:
+                tables.setdefault(j, a.table.entries)
+        alive = self._alive
+        for j, entries in tables.items():
+            now = entries[j].alive
+            if now == alive[j]:
+                continue
+            alive[j] = now
+            self._share[j] = None
+            if now:  # back: a fresh entry
+                self._last_seq[j], self._seen_step[j] = -1, -1
+                self._received_s[j] = self._clock.now_s()
 
     def _handing(self, why: str) -> bool:
         self.why = why
@@ -209,9 +228,11 @@ class ArrayTeam:
         counts, neighbours, ranges, world = measured
         owners = np.repeat(np.arange(n), counts)
         at, graph = self._edges.find(np.asarray(self._ids, dtype=np.int64)[owners] * (count + 1) + neighbours)
-        own = owners[graph]  # the measured graph neighbours' rows (every neighbour alive: else the team hands over)
-        failsafes(reasons, self._nbr, self._ids, t - received_s[self._nbr], self._staleness_s,
-                  np.bincount(own, minlength=n))
+        graph &= self._alive[neighbours]  # the measured graph neighbours alive (ControlStage.observe's)
+        own = owners[graph]
+        age_s = t - received_s[self._nbr]
+        age_s[~self._alive[self._nbr]] = -math.inf  # a neighbour gone is not stale: it is not live
+        failsafes(reasons, self._nbr, self._ids, age_s, self._staleness_s, np.bincount(own, minlength=n))
         mutual = self._edges.with_shares(newest, self._made)
         limited, failed = law_velocities(own, n, world[graph], self._edges.desired[at[graph]], mutual[at[graph]],
                                          self._gain, self._planar, self._max_speed, reasons, self._law_name)
@@ -341,7 +362,8 @@ class LockstepArrayTeam(ArrayTeam):
 
     def _all_in(self, step: int) -> bool:
         """Agent.inputs_ready of every agent, from the batch and the team's table."""
-        if self._seen_step[self._followed].min(initial=_NEVER) < step - 1:
+        live = self._followed[self._alive[self._followed]]
+        if self._seen_step[live].min(initial=_NEVER) < step - 1:
             return False
         states, senses = self._batch.states, self._batch.senses
         for i in self._ids:

@@ -57,8 +57,8 @@ def test_a_process_commands_what_one_agent_per_process_does_on_each_path_and_acr
 def test_wall_clock_array_team_ticks_until_a_fault_then_each_agent_goes_on_its_own_path(tmp_path):
     """20 agents in 2 realtime processes of 10 (the bench's grid on knn:6): each process ticks its agents as arrays
     on the wall clock (agent.array_team_wall) until agent 3 is killed; its process hands over to each agent's own
-    path, which goes on: 19 alive at the end, 3's death seen, and every other agent ticked and shared to the end.
-    The other process ticks as arrays until the stop."""
+    path, which goes on: 19 alive at the end, 3's death seen. The other process ticks as arrays until the stop,
+    taking agent 3's death in its table."""
     from deploy.bench.scale import scale_scenario_text
     from tests.deploy.conftest import kept_pace
     path = tmp_path / "wall.toml"
@@ -71,6 +71,7 @@ def test_wall_clock_array_team_ticks_until_a_fault_then_each_agent_goes_on_its_o
     logs = {p.name: p.read_text() for p in (out / "logs").glob("agents-*.log")}
     assert all("tick as arrays on the wall clock" in text for text in logs.values()), logs
     assert "own path from tick" in logs["agents-0.log"] and "ops/stop or ops/fault" in logs["agents-0.log"]
+    assert "ops/stop or ops/fault" in logs["agents-10.log"] or "ops that change" in logs["agents-10.log"]  # the stop
     assert s["status"] == "completed" and s["alive_at_end"] == 19
     assert [d["agent"] for d in s["deaths_seen"]] == [3]
     if kept_pace(s):
