@@ -181,6 +181,34 @@ def relative_measurement_rows(
     return _grouped(plan, bearings_body.tolist(), ranges_m.tolist())
 
 
+def relative_measurement_arrays(
+    positions_m: np.ndarray,
+    rotations_world_body: np.ndarray,
+    edges_directed: list[tuple[int, int]],
+    range_pairs: set[tuple[int, int]],
+    bearing_noise_rad: float,
+    range_noise_rel: float,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """`relative_measurement_rows` as arrays: the (E, 3) bearings and (E,) ranges (nan where not ranged) of every
+    row, observer 0 first and each observer's rows in edge order (`measured_neighbours` names their targets).
+
+    Same values and the same RNG draws as `relative_measurement_rows`, without a Python object per row.
+    """
+    plan, bearings_body, ranges_m = _measure(
+        positions_m, rotations_world_body, edges_directed, range_pairs, bearing_noise_rad, range_noise_rel, rng
+    )
+    if plan.order is not None:
+        bearings_body, ranges_m = bearings_body[plan.order], ranges_m[plan.order]
+    return bearings_body, ranges_m
+
+
+def measured_neighbours(edges_directed: list[tuple[int, int]], count: int) -> list[list[int]]:
+    """Per observer 0..count-1: the vehicles it measures, in the order of its rows (its edges' order)."""
+    plan = _make_edge_plan(edges_directed, frozenset(), count)
+    return [plan.targets_grouped[start:end] for start, end in plan.group_bounds]
+
+
 def relative_measurements(
     positions_m: np.ndarray,
     rotations_world_body: np.ndarray,

@@ -8,16 +8,17 @@ import time
 
 import numpy as np
 
+from sim.batch_publishing import BatchPublishing
 from sim.local_frames import LocalFrames
 from sim.physics import PhysicsWorld, VehicleSpec, WorldSpec
 from sim.proximity import proximity_rows
-from sim.sensing import relative_measurement_rows
+from sim.sensing import measured_neighbours, relative_measurement_arrays, relative_measurement_rows
 from sim.target import Target
 from sim.world_config import WorldConfig, marker_colour
 from transport.bridge import pump_until, wait_event
 from transport.keys import Keys
 from transport.process_start import process_started
-from transport.messages import (ClockTick, CommandBatchMsg, CommandMsg, OpsMsg, RejectedMessage, SenseMsg,
+from transport.messages import (SCHEMA_VERSION, ClockTick, CommandBatchMsg, CommandMsg, OpsMsg, RejectedMessage, SenseMsg,
                                 TruthMsg, VehicleBatchMsg, VehicleStateMsg, WorldStatusMsg, decode_counted, encode,
                                 validate)
 from transport.session import Transport
@@ -92,6 +93,13 @@ class World:
             else:
                 self._cmd_in = t.poll(key, maxlen=max(256, 8 * config.count), inbox=self._cmd_in)
         self._batch_out = [t.publisher(k.batch_state(first, last)) for first, last in self.batches]
+        # senses of graph measurements alone (no proximity, target or autopilot stamps): the batches and the truth
+        # are written from arrays (sim/batch_publishing.py), the same bytes as the structs without them
+        self._arrays = (BatchPublishing(self.batches, config.count, None if config.sensing == "vision" else self.edges,
+                                        last_step=int(round(config.duration_s / config.control_period_s)))
+                        if not (config.mavlink_endpoints or config.ros_namespaces or config.target is not None
+                                or config.proximity_radius_m > 0) else None)
+        self._neighbours = measured_neighbours(self.edges, config.count) if self._arrays is not None else None
         self._alive_in = t.watch_liveliness(f"{k.prefix}/agent/*", maxlen=1024, wakeup=self._wakeup)
         self._ops_in = t.subscribe(k.ops("**"), maxlen=64, wakeup=self._wakeup)
         self._state_out = {i: t.publisher(k.vehicle_state(i)) for i in self._unbatched}
@@ -99,7 +107,8 @@ class World:
         self._truth_out = t.publisher(k.world_truth())
         self._clock_out = t.publisher(k.world_clock())
         self._status_out = t.publisher(k.world_status())
-        self.alive: set[int] = set()
+        self._alive_index: np.ndarray | None = None  # self.alive as an index array, made again when it changes
+        self.alive = set()
         self._commanded_step = np.full(config.count, -1)
         self._last_cmd_s = np.zeros(config.count)
         self._holding = np.zeros(config.count, dtype=bool)
@@ -133,12 +142,22 @@ class World:
             if self.target is not None:
                 self.physics.move_target(*self.target.position_m[:2])
 
+    @property
+    def alive(self) -> set[int]:
+        """The agents whose liveliness token is up (lockstep waits for each one's command)."""
+        return self._alive
+
+    @alive.setter
+    def alive(self, agents: set[int]) -> None:
+        self._alive, self._alive_index = agents, None
+
     # ------------------------------------------------------------------ inputs
     def _pump(self) -> None:
         for item in self._alive_in.drain():
             i = self.keys.index_in(item.key, "agent")
             if i is not None and 0 <= i < self.config.count:
                 (self.alive.add if item.kind == "put" else self.alive.discard)(i)
+                self._alive_index = None
         for item in self._ops_in.drain():
             ops = decode_counted(item.payload, OpsMsg, self.status)
             if ops is None:
@@ -181,8 +200,17 @@ class World:
                 raise RejectedMessage(f"CommandBatchMsg.first/last: {batch.first}-{batch.last} on key {key}")
 
         batch = decode_counted(payload, CommandBatchMsg, self.status, agent_count=self.config.count, check=check)
-        if batch is None:
-            return
+        if batch is not None:
+            self._take_batch(batch)
+
+    def _take_batch(self, batch: CommandBatchMsg) -> None:
+        """Velocity setpoints in world frame (a batch process's every step) as arrays, anything else one by one."""
+        if self.local_frames is None and all(cmd.mode == "velocity" for cmd in batch.commands):
+            self._take_velocity_batch(batch)
+        else:
+            self._take_commands_one_by_one(batch)
+
+    def _take_commands_one_by_one(self, batch: CommandBatchMsg) -> None:
         for cmd in batch.commands:  # one bad setpoint is counted and dropped; the others still apply
             try:
                 validate(cmd, agent_count=self.config.count)
@@ -192,6 +220,35 @@ class World:
                 self.status.rejected += 1
                 continue
             self._take_one_command(cmd.agent, cmd)
+
+    def _take_velocity_batch(self, batch: CommandBatchMsg) -> None:
+        """A batch of velocity setpoints in world frame taken in as arrays: what validate(), _take_one_command and
+        _apply do command by command (a process of 100 agents sends 100 a step), counted and applied alike."""
+        commands = batch.commands
+        if not commands:
+            return
+        agents = np.fromiter((cmd.agent for cmd in commands), dtype=np.int64, count=len(commands))
+        # validate() of a CommandMsg: its schema version and its agent below the swarm size (it has no rows)
+        valid = ((np.fromiter((cmd.v for cmd in commands), dtype=np.int64, count=len(commands)) == SCHEMA_VERSION)
+                 & (agents < self.config.count) & (batch.first <= agents) & (agents <= batch.last))
+        self.status.rejected += int(len(commands) - np.count_nonzero(valid))
+        self.status.commands += int(self._started) * int(np.count_nonzero(valid))
+        steps = np.fromiter((cmd.step for cmd in commands), dtype=np.int64, count=len(commands))
+        if self.config.lockstep and self._started:  # a late command is a lost one
+            late = valid & (steps < self.step_index)
+            self.status.late_commands += int(np.count_nonzero(late))
+            valid &= ~late
+        taken = np.flatnonzero(valid)
+        if len(taken) == 0:
+            return
+        velocities = self._velocities
+        for k in taken.tolist():  # in order: a vehicle's last setpoint wins, as one by one
+            cmd = commands[k]
+            velocities[cmd.agent] = (cmd.velocity_world_mps, cmd.yaw_rate_rps)
+        agents = agents[taken]
+        self._holding[agents] = False
+        np.maximum.at(self._commanded_step, agents, steps[taken])
+        self._last_cmd_s[agents] = self.physics.time_s
 
     def _take_one_command(self, i: int, cmd: CommandMsg) -> None:
         self.status.commands += int(self._started)
@@ -256,9 +313,13 @@ class World:
         cfg, p, k, t = self.config, self.physics, self.step_index, self.physics.time_s
         positions = p.positions_m()
         rotations = p.rotations_world_body()
-        measured, nearby = [], []
+        measured, nearby = None, []
         measured_target = self._advance_target(k) if clock else None  # before the exposures: they see it there
-        if self.cameras is None:
+        if self.cameras is None and self._arrays is not None:
+            measured = relative_measurement_arrays(positions, rotations, self.edges, cfg.range_pairs,
+                                                   cfg.bearing_noise_rad, cfg.range_noise_rel,
+                                                   self.rng if self._started else self._announce_rng)
+        elif self.cameras is None:
             measured = relative_measurement_rows(positions, rotations, self.edges, cfg.range_pairs,
                                                  cfg.bearing_noise_rad, cfg.range_noise_rel,
                                                  self.rng if self._started else self._announce_rng)
@@ -271,6 +332,48 @@ class World:
                                                wait_s=max(0.0, self._next_step_due - time.monotonic()))
             if self._started:
                 self.status.published += exposed
+        if self._arrays is not None:
+            self._publish_arrays(positions, measured)
+        else:
+            self._publish_structs(positions, rotations, measured, nearby, measured_target, clock)
+        if clock:
+            self._clock_out.put(encode(ClockTick(step=k, time_s=t, dt_s=cfg.control_period_s, lockstep=cfg.lockstep)))
+        if self._started:  # announcements before the start are not part of the run's traffic
+            per_vehicle = 2 if self.cameras is None else 1
+            self.status.published += per_vehicle * len(self._unbatched) + len(self.batches) + 1 + clock
+
+    def _publish_arrays(self, positions: np.ndarray, measured: tuple[np.ndarray, np.ndarray] | None) -> None:
+        """The step's states, senses and truth from arrays (sim/batch_publishing.py); the few vehicles outside a
+        batch as structs."""
+        cfg, p, k, t = self.config, self.physics, self.step_index, self.physics.time_s
+        states = p.vehicle_states()
+        reported = (states.positions_m, states.velocities_world_mps, states.quaternions_wxyz)
+        if self.local_frames is not None:  # what each vehicle's own odometry reports; truth below stays world
+            reported = self.local_frames.states_in_odometry(*reported)
+        holding = self._holding.copy()
+        if self._unbatched:
+            rows = np.cumsum([0, *map(len, self._neighbours)])
+            for i in self._unbatched:
+                self._state_out[i].put(encode(VehicleStateMsg(
+                    agent=i, step=k, time_s=t, position_m=reported[0][i].tolist(),
+                    velocity_world_mps=reported[1][i].tolist(), quaternion_wxyz=reported[2][i].tolist(),
+                    angular_velocity_body_rps=states.angular_velocities_body_rps[i].tolist(),
+                    specific_force_body_mps2=states.specific_forces_body_mps2[i].tolist(),
+                    armed=bool(states.armed[i]), landed=bool(states.landed[i]), holding=bool(holding[i]))))
+                if measured is not None:
+                    span = slice(rows[i], rows[i + 1])
+                    self._sense_out[i].put(encode(SenseMsg(agent=i, step=k, time_s=t, measurements=list(zip(
+                        self._neighbours[i], measured[0][span].tolist(), measured[1][span].tolist())))))
+        for payload, out in zip(self._arrays.batch_payloads(k, t, states, reported, holding,
+                                                            *(measured or (None, None))), self._batch_out):
+            out.put(payload)
+        closest = p.take_closest_pair_m() if cfg.track_closest_pair else math.inf
+        self._truth_out.put(self._arrays.truth_payload(k, t, positions, states, holding,
+                                                       closest if math.isfinite(closest) else -1.0))
+
+    def _publish_structs(self, positions, rotations, measured, nearby, measured_target, clock: bool) -> None:
+        """The step's messages as structs, one per vehicle (or per batch), with proximity, target and stamps."""
+        cfg, p, k, t = self.config, self.physics, self.step_index, self.physics.time_s
         # one conversion of every vehicle's state to Python floats, then one message per vehicle (or per batch): a
         # hundred vehicles at 20 Hz must not cost the world (which keeps sim time for everyone) a numpy call per field
         states = p.vehicle_states()
@@ -318,11 +421,6 @@ class World:
         self._truth_out.put(encode(TruthMsg(step=k, time_s=t, positions_m=positions.tolist(),
                                             velocities_world_mps=vels, quaternions_wxyz=quats,
                                             holding=self._holding.tolist(), **target_truth)))
-        if clock:
-            self._clock_out.put(encode(ClockTick(step=k, time_s=t, dt_s=cfg.control_period_s, lockstep=cfg.lockstep)))
-        if self._started:  # announcements before the start are not part of the run's traffic
-            per_vehicle = 2 if self.cameras is None else 1
-            self.status.published += per_vehicle * len(self._unbatched) + len(self.batches) + 1 + clock
 
     def _advance_target(self, k: int) -> int | None:
         """[target]: at a measurement step of the run, move the target there (vision: the cameras see it where it now
@@ -395,6 +493,12 @@ class World:
         if gap > allowed_s:
             self.status.stall_s += gap
 
+    def _uncommanded(self, step: int) -> int:
+        """How many live agents have not commanded step `step` yet (lockstep)."""
+        if self._alive_index is None:
+            self._alive_index = np.fromiter(self.alive, dtype=np.int64, count=len(self.alive))
+        return int(np.count_nonzero(self._commanded_step[self._alive_index] < step))
+
     def request_stop(self) -> None:
         self._stop = True
         self._wakeup.set()
@@ -424,9 +528,9 @@ class World:
             if cfg.lockstep:
                 self._publish()
                 k = self.step_index
-                if not await self._wait(lambda: all(self._commanded_step[i] >= k for i in self.alive),
+                if not await self._wait(lambda: self._uncommanded(k) == 0,
                                         cfg.lockstep_deadline_s) and not self._stop:  # deadline passed: step without them
-                    self.status.commands_missed += sum(int(self._commanded_step[i] < k) for i in self.alive)
+                    self.status.commands_missed += self._uncommanded(k)
                 self._watchdog()
                 self.physics.step(cfg.control_period_s)
                 self.step_index += 1
