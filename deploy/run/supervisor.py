@@ -96,6 +96,7 @@ class Supervisor:
         self._ever_alive: set[int] = set()
         self._wakeup = asyncio.Event()
         self._polled = False
+        self._inboxes: tuple = ()  # what _pump drains: the run's traffic (lockstep: polled statuses, then the rest)
         self._started = False
         self._stopping = False          # ops/stop sent: liveliness lost from now on is a normal shutdown, not a death
         self._alive_at_end: list[int] | None = None
@@ -116,7 +117,7 @@ class Supervisor:
                 self.record.scheduling[name] = scheduling_of(child.popen.pid)
 
     def _pump(self) -> None:
-        for item in self._all_in.drain():
+        for item in (item for inbox in self._inboxes for item in inbox.drain()):
             if self.recorder is not None:
                 self.recorder.record(item.key, item.payload, item.received_monotonic_s)
             parts = item.key.split("/")
@@ -162,7 +163,7 @@ class Supervisor:
             if on_tick is not None:
                 on_tick()
         return await pump_until(pump, predicate, timeout_s, wakeup=self._wakeup,
-                                max_sleep_s=POLL_S if self._polled else 0.2)
+                                max_sleep_s=POLL_S if self._polled or len(self._inboxes) > 1 else 0.2)
 
     def _killed_processes(self) -> set[str]:
         """The agent processes a [[faults]] kill ended (one agent of a process of several dies alone: none)."""
@@ -206,16 +207,26 @@ class Supervisor:
             # realtime: the traffic waits in Zenoh rings until the loop's next pass (every POLL_S), so no Zenoh
             # thread runs Python per sample; lockstep runs faster than the wall clock and is woken per sample
             self._polled = plan.scenario.mode == "realtime"
+            polled_keys = []  # lockstep: keys taken in whenever the loop wakes, without waking it
             if plan.scenario.world.record:  # the log wants every message (camera frames only when asked)
                 keys = self.keys.recorded(cameras=plan.scenario.world.record_cameras)
             else:  # only what the summary needs: a large swarm's traffic would cost this process a core
-                keys = [self.keys.world_truth(), self.keys.world_status(), f"{self.keys.prefix}/agent/*/status"]
+                keys = [self.keys.world_truth(), self.keys.world_status()]
+                polled_keys = [f"{self.keys.prefix}/agent/*/status"]
                 if self.record.keeps_shares:  # the measurements the centralized localization is solved from
-                    keys += [f"{self.keys.prefix}/agent/*/share", f"{self.keys.prefix}/batch/*/share"]
-            self._all_in = None
+                    polled_keys += [f"{self.keys.prefix}/agent/*/share", f"{self.keys.prefix}/batch/*/share"]
+                if self._polled:
+                    keys, polled_keys = keys + polled_keys, []
+            # lockstep: the world's truth and status wake the loop (faults are due at the truth's sim time); the
+            # agents' statuses (2 Hz of sim time each: 200 per sim second at 100 agents, ten times the truths) wait
+            # in a ring for the next wake-up (at most POLL_S apart) instead of each waking this process
+            inbox = polled = None
             for key in keys:
-                self._all_in = (t.poll(key, maxlen=100_000, inbox=self._all_in) if self._polled else
-                                t.subscribe(key, maxlen=100_000, wakeup=self._wakeup, inbox=self._all_in))
+                inbox = (t.poll(key, maxlen=100_000, inbox=inbox) if self._polled else
+                         t.subscribe(key, maxlen=100_000, wakeup=self._wakeup, inbox=inbox))
+            for key in polled_keys:
+                polled = t.poll(key, maxlen=100_000, inbox=polled)
+            self._inboxes = tuple(box for box in (polled, inbox) if box is not None)
             self._alive_in = t.watch_liveliness(f"{self.keys.prefix}/agent/*", maxlen=10_000, wakeup=self._wakeup)
             self._ops_start = t.publisher(self.keys.ops("start"))
             self._ops_stop = t.publisher(self.keys.ops("stop"))
