@@ -12,7 +12,7 @@ from sim.batch_publishing import BatchPublishing
 from sim.local_frames import LocalFrames
 from sim.physics import PhysicsWorld, VehicleSpec, WorldSpec
 from sim.proximity import proximity_rows
-from sim.sensing import measured_neighbours, relative_measurement_arrays, relative_measurement_rows
+from sim.sensing import relative_measurement_arrays, relative_measurement_rows
 from sim.target import Target
 from sim.world_config import WorldConfig, marker_colour
 from transport.bridge import pump_until, wait_event
@@ -99,7 +99,6 @@ class World:
                                         last_step=int(round(config.duration_s / config.control_period_s)))
                         if not (config.mavlink_endpoints or config.ros_namespaces or config.target is not None
                                 or config.proximity_radius_m > 0) else None)
-        self._neighbours = measured_neighbours(self.edges, config.count) if self._arrays is not None else None
         self._alive_in = t.watch_liveliness(f"{k.prefix}/agent/*", maxlen=1024, wakeup=self._wakeup)
         self._ops_in = t.subscribe(k.ops("**"), maxlen=64, wakeup=self._wakeup)
         self._state_out = {i: t.publisher(k.vehicle_state(i)) for i in self._unbatched}
@@ -351,19 +350,11 @@ class World:
         if self.local_frames is not None:  # what each vehicle's own odometry reports; truth below stays world
             reported = self.local_frames.states_in_odometry(*reported)
         holding = self._holding.copy()
-        if self._unbatched:
-            rows = np.cumsum([0, *map(len, self._neighbours)])
-            for i in self._unbatched:
-                self._state_out[i].put(encode(VehicleStateMsg(
-                    agent=i, step=k, time_s=t, position_m=reported[0][i].tolist(),
-                    velocity_world_mps=reported[1][i].tolist(), quaternion_wxyz=reported[2][i].tolist(),
-                    angular_velocity_body_rps=states.angular_velocities_body_rps[i].tolist(),
-                    specific_force_body_mps2=states.specific_forces_body_mps2[i].tolist(),
-                    armed=bool(states.armed[i]), landed=bool(states.landed[i]), holding=bool(holding[i]))))
-                if measured is not None:
-                    span = slice(rows[i], rows[i + 1])
-                    self._sense_out[i].put(encode(SenseMsg(agent=i, step=k, time_s=t, measurements=list(zip(
-                        self._neighbours[i], measured[0][span].tolist(), measured[1][span].tolist())))))
+        for i in self._unbatched:
+            state, sense = self._arrays.single_payloads(i, k, t, states, reported, holding, measured)
+            self._state_out[i].put(state)
+            if sense is not None:
+                self._sense_out[i].put(sense)
         for payload, out in zip(self._arrays.batch_payloads(k, t, states, reported, holding,
                                                             *(measured or (None, None))), self._batch_out):
             out.put(payload)
