@@ -10,11 +10,11 @@ from transport.messages import SCHEMA_VERSION, SenseMsg, TruthMsg, VehicleBatchM
 
 # Measured (issue 35, 1000 point vehicles in 10 batches, knn:6): building the VehicleStateMsg and SenseMsg structs,
 # the measurement rows as lists and encoding them took 5-6 ms of the world's step, a third of it the cyclic
-# collector walking the young objects; filling the same bytes from arrays takes a tenth of that.
+# collector walking the young objects; filling the same bytes from arrays takes 1.3 ms.
 
-_FLOAT_MARKER = b"\xcb"  # msgspec writes every Python float as a MessagePack float 64
+_FLOAT_MARKER = b"\xcb"  # msgspec writes every Python float as a MessagePack float 64 ...
+WIRE_FLOAT = ">f8"        # ... in network byte order
 _FALSE, _TRUE = 0xC2, 0xC3
-WIRE_FLOAT = ">f8"  # ... in network byte order
 
 
 def _packed(value) -> bytes:
@@ -45,8 +45,10 @@ class _Layout:
         self._chunks.append(data)
         self._size += len(data)
 
-    def key(self, name: str) -> None:
+    def key(self, name: str) -> "_Layout":
+        """A map key; the value follows (`layout.key("step").step()`)."""
         self.const(_packed(name))
+        return self
 
     def float(self, source: int) -> None:
         self.const(_FLOAT_MARKER)
@@ -137,28 +139,28 @@ class VehicleBatchEncoder:
         edges0 = 1 + STATE_FLOATS * count
         out = _Layout(step_size)
         out.struct(VehicleBatchMsg, ["first", "last", "step", "time_s", "states", "senses"])
-        out.key("first"), out.const(_packed(self.first))
-        out.key("last"), out.const(_packed(self.last))
-        out.key("step"), out.step()
-        out.key("time_s"), out.float(0)
-        out.key("states"), out.const(_array_header(count))
+        out.key("first").const(_packed(self.first))
+        out.key("last").const(_packed(self.last))
+        out.key("step").step()
+        out.key("time_s").float(0)
+        out.key("states").const(_array_header(count))
         for row in range(count):
             column = 1 + STATE_FLOATS * row
             out.struct(VehicleStateMsg, ["agent", "step", "time_s", "position_m", "velocity_world_mps",
                                          "quaternion_wxyz", "angular_velocity_body_rps", "specific_force_body_mps2",
                                          "armed", "landed", "holding", "vehicle_time_s"])
-            out.key("agent"), out.const(_packed(self.first + row))
-            out.key("step"), out.step()
-            out.key("time_s"), out.float(0)
+            out.key("agent").const(_packed(self.first + row))
+            out.key("step").step()
+            out.key("time_s").float(0)
             for name, width in (("position_m", 3), ("velocity_world_mps", 3), ("quaternion_wxyz", 4),
                                 ("angular_velocity_body_rps", 3), ("specific_force_body_mps2", 3)):
-                out.key(name), out.const(_array_header(width))
+                out.key(name).const(_array_header(width))
                 for _ in range(width):
                     out.float(column)
                     column += 1
             for k, name in enumerate(("armed", "landed", "holding")):
-                out.key(name), out.bool(STATE_BOOLS * row + k)
-            out.key("vehicle_time_s"), out.const(_packed(-1.0))
+                out.key(name).bool(STATE_BOOLS * row + k)
+            out.key("vehicle_time_s").const(_packed(-1.0))
         out.key("senses")
         if self.neighbours is None:
             out.const(_array_header(0))
@@ -168,20 +170,20 @@ class VehicleBatchEncoder:
         for row, neighbours in enumerate(self.neighbours):
             out.struct(SenseMsg, ["agent", "step", "time_s", "measurements", "proximity", "target_k",
                                   "target_bearing_body", "target_range_m", "vehicle_time_s"])
-            out.key("agent"), out.const(_packed(self.first + row))
-            out.key("step"), out.step()
-            out.key("time_s"), out.float(0)
-            out.key("measurements"), out.const(_array_header(len(neighbours)))
+            out.key("agent").const(_packed(self.first + row))
+            out.key("step").step()
+            out.key("time_s").float(0)
+            out.key("measurements").const(_array_header(len(neighbours)))
             for j in neighbours:  # RelativeMeasurement, array_like: [neighbour, [bx, by, bz], range_m]
                 out.const(_array_header(3) + _packed(j) + _array_header(3))
                 for k in range(4):
                     out.float(edges0 + 4 * edge + k)
                 edge += 1
-            out.key("proximity"), out.const(_packed([]))
-            out.key("target_k"), out.const(_packed(-1))
-            out.key("target_bearing_body"), out.const(_packed([]))
-            out.key("target_range_m"), out.const(_packed(float("nan")))
-            out.key("vehicle_time_s"), out.const(_packed(-1.0))
+            out.key("proximity").const(_packed([]))
+            out.key("target_k").const(_packed(-1))
+            out.key("target_bearing_body").const(_packed([]))
+            out.key("target_range_m").const(_packed(float("nan")))
+            out.key("vehicle_time_s").const(_packed(-1.0))
         return out.finish()
 
     def prepare(self, last_step: int) -> None:
@@ -217,22 +219,22 @@ class TruthEncoder:
         out = _Layout(step_size)
         out.struct(TruthMsg, ["step", "time_s", "positions_m", "velocities_world_mps", "quaternions_wxyz", "holding",
                               "target_m", "target_k", "closest_pair_m"])
-        out.key("step"), out.step()
-        out.key("time_s"), out.float(0)
+        out.key("step").step()
+        out.key("time_s").float(0)
         column = 2
         for name, width in (("positions_m", 3), ("velocities_world_mps", 3), ("quaternions_wxyz", 4)):
-            out.key(name), out.const(_array_header(n))
+            out.key(name).const(_array_header(n))
             for _ in range(n):
                 out.const(_array_header(width))
                 for _ in range(width):
                     out.float(column)
                     column += 1
-        out.key("holding"), out.const(_array_header(n))
+        out.key("holding").const(_array_header(n))
         for i in range(n):
             out.bool(i)
-        out.key("target_m"), out.const(_packed([]))
-        out.key("target_k"), out.const(_packed(-1))
-        out.key("closest_pair_m"), out.float(1)
+        out.key("target_m").const(_packed([]))
+        out.key("target_k").const(_packed(-1))
+        out.key("closest_pair_m").float(1)
         return out.finish()
 
     def prepare(self, last_step: int) -> None:
