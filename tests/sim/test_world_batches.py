@@ -91,7 +91,7 @@ def _run(config: WorldConfig, arrays: bool, steps: int = 12) -> list[tuple[str, 
 
 
 @pytest.mark.parametrize("overrides", [{}, {"frame": "local", "dimension": 2}, {"track_closest_pair": True},
-                                       {"lockstep": False}])
+                                       {"lockstep": False}, {"vehicle": "quadrotor"}, {"vehicle": "omni"}])
 def test_the_array_path_puts_the_struct_path_s_bytes_on_every_key(overrides):
     fast, reference = _run(_config(**overrides), arrays=True), _run(_config(**overrides), arrays=False)
     assert [key for key, _ in fast] == [key for key, _ in reference]
