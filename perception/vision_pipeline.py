@@ -146,7 +146,9 @@ class VisionPipeline:
         measurements = []
         for identity in sorted(best):
             detection, camera = best[identity]
-            kalman = self.filters.setdefault(identity, RangeKalman(self.range_filter_params))
+            kalman = self.filters.get(identity)
+            if kalman is None:  # built once per neighbour (a filterpy KalmanFilter each frame was ~0.1 ms a marker)
+                kalman = self.filters[identity] = RangeKalman(self.range_filter_params)
             smoothed = kalman.update(detection.range_m)
             mount = self.mounts.get(camera, CameraMount())
             measurements.append(to_measurement(detection, camera, mount, self.marker_offset_body_m, rotation_world_body,

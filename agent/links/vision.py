@@ -38,11 +38,19 @@ def finite_measurements(reading, marker_radius_m: float, focal_px: float) -> lis
     return measurements
 
 
+# frames one poll may find queued, all perceived: a tick a frame or two behind the camera catches up; older ones are
+# dropped (frames_skipped)
+CAMERA_INBOX = 3
+
+
 class VisionSensing:
     """Neighbour measurements of agent i from its own camera frames (IBVR pipeline: detect, track, smooth range).
 
-    Only the newest frame is processed; older ones still queued are counted in `frames_skipped` (the agent could not
-    keep up). `latest()` carries the neighbours matched in that frame; `tracked` is that set (the halt rule's input).
+    Every frame queued since the last poll is perceived, oldest first (tracker, range filter and DetectionsMsg see
+    each): on the wall clock a 25 Hz agent drains a 25 Hz camera, and the two clocks' jitter puts two frames in one
+    tick now and then. `frames_skipped` counts the frames lost before perception (the inbox of CAMERA_INBOX frames
+    overflowed: the agent could not keep up). `latest()` carries the neighbours matched in the newest frame;
+    `tracked` is that set (the halt rule's input).
     """
 
     status_reason = ""  # frames come from the world: its own failsafes cover a missing one
@@ -54,7 +62,7 @@ class VisionSensing:
         self._count = cfg.count
         self._colours = {j: tuple(c) for j, c in enumerate(cfg.marker_colours) if j != self.index}
         self._marker_radius_m = cfg.marker_radius_m
-        self._inbox = ctx.listen(ctx.keys.vehicle_camera(self.index), 2)
+        self._inbox = ctx.listen(ctx.keys.vehicle_camera(self.index), CAMERA_INBOX)
         self._detections_out = ctx.transport.publisher(ctx.keys.vehicle_detections(self.index))
         self._pipeline: VisionPipeline | None = None
         self._calibration: tuple | None = None
@@ -65,23 +73,21 @@ class VisionSensing:
         self._latest: SenseReading | None = None
         self.tracked: frozenset[int] = frozenset()
         self.frames = 0
-        self.frames_skipped = 0
         self.perception_errors = 0
         self.last_error = ""
         self.perception_s = 0.0
         self.focal_px = math.nan
 
+    @property
+    def frames_skipped(self) -> int:
+        """Frames lost before perception: evicted from the full inbox (a full Zenoh ring counts one: a lower bound)."""
+        return self._inbox.dropped_overflow
+
     def poll(self) -> None:
-        items = self._inbox.drain()
-        newest = None
-        for item in items:  # every payload is checked and counted; only the newest is looked at
+        for item in self._inbox.drain():  # every payload is checked and counted, and every good frame perceived
             msg = decode_counted(item.payload, CameraMsg, self._counters, agent_count=self._count, check=self._check)
             if msg is not None:
-                if newest is not None:
-                    self.frames_skipped += 1
-                newest = (item.received_monotonic_s, msg)
-        if newest is not None:
-            self._process(*newest)
+                self._process(item.received_monotonic_s, msg)
 
     def _check(self, msg: CameraMsg) -> None:
         if msg.agent != self.index:

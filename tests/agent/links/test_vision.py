@@ -192,3 +192,56 @@ def test_each_processed_frame_publishes_the_markers_it_used_at_that_frames_step(
         u, v = k[0] * in_camera[0] / in_camera[2] + k[2], k[1] * in_camera[1] / in_camera[2] + k[3]
         assert math.hypot(row.centre_px[0] - u, row.centre_px[1] - v) < 0.6 * max(row.axes_px) + 3.0
         assert min(row.axes_px) > 2.0
+
+
+def _queued(vision, msg, steps) -> None:
+    """Frames of `steps` queued in the link's inbox as its Zenoh ring hands them on, before one poll."""
+    from transport.bridge import Received
+    for step in steps:
+        frame = CameraMsg(**{f: getattr(msg, f) for f in msg.__struct_fields__})
+        frame.step, frame.time_s = step, 0.04 * step
+        vision._inbox.push(Received("zf/vision/vehicle/1/camera", encode(frame), time.monotonic()))
+
+
+def _perceived_steps(vision, monkeypatch) -> list[int]:
+    """The steps of the frames the link perceives from now on (its _process, spied on)."""
+    steps, process = [], vision._process
+    monkeypatch.setattr(vision, "_process", lambda received_s, m: (steps.append(m.step), process(received_s, m)))
+    return steps
+
+
+def _every_queued_frame_perceived(vision, msg, monkeypatch) -> bool:
+    """A tick that finds two frames queued (a 25 Hz agent draining a 25 Hz camera, a frame late) perceives both,
+    oldest first; the newest is the reading."""
+    perceived = _perceived_steps(vision, monkeypatch)
+    _queued(vision, msg, [10, 11])
+    vision.poll()
+    return (perceived == [10, 11] and vision.frames == 2 and vision.stats().frames_skipped == 0
+            and vision.latest().step == 11 and {m.neighbour for m in vision.latest().measurements} == {0, 2, 3})
+
+
+def test_a_poll_perceives_every_frame_queued_since_the_last_one(scene, sensing, monkeypatch):
+    msg, _ = scene
+    vision, _, _, _ = sensing
+    assert _every_queued_frame_perceived(vision, msg, monkeypatch)
+
+
+def test_control_a_link_that_perceives_only_the_newest_queued_frame_fails_the_check(scene, sensing, monkeypatch):
+    """The broken variant (the link before issue 35): of the frames queued at a poll only the newest is perceived."""
+    from transport.bridge import Inbox
+    msg, _ = scene
+    vision, _, _, _ = sensing
+    drain = Inbox.drain
+    monkeypatch.setattr(Inbox, "drain", lambda self: drain(self)[-1:])
+    assert not _every_queued_frame_perceived(vision, msg, monkeypatch)
+
+
+def test_frames_beyond_the_inbox_are_skipped_and_counted_the_newest_perceived(scene, sensing, monkeypatch):
+    from agent.links.vision import CAMERA_INBOX
+    msg, _ = scene
+    vision, _, _, _ = sensing
+    perceived = _perceived_steps(vision, monkeypatch)
+    _queued(vision, msg, range(20, 20 + CAMERA_INBOX + 2))  # an agent starved for CAMERA_INBOX + 2 frames
+    vision.poll()
+    assert perceived == list(range(22, 22 + CAMERA_INBOX)) and vision.frames == CAMERA_INBOX
+    assert vision.stats().frames_skipped == 2  # every frame put is perceived or counted
