@@ -8,6 +8,7 @@ import time
 import mujoco
 import numpy as np
 
+from sim.camera_render_thread import DEPTH as RENDER_DEPTH
 from sim.camera_render_thread import CameraRenderThread
 from sim.cameras import CameraRig
 from sim.local_frames import LocalFrames
@@ -24,8 +25,9 @@ class CameraPublisher:
     `hide(i, True)` makes vehicle i's marker invisible to every camera (a fault: the neighbour leaves every view).
     publish_due renders a step's exposures before it returns (lockstep: before the step's clock tick). After
     render_on_thread() (the world's realtime loop) they are drawn on a CameraRenderThread from a copy of the state at
-    the exposure step while the world steps on; exposures due while it still draws the previous step's are counted in
-    `exposures_dropped`, not rendered. Close it to release the renderers.
+    the exposure step while the world steps on, one step drawn while the next waits (RENDER_DEPTH);
+    exposures due while both are still in flight are counted in `exposures_dropped`, not rendered. Close it to
+    release the renderers.
     """
 
     def __init__(self, physics: PhysicsWorld, config: WorldConfig, transport: Transport, keys: Keys,
@@ -52,7 +54,7 @@ class CameraPublisher:
         self.marker_offset_body_m = tuple(float(v) for v in physics.marker_offsets_body_m[0]) if config.count else (0.0,) * 3
         self.frames = 0
         self.render_s = 0.0
-        self.exposures_dropped = 0  # realtime: vehicle exposures due while the render thread was busy (not rendered)
+        self.exposures_dropped = 0  # realtime: vehicle exposures due while the render thread was full (not rendered)
         self._render_thread: CameraRenderThread | None = None  # render_on_thread() makes it
         self._counts = threading.Lock()  # frames and render_s, added to by the render thread
         # serve = ros: each vehicle's forward camera also goes out as its ROS camera (sim/ros_robots.py): called with
@@ -66,8 +68,8 @@ class CameraPublisher:
         Every camera due is drawn in one pass (CameraRig.render_many). vehicle_clocks_s: each vehicle's autopilot
         clock now (simulated MAVLink autopilots), stamped on its frame as an autopilot-triggered camera's capture is;
         target_k: the [target] iteration the exposures belong to. Threaded: the state is copied and drawn on the render
-        thread; while it still draws the previous step's, wait up to wait_s (the world's slack before its next step)
-        for it, then count the exposures as dropped."""
+        thread; while it has no room (earlier steps still in flight), wait up to wait_s (the world's slack before its
+        next step) for it, then count the exposures as dropped."""
         due = [i for i in range(self.config.count) if everyone or self.config.exposes(i, step)]
         if not due:
             return 0
@@ -89,9 +91,9 @@ class CameraPublisher:
     def _submit(self, due: list[int], step: int, time_s: float, vehicle_clocks_s: list[float] | None,
                 target_k: int, wait_s: float) -> int:
         """Hand the due exposures to the render thread (the state copied now); 0, counted as dropped, while it is
-        still busy after wait_s."""
-        if wait_s > 0.0 and self._render_thread.busy:
-            self._render_thread.wait_idle(wait_s)
+        still full after wait_s."""
+        if wait_s > 0.0 and self._render_thread.full:
+            self._render_thread.wait_room(wait_s)
         cameras = [(i, k) for i in due for k in range(self.rig.camera_count(i))]
         stamps = [(i, step, time_s, vehicle_clocks_s[i] if vehicle_clocks_s is not None else -1.0, target_k,
                    self._attitude(i)) for i in due]
@@ -101,11 +103,12 @@ class CameraPublisher:
             return 0
         return len(due)
 
-    def render_on_thread(self) -> None:
-        """From now on draw the exposures on a render thread (made now, before the run: its GL context takes ~0.5 s)."""
+    def render_on_thread(self, depth: int = RENDER_DEPTH) -> None:
+        """From now on draw the exposures on a render thread (made now, before the run: its GL context takes ~0.5 s)
+        with `depth` steps in flight at most."""
         if self._render_thread is None:
             self._render_thread = CameraRenderThread(self.physics, self.rig.width_px, self.rig.height_px,
-                                                     self._deliver)
+                                                     self._deliver, depth)
 
     def _deliver(self, payload: tuple, images: list[np.ndarray], render_s: float) -> None:
         """On the render thread: one CameraMsg per exposed vehicle, stamped with its exposure step's values."""

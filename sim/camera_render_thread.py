@@ -16,27 +16,35 @@ from sim.physics import PhysicsWorld
 
 Deliver = Callable[[Any, list[np.ndarray], float], None]  # (the submitter's payload, images, render wall s)
 START_TIMEOUT_S = 30.0  # making an EGL context and the first MjrContext takes ~0.1-1 s; a stuck driver must not hang
-JOIN_TIMEOUT_S = 10.0   # close(): the step in flight (tens of ms) and the renderers' release
+JOIN_TIMEOUT_S = 10.0   # close(): the steps in flight (tens of ms each) and the renderers' release
+# steps in flight at once (drawn in turn): one drawn, the next waiting in its own copy of the state. At 25 Hz every
+# vehicle exposes every step and drawing them takes 70-80 % of a step on a quiet machine: a second slot absorbs a
+# step drawn late (the machine busy) instead of dropping the next one
+DEPTH = 2
 
 
 class CameraRenderThread:
-    """Draws the cameras of one world step at a time from a copy of its MjData, on a thread with its own CameraRig.
+    """Draws the cameras of world steps from copies of their MjData, in order, on a thread with its own CameraRig.
 
     MuJoCo's drawing (mjr_render, mjr_readPixels) releases the GIL, so the world's main thread steps physics meanwhile.
-    The main thread copies the state at the exposure step (submit: mj_copyData into the one snapshot this thread reads)
-    and never touches the snapshot while a step is in flight; at most one step is in flight: submit returns False,
-    drawing nothing, while the previous one is still being drawn (the caller counts those exposures as dropped).
+    The main thread copies the state at the exposure step (submit: mj_copyData into a free snapshot of `depth`) and
+    never touches a snapshot while its step is in flight; at most `depth` steps are in flight (one drawn, the others
+    queued): submit returns False, drawing nothing, while all are (`full`; the caller counts those exposures as dropped).
     `deliver(payload, images, render_s)` runs on this thread once the images are read back (each (H, W, 3) uint8 RGB,
     in the order of the camera ids given). An error on the thread is raised by the next submit or by close().
     Close it to release its renderers (closed in the thread that made their GL context).
     """
 
-    def __init__(self, world: PhysicsWorld, width_px: int, height_px: int, deliver: Deliver) -> None:
+    def __init__(self, world: PhysicsWorld, width_px: int, height_px: int, deliver: Deliver,
+                 depth: int = DEPTH) -> None:
+        if depth < 1:
+            raise ValueError(f"depth must be >= 1: got {depth}")
         self._model = world.model
-        self._snapshot = mujoco.MjData(world.model)
+        self._free = [mujoco.MjData(world.model) for _ in range(depth)]  # snapshots no step in flight holds
+        self._in_flight = 0
+        self._changed = threading.Condition()  # guards _free and _in_flight
         self._deliver = deliver
-        self._jobs: queue.Queue = queue.Queue(maxsize=1)
-        self._idle = threading.Event()
+        self._jobs: queue.Queue = queue.Queue()
         self._started = threading.Event()
         self._error: BaseException | None = None
         self._owner_tid = threading.get_native_id()  # the world's main thread: its CPU class is this thread's too
@@ -47,30 +55,43 @@ class CameraRenderThread:
         if not self._started.wait(START_TIMEOUT_S):
             raise RuntimeError(f"the camera render thread made no GL context in {START_TIMEOUT_S:.0f} s")
         self._raise_error()
-        self._idle.set()
 
     @property
     def busy(self) -> bool:
-        """Whether a step's exposures are still being drawn."""
-        return not self._idle.is_set()
+        """Whether a step's exposures are still being drawn (or wait to be)."""
+        return self._in_flight > 0
+
+    @property
+    def full(self) -> bool:
+        """Whether `depth` steps are in flight: a step submitted now is not drawn."""
+        return not self._free
 
     def submit(self, data: mujoco.MjData, camera_ids: list[int], payload: Any) -> bool:
-        """Draw camera_ids at data's state now (copied before returning); False, nothing drawn, while busy."""
+        """Draw camera_ids at data's state now (copied before returning); False, nothing drawn, while full."""
         self._raise_error()
-        if not self._idle.is_set():
-            return False
-        self._idle.clear()
-        self._capture(data)
-        self._jobs.put((list(camera_ids), payload))
+        with self._changed:
+            if not self._free:
+                return False
+            slot = self._free.pop()
+            self._in_flight += 1
+        self._jobs.put((slot, self._capture(slot, data), list(camera_ids), payload))
         return True
 
-    def _capture(self, data: mujoco.MjData) -> None:
-        """The state to draw, copied while this thread is idle: it never reads the MjData mj_step writes."""
-        mujoco.mj_copyData(self._snapshot, self._model, data)
+    def _capture(self, slot: mujoco.MjData, data: mujoco.MjData) -> mujoco.MjData:
+        """The state to draw: data copied into `slot`, a snapshot no step in flight holds (the thread never reads the
+        MjData mj_step writes)."""
+        mujoco.mj_copyData(slot, self._model, data)
+        return slot
 
     def wait_idle(self, timeout_s: float = JOIN_TIMEOUT_S) -> bool:
-        """Wait until the step in flight (if any) is delivered; False when timeout_s passed first."""
-        return self._idle.wait(timeout_s)
+        """Wait until every step in flight is delivered; False when timeout_s passed first."""
+        with self._changed:
+            return self._changed.wait_for(lambda: self._in_flight == 0, timeout_s)
+
+    def wait_room(self, timeout_s: float) -> bool:
+        """Wait until a step can be submitted (not `full`); False when timeout_s passed first."""
+        with self._changed:
+            return self._changed.wait_for(lambda: bool(self._free), timeout_s)
 
     def _run(self, world: PhysicsWorld, width_px: int, height_px: int) -> None:
         try:
@@ -82,16 +103,19 @@ class CameraRenderThread:
         self._started.set()
         try:
             while (job := self._jobs.get()) is not None:
-                camera_ids, payload = job
+                slot, state, camera_ids, payload = job
                 self._follow_owner_class()
                 try:
                     started = time.perf_counter()
-                    images = rig.images_at(self._snapshot, camera_ids)
+                    images = rig.images_at(state, camera_ids)
                     self._deliver(payload, images, time.perf_counter() - started)
                 except BaseException as error:  # noqa: BLE001 - the next submit raises it
                     self._error = error
                 finally:
-                    self._idle.set()
+                    with self._changed:
+                        self._free.append(slot)
+                        self._in_flight -= 1
+                        self._changed.notify_all()
         finally:
             rig.close()
 
@@ -113,7 +137,7 @@ class CameraRenderThread:
             raise RuntimeError(f"camera render thread failed: {error!r}") from error
 
     def close(self) -> None:
-        """Finish the step in flight, release the renderers on their thread and join it."""
+        """Finish the steps in flight, release the renderers on their thread and join it."""
         if self._thread.is_alive():
             self._jobs.put(None)
             self._thread.join(JOIN_TIMEOUT_S)

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from sim.camera_publisher import CameraPublisher
+from sim.camera_render_thread import DEPTH as RENDER_DEPTH
 from sim.camera_render_thread import CameraRenderThread
 from sim.cameras import CameraRig
 from sim.target import TargetSpec
@@ -23,7 +24,7 @@ from tests.sim.test_world_stamps import _Transport
 POSITIONS_M = ((0.0, 0.0, 2.0), (3.0, 0.0, 2.0), (0.0, 3.0, 2.0))
 
 
-def _world(every_steps: int, threaded: bool = True) -> tuple[World, _Transport]:
+def _world(every_steps: int, threaded: bool = True, depth: int = RENDER_DEPTH) -> tuple[World, _Transport]:
     config = WorldConfig(swarm="threads", vehicle="quadrotor", initial_positions_m=POSITIONS_M,
                          neighbours=((1, 2), (0, 2), (0, 1)), sensing="vision", camera_every_steps=every_steps,
                          lockstep=False, target=TargetSpec(path="circle", center_m=(1.0, 1.0), radius_m=1.0,
@@ -32,7 +33,7 @@ def _world(every_steps: int, threaded: bool = True) -> tuple[World, _Transport]:
     world = World(config, transport)
     world._started = True
     if threaded:
-        world.cameras.render_on_thread()  # as World.run does in realtime
+        world.cameras.render_on_thread(depth)  # as World.run does in realtime
     for i in range(len(POSITIONS_M)):  # moving and turning: each step's state differs from the next
         world.physics.set_velocity_command(i, np.array([0.6, -0.4 * i, 0.1]), 0.5 + 0.3 * i)
     return world, transport
@@ -102,19 +103,19 @@ def test_control_a_render_thread_drawing_the_live_state_publishes_other_frames(m
         return images_at(self, data, camera_ids)
 
     monkeypatch.setattr(CameraRig, "images_at", after_the_step)
-    monkeypatch.setattr(CameraRenderThread, "_capture", lambda self, data: setattr(self, "_snapshot", data))
+    monkeypatch.setattr(CameraRenderThread, "_capture", lambda self, slot, data: data)
     got, expected = _threaded_and_synchronous_frames(1, stepped)
     assert not _same(got, expected)
     assert [(m.agent, m.step, m.time_s) for m in got] == [(m.agent, m.step, m.time_s) for m in expected]
 
 
-def _run_with_a_stuck_render_thread(monkeypatch) -> tuple[World, _Transport, int]:
-    """Step 0's exposures held on the render thread until step 3 (waited for from then on); every vehicle due every step. Returns the world,
-    its transport and how many exposures were due."""
+def _run_with_a_stuck_render_thread(monkeypatch, depth: int = RENDER_DEPTH) -> tuple[World, _Transport, int]:
+    """Step 0's exposures held on the render thread until step 3 (waited for from then on); every vehicle due every
+    step. Returns the world, its transport and how many exposures were due."""
     release = threading.Event()
     deliver = CameraPublisher._deliver
     monkeypatch.setattr(CameraPublisher, "_deliver", lambda self, *a: (release.wait(10.0), deliver(self, *a)))
-    world, transport = _world(1)
+    world, transport = _world(1, depth=depth)
     due = 0
     for k in range(5):
         if k >= 3:
@@ -134,14 +135,34 @@ def _accounted(world: World, transport: _Transport, due: int) -> bool:
             and world.status.camera_exposures_dropped == world.cameras.exposures_dropped)
 
 
-def test_exposures_due_while_the_render_thread_is_busy_are_counted_not_drawn(monkeypatch):
+def test_exposures_due_while_the_render_thread_is_full_are_counted_not_drawn(monkeypatch):
     world, transport, due = _run_with_a_stuck_render_thread(monkeypatch)
     try:
-        assert [m.step for m in _frames(transport)] == [0] * 3 + [3] * 3 + [4] * 3
-        assert world.cameras.exposures_dropped == 2 * 3  # steps 1 and 2, due while step 0 was still being drawn
+        assert RENDER_DEPTH == 2
+        # step 1 waits in the second slot while step 0 is drawn; step 2 finds both taken
+        assert [m.step for m in _frames(transport)] == [0] * 3 + [1] * 3 + [3] * 3 + [4] * 3
+        assert world.cameras.exposures_dropped == 3
         assert _accounted(world, transport, due)
     finally:
         world.close()
+
+
+def _late_step_drawn(depth: int, monkeypatch) -> bool:
+    """Whether the exposures due while one step is still drawn (a step drawn late: the machine busy) are drawn."""
+    world, transport, _ = _run_with_a_stuck_render_thread(monkeypatch, depth)
+    try:
+        return 1 in {m.step for m in _frames(transport)} and world.cameras.exposures_dropped == 3
+    finally:
+        world.close()
+
+
+def test_an_exposure_due_while_a_step_is_drawn_waits_in_the_second_slot(monkeypatch):
+    assert _late_step_drawn(RENDER_DEPTH, monkeypatch)
+
+
+def test_control_a_render_thread_of_one_slot_drops_it(monkeypatch):
+    """The broken variant (the thread before issue 35): one step in flight, the next exposure dropped."""
+    assert not _late_step_drawn(1, monkeypatch)
 
 
 def test_control_a_render_thread_that_skips_without_counting_fails_the_account(monkeypatch):
