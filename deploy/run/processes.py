@@ -95,6 +95,11 @@ def child_env() -> dict[str, str]:
     env = dict(os.environ)
     env[PARENT_PID_ENV] = str(os.getpid())
     env.setdefault("MUJOCO_GL", "egl")
+    # Mesa's llvmpipe (the renderer here: no GPU) rasterises on helper threads it starts with each GL context, in the
+    # normal scheduling class whatever the world's render thread takes (SCHED_RR): they waited behind the agents and
+    # the render thread with them. Rasterised on the render thread itself, vision7 at 25 Hz dropped 35 of 5250
+    # exposures instead of 1995-2114 (render 3.4 instead of 9.1-9.5 ms a frame, wall), back to back (docs/measured.md)
+    env.setdefault("LP_NUM_THREADS", "0")
     env.setdefault("PYTHONUNBUFFERED", "1")
     # the children validate their scenario with no pydantic plug-in: skipping the entry-point scan and the plug-in
     # hooks of every model took a third off importing deploy.scenario (1.02 s -> 0.66 s, loaded) in every process

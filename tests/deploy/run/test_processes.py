@@ -2,6 +2,8 @@
 
 import asyncio
 import socket
+import subprocess
+import sys
 
 import pytest
 
@@ -89,3 +91,33 @@ def orphan_after_sigkilled_launcher(mode: str) -> bool:
 def test_a_program_started_with_term_with_parent_dies_with_its_killed_launcher():
     assert not orphan_after_sigkilled_launcher("on")
     assert orphan_after_sigkilled_launcher("off")  # the control: without it the program runs on as an orphan
+
+
+_GL_THREADS = """
+import os
+os.environ.setdefault("MUJOCO_GL", "egl")
+import mujoco
+model = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom type='sphere' size='1'/></worldbody></mujoco>")
+renderer = mujoco.Renderer(model, 24, 32)
+renderer.update_scene(mujoco.MjData(model))
+renderer.render()
+print(sum(open(f"/proc/self/task/{t}/comm").read().startswith("llvmpipe") for t in os.listdir("/proc/self/task")))
+"""
+
+
+def _llvmpipe_threads(env: dict[str, str]) -> int:
+    """How many llvmpipe rasteriser threads a child with `env` has once it drew a frame."""
+    done = subprocess.run([sys.executable, "-c", _GL_THREADS], env=env, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return int(done.stdout.split()[-1])
+
+
+@pytest.mark.processes
+def test_a_child_draws_on_its_own_thread_not_on_llvmpipes_normal_class_helpers():
+    """The world's render thread takes SCHED_RR; llvmpipe's helper threads would not (sim/camera_render_thread.py)."""
+    from deploy.run.processes import child_env
+    env = child_env()
+    without = {k: v for k, v in env.items() if k != "LP_NUM_THREADS"}
+    if _llvmpipe_threads(without) == 0:  # the control: a child without the setting starts them (on llvmpipe)
+        pytest.skip("the GL here is not Mesa's llvmpipe")
+    assert _llvmpipe_threads(env) == 0
