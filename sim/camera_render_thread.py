@@ -49,6 +49,7 @@ class CameraRenderThread:
         self._error: BaseException | None = None
         self._owner_tid = threading.get_native_id()  # the world's main thread: its CPU class is this thread's too
         self._class: tuple[int, int] | None = None
+        mujoco.mj_copyData(self._free[0], self._model, world.data)  # the warm-up's state (_warm_up)
         self._thread = threading.Thread(target=self._run, args=(world, width_px, height_px),
                                         name="camera-render", daemon=True)
         self._thread.start()
@@ -100,6 +101,10 @@ class CameraRenderThread:
             self._error = error
             self._started.set()
             return
+        try:
+            self._warm_up(rig)
+        except BaseException as error:  # noqa: BLE001 - handed to the main thread, which raises it
+            self._error = error
         self._started.set()
         try:
             while (job := self._jobs.get()) is not None:
@@ -118,6 +123,14 @@ class CameraRenderThread:
                         self._changed.notify_all()
         finally:
             rig.close()
+
+    def _warm_up(self, rig: CameraRig) -> None:
+        """Draw every camera once, before the run, both ways a step may be drawn (several in the atlas, one alone):
+        llvmpipe compiles its shaders on a context's first draws, and the run's first step took 353 ms instead of
+        40 (loaded machine), dropping the exposures of the steps after it."""
+        ids = [int(i) for ids in rig.camera_ids_by_vehicle for i in ids]
+        rig.images_at(self._free[0], ids)
+        rig.images_at(self._free[0], ids[:1])
 
     def _follow_owner_class(self) -> None:
         """Take the world's main thread's scheduling class (a realtime run puts it in SCHED_RR after this thread

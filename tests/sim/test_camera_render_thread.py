@@ -174,3 +174,36 @@ def test_control_a_render_thread_that_skips_without_counting_fails_the_account(m
         assert not _accounted(world, transport, due)
     finally:
         world.close()
+
+
+def _draws_before_the_run(monkeypatch) -> list[int]:
+    """How many cameras each draw the render thread made before its constructor returned (no step submitted)."""
+    draws = []
+    images_at = CameraRig.images_at
+
+    def counted(self, data, camera_ids):
+        if threading.current_thread().name == "camera-render":
+            draws.append(len(camera_ids))
+        return images_at(self, data, camera_ids)
+
+    monkeypatch.setattr(CameraRig, "images_at", counted)
+    world, _ = _world(1)
+    try:
+        return list(draws)
+    finally:
+        world.close()
+
+
+def _warmed_up(monkeypatch) -> bool:
+    """llvmpipe compiles its shaders on a context's first draws: the atlas (several cameras) and the lone renderer
+    (one) are drawn once before the first step, not in it."""
+    return _draws_before_the_run(monkeypatch) == [len(POSITIONS_M), 1]
+
+
+def test_the_render_thread_draws_every_camera_both_ways_before_the_run(monkeypatch):
+    assert _warmed_up(monkeypatch)
+
+
+def test_control_a_render_thread_without_its_warm_up_fails_the_check(monkeypatch):
+    monkeypatch.setattr(CameraRenderThread, "_warm_up", lambda self, rig: None)
+    assert not _warmed_up(monkeypatch)
