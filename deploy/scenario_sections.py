@@ -165,6 +165,8 @@ class SensingSection(_Section):
     height: int = Field(240, ge=16, le=4096)
     cameras: int = Field(1, ge=1, le=8, description="1 forward (with centre steering) or several around the body")
     marker_radius_m: float = Field(0.15, gt=0, le=2)
+    sky: bool = Field(True, description="vision: the world's cameras draw the sky; false: a black background "
+                      "(about half of llvmpipe's time a frame; the markers' pixels the same)")
     camera_mounts: list[CameraMountEntry] = Field([], max_length=8, description="a robot's own cameras "
                                                   "(zenflock agent --camera): the mount of each, in flag order")
 

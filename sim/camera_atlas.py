@@ -23,7 +23,7 @@ class CameraAtlas:
     """
 
     def __init__(self, model: mujoco.MjModel, width_px: int, height_px: int, columns: int = ATLAS_COLUMNS,
-                 rows: int = ATLAS_ROWS) -> None:
+                 rows: int = ATLAS_ROWS, *, sky: bool = True) -> None:
         self.model = model
         self.width_px, self.height_px = int(width_px), int(height_px)
         self.columns, self.rows = int(columns), int(rows)
@@ -36,6 +36,7 @@ class CameraAtlas:
         self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150.value)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self._context)
         self._scene = mujoco.MjvScene(model=model, maxgeom=MAX_GEOMS)
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = int(sky)  # False: a black background
         self._option = mujoco.MjvOption()
         self._camera = mujoco.MjvCamera()
         self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED

@@ -35,7 +35,7 @@ class CameraPublisher:
         self.physics = physics
         self.config = config
         self.local_frames = local_frames  # frame = local: the attitude at exposure in the vehicle's odometry frame
-        self.rig = CameraRig(physics, config.camera_width_px, config.camera_height_px)
+        self.rig = CameraRig(physics, config.camera_width_px, config.camera_height_px, sky=config.camera_sky)
         self._out = [transport.publisher(keys.vehicle_camera(i)) for i in range(config.count)]
         names = physics.camera_names_by_vehicle
         self._mounts: list[list[tuple[str, tuple, tuple, tuple]]] = []
@@ -108,7 +108,7 @@ class CameraPublisher:
         with `depth` steps in flight at most."""
         if self._render_thread is None:
             self._render_thread = CameraRenderThread(self.physics, self.rig.width_px, self.rig.height_px,
-                                                     self._deliver, depth)
+                                                     self._deliver, depth, sky=self.rig.sky)
 
     def _deliver(self, payload: tuple, images: list[np.ndarray], render_s: float) -> None:
         """On the render thread: one CameraMsg per exposed vehicle, stamped with its exposure step's values."""

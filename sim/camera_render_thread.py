@@ -36,7 +36,7 @@ class CameraRenderThread:
     """
 
     def __init__(self, world: PhysicsWorld, width_px: int, height_px: int, deliver: Deliver,
-                 depth: int = DEPTH) -> None:
+                 depth: int = DEPTH, *, sky: bool = True) -> None:
         if depth < 1:
             raise ValueError(f"depth must be >= 1: got {depth}")
         self._model = world.model
@@ -50,7 +50,7 @@ class CameraRenderThread:
         self._owner_tid = threading.get_native_id()  # the world's main thread: its CPU class is this thread's too
         self._class: tuple[int, int] | None = None
         mujoco.mj_copyData(self._free[0], self._model, world.data)  # the warm-up's state (_warm_up)
-        self._thread = threading.Thread(target=self._run, args=(world, width_px, height_px),
+        self._thread = threading.Thread(target=self._run, args=(world, width_px, height_px, sky),
                                         name="camera-render", daemon=True)
         self._thread.start()
         if not self._started.wait(START_TIMEOUT_S):
@@ -94,9 +94,9 @@ class CameraRenderThread:
         with self._changed:
             return self._changed.wait_for(lambda: bool(self._free), timeout_s)
 
-    def _run(self, world: PhysicsWorld, width_px: int, height_px: int) -> None:
+    def _run(self, world: PhysicsWorld, width_px: int, height_px: int, sky: bool) -> None:
         try:
-            rig = CameraRig(world, width_px, height_px)  # its GL contexts are made, and current, in this thread
+            rig = CameraRig(world, width_px, height_px, sky=sky)  # its GL contexts are made, and current, in this thread
         except BaseException as error:  # noqa: BLE001 - handed to the main thread, which raises it
             self._error = error
             self._started.set()

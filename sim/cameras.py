@@ -40,8 +40,10 @@ class CameraRig:
     Vehicle i's camera k is `world.camera_names_by_vehicle[i][k]`; camera 0 looks forward and is the default everywhere.
     """
 
-    def __init__(self, world: PhysicsWorld, width_px: int | None = None, height_px: int | None = None) -> None:
+    def __init__(self, world: PhysicsWorld, width_px: int | None = None, height_px: int | None = None, *,
+                 sky: bool = True) -> None:
         self.world = world
+        self.sky = sky  # False: no skybox, a black background (llvmpipe spent about half of a frame on the skybox)
         self.width_px = int(width_px if width_px is not None else world.spec.camera_width)
         self.height_px = int(height_px if height_px is not None else world.spec.camera_height)
         model = world.model
@@ -60,6 +62,7 @@ class CameraRig:
             for ids in self.camera_ids_by_vehicle
         )
         self._renderer: mujoco.Renderer | None = mujoco.Renderer(model, self.height_px, self.width_px)
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = int(sky)
         self._segmentation_renderer: mujoco.Renderer | None = None  # made on first use
         self._atlas: CameraAtlas | None = None  # render_many's framebuffer, made on first use
 
@@ -117,7 +120,7 @@ class CameraRig:
                 images.append(self._renderer.render())
             return images
         if self._atlas is None:
-            self._atlas = CameraAtlas(self.world.model, self.width_px, self.height_px)
+            self._atlas = CameraAtlas(self.world.model, self.width_px, self.height_px, sky=self.sky)
         return self._atlas.render(data, camera_ids)
 
     def _frame(self, vehicle: int, camera: int, image: np.ndarray) -> CameraFrame:

@@ -41,6 +41,7 @@ class WorldConfig:
     camera_fovy_deg: float = 90.0                  # vision: MuJoCo's vertical field of view
     camera_width_px: int = 320
     camera_height_px: int = 240
+    camera_sky: bool = True                        # vision: draw the skybox (False: a black background, cheaper)
     initial_yaws_rad: tuple[float, ...] = ()       # per vehicle; empty = all 0
     vehicle_batches: tuple[tuple[int, int], ...] = ()  # (first, last): vehicles served over batch/<first>-<last>/*
     frame: str = "shared"                          # shared (states in the world frame) | local (sim.local_frames)
