@@ -98,6 +98,8 @@ class ArrayTeam:
         self._good_sense: list = [None] * len(agents)
         self._rotations: dict[tuple, tuple] = {}  # quaternion -> the rotation's 9 entries, row-major
         self._rare = [(a, a._ops_in._items, a._alive_in._items) for a in agents]  # each agent's ops, liveliness
+        # wall clock: the agents' ops wait in polled rings (one per key, shared) until pumped into their inboxes
+        self._rare_rings = list({id(r): r for a in agents for r in a._ops_in._sources}.values())
         self._ticked = False
         self.steps = 0  # ticks the team took
         self._limit = int(os.environ.get(HAND_OVER_AFTER_ENV, "0") or 0)
@@ -125,6 +127,8 @@ class ArrayTeam:
         agent (ops/start, another agent's ops and the faults the process handles do not): a neighbour gone or back
         changes the team's table as each agent's own (NeighbourTable.set_alive). False: left queued, to hand over."""
         taken = False
+        for ring in self._rare_rings:
+            ring.pump()
         for a, ops_queued, alive_queued in self._rare:
             if not (ops_queued or alive_queued):
                 continue

@@ -56,16 +56,18 @@ def test_a_process_commands_what_one_agent_per_process_does_on_each_path_and_acr
 
 def test_wall_clock_array_team_ticks_until_a_fault_then_each_agent_goes_on_its_own_path(tmp_path):
     """20 agents in 2 realtime processes of 10 (the bench's grid on knn:6): each process ticks its agents as arrays
-    on the wall clock (agent.array_team_wall) until agent 3 is killed; its process hands over to each agent's own
-    path, which goes on: 19 alive at the end, 3's death seen. The other process ticks as arrays until the stop,
-    taking agent 3's death in its table."""
+    on the wall clock (agent.array_team_wall) until agent 8 is killed; its process hands over to each agent's own
+    path, which goes on: 19 alive at the end, 8's death seen. The other process, whose agent 13 follows 8, ticks
+    as arrays until the stop and takes 8's death in its table: 13 drops 8 from its live neighbours and does not
+    hold for want of 8's shares (as a table that missed the death would: `stale neighbours [8]`)."""
     from deploy.bench.scale import scale_scenario_text
     from tests.deploy.conftest import kept_pace
+    from tests.deploy.mcap_schemas import assert_log_validates
     path = tmp_path / "wall.toml"
-    path.write_text(scale_scenario_text(20, 10, 6.0))
+    path.write_text(scale_scenario_text(20, 10, 6.0).replace("record = false", "record = true"))
     out = tmp_path / "wall"
     done = zenflock("run", str(path), "--out", str(out), "--quiet", "--set",
-                    'faults=[{"at_s": 2.0, "kind": "kill", "agent": 3}]', timeout_s=300)
+                    'faults=[{"at_s": 2.0, "kind": "kill", "agent": 8}]', timeout_s=300)
     assert done.returncode == 0, done.stderr[-2000:]
     s = summary(out)
     logs = {p.name: p.read_text() for p in (out / "logs").glob("agents-*.log")}
@@ -73,6 +75,12 @@ def test_wall_clock_array_team_ticks_until_a_fault_then_each_agent_goes_on_its_o
     assert "own path from tick" in logs["agents-0.log"] and "ops/stop or ops/fault" in logs["agents-0.log"]
     assert "ops/stop or ops/fault" in logs["agents-10.log"] or "ops that change" in logs["agents-10.log"]  # the stop
     assert s["status"] == "completed" and s["alive_at_end"] == 19
-    assert [d["agent"] for d in s["deaths_seen"]] == [3]
+    assert [d["agent"] for d in s["deaths_seen"]] == [8]
+    statuses = assert_log_validates(out, keep=("status",)).payloads
+    thirteen = next(p for topic, p in statuses.items() if topic.endswith("/agent/13/status"))
+    assert 8 in thirteen[0]["live_neighbours"]  # it follows 8 ...
+    late = thirteen[-3:]  # the last second of the run, 3 s after the kill (wall-clock statuses: 2 Hz)
+    assert len(thirteen) > 6 and all(8 not in p["live_neighbours"] for p in late)  # ... gone after the kill
+    assert not any("stale neighbours" in p["reason"] and "8" in p["reason"] for p in late), late
     if kept_pace(s):
         assert s["converged"] is True and s["final_bearing_error_deg"]["max"] < 1.0
