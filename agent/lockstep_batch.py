@@ -8,7 +8,8 @@ import time
 
 from agent.agent import Agent
 from agent.agent_faults import ProcessAgents
-from agent.array_team import LockstepArrayTeam, array_team_eligible
+from agent.array_team import array_team_eligible
+from agent.array_team_lockstep import LockstepArrayTeam
 from agent.clock import SimClock
 from agent.laws_batch import batch_commands
 from transport.bridge import pump_until, wait_event
