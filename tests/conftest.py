@@ -28,6 +28,18 @@ def pytest_configure(config):
     if not config.pluginmanager.hasplugin("timeout"):
         raise pytest.UsageError("pytest-timeout is not installed, so no test would be bounded in time: "
                                 "pip install -e '.[test]'")
+    _build_the_font_cache()
+
+
+def _build_the_font_cache() -> None:
+    """Matplotlib's font list, built now if this machine has none: building it runs `fc-list`, a process, which
+    the process guard would refuse inside the first unmarked test that plots (on a fresh machine the reproductions'
+    tests failed so, and passed on every later run, once some marked test had built it)."""
+    import glob
+
+    import matplotlib
+    if not glob.glob(os.path.join(matplotlib.get_cachedir(), "fontlist-*.json")):
+        import matplotlib.font_manager  # noqa: F401 - builds and writes the font list
 
 
 @pytest.fixture
