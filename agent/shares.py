@@ -10,8 +10,9 @@ from typing import Protocol
 from agent.links.receive_checks import check_unit_vectors
 from transport.decode_cache import SharedDecodes
 from transport.keys import Keys
-from transport.messages import (MAX_ABS_VALUE, SCHEMA_VERSION, Counters, RejectedMessage, ShareBatchMsg, ShareMsg,
-                                decode_counted, encode)
+from transport.messages import (MAX_ABS_VALUE, SCHEMA_VERSION, Counters, DecodeError, RejectedMessage,
+                                ShareBatchEnvelope, ShareBatchMsg, ShareMsg, decode_counted, decode_nested, encode,
+                                share_sender)
 from transport.per_iteration import PerIteration
 from transport.session import Transport
 
@@ -152,10 +153,11 @@ class _BatchFollower:
 class BatchShares:
     """Shares in batches, when every process's agents publish together (`AgentConfig.batches`).
 
-    The process subscribes once per batch that holds a followed neighbour; `poll()` decodes each arriving
-    ShareBatchMsg once and hands every valid share to the agents that follow its sender (a bad share is counted in
-    each follower's `rejected`, as if each had decoded it; a batch that does not decode, in the first follower's
-    counters). Published shares leave as one ShareBatchMsg per batch when the loop next runs its ready
+    The process subscribes once per batch that holds a followed neighbour; `poll()` reads each arriving
+    ShareBatchMsg once (ShareBatchEnvelope: the shares of senders nobody here follows stay encoded) and hands every
+    valid share to the agents that follow its sender (a bad share is counted in each follower's `rejected` or
+    `decode_errors`, as if each had decoded it; a batch that does not decode, or a share whose sender cannot be
+    read, in the first follower's counters). Published shares leave as one ShareBatchMsg per batch when the loop next runs its ready
     callbacks, after every agent woken in this loop iteration has acted.
 
     `local`: the agents of this process. Their shares reach the process's followers at the next `poll()` as
@@ -236,26 +238,35 @@ class BatchShares:
                 self._take(span, item.payload)
 
     def _take(self, span: tuple[int, int], payload: bytes) -> None:
-        def check(batch: ShareBatchMsg) -> None:
+        def check(batch: ShareBatchEnvelope) -> None:
             if (batch.first, batch.last) != span:
                 raise RejectedMessage(f"ShareBatchMsg.first/last: {batch.first}-{batch.last} on batch "
                                       f"{span[0]}-{span[1]}'s key")
 
-        batch = decode_counted(payload, ShareBatchMsg, self._first_counters or Counters(),
-                               agent_count=self._agent_count, check=check)
+        first_counters = self._first_counters or Counters()
+        batch = decode_counted(payload, ShareBatchEnvelope, first_counters, agent_count=self._agent_count, check=check)
         if batch is None:
             return
         first, last = span
-        local = self._local
+        local, followed = self._local, self._followers
         valid: list[ShareMsg] = []
-        for share in batch.shares:
-            followers = self._followers.get(share.agent)
-            if not followers or share.agent in local:
-                continue  # a sender nobody here follows (or an id outside the batch), or ours: delivered at publish
+        for raw in batch.shares:
+            sender = share_sender(raw)
+            if sender is None:  # nobody can tell whose it is: counted once, as a batch that does not decode
+                first_counters.decode_errors += 1
+                continue
+            followers = followed.get(sender)
+            if not followers or sender in local:
+                continue  # a sender nobody here follows (left encoded), or ours: delivered at publish
             try:
-                if not first <= share.agent <= last:
-                    raise RejectedMessage(f"ShareBatchMsg.shares.agent: {share.agent} outside {first}-{last}")
-                check_nested_share(share, self._agent_count)  # nested: decoding checked only the schema
+                if not first <= sender <= last:
+                    raise RejectedMessage(f"ShareBatchMsg.shares.agent: {sender} outside {first}-{last}")
+                share = decode_nested(raw, ShareMsg)
+                check_nested_share(share, self._agent_count)  # what decode() validates, and unit bearings
+            except DecodeError:
+                for f in followers:
+                    f.counters.decode_errors += 1
+                continue
             except RejectedMessage:
                 for f in followers:
                     f.counters.rejected += 1

@@ -243,6 +243,22 @@ class ShareBatchMsg(Message, kw_only=True):
     shares: list[ShareMsg]
 
 
+class ShareBatchEnvelope(Message, kw_only=True):
+    """A ShareBatchMsg as its receiver first reads it: the batch's own fields, each share left encoded. A process
+    decodes only the shares of the senders it follows (issue 35: a neighbour process's batch of 100 shares decoded
+    whole took 375 µs, of which a process following a third of its senders needs 195)."""
+
+    first: AgentId
+    last: AgentId
+    shares: list[msgspec.Raw]
+
+
+class ShareSender(msgspec.Struct, kw_only=True):
+    """The `agent` of an encoded ShareMsg, read without the rest (any int: the receiver checks it)."""
+
+    agent: int
+
+
 class Counters(msgspec.Struct, kw_only=True):
     """Message and loop counters an agent reports."""
 
@@ -354,11 +370,19 @@ def decode(payload: bytes, kind: type[Message], *, agent_count: int | None = Non
     Types and value bounds (finite, |x| <= MAX_ABS_VALUE, ids >= 0) are checked by msgspec while
     decoding; a bound failure is `rejected`, anything else `decode_errors`.
     """
+    message = decode_nested(payload, kind)
+    validate(message, agent_count=agent_count)
+    return message
+
+
+def decode_nested(payload: bytes | msgspec.Raw, kind: type[Message]) -> Any:
+    """decode() without validate(): for a message read out of another (a ShareBatchEnvelope's share), whose receiver
+    checks what validate() would (agent.shares.check_nested_share). The same errors for the schema and bounds."""
     decoder = _DECODERS.get(kind)
     if decoder is None:
         decoder = _DECODERS[kind] = msgspec.msgpack.Decoder(kind)
     try:
-        message = decoder.decode(payload)
+        return decoder.decode(payload)
     except msgspec.ValidationError as exc:
         text = str(exc)
         if _BOUND_FAILURE.match(text):
@@ -366,8 +390,17 @@ def decode(payload: bytes, kind: type[Message], *, agent_count: int | None = Non
         raise DecodeError(_field_path(kind, text)) from None
     except (msgspec.DecodeError, ValueError, TypeError) as exc:
         raise DecodeError(f"{kind.__name__}: {exc}") from None
-    validate(message, agent_count=agent_count)
-    return message
+
+
+_SENDER = msgspec.msgpack.Decoder(ShareSender)
+
+
+def share_sender(share: msgspec.Raw) -> int | None:
+    """The sender (`agent`) of an encoded ShareMsg, or None when that cannot be read."""
+    try:
+        return _SENDER.decode(share).agent
+    except (msgspec.DecodeError, msgspec.ValidationError):
+        return None
 
 
 def decode_counted(payload: bytes, kind: type[Message], counters: Any, *, agent_count: int | None = None,

@@ -6,6 +6,7 @@ import math
 
 
 from agent.shares import BatchShares, KeyShares
+from transport.bridge import Inbox, Received
 from transport.decode_cache import SharedDecodes
 from transport.keys import Keys
 from transport.messages import Counters, ShareBatchMsg, SharedBearing, ShareMsg, encode
@@ -214,4 +215,50 @@ def test_lockstep_batches_hand_each_follower_its_shares_in_one_call_in_the_order
         finally:
             local_t.close()
             remote_t.close()
+    asyncio.run(body())
+
+
+class OnePolledKey:
+    """The part of Transport a wall-clock BatchShares reads through: poll(), here one Inbox per key the test fills."""
+
+    def __init__(self) -> None:
+        self.inboxes: dict[str, Inbox] = {}
+
+    def poll(self, key_expr, *, maxlen):
+        box = self.inboxes[key_expr] = Inbox(asyncio.get_running_loop(), maxlen, polled=True)
+        return box
+
+
+def test_a_batch_is_read_share_by_share_so_a_bad_share_costs_only_its_own_followers():
+    """Only the followed senders' shares of a batch are decoded: a share nobody here follows may be anything, a bad
+    followed one is counted by its followers (decode error or rejection), one whose sender cannot be read once.
+    Control: decoded whole, as before, the same batch is one decode error and the good share is lost."""
+    import msgspec
+    import pytest
+
+    from transport.messages import DecodeError, ShareBatchEnvelope, decode
+
+    def bad(agent: int) -> msgspec.Raw:  # a share whose step is text: a schema error
+        return msgspec.Raw(msgspec.msgpack.encode({"v": 1, "agent": agent, "step": "x", "seq": 1, "time_s": 0.0,
+                                                   "bearings": []}))
+
+    async def body():
+        transport = OnePolledKey()
+        shares = BatchShares(transport, KEYS, ((0, 2), (3, 4)), agent_count=5, lockstep=False, local=frozenset({3, 4}))
+        got = {3: [], 4: []}
+        counters = {3: Counters(), 4: Counters()}
+        shares.follow(3, (0,), got[3].append, counters[3], None)
+        shares.follow(4, (0, 1), got[4].append, counters[4], None)
+        unit_off = share(0, 2, bearing=(0.0, 0.5, 0.0))
+        payload = encode(ShareBatchEnvelope(first=0, last=2, shares=[
+            msgspec.Raw(encode(share(0, 1))), bad(1), bad(2), msgspec.Raw(msgspec.msgpack.encode(7)),
+            msgspec.Raw(encode(unit_off)), msgspec.Raw(encode(share(1, 3)))]))
+        transport.inboxes[KEYS.batch_share(0, 2)].push(Received(KEYS.batch_share(0, 2), payload, 0.0))
+        shares.poll()
+        assert [(s.agent, s.seq) for s in got[3]] == [(0, 1)]
+        assert [(s.agent, s.seq) for s in got[4]] == [(0, 1), (1, 3)]
+        assert counters[4].decode_errors == 1 and counters[3].decode_errors == 1  # agent 1's bad share; the 7, once
+        assert counters[3].rejected == counters[4].rejected == 1  # agent 0's bearing that is not a unit vector
+        with pytest.raises(DecodeError):  # the control
+            decode(payload, ShareBatchMsg, agent_count=5)
     asyncio.run(body())
